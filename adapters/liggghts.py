@@ -28,8 +28,9 @@ _VERSION = re.compile(r"LIGGGHTS \(Version (LIGGGHTS-\S+ [0-9][\w.]*)")
 #: serial run needs none of it: the classic ob1 layer halves the start-up time of every run
 SERIAL_MPI_ENV = {"OMPI_MCA_pml": "ob1"}
 #: how a wall that a stage moves is driven (see "staged protocols" below)
-_MOVING = ("a mesh plane (bit for bit the forces of a primitive plane) moved by fix move/mesh linear/variable, "
-           "its velocity a formula per stage; ")
+_MOVING = ("a mesh plane spanning the cross-section (bit for bit the forces of a primitive plane, except on a "
+           "bead centred within ~1e-5 R of the mesh's boundary edge, which LIGGGHTS under-loads) moved by fix "
+           "move/mesh linear/variable, its velocity a formula per stage; ")
 
 
 class LiggghtsAdapter(Adapter):
