@@ -272,20 +272,34 @@ def test_servo_and_motion_follow_the_contract(adapter, smoke, tmp_path):
     assert point[1] == pytest.approx(again.wall("top").point[1] - expect[-1], rel=0, abs=1e-17)
 
 
-@pytest.mark.skip(reason="issue 4 unfinished: with the tuned library protocol the shear stage's wall force comes out with the wrong sign (0.0014 N, expected < 0); not yet understood")
 @pytest.mark.lammps
 def test_shear_moves_the_wall_in_its_plane(adapter, smoke, tmp_path):
-    """A tangential motion: the packing's wall point moves by v t, the particles drag the wall back."""
+    """A tangential motion: the packing's wall point moves by v t, the particles drag the wall back.
+
+    The tuned protocol stops at a mean bead speed of ~3e-3 m/s, not at rest: over the stage the beads
+    move farther than the wall, so the wall force alone has no sign (it came out +1.4e-3 N). The wall's own share is the
+    difference from the same stage with the wall at rest, from the same packing on the same engine.
+    """
     sc, path = smoke[0], packed(smoke)
     n, v = 400, 1e-3
-    again = from_packing(path, [{"name": "shear", "kind": "shear", "duration": n * sc.dt, "record_every": 10,
-                                 "walls": {"top": {"motion": {"tangential_velocity": [v, 0.0, 0.0]}}}}])
-    res, _ = run(adapter, require_engine("lammps"), again, tmp_path)
+    shear = {"name": "shear", "kind": "shear", "duration": n * sc.dt, "record_every": 10}
+    again = from_packing(path, [shear | {"walls": {"top": {"motion": {"tangential_velocity": [v, 0.0, 0.0]}}}}])
+    still = from_packing(path, [shear | {"kind": "relax"}])
+    res, _ = run(adapter, require_engine("lammps"), again, tmp_path / "shear")
+    ref, _ = run(adapter, require_engine("lammps"), still, tmp_path / "still")
     top = next(w for w in res.packings["shear"].walls if w["name"] == "top")
     assert top["point"][0] == pytest.approx(v * n * again.dt, rel=1e-12)
     assert top["point"][1] == again.wall("top").point[1]
-    fx = res.walls[(res.walls["wall"] == "top") & (res.walls["stage"] == "shear")]["fx"].to_numpy()
-    assert fx[-1] < 0 and abs(fx[-1]) > abs(fx[0])  # friction grows against the motion
+
+    def fx(r):
+        return r.walls[(r.walls["wall"] == "top") & (r.walls["stage"] == "shear")]["fx"].to_numpy()
+
+    drag = fx(res) - fx(ref)
+    assert drag[0] == pytest.approx(0.0, abs=1e-3 * abs(drag[-1]))  # same state before the wall moves
+    # the wall's start is a velocity step: the contacts' tangential springs load before the first layer
+    # follows (the peak of the first records), the layer rings, then the drag grows as the strain does
+    late = drag[len(drag) // 2:]
+    assert drag.mean() < 0 and drag[-1] < 0 and np.polyfit(np.arange(len(late)), late, 1)[0] < 0, drag
 
 
 @pytest.mark.lammps
