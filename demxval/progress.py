@@ -125,6 +125,7 @@ class MatrixProgress:
         self.total, self.verbose, self.slots, self.heartbeat = total, verbose, max(1, slots), heartbeat
         self.done = self.failed = self.reused = self.skipped = 0
         self.running: dict[str, Running] = {}
+        self.waiting: dict[str, float] = {}
         self.t0 = time.perf_counter()
         self.t0_ns = time.time_ns()
         self._spent = self._estimated_done = 0.0
@@ -140,7 +141,12 @@ class MatrixProgress:
         print(line, file=self.stream, flush=True)
         self._draw(force=True)
 
+    def queued(self, key: str, estimate: float) -> None:
+        """A run that will start when cores are free: its estimate [s] counts in the time left."""
+        self.waiting[key] = estimate
+
     def submitted(self, key: str, run: Running) -> None:
+        self.waiting.pop(key, None)
         self.running[key] = run
 
     def finished(self, key: str, line: str, *, ok: bool, reused: bool, wall: float = 0.0,
@@ -181,14 +187,15 @@ class MatrixProgress:
         return out
 
     def remaining(self) -> float | None:
-        """Estimated seconds to the end: estimates of the runs left, scaled by what runs really took."""
-        if not self.running:
+        """Estimated seconds to the end: estimates of the runs running and waiting, scaled by what runs
+        really took against their estimates."""
+        if not self.running and not self.waiting:
             return 0.0
         scale = self._spent / self._estimated_done if self._estimated_done > 0 else 1.0
         now = time.perf_counter()
         left = sum(max(0.0, r.estimate * scale - (now - r.started if r.started else 0.0))
                    for r in self.running.values())
-        return left / self.slots
+        return (left + scale * sum(self.waiting.values())) / self.slots
 
     def status(self) -> str:
         """The one-line summary: counters, elapsed, estimated, the longest run's step counter."""

@@ -240,3 +240,15 @@ def test_step_counters_of_csv_and_dump(tmp_path):
     assert last_step_in(dump) == 7
     assert current_step("liggghts", tmp_path) in (7, 10)
     assert current_step("liggghts", tmp_path / "missing") is None
+
+
+def test_time_left_counts_the_runs_waiting_for_cores(tmp_path):
+    """Runs queued behind busy cores count in the estimate, scaled by what finished runs took."""
+    p = MatrixProgress(4, stream=io.StringIO(), slots=2)
+    for key in ("a", "b", "c"):
+        p.queued(key, 10.0)
+    assert p.remaining() == pytest.approx(15.0)  # 30 s of estimates on 2 slots
+    now = time.perf_counter()
+    p.submitted("a", Running("a", "liggghts", tmp_path / "a", 10, 10.0, now))
+    p.finished("a", "a ok", ok=True, reused=False, wall=20.0)  # runs take twice their estimate
+    assert p.remaining() == pytest.approx(20.0)  # b and c: 2 x 10 s each, on 2 slots
