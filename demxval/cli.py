@@ -8,6 +8,9 @@ from pathlib import Path
 
 from .scenarios import ScenarioError, library_names, load_scenario
 
+#: `demxval report` without --suite (a key of demxval.suites.SUITES, imported only when a report runs)
+DEFAULT_SUITE = "quick"
+
 
 def _validate(args) -> int:
     status = 0
@@ -94,7 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--markdown", action="store_true")
     e.set_defaults(func=_engines)
     r = sub.add_parser("report", help="run a suite on every installed engine and write the report")
-    r.add_argument("--suite", default="pairs", help="named suite (default: pairs, the quick first look)")
+    r.add_argument("--suite", default=DEFAULT_SUITE,
+                   help="named suite (default: quick = pairs + packings-smoke, the first look; bigger studies: "
+                        "packings, ...)")
     r.add_argument("--out", default="demxval-report", help="report folder (default: ./demxval-report)")
     r.add_argument("--store", default="demxval-runs", help="run store folder (default: ./demxval-runs)")
     r.add_argument("--engines", default=None, help="comma-separated subset of engines")

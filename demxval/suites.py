@@ -1,8 +1,11 @@
 """Named suites: a run matrix (scenarios x engines x variants), executed, then reported.
 
-``pairs`` is the default: the library's pair impacts at five timesteps on every engine, plus
-the damped pair with each engine's *native* restitution input. It is the quick first look
-(~a minute or two on 2 cores).
+``quick`` is the default, the first look (a few minutes on 2 cores): ``pairs`` (the library's
+pair impacts at five timesteps on every engine, the damped pair with each engine's *native*
+restitution input, the oblique sweep) then ``packings-smoke`` (one small oedometric packing per
+engine and the moduli of one shared packing); each part writes its own report in a sub-folder and
+``report.html`` is the index. Bigger studies are named suites (``packings``: ci size, every stress
+and seed).
 """
 
 from __future__ import annotations
@@ -212,6 +215,8 @@ class _Dispatch:
         self.used = 0
         self.results: dict[str, dict] = {}
         self.context = {"argv": list(sys.argv)}
+        for p in self.waiting:
+            progress.queued(p.key, _estimate(p))
 
     def run(self) -> None:
         while self.waiting or self.inflight:
@@ -250,8 +255,7 @@ class _Dispatch:
             self.inflight[self.be.submit(_task(p, self.rs, self.timeout, self.cores_per_run, self.context))] = p
             self.used += cores
             self.progress.submitted(p.key, Running(_label(p), p.engine, self.rs.folder(p.identity), p.scenario.n_steps,
-                                                   run_seconds(p.engine, len(p.scenario.particles), p.scenario.n_steps),
-                                                   time.perf_counter()))
+                                                   _estimate(p), time.perf_counter()))
 
     def finish(self, p: Prepared, res: dict) -> None:
         self.results[p.key] = res
@@ -261,6 +265,11 @@ class _Dispatch:
         line += f" {rec.get('wall_time', 0.0):.2f} s" + (f" -> {rec.get('workdir')}" if self.progress.verbose else "")
         self.progress.finished(p.key, line, ok=rec.get("status") == "ok", reused=bool(res.get("reused")),
                                wall=rec.get("wall_time", 0.0))
+
+
+def _estimate(p: Prepared) -> float:
+    """Estimated engine seconds of a run (:func:`demxval.cost.run_seconds`)."""
+    return run_seconds(p.engine, len(p.scenario.particles), p.scenario.n_steps)
 
 
 def cell_key(cell: Cell) -> str:
@@ -342,3 +351,20 @@ SUITES = {"pairs": (_pairs, _pair_report)}
 from .packing_suite import PACKING_SUITES  # noqa: E402  (it imports Cell from here lazily)
 
 SUITES.update(PACKING_SUITES)
+
+#: the default suite: what a first look runs, each part a suite of its own, reported in a sub-folder
+QUICK_PARTS = ("pairs", "packings-smoke")
+
+
+def _quick(engines: list[str], run, store: Path) -> list[tuple[str, list[Outcome]]]:
+    return [(part, SUITES[part][0](engines, run, store)) for part in QUICK_PARTS]
+
+
+def _quick_report(parts, engines: list[str], out: Path) -> Path:
+    from .reports.index import write_index
+
+    return write_index([(part, SUITES[part][1](outcomes, engines, Path(out) / part)) for part, outcomes in parts],
+                       out)
+
+
+SUITES["quick"] = (_quick, _quick_report)

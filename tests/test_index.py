@@ -1,0 +1,34 @@
+"""The default suite and its index page (no engine: the index reads the parts' results.json)."""
+
+from __future__ import annotations
+
+import json
+
+from demxval.cli import DEFAULT_SUITE, build_parser
+from demxval.reports.index import verdict_counts, write_index
+from demxval.suites import QUICK_PARTS, SUITES
+
+
+def test_default_suite_is_the_quick_look_with_packings():
+    assert build_parser().parse_args(["report"]).suite == DEFAULT_SUITE == "quick"
+    assert set(QUICK_PARTS) <= set(SUITES) and "packings-smoke" in QUICK_PARTS and "pairs" in QUICK_PARTS
+
+
+def _part(tmp_path, name, payload):
+    d = tmp_path / name
+    d.mkdir()
+    (d / "results.json").write_text(json.dumps(payload))
+    (d / "report.html").write_text("<html></html>")
+    return name, d / "report.html"
+
+
+def test_index_counts_every_verdict_column_and_links_each_part(tmp_path):
+    pairs = _part(tmp_path, "pairs", {"runs": [{"status": "ok"}, {"status": "failed"}],
+                                      "metrics": [{"verdict": "pass"}, {"verdict": "FAIL"}, {"verdict": "pass"}]})
+    packs = _part(tmp_path, "packings", {"runs": [{"status": "ok"}],
+                                         "packing_summary": [{"wall_stress_verdict": "pass", "phi": 0.6}],
+                                         "machine": {"cpu": "x"}})
+    assert verdict_counts(pairs[1].with_name("results.json")) == {"pass": 2, "FAIL": 1}
+    page = write_index([pairs, packs], tmp_path / "out").read_text()
+    assert "href='../pairs/report.html'" in page and "href='../packings/report.html'" in page
+    assert "1 FAIL, 2 pass" in page and "1 failed, 1 ok" in page
