@@ -8,11 +8,13 @@ that starts an engine process: argv list, ``cwd``, timeout, logs to files, wall 
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import shutil
 import signal
 import subprocess
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -191,6 +193,21 @@ def write_job(job: Job, workdir: Path) -> None:
         (workdir / name).write_text(text)
 
 
+#: prctl option: the signal the kernel sends this process when the thread that started it ends
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the engine's process, before exec: be killed if the harness dies (even by SIGKILL).
+
+    The engine runs in its own session (so a timeout kills its whole group), which also takes it
+    out of the reach of a Ctrl-C or a kill of the harness's group; without this an engine whose
+    harness was killed -9 runs to its end. Linux only; elsewhere a no-op.
+    """
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
 def execute(job: Job, info: EngineInfo, workdir: Path, timeout: float = 600.0) -> RunRecord:
     """Write the job and run the engine in ``workdir``; never raises for engine failures.
 
@@ -206,7 +223,7 @@ def execute(job: Job, info: EngineInfo, workdir: Path, timeout: float = 600.0) -
     with open(workdir / "stdout.log", "wb") as out, open(workdir / "stderr.log", "wb") as err:
         try:
             proc = subprocess.Popen(argv, cwd=workdir, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                    env=env, start_new_session=True)
+                                    env=env, start_new_session=True, preexec_fn=_die_with_parent)
         except OSError as exc:
             rec.status, rec.message = "failed", f"could not start {argv[0]!r}: {exc}"
             return rec

@@ -252,3 +252,28 @@ def test_time_left_counts_the_runs_waiting_for_cores(tmp_path):
     p.submitted("a", Running("a", "liggghts", tmp_path / "a", 10, 10.0, now))
     p.finished("a", "a ok", ok=True, reused=False, wall=20.0)  # runs take twice their estimate
     assert p.remaining() == pytest.approx(20.0)  # b and c: 2 x 10 s each, on 2 slots
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_engine_dies_with_a_harness_killed_minus_9(tmp_path):
+    """An engine runs in its own session; a harness killed by SIGKILL must not leave it running."""
+    marker = f"{time.time_ns() % 10**6 + 10**6}"  # a sleep of ~1e6 s that no one else runs
+    code = ("import sys; from pathlib import Path; from demxval.adapters.base import EngineInfo, Job, execute; "
+            f"execute(Job('sleep', {{}}, ('{{engine}}', '{marker}')), EngineInfo('sleep', ('sleep',)), "
+            f"Path(sys.argv[1]), timeout=600)")
+    harness = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "run")])
+
+    def engines():
+        out = subprocess.run(["pgrep", "-f", f"^sleep {marker}$"], capture_output=True, text=True).stdout
+        return out.split()
+
+    deadline = time.monotonic() + 30
+    while not engines() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert engines(), "the engine never started"
+    harness.kill()
+    harness.wait()
+    deadline = time.monotonic() + 10
+    while engines() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not engines()
