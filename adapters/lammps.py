@@ -9,12 +9,10 @@ import tempfile
 from pathlib import Path
 from typing import ClassVar
 
-import numpy as np
 import pandas as pd
 
 from ..scenarios import Scenario, physics
 from ..scenarios.model import Material, Wall
-from ..scenarios.packing import Packing
 from . import lammps_family as lf
 from . import mapping
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
@@ -131,7 +129,7 @@ class LammpsAdapter(Adapter):
         native = variant == "native_damping"
         if scenario.stages:
             deck = "\n".join(staged_deck_lines(scenario, native)) + "\n"
-            outputs = (STAGES_FILE, *(stage_dump(k) for k in range(len(scenario.stages))),
+            outputs = (lf.STAGES_FILE, *(lf.stage_dump(k) for k in range(len(scenario.stages))),
                        *(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind == "particles"))
         else:
             deck = "\n".join(deck_lines(scenario, native=native)) + "\n"
@@ -149,19 +147,7 @@ class LammpsAdapter(Adapter):
         workdir = Path(workdir)
         if scenario.stages:
             return read_staged(scenario, workdir)
-        particles, walls = [], []
-        for k, probe in enumerate(scenario.probes):
-            path = workdir / lf.probe_file(k)
-            if probe.kind == "particles":
-                particles.append(lf.particle_table(scenario, probe, path, self.name))
-            else:
-                walls.append(wall_table(scenario, probe, path))
-        table = lf.merge_tables(particles) if particles else pd.DataFrame(columns=["step", "time", "id"])
-        wall_df = pd.concat(walls, ignore_index=True) if walls else pd.DataFrame(columns=list(WALL_COLUMNS))
-        if not wall_df.empty:
-            wall_df = lf.sort_walls(scenario, wall_df)
-        meta = {"dt": float(scenario.dt), "n_steps": scenario.n_steps, "version": _logged_version(workdir)}
-        return Results(self.name, table, wall_df, meta)
+        return lf.probe_results(scenario, workdir, self.name, wall_table, _logged_version(workdir))
 
 
 def missing_styles(help_text: str) -> list[str]:
@@ -218,7 +204,7 @@ def contact_words(sc: Scenario, a: Material, b: Material, explicit: bool, native
 def deck_lines(sc: Scenario, native: bool = False) -> list[str]:
     """The whole deck, section by section; every command is for something the scene has."""
     return [
-        f"# demxval: scenario {sc.content_hash()}, dt = {lf.num(sc.dt)} s, {sc.n_steps} steps",
+        lf.title_line(sc),
         *lf.header_lines(sc),
         "comm_modify vel yes",
         *lf.read_data_lines(),
@@ -227,7 +213,7 @@ def deck_lines(sc: Scenario, native: bool = False) -> list[str]:
         *wall_lines(sc, native),
         *lf.body_force_lines(sc),
         *lf.integrate_lines(sc),
-        *output_lines(sc),
+        *lf.output_lines(sc, wall_attributes(sc), "format line"),
         *lf.run_lines(sc),
     ]
 
@@ -288,15 +274,6 @@ def wall_attributes(sc: Scenario) -> list[str]:
                      for c in (2, 3, 4)]
 
 
-def output_lines(sc: Scenario) -> list[str]:
-    """One full-precision ``dump custom`` per probe, file ``probe<k>.dump``."""
-    lines = []
-    for k, probe in enumerate(sc.probes):
-        attrs = lf.particle_attributes(probe) if probe.kind == "particles" else wall_attributes(sc)
-        lines += lf.dump_lines(f"probe{k}", probe.every, lf.probe_file(k), attrs, "format line")
-    return lines
-
-
 # ----------------------------------------------------------------------------- reading
 def wall_table(sc: Scenario, probe, path: Path) -> pd.DataFrame:
     """Force of the particles on each wall: minus the sum of its fixes' per-atom forces."""
@@ -307,15 +284,8 @@ def wall_table(sc: Scenario, probe, path: Path) -> pd.DataFrame:
 
 def _logged_version(workdir: Path) -> str:
     """Engine version from the banner at the top of the run's screen output ('' if absent)."""
-    for name in ("stdout.log", LOG):
-        try:
-            head = (workdir / name).read_text(errors="replace")[:2000]
-        except FileNotFoundError:
-            continue
-        match = _RUN_BANNER.search(head)
-        if match:
-            return f"LAMMPS ({match.group(1)})"
-    return ""
+    match = lf.logged_banner(workdir, LOG, _RUN_BANNER)
+    return f"LAMMPS ({match.group(1)})" if match else ""
 
 
 # ============================================================================= staged protocols
@@ -336,20 +306,9 @@ def _logged_version(workdir: Path) -> str:
 # redefined between runs, which needs no init; wall records are a dump of one atom with
 # `dump_modify every v_...` (re-evaluated at the start of every run, also with `pre no`).
 
-STAGES_FILE = "stages.txt"
 RECORDS_FILE = "records.dump"
 #: what `print` writes every value of a stage's start and end line with: 17 significant digits
 _G17 = ":%.17g"
-
-
-def stage_dump(k: int) -> str:
-    """End-of-stage state of stage ``k`` (one `write_dump`)."""
-    return f"stage{k}.dump"
-
-
-def record_every(sc: Scenario, stage) -> int:
-    """Steps between wall records of a stage: its ``record_every``, else stage_steps // 100 (>= 1)."""
-    return stage.record_every or max(1, sc.stage_steps(stage) // 100)
 
 
 def moved_axes(sc: Scenario, j: int) -> list[int]:
@@ -568,7 +527,7 @@ def _stage_setup_lines(sc: Scenario, k: int) -> list[str]:
         lines += [f"variable s{k}_n{m} equal f_s{k}_int[{2 * m + 1}]+{lf.num(sc.dt)}*{_servo_velocity(sc, k, j)}",
                   f"variable s{k}_o{m} equal f_s{k}_int[{2 * m + 1}]"]
     lines += [f"variable r{j}d atom {_displacement(sc, k, j, sc.walls[j].axis, True)}" for j in _normal_moving(sc)]
-    r = record_every(sc, stage)
+    r = lf.record_every(sc, stage)
     lines.append(f"variable rnext equal v_s{k}_t0+{r}*(floor((step-v_s{k}_t0)/{r})+1)")
     if stage.until is not None:
         lines.append(f"variable s{k}_done equal {until_expression(sc, stage)}")
@@ -578,7 +537,7 @@ def _stage_setup_lines(sc: Scenario, k: int) -> list[str]:
 def _end_line(sc: Scenario, k: int, how: str) -> str:
     extra = _tangential_record(sc, k)
     return (f'print "end {k} $(v_s{k}_t0) $(step) {how} {_record(sc, k)}{" " + extra if extra else ""}" '
-            f"append {STAGES_FILE} screen no")
+            f"append {lf.STAGES_FILE} screen no")
 
 
 def _stage_run_lines(sc: Scenario, k: int) -> list[str]:
@@ -601,26 +560,19 @@ def _stage_run_lines(sc: Scenario, k: int) -> list[str]:
                     _end_line(sc, k, "until"), f"label s{k}_after"]
 
 
-#: end-of-stage state, one line per atom at full precision
-STATE_ATTRIBUTES = ("id", "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz")
-
-
 def stage_lines(sc: Scenario, k: int) -> list[str]:
     """Everything of stage k: setup, runs, and the one-shot dump of its end state (no init)."""
-    fmt = " ".join(["%d"] + [lf.FULL_PRECISION] * (len(STATE_ATTRIBUTES) - 1))
-    dump = f'write_dump all custom {stage_dump(k)} {" ".join(STATE_ATTRIBUTES)} modify sort id format line "{fmt}"'
+    fmt = " ".join(["%d"] + [lf.FULL_PRECISION] * (len(lf.STATE_ATTRIBUTES) - 1))
+    dump = (f'write_dump all custom {lf.stage_dump(k)} {" ".join(lf.STATE_ATTRIBUTES)} '
+            f'modify sort id format line "{fmt}"')
     return [*_stage_setup_lines(sc, k), *_stage_run_lines(sc, k), dump]
 
 
 def staged_deck_lines(sc: Scenario, native: bool = False) -> list[str]:
     """The deck of a staged scene: the pair decks' set-up, moving walls, servo integrators and
     records, the only init (``run 0``), then stage after stage."""
-    particle_probes = [(k, p) for k, p in enumerate(sc.probes) if p.kind == "particles"]
-    dumps = [ln for k, p in particle_probes
-             for ln in lf.dump_lines(f"probe{k}", p.every, lf.probe_file(k), lf.particle_attributes(p), "format line")]
     return [
-        (f"# demxval: scenario {sc.content_hash()}, dt = {lf.num(sc.dt)} s, {len(sc.stages)} stages, "
-         f"at most {sc.n_steps} steps"),
+        lf.title_line(sc),
         *lf.header_lines(sc),
         "comm_modify vel yes",
         *lf.read_data_lines(),
@@ -632,9 +584,9 @@ def staged_deck_lines(sc: Scenario, native: bool = False) -> list[str]:
         *servo_integrator_lines(sc),
         *monitor_lines(sc),
         *record_lines(sc),
-        *dumps,
+        *lf.particle_output_lines(sc, "format line"),
         "run 0 post no",
-        f'print "start $(step) {_record(sc, None)}" file {STAGES_FILE} screen no',
+        f'print "start $(step) {_record(sc, None)}" file {lf.STAGES_FILE} screen no',
         *[ln for k in range(len(sc.stages)) for ln in stage_lines(sc, k)],
     ]
 
@@ -654,24 +606,16 @@ def read_stage_log(sc: Scenario, path: Path) -> tuple[list[float], list[dict]]:
 
     Raises :class:`ReadError` if the file is missing or a stage did not end.
     """
-    try:
-        lines = [ln.split() for ln in path.read_text().splitlines() if ln.strip()]
-    except FileNotFoundError:
-        raise ReadError(f"lammps wrote no {path.name} in {path.parent}: the run stopped before its "
-                        "first stage (see stdout.log)") from None
+    lines = lf.stage_log(path, "lammps")
     nrec, ntan = 4 * len(sc.walls), len(_tangential_state(sc))
     start = [ln for ln in lines if ln[0] == "start"]
     if len(start) != 1:
         raise ReadError(f"{path}: no initial record")
     ends = []
     for ln in (x for x in lines if x[0] == "end"):
-        if len(ln) < 5 or ln[4] not in ("until", "duration"):
-            raise ReadError(f"{path}: garbled stage end line {' '.join(ln)[:200]}")
         values = _floats(ln[5:], path, nrec + ntan)
-        ends.append({"k": int(ln[1]), "start": int(float(ln[2])), "end": int(float(ln[3])), "how": ln[4],
-                     "record": values[:nrec], "tangential": values[nrec:]})
-    if [e["k"] for e in ends] != list(range(len(sc.stages))):
-        raise ReadError(f"{path}: {len(ends)} of {len(sc.stages)} stages ended: incomplete run (see stdout.log)")
+        ends.append({**lf.stage_end(ln, path), "record": values[:nrec], "tangential": values[nrec:]})
+    lf.check_all_ended(sc, ends, path)
     return _floats(start[0][1:], path, 1 + nrec), ends
 
 
@@ -714,27 +658,8 @@ def staged_wall_table(sc: Scenario, workdir: Path, initial: list[float], ends: l
     return table.sort_values(["_s", "step", "_w"], kind="stable").drop(columns=["_s", "_w"]).reset_index(drop=True)
 
 
-def _wrap(position: np.ndarray, sc: Scenario) -> np.ndarray:
-    """Positions folded into the box along periodic axes (LAMMPS folds them only when it re-neighbours)."""
-    out = position.copy()
-    for a, periodic in enumerate(sc.domain.periodic):
-        if periodic:
-            lo, hi = sc.domain.lo[a], sc.domain.hi[a]
-            out[:, a] = np.where(out[:, a] < lo, out[:, a] + (hi - lo), out[:, a])
-            out[:, a] = np.where(out[:, a] >= hi, out[:, a] - (hi - lo), out[:, a])
-    return out
-
-
-def stage_packing(sc: Scenario, workdir: Path, k: int, end: dict, version: str) -> Packing:
-    """The neutral packing at the end of stage k: the dumped state and the walls where they are."""
-    path = workdir / stage_dump(k)
-    steps, cols, data = lf.read_dump(path, "lammps")
-    if steps.size != 1 or int(steps[0]) != end["end"] or data.shape[1] != len(sc.particles):
-        raise ReadError(f"{path}: expected one snapshot of {len(sc.particles)} atoms at step {end['end']}")
-    snap = data[0]
-    if not np.array_equal(snap[:, cols.index("id")].astype(np.int64), np.arange(1, len(sc.particles) + 1)):
-        raise ReadError(f"{path}: atom ids are not 1..{len(sc.particles)}")
-    pick = lambda names: snap[:, [cols.index(c) for c in names]]
+def stage_walls(sc: Scenario, end: dict) -> list[dict]:
+    """The packing's walls at a stage end: moved by the recorded d (and tangential drift), with their stress."""
     tangential = dict(zip(_tangential_state(sc), end["tangential"]))
     walls = []
     for j, w in enumerate(sc.walls):
@@ -745,25 +670,14 @@ def stage_packing(sc: Scenario, workdir: Path, k: int, end: dict, version: str) 
         force_on_particles = end["record"][4 * j + 1: 4 * j + 4]
         stress = w.sign * force_on_particles[w.axis] / sc.cross_section(w)
         walls.append({"name": w.name, "point": point, "normal": list(w.normal), "stress": stress})
-    meta = {"scenario": sc.content_hash(), "scenario_name": sc.meta.name, "engine": "lammps",
-            "engine_version": version, "stage": sc.stages[k].name, "step": end["end"], "time": end["end"] * sc.dt}
-    return Packing(np.array(sc.domain.lo, float), np.array(sc.domain.hi, float), tuple(sc.domain.periodic),
-                   [p.material for p in sc.particles], np.array([p.radius for p in sc.particles]),
-                   _wrap(pick(("x", "y", "z")), sc), pick(("vx", "vy", "vz")), pick(("omegax", "omegay", "omegaz")),
-                   walls, meta)
+    return walls
 
 
 def read_staged(sc: Scenario, workdir: Path) -> Results:
     """Results of a staged run: wall records (with a stage column), a packing per stage, meta["stages"]."""
-    initial, ends = read_stage_log(sc, workdir / STAGES_FILE)
+    initial, ends = read_stage_log(sc, workdir / lf.STAGES_FILE)
     version = _logged_version(workdir)
     walls = staged_wall_table(sc, workdir, initial, ends)
-    packings = {st.name: stage_packing(sc, workdir, k, ends[k], version) for k, st in enumerate(sc.stages)}
-    last = ends[-1]["end"]
-    tables = [lf.staged_particle_table(sc, p, workdir / lf.probe_file(k), last, "lammps")
-              for k, p in enumerate(sc.probes) if p.kind == "particles"]
-    particles = lf.merge_tables(tables) if tables else pd.DataFrame(columns=["step", "time", "id"])
-    stages = [{"name": st.name, "kind": st.kind, "start_step": e["start"], "end_step": e["end"],
-               "ended_by": e["how"]} for st, e in zip(sc.stages, ends)]
-    meta = {"dt": float(sc.dt), "n_steps": sc.n_steps, "steps": last, "version": version, "stages": stages}
-    return Results("lammps", particles, walls, meta, packings)
+    packings = {st.name: lf.stage_packing(sc, workdir, k, ends[k]["end"], stage_walls(sc, ends[k]), "lammps", version)
+                for k, st in enumerate(sc.stages)}
+    return lf.staged_results(sc, workdir, "lammps", ends, walls, packings, version)

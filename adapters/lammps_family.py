@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,9 @@ import pandas as pd
 
 from ..scenarios import Scenario
 from ..scenarios.model import Domain, Probe
+from ..scenarios.packing import Packing
 from .base import ReadError
+from .results import WALL_COLUMNS, Results
 
 # What each adapter keeps for itself: ghost velocities (LIGGGHTS `communicate single vel yes`,
 # LAMMPS `comm_modify vel yes`), the contact model and material tables, walls and their forces,
@@ -56,6 +59,14 @@ def material_types(sc: Scenario) -> dict[str, int]:
 def boundary_line(domain: Domain) -> str:
     """``boundary``: ``p`` on periodic axes, ``f`` elsewhere (an atom leaving is an error, not lost)."""
     return "boundary " + " ".join("p" if per else "f" for per in domain.periodic)
+
+
+def title_line(sc: Scenario) -> str:
+    """The deck's first line: the scene's hash, timestep and length (no scenario string)."""
+    if sc.stages:
+        return (f"# demxval: scenario {sc.content_hash()}, dt = {num(sc.dt)} s, {len(sc.stages)} stages, "
+                f"at most {sc.n_steps} steps")
+    return f"# demxval: scenario {sc.content_hash()}, dt = {num(sc.dt)} s, {sc.n_steps} steps"
 
 
 def header_lines(sc: Scenario) -> list[str]:
@@ -150,6 +161,22 @@ def dump_lines(dump_id: str, every: int, filename: str, attributes: list[str], f
     ]
 
 
+def output_lines(sc: Scenario, wall_attributes: list[str], format_keyword: str) -> list[str]:
+    """One full-precision ``dump custom`` per probe, file ``probe<k>.dump``; a walls probe dumps
+    ``wall_attributes`` (each code's per-atom wall forces)."""
+    lines = []
+    for k, probe in enumerate(sc.probes):
+        attrs = particle_attributes(probe) if probe.kind == "particles" else wall_attributes
+        lines += dump_lines(f"probe{k}", probe.every, probe_file(k), attrs, format_keyword)
+    return lines
+
+
+def particle_output_lines(sc: Scenario, format_keyword: str) -> list[str]:
+    """The particle probes' dumps alone: a staged deck records its walls by other means."""
+    return [ln for k, p in enumerate(sc.probes) if p.kind == "particles"
+            for ln in dump_lines(f"probe{k}", p.every, probe_file(k), particle_attributes(p), format_keyword)]
+
+
 def run_lines(sc: Scenario) -> list[str]:
     """Thermo output (at start and end only; lost atoms are an error) and the run itself."""
     return [
@@ -161,9 +188,11 @@ def run_lines(sc: Scenario) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- reading dumps
-def expected_steps(sc: Scenario, every: int) -> np.ndarray:
-    """Steps a dump every ``every`` steps writes over the run: 0, every, 2 every, ... <= n_steps."""
-    return np.arange(0, sc.n_steps + 1, every, dtype=np.int64)
+def expected_steps(sc: Scenario, every: int, last_step: int | None = None) -> np.ndarray:
+    """Steps a dump every ``every`` steps writes over the run: 0, every, 2 every, ... <= the last
+    step (``n_steps``, or where a staged run's last stage ended)."""
+    last = sc.n_steps if last_step is None else last_step
+    return np.arange(0, last + 1, every, dtype=np.int64)
 
 
 def read_dump(path: Path, engine: str) -> tuple[np.ndarray, list[str], np.ndarray]:
@@ -221,9 +250,10 @@ def _snapshot(chunk: str, path: Path) -> tuple[int, list[str], np.ndarray]:
         raise ReadError(f"{path}: malformed or truncated snapshot ({exc}); was the run cut short?") from None
 
 
-def check_steps(sc: Scenario, steps: np.ndarray, every: int, path: Path, engine: str) -> None:
+def check_steps(sc: Scenario, steps: np.ndarray, every: int, path: Path, engine: str,
+                last_step: int | None = None) -> None:
     """Raise :class:`ReadError` unless the dump holds exactly the snapshots of a complete run."""
-    want = expected_steps(sc, every)
+    want = expected_steps(sc, every, last_step)
     if steps.shape == want.shape and np.array_equal(steps, want):
         return
     last = int(steps[-1]) if steps.size else -1
@@ -231,10 +261,13 @@ def check_steps(sc: Scenario, steps: np.ndarray, every: int, path: Path, engine:
                     f"expected {want.size} up to step {int(want[-1])} (every {every}): incomplete run")
 
 
-def particle_table(sc: Scenario, probe: Probe, path: Path, engine: str) -> pd.DataFrame:
-    """A particle probe's dump as a canonical table (step, time, id, then the probed columns)."""
+def particle_table(sc: Scenario, probe: Probe, path: Path, engine: str, last_step: int | None = None) -> pd.DataFrame:
+    """A particle probe's dump as a canonical table (step, time, id, then the probed columns).
+
+    ``last_step``: where a staged run ended (its snapshots every ``probe.every`` steps up to there).
+    """
     steps, columns, data = read_dump(path, engine)
-    check_steps(sc, steps, probe.every, path, engine)
+    check_steps(sc, steps, probe.every, path, engine, last_step)
     want = particle_attributes(probe)
     missing = [a for a in want if a not in columns]
     if missing:
@@ -290,23 +323,127 @@ def sort_walls(sc: Scenario, table: pd.DataFrame) -> pd.DataFrame:
                              kind="stable").reset_index(drop=True)
 
 
-def staged_particle_table(sc: Scenario, probe, path: Path, last_step: int, engine: str) -> pd.DataFrame:
-    """A particle probe of a staged run (``engine``: "liggghts" or "lammps", the dump dialect):
-    snapshots every ``probe.every`` steps from 0 to the last step run."""
-    steps, columns, data = read_dump(path, engine)
-    want = np.arange(0, last_step + 1, probe.every, dtype=np.int64)
-    if not np.array_equal(steps, want):
-        raise ReadError(f"{path}: {steps.size} snapshots up to step {int(steps[-1])}, expected {want.size} "
-                        f"up to step {int(want[-1])} (every {probe.every}): incomplete run")
-    attrs = particle_attributes(probe)
-    missing = [a for a in attrs if a not in columns]
-    if missing:
-        raise ReadError(f"{path}: columns {missing} missing (has {columns})")
-    f, n, _ = data.shape
-    ids = data[:, :, columns.index("id")].astype(np.int64) - 1
-    if n != len(sc.particles) or not all(np.array_equal(ids[i], np.arange(n)) for i in range(f)):
-        raise ReadError(f"{path}: atom ids are not 1..{len(sc.particles)} in every snapshot")
-    table = {"step": np.repeat(steps, n), "time": np.repeat(steps * sc.dt, n), "id": ids.ravel()}
-    for a in attrs[1:]:
-        table[CANONICAL[a]] = data[:, :, columns.index(a)].ravel()
-    return pd.DataFrame(table)
+def probe_results(sc: Scenario, workdir: Path, engine: str, wall_table, version: str) -> Results:
+    """Results of a single run from its probe dumps (``version``: the engine's, from its log).
+
+    ``wall_table(sc, probe, path)`` reads a walls probe (each code names its force columns).
+    """
+    particles, walls = [], []
+    for k, probe in enumerate(sc.probes):
+        path = workdir / probe_file(k)
+        if probe.kind == "particles":
+            particles.append(particle_table(sc, probe, path, engine))
+        else:
+            walls.append(wall_table(sc, probe, path))
+    table = merge_tables(particles) if particles else pd.DataFrame(columns=["step", "time", "id"])
+    wall_df = sort_walls(sc, pd.concat(walls, ignore_index=True)) if walls else None
+    if wall_df is None or wall_df.empty:
+        wall_df = pd.DataFrame(columns=list(WALL_COLUMNS))
+    return Results(engine, table, wall_df, {"dt": float(sc.dt), "n_steps": sc.n_steps, "version": version})
+
+
+def logged_banner(workdir: Path, log: str, banner: re.Pattern) -> re.Match | None:
+    """``banner`` in the head of the run's screen output, else of its log file (None if in neither)."""
+    for name in ("stdout.log", log):
+        try:
+            head = (workdir / name).read_text(errors="replace")[:2000]
+        except FileNotFoundError:
+            continue
+        match = banner.search(head)
+        if match:
+            return match
+    return None
+
+
+# ----------------------------------------------------------------------------- staged runs
+# Both decks run a staged scene the same way (one init, then `run ... pre no` stage after stage),
+# print a line per stage end to STAGES_FILE and `write_dump` each stage's end state; they differ
+# in how walls move and are recorded, which each adapter reads itself.
+
+STAGES_FILE = "stages.txt"
+#: end-of-stage state, one line per atom at full precision
+STATE_ATTRIBUTES = ("id", "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz")
+
+
+def stage_dump(k: int) -> str:
+    """End-of-stage state of stage ``k`` (one `write_dump`)."""
+    return f"stage{k}.dump"
+
+
+def record_every(sc: Scenario, stage) -> int:
+    """Steps between wall records of a stage: its ``record_every``, else stage_steps // 100 (>= 1)."""
+    return stage.record_every or max(1, sc.stage_steps(stage) // 100)
+
+
+def stage_log(path: Path, engine: str) -> list[list[str]]:
+    """The words of each line of a run's :data:`STAGES_FILE`; :class:`ReadError` if it has none."""
+    try:
+        return [ln.split() for ln in path.read_text().splitlines() if ln.strip()]
+    except FileNotFoundError:
+        raise ReadError(f"{engine} wrote no {path.name} in {path.parent}: the run stopped before the end of "
+                        "its first stage (see stdout.log)") from None
+
+
+def stage_end(words: list[str], path: Path) -> dict:
+    """A stage end line ``end k start end how ...`` as a dict (k, start, end, how)."""
+    if len(words) >= 5 and words[4] in ("until", "duration"):
+        try:
+            return {"k": int(words[1]), "start": int(float(words[2])), "end": int(float(words[3])), "how": words[4]}
+        except ValueError:
+            pass
+    raise ReadError(f"{path}: garbled stage end line {' '.join(words)[:200]!r}")
+
+
+def check_all_ended(sc: Scenario, ends: list[dict], path: Path) -> None:
+    """Raise :class:`ReadError` unless the log has an end line for every stage, in order."""
+    if [e["k"] for e in ends] != list(range(len(sc.stages))):
+        raise ReadError(f"{path}: {len(ends)} of {len(sc.stages)} stages ended: incomplete run (see stdout.log)")
+
+
+def wrap(position: np.ndarray, sc: Scenario) -> np.ndarray:
+    """Positions folded into the box along periodic axes (both codes fold them only when they re-neighbour)."""
+    out = position.copy()
+    for a, periodic in enumerate(sc.domain.periodic):
+        if periodic:
+            lo, hi = sc.domain.lo[a], sc.domain.hi[a]
+            out[:, a] = np.where(out[:, a] < lo, out[:, a] + (hi - lo), out[:, a])
+            out[:, a] = np.where(out[:, a] >= hi, out[:, a] - (hi - lo), out[:, a])
+    return out
+
+
+def stage_state(sc: Scenario, workdir: Path, k: int, step: int, engine: str) -> tuple[np.ndarray, ...]:
+    """Positions (folded into the box), velocities and angular velocities dumped at the end of stage k."""
+    path = workdir / stage_dump(k)
+    steps, cols, data = read_dump(path, engine)
+    if steps.size != 1 or int(steps[0]) != step or data.shape[1] != len(sc.particles) or \
+            cols != list(STATE_ATTRIBUTES):
+        raise ReadError(f"{path}: expected one snapshot of {len(sc.particles)} atoms at step {step} "
+                        f"with columns {list(STATE_ATTRIBUTES)}")
+    snap = data[0]
+    if not np.array_equal(snap[:, 0].astype(np.int64), np.arange(1, len(sc.particles) + 1)):
+        raise ReadError(f"{path}: atom ids are not 1..{len(sc.particles)}")
+    return wrap(snap[:, 1:4], sc), snap[:, 4:7].copy(), snap[:, 7:10].copy()
+
+
+def stage_packing(sc: Scenario, workdir: Path, k: int, step: int, walls: list[dict], engine: str,
+                  version: str) -> Packing:
+    """The neutral packing at the end of stage k: its dumped state and ``walls`` (where they are)."""
+    position, velocity, angular_velocity = stage_state(sc, workdir, k, step, engine)
+    meta = {"scenario": sc.content_hash(), "scenario_name": sc.meta.name, "engine": engine,
+            "engine_version": version, "stage": sc.stages[k].name, "step": step, "time": step * sc.dt}
+    return Packing(np.array(sc.domain.lo, float), np.array(sc.domain.hi, float), tuple(sc.domain.periodic),
+                   [p.material for p in sc.particles], sc.radii(), position, velocity, angular_velocity, walls, meta)
+
+
+def staged_results(sc: Scenario, workdir: Path, engine: str, ends: list[dict], walls: pd.DataFrame,
+                   packings: dict, version: str) -> Results:
+    """Results of a staged run: the walls table, the packings, the particle probes and meta["stages"]."""
+    last = ends[-1]["end"]
+    tables = [particle_table(sc, p, workdir / probe_file(k), engine, last)
+              for k, p in enumerate(sc.probes) if p.kind == "particles"]
+    particles = merge_tables(tables) if tables else pd.DataFrame(columns=["step", "time", "id"])
+    stages = [{"name": st.name, "kind": st.kind, "start_step": e["start"], "end_step": e["end"],
+               "ended_by": e["how"]} for st, e in zip(sc.stages, ends)]
+    meta = {"dt": float(sc.dt), "n_steps": sc.n_steps, "steps": last, "version": version, "stages": stages}
+    return Results(engine, particles, walls, meta, packings)
+

@@ -13,7 +13,6 @@ import numpy as np
 import pandas as pd
 
 from ..scenarios import Scenario
-from ..scenarios.packing import Packing
 from . import lammps_family as lf
 from . import mapping
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
@@ -97,7 +96,8 @@ class LiggghtsAdapter(Adapter):
         if scenario.stages:
             deck = "\n".join(staged_deck_lines(scenario)) + "\n"
             files.update({mesh_file(j): stl_text(scenario, scenario.walls[j]) for j in moving_walls(scenario)})
-            outputs = (STAGES_FILE, START_RECORD, *(f(k) for k in range(len(scenario.stages)) for f in (stage_dump, stage_walls)),
+            outputs = (lf.STAGES_FILE, START_RECORD,
+                       *(f(k) for k in range(len(scenario.stages)) for f in (lf.stage_dump, stage_walls)),
                        *(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind == "particles"))
         else:
             deck = "\n".join(deck_lines(scenario)) + "\n"
@@ -112,26 +112,14 @@ class LiggghtsAdapter(Adapter):
         workdir = Path(workdir)
         if scenario.stages:
             return read_staged(scenario, workdir)
-        particles, walls = [], []
-        for k, probe in enumerate(scenario.probes):
-            path = workdir / lf.probe_file(k)
-            if probe.kind == "particles":
-                particles.append(lf.particle_table(scenario, probe, path, self.name))
-            else:
-                walls.append(wall_table(scenario, probe, path))
-        table = lf.merge_tables(particles) if particles else pd.DataFrame(columns=["step", "time", "id"])
-        wall_df = sort_walls(scenario, pd.concat(walls, ignore_index=True)) if walls else None
-        meta = {"dt": float(scenario.dt), "n_steps": scenario.n_steps, "version": _logged_version(workdir)}
-        if wall_df is None or wall_df.empty:
-            wall_df = pd.DataFrame(columns=list(WALL_COLUMNS))
-        return Results(self.name, table, wall_df, meta)
+        return lf.probe_results(scenario, workdir, self.name, wall_table, _logged_version(workdir))
 
 
 # ----------------------------------------------------------------------------- deck sections
 def deck_lines(sc: Scenario) -> list[str]:
     """The whole deck, section by section; every command is for something the scene has."""
     return [
-        f"# demxval: scenario {sc.content_hash()}, dt = {lf.num(sc.dt)} s, {sc.n_steps} steps",
+        lf.title_line(sc),
         *lf.header_lines(sc),
         "communicate single vel yes",
         *lf.read_data_lines(),
@@ -141,7 +129,7 @@ def deck_lines(sc: Scenario) -> list[str]:
         *wall_lines(sc),
         *lf.body_force_lines(sc),
         *lf.integrate_lines(sc),
-        *output_lines(sc),
+        *lf.output_lines(sc, wall_attributes(sc), "format"),
         *lf.run_lines(sc),
     ]
 
@@ -210,15 +198,6 @@ def wall_attributes(sc: Scenario) -> list[str]:
     return ["id"] + [f"f_force_wall{j}[{c}]" for j in range(len(sc.walls)) for c in (1, 2, 3)]
 
 
-def output_lines(sc: Scenario) -> list[str]:
-    """One full-precision ``dump custom`` per probe, file ``probe<k>.dump``."""
-    lines = []
-    for k, probe in enumerate(sc.probes):
-        attrs = lf.particle_attributes(probe) if probe.kind == "particles" else wall_attributes(sc)
-        lines += lf.dump_lines(f"probe{k}", probe.every, lf.probe_file(k), attrs, "format")
-    return lines
-
-
 # ----------------------------------------------------------------------------- reading
 def wall_table(sc: Scenario, probe, path: Path) -> pd.DataFrame:
     """Force of the particles on each wall: minus the sum of the walls' per-atom forces."""
@@ -236,25 +215,10 @@ def wall_table(sc: Scenario, probe, path: Path) -> pd.DataFrame:
     return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame(columns=list(WALL_COLUMNS))
 
 
-def sort_walls(sc: Scenario, table: pd.DataFrame) -> pd.DataFrame:
-    """One row per (step, wall), by step then in the scenario's wall order."""
-    order = {w.name: j for j, w in enumerate(sc.walls)}
-    table = table.drop_duplicates(["step", "wall"])
-    return table.sort_values(["step", "wall"], key=lambda s: s.map(order) if s.name == "wall" else s,
-                             kind="stable").reset_index(drop=True)
-
-
 def _logged_version(workdir: Path) -> str:
     """Engine version from the banner at the top of the run's screen output ('' if absent)."""
-    for name in ("stdout.log", LOG):
-        try:
-            head = (workdir / name).read_text(errors="replace")[:2000]
-        except FileNotFoundError:
-            continue
-        match = _VERSION.search(head)
-        if match:
-            return match.group(1)
-    return ""
+    match = lf.logged_banner(workdir, LOG, _VERSION)
+    return match.group(1) if match else ""
 
 
 # ============================================================================= staged protocols
@@ -272,16 +236,8 @@ def _logged_version(workdir: Path) -> str:
 # record_every steps of the stage by `dump_modify every v_...`; each stage ends with a line in
 # stages.txt and `write_dump`s of the state and of the wall record.
 
-STAGES_FILE = "stages.txt"
 RECORDS_FILE = "walls.dump"
 START_RECORD = "walls_start.dump"
-#: end-of-stage state, one line per atom at full precision
-STATE_ATTRIBUTES = ("id", "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz")
-
-
-def stage_dump(k: int) -> str:
-    """End-of-stage state of stage ``k`` (a `write_dump`)."""
-    return f"stage{k}.dump"
 
 
 def stage_walls(k: int) -> str:
@@ -292,11 +248,6 @@ def stage_walls(k: int) -> str:
 def mesh_file(j: int) -> str:
     """STL file of wall ``j``'s mesh."""
     return f"wall{j}.stl"
-
-
-def record_every(sc: Scenario, stage) -> int:
-    """Steps between wall records of a stage: its ``record_every``, else stage_steps // 100 (>= 1)."""
-    return stage.record_every or max(1, sc.stage_steps(stage) // 100)
 
 
 def moving_walls(sc: Scenario) -> list[int]:
@@ -514,7 +465,7 @@ def _velocity(sc: Scenario, stage, j: int) -> list[str]:
 
 
 def _end_line(k: int, how: str) -> str:
-    return f'print "end {k} ${{dx_s0}} ${{dx_step}} {how}" append {STAGES_FILE} screen no'
+    return f'print "end {k} ${{dx_s0}} ${{dx_step}} {how}" append {lf.STAGES_FILE} screen no'
 
 
 def _stage_run_lines(sc: Scenario, k: int) -> list[str]:
@@ -536,26 +487,23 @@ def _stage_run_lines(sc: Scenario, k: int) -> list[str]:
 def stage_lines(sc: Scenario, k: int) -> list[str]:
     """Stage k: its start step, record clock, wall velocities and check; its runs; its end state."""
     stage = sc.stages[k]
-    r = record_every(sc, stage)
+    r = lf.record_every(sc, stage)
     lines = [f"# stage {k} of {len(sc.stages)}: {stage.kind}, at most {sc.stage_steps(stage)} steps",
              "variable dx_s0 equal ${dx_step}",
              f"variable dx_next equal v_dx_s0+{r}*(floor((step-v_dx_s0)/{r})+1)"]
     lines.append(f"variable dx_k equal {k}")
     if stage.until is not None:
         lines.append(f"variable dx_done equal {until_expression(sc, stage)}")
-    fmt = _format(len(STATE_ATTRIBUTES))
+    fmt = _format(len(lf.STATE_ATTRIBUTES))
     return [*lines, *_stage_run_lines(sc, k),
-            f'write_dump all custom {stage_dump(k)} {" ".join(STATE_ATTRIBUTES)} modify sort id format "{fmt}"',
+            f'write_dump all custom {lf.stage_dump(k)} {" ".join(lf.STATE_ATTRIBUTES)} modify sort id format "{fmt}"',
             _write_record(sc, stage_walls(k))]
 
 
 def staged_deck_lines(sc: Scenario) -> list[str]:
     """The deck of a staged scene: the pair decks' set-up, the walls, `run 0`, then stage after stage."""
-    dumps = [ln for k, p in enumerate(sc.probes) if p.kind == "particles"
-             for ln in lf.dump_lines(f"probe{k}", p.every, lf.probe_file(k), lf.particle_attributes(p), "format")]
     return [
-        (f"# demxval: scenario {sc.content_hash()}, dt = {lf.num(sc.dt)} s, {len(sc.stages)} stages, "
-         f"at most {sc.n_steps} steps"),
+        lf.title_line(sc),
         *lf.header_lines(sc),
         "communicate single vel yes",
         *lf.read_data_lines(),
@@ -566,7 +514,7 @@ def staged_deck_lines(sc: Scenario) -> list[str]:
         *lf.body_force_lines(sc),
         *lf.integrate_lines(sc),
         *monitor_lines(sc),
-        *dumps,
+        *lf.particle_output_lines(sc, "format"),
         "run 0 post no",
         _write_record(sc, START_RECORD),
         *[ln for k in range(len(sc.stages)) for ln in stage_lines(sc, k)],
@@ -576,21 +524,12 @@ def staged_deck_lines(sc: Scenario) -> list[str]:
 # ----------------------------------------------------------------------------- reading staged runs
 def read_stage_log(sc: Scenario, path: Path) -> list[dict]:
     """stages.txt: one dict per stage end (k, start, end, how); :class:`ReadError` unless all ended."""
-    try:
-        lines = [ln.split() for ln in path.read_text().splitlines() if ln.strip()]
-    except FileNotFoundError:
-        raise ReadError(f"liggghts wrote no {path.name} in {path.parent}: the run stopped before the end of "
-                        "its first stage (see stdout.log)") from None
     ends = []
-    for ln in lines:
-        if len(ln) != 5 or ln[0] != "end" or ln[4] not in ("until", "duration"):
+    for ln in lf.stage_log(path, "liggghts"):
+        if len(ln) != 5 or ln[0] != "end":  # nothing else is printed to it
             raise ReadError(f"{path}: garbled stage end line {' '.join(ln)[:200]!r}")
-        try:
-            ends.append({"k": int(ln[1]), "start": int(float(ln[2])), "end": int(float(ln[3])), "how": ln[4]})
-        except ValueError:
-            raise ReadError(f"{path}: garbled stage end line {' '.join(ln)[:200]!r}") from None
-    if [e["k"] for e in ends] != list(range(len(sc.stages))):
-        raise ReadError(f"{path}: {len(ends)} of {len(sc.stages)} stages ended: incomplete run (see stdout.log)")
+        ends.append(lf.stage_end(ln, path))
+    lf.check_all_ended(sc, ends, path)
     return ends
 
 
@@ -644,50 +583,18 @@ def staged_wall_table(sc: Scenario, workdir: Path, ends: list[dict]) -> tuple[pd
     return table.reset_index(drop=True), finals
 
 
-def _wrap(position: np.ndarray, sc: Scenario) -> np.ndarray:
-    """Positions folded into the box along periodic axes (LIGGGHTS folds them only when it re-neighbours)."""
-    out = position.copy()
-    for a, periodic in enumerate(sc.domain.periodic):
-        if periodic:
-            lo, hi = sc.domain.lo[a], sc.domain.hi[a]
-            out[:, a] = np.where(out[:, a] < lo, out[:, a] + (hi - lo), out[:, a])
-            out[:, a] = np.where(out[:, a] >= hi, out[:, a] - (hi - lo), out[:, a])
-    return out
-
-
-def stage_packing(sc: Scenario, workdir: Path, k: int, end: dict, record: np.ndarray, version: str) -> Packing:
-    """The neutral packing at the end of stage k: the dumped state, the walls where they are."""
-    path = workdir / stage_dump(k)
-    steps, cols, data = lf.read_dump(path, "liggghts")
-    if steps.size != 1 or int(steps[0]) != end["end"] or data.shape[1] != len(sc.particles) or \
-            cols != list(STATE_ATTRIBUTES):
-        raise ReadError(f"{path}: expected one snapshot of {len(sc.particles)} atoms at step {end['end']} "
-                        f"with columns {list(STATE_ATTRIBUTES)}")
-    snap = data[0]
-    if not np.array_equal(snap[:, 0].astype(np.int64), np.arange(1, len(sc.particles) + 1)):
-        raise ReadError(f"{path}: atom ids are not 1..{len(sc.particles)}")
-    walls = []
-    for w, (point, force) in zip(sc.walls, _parse_record(sc, record)):
-        walls.append({"name": w.name, "point": list(w.point) if point is None else [float(x) for x in point],
-                      "normal": list(w.normal), "stress": float(-w.sign * force[w.axis] / sc.cross_section(w))})
-    meta = {"scenario": sc.content_hash(), "scenario_name": sc.meta.name, "engine": "liggghts",
-            "engine_version": version, "stage": sc.stages[k].name, "step": end["end"], "time": end["end"] * sc.dt}
-    return Packing(np.array(sc.domain.lo, float), np.array(sc.domain.hi, float), tuple(sc.domain.periodic),
-                   [p.material for p in sc.particles], sc.radii(), _wrap(snap[:, 1:4], sc), snap[:, 4:7].copy(),
-                   snap[:, 7:10].copy(), walls, meta)
+def packing_walls(sc: Scenario, record: np.ndarray) -> list[dict]:
+    """The packing's walls at a stage end: where its record puts them, with their stress."""
+    return [{"name": w.name, "point": list(w.point) if point is None else [float(x) for x in point],
+             "normal": list(w.normal), "stress": float(-w.sign * force[w.axis] / sc.cross_section(w))}
+            for w, (point, force) in zip(sc.walls, _parse_record(sc, record))]
 
 
 def read_staged(sc: Scenario, workdir: Path) -> Results:
     """Results of a staged run: wall records (with a stage column), a packing per stage, meta["stages"]."""
-    ends = read_stage_log(sc, workdir / STAGES_FILE)
+    ends = read_stage_log(sc, workdir / lf.STAGES_FILE)
     version = _logged_version(workdir)
     walls, finals = staged_wall_table(sc, workdir, ends)
-    packings = {st.name: stage_packing(sc, workdir, k, ends[k], finals[k], version) for k, st in enumerate(sc.stages)}
-    last = ends[-1]["end"]
-    tables = [lf.staged_particle_table(sc, p, workdir / lf.probe_file(k), last, "liggghts")
-              for k, p in enumerate(sc.probes) if p.kind == "particles"]
-    particles = lf.merge_tables(tables) if tables else pd.DataFrame(columns=["step", "time", "id"])
-    stages = [{"name": st.name, "kind": st.kind, "start_step": e["start"], "end_step": e["end"],
-               "ended_by": e["how"]} for st, e in zip(sc.stages, ends)]
-    meta = {"dt": float(sc.dt), "n_steps": sc.n_steps, "steps": last, "version": version, "stages": stages}
-    return Results("liggghts", particles, walls, meta, packings)
+    packings = {st.name: lf.stage_packing(sc, workdir, k, ends[k]["end"], packing_walls(sc, finals[k]), "liggghts",
+                                          version) for k, st in enumerate(sc.stages)}
+    return lf.staged_results(sc, workdir, "liggghts", ends, walls, packings, version)

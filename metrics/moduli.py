@@ -159,9 +159,13 @@ def strain_record(scenario: Scenario, results, stage: str = "strain", skip: floa
     return _fit_record("constrained", t, strain, sigma, skip)
 
 
+def _wall_force(rows: pd.DataFrame, wall, steps) -> np.ndarray:
+    """Force of the particles on ``wall`` at ``steps``, shape (len(steps), 3)."""
+    return np.stack([_by_step(rows, c)[wall.name].reindex(steps).to_numpy() for c in ("fx", "fy", "fz")], axis=1)
+
+
 def _normal_stress(scenario: Scenario, rows: pd.DataFrame, wall, steps) -> np.ndarray:
-    f = np.stack([_by_step(rows, c)[wall.name].reindex(steps).to_numpy() for c in ("fx", "fy", "fz")], axis=1)
-    return -(f @ np.array(wall.normal)) / scenario.cross_section(wall)
+    return -(_wall_force(rows, wall, steps) @ np.array(wall.normal)) / scenario.cross_section(wall)
 
 
 def shear_record(scenario: Scenario, results, stage: str = "shear", skip: float = 0.1) -> StressStrain:
@@ -174,8 +178,7 @@ def shear_record(scenario: Scenario, results, stage: str = "shear", skip: float 
     vt = np.array(motion.tangential_velocity, float)
     t_hat = vt / np.linalg.norm(vt)
     steps = _by_step(rows, "position").index
-    force = {w.name: np.stack([_by_step(rows, c)[w.name].reindex(steps).to_numpy() for c in ("fx", "fy", "fz")], axis=1)
-             for w in (moving, other[0])}
+    force = {w.name: _wall_force(rows, w, steps) for w in (moving, other[0])}
     tau = (-(force[moving.name] @ t_hat) + force[other[0].name] @ t_hat) / (2.0 * scenario.cross_section(moving))
     pos = _by_step(rows, "position")
     gap = abs((moving.offset + moving.sign * pos[moving.name].to_numpy())

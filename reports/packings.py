@@ -118,40 +118,40 @@ def packing_summary(packs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def engine_differences(summary: pd.DataFrame, reference: str = "liggghts") -> pd.DataFrame:
-    """Each engine's mean packing fractions minus the reference engine's, judged against 0.01."""
-    rows = []
-    if summary.empty:
-        return pd.DataFrame(rows)
-    for (size, stress), g in summary.groupby(["size", "stress"]):
+def _against_reference(table: pd.DataFrame, reference: str, quantities: tuple[str, ...]):
+    """Each engine but the reference, per (size, stress) group and quantity: (the row's identifying
+    columns, the group indexed by engine, engine, reference engine, quantity). The reference is
+    ``reference`` where it ran, else the group's first engine."""
+    if table.empty:
+        return
+    for (size, stress), g in table.groupby(["size", "stress"]):
         g = g.set_index("engine")
         ref = reference if reference in g.index else g.index[0]
         for e in g.index.drop(ref):
-            for k in ("packing_fraction", "packing_fraction_core"):
-                diff = g.at[e, f"{k}_mean"] - g.at[ref, f"{k}_mean"]
-                se = math.sqrt(np.nansum([g.at[e, f"{k}_std"] ** 2 / g.at[e, "seeds"],
-                                          g.at[ref, f"{k}_std"] ** 2 / g.at[ref, "seeds"]]))
-                rows.append({"size": size, "stress": stress, "quantity": k, "engine": e, "against": ref,
-                             "difference": diff, "standard_error": se if se > 0 else math.nan,
-                             "tolerance": PACKING_FRACTION_ENGINES.rel,
-                             "verdict": "agree" if PACKING_FRACTION_ENGINES.holds(diff) else "disagree"})
+            for k in quantities:
+                yield {"size": size, "stress": stress, "quantity": k, "engine": e, "against": ref}, g, e, ref, k
+
+
+def engine_differences(summary: pd.DataFrame, reference: str = "liggghts") -> pd.DataFrame:
+    """Each engine's mean packing fractions minus the reference engine's, judged against 0.01."""
+    rows = []
+    for row, g, e, ref, k in _against_reference(summary, reference, ("packing_fraction", "packing_fraction_core")):
+        diff = g.at[e, f"{k}_mean"] - g.at[ref, f"{k}_mean"]
+        se = math.sqrt(np.nansum([g.at[e, f"{k}_std"] ** 2 / g.at[e, "seeds"],
+                                  g.at[ref, f"{k}_std"] ** 2 / g.at[ref, "seeds"]]))
+        rows.append({**row, "difference": diff, "standard_error": se if se > 0 else math.nan,
+                     "tolerance": PACKING_FRACTION_ENGINES.rel,
+                     "verdict": "agree" if PACKING_FRACTION_ENGINES.holds(diff) else "disagree"})
     return pd.DataFrame(rows)
 
 
 def moduli_agreement(mods: pd.DataFrame, reference: str = "liggghts") -> pd.DataFrame:
     """M and G of each engine against the reference engine's on the same shared packing."""
     rows = []
-    if mods.empty:
-        return pd.DataFrame(rows)
-    for (size, stress), g in mods.groupby(["size", "stress"]):
-        g = g.set_index("engine")
-        ref = reference if reference in g.index else g.index[0]
-        for e in g.index.drop(ref):
-            for k in ("constrained_modulus", "shear_modulus"):
-                rel = (g.at[e, k] - g.at[ref, k]) / abs(g.at[ref, k])
-                rows.append({"size": size, "stress": stress, "quantity": k, "engine": e, "against": ref, "rel_difference": rel,
-                             "tolerance": MODULI_ENGINES.rel,
-                             "verdict": "agree" if MODULI_ENGINES.holds(rel) else "disagree"})
+    for row, g, e, ref, k in _against_reference(mods, reference, ("constrained_modulus", "shear_modulus")):
+        rel = (g.at[e, k] - g.at[ref, k]) / abs(g.at[ref, k])
+        rows.append({**row, "rel_difference": rel, "tolerance": MODULI_ENGINES.rel,
+                     "verdict": "agree" if MODULI_ENGINES.holds(rel) else "disagree"})
     return pd.DataFrame(rows)
 
 

@@ -9,10 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import GOLDEN_SCENES
+from engine_helpers import (check_bad_binary, check_engine_error, check_hertz_convergence, check_missing_binary,
+                            check_truncated_output, run)
 
 from demxval.adapters import get_adapter, mapping
 from demxval.adapters import lammps_family as lf
-from demxval.adapters.base import EngineInfo, ReadError, UnsupportedFeatures, execute
+from demxval.adapters.base import ReadError, UnsupportedFeatures
 from demxval.adapters.lammps import missing_styles
 from demxval.metrics.contact import compare, hertz_contact, histories, measure_contact, reference_for
 from demxval.scenarios import library_names, load_scenario, physics
@@ -234,13 +236,6 @@ def test_missing_output_is_a_read_error(adapter, tmp_path):
 
 
 # ----------------------------------------------------------------------------- (c) real engine
-def run(adapter, info, sc, workdir, variant=None):
-    """Run a scene on the real engine; the test fails with the log tail if the run did."""
-    rec = execute(adapter.translate(sc, variant), info, workdir, timeout=120)
-    assert rec.status == "ok", f"{rec.message}\n{rec.log_tail}"
-    return adapter.read_results(sc, workdir), rec
-
-
 def hertz_errors(sc, res) -> dict[str, float]:
     """Relative errors of F_max, delta_max (parabola peaks) and duration against closed-form Hertz."""
     names = {"max_normal_force": "F_max", "max_overlap": "delta_max", "contact_duration": "t_c"}
@@ -437,60 +432,26 @@ def test_full_scene_runs(adapter, lammps, tmp_path):
 @pytest.mark.parametrize("name", ["pair-elastic", "plane-elastic"])
 def test_hertz_convergence(adapter, lammps, tmp_path, name):
     """Errors vs closed-form Hertz at T_c/25 ... T_c/400 fall as dt^2 (printed with -s)."""
-    base = load_scenario(name)
-    rows = []
-    for n in (25, 50, 100, 200, 400):
-        sc = base.with_changes(timestep={"fraction": 1.0 / n, "of": "hertz"})
-        res, rec = run(adapter, lammps, sc, tmp_path / str(n))
-        rows.append((n, hertz_errors(sc, res), rec.wall_time))
-    for n, err, wall in rows:
-        print(f"{name} T_c/{n}: " + " ".join(f"{k} {v:+.2e}" for k, v in err.items()) + f" wall {wall:.2f} s")
-    for key in ("F_max", "delta_max", "t_c"):
-        errs = [abs(err[key]) for _, err, _ in rows]
-        assert errs[0] < 2 * HERTZ_TOL and errs[-1] < 1e-5, (key, errs)
-        assert errs[0] / errs[-1] > 100  # second order: (400/25)^2 = 256
+    check_hertz_convergence(adapter, lammps, tmp_path, name, hertz_errors, HERTZ_TOL)
 
 
 # ----------------------------------------------------------------------------- (d) failures
 def test_missing_binary_is_not_installed(adapter, monkeypatch):
-    monkeypatch.setenv("DEMXVAL_LAMMPS", "/nonexistent/lmp")
-    info = adapter.discover()
-    assert not info.available and info.missing.startswith("not installed")
-    assert "apt-get install -y lammps" in info.missing
+    check_missing_binary(adapter, monkeypatch)
 
 
 def test_bad_binary_fails_cleanly(adapter, monkeypatch, tmp_path):
-    monkeypatch.setenv("DEMXVAL_LAMMPS", "/bin/false")
-    info = adapter.discover()
-    assert not info.available and "unusable" in info.missing  # no version banner
-    sc = load_scenario("pair-elastic")
-    rec = execute(adapter.translate(sc), EngineInfo("lammps", ("/bin/false",)), tmp_path)
-    assert rec.status == "failed" and rec.returncode == 1
-    with pytest.raises(ReadError, match="wrote no probe0.dump"):
-        adapter.read_results(sc, tmp_path)
+    check_bad_binary(adapter, monkeypatch, tmp_path)
 
 
 @pytest.mark.lammps
 def test_engine_error_is_failed_with_log_tail(adapter, lammps, tmp_path):
-    base = load_scenario("pair-elastic")
-    parts = base.model_dump(mode="json")["particles"]
-    parts[0]["velocity"], parts[1]["velocity"] = [0.0, 0.0, 0.0], [100.0, 0.0, 0.0]  # leaves the box
-    sc = base.with_changes(particles=parts, timestep={"value": 1e-8}, run={"duration": 3e-5})
-    rec = execute(adapter.translate(sc), lammps, tmp_path, timeout=120)
-    assert rec.status == "failed" and "ERROR: Lost atoms" in rec.log_tail
-    with pytest.raises(ReadError):
-        adapter.read_results(sc, tmp_path)  # a partial dump is never read as a result
+    check_engine_error(adapter, lammps, tmp_path)
 
 
 @pytest.mark.lammps
 def test_truncated_output_is_a_read_error(adapter, lammps, tmp_path):
-    sc = load_scenario("pair-elastic")
-    run(adapter, lammps, sc, tmp_path)
-    dump = tmp_path / "probe0.dump"
-    text = dump.read_text()
-    dump.write_text(text[: len(text) // 2])
-    with pytest.raises(ReadError, match="truncated|incomplete"):
-        adapter.read_results(sc, tmp_path)
+    check_truncated_output(adapter, lammps, tmp_path)
 
 
 @pytest.mark.lammps

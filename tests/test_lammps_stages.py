@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import math
-import tomllib
 from itertools import pairwise
 
 import numpy as np
 import pytest
 
 from conftest import require_engine
+from engine_helpers import from_packing, run
 from demxval.adapters import get_adapter, mapping
-from demxval.adapters.base import ReadError, execute
-from demxval.adapters.lammps import STAGES_FILE, record_every
-from demxval.scenarios import library_path, load_scenario, physics, scenario_from_dict
+from demxval.adapters.base import ReadError
+from demxval.adapters.lammps_family import STAGES_FILE, record_every
+from demxval.scenarios import load_scenario, physics
 from demxval.scenarios.packing import write_packing
 
 SMOKE = "oedo-smoke-10kpa"
@@ -38,26 +38,6 @@ ENGINES_STRESS_TOL = 1e-2
 @pytest.fixture(scope="module")
 def adapter():
     return get_adapter("lammps")
-
-
-def run(adapter, info, sc, workdir, timeout=600):
-    rec = execute(adapter.translate(sc), info, workdir, timeout=timeout)
-    assert rec.status == "ok", f"{rec.message}\n{rec.log_tail}"
-    return adapter.read_results(sc, workdir), rec
-
-
-def library_dict(name: str) -> dict:
-    return tomllib.loads(library_path(name).read_text())
-
-
-def from_packing(path, stages, probes=None, name=SMOKE):
-    """The library scene ``name`` started from a packing file, with other stages (and probes)."""
-    data = library_dict(name)
-    data.pop("particle_sets")
-    data.update(packing={"file": str(path)}, stages=stages)
-    if probes is not None:
-        data["probes"] = probes
-    return scenario_from_dict(data, f"{name} from {path}")
 
 
 def top_stress(pk) -> float:
@@ -313,9 +293,7 @@ def test_hold_agrees_with_liggghts(adapter, smoke, tmp_path):
     sc, path = smoke[0], packed(smoke)
     hold = from_packing(path, [{"name": "hold", "kind": "relax", "duration": 2000 * sc.dt}])
     ours, _ = run(adapter, require_engine("lammps"), hold, tmp_path / "lammps")
-    rec = execute(other.translate(hold), info, tmp_path / "liggghts", timeout=600)
-    assert rec.status == "ok", f"{rec.message}\n{rec.log_tail}"
-    theirs = other.read_results(hold, tmp_path / "liggghts")
+    theirs, _ = run(other, info, hold, tmp_path / "liggghts")
     a, b = ours.packings["hold"], theirs.packings["hold"]
     for wa, wb in zip(a.walls, b.walls):
         print(f"{wa['name']}: LAMMPS {wa['stress']:.8g} Pa, LIGGGHTS {wb['stress']:.8g} Pa")

@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import GOLDEN_SCENES, require_engine
+from engine_helpers import run
 from demxval.adapters import get_adapter
+from demxval.adapters import lammps_family as lf
 from demxval.adapters import liggghts as lg
-from demxval.adapters.base import execute
 from demxval.scenarios import library_names, load_scenario, scenario_from_dict
 from demxval.scenarios.loader import library_path
 from demxval.scenarios.packing import read_packing, write_packing
@@ -33,13 +34,6 @@ RESTART_TOL = 0.01
 @pytest.fixture(scope="module")
 def adapter():
     return get_adapter("liggghts")
-
-
-def run(adapter, info, sc, workdir, timeout=300):
-    """Run a scene on the real engine; the test fails with the log tail if the run did."""
-    rec = execute(adapter.translate(sc), info, workdir, timeout=timeout)
-    assert rec.status == "ok", f"{rec.message}\n{rec.log_tail}"
-    return adapter.read_results(sc, workdir), rec
 
 
 def wall_stress(sc, row) -> float:
@@ -173,7 +167,7 @@ def test_walls_table_follows_the_stages(smoke):
         rows = walls[walls["stage"] == st.name]
         steps = sorted(set(rows["step"]))
         assert steps[0] == meta["start_step"] and steps[-1] == meta["end_step"]
-        every = lg.record_every(sc, st)
+        every = lf.record_every(sc, st)
         assert all((s - meta["start_step"]) % every == 0 for s in steps[1:-1])
     top = walls[walls["wall"] == "top"]
     assert top["position"].iloc[0] == 0.0 and top["position"].iloc[-1] > 0  # moved into the particles

@@ -10,10 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import require_engine
+from engine_helpers import from_packing, run
 from demxval.adapters import get_adapter, mapping
-from demxval.adapters.base import ReadError, execute
+from demxval.adapters.base import ReadError
 from demxval.adapters.yade import OUTPUTS, YadeAdapter, yade_settings
-from demxval.scenarios import Scenario, load_scenario, scenario_from_dict
+from demxval.scenarios import load_scenario, scenario_from_dict
 from demxval.scenarios.packing import read_packing, write_packing
 
 GOLDEN = Path(__file__).parent / "golden" / "yade"
@@ -40,6 +41,8 @@ RELOAD_STRESS_RTOL = 1e-3
 #: carry ~1e-3 N at delta / R ~ 1e-4; a contact the collider missed would let beads pass into
 #: each other (ENGINE-NOTES saw 7e-6 m, 2e-2 R) and show here.
 MAX_OVERLAP = 1e-3
+#: the walls probe of the scenes started from a packing: records every 100 steps
+WALL_RECORDS = [{"kind": "walls", "fields": ["force"], "every": 100}]
 
 
 # ----------------------------------------------------------------------------- scenes
@@ -70,24 +73,6 @@ def staged_scene() -> dict:
         ],
         "probes": [{"kind": "walls", "fields": ["force"], "every": 10}],
     }
-
-
-def from_packing(path: Path, stages: list[dict], probes=None, name: str = SMOKE) -> Scenario:
-    """The library scene ``name`` started from a packing file, with other stages and probes."""
-    data = json.loads(load_scenario(name).canonical_json())
-    for key in ("particles", "sources"):
-        data.pop(key)
-    data.update(packing={"file": str(path)}, stages=stages,
-                probes=probes or [{"kind": "walls", "fields": ["force"], "every": 100}])
-    return scenario_from_dict(data, "test")
-
-
-def run(sc, info, workdir: Path, engine: str = "yade"):
-    """Translate, execute, read; the run must succeed."""
-    adapter = get_adapter(engine)
-    rec = execute(adapter.translate(sc), info, workdir, timeout=600)
-    assert rec.status == "ok", f"{rec.message}\n{rec.log_tail}"
-    return adapter.read_results(sc, workdir)
 
 
 def wall_stress(sc, res, name: str) -> np.ndarray:
@@ -207,7 +192,7 @@ def smoke(tmp_path_factory):
     info = require_engine("yade")
     sc = load_scenario(SMOKE)
     workdir = tmp_path_factory.mktemp("yade-smoke")
-    res = run(sc, info, workdir)
+    res, _ = run(get_adapter("yade"), info, sc, workdir)
     path = write_packing(workdir / "packing.json", res.packings[sc.stages[-1].name])
     return sc, res, path
 
@@ -257,8 +242,8 @@ def test_until_criteria_stop_stages_early(smoke, yade, tmp_path):
          "until": {"stress_error": 0.5, "mean_speed": 1.0, "check_every": 7}},
         {"name": "rest", "kind": "relax", "duration": 20 * sc.dt, "until": {"mean_speed": 1e-12, "check_every": 4}},
     ]
-    re = from_packing(path, stages)
-    out = run(re, yade, tmp_path)
+    re = from_packing(path, stages, WALL_RECORDS)
+    out, _ = run(get_adapter("yade"), yade, re, tmp_path)
     push, hold, rest = out.meta["stages"]
     assert (push["ended_by"], hold["ended_by"], rest["ended_by"]) == ("until", "until", "duration")
     assert hold["end_step"] - hold["start_step"] == 7 and rest["end_step"] - rest["start_step"] == 20
@@ -275,7 +260,7 @@ def test_a_yade_packing_reloads_with_the_same_positions_and_stress(smoke, yade, 
     servo = sc.stages[-1].walls["top"].servo.model_dump()
     hold = [{"name": "hold", "kind": "compress", "duration": 50 * sc.dt, "walls": {"top": {"servo": servo}}}]
     re = from_packing(path, hold, [{"kind": "particles", "fields": ["position", "velocity"], "every": 25}])
-    out = run(re, yade, tmp_path)
+    out, _ = run(get_adapter("yade"), yade, re, tmp_path)
     first = out.particles[out.particles["step"] == 0].sort_values("id")
     assert np.array_equal(first[["x", "y", "z"]].to_numpy(), pk.position)  # bit for bit
     assert np.allclose(first[["vx", "vy", "vz"]].to_numpy(), pk.velocity, rtol=0, atol=1e-12)
@@ -301,8 +286,8 @@ def test_servo_and_motion_laws_step_by_step(smoke, yade, tmp_path):
                "walls": {"top": {"servo": servo}}} for name, servo in (("free", free), ("clamped", clamped))]
     stages.append({"name": "shake", "kind": "drive", "duration": 200 * sc.dt, "record_every": 1,
                    "walls": {"bottom": {"motion": shake}, "top": {"motion": {"velocity": 1e-3}}}})
-    re = from_packing(path, stages)
-    out = run(re, yade, tmp_path)
+    re = from_packing(path, stages, WALL_RECORDS)
+    out, _ = run(get_adapter("yade"), yade, re, tmp_path)
     top = out.walls["wall"] == "top"
     for name, servo in (("free", free), ("clamped", clamped)):
         rows = out.walls[top & (out.walls["stage"] == name)]
@@ -332,10 +317,10 @@ def test_servo_hold_agrees_with_liggghts(smoke, yade, liggghts, tmp_path):
     sc, _, path = smoke
     servo = sc.stages[-1].walls["top"].servo.model_dump()
     hold = [{"name": "hold", "kind": "compress", "duration": 2000 * sc.dt, "walls": {"top": {"servo": servo}}}]
-    re = from_packing(path, hold)
+    re = from_packing(path, hold, WALL_RECORDS)
     got = {}
     for engine, info in (("yade", yade), ("liggghts", liggghts)):
-        out = run(re, info, tmp_path / engine, engine)
+        out, _ = run(get_adapter(engine), info, re, tmp_path / engine)
         got[engine] = next(w["stress"] for w in out.packings["hold"].walls if w["name"] == "top")
     print(f"\nhold from a YADE packing: wall stress YADE {got['yade']:.6g} Pa, LIGGGHTS {got['liggghts']:.6g} Pa")
     assert got["yade"] == pytest.approx(got["liggghts"], rel=STRESS_RTOL)
