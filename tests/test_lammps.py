@@ -18,25 +18,24 @@ from demxval.adapters.base import ReadError, UnsupportedFeatures
 from demxval.adapters.lammps import missing_styles
 from demxval.metrics.contact import compare, hertz_contact, histories, measure_contact, reference_for
 from demxval.scenarios import library_names, load_scenario, physics
+from demxval.reports.tolerances import CROSS_ENGINE, HERTZ_PEAKS, RESTITUTION
 
 GOLDEN = Path(__file__).parent / "golden" / "lammps"
 REGEN = os.environ.get("DEMXVAL_REGEN_GOLDEN") == "1"
 
 # Tolerances, each stated once.
-#: closed-form Hertz against the engine at dt = T_c/50: velocity Verlet's error is second order,
-#: measured 2.8e-4 (pair) and 3.0e-4 (plane) on F_max; ENGINE-NOTES: <= 0.1 % at >= 40 steps.
-HERTZ_TOL = 1e-3
+#: closed-form Hertz against the engine at dt = T_c/50 (measured 2.8e-4 pair, 3.0e-4 plane on F_max)
+HERTZ_TOL = HERTZ_PEAKS.rel
 #: the engine's force against Hertz at the engine's own overlap: the same formula, apart only by
 #: round-off (overlap from 17-digit positions; measured 2e-16 of F_max).
 ROUNDOFF_TOL = 1e-9
-#: LAMMPS against LIGGGHTS, head-on, same dt: the same velocity Verlet and the same force law
-#: (damping mapped exactly), so only round-off separates them (measured <= 5e-16 of the peaks).
-ENGINES_TOL = 1e-6
+#: LAMMPS against LIGGGHTS, head-on, same dt (damping mapped exactly; measured <= 5e-16 of the peaks)
+ENGINES_TOL = CROSS_ENGINE.rel
 #: LAMMPS against LIGGGHTS, oblique sticking contact: LAMMPS takes a spin's surface velocity at R,
 #: LIGGGHTS at R - delta/2, an O(delta_max / R) = 5.8e-4 difference (measured 3.8e-4 pair, 8e-4 plane).
 TANGENTIAL_TOL = 2e-3
-#: the mapped restitution against the scene's e (brief: 0.5 %; measured 1.2e-4 at T_c/50).
-RESTITUTION_TOL = 5e-3
+#: the mapped restitution against the scene's e (measured 1.2e-4 at T_c/50)
+RESTITUTION_TOL = RESTITUTION.rel
 
 
 @pytest.fixture(scope="module")

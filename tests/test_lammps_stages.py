@@ -15,24 +15,24 @@ from demxval.adapters.base import ReadError
 from demxval.adapters.lammps_family import STAGES_FILE, record_every
 from demxval.scenarios import load_scenario, physics
 from demxval.scenarios.packing import write_packing
+from demxval.reports.tolerances import RESTITUTION, WALL_STRESS
 
 SMOKE = "oedo-smoke-10kpa"
 
 # Tolerances, each stated once.
-#: the servo's target: the issue asks for the wall stress within 1 % of it at the end of a packing
-STRESS_TOL = 1e-2
+#: the wall stress at the end of a packing against the servo's target
+STRESS_TOL = WALL_STRESS.rel
 #: the engine's wall force against Hertz at the engine's own overlap: the same formula, apart only by
 #: round-off (overlap from 17-digit positions and the wall's displacement formula)
 ROUNDOFF_TOL = 1e-9
 #: closed-form rebound of an elastic bead struck by a wall moving at u: it leaves at 2 u; velocity
 #: Verlet at T_c/50 (the plane-elastic timestep) conserves the contact's energy to ~1e-4
 REBOUND_TOL = 1e-3
-#: the mapped tsuji restitution against the scene's e (as tests/test_lammps.py: measured 1.2e-4 at T_c/50)
-RESTITUTION_TOL = 5e-3
-#: LAMMPS against LIGGGHTS after a short hold from the same packing: the same contact law to round-off
-#: in pair tests; a few thousand steps of a dense packing amplify that chaotically, but stay far below
-#: the issue's 1 % (what is left: LIGGGHTS' R - delta/2 lever arm for spins, O(delta/R) ~ 1e-4)
-ENGINES_STRESS_TOL = 1e-2
+#: the mapped tsuji restitution against the scene's e (measured 1.2e-4 at T_c/50)
+RESTITUTION_TOL = RESTITUTION.rel
+#: LAMMPS against LIGGGHTS after a short hold from the same packing (two runs of one packing; what is
+#: left of the pair tests' round-off agreement: LIGGGHTS' R - delta/2 lever arm for spins, ~1e-4)
+ENGINES_STRESS_TOL = WALL_STRESS.rel
 
 
 @pytest.fixture(scope="module")

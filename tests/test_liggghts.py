@@ -15,14 +15,14 @@ from demxval.adapters import lammps_family as lf
 from demxval.adapters.base import ReadError
 from demxval.scenarios import library_names, load_scenario, physics
 from demxval.scenarios.loader import library_path
+from demxval.reports.tolerances import HERTZ_PEAKS
 
 GOLDEN = Path(__file__).parent / "golden" / "liggghts"
 REGEN = os.environ.get("DEMXVAL_REGEN_GOLDEN") == "1"
 
 # Tolerances, each stated once.
-#: closed-form Hertz against the engine at dt = T_c/50: velocity Verlet's error is second order,
-#: measured 2.8e-4 (pair) and 3.0e-4 (plane) on F_max; ENGINE-NOTES: <= 0.1 % at >= 40 steps.
-HERTZ_TOL = 1e-3
+#: closed-form Hertz against the engine at dt = T_c/50 (measured 2.8e-4 pair, 3.0e-4 plane on F_max)
+HERTZ_TOL = HERTZ_PEAKS.rel
 #: the engine's force against hertz_force() at the engine's own overlap: the same formula, apart
 #: only by round-off (overlap from 17-digit positions, ~1e-14 relative; measured 4e-16 of F_max).
 ROUNDOFF_TOL = 1e-9

@@ -15,6 +15,7 @@ from demxval.adapters import liggghts as lg
 from demxval.scenarios import library_names, load_scenario, scenario_from_dict
 from demxval.scenarios.loader import library_path
 from demxval.scenarios.packing import read_packing, write_packing
+from demxval.reports.tolerances import WALL_STRESS
 
 GOLDEN = Path(__file__).parent / "golden" / "liggghts"
 REGEN = os.environ.get("DEMXVAL_REGEN_GOLDEN") == "1"
@@ -23,12 +24,12 @@ STAGED = [n for n in library_names() if "[[stages]]" in library_path(n).read_tex
 SMOKE = "oedo-smoke-55kpa"
 
 # Tolerances, each stated once.
-#: the servo's stop criterion is 0.5 % (scenario until.stress_error); the contract asks for 1 %
-STRESS_TOL = 0.01
+#: the wall stress at the end of a packing against the servo's target
+STRESS_TOL = WALL_STRESS.rel
 #: a restart starts from the written positions and velocities but without the tangential contact
 #: history (a packing file does not keep it) and with the servo wall at rest: measured -2e-5 at
-#: step 0, within 4e-3 over a 2000-step hold as the contacts re-seat; the contract asks for 1 %
-RESTART_TOL = 0.01
+#: step 0, within 4e-3 over a 2000-step hold as the contacts re-seat
+RESTART_TOL = WALL_STRESS.rel
 
 
 @pytest.fixture(scope="module")

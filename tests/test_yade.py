@@ -22,16 +22,16 @@ from demxval.adapters.base import EngineInfo, ReadError, UnsupportedFeatures, ex
 from demxval.adapters.yade import CSV_EXACT, OUTPUTS, RUNNER, YadeAdapter, runner_text, yade_settings
 from demxval.metrics.contact import measure_contact
 from demxval.scenarios import library_names, load_scenario, physics, scenario_from_dict
+from demxval.reports.tolerances import HERTZ_PEAKS, RESTITUTION
 
 GOLDEN = Path(__file__).parent / "golden" / "yade"
 RUNNER_PATH = Path(__file__).parents[1] / "adapters" / "engine_scripts" / RUNNER
 REGEN = os.environ.get("DEMXVAL_REGEN_GOLDEN") == "1"
-#: Closed-form Hertz at dt = T_c/50: velocity Verlet / leapfrog errors are O((dt/T_c)^2) and
-#: measured at 2-3e-4 here; ENGINE-NOTES found <= 0.1 % at >= 40 steps per contact.
-HERTZ_RTOL = 1e-3
-#: Restitution of the damped pair: YADE clamps the damped normal force at zero, which alone
-#: raises e by 5.3e-4 relative (0.95061 against 0.95010, scipy); discretisation adds ~2e-4.
-RESTITUTION_RTOL = 5e-3
+#: closed-form Hertz at dt = T_c/50 (leapfrog; measured 2-3e-4 here)
+HERTZ_RTOL = HERTZ_PEAKS.rel
+#: restitution of the damped pair: YADE clamps the damped normal force at zero, which alone
+#: raises e by 5.3e-4 relative (0.95061 against 0.95010, scipy); discretisation adds ~2e-4
+RESTITUTION_RTOL = RESTITUTION.rel
 #: Identities that hold to round-off (a few ulps of the quantities involved).
 ROUND_OFF = 1e-12
 

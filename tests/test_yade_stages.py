@@ -16,12 +16,13 @@ from demxval.adapters.base import ReadError
 from demxval.adapters.yade import OUTPUTS, YadeAdapter, yade_settings
 from demxval.scenarios import load_scenario, scenario_from_dict
 from demxval.scenarios.packing import read_packing, write_packing
+from demxval.reports.tolerances import WALL_STRESS
 
 GOLDEN = Path(__file__).parent / "golden" / "yade"
 REGEN = os.environ.get("DEMXVAL_REGEN_GOLDEN") == "1"
 SMOKE = "oedo-smoke-10kpa"
-#: The issue's acceptance: the wall stress at the end of a packing stage within 1 % of its target.
-STRESS_RTOL = 1e-2
+#: the wall stress at the end of a packing stage against its target
+STRESS_RTOL = WALL_STRESS.rel
 #: Identities that hold to round-off: a servo velocity recomputed from the recorded force, a
 #: tangential drift v t over 200 steps.
 ROUND_OFF = 1e-9
