@@ -91,7 +91,7 @@ MODULI_ENGINES = Tolerance(
     "Every engine starts from the same positions and runs the same protocol, so the contact network "
     "is the same up to the rearrangements of the hold stage (chaotic, but small at rest) and the "
     "wall contact stiffness (YADE, declared); the linear response of one contact network is fixed "
-    "by its overlaps. Measured: LIGGGHTS, LAMMPS and YADE within 1.1 % at 10-113 kPa (ci size); "
+    "by its overlaps. Measured: LIGGGHTS, LAMMPS and YADE within 1.3 % at 10-113 kPa (ci size, docs/packings.md); "
     "2 % separates a different mapping of the contact law from sampling.",
 )
 
