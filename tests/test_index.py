@@ -23,12 +23,16 @@ def _part(tmp_path, name, payload):
 
 
 def test_index_counts_every_verdict_column_and_links_each_part(tmp_path):
-    pairs = _part(tmp_path, "pairs", {"runs": [{"status": "ok"}, {"status": "failed"}],
-                                      "metrics": [{"verdict": "pass"}, {"verdict": "FAIL"}, {"verdict": "pass"}]})
-    packs = _part(tmp_path, "packings", {"runs": [{"status": "ok"}],
-                                         "packing_summary": [{"wall_stress_verdict": "pass", "phi": 0.6}],
-                                         "machine": {"cpu": "x"}})
-    assert verdict_counts(pairs[1].with_name("results.json")) == {"pass": 2, "FAIL": 1}
+    pairs = _part(tmp_path, "pairs", {"runs": [{"engine": "yade", "status": "ok"}, {"engine": "yade", "status": "failed"}],
+                                      "metrics": [{"engine": "yade", "verdict": "pass"},
+                                                  {"engine": "pybullet", "verdict": "FAIL"},
+                                                  {"engine": "yade", "verdict": "pass"}]})
+    packs = _part(tmp_path, "packings", {"runs": [{"engine": "lammps", "status": "ok"}],
+                                         "packing_summary": [{"engine": "lammps", "wall_stress_verdict": "pass"}],
+                                         "references": [{"engine": "", "verdict": "info"}], "machine": {"cpu": "x"}})
+    assert verdict_counts(pairs[1].with_name("results.json")) == {"yade": {"pass": 2}, "pybullet": {"FAIL": 1}}
     page = write_index([pairs, packs], tmp_path / "out").read_text()
     assert "href='../pairs/report.html'" in page and "href='../packings/report.html'" in page
-    assert "1 FAIL, 2 pass" in page and "1 failed, 1 ok" in page
+    assert "<td class='l'>yade</td><td class='l'>1 failed, 1 ok</td><td class='l'>2 pass</td>" in page
+    assert "<td class='l'>pybullet</td><td class='l'></td><td class='l'>1 FAIL</td>" in page
+    assert "<td class='l'>(all)</td><td class='l'></td><td class='l'>1 info</td>" in page
