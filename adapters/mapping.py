@@ -598,8 +598,10 @@ def pybullet_per_body_values(n_bodies: int, pairs: list[tuple[int, int]], target
     return [float(v) for v in values]
 
 
-def pybullet_contact_breaking_threshold(r_max: float) -> float:
-    """``contactBreakingThreshold``: the number ``2 r_max`` (the largest diameter in metres).
+def pybullet_contact_breaking_threshold(r_max: float, r_min: float | None = None, speed: float = 0.0,
+                                        dt: float = 0.0) -> float:
+    """``contactBreakingThreshold``: ``max(2 r_max, speed * per_speed)`` (see
+    :func:`pybullet_breaking_per_speed`), a number that Bullet uses as metres.
 
     Bullet uses this one global twice: in metres, as the padding of every body's broadphase box
     (the default 0.02 m would pair every body of a mm-scale scene with every other), and as a
@@ -609,8 +611,24 @@ def pybullet_contact_breaking_threshold(r_max: float) -> float:
     to four points per contact and multiplies the stiffness (seen with a rolling sphere at a
     threshold of 7e-10 m); at ``2 r_max`` the point distance is ``2 sqrt(3) R r_max`` (5.5e-7 m
     for the paper's beads, 40 times 0.2 m/s x T_c / 50) and the padding one diameter.
+
+    ``speed`` [m/s]: the fastest surface speed |v| + |w| r a bead may have, for scenes faster
+    than that (a protocol's walls sweeping beads at ~20 m/s stacked points within 80 steps at
+    ``2 r_max``). A manifold keeps the threshold it was created with, so the pybullet runner
+    recomputes the global from the beads' current surface speeds (and the stage's wall speed)
+    as a protocol runs: a large padding (mm at 20 m/s) pairs many more bodies and costs ~10x.
     """
-    return 2.0 * r_max
+    floor = 2.0 * r_max
+    return max(floor, speed * pybullet_breaking_per_speed(r_min, dt)) if speed > 0.0 else floor
+
+
+def pybullet_breaking_per_speed(r_min: float, dt: float) -> float:
+    """Threshold per unit surface speed, ``2 dt / (sqrt(3) r_min)`` [s/m]: a contact point moves
+    over the smallest bead by at most ``speed dt`` in a step; twice that stays within the
+    ``sqrt(3) r_min * threshold`` a stored point is matched in (a collision can speed a bead up)."""
+    if not (r_min > 0.0 and dt > 0.0):
+        raise ValueError(f"r_min = {r_min!r} m and dt = {dt!r} s must be positive")
+    return 2.0 * dt / (math.sqrt(3.0) * r_min)
 
 
 def pybullet_numerical_restitution(omega_dt: float) -> float:

@@ -5,11 +5,21 @@ process, so a crash in Bullet cannot take the harness down. It reads the scene a
 (``scenario.json``, the canonical JSON) and the engine parameters this module maps
 (``settings.json``); no user string ever reaches code. Every formula is in the pybullet section
 of :mod:`demxval.adapters.mapping`.
+
+Staged protocols (non-periodic scenes only): the runner steps the protocol between Bullet steps
+with the rules every Python runner shares (``engine_scripts/stage_rules.py``; the settings' and
+outputs' format in :mod:`demxval.adapters.staged`). A wall is a static plane moved with
+``resetBasePositionAndOrientation``; Bullet ignores a static body's velocity in its contacts
+(checked: resetBaseVelocity on the plane leaves a resting sphere's impulses bit-identical), so a
+moving wall acts through its position only and an in-plane translation (shear) is refused.
+``contactBreakingThreshold`` follows the beads' surface speeds during a protocol
+(:func:`mapping.pybullet_contact_breaking_threshold`).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 import subprocess
 import sys
@@ -22,12 +32,14 @@ import pandas as pd
 
 from ..scenarios import Scenario, physics
 from ..scenarios.checks import closing_speed
-from . import mapping
+from . import mapping, staged
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
 from .results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 
 RUNNER = "pybullet_runner.py"
 SCENE_FILE, SETTINGS_FILE, DONE_FILE = "scenario.json", "settings.json", "done.json"
+#: a staged run's wall records and stage end states (see adapters/staged.py)
+STAGE_OUTPUT = {"walls": "walls.csv", "stages": "stages.json"}
 SETTINGS_FORMAT = "demxval-pybullet-settings/1"
 #: Bullet's constraint solver sweeps per step (pybullet's default, stated explicitly). The soft
 #: contact rows are diagonally dominant by ~1 / (omega dt)^2 (~250 at dt = T_c / 50), so a
@@ -95,9 +107,26 @@ class PybulletAdapter(Adapter):
             "so per-kind targets are fitted by least squares; settings.json lists each kind's error"),
         "initial_spin": EXACT,
         "probe.walls": Support("exact", "sum of the contact impulses / dt on each plane body"),
-        **{f: Support("unsupported", "staged protocols (servo and moving walls) are not implemented in the "
-                                     "pybullet runner; the packing scenes are periodic, which pybullet cannot do")
-           for f in ("stages", "wall.servo", "wall.motion", "wall.oscillation", "wall.shear", "stage.until")},
+        "stages": Support(
+            "exact", "the runner steps the protocol itself (control between Bullet steps); each stage's end state "
+                     "(x(n), v(n), w(n)) and wall stresses in full precision; the contact law stays approximated"),
+        "wall.servo": Support(
+            "exact", "each step v = clamp(k (stress - sigma_w), +-vmax) from the wall's contact impulses / dt of "
+                     "that step moves the static plane (resetBasePositionAndOrientation) for the next step; the "
+                     "contacts see no wall velocity (as for wall.motion)"),
+        "wall.motion": Support(
+            "exact", "the plane is put at the formula's position every step; Bullet gives a static body no "
+                     "velocity in its contacts, so they see the wall's displacement but not its speed (no "
+                     "dashpot term c v_wall: part of the approximated contact law)"),
+        "wall.oscillation": Support(
+            "exact", "v t + A sin(2 pi f t) from the stage start, set as the plane's position every step "
+                     "(contacts see no wall velocity, as for wall.motion)"),
+        "wall.shear": Support(
+            "unsupported", "a plane's in-plane translation changes nothing Bullet sees: a static body has no "
+                           "velocity in its contacts (resetBaseVelocity is ignored by the solver), so no drag "
+                           "of the beads"),
+        "stage.until": Support("exact", "checked every check_every steps of the stage, with the state and "
+                                        "wall forces of that step"),
     }
 
     # ---------------------------------------------------------------- discovery
@@ -121,10 +150,12 @@ class PybulletAdapter(Adapter):
         settings = build_settings(scenario)
         files = {
             RUNNER: runner_source(),
+            staged.RULES: staged.rules_source(),
             SCENE_FILE: scenario.canonical_json(),
             SETTINGS_FILE: json.dumps(settings, indent=1, sort_keys=True) + "\n",
         }
-        outputs = tuple(p["file"] for p in settings["probes"]) + (DONE_FILE,)
+        outputs = tuple(p["file"] for p in settings["probes"]) + tuple(settings.get("stage_output", {}).values())
+        outputs += (DONE_FILE,)
         return Job(self.name, files, ("{engine}", RUNNER, SCENE_FILE, SETTINGS_FILE), outputs)
 
     # ---------------------------------------------------------------- reading
@@ -137,17 +168,28 @@ class PybulletAdapter(Adapter):
         settings = _read_json(workdir / SETTINGS_FILE, "the job folder is incomplete")
         if _read_json(workdir / SCENE_FILE, "the job folder is incomplete") != json.loads(scenario.canonical_json()):
             raise ReadError(f"{workdir / SCENE_FILE} is another scene than {scenario.meta.name!r}")
+        if scenario.stages:
+            staged.check_stages(scenario, done, workdir / DONE_FILE)
         particles, walls = [], []
-        for probe, entry in zip(scenario.probes, settings["probes"]):
+        n_steps = done["steps"] if scenario.stages else scenario.n_steps
+        for probe, entry in zip(recorded_probes(scenario), settings["probes"]):
             path = workdir / entry["file"]
             if probe.kind == "particles":
-                particles.append(particle_table(scenario, probe, path))
+                particles.append(particle_table(scenario, probe, path, n_steps))
             else:
                 walls.append(wall_table(scenario, probe, path))
         table = merge_particle_tables(particles) if particles else pd.DataFrame(columns=["step", "time", "id"])
+        meta = self._meta(scenario, done, settings)
+        if scenario.stages:
+            path = workdir / STAGE_OUTPUT["walls"]
+            wall_df = staged.staged_walls_table(scenario, _read_csv(path, staged.STAGED_WALL_RAW), path,
+                                                done["stages"])
+            meta.update(stages=done["stages"], n_steps=n_steps)
+            packings = staged.packings(scenario, workdir / STAGE_OUTPUT["stages"], self.name, meta["version"])
+            return Results(self.name, table, wall_df, meta, packings)
         wall_df = (pd.concat(walls, ignore_index=True).drop_duplicates(["step", "wall"])
                    if walls else pd.DataFrame(columns=list(WALL_COLUMNS)))
-        return Results(self.name, table, wall_df, self._meta(scenario, done, settings))
+        return Results(self.name, table, wall_df, meta)
 
     def _meta(self, scenario: Scenario, done: dict, settings: dict) -> dict:
         approximated = {f: s.reason for f, s in self.check(scenario).items()}
@@ -275,7 +317,33 @@ def engine_parameters(sc: Scenario) -> dict:
     return {"fixedTimeStep": float(sc.dt), "numSubSteps": 0, "numSolverIterations": SOLVER_ITERATIONS,
             "solverResidualThreshold": 0.0, "warmStartingFactor": 0.0, "useSplitImpulse": 0,
             "contactSlop": 0.0, "deterministicOverlappingPairs": 1,
-            "contactBreakingThreshold": mapping.pybullet_contact_breaking_threshold(float(sc.radii().max()))}
+            "contactBreakingThreshold": mapping.pybullet_contact_breaking_threshold(
+                float(sc.radii().max()), float(sc.radii().min()), _wall_speed(sc.stages[0]) if sc.stages else 0.0,
+                float(sc.dt))}
+
+
+def _wall_speed(stage) -> float:
+    """A stage's fastest wall speed [m/s] (normal velocity, oscillation peak, tangential velocity or servo
+    limit): the surface speed of the beads it strikes (the threshold's factor 2 covers their rebound)."""
+    speeds = [0.0]
+    for c in stage.walls.values():
+        if c.servo is not None:
+            speeds.append(c.servo.max_velocity)
+        if c.motion is not None:
+            m = c.motion
+            speeds.append(math.hypot(abs(m.velocity) + 2.0 * math.pi * m.amplitude * (m.frequency or 0.0),
+                                     *m.tangential_velocity))
+    return max(speeds)
+
+
+def breaking_threshold(sc: Scenario) -> dict:
+    """What the runner recomputes contactBreakingThreshold from during a protocol
+    (:func:`mapping.pybullet_contact_breaking_threshold`): floor, per-speed factor, per stage its
+    walls' top speed."""
+    r = sc.radii()
+    return {"floor": mapping.pybullet_contact_breaking_threshold(float(r.max())),
+            "per_speed": mapping.pybullet_breaking_per_speed(float(r.min()), float(sc.dt)),
+            "stage_speed": [_wall_speed(st) for st in sc.stages]}
 
 
 def _dynamics(values: dict[str, list[float]], i: int, friction: float, particle: bool) -> dict:
@@ -301,11 +369,25 @@ def build_settings(sc: Scenario) -> dict:
                             "dynamics": _dynamics(values, k, mu, True), "disable_sleeping": True}
                            for k, (r, m) in enumerate(kinds)],
         "particle_kind": index,
-        "walls": [{"dynamics": _dynamics(values, len(kinds) + j, mu, False)} for j in range(len(sc.walls))],
+        "walls": [_wall_entry(sc, w, _dynamics(values, len(kinds) + j, mu, False)) for j, w in enumerate(sc.walls)],
         "probes": [{"kind": p.kind, "fields": list(p.fields), "every": p.every, "file": f"probe{k}.csv"}
-                   for k, p in enumerate(sc.probes)],
+                   for k, p in enumerate(recorded_probes(sc))],
         "contact_kinds": ck,
+        **({"stages": staged.stages_settings(sc), "stage_output": STAGE_OUTPUT,
+            "breaking_threshold": breaking_threshold(sc)} if sc.stages else {}),
     }
+
+
+def recorded_probes(sc: Scenario) -> list:
+    """The probes the runner records itself: all, but for a staged scene, whose protocol records its
+    walls per stage (as YADE's), only the particle probes."""
+    return [p for p in sc.probes if not (sc.stages and p.kind == "walls")]
+
+
+def _wall_entry(sc: Scenario, wall, dynamics: dict) -> dict:
+    """A wall's body parameters, and for a protocol its normal's sign and the area its stress is over."""
+    entry = {"dynamics": dynamics}
+    return {**entry, "sign": wall.sign, "area": sc.cross_section(wall)} if sc.stages else entry
 
 
 # ----------------------------------------------------------------------------- reading
@@ -333,19 +415,22 @@ def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
     return df
 
 
-def _check_steps(sc: Scenario, steps: np.ndarray, every: int, per_step: int, path: Path) -> None:
-    want = np.repeat(np.arange(0, sc.n_steps + 1, every, dtype=np.int64), per_step)
+def _check_steps(sc: Scenario, steps: np.ndarray, every: int, per_step: int, path: Path,
+                 n_steps: int | None = None) -> None:
+    """The rows cover steps 0, every, ... up to ``n_steps`` (the steps run; default the scene's)."""
+    n_steps = sc.n_steps if n_steps is None else n_steps
+    want = np.repeat(np.arange(0, n_steps + 1, every, dtype=np.int64), per_step)
     if steps.shape != want.shape or not np.array_equal(steps, want):
         raise ReadError(f"{path}: {steps.size} rows up to step {int(steps[-1]) if steps.size else -1}, expected "
-                        f"{want.size} ({per_step} per step, every {every} up to {sc.n_steps}): incomplete run")
+                        f"{want.size} ({per_step} per step, every {every} up to {n_steps}): incomplete run")
 
 
-def particle_table(sc: Scenario, probe, path: Path) -> pd.DataFrame:
-    """A particle probe's CSV as a canonical table, checked for completeness."""
+def particle_table(sc: Scenario, probe, path: Path, n_steps: int | None = None) -> pd.DataFrame:
+    """A particle probe's CSV as a canonical table, checked for completeness (up to ``n_steps``)."""
     cols = [c for f in probe.fields for c in FIELD_COLUMNS[f]]
     df = _read_csv(path, ["step", "time", "id", *cols])
     n = len(sc.particles)
-    _check_steps(sc, df["step"].to_numpy(dtype=np.int64), probe.every, n, path)
+    _check_steps(sc, df["step"].to_numpy(dtype=np.int64), probe.every, n, path, n_steps)
     if not np.array_equal(df["id"].to_numpy().reshape(-1, n), np.tile(np.arange(n), (len(df) // n, 1))):
         raise ReadError(f"{path}: particle ids are not 0..{n - 1} at every step")
     df["time"] = df["step"] * sc.dt

@@ -50,7 +50,7 @@ import numpy as np
 import pandas as pd
 
 from ..scenarios import Scenario
-from . import mapping
+from . import mapping, staged
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
 from .results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 
@@ -200,37 +200,9 @@ def _cell(sc: Scenario) -> dict:
     return {"cell": {"size": size, "lo": list(sc.domain.lo), "length": length, "periodic": list(sc.domain.periodic)}}
 
 
-def _control(sc: Scenario, name: str, ctl) -> dict:
-    k = [w.name for w in sc.walls].index(name)
-    if ctl.servo is not None:
-        s = ctl.servo
-        return {"wall": k, "servo": {"stress": s.stress, "k": s.k, "max_velocity": s.max_velocity}}
-    if ctl.motion is not None:
-        m = ctl.motion
-        motion = {"velocity": m.velocity, "tangential_velocity": list(m.tangential_velocity)}
-        if m.amplitude > 0.0:
-            motion.update(amplitude=m.amplitude, frequency=m.frequency)
-        return {"wall": k, "motion": motion}
-    return {"wall": k}
-
-
-def _record_every(sc: Scenario, st) -> int:
-    """Steps between a stage's wall records: its ``record_every``, else stage_steps // 100 (>= 1)."""
-    return st.record_every or max(1, sc.stage_steps(st) // 100)
-
-
 def _stages(sc: Scenario) -> dict:
-    """The protocol as data: per stage its most steps, record interval, wall controls, until."""
-    if not sc.stages:
-        return {}
-    stages = []
-    for st in sc.stages:
-        entry = {"name": st.name, "kind": st.kind, "steps": sc.stage_steps(st), "record_every": _record_every(sc, st),
-                 "walls": [_control(sc, name, ctl) for name, ctl in sorted(st.walls.items())]}
-        if st.until is not None:
-            entry["until"] = st.until.model_dump(exclude_none=True)
-        stages.append(entry)
-    return {"stages": stages, "leapfrog_start": "forces"}
+    """The protocol as data (:func:`staged.stages_settings`), leapfrog started from F(0)."""
+    return {"stages": staged.stages_settings(sc), "leapfrog_start": "forces"} if sc.stages else {}
 
 
 def _drag(sc: Scenario) -> dict:
@@ -292,29 +264,12 @@ def _read_done(sc: Scenario, workdir: Path) -> dict:
     except json.JSONDecodeError as exc:
         raise ReadError(f"{path} is not JSON: {exc}") from None
     if sc.stages:
-        _check_stages(sc, done, path)
+        staged.check_stages(sc, done, path)
     elif done.get("steps") != sc.n_steps:
         raise ReadError(f"{path}: {done.get('steps')!r} steps run, the scene needs {sc.n_steps}")
     if done.get("dt") != sc.dt:
         raise ReadError(f"{path}: YADE ran at dt = {done.get('dt')!r} s, the scene has {sc.dt!r} s")
     return done
-
-
-def _check_stages(sc: Scenario, done: dict, path: Path) -> None:
-    """The stages a run reports: all of the scene's, in order, contiguous, none over its duration."""
-    stages = done.get("stages")
-    names = [st.name for st in sc.stages]
-    if not isinstance(stages, list) or [st.get("name") for st in stages] != names:
-        raise ReadError(f"{path}: stages {stages!r} are not the scene's {names}")
-    start = 0
-    for st, spec in zip(stages, sc.stages):
-        steps = st["end_step"] - st["start_step"]
-        most = sc.stage_steps(spec)
-        if st["start_step"] != start or not 0 < steps <= most or st["ended_by"] not in ("until", "duration"):
-            raise ReadError(f"{path}: stage {st!r} does not follow on at step {start} within {most} steps")
-        start = st["end_step"]
-    if done.get("steps") != start:
-        raise ReadError(f"{path}: {done.get('steps')!r} steps run, the stages end at {start}")
 
 
 def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
@@ -387,62 +342,6 @@ def _walls_table(sc: Scenario, workdir: Path) -> pd.DataFrame:
     return df[list(WALL_COLUMNS)].sort_values(["step", "wall"]).reset_index(drop=True)
 
 
-STAGED_WALL_RAW = ["step", "stage", "wall", "position", "fx", "fy", "fz"]
-
-
-def _staged_walls_table(sc: Scenario, workdir: Path, stages: list[dict]) -> pd.DataFrame:
-    """Wall rows of a protocol, per stage: its start (the previous stage's end), every record_every-th
-    step and its end, with the stage's name (as the LIGGGHTS adapter gives them)."""
-    path = workdir / OUTPUTS["walls"]
-    raw = _read_csv(path, STAGED_WALL_RAW)
-    expect = []
-    for k, (st, spec) in enumerate(zip(stages, sc.stages)):
-        local = np.arange(0, st["end_step"] - st["start_step"] + 1, _record_every(sc, spec))
-        expect += [(k, s, j) for s in sorted(set((st["start_step"] + local).tolist()) | {st["end_step"]})
-                   for j in range(len(sc.walls))]
-    got = list(zip(raw["stage"].astype(int), raw["step"].astype(int), raw["wall"].astype(int)))
-    if got != expect:
-        raise ReadError(f"{path}: {len(got)} rows, expected {len(expect)} (stage, step, wall) records of the "
-                        f"stages run (truncated run?)")
-    names, stage_names = np.array([w.name for w in sc.walls]), np.array([st["name"] for st in stages])
-    df = pd.DataFrame({"step": raw["step"], "time": raw["step"] * sc.dt, "wall": names[raw["wall"].to_numpy(int)],
-                       "position": raw["position"], "fx": raw["fx"], "fy": raw["fy"], "fz": raw["fz"],
-                       "stage": stage_names[raw["stage"].to_numpy(int)]})
-    return df.reset_index(drop=True)
-
-
-def _packings(sc: Scenario, workdir: Path, version: str) -> dict:
-    """Stage name -> the neutral packing at that stage's end, from the runner's end states."""
-    path = workdir / OUTPUTS["stages"]
-    try:
-        states = json.loads(path.read_text())["states"]
-        out = {st["stage"]: _packing(sc, st, version) for st in states}
-    except FileNotFoundError:
-        raise ReadError(f"{path} missing: the YADE run kept no stage end states") from None
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise ReadError(f"{path} is garbled: {exc!r}") from None
-    if list(out) != [st.name for st in sc.stages]:
-        raise ReadError(f"{path}: end states of stages {list(out)}, the scene has {[st.name for st in sc.stages]}")
-    return out
-
-
-def _packing(sc: Scenario, st: dict, version: str):
-    """One stage's end state as a :class:`Packing` (``ValueError`` if its arrays do not fit the scene)."""
-    from ..scenarios.packing import Packing
-
-    n = len(sc.particles)
-    arrays = {k: np.array(st[k], dtype=float) for k in ("position", "velocity", "angular_velocity")}
-    if any(a.shape != (n, 3) for a in arrays.values()) or len(st["walls"]) != len(sc.walls):
-        raise ValueError(f"stage {st['stage']!r} holds {arrays['position'].shape} positions for {n} particles")
-    walls = [{"name": w.name, "point": [p + d for p, d in zip(w.point, ws["displacement"])],
-              "normal": list(w.normal), "stress": ws["stress"]} for w, ws in zip(sc.walls, st["walls"])]
-    meta = {"scenario": sc.content_hash(), "scenario_name": sc.meta.name, "engine": "yade",
-            "engine_version": version, "stage": st["stage"], "step": st["step"], "time": st["step"] * sc.dt}
-    return Packing(np.array(sc.domain.lo, float), np.array(sc.domain.hi, float), tuple(sc.domain.periodic),
-                   [p.material for p in sc.particles], sc.radii(), arrays["position"], arrays["velocity"],
-                   arrays["angular_velocity"], walls, meta)
-
-
 def _engine_parameters(workdir: Path) -> dict:
     """The mapped YADE parameters the run used (damping, plane geometry), from its settings.json."""
     try:
@@ -492,6 +391,7 @@ class YadeAdapter(Adapter):
                                  hertzian_walls=variant != "default_plane_geometry")
         files = {
             RUNNER: runner_text(),
+            staged.RULES: staged.rules_source(),
             "scenario.json": scenario.canonical_json(),
             "settings.json": json.dumps(settings, indent=1, sort_keys=True) + "\n",
         }
@@ -522,8 +422,9 @@ class YadeAdapter(Adapter):
         particles = _particles(scenario, raw, n_steps=steps_run)
         if scenario.stages:
             meta["stages"] = done["stages"]
-            walls = _staged_walls_table(scenario, workdir, done["stages"])
-            packings = _packings(scenario, workdir, meta["version"])
+            path = workdir / OUTPUTS["walls"]
+            walls = staged.staged_walls_table(scenario, _read_csv(path, staged.STAGED_WALL_RAW), path, done["stages"])
+            packings = staged.packings(scenario, workdir / OUTPUTS["stages"], self.name, meta["version"])
             return Results(self.name, particles, walls, meta=meta, packings=packings)
         walls = _walls_table(scenario, workdir) if any(p.kind == "walls" for p in scenario.probes) else None
         if walls is None:

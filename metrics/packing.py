@@ -16,6 +16,11 @@ core packing fraction
     The same inside a slab away from the walls: ``margin`` (default two *large* diameters,
     ``4 max(r)``) is removed on each side, the spheres again cut exactly by the slab planes.
     This is the bulk value, free of the wall's layering.
+box core packing fraction (walled boxes only)
+    A box cell (side walls on the other two axes) layers its beads on the side walls too:
+    ``packing_fraction_core_box`` removes the margin at every wall, sphere volumes cut by the
+    core box (exact in the two lateral directions at each height, Gauss-Legendre over the height:
+    :func:`box_volume`). Not a number when the margins leave no core (a smoke-size box).
 contacts
     Particle pairs with ``r_i + r_j - |x_i - x_j| > 0`` (minimum image on periodic axes) and
     particle-wall pairs with ``r - (signed distance to the plane) > 0``.
@@ -100,18 +105,35 @@ def wall_offsets(scenario: Scenario, packing: Packing) -> dict[str, float]:
     return {w.name: float(moved.get(w.name, w.point)[w.axis]) for w in scenario.walls}
 
 
+def cell_axis(scenario: Scenario) -> int:
+    """The axis the cell is compressed along: the axis of the walls the stages drive (servo or
+    motion), else the only axis with walls; a walled box (side walls on the other axes) has both."""
+    driven = {scenario.wall(name).axis for st in scenario.stages for name, c in st.walls.items()
+              if c.servo is not None or c.motion is not None}
+    axes = driven or {w.axis for w in scenario.walls}
+    if len(axes) != 1:
+        raise ValueError(f"packing metrics need one compression axis; scene {scenario.meta.name!r} has walls "
+                         f"{[(w.name, list(w.normal)) for w in scenario.walls]} and drives axes {sorted(driven)}")
+    return axes.pop()
+
+
 def cell_geometry(scenario: Scenario, packing: Packing) -> CellGeometry:
-    """The cell between the scene's two opposite plane walls.
+    """The cell between the scene's two opposite plane walls normal to :func:`cell_axis`.
+
+    Side walls (a walled box) bound the cross-section, which is the domain's as for a periodic
+    cell: the side walls stand on the domain's faces.
 
     Raises
     ------
     ValueError
-        If the scene does not have exactly two walls normal to the same axis, facing each other.
+        If the scene does not have exactly two walls normal to that axis, facing each other.
     """
-    walls = scenario.walls
-    if len(walls) != 2 or walls[0].axis != walls[1].axis or walls[0].sign == walls[1].sign:
+    axis = cell_axis(scenario)
+    walls = [w for w in scenario.walls if w.axis == axis]
+    if len(walls) != 2 or walls[0].sign == walls[1].sign:
         raise ValueError(f"packing metrics need two facing plane walls normal to one axis; scene "
-                         f"{scenario.meta.name!r} has {[(w.name, list(w.normal)) for w in walls]}")
+                         f"{scenario.meta.name!r} has {[(w.name, list(w.normal)) for w in walls]} normal to "
+                         f"axis {axis}")
     off = wall_offsets(scenario, packing)
     lower, upper = (walls[0], walls[1]) if walls[0].sign > 0 else (walls[1], walls[0])
     area = scenario.cross_section(lower)
@@ -148,6 +170,75 @@ def packing_fraction(scenario: Scenario, packing: Packing, margin: float = 0.0) 
     where = "between the walls" if margin == 0.0 else f"in the core slab ({margin:.3g} m from each wall)"
     return Measurement(name, solid / (g.area * (hi - lo)), "1", None,
                        f"sphere volumes {where}, cut exactly by the planes, over cross-section x height")
+
+
+#: Gauss-Legendre nodes over a sphere's height in :func:`box_volume`: the cut area is smooth but
+#: for (y - y0)^(3/2) kinks where a lateral plane starts to cut; 128 nodes put the volume of
+#: spheres cut by a box's edges and corners within 1.3e-6 of the sphere's volume of 8192 nodes' (2e-6 tested against 2048)
+#: (64: 1e-5), below 1e-6 of a packing fraction.
+BOX_NODES = 128
+
+
+def _disk_lower_left(a: np.ndarray, b: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """Area of the disk of radius ``rho`` at the origin with ``x <= a`` and ``z <= b`` (exact).
+
+    Over x the chord below ``b`` is ``2 h`` where ``h = sqrt(rho^2 - x^2) <= b``, ``b + h`` where
+    ``h > max(b, -b)``, 0 elsewhere; with ``H(x) = (x h + rho^2 asin(x / rho)) / 2`` the integral
+    of h, each piece is closed-form between the breakpoints ``+-s``, ``s = sqrt(rho^2 - b^2)``.
+    """
+    rho = np.maximum(rho, 1e-300)
+    h_int = lambda x: 0.5 * (x * np.sqrt(np.maximum(rho**2 - x**2, 0.0))  # noqa: E731
+                             + rho**2 * np.arcsin(np.clip(x / rho, -1.0, 1.0)))
+    s = np.sqrt(np.maximum(rho**2 - b**2, 0.0))
+    a = np.clip(a, -rho, rho)
+    c1, c2, c3 = np.clip(a, -rho, -s), np.clip(a, -s, s), np.clip(a, s, rho)
+    middle = b * (c2 + s) + h_int(c2) - h_int(-s)
+    sides = 2.0 * (h_int(c1) - h_int(-rho)) + 2.0 * (h_int(c3) - h_int(s))
+    return np.where(b <= -rho, 0.0, middle + np.where(b >= 0.0, sides, 0.0))
+
+
+def box_volume(centre: np.ndarray, radius: np.ndarray, lo: np.ndarray, hi: np.ndarray, axis: int,
+               nodes: int = BOX_NODES) -> np.ndarray:
+    """Volume of each sphere (centres (N, 3)) inside the box ``lo <= x <= hi``.
+
+    Over ``axis`` the slice is a disk; its area inside the box's rectangle is exact
+    (:func:`_disk_lower_left` by inclusion-exclusion), integrated with ``nodes`` (:data:`BOX_NODES`)
+    Gauss-Legendre nodes over the part of the sphere between the box's planes along ``axis``
+    (exact, as :func:`slab_volume`, for a sphere the lateral planes do not cut).
+    """
+    c, r = np.asarray(centre, float), np.asarray(radius, float)
+    u, v = [k for k in range(3) if k != axis]
+    y1 = np.clip(lo[axis] - c[:, axis], -r, r)
+    y2 = np.clip(hi[axis] - c[:, axis], -r, r)
+    t, w = np.polynomial.legendre.leggauss(nodes)
+    y = 0.5 * (y1 + y2)[:, None] + 0.5 * (y2 - y1)[:, None] * t[None, :]
+    rho = np.sqrt(np.maximum(r[:, None] ** 2 - y**2, 0.0))
+    x1, x2 = (lo[u] - c[:, u])[:, None], (hi[u] - c[:, u])[:, None]
+    z1, z2 = (lo[v] - c[:, v])[:, None], (hi[v] - c[:, v])[:, None]
+    area = (_disk_lower_left(x2, z2, rho) - _disk_lower_left(x1, z2, rho)
+            - _disk_lower_left(x2, z1, rho) + _disk_lower_left(x1, z1, rho))
+    return np.maximum(0.5 * (y2 - y1) * (np.maximum(area, 0.0) @ w), 0.0)
+
+
+def side_walls(scenario: Scenario) -> bool:
+    """The cell is a walled box: walls on both sides of both lateral axes (none periodic)."""
+    axis = cell_axis(scenario)
+    lateral = [k for k in range(3) if k != axis]
+    return all(sorted(w.sign for w in scenario.walls if w.axis == k) == [-1.0, 1.0] for k in lateral)
+
+
+def box_core_packing_fraction(scenario: Scenario, packing: Packing, margin: float) -> Measurement:
+    """Solid fraction of the box ``margin`` [m] away from every wall (see module doc); nan if none is left."""
+    g, off = cell_geometry(scenario, packing), wall_offsets(scenario, packing)
+    lo, hi = np.array(scenario.domain.lo, float), np.array(scenario.domain.hi, float)
+    for w in scenario.walls:
+        (lo if w.sign > 0 else hi)[w.axis] = off[w.name] + w.sign * margin
+    why = f"sphere volumes in the core box ({margin:.3g} m from every wall) over its volume"
+    if np.any(hi <= lo):
+        return Measurement("packing_fraction_core_box", math.nan, "1", None,
+                           f"not available: a margin of {margin:.3g} m at every wall leaves no core box")
+    solid = float(box_volume(packing.position, packing.radius, lo, hi, g.axis).sum())
+    return Measurement("packing_fraction_core_box", solid / float(np.prod(hi - lo)), "1", None, why)
 
 
 def core_margin(packing: Packing) -> float:
@@ -418,9 +509,11 @@ def measure_state(scenario: Scenario, packing: Packing, *, stage: str | None = N
     """
     c = find_contacts(scenario, packing)
     g = cell_geometry(scenario, packing)
+    margin = core_margin(packing) if margin is None else margin
     ms = [Measurement("particles", float(c.n), "1"), Measurement("wall_gap", g.gap, "m"),
-          packing_fraction(scenario, packing),
-          packing_fraction(scenario, packing, core_margin(packing) if margin is None else margin)]
+          packing_fraction(scenario, packing), packing_fraction(scenario, packing, margin)]
+    if side_walls(scenario):
+        ms.append(box_core_packing_fraction(scenario, packing, margin))
     ms += coordination(c, min_contacts_for(scenario) if min_contacts is None else min_contacts)
     ms += wall_stress(scenario, packing, stage)
     sig = contact_stress(scenario, packing, c)

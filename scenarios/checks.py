@@ -70,7 +70,10 @@ def _check_inside(sc: "Scenario") -> None:
     for i, p in enumerate(sc.particles):
         for k in range(3):
             x, r = p.position[k], p.radius
-            inside = lo[k] <= x < hi[k] if per[k] else lo[k] <= x - r and x + r <= hi[k]
+            # a packed bead may press into a wall standing on the domain's face (a walled box) by
+            # as much as into any wall
+            reach = r * (1.0 - allowed)
+            inside = lo[k] <= x < hi[k] if per[k] else lo[k] <= x - reach and x + reach <= hi[k]
             if not inside:
                 raise ValueError(
                     f"particles[{i}].position = {list(p.position)} (radius {r} m) is outside the "

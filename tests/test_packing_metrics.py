@@ -154,3 +154,19 @@ def test_measure_packing_from_results_uses_recorded_forces():
     assert m["unbalanced_force_ratio"].value == pytest.approx(2e-4 / force, rel=1e-8)
     with pytest.raises(KeyError, match="no packing for stage 'hold'"):
         measure_packing(sc, res, "hold")
+
+
+def test_box_volume_is_the_slab_volume_inside_and_converged_at_the_edges():
+    """Spheres the lateral planes do not cut: the slab's exact caps; cut ones: the quadrature converged."""
+    import demxval.metrics.packing as mp
+
+    rng = np.random.default_rng(0)
+    c, r = rng.uniform(-1, 1, (500, 3)), rng.uniform(0.2, 0.8, 500)
+    v = 4 / 3 * math.pi * r**3
+    wide_lo, wide_hi = np.array([-9.0, -0.3, -9.0]), np.array([9.0, 0.7, 9.0])
+    assert np.allclose(mp.box_volume(c, r, wide_lo, wide_hi, 1), slab_volume(c[:, 1], r, -0.3, 0.7), rtol=0,
+                       atol=EXACT * v.max())
+    lo, hi = np.array([-0.5, -0.3, -0.4]), np.array([0.6, 0.7, 0.5])
+    got = mp.box_volume(c, r, lo, hi, 1)
+    fine = mp.box_volume(c, r, lo, hi, 1, nodes=2048)
+    assert np.any(got < 0.99 * v) and np.all(np.abs(got - fine) < 2e-6 * v)  # BOX_NODES' stated accuracy

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import GOLDEN_SCENES
 
-from demxval.adapters import get_adapter, mapping
+from demxval.adapters import get_adapter, mapping, staged
 from demxval.adapters.base import EngineInfo, ReadError, UnsupportedFeatures, execute
 from demxval.adapters.pybullet import RUNNER, SETTINGS_FILE, runner_source
 from demxval.scenarios import library_names, load_scenario
@@ -83,7 +83,7 @@ def test_golden_settings(adapter, name):
 def test_job_is_the_fixed_runner_the_scene_and_the_settings(adapter):
     sc = load_scenario("pair-elastic")
     job = adapter.translate(sc)
-    assert set(job.files) == {RUNNER, "scenario.json", SETTINGS_FILE}
+    assert set(job.files) == {RUNNER, staged.RULES, "scenario.json", SETTINGS_FILE}
     assert job.files["scenario.json"] == sc.canonical_json()
     assert job.files[RUNNER] == runner_source()
     assert job.argv == ("{engine}", RUNNER, "scenario.json", SETTINGS_FILE)

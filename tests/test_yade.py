@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 from conftest import GOLDEN_SCENES
 
-from demxval.adapters import mapping
+from demxval.adapters import mapping, staged
 from demxval.adapters.base import EngineInfo, ReadError, UnsupportedFeatures, execute
 from demxval.adapters.yade import CSV_EXACT, OUTPUTS, RUNNER, YadeAdapter, runner_text, yade_settings
 from demxval.metrics.contact import measure_contact
@@ -99,7 +99,7 @@ def test_golden_settings(adapter, name):
 def test_job_is_the_fixed_runner_plus_data(adapter):
     sc = load_scenario("pair-damped")
     job = adapter.write_inputs(sc)
-    assert set(job.files) == {RUNNER, "scenario.json", "settings.json"}
+    assert set(job.files) == {RUNNER, staged.RULES, "scenario.json", "settings.json"}
     assert job.files[RUNNER] == runner_text() == RUNNER_PATH.read_text()
     assert job.files["scenario.json"] == sc.canonical_json()
     assert job.argv == ("{engine}", RUNNER, "scenario.json", "settings.json")
@@ -237,7 +237,8 @@ def test_bad_interpreter_run_is_failed_not_an_exception(adapter, tmp_path):
 
 def test_runner_refuses_python_sockets(tmp_path):
     """The runner's audit hook makes a Python-level network socket raise (subprocess: hooks stay)."""
-    code = (f"import runpy; m = runpy.run_path({str(RUNNER_PATH)!r}); m['forbid_network'](); "
+    code = (f"import runpy, sys; sys.path.insert(0, {str(RUNNER_PATH.parent)!r}); "  # stage_rules beside it
+            f"m = runpy.run_path({str(RUNNER_PATH)!r}); m['forbid_network'](); "
             "import socket; socket.socket(socket.AF_INET, socket.SOCK_STREAM)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
                           timeout=60)

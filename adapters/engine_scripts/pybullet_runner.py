@@ -3,12 +3,23 @@
 Usage: ``python pybullet_runner.py scenario.json settings.json`` in the job folder. Both files are
 data: geometry, initial state and body forces come from the scenario, every engine parameter
 from the settings that demxval's pybullet adapter computed (nothing here converts physics). It
-needs only the standard library and pybullet, runs pybullet in DIRECT mode (no GUI, no server,
-no socket) and writes one CSV per probe (17 significant digits) and, last, ``done.json``.
+needs only the standard library, pybullet and ``stage_rules.py`` (beside it in the job folder),
+runs pybullet in DIRECT mode (no GUI, no server, no socket) and writes one CSV per probe (17
+significant digits) and, last, ``done.json``.
 
 Staggering: at step s the state x(s), v(s), w(s) is read before ``stepSimulation``; the forces
 of row s are the impulses of that step (s -> s+1) divided by dt, read after it. A record that
 needs forces at the last step therefore runs one engine step more than the scene.
+
+Staged protocols (settings["stages"]): every step n is taken first, so that the row of step n
+is complete (x(n), v(n) and the force of n -> n+1, the wall forces included); then the protocol
+acts at n: wall records, the stage's end (its steps run out, or its until-conditions hold at a
+check) with its end state, and the wall positions for step n+1: a servo wall moves by
+dt clamp(k (stress - sigma(n)), +-vmax) along its normal, a prescribed wall goes to its formula's
+position at the stage time of n+1. A wall is a static plane (mass 0) moved with
+resetBasePositionAndOrientation: Bullet's solver gives a static body no velocity (a velocity set
+with resetBaseVelocity does not enter its contacts), so the plane acts from where it stands during
+the step. Outputs: ``walls.csv`` (step, stage, wall, position, force) and ``stages.json``.
 """
 
 import json
@@ -18,6 +29,7 @@ import sys
 import time
 
 import pybullet as pb
+import stage_rules  # beside this file in the job folder (engine_scripts/stage_rules.py)
 
 FIELDS = {"position": ("x", "y", "z"), "velocity": ("vx", "vy", "vz"),
           "angular_velocity": ("wx", "wy", "wz"), "force": ("fx", "fy", "fz"),
@@ -114,6 +126,8 @@ def contact_forces(points, slot, n_slots):
     out = [[0.0, 0.0, 0.0] for _ in range(n_slots)]
     for pt in points:
         a, b = slot.get(pt[1]), slot.get(pt[2])
+        if a is None and b is None:
+            continue
         f = [pt[7][k] * pt[9] + pt[11][k] * pt[10] + pt[13][k] * pt[12] for k in range(3)]
         for k in range(3):
             if a is not None:
@@ -199,49 +213,223 @@ def step_forces(cid, points, ids, walls, masses, inertia, gravity, drag, w_befor
     return force, torque, wall_force
 
 
+# ----------------------------------------------------------------------------- staged protocol
+class Protocol:
+    """The stages of settings["stages"] acting on the wall planes between steps (module docstring)."""
+
+    def __init__(self, cid, scenario, settings, walls, masses, wfile):
+        self.cid, self.walls, self.masses, self.wfile = cid, walls, masses, wfile
+        self.stages, self.dt = settings["stages"], settings["dt"]
+        self.geom = [{"axis": next(k for k in range(3) if w["normal"][k]), "sign": e["sign"], "area": e["area"]}
+                     for w, e in zip(scenario["walls"], settings["walls"])]
+        self.origin = [list(w["point"]) for w in scenario["walls"]]
+        self.point = [list(p) for p in self.origin]
+        self.index, self.start, self.done, self.states = 0, 0, [], []
+        self.force = [[0.0, 0.0, 0.0] for _ in walls]
+        self.begin()
+
+    def stress(self, k):
+        """Normal stress on wall k from the force of the last step: -(F . n) / area, compressive positive."""
+        g = self.geom[k]
+        return -self.force[k][g["axis"]] * g["sign"] / g["area"]
+
+    def position(self, k):
+        """Wall k's offset along its normal from the scenario's plane (positive: into the particles)."""
+        g = self.geom[k]
+        return (self.point[k][g["axis"]] - self.origin[k][g["axis"]]) * g["sign"]
+
+    def mean_speed(self, vel):
+        """sqrt(2 KE / M) over the particles."""
+        ke2 = sum(m * (v[0] ** 2 + v[1] ** 2 + v[2] ** 2) for m, v in zip(self.masses, vel))
+        return math.sqrt(ke2 / sum(self.masses))
+
+    def record(self, step):
+        """One wall row per wall at step n: its position and the particles' force on it over n -> n+1."""
+        for k, f in enumerate(self.force):
+            self.wfile.write(f"{step},{self.index},{k},{num(self.position(k))}," + ",".join(num(c) for c in f) + "\n")
+
+    def end_stage(self, step, local, stage, how, state):
+        """Keep the stage's end state (x(n), v(n), w(n), wall displacements and stresses) and move on."""
+        if local % stage["record_every"]:  # the end is always recorded
+            self.record(step)
+        pos, vel, ang = state
+        walls = [{"displacement": [p - o for p, o in zip(self.point[k], self.origin[k])], "stress": self.stress(k)}
+                 for k in range(len(self.walls))]
+        self.states.append({"stage": stage["name"], "step": step, "position": [list(x) for x in pos],
+                            "velocity": [list(v) for v in vel], "angular_velocity": [list(w) for w in ang],
+                            "walls": walls})
+        self.done.append({"name": stage["name"], "kind": stage["kind"], "start_step": self.start,
+                          "end_step": step, "ended_by": how})
+        self.index += 1
+        self.start = step
+
+    def begin(self):
+        """Start the current stage: where its walls start, which it controls."""
+        stage = self.stages[self.index]
+        self.start_point = [list(p) for p in self.point]
+        self.active = [c for c in stage["walls"] if "servo" in c or "motion" in c]
+
+    def control(self, local):
+        """Every controlled wall's plane for step n+1 (local: the stage step of n)."""
+        for c in self.active:
+            k, g = c["wall"], self.geom[c["wall"]]
+            if "servo" in c:
+                v = stage_rules.servo_velocity(c["servo"], self.stress(k))
+                self.point[k][g["axis"]] += g["sign"] * v * self.dt
+            else:
+                d = stage_rules.motion_offset(c["motion"], (local + 1) * self.dt)
+                self.point[k][g["axis"]] = self.start_point[k][g["axis"]] + g["sign"] * d
+            pb.resetBasePositionAndOrientation(self.walls[k], self.point[k], (0.0, 0.0, 0.0, 1.0),
+                                               physicsClientId=self.cid)
+
+    def __call__(self, step, wall_force, state):
+        """Act at step n with the wall forces of n -> n+1; returns False once the last stage has ended."""
+        self.force = wall_force
+        stage = self.stages[self.index]
+        local = step - self.start
+        if local % stage["record_every"] == 0:
+            self.record(step)
+        how = stage_rules.stage_end(local, stage, lambda: stage_rules.until_holds(
+            stage, self.stress, lambda: self.mean_speed(state[1])))
+        if how is not None:
+            self.end_stage(step, local, stage, how, state)
+            if self.index == len(self.stages):
+                return False
+            local = 0
+            self.begin()
+            self.record(step)  # the new stage starts where the last ended
+        self.control(local)
+        return True
+
+
+class Scene:
+    """The built scene: client, bodies, and what the force bookkeeping needs."""
+
+    def __init__(self, scenario, settings):
+        self.cid = connect(settings, scenario)
+        self.walls = create_walls(self.cid, scenario, settings)
+        self.ids, self.inertia = create_particles(self.cid, scenario, settings)
+        self.masses = [settings["particle_kinds"][k]["mass"] for k in settings["particle_kind"]]
+        self.gravity = scenario["gravity"]["acceleration"] if scenario.get("gravity") else [0.0, 0.0, 0.0]
+        self.gamma = scenario["drag"]["coefficient"] if scenario.get("drag") else None
+        self.dt = settings["dt"]
+
+    def step(self, s, x, v):
+        """Drag for this step, one Bullet step; returns the drag applied and the step's contact points."""
+        drag = apply_drag(self.cid, self.ids, self.gamma, v, x) if self.gamma is not None else None
+        pb.stepSimulation(physicsClientId=self.cid)
+        points = pb.getContactPoints(physicsClientId=self.cid) or ()
+        check_single_points(points, s)
+        return drag, points
+
+    def forces(self, points, drag, w_before):
+        return step_forces(self.cid, points, self.ids, self.walls, self.masses, self.inertia, self.gravity, drag,
+                           w_before, self.dt)
+
+    def wall_forces(self, points):
+        """Force of the particles on each wall over the last step (contact impulses / dt)."""
+        slot = {b: j for j, b in enumerate(self.walls)}
+        return contact_forces(points, slot, len(self.walls))
+
+
+def run_fixed(sc, rec, n_steps):
+    """A run of n_steps with fixed walls; returns (status, engine steps)."""
+    engine_steps = 0
+    for s in range(n_steps + 1):
+        due_state, due_forces = bool(rec.due(s, "state")), bool(rec.due(s, "forces"))
+        x = v = w = None
+        if due_state or sc.gamma is not None or s == n_steps:
+            x, v, w = read_state(sc.cid, sc.ids)
+            if not finite(x, v, w):
+                return f"blew up: non-finite state at step {s}", engine_steps
+        if s == n_steps and not due_forces:
+            if due_state:
+                rec.write(s, {"position": x, "velocity": v, "angular_velocity": w})
+            break
+        drag, points = sc.step(s, x, v)
+        engine_steps += 1
+        if due_state:
+            values = {"position": x, "velocity": v, "angular_velocity": w}
+            if due_forces:
+                f, t, wf = sc.forces(points, drag, w)
+                values.update(force=f, torque=t, wall_force=wf)
+            rec.write(s, values)
+    return "ok", engine_steps
+
+
+class BreakingThreshold:
+    """contactBreakingThreshold kept above the beads' surface speeds as a protocol runs.
+
+    Target ``max(floor, per_speed * max(stage wall speed, max |v| + |w| r))`` (the adapter's
+    mapping); raised at once, lowered only when it has halved (a manifold keeps the value it was
+    created with, so a lower one matters only for contacts made later, and the setting is a call).
+    """
+
+    def __init__(self, cid, settings):
+        self.cid, self.entry = cid, settings["breaking_threshold"]
+        self.radius = [settings["particle_kinds"][k]["radius"] for k in settings["particle_kind"]]
+        self.value = settings["engine_parameters"]["contactBreakingThreshold"]
+
+    def update(self, stage, v, w):
+        e = self.entry
+        speed = max(math.sqrt(sum(c * c for c in vi)) + math.sqrt(sum(c * c for c in wi)) * r
+                    for vi, wi, r in zip(v, w, self.radius))
+        target = max(e["floor"], e["per_speed"] * max(e["stage_speed"][stage], speed))
+        if target > self.value or target < 0.5 * self.value:
+            self.value = target
+            pb.setPhysicsEngineParameter(contactBreakingThreshold=target, physicsClientId=self.cid)
+
+
+def run_staged(sc, rec, protocol, max_steps, threshold):
+    """The staged protocol (module docstring); returns (status, engine steps, steps run)."""
+    for s in range(max_steps + 1):
+        x, v, w = read_state(sc.cid, sc.ids)
+        if not finite(x, v, w):
+            return f"blew up: non-finite state at step {s}", s, s
+        threshold.update(protocol.index, v, w)
+        drag, points = sc.step(s, x, v)
+        if rec.due(s, "state"):
+            values = {"position": x, "velocity": v, "angular_velocity": w}
+            if rec.due(s, "forces"):
+                f, t, _ = sc.forces(points, drag, w)
+                values.update(force=f, torque=t)
+            rec.write(s, values)
+        if not protocol(s, sc.wall_forces(points), (x, v, w)):
+            return "ok", s + 1, s
+    return f"the protocol did not end within {max_steps} steps", max_steps + 1, max_steps
+
+
 def run(scenario, settings):
     """Build the scene, step it, record the probes; returns the done.json record."""
-    cid = connect(settings, scenario)
-    walls = create_walls(cid, scenario, settings)
-    ids, inertia = create_particles(cid, scenario, settings)
-    masses = [settings["particle_kinds"][k]["mass"] for k in settings["particle_kind"]]
-    gravity = scenario["gravity"]["acceleration"] if scenario.get("gravity") else [0.0, 0.0, 0.0]
-    gamma = scenario["drag"]["coefficient"] if scenario.get("drag") else None
-    dt, n_steps = settings["dt"], settings["n_steps"]
-    rec, engine_steps, t0 = Recorder(settings, dt), 0, time.perf_counter()
-    status = "ok"
+    sc = Scene(scenario, settings)
+    rec, t0, info = Recorder(settings, sc.dt), time.perf_counter(), {}
     try:
-        for s in range(n_steps + 1):
-            due_state, due_forces = bool(rec.due(s, "state")), bool(rec.due(s, "forces"))
-            x = v = w = None
-            if due_state or gamma is not None or s == n_steps:
-                x, v, w = read_state(cid, ids)
-                if not finite(x, v, w):
-                    status = f"blew up: non-finite state at step {s}"
-                    break
-            if s == n_steps and not due_forces:
-                if due_state:
-                    rec.write(s, {"position": x, "velocity": v, "angular_velocity": w})
-                break
-            drag = apply_drag(cid, ids, gamma, v, x) if gamma is not None else None
-            pb.stepSimulation(physicsClientId=cid)
-            engine_steps += 1
-            points = pb.getContactPoints(physicsClientId=cid) or ()
-            check_single_points(points, s)
-            if due_state:
-                values = {"position": x, "velocity": v, "angular_velocity": w}
-                if due_forces:
-                    f, t, wf = step_forces(cid, points, ids, walls, masses, inertia, gravity, drag, w, dt)
-                    values.update(force=f, torque=t, wall_force=wf)
-                rec.write(s, values)
+        if "stages" in settings:
+            with open(settings["stage_output"]["walls"], "w") as wfile:
+                wfile.write("step,stage,wall,position,fx,fy,fz\n")
+                protocol = Protocol(sc.cid, scenario, settings, sc.walls, sc.masses, wfile)
+                threshold = BreakingThreshold(sc.cid, settings)
+                status, engine_steps, steps = run_staged(sc, rec, protocol, settings["n_steps"], threshold)
+            write_json(settings["stage_output"]["stages"], {"stages": protocol.done, "states": protocol.states})
+            info = {"stages": protocol.done, "steps": steps}
+        else:
+            status, engine_steps = run_fixed(sc, rec, settings["n_steps"])
     finally:
         rec.close()
     wall_time = time.perf_counter() - t0
-    params = pb.getPhysicsEngineParameters(physicsClientId=cid)
-    pb.disconnect(physicsClientId=cid)
-    return {"status": status, "scene_steps": n_steps, "engine_steps": engine_steps, "wall_time": wall_time,
-            "pybullet_api_version": pb.getAPIVersion(), "pybullet_version": pybullet_version(),
-            "engine_parameters_read_back": params}
+    params = pb.getPhysicsEngineParameters(physicsClientId=sc.cid)
+    pb.disconnect(physicsClientId=sc.cid)
+    return {"status": status, "scene_steps": settings["n_steps"], "engine_steps": engine_steps,
+            "wall_time": wall_time, "pybullet_api_version": pb.getAPIVersion(),
+            "pybullet_version": pybullet_version(), "engine_parameters_read_back": params, **info}
+
+
+def write_json(name, info):
+    """Write a JSON file atomically (readers take its presence as the sign it is complete)."""
+    tmp = name + ".tmp"
+    with open(tmp, "w") as fh:
+        json.dump(info, fh, indent=1, sort_keys=True)
+    os.replace(tmp, name)
 
 
 def pybullet_version():
@@ -262,10 +450,7 @@ def main(argv):
         sys.stderr.write("settings.json does not match scenario.json (particle or wall count)\n")
         return 2
     done = run(scenario, settings)
-    tmp = settings["done_file"] + ".tmp"
-    with open(tmp, "w") as fh:
-        json.dump(done, fh, indent=1, sort_keys=True)
-    os.replace(tmp, settings["done_file"])
+    write_json(settings["done_file"], done)
     if done["status"] != "ok":
         sys.stderr.write(done["status"] + "\n")
         return EXIT_BLEW_UP

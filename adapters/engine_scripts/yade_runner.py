@@ -2,7 +2,8 @@
 
 Run by the YADE adapter as ``python3 yade_runner.py scenario.json settings.json`` under Debian's
 python3 (never /usr/bin/yade, which starts a TCP console and an XML-RPC server on 0.0.0.0).
-Nothing here needs demxval: the file is copied into the job folder as it is.
+Nothing here needs demxval: the file is copied into the job folder as it is, with
+``stage_rules.py`` (the staged-protocol contract, shared with the pybullet runner) beside it.
 
 scenario.json is the scene's canonical JSON (SI units: bodies, materials, walls); settings.json
 is what the adapter mapped to YADE's own parameters (see demxval.adapters.yade and the YADE
@@ -29,6 +30,8 @@ import math
 import os
 import sys
 import time
+
+import stage_rules  # beside this file in the job folder (engine_scripts/stage_rules.py)
 
 YADE_PY = "/usr/lib/x86_64-linux-gnu/yade-double/py"  # Debian's link in dist-packages dangles
 SETTINGS_FORMAT = "demxval-yade-settings/1"
@@ -253,11 +256,6 @@ class Recorder:
 
 
 # ----------------------------------------------------------------------------- staged protocol
-def clamp(v, limit):
-    """v limited to [-limit, limit]."""
-    return max(-limit, min(limit, v))
-
-
 class Protocol:
     """The stages of settings["stages"]: wall control, stage ends, end states.
 
@@ -307,20 +305,6 @@ class Protocol:
         ke2 = sum(m * (v[0] ** 2 + v[1] ** 2 + v[2] ** 2) for m, v in zip(self.masses, vel))
         return math.sqrt(ke2 / sum(self.masses))
 
-    def until_holds(self, stage):
-        """All of the stage's until-conditions hold now."""
-        u = stage["until"]
-        controlled = stage["walls"]
-        if "stress_error" in u:
-            for c in controlled:
-                s = c.get("servo")
-                if s and abs(self.stress(c["wall"]) - s["stress"]) >= u["stress_error"] * s["stress"]:
-                    return False
-        if "min_stress" in u and any(self.stress(c["wall"]) < u["min_stress"] for c in controlled
-                                     if "servo" in c or "motion" in c):
-            return False
-        return "mean_speed" not in u or self.mean_speed() < u["mean_speed"]
-
     # ---- stage bookkeeping
     def wall_positions(self):
         out = []
@@ -333,15 +317,6 @@ class Protocol:
         """Wall rows of the stage's every record_every-th step (its start included)."""
         if local % stage["record_every"] == 0:
             self.rec.staged_walls(step, self.index, self.wall_positions())
-
-    def ends(self, local, stage):
-        """None, or how the stage ends at this step ("duration" or "until")."""
-        if local >= stage["steps"]:
-            return "duration"
-        u = stage.get("until")
-        if u and local > 0 and local % u["check_every"] == 0 and self.until_holds(stage):
-            return "until"
-        return None
 
     def end_stage(self, step, local, stage, how):
         if local % stage["record_every"] != 0:  # the end is always recorded
@@ -393,9 +368,8 @@ class Protocol:
 
         for k, state, w, c in self.active:
             if "servo" in c:
-                s = c["servo"]
                 v = [0.0, 0.0, 0.0]
-                v[w["axis"]] = w["sign"] * clamp(s["k"] * (s["stress"] - self.stress(k)), s["max_velocity"])
+                v[w["axis"]] = w["sign"] * stage_rules.servo_velocity(c["servo"], self.stress(k))
             else:
                 target = self.target(k, c["motion"], (local + 1) * self.dt)
                 pos = state.pos
@@ -405,9 +379,7 @@ class Protocol:
     def target(self, k, m, t):
         """Prescribed position of wall k at stage time t."""
         w, p0 = self.walls[k], self.start_pos[k]
-        d = m["velocity"] * t
-        if m.get("amplitude"):
-            d += m["amplitude"] * math.sin(2.0 * math.pi * m["frequency"] * t)
+        d = stage_rules.motion_offset(m, t)
         x = [p0[i] + m["tangential_velocity"][i] * t for i in range(3)]
         x[w["axis"]] = p0[w["axis"]] + w["sign"] * d
         return x
@@ -417,7 +389,8 @@ class Protocol:
         stage = self.stages[self.index]
         local = step - self.start
         self.record(step, local, stage)
-        how = self.ends(local, stage)
+        how = stage_rules.stage_end(local, stage, lambda: stage_rules.until_holds(stage, self.stress,
+                                                                                self.mean_speed))
         if how is not None:
             self.end_stage(step, local, stage, how)
             if self.index == len(self.stages):
