@@ -1,9 +1,12 @@
 """The packings suites: oedometric packings per engine, stress and seed, then moduli of one shared packing.
 
 ``packings`` (ci size): every stress (10, 22, 55, 113 kPa) x seeds 1, 2, 3 x every engine asked
-for (pybullet shows as unsupported: periodic scenes); then, per stress, the packing LIGGGHTS made
-from seed 1 (the fastest engine; another engine's if LIGGGHTS has none) is loaded by every engine
-and probed for its moduli. ``packings-smoke``: the smoke size at 55 kPa, one seed, for CI.
+for (pybullet shows as unsupported: periodic scenes), and the walled-box variant of the cell
+(``oedo-box-smoke-55kpa``: rigid side walls, which pybullet runs too; smoke size, seed 1, since
+pybullet takes ~17 min for it and cannot do the ci box in useful time, docs/protocols.md); then,
+per stress, the periodic packing LIGGGHTS made from seed 1 (the fastest engine; another engine's if
+LIGGGHTS has none) is loaded by every engine and probed for its moduli. ``packings-smoke``: the
+periodic cell at smoke size, 55 kPa, one seed (part of the default report, hence no box).
 
 Moduli scenes (``moduli-<size>-<stress>``) are built here in memory from the preparation run's
 packing, written once into the run store (``<store>/packings/<run key>-<stage>.json``) rather than
@@ -64,6 +67,16 @@ SHARED_PACKERS = ("liggghts", "lammps", "yade")
 #: the preparation stage whose end state the moduli runs load
 PREP_STAGE = "compress"
 PACKINGS_DIR = "packings"
+
+
+@dataclass(frozen=True)
+class BoxPlan:
+    """Which walled-box scenes (``oedo-box-<size>-<tag>``: four side walls instead of periodic x and
+    z, which pybullet can run too) a suite prepares, over which seeds."""
+
+    size: str = "smoke"
+    tags: tuple[str, ...] = ("55kpa",)
+    seeds: tuple[int, ...] = (1,)
 
 
 # ============================================================================ preparation scenes
@@ -220,12 +233,14 @@ def preparation_cells(engines, size: str, tags, seeds, path_for=None) -> list:
 
 
 def shared_outcomes(outcomes, seed: int = SEEDS[0]) -> dict[str, object]:
-    """Per preparation scene (seed ``seed``), the outcome whose packing every engine will load."""
+    """Per periodic preparation scene (seed ``seed``), the outcome whose packing every engine will
+    load (the moduli's shear stage moves the wall along a periodic axis: walled boxes have none)."""
     chosen = {}
     for packer in SHARED_PACKERS:
         for o in outcomes:
             base = re.sub(r"-s\d+$", "", o.scenario.meta.name)
             if o.engine == packer and o.ok and o.scenario.meta.name.endswith(f"-s{seed}") \
+                    and any(o.scenario.domain.periodic) \
                     and base not in chosen and PREP_STAGE in o.results.packings:
                 chosen[base] = o
     return chosen
@@ -243,13 +258,18 @@ def moduli_cells(engines, shared: dict, store: Path, protocol: ModuliProtocol = 
 
 
 def run_packings(engines, run, store: Path, *, size: str = "ci", tags=tuple(STRESSES), seeds=SEEDS,
-                 moduli: bool = True, path_for=None, protocol: ModuliProtocol = ModuliProtocol()) -> list:
-    """Preparation runs, then moduli runs on the shared packings; every outcome, preparations first.
+                 box: BoxPlan | None = None, moduli: bool = True, path_for=None,
+                 protocol: ModuliProtocol = ModuliProtocol()) -> list:
+    """Preparation runs (the periodic cell at ``tags`` over ``seeds``, and the walled boxes of
+    ``box``), then moduli runs on the shared periodic packings; every outcome, preparations first.
 
     ``run(cells)`` executes cells (:func:`demxval.suites.run_matrix` with the suite's options);
     ``path_for(size, tag)`` may name another preparation scenario file than the library's.
     """
-    prep = run(preparation_cells(engines, size, tags, seeds, path_for))
+    cells = preparation_cells(engines, size, tags, seeds, path_for)
+    if box is not None:
+        cells += preparation_cells(engines, f"box-{box.size}", box.tags, box.seeds, path_for)
+    prep = run(cells)
     if not moduli:
         return prep
     cells = moduli_cells(engines, shared_outcomes(prep, seeds[0]), store, protocol)
@@ -264,7 +284,7 @@ def _report(outcomes, engines, out):
 
 #: suite name -> (run function (engines, run, store) -> outcomes, report writer)
 PACKING_SUITES = {
-    "packings": (partial(run_packings, size="ci"), _report),
+    "packings": (partial(run_packings, size="ci", box=BoxPlan()), _report),
     "packings-smoke": (partial(run_packings, size="smoke", tags=("55kpa",), seeds=(1,)), _report),
 }
 

@@ -13,12 +13,14 @@ from .plots import style  # noqa: E402
 
 
 def packing_fractions(summary: pd.DataFrame) -> plt.Figure:
-    """Whole-cell and core packing fraction (mean, +- spread over seeds) and coordination against stress."""
+    """Whole-cell and core packing fraction (mean, +- spread over seeds) and coordination against stress,
+    periodic cells only (the walled boxes: :func:`box_fractions`)."""
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     panels = (("packing_fraction", "packing fraction (whole cell)"), ("packing_fraction_core", "packing fraction (core)"),
               ("coordination_nonrattler", "Z without rattlers"))
+    periodic = summary[~summary["size"].str.startswith("box-")]
     for ax, (k, label) in zip(axes, panels):
-        for (engine, size), g in summary.groupby(["engine", "size"]):
+        for (engine, size), g in periodic.groupby(["engine", "size"]):
             g = g.sort_values("stress")
             st = style(engine)
             ax.errorbar(g["stress"] / 1e3, g[f"{k}_mean"], yerr=g[f"{k}_std"].fillna(0.0), color=st["color"],
@@ -26,6 +28,33 @@ def packing_fractions(summary: pd.DataFrame) -> plt.Figure:
         ax.set(xscale="log", xlabel="stress [kPa]", ylabel=label)
         ax.grid(alpha=0.3, which="both")
     axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def box_fractions(summary: pd.DataFrame) -> plt.Figure | None:
+    """The walled boxes: whole-cell, slab-core and box-core packing fraction per engine (bars, +-
+    spread over seeds where there are several); None if the suite made no box."""
+    boxes = summary[summary["size"].str.startswith("box-")]
+    if boxes.empty:
+        return None
+    kinds = (("packing_fraction", "whole cell"), ("packing_fraction_core", "core slab"),
+             ("packing_fraction_core_box", "core box"))
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    rows = list(boxes.sort_values(["size", "stress", "engine"]).itertuples())
+    width = 0.8 / len(rows)
+    for i, r in enumerate(rows):
+        st = style(r.engine)
+        means = [getattr(r, f"{k}_mean") for k, _ in kinds]
+        errs = [getattr(r, f"{k}_std") for k, _ in kinds]
+        ax.bar([j + (i - (len(rows) - 1) / 2) * width for j in range(len(kinds))], means, width,
+               yerr=[0.0 if e != e else e for e in errs], color=st["color"], capsize=2,
+               label=f"{r.engine} ({r.size}, {r.stress / 1e3:g} kPa, {r.seeds} seed{'s' if r.seeds > 1 else ''})")
+    ax.set_xticks(range(len(kinds)), [label for _, label in kinds])
+    finite = [v for r in rows for v in (getattr(r, f"{k}_mean") for k, _ in kinds) if v == v]
+    ax.set(ylabel="packing fraction", ylim=(min(finite) - 0.02, max(finite) + 0.02))
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
 

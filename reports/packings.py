@@ -18,11 +18,15 @@ from . import html
 from .provenance import machine_info
 from .tolerances import MODULI_ENGINES, PACKING_FRACTION_ENGINES, PACKINGS, WALL_STRESS
 
-PACKING_METRICS = ("packing_fraction", "packing_fraction_core", "coordination", "coordination_nonrattler",
+PACKING_METRICS = ("packing_fraction", "packing_fraction_core", "packing_fraction_core_box", "coordination",
+                   "coordination_nonrattler",
                    "rattler_fraction", "load_bearing_contacts_per_particle", "wall_gap", "axial_stress_contacts",
                    "mean_stress_contacts", "lateral_stress_ratio", "kinetic_elastic_ratio", "unbalanced_force_ratio")
-SUMMARY_METRICS = ("packing_fraction", "packing_fraction_core", "coordination", "coordination_nonrattler",
-                   "rattler_fraction")
+SUMMARY_METRICS = ("packing_fraction", "packing_fraction_core", "packing_fraction_core_box", "coordination",
+                   "coordination_nonrattler", "rattler_fraction")
+#: core margin of a walled box, in large diameters: the smoke box is 3.1 large diameters wide, so the
+#: default two (metrics.packing.core_margin) would leave no core; every box is measured with one
+BOX_CORE_DIAMETERS = 1.0
 MODULI = ("constrained_modulus", "shear_modulus", "youngs_modulus", "poisson_ratio")
 
 
@@ -31,7 +35,7 @@ def _scene_info(sc) -> dict:
     from ..packing_suite import is_moduli, stress_of
 
     m = re.search(r"-s(\d+)$", sc.meta.name)
-    size = re.sub(r"^(oedo|moduli)-([a-z]+)-.*$", r"\2", sc.meta.name)
+    size = re.sub(r"^(oedo|moduli)-((?:box-)?[a-z]+)-.*$", r"\2", sc.meta.name)  # "ci", "box-ci", ...
     return {"scenario": sc.meta.name, "kind": "moduli" if is_moduli(sc) else "preparation", "size": size,
             "stress": stress_of(sc), "seed": int(m.group(1)) if m else None}
 
@@ -57,7 +61,8 @@ def run_row(o) -> dict:
 
 def packing_row(o) -> dict:
     """Packing metrics of a preparation run's final packing."""
-    m = measure_packing(o.scenario, o.results).values()
+    options = {} if any(o.scenario.domain.periodic) else {"margin": BOX_CORE_DIAMETERS * 2 * max(o.scenario.radii())}
+    m = measure_packing(o.scenario, o.results, **options).values()
     row = {**_scene_info(o.scenario), "engine": o.engine, "run": o.key}
     row.update({k: m.get(k, math.nan) for k in PACKING_METRICS})
     wall = next((k for k in m if k.startswith("wall_stress_error_")), None)
@@ -135,8 +140,11 @@ def _against_reference(table: pd.DataFrame, reference: str, quantities: tuple[st
 def engine_differences(summary: pd.DataFrame, reference: str = "liggghts") -> pd.DataFrame:
     """Each engine's mean packing fractions minus the reference engine's, judged against 0.01."""
     rows = []
-    for row, g, e, ref, k in _against_reference(summary, reference, ("packing_fraction", "packing_fraction_core")):
+    quantities = ("packing_fraction", "packing_fraction_core", "packing_fraction_core_box")
+    for row, g, e, ref, k in _against_reference(summary, reference, quantities):
         diff = g.at[e, f"{k}_mean"] - g.at[ref, f"{k}_mean"]
+        if not np.isfinite(diff):
+            continue  # a quantity the cell does not have (the core box of a periodic cell)
         se = math.sqrt(np.nansum([g.at[e, f"{k}_std"] ** 2 / g.at[e, "seeds"],
                                   g.at[ref, f"{k}_std"] ** 2 / g.at[ref, "seeds"]]))
         rows.append({**row, "difference": diff, "standard_error": se if se > 0 else math.nan,
@@ -211,7 +219,7 @@ def cost_table(runs: pd.DataFrame) -> pd.DataFrame:
 # ============================================================================ writing
 def write_packing_report(outcomes, engines: list[str], out: Path) -> Path:
     """Analyse the packings suite and write report.html, results.json, results.csv into ``out``."""
-    from .packing_plots import moduli_vs_stress, packing_fractions, stress_strain
+    from .packing_plots import box_fractions, moduli_vs_stress, packing_fractions, stress_strain
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -226,6 +234,7 @@ def write_packing_report(outcomes, engines: list[str], out: Path) -> Path:
     machine = machine_info()
     versions = _engine_versions(outcomes, engines)
     figs = {"phi": packing_fractions(summary) if not summary.empty else None,
+            "box": box_fractions(summary) if not summary.empty else None,
             "curves": stress_strain(a["curves"]) if a["curves"] else None,
             "moduli": moduli_vs_stress(a["moduli"], tables["references"]) if not a["moduli"].empty else None}
     (out / "report.html").write_text(html.page("demxval: oedometric packings and moduli",
@@ -283,12 +292,17 @@ def _sections(t, figs, versions, machine):
         sec.append(S("Packing fraction and coordination per engine and stress (mean and spread over seeds)",
                      (html.figure(figs["phi"]) if figs["phi"] is not None else "")
                      + html.table(t["packing_summary"], "wall_stress_verdict")))
+    if figs["box"] is not None:
+        sec.append(S("Walled boxes (oedo-box-*: rigid side walls; every engine, pybullet included)",
+                     html.figure(figs["box"]) + f"<p>Core margins: one large diameter at every wall of a box "
+                     f"({BOX_CORE_DIAMETERS:g}), two in the periodic cell's slab. Boxes compare with boxes: "
+                     "their side walls layer the beads and carry part of the load.</p>"))
     if not t["engine_differences"].empty:
         sec.append(S("Engine mean differences (packing fraction)", html.table(t["engine_differences"])))
     if not t["packings"].empty:
         sec.append(S("Every packing: wall stress, coordination, equilibrium",
                      html.table(cols(t["packings"], ["scenario", "engine", "packing_fraction", "packing_fraction_core",
-                                                     "coordination", "coordination_nonrattler", "rattler_fraction",
+                                                     "packing_fraction_core_box", "coordination", "coordination_nonrattler", "rattler_fraction",
                                                      "wall_stress", "wall_stress_error", "wall_stress_verdict",
                                                      "lateral_stress_ratio", "kinetic_elastic_ratio",
                                                      "unbalanced_force_ratio", "run"]), "wall_stress_verdict")))
