@@ -4,23 +4,27 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
 
 import numpy as np
 import pytest
 from demxval.adapters import get_adapter, mapping, staged
 from demxval.adapters.base import UnsupportedFeatures, execute
 from demxval.adapters.pybullet import SETTINGS_FILE, STAGE_OUTPUT
-from demxval.scenarios import load_scenario, scenario_from_dict
+from demxval.scenarios import library_path, load_scenario, scenario_from_dict
+from demxval.reports.tolerances import WALL_STRESS
 from demxval.scenarios.packing import read_packing, write_packing
 
 BOX = "oedo-box-smoke-55kpa"
+#: mean packing fraction at the end of the box scenes' approach (their header comment)
+APPROACH_FRACTION = 0.49
 #: A servo step recomputed from the recorded force: the same doubles through the same formula,
 #: apart from the wall position's rounding (a few ulps of ~1e-3 m, 1e-18 m, against steps of 1e-8 m).
 ROUND_OFF = 1e-9
 #: Wall positions are sums of ~1e-8 m steps on ~1e-3 m coordinates: exact to a few ulps (2e-19 m).
 POSITION_ULPS = 1e-17
-#: The issue's acceptance: the wall stress at the end of a packing stage within 1 % of its target.
-STRESS_RTOL = 1e-2
+#: the wall stress at the end of a packing stage against its target
+STRESS_RTOL = WALL_STRESS.rel
 TARGET = 1e4  # Pa, the small scene's servo stress
 FREE = {"stress": TARGET, "max_velocity": 0.5}  # default gain: |k (stress - sigma)| < vmax once touching
 CLAMPED = {"stress": 3 * TARGET, "max_velocity": 1e-3, "gain": 1e-5}  # k * 2 TARGET = 0.2 m/s >> vmax
@@ -196,18 +200,33 @@ def test_a_packed_bead_may_press_into_a_side_wall_on_the_domain_face():
     assert scenario_from_dict(data, "test").particles[i].position[0] < data["particles"][i]["radius"]
 
 
+def small_box(count: int = 40, top: float = 6e-3):
+    """The library's walled box with ``count`` beads under a top wall at ``top`` [m]: the same walls,
+    contact, timestep and stages, the approach shortened to end at the library's mean packing
+    fraction (APPROACH_FRACTION). 40 beads make a column two to three beads high: ~1.3e5 steps,
+    ~1 min on pybullet, where the library's 200 beads take ~17 min (docs/protocols.md)."""
+    lib = load_scenario(BOX)
+    data = tomllib.loads(library_path(BOX).read_text())
+    data["particle_sets"][0]["count"] = count
+    data["domain"]["hi"][1] = top + 1e-3
+    next(w for w in data["walls"] if w["name"] == "top")["point"][1] = top
+    solids = count * np.mean(4 / 3 * math.pi * lib.radii() ** 3)  # the same mix of radii
+    end = solids / (lib.cross_section(lib.wall("top")) * APPROACH_FRACTION)
+    data["stages"][0]["duration"] = (top - end) / lib.stages[0].walls["top"].motion.velocity
+    data["meta"]["name"] = f"{BOX}-{count}"
+    return scenario_from_dict(data, f"{BOX} with {count} beads", library_path(BOX).parent)
+
+
 @pytest.mark.pybullet
-@pytest.mark.slow
-def test_box_smoke_packing_reaches_its_stress(tmp_path):
-    """The library's walled box on pybullet: ends by until, top wall within 1 % of 55 kPa, the packing
-    reloads. ~80 k steps of 200 beads: ~15 min (Bullet's solver ~3.5 ms per step, the runner's
-    Python as much again), hence slow."""
+def test_box_packing_reaches_its_stress(tmp_path):
+    """The library's walled box, reduced to 40 beads, on pybullet: the approach then the servo with
+    its until; it ends by until, the top wall within 1 % of 55 kPa, and the packing reloads."""
     from conftest import require_engine
 
     info = require_engine("pybullet")
-    sc = load_scenario(BOX)
+    sc = small_box()
     adapter = get_adapter("pybullet")
-    rec = execute(adapter.translate(sc), info, tmp_path / "run", timeout=3600)
+    rec = execute(adapter.translate(sc), info, tmp_path / "run", timeout=600)
     assert rec.status == "ok", f"{rec.message}\n{rec.log_tail}"
     res = adapter.read_results(sc, tmp_path / "run")
     last = sc.stages[-1]
