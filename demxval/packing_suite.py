@@ -7,6 +7,8 @@ pybullet takes ~17 min for it and cannot do the ci box in useful time, docs/prot
 per stress, the periodic packing LIGGGHTS made from seed 1 (the fastest engine; another engine's if
 LIGGGHTS has none) is loaded by every engine and probed for its moduli. ``packings-smoke``: the
 periodic cell at smoke size, 55 kPa, one seed (part of the default report, hence no box).
+``packings-paper``: the paper's size (4100 beads, 1 cm cross-section) at the two stresses the paper
+gives moduli for, one seed, to see what the ci size changes.
 
 Moduli scenes (``moduli-<size>-<stress>``) are built here in memory from the preparation run's
 packing, written once into the run store (``<store>/packings/<run key>-<stage>.json``) rather than
@@ -286,6 +288,7 @@ def _report(outcomes, engines, out):
 PACKING_SUITES = {
     "packings": (partial(run_packings, size="ci", box=BoxPlan()), _report),
     "packings-smoke": (partial(run_packings, size="smoke", tags=("55kpa",), seeds=(1,)), _report),
+    "packings-paper": (partial(run_packings, size="paper", tags=("55kpa", "113kpa"), seeds=(1,)), _report),
 }
 
 
