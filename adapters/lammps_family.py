@@ -444,6 +444,7 @@ def staged_results(sc: Scenario, workdir: Path, engine: str, ends: list[dict], w
     particles = merge_tables(tables) if tables else pd.DataFrame(columns=["step", "time", "id"])
     stages = [{"name": st.name, "kind": st.kind, "start_step": e["start"], "end_step": e["end"],
                "ended_by": e["how"]} for st, e in zip(sc.stages, ends)]
-    meta = {"dt": float(sc.dt), "n_steps": sc.n_steps, "steps": last, "version": version, "stages": stages}
+    # n_steps: the steps run (an until may end a stage early), as every adapter reports it
+    meta = {"dt": float(sc.dt), "n_steps": last, "steps": last, "version": version, "stages": stages}
     return Results(engine, particles, walls, meta, packings)
 

@@ -146,6 +146,7 @@ def test_smoke_packing_reaches_its_stress(smoke, tmp_path):
     stages = res.meta["stages"]
     assert [s["name"] for s in stages] == [st.name for st in sc.stages]
     assert stages[-1]["ended_by"] == "until"  # on target and at rest before its duration
+    assert res.meta["n_steps"] == stages[-1]["end_step"] < sc.n_steps  # the steps run, not the longest possible
     target = sc.stages[-1].walls["top"].servo.stress
     pk = res.packings["compress"]
     top = next(w for w in pk.walls if w["name"] == "top")
