@@ -3,7 +3,7 @@
 ``packings`` (ci size): every stress (10, 22, 55, 113 kPa) x seeds 1, 2, 3 x every engine asked
 for (pybullet shows as unsupported: periodic scenes), and the walled-box variant of the cell
 (``oedo-box-smoke-55kpa``: rigid side walls, which pybullet runs too; smoke size, seed 1, since
-pybullet takes ~17 min for it and cannot do the ci box in useful time, docs/protocols.md); then,
+pybullet takes 8-17 min for it and cannot do the ci box in useful time, docs/protocols.md); then,
 per stress, the periodic packing LIGGGHTS made from seed 1 (the fastest engine; another engine's if
 LIGGGHTS has none) is loaded by every engine and probed for its moduli. ``packings-smoke``: the
 periodic cell at smoke size, 55 kPa, one seed (part of the default report, hence no box).

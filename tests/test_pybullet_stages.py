@@ -204,7 +204,7 @@ def small_box(count: int = 40, top: float = 6e-3):
     """The library's walled box with ``count`` beads under a top wall at ``top`` [m]: the same walls,
     contact, timestep and stages, the approach shortened to end at the library's mean packing
     fraction (APPROACH_FRACTION). 40 beads make a column two to three beads high: ~1.3e5 steps,
-    ~1 min on pybullet, where the library's 200 beads take ~17 min (docs/protocols.md)."""
+    ~1 min on pybullet, where the library's 200 beads take 8-17 min (docs/protocols.md)."""
     lib = load_scenario(BOX)
     data = tomllib.loads(library_path(BOX).read_text())
     data["particle_sets"][0]["count"] = count
