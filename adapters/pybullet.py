@@ -51,7 +51,6 @@ PHANTOM_WEIGHT = 1e-6
 #: per-body stiffness standing for "rigid" (a compliance of 0 in the fit); Bullet's own default
 RIGID_STIFFNESS = 1e30
 #: pandas 3 parses floats exactly by default (and deprecates the option); pandas 2 needs it asked
-_CSV_OPTIONS = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
 _VERSION = re.compile(r"^DEMXVAL-PYBULLET (\S+) (\S+)$", re.M)
 _VERSION_SNIPPET = ("import importlib.metadata as m, pybullet as p; "
                     "print('DEMXVAL-PYBULLET', m.version('pybullet'), p.getAPIVersion(), flush=True)")
@@ -401,18 +400,7 @@ def _read_json(path: Path, why: str) -> dict:
 
 
 def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
-    try:
-        df = pd.read_csv(path, **_CSV_OPTIONS)
-    except FileNotFoundError:
-        raise ReadError(f"pybullet wrote no {path.name} in {path.parent} (see stderr.log)") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise ReadError(f"{path} is not a readable CSV ({exc})") from None
-    if list(df.columns) != columns:
-        raise ReadError(f"{path}: columns {list(df.columns)}, expected {columns}")
-    values = df.drop(columns=[c for c in ("wall",) if c in df]).to_numpy(dtype=float)
-    if not np.isfinite(values).all():
-        raise ReadError(f"{path}: non-finite values (did the run blow up?)")
-    return df
+    return staged.read_csv(path, columns, engine="pybullet", finite=True)
 
 
 def _check_steps(sc: Scenario, steps: np.ndarray, every: int, per_step: int, path: Path,

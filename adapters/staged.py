@@ -21,10 +21,28 @@ import pandas as pd
 from ..scenarios import Scenario
 from .base import ReadError
 
+#: pandas options that read a 17-digit float back to the same double (pandas 3 does by default)
+CSV_EXACT = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
 #: the contract's decisions (servo law, motion formula, until, stage end), shipped beside each runner
 RULES = "stage_rules.py"
 #: columns of the runners' staged wall CSV
 STAGED_WALL_RAW = ["step", "stage", "wall", "position", "fx", "fy", "fz"]
+
+
+def read_csv(path: Path, columns: list[str], *, engine: str, finite: bool = False) -> pd.DataFrame:
+    """A runner's CSV output, exactly: :class:`ReadError` if it is missing, garbled, has other
+    columns than ``columns`` or (``finite``) a non-finite number (the run blew up)."""
+    try:
+        df = pd.read_csv(path, **CSV_EXACT)
+    except FileNotFoundError:
+        raise ReadError(f"{engine} wrote no {path.name} in {path.parent} (see stderr.log)") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise ReadError(f"{path} is not a readable CSV ({exc})") from None
+    if list(df.columns) != columns:
+        raise ReadError(f"{path}: columns {list(df.columns)}, expected {columns}")
+    if finite and not np.isfinite(df.drop(columns=[c for c in ("wall", "stage") if c in df]).to_numpy(float)).all():
+        raise ReadError(f"{path}: non-finite values (did the run blow up?)")
+    return df
 
 
 def rules_source() -> str:

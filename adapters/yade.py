@@ -73,8 +73,6 @@ PROBE_CODE = (
 #: step with overlap whatever the speeds: YADE's default stride (verletDist = 0.5 R_min) missed
 #: contacts of fast particles in packings (ENGINE-NOTES). Free in pair scenes, ~2x in packings.
 VERLET_DIST = 0.0
-#: read_csv options that parse repr() floats exactly (pandas 3 does by default and deprecates the option)
-CSV_EXACT = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
 VELOCITY_STAGGERING = (
     "full step: v(n) = v(n-1/2) + F(n) dt / (2 m), w(n) = w(n-1/2) + T(n) dt / (2 I), rebuilt from "
     "YADE's leapfrog half-step velocities (raw v(n-1/2), w(n-1/2) in yade_particles.csv)"
@@ -273,15 +271,7 @@ def _read_done(sc: Scenario, workdir: Path) -> dict:
 
 
 def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
-    try:
-        df = pd.read_csv(path, **CSV_EXACT)
-    except FileNotFoundError:
-        raise ReadError(f"{path} missing") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise ReadError(f"{path} is garbled: {exc}") from None
-    if list(df.columns) != columns:
-        raise ReadError(f"{path}: columns {list(df.columns)}, expected {columns}")
-    return df
+    return staged.read_csv(path, columns, engine="yade")
 
 
 def _recorded_steps(sc: Scenario, kind: str, fields: tuple[str, ...] | None = None,

@@ -19,7 +19,8 @@ from conftest import GOLDEN_SCENES
 
 from demxval.adapters import mapping, staged
 from demxval.adapters.base import EngineInfo, ReadError, UnsupportedFeatures, execute
-from demxval.adapters.yade import CSV_EXACT, OUTPUTS, RUNNER, YadeAdapter, runner_text, yade_settings
+from demxval.adapters.staged import CSV_EXACT
+from demxval.adapters.yade import OUTPUTS, RUNNER, YadeAdapter, runner_text, yade_settings
 from demxval.metrics.contact import measure_contact
 from demxval.scenarios import library_names, load_scenario, physics, scenario_from_dict
 from demxval.reports.tolerances import HERTZ_PEAKS, RESTITUTION
