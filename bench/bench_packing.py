@@ -3,7 +3,9 @@
 For each engine: the steps the protocol took (its stages may end early), particle-steps per second
 of the engine process, its wall time, and the harness's overhead as a fraction of the engine's
 time: ``harness / engine`` with ``harness`` the rest of the run's wall time as this script sees
-it (translation, starting the process, reading the results back, committing to the store).
+it (translation, starting the process, reading the results, re-reading them from the store to check
+the committed copy, committing). Engine discovery (the version banner, once per process: 0.2 s for
+LIGGGHTS and LAMMPS, 1.1 s for YADE) is measured apart and not counted.
 Runs are serial (``backend="serial"``) so that no two engines share the machine while measured.
 
     python3 bench/bench_packing.py [--size ci] [--stress 55kpa] [--engines liggghts,yade,lammps]
@@ -18,6 +20,7 @@ import time
 from pathlib import Path
 
 from demxval.packing_suite import PACKING_ENGINES, STRESSES, packing_scene
+from demxval.runner import discover
 from demxval.suites import Cell, run_matrix
 
 
@@ -27,17 +30,21 @@ def bench(engines, size: str, tag: str, seed: int, store: Path, timeout: float) 
     rows = []
     for engine in engines:
         t0 = time.perf_counter()
+        discover(engine)  # once per process (the engine's version banner): not a per-run cost
+        found = time.perf_counter() - t0
+        t0 = time.perf_counter()
         (o,) = run_matrix([Cell(sc, engine, stage="packing")], store, timeout, backend="serial", quiet=True, yes=True)
         total = time.perf_counter() - t0
         stages = (o.results.meta.get("stages") if o.ok else None) or []
         steps = int(stages[-1]["end_step"]) if stages else 0
         engine_wall = o.record.wall_time or float("nan")
-        timings = (o.provenance or {}).get("timings", {})
         rows.append({"engine": engine, "status": o.record.status, "version": o.record.version,
                      "particles": len(sc.particles), "steps": steps, "engine_s": engine_wall,
                      "psteps_per_s": len(sc.particles) * steps / engine_wall if steps else float("nan"),
                      "harness_s": total - engine_wall, "overhead": (total - engine_wall) / engine_wall,
-                     "read_s": timings.get("read", float("nan")), "reused": o.reused,
+                     "read_s": o.timings.get("read", float("nan")), "reread_s": o.timings.get("reread", float("nan")),
+                     "store_s": o.timings.get("store", float("nan")),
+                     "discover_s": found, "reused": o.reused,
                      "ended_by": ",".join(str(s.get("ended_by")) for s in stages)})
     return rows
 
@@ -45,10 +52,12 @@ def bench(engines, size: str, tag: str, seed: int, store: Path, timeout: float) 
 def table(rows: list[dict]) -> str:
     """Fixed-width table of the rows."""
     head = ("engine", "status", "particles", "steps", "engine [s]", "p-steps/s", "harness [s]", "overhead",
-            "read [s]", "stages ended by", "version")
+            "read [s]", "store [s]", "re-read [s]", "discovery [s]", "stages ended by", "version")
     fmt = lambda x: f"{x:.3g}" if isinstance(x, float) else str(x)  # noqa: E731
     body = [(r["engine"], r["status"], r["particles"], r["steps"], fmt(r["engine_s"]), fmt(r["psteps_per_s"]),
-             fmt(r["harness_s"]), f"{r['overhead']:.1%}", fmt(r["read_s"]), r["ended_by"], r["version"]) for r in rows]
+             fmt(r["harness_s"]), f"{r['overhead']:.1%}", fmt(r["read_s"]), fmt(r["store_s"]), fmt(r["reread_s"]),
+             fmt(r["discover_s"]),
+             r["ended_by"], r["version"]) for r in rows]
     widths = [max(len(str(x)) for x in col) for col in zip(head, *body)]
     return "\n".join("  ".join(str(x).ljust(w) for x, w in zip(line, widths)) for line in (head, *body))
 
