@@ -254,20 +254,33 @@ def paper_reference(stress: float, rtol: float = 1e-6) -> dict[str, float] | Non
 # ============================================================================ scaling
 @dataclass(frozen=True)
 class PowerLaw:
-    """``modulus = prefactor * sigma^exponent``, the exponent with its confidence interval."""
+    """``modulus = prefactor * sigma^exponent``: the straight line of ``log modulus`` against
+    ``log sigma``, whose slope is the exponent (with that fit's confidence interval)."""
 
-    exponent: float
-    half_width: float
-    prefactor: float
-    n: int
-    confidence: float = CONFIDENCE
+    fit: LinearFit
+
+    @property
+    def exponent(self) -> float:
+        return self.fit.slope
+
+    @property
+    def half_width(self) -> float:
+        return self.fit.half_width
+
+    @property
+    def prefactor(self) -> float:
+        return math.exp(self.fit.intercept)
+
+    @property
+    def n(self) -> int:
+        return self.fit.n
 
     @property
     def interval(self) -> tuple[float, float]:
-        return self.exponent - self.half_width, self.exponent + self.half_width
+        return self.fit.interval
 
     def contains(self, value: float) -> bool:
-        """Is ``value`` inside the confidence interval?"""
+        """Is ``value`` inside the exponent's confidence interval?"""
         lo, hi = self.interval
         return lo <= value <= hi
 
@@ -286,5 +299,4 @@ def power_law(stress, modulus, confidence: float = CONFIDENCE) -> PowerLaw:
     s, m = s[ok], m[ok]
     if np.any(s <= 0) or np.any(m <= 0):
         raise ValueError("a power law needs positive stresses and moduli")
-    fit = linear_fit(np.log(s), np.log(m), confidence)
-    return PowerLaw(fit.slope, fit.half_width, float(math.exp(fit.intercept)), fit.n, confidence)
+    return PowerLaw(linear_fit(np.log(s), np.log(m), confidence))
