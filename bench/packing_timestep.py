@@ -33,19 +33,34 @@ def scene(size: str, tag: str, seed: int, fraction: float):
     return sc.with_changes(timestep=ts, meta=meta)
 
 
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds = {text!r}: comma-separated integers, e.g. 1,2,3") from None
+    return seeds
+
+
+def _fraction(text: str) -> float:
+    value = float(text)
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"--fraction = {text}: a fraction of the Rayleigh time in (0, 1]")
+    return value
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--size", default="ci", choices=("smoke", "ci", "paper"))
     p.add_argument("--stress", default="113kpa", choices=tuple(STRESSES))
-    p.add_argument("--seeds", default="1,2,3")
-    p.add_argument("--fraction", type=float, default=0.125, help="timestep / Rayleigh time (library: 0.25)")
+    p.add_argument("--seeds", type=_seeds, default=[1, 2, 3])
+    p.add_argument("--fraction", type=_fraction, default=0.125, help="timestep / Rayleigh time (library: 0.25)")
     p.add_argument("--engines", default="liggghts,yade")
     p.add_argument("--store", default="demxval-runs")
     p.add_argument("--workers", type=int, default=None)
     a = p.parse_args(argv)
     engines = a.engines.split(",")
-    cells = [Cell(scene(a.size, a.stress, int(s), a.fraction), e, stage="packing")
-             for s in a.seeds.split(",") for e in engines]
+    cells = [Cell(scene(a.size, a.stress, s, a.fraction), e, stage="packing")
+             for s in a.seeds for e in engines]
     out = run_matrix(cells, Path(a.store), 3600, workers=a.workers, yes=True)
     rows = pd.DataFrame([packing_row(o) for o in out if o.ok])
     if rows.empty:
