@@ -594,7 +594,16 @@ def pybullet_per_body_values(n_bodies: int, pairs: list[tuple[int, int]], target
         row[a] += w / t
         row[b] += w / t
         rows.append(row)
-    values, _ = nnls(np.array(rows), np.array(weights, dtype=float))
+    a, b = np.array(rows), np.array(weights, dtype=float)
+    values, _ = nnls(a, b)
+    # nnls iterates to a tolerance that changed between scipy releases (5e-11 apart, 1.11 vs 1.17):
+    # polish on the active set it found, a plain least-squares solve, the same to round-off everywhere
+    active = values > 0.0
+    if active.any():
+        polished = np.linalg.lstsq(a[:, active], b, rcond=None)[0]
+        if (polished > 0.0).all():
+            values = np.zeros(n_bodies)
+            values[active] = polished
     return [float(v) for v in values]
 
 
