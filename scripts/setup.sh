@@ -3,6 +3,7 @@
 # package with its test and pybullet extras into the python3 on PATH. Safe to run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+PY=$(command -v python3)
 SUDO=""
 [ "$(id -u)" = 0 ] || SUDO="sudo"
 need=()
@@ -10,12 +11,29 @@ command -v liggghts >/dev/null || need+=(liggghts)
 command -v lmp >/dev/null || need+=(lammps)
 [ -d /usr/lib/x86_64-linux-gnu/yade-double/py ] || need+=(yade)
 command -v strace >/dev/null || need+=(strace)
+echo "setup: engines from Debian's packages (apt-get): liggghts -> /usr/bin/liggghts, lammps -> /usr/bin/lmp,"
+echo "setup:   yade -> /usr/lib/x86_64-linux-gnu/yade-double (run under /usr/bin/python3), strace (a test tool)"
+echo "setup: demxval and its Python dependencies (pip, pyproject.toml [test,pybullet]) -> $PY"
+echo "setup:   ($("$PY" -c 'import sys; print(sys.prefix)')), editable: this checkout is the package"
+if "$PY" -c 'import os, sys, sysconfig; sys.exit(not os.path.exists(os.path.join(sysconfig.get_path("stdlib"), "EXTERNALLY-MANAGED")))'; then
+  echo "setup: $PY is an interpreter managed by the system's package manager (PEP 668): pip will not" >&2
+  echo "setup: install into it. Put another python3 >= 3.11 first on PATH (pyenv, or a virtual environment" >&2
+  echo "setup: you activate: python3 -m venv ~/demxval-venv && . ~/demxval-venv/bin/activate) and run this again." >&2
+  exit 1
+fi
 if [ ${#need[@]} -gt 0 ]; then
   echo "setup: installing Debian packages: ${need[*]}"
   $SUDO env DEBIAN_FRONTEND=noninteractive apt-get update -qq
   $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need[@]}" >/dev/null
+else
+  echo "setup: Debian packages already installed"
 fi
 echo "setup: installing demxval (pip install -e .[test,pybullet])"
-python3 -m pip install -q --disable-pip-version-check -e ".[test,pybullet]" 2>&1 | grep -v "Running pip as the 'root' user" || true
-python3 -c "import demxval, pybullet" >/dev/null
+# --root-user-action=ignore, on purpose: the README's two commands call `python3` and `demxval`
+# from PATH, so the package goes into that interpreter, not a virtual environment the caller's
+# shell would not see. On the machines this targets that interpreter is pyenv's own python3
+# (not Debian's /usr/bin/python3, which apt and YADE use and pip never touches), so the warning
+# pip prints for root ("can break the system package manager") does not apply.
+"$PY" -m pip install -q --disable-pip-version-check --root-user-action=ignore -e ".[test,pybullet]"
+"$PY" -c "import demxval.cli, demxval.scenarios, pybullet" >/dev/null
 echo "setup: done"
