@@ -14,6 +14,10 @@ Canonical column names (SI units throughout):
     along its normal from where the scenario put it: positive is towards the particles), ``fx fy
     fz`` [N] (force the particles exert on the wall), and for staged scenes ``stage`` (its name).
 
+``layers`` (scenes with ``kind = "layers"`` probes): one :class:`LayerSeries` per such probe, in
+probe order: the mean position along the probe's axis of each group of particles chosen by their
+position at step 0, sampled inside the engine every ``every`` steps (step 0 included).
+
 ``packings`` (staged scenes): stage name -> the neutral packing at the end of that stage
 (:class:`demxval.scenarios.packing.Packing`), and ``meta["stages"]``: one dict per stage run, with
 ``name``, ``kind``, ``start_step``, ``end_step`` and ``ended_by`` ("until" or "duration").
@@ -23,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
 import pandas as pd
 
 PARTICLE_COLUMNS = (
@@ -43,6 +48,35 @@ FIELD_COLUMNS = {
 
 
 @dataclass(frozen=True)
+class LayerSeries:
+    """Mean positions of layers of particles along one axis, sampled inside the engine.
+
+    Attributes
+    ----------
+    axis : int
+        0, 1, 2: the axis the layers are stacked along and their positions are averaged on.
+    step : numpy.ndarray
+        Timestep of each sample, shape (T,), from 0, every ``every`` steps of the probe.
+    time : numpy.ndarray
+        ``step * dt`` [s], shape (T,).
+    bounds : numpy.ndarray
+        Shape (K, 2): each layer's (lo, hi] along ``axis`` in the starting state [m]; a particle
+        belongs to a layer when its centre at step 0 lies in it, for the whole run.
+    count : numpy.ndarray
+        Shape (K,): particles in each layer (every layer holds at least one).
+    position : numpy.ndarray
+        Shape (T, K): number-weighted mean centre position of each layer's particles [m].
+    """
+
+    axis: int
+    step: np.ndarray
+    time: np.ndarray
+    bounds: np.ndarray
+    count: np.ndarray
+    position: np.ndarray
+
+
+@dataclass(frozen=True)
 class Results:
     """Engine output in canonical form.
 
@@ -56,6 +90,10 @@ class Results:
         Per-step wall table (possibly empty).
     meta : dict
         Engine version, timestep used, steps run and anything else the reader learnt.
+    packings : dict
+        Stage name -> :class:`demxval.scenarios.packing.Packing` (staged scenes).
+    layers : tuple of LayerSeries
+        One per ``layers`` probe, in probe order (see the module docstring).
     """
 
     engine: str
@@ -63,6 +101,7 @@ class Results:
     walls: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=list(WALL_COLUMNS)))
     meta: dict = field(default_factory=dict)
     packings: dict = field(default_factory=dict)
+    layers: tuple[LayerSeries, ...] = ()
 
     def particle(self, pid: int) -> pd.DataFrame:
         """Rows of one particle, indexed from 0, sorted by step."""
