@@ -26,7 +26,9 @@ from pathlib import Path
 from demxval.backends import machine_cores, make_backend
 from demxval.runner import discover
 from demxval.scenarios import load_scenario
-from demxval.suites import DT_FRACTIONS, Cell, at_fraction, run_matrix
+from demxval.matrix import Cell, run_matrix
+from demxval.scenarios.transforms import at_fraction
+from demxval.studies.pairs import DT_FRACTIONS
 
 SCENES = ("pair-elastic", "plane-elastic", "pair-bidisperse", "pair-damped")
 

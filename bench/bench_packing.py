@@ -19,9 +19,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from demxval.packing_suite import PACKING_ENGINES, STRESSES, packing_scene
+from demxval.studies.packings import PACKING_ENGINES, STRESSES, packing_scene
 from demxval.runner import discover
-from demxval.suites import Cell, run_matrix
+from demxval.matrix import Cell, run_matrix
 
 
 def bench(engines, size: str, tag: str, seed: int, store: Path, timeout: float) -> list[dict]:

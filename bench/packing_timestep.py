@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from demxval.packing_suite import STRESSES, packing_scene
+from demxval.studies.packings import STRESSES, packing_scene
 from demxval.reports.packings import engine_differences, packing_row, packing_summary
-from demxval.suites import Cell, run_matrix
+from demxval.matrix import Cell, run_matrix
 
 
 def scene(size: str, tag: str, seed: int, fraction: float):

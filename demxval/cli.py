@@ -7,9 +7,9 @@ import sys
 from pathlib import Path
 
 from .scenarios import ScenarioError, library_names, load_scenario
+from .studies import DEFAULT as DEFAULT_SUITE
+from .studies import study_names
 
-#: `demxval report` without --suite (a key of demxval.suites.SUITES, imported only when a report runs)
-DEFAULT_SUITE = "quick"
 
 
 def _validate(args) -> int:
@@ -58,16 +58,16 @@ def _engines(args) -> int:
 
 
 def _report(args) -> int:
-    from .suites import SUITES, run_suite
+    from .studies import run_study
 
-    if args.suite not in SUITES:
-        print(f"unknown suite {args.suite!r}; known: {', '.join(SUITES)}", file=sys.stderr)
+    if args.suite not in study_names():
+        print(f"unknown suite {args.suite!r}; known: {', '.join(study_names())}", file=sys.stderr)
         return 2
     from .runs_cli import SETUP_ERRORS, execution_options
 
     engines = args.engines.split(",") if args.engines else None
     try:
-        path = run_suite(args.suite, Path(args.out), Path(args.store), engines=engines, timeout=args.timeout,
+        path = run_study(args.suite, Path(args.out), Path(args.store), engines=engines, timeout=args.timeout,
                          **execution_options(args))
     except SETUP_ERRORS as err:
         print(f"demxval report: {err}", file=sys.stderr)
@@ -98,8 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.set_defaults(func=_engines)
     r = sub.add_parser("report", help="run a suite on every installed engine and write the report")
     r.add_argument("--suite", default=DEFAULT_SUITE,
-                   help="named suite (default: quick = pairs + packings-smoke, the first look; bigger studies: "
-                        "packings, ...)")
+                   help=f"named study (default: {DEFAULT_SUITE}, the first look); one of: {', '.join(study_names())}")
     r.add_argument("--out", default="demxval-report", help="report folder (default: ./demxval-report)")
     r.add_argument("--store", default="demxval-runs", help="run store folder (default: ./demxval-runs)")
     r.add_argument("--engines", default=None, help="comma-separated subset of engines")
@@ -109,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_execution_options(r)
     add_runs_parser(sub)
-    from .regress import add_regress_parser
+    from .studies.regress import add_regress_parser
 
     add_regress_parser(sub)
     return p

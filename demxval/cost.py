@@ -159,7 +159,7 @@ def measure(engines: list[str], store: Path, repeats: int = 3) -> dict[str, Engi
 
     from .runner import run_scenario
     from .scenarios import load_scenario
-    from .suites import at_fraction
+    from .scenarios.transforms import at_fraction
 
     out = {}
     for engine in engines:

@@ -48,7 +48,7 @@ def add_execution_options(p: argparse.ArgumentParser) -> None:
 
 
 def execution_options(args) -> dict:
-    """The keyword arguments of :func:`demxval.suites.run_matrix` from parsed flags."""
+    """The keyword arguments of :func:`demxval.matrix.run_matrix` from parsed flags."""
     return {"backend": args.backend, "scheduler": args.scheduler, "workers": args.workers,
             "cores_per_run": args.cores_per_run, "quiet": args.quiet, "verbose": args.verbose,
             "max_cost": args.max_cost, "yes": args.yes, "ask": ask_terminal if sys.stdin.isatty() else None}

@@ -32,7 +32,7 @@ MODULI = ("constrained_modulus", "shear_modulus", "youngs_modulus", "poisson_rat
 
 # ============================================================================ per run
 def _scene_info(sc) -> dict:
-    from ..packing_suite import is_moduli, stress_of
+    from ..studies.packings import is_moduli, stress_of
 
     m = re.search(r"-s(\d+)$", sc.meta.name)
     size = re.sub(r"^(oedo|moduli)-((?:box-)?[a-z]+)-.*$", r"\2", sc.meta.name)  # "ci", "box-ci", ...

@@ -205,7 +205,7 @@ def native_table(metrics: pd.DataFrame) -> pd.DataFrame:
 
 
 def _force_plots(outcomes, runs, curves, refs) -> str:
-    from ..suites import PAIR_SCENES
+    from ..studies.pairs import PAIR_SCENES
 
     out = []
     for scene in [s for s in dict.fromkeys(o.scenario.meta.name for o in outcomes) if s in PAIR_SCENES]:
@@ -287,7 +287,7 @@ def _variant_section(metrics: pd.DataFrame, native: pd.DataFrame) -> str:
 
 def _series(metrics: pd.DataFrame) -> pd.DataFrame:
     """Metric rows of the timestep series (the pair scenes, harness mapping)."""
-    from ..suites import PAIR_SCENES
+    from ..studies.pairs import PAIR_SCENES
 
     return metrics[(metrics["variant"] == "") & metrics["scenario"].isin(PAIR_SCENES)
                    & metrics["metric"].isin(["contact_duration", "max_overlap", "max_normal_force"])]

@@ -7,7 +7,8 @@ import stat
 from pathlib import Path
 
 from demxval.scenarios import load_scenario
-from demxval.suites import Cell, at_fraction
+from demxval.matrix import Cell
+from demxval.scenarios.transforms import at_fraction
 
 #: timesteps (fractions of the Hertz contact time) that make distinct runs of one scene
 FRACTIONS = (1 / 25, 1 / 50, 1 / 100, 1 / 200, 1 / 400, 1 / 800)

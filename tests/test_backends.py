@@ -22,7 +22,7 @@ from demxval.cli import main
 from demxval.cost import RATES, CostRefused, check_budget, estimate, format_estimate
 from demxval.progress import MatrixProgress, Running, current_step, last_step_in
 from demxval.store import COMPLETE, PARTIAL, RunStore
-from demxval.suites import run_matrix
+from demxval.matrix import run_matrix
 
 TESTS = Path(__file__).parent
 
@@ -59,7 +59,7 @@ HARNESS = """
 import sys
 sys.path.insert(0, {tests!r})
 from runs_helpers import pair_cells
-from demxval.suites import run_matrix
+from demxval.matrix import run_matrix
 
 if __name__ == "__main__":
     run_matrix(pair_cells(4), sys.argv[1], 60, backend="pool", workers=2, quiet=True)

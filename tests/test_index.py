@@ -6,12 +6,13 @@ import json
 
 from demxval.cli import DEFAULT_SUITE, build_parser
 from demxval.reports.index import verdict_counts, write_index
-from demxval.suites import QUICK_PARTS, SUITES
+from demxval.studies import study_names
+from demxval.studies.quick import QUICK_PARTS
 
 
 def test_default_suite_is_the_quick_look_with_packings():
     assert build_parser().parse_args(["report"]).suite == DEFAULT_SUITE == "quick"
-    assert set(QUICK_PARTS) <= set(SUITES) and "packings-smoke" in QUICK_PARTS and "pairs" in QUICK_PARTS
+    assert set(QUICK_PARTS) <= set(study_names()) and "packings-smoke" in QUICK_PARTS and "pairs" in QUICK_PARTS
 
 
 def _part(tmp_path, name, payload):

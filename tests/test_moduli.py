@@ -13,7 +13,7 @@ from demxval.metrics.moduli import (
     paper_reference, power_law, shear_modulus, strain_record,
 )
 from demxval.metrics.theory.emt import bulk_modulus, digby, walton
-from demxval.packing_suite import ModuliProtocol, moduli_scene, plan_moduli, servo_of
+from demxval.studies.packings import ModuliProtocol, moduli_scene, plan_moduli, servo_of
 from demxval.scenarios.packing import write_packing
 
 M_TRUE, G_TRUE = 2.7e8, 5.0e7
@@ -42,7 +42,7 @@ def test_moduli_scene_stages_follow_the_protocol(scene):
 
 
 def test_packing_scene_seeds_are_deterministic():
-    from demxval.packing_suite import packing_scene
+    from demxval.studies.packings import packing_scene
 
     prep = packing_scene("smoke", "55kpa", 7)
     assert prep.meta.name == "oedo-smoke-55kpa-s7" and prep.sources[0]["seed"] == 7

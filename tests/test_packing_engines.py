@@ -13,7 +13,7 @@ from scipy.optimize import brentq
 
 from demxval.metrics.moduli import linear_fit, shear_modulus, strain_record
 from demxval.metrics.packing import find_contacts, measure_packing
-from demxval.packing_suite import moduli_scene
+from demxval.studies.packings import moduli_scene
 from demxval.reports.tolerances import MODULI_ENGINES
 from demxval.runner import run_scenario
 from demxval.scenarios.packing import write_packing

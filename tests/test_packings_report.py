@@ -12,7 +12,7 @@ from packing_helpers import lattice, moduli_results
 
 from demxval.adapters.base import RunRecord
 from demxval.adapters.results import Results
-from demxval.packing_suite import moduli_scene
+from demxval.studies.packings import moduli_scene
 from demxval.reports.packings import write_packing_report
 from demxval.runner import Outcome
 from demxval.scenarios import scenario_from_dict

@@ -10,7 +10,7 @@ import tomllib
 import pytest
 
 from demxval.cli import main
-from demxval.regress import DEFAULT_BASELINE, SCENARIO_DIR_ENV, compare, format_table, make_baseline, read_baseline
+from demxval.studies.regress import DEFAULT_BASELINE, SCENARIO_DIR_ENV, compare, format_table, make_baseline, read_baseline
 from demxval.reports.tolerances import PACKING_FRACTION_ENGINES, REGRESS_DETERMINISTIC, RESTITUTION
 from demxval.scenarios import library_path
 

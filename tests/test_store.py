@@ -14,7 +14,8 @@ from demxval.cli import main
 from demxval.runner import prepare, run_scenario
 from demxval.scenarios import load_scenario
 from demxval.store import COMPLETE, PARTIAL, RECORD, RunIdentity, RunStore, StoreError, parse_age
-from demxval.suites import Cell, at_fraction, cell_key, run_matrix
+from demxval.matrix import Cell, cell_key, run_matrix
+from demxval.scenarios.transforms import at_fraction
 
 
 def ident(**changes) -> RunIdentity:

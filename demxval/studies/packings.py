@@ -1,4 +1,4 @@
-"""The packings suites: oedometric packings per engine, stress and seed, then moduli of one shared packing.
+"""The packings studies: oedometric packings per engine, stress and seed, then moduli of one shared packing.
 
 ``packings`` (ci size): every stress (10, 22, 55, 113 kPa) x seeds 1, 2, 3 x every engine asked
 for (pybullet shows as unsupported: periodic scenes), and the walled-box variant of the cell
@@ -56,9 +56,11 @@ from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
-from .metrics.theory.emt import walton
-from .scenarios import Scenario, library_path, scenario_from_dict
-from .scenarios.packing import read_packing, write_packing
+from ..matrix import Cell
+from ..metrics.theory.emt import walton
+from ..scenarios import Scenario, library_path, scenario_from_dict
+from ..scenarios.packing import read_packing, write_packing
+from . import Study
 
 #: the library's stresses, tag -> Pa
 STRESSES = {"10kpa": 10e3, "22kpa": 22e3, "55kpa": 55e3, "113kpa": 113e3}
@@ -137,7 +139,7 @@ class ModuliPlan:
 
 def plan_moduli(prep: Scenario, packing, protocol: ModuliProtocol = ModuliProtocol()) -> ModuliPlan:
     """Strain and shear amplitudes and rates for a packing (formulas in the module docstring)."""
-    from .metrics.packing import cell_geometry, packing_fraction
+    from ..metrics.packing import cell_geometry, packing_fraction
 
     _, servo = servo_of(prep)
     mat = prep.material(packing.material[0])
@@ -224,8 +226,6 @@ def packing_file(outcome, store: Path, stage: str = PREP_STAGE) -> Path:
 # ============================================================================ the suites
 def preparation_cells(engines, size: str, tags, seeds, path_for=None) -> list:
     """Cells of the preparation runs: every stress tag x seed x engine."""
-    from .suites import Cell
-
     cells = []
     for tag in tags:
         for seed in seeds:
@@ -250,8 +250,6 @@ def shared_outcomes(outcomes, seed: int = SEEDS[0]) -> dict[str, object]:
 
 def moduli_cells(engines, shared: dict, store: Path, protocol: ModuliProtocol = ModuliProtocol()) -> list:
     """One moduli cell per shared packing and engine, its upstream the packing's run."""
-    from .suites import Cell
-
     cells = []
     for o in shared.values():
         sc = moduli_scene(o.scenario, packing_file(o, store), protocol)
@@ -265,7 +263,7 @@ def run_packings(engines, run, store: Path, *, size: str = "ci", tags=tuple(STRE
     """Preparation runs (the periodic cell at ``tags`` over ``seeds``, and the walled boxes of
     ``box``), then moduli runs on the shared periodic packings; every outcome, preparations first.
 
-    ``run(cells)`` executes cells (:func:`demxval.suites.run_matrix` with the suite's options);
+    ``run(cells)`` executes cells (:func:`demxval.matrix.run_matrix` with the study's options);
     ``path_for(size, tag)`` may name another preparation scenario file than the library's.
     """
     cells = preparation_cells(engines, size, tags, seeds, path_for)
@@ -278,18 +276,19 @@ def run_packings(engines, run, store: Path, *, size: str = "ci", tags=tuple(STRE
     return prep + (run(cells) if cells else [])
 
 
-def _report(outcomes, engines, out):
-    from .reports.packings import write_packing_report
+def write(outcomes, engines, out):
+    """The packings report (:func:`demxval.reports.packings.write_packing_report`)."""
+    from ..reports.packings import write_packing_report
 
     return write_packing_report(outcomes, engines, out)
 
 
-#: suite name -> (run function (engines, run, store) -> outcomes, report writer)
-PACKING_SUITES = {
-    "packings": (partial(run_packings, size="ci", box=BoxPlan()), _report),
-    "packings-smoke": (partial(run_packings, size="smoke", tags=("55kpa",), seeds=(1,)), _report),
-    "packings-paper": (partial(run_packings, size="paper", tags=("55kpa", "113kpa"), seeds=(1,)), _report),
-}
+PACKINGS = Study("packings", partial(run_packings, size="ci", box=BoxPlan()), write,
+                 "ci packings: 4 stresses x 3 seeds x engines, moduli of shared packings, the walled box")
+SMOKE = Study("packings-smoke", partial(run_packings, size="smoke", tags=("55kpa",), seeds=(1,)), write,
+              "one smoke packing per engine at 55 kPa and the moduli of one shared packing")
+PAPER = Study("packings-paper", partial(run_packings, size="paper", tags=("55kpa", "113kpa"), seeds=(1,)), write,
+              "paper-size packings (4100 beads) at 55 and 113 kPa, one seed, with moduli")
 
 
 def stress_of(scenario: Scenario) -> float:
@@ -303,4 +302,4 @@ def is_moduli(scenario: Scenario) -> bool:
 
 
 __all__ = ["STRESSES", "SEEDS", "ModuliProtocol", "packing_scene", "moduli_scene", "plan_moduli", "run_packings",
-           "PACKING_SUITES", "packing_file"]
+           "PACKINGS", "SMOKE", "PAPER", "packing_file"]

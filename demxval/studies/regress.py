@@ -40,14 +40,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from .reports.tolerances import (
+from ..reports.tolerances import (
     HERTZ_PEAKS, PACKING_FRACTION_ENGINES, REGRESS_COORDINATION, REGRESS_DETERMINISTIC, REGRESS_PACKING, RESTITUTION,
     WALL_STRESS, Tolerance,
 )
 
 FORMAT = "demxval-regress/1"
 SCENARIO_DIR_ENV = "DEMXVAL_REGRESS_SCENARIOS"
-DEFAULT_BASELINE = Path(__file__).resolve().parents[1] / "tests" / "baselines" / "regress-smoke.json"
+DEFAULT_BASELINE = Path(__file__).resolve().parents[2] / "tests" / "baselines" / "regress-smoke.json"
 PAIR_SCENES = ("pair-elastic", "pair-damped")
 PAIR_FRACTION = 1 / 50
 PACKING = ("smoke", "55kpa", 1)
@@ -78,7 +78,7 @@ TIERS: dict[str, tuple[Tolerance, Tolerance]] = {
 # ============================================================================ the suite
 def scenario_path(name: str) -> Path:
     """``$DEMXVAL_REGRESS_SCENARIOS/<name>.toml`` if it exists, else the library's file."""
-    from .scenarios import library_path
+    from ..scenarios import library_path
 
     override = os.environ.get(SCENARIO_DIR_ENV)
     if override and (Path(override) / f"{name}.toml").is_file():
@@ -88,9 +88,10 @@ def scenario_path(name: str) -> Path:
 
 def smoke_cells(engines: list[str]) -> list:
     """The cells of ``regress-smoke``."""
-    from .packing_suite import packing_scene
-    from .scenarios import load_scenario
-    from .suites import Cell, at_fraction
+    from ..matrix import Cell
+    from ..scenarios import load_scenario
+    from ..scenarios.transforms import at_fraction
+    from .packings import packing_scene
 
     cells = [Cell(at_fraction(load_scenario(scenario_path(n)), PAIR_FRACTION), e) for n in PAIR_SCENES for e in engines]
     size, tag, seed = PACKING
@@ -106,7 +107,7 @@ def capped(sc, cap: float):
 
 
 def regress_smoke(engines, run, store) -> list:
-    """Run the regress-smoke cells (``run`` as in :data:`demxval.suites.SUITES`)."""
+    """Run the regress-smoke cells (``run`` as in a study's ``run_cells``)."""
     return run(smoke_cells(engines))
 
 
@@ -119,9 +120,9 @@ def metric_rows(outcome) -> list[dict]:
     """The regression metrics of one good outcome: scenario, engine, metric, value, unit."""
     base = {"scenario": outcome.scenario.meta.name, "engine": outcome.engine}
     if outcome.scenario.stages:
-        from .metrics.packing import measure_packing
+        from ..metrics.packing import measure_packing
 
-        from .metrics.packing import servo_target
+        from ..metrics.packing import servo_target
 
         pm = measure_packing(outcome.scenario, outcome.results)
         vals = pm.values()
@@ -133,7 +134,7 @@ def metric_rows(outcome) -> list[dict]:
                 rows.append({**base, "metric": "wall_stress", "value": vals[f"wall_stress_{w.name}"], "unit": "Pa",
                              "scale": target})
         return rows
-    from .metrics.contact import measure_contact
+    from ..metrics.contact import measure_contact
 
     m = measure_contact(outcome.scenario, outcome.results)
     names = {x.name: x for x in m.measurements}
@@ -230,7 +231,7 @@ def _num(x) -> str:
 # ============================================================================ baseline
 def make_baseline(suite: str, rows: list[dict], versions: dict) -> dict:
     """The baseline document: metric values, engine versions, machine."""
-    from .reports.provenance import machine_info
+    from ..reports.provenance import machine_info
 
     return {"format": FORMAT, "suite": suite, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "machine": machine_info(), "engines": dict(sorted(versions.items())),
@@ -254,8 +255,8 @@ def read_baseline(path: Path) -> dict:
 # ============================================================================ the verb
 def run_regress(suite: str, engines, store: Path, timeout: float, **options) -> tuple[list[dict], dict, dict]:
     """Run a regress suite; returns its metric rows, run statuses and engine versions."""
-    from .adapters import ENGINES
-    from .suites import run_matrix
+    from ..adapters import ENGINES
+    from ..matrix import run_matrix
 
     engines = list(engines or ENGINES)
     outcomes = REGRESS_SUITES[suite](engines, lambda cells: run_matrix(cells, store, timeout, **options), store)
@@ -264,7 +265,7 @@ def run_regress(suite: str, engines, store: Path, timeout: float, **options) -> 
 
 def regress_main(args) -> int:
     """``demxval regress``: 0 if every metric holds, 1 on a regression, 2 on a usage problem."""
-    from .runs_cli import SETUP_ERRORS, execution_options
+    from ..runs_cli import SETUP_ERRORS, execution_options
 
     suite = ALIASES.get(args.suite, args.suite)
     if suite not in REGRESS_SUITES:
@@ -310,7 +311,7 @@ def _update(path: Path, suite: str, rows, versions, bad) -> int:
 
 def add_regress_parser(sub) -> None:
     """The ``regress`` verb."""
-    from .runs_cli import add_execution_options
+    from ..runs_cli import add_execution_options
 
     r = sub.add_parser("regress", help="run a small suite and compare every metric with a committed baseline")
     r.add_argument("--suite", default="regress-smoke", help="regress suite (default regress-smoke, alias smoke)")

@@ -1,0 +1,69 @@
+"""The pairs study: the library's pair impacts at five timesteps on every engine, adapter variants
+beside the harness's mapping, and the oblique sweep (``demxval report --suite pairs``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..adapters import get_adapter
+from ..matrix import Cell
+from ..runner import Outcome
+from ..scenarios import load_scenario
+from ..scenarios.transforms import at_angle, at_fraction
+from . import Study
+
+#: timesteps of the convergence study, as fractions of the Hertz contact time
+DT_FRACTIONS = (1 / 25, 1 / 50, 1 / 100, 1 / 200, 1 / 400)
+PAIR_SCENES = ("pair-elastic", "plane-elastic", "pair-bidisperse", "pair-damped", "pair-damped-clamped")
+#: incidence angles [deg] of the oblique sweep on plane-oblique (gross sliding above ~56 deg)
+OBLIQUE_ANGLES = (5.0, 15.0, 30.0, 45.0, 52.0, 60.0, 65.0, 70.0, 80.0)
+OBLIQUE_SCENES = ("pair-spin",)
+#: adapter variants shown beside the harness's mapping ("what the mapping is worth"), and the
+#: scene each is run on (at T_c/50)
+VARIANT_SCENES = {"native_damping": "pair-damped", "default_plane_geometry": "plane-elastic"}
+OBLIQUE_DT_FRACTION = 1 / 100
+
+
+def oblique_cells(engines: list[str]) -> list[Cell]:
+    """The oblique sweep of plane-oblique and the spinning pair, at OBLIQUE_DT_FRACTION."""
+    base = load_scenario("plane-oblique")
+    scenes = [at_fraction(at_angle(base, a), OBLIQUE_DT_FRACTION) for a in OBLIQUE_ANGLES]
+    scenes += [at_fraction(load_scenario(n), OBLIQUE_DT_FRACTION) for n in OBLIQUE_SCENES]
+    return [Cell(sc, e) for sc in scenes for e in engines]
+
+
+def pair_matrix(engines: list[str]) -> list[Cell]:
+    """The pairs suite: every pair scene at every DT_FRACTIONS, native-damping variants, oblique."""
+    cells = []
+    for name in PAIR_SCENES:
+        base = load_scenario(name)
+        for f in DT_FRACTIONS:
+            cells += [Cell(at_fraction(base, f), e) for e in engines]
+        for variant, scene in VARIANT_SCENES.items():
+            if scene == name:
+                cells += [Cell(at_fraction(base, 1 / 50), e, variant) for e in engines if variant in _variants(e)]
+    return cells + oblique_cells(engines)
+
+
+def _variants(engine: str) -> dict:
+    try:
+        return get_adapter(engine).variants
+    except ImportError:
+        return {}
+
+
+
+def run(engines: list[str], run_cells, store: Path) -> list[Outcome]:
+    """The pairs matrix, run."""
+    return run_cells(pair_matrix(engines))
+
+
+def write(outcomes, engines: list[str], out: Path) -> Path:
+    """The pairs report (:func:`demxval.reports.pairs.write_pair_report`)."""
+    from ..reports.pairs import write_pair_report
+
+    return write_pair_report(outcomes, engines, out)
+
+
+STUDY = Study("pairs", run, write, "pair impacts at five timesteps, adapter variants, the oblique sweep")
