@@ -22,6 +22,8 @@ import traceback
 from dataclasses import dataclass, field
 
 BACKENDS = ("serial", "pool", "dask")
+#: prefix of a worker's stdout lines that carry a message for the pool (demxval/worker.py)
+RESULT = "DEMXVAL-RESULT "
 #: seconds to wait for a Dask scheduler to answer before giving up
 CONNECT_TIMEOUT = 10.0
 
@@ -334,8 +336,6 @@ class _Worker:
 
     def _read(self) -> None:
         import json
-
-        from .worker import RESULT
 
         for line in self.proc.stdout:
             if not line.startswith(RESULT):

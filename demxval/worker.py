@@ -15,7 +15,7 @@ import signal
 import sys
 import threading
 
-RESULT = "DEMXVAL-RESULT "
+from .backends import RESULT  # stdlib-only module: the worker stays light until its first task
 
 
 def _reader(tasks: queue.Queue) -> None:
@@ -47,3 +47,4 @@ def main() -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
