@@ -76,7 +76,7 @@ class Sweep(DriveAmplitude):
         return [self.start + k * self.step for k in range(self.count)]
 
 
-class Chirp(Frozen):
+class Broadband(Frozen):
     """A broadband drive: a linear chirp from ``start`` to ``stop`` [Hz] over ``duration``, with a
     constant wall-velocity amplitude (so the high frequencies are not starved) or a constant
     displacement amplitude, then ``ringdown`` with the wall held, sampled every ``sample_every`` steps.
@@ -92,7 +92,7 @@ class Chirp(Frozen):
     sample_every: Annotated[int, Field(ge=1, le=1_000_000)] = 20
 
     @model_validator(mode="after")
-    def _valid(self) -> "Chirp":
+    def _valid(self) -> "Broadband":
         if not self.stop > self.start:
             raise ValueError(f"stop = {self.stop!r} Hz must be above start = {self.start!r} Hz")
         given = [k for k in ("velocity_amplitude", "amplitude", "drive_strain") if getattr(self, k) is not None]

@@ -6,7 +6,7 @@ import pytest
 from pydantic import ValidationError
 
 from demxval.scenarios import load_scenario
-from demxval.scenarios.probing import Chirp, Sweep, check_probe, sample_height
+from demxval.scenarios.probing import Broadband, Sweep, check_probe, sample_height
 
 
 def _sweep(**kw):
@@ -39,7 +39,7 @@ def test_bad_sweeps_are_refused(kw, words):
 def test_bad_chirps_are_refused(kw, words):
     base = {"start": "3 kHz", "stop": "80 kHz", "duration": "2 ms", "velocity_amplitude": "3e-5 m/s"}
     with pytest.raises(ValidationError, match=words):
-        Chirp(**(base | kw))
+        Broadband(**(base | kw))
 
 
 def test_probe_checks_name_what_is_wrong():
