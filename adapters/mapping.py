@@ -12,6 +12,48 @@ import math
 
 from ..scenarios import physics
 
+# ----------------------------------------------------------------------------- wall drives (decks)
+# The chirp of a `motion.chirp` as a formula of LIGGGHTS' and LAMMPS' equal-style variables (the same
+# syntax in both): the one place the decks get it from. The Python runners evaluate the same
+# formula, with the same constants in the same order, in engine_scripts/stage_rules.py
+# (chirp_constants, motion_offset); tests/test_resonance_inputs.py keeps the two equal.
+
+def chirp_arguments(chirp, duration: float) -> dict:
+    """A scenario chirp (``Motion.chirp``) over a stage of ``duration`` T as the plain keyword
+    arguments of :func:`chirp_expression` (but ``tau``), which are also the Python runners' settings."""
+    return {"start": chirp.start, "stop": chirp.stop, "duration": float(duration),
+            "velocity_amplitude": chirp.velocity_amplitude, "amplitude": chirp.amplitude}
+
+
+def chirp_constants(start: float, stop: float, duration: float, velocity_amplitude: float | None,
+                    amplitude: float | None) -> tuple[float, float, float, float, float]:
+    """``(c, f0, k, w0, q)`` of ``d(t) = c / (f0 + k t) * sin(w0 t + q t^2)`` (constant velocity
+    amplitude V0: ``c = V0 / (2 pi)``) or ``d(t) = c sin(w0 t + q t^2)`` (constant amplitude A: ``c =
+    A``, ``k = 0`` unused): ``k = (f1 - f0) / T``, ``w0 = 2 pi f0``, ``q = pi k``.
+
+    The chirp ``d(t) = a(t) sin(phi(t))``, ``phi(t) = 2 pi (f0 t + (f1 - f0) t^2 / (2 T))`` (phase of
+    the instantaneous frequency ``f(t) = f0 + (f1 - f0) t / T``), ``a(t) = V0 / (2 pi f(t))`` or A,
+    written with constants computed once (``stage_rules.chirp_constants`` computes the same ones).
+    """
+    k = (float(stop) - float(start)) / float(duration)
+    w0, q = 2.0 * math.pi * float(start), math.pi * k
+    c = float(velocity_amplitude) / (2.0 * math.pi) if velocity_amplitude is not None else float(amplitude)
+    return c, float(start), k, w0, q
+
+
+def chirp_expression(start: float, stop: float, duration: float, tau: str, velocity_amplitude: float | None = None,
+                     amplitude: float | None = None) -> str:
+    """Deck formula of a chirp's displacement along the wall normal at stage time ``tau`` (a formula) [m].
+
+    ``c/(f0+k*tau)*sin(w0*tau+q*tau*tau)`` (constant velocity amplitude) or ``c*sin(w0*tau+q*tau*tau)``
+    (constant displacement amplitude), constants from :func:`chirp_constants`; ``duration`` T is the
+    stage's. Evaluated left to right, as Python evaluates ``stage_rules.motion_offset``.
+    """
+    c, f0, k, w0, q = chirp_constants(start, stop, duration, velocity_amplitude, amplitude)
+    wave = f"sin({w0!r}*{tau}+{q!r}*{tau}*{tau})"
+    return f"{c!r}/({f0!r}+{k!r}*{tau})*{wave}" if velocity_amplitude is not None else f"{c!r}*{wave}"
+
+
 # ----------------------------------------------------------------------------- LIGGGHTS
 # (LIGGGHTS section)
 # LIGGGHTS' `pair_style gran model hertz tangential history` is the reference model of the study
@@ -89,20 +131,24 @@ def liggghts_servo_velocity_expression(stress: str, target: float, gain: float, 
 
 
 def liggghts_motion_velocity_expression(velocity: float, amplitude: float, frequency: float | None,
-                                        dt: float, start: str) -> str:
+                                        dt: float, start: str, chirp: dict | None = None) -> str:
     """Normal wall velocity that makes a `linear/variable` mesh follow ``d(t)`` step by step.
 
-    ``d(t) = velocity t + amplitude sin(2 pi frequency t)`` from the stage start. The mesh moves
-    by ``v dt`` in step n + 1 (where `step` reads n + 1), so ``v = [d(m dt) - d((m - 1) dt)] / dt``
+    ``d(t) = velocity t + amplitude sin(2 pi frequency t)`` from the stage start, or ``velocity t``
+    plus a chirp (``chirp``: the keyword arguments of :func:`chirp_expression` but ``tau``). The mesh
+    moves by ``v dt`` in step n + 1 (where `step` reads n + 1), so ``v = [d(m dt) - d((m - 1) dt)] / dt``
     with ``m = step - start``: ``velocity + amplitude (sin(w m) - sin(w (m - 1))) / dt``,
-    ``w = 2 pi frequency dt``, and the wall sits on ``d`` at every step (up to round-off).
-    ``start`` is the formula of the stage's first step.
+    ``w = 2 pi frequency dt`` (a chirp: ``(chirp(m dt) - chirp((m - 1) dt)) / dt``), and the wall sits
+    on ``d`` at every step (up to round-off). ``start`` is the formula of the stage's first step.
     """
     v = repr(float(velocity))
+    m = f"(step-{start})"
+    if chirp is not None:
+        now, before = (chirp_expression(tau=f"({n}*{float(dt)!r})", **chirp) for n in (m, f"({m}-1)"))
+        return f"({v}+({now}-{before})/{float(dt)!r})"
     if not amplitude:
         return v
     w = repr(2.0 * math.pi * float(frequency) * float(dt))
-    m = f"(step-{start})"
     return f"({v}+{float(amplitude) / float(dt)!r}*(sin({w}*{m})-sin({w}*({m}-1))))"
 
 # ----------------------------------------------------------------------------- YADE
@@ -468,14 +514,19 @@ def lammps_servo_velocity_expression(stress: str, target: float, gain: float, ma
     return lammps_clamp_expression(f"({float(gain)!r}*({float(target)!r}-{stress}))", max_velocity)
 
 
-def lammps_motion_expression(velocity: float, amplitude: float, frequency: float | None, tau: str) -> str:
+def lammps_motion_expression(velocity: float, amplitude: float, frequency: float | None, tau: str,
+                             chirp: dict | None = None) -> str:
     """Normal displacement of a prescribed motion at stage time ``tau`` (a formula) [m].
 
-    ``d(tau) = velocity tau + amplitude sin(2 pi frequency tau)``; terms that are zero are left out.
+    ``d(tau) = velocity tau + amplitude sin(2 pi frequency tau)``, or ``velocity tau`` plus a chirp
+    (``chirp``: the keyword arguments of :func:`chirp_expression` but ``tau``); terms that are zero
+    are left out.
     """
     terms = [f"{float(velocity)!r}*{tau}"] if velocity else []
     if amplitude:
         terms.append(f"{float(amplitude)!r}*sin({2.0 * math.pi * float(frequency)!r}*{tau})")
+    if chirp is not None:
+        terms.append(chirp_expression(tau=tau, **chirp))
     return "+".join(terms) or "0.0"
 
 

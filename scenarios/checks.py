@@ -25,6 +25,7 @@ def check_scenario(sc: "Scenario") -> None:
     _check_overlaps(sc)
     _check_timestep(sc)
     _check_stages(sc)
+    _check_probes(sc)
 
 
 def _check_names(sc: "Scenario") -> None:
@@ -193,3 +194,23 @@ def _check_stages(sc: "Scenario") -> None:
                 raise ValueError(
                     f"stages[{i}].walls.{wname}.motion.tangential_velocity = {list(ctl.motion.tangential_velocity)} "
                     f"has a component along the wall normal ({'xyz'[w.axis]}); use motion.velocity for that")
+            if ctl.motion is not None and ctl.motion.oscillates:
+                _check_drive_gap(sc, f"stages[{i}].walls.{wname}.motion", w, ctl.motion.largest_amplitude)
+
+
+def _check_drive_gap(sc: "Scenario", where: str, w, amplitude: float) -> None:
+    """An oscillation must stay below the gap between the driven wall and the wall it faces (at step 0)."""
+    gaps = [(w.sign * (o.offset - w.offset), o.name) for o in sc.walls
+            if o.axis == w.axis and o.sign == -w.sign and w.sign * (o.offset - w.offset) > 0.0]
+    if gaps and amplitude >= min(gaps)[0]:
+        gap, name = min(gaps)
+        raise ValueError(f"{where}: largest displacement amplitude {amplitude!r} m is not below the gap {gap!r} m "
+                         f"between wall {w.name!r} and wall {name!r} that it faces (it would close it)")
+
+
+def _check_probes(sc: "Scenario") -> None:
+    from .layers import check_probe
+
+    for k, probe in enumerate(sc.probes):
+        if probe.kind == "layers":
+            check_probe(sc, k, probe)

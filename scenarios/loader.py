@@ -27,8 +27,8 @@ def _loc(loc: tuple) -> str:
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif part in ("function-after", "function-before") or "[" in str(part):
-            continue  # pydantic's internal validator names
+        elif part in ("function-after", "function-before") or "[" in str(part) or str(part).startswith("probe:"):
+            continue  # pydantic's internal validator names, the probe union's tags (model.AnyProbe)
         else:
             out += ("." if out else "") + str(part)
     return out or "(scenario)"

@@ -11,10 +11,10 @@ import hashlib
 import itertools
 import json
 import math
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_serializer, model_validator
 
 from . import physics
 from .units import (
@@ -41,6 +41,9 @@ FEATURES = {
     "wall.oscillation": "a wall displaced sinusoidally along its normal",
     "wall.shear": "a wall translating in its own plane (simple shear)",
     "stage.until": "a stage that ends early when the packing is at rest / at the target stress",
+    "stage.drag": "a stage with its own global viscous drag F = -gamma u (instead of the scene's)",
+    "wall.chirp": "a wall displaced along its normal by a linear chirp (constant velocity or displacement amplitude)",
+    "probe.layers": "mean positions of groups of particles (chosen at step 0) along an axis, sampled in the engine",
 }
 
 Name = Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,39}$")]
@@ -52,6 +55,22 @@ class Frozen(BaseModel):
     """Base of every scenario model: immutable, unknown fields rejected."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class Growing(Frozen):
+    """A model that gained optional fields after scenes were hashed: each field of
+    ``_absent_when_none`` is left out of its dumps while it is None, so that a scene which does not
+    use it keeps its canonical JSON, content hash and run keys (optional parts are absent, not null)."""
+
+    _absent_when_none: ClassVar[tuple[str, ...]] = ()
+
+    @model_serializer(mode="wrap")
+    def _drop_absent(self, handler):
+        data = handler(self)
+        for key in self._absent_when_none:
+            if data.get(key, 0) is None:
+                del data[key]
+        return data
 
 
 class Meta(Frozen):
@@ -228,21 +247,70 @@ class Servo(Frozen):
         return self.gain if self.gain is not None else self.max_velocity / self.stress
 
 
-class Motion(Frozen):
+class Chirp(Frozen):
+    """A linear chirp along a wall's normal over the stage time t in [0, T], T the stage's duration:
+    ``d(t) = a(t) sin(phi(t))``, ``phi(t) = 2 pi (f0 t + (f1 - f0) t^2 / (2 T))``, whose frequency
+    ``f(t) = f0 + (f1 - f0) t / T`` rises from ``start`` (f0) to ``stop`` (f1); ``a(t) =
+    velocity_amplitude / (2 pi f(t))`` (a constant velocity amplitude V0: a fixed displacement strains
+    a column by omega A / c, so it would starve the low frequencies of strain and swamp the high
+    ones) or the constant displacement ``amplitude`` A. The formula: ``adapters/mapping.py``
+    (:func:`chirp_expression`, decks) and ``stage_rules.motion_offset`` (Python runners).
+    """
+
+    start: Annotated[Frequency, Field(gt=0.0)]
+    stop: Annotated[Frequency, Field(gt=0.0)]
+    velocity_amplitude: Annotated[Velocity, Field(gt=0.0)] | None = None
+    amplitude: Annotated[Length, Field(gt=0.0)] | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Chirp":
+        if (self.velocity_amplitude is None) == (self.amplitude is None):
+            raise ValueError("chirp needs exactly one of velocity_amplitude [m/s] (constant wall-velocity "
+                             "amplitude) or amplitude [m] (constant displacement amplitude)")
+        if not self.stop > self.start:
+            raise ValueError(f"stop = {self.stop!r} Hz is not above start = {self.start!r} Hz; "
+                             "a chirp sweeps from start up to stop")
+        return self
+
+    @property
+    def largest_amplitude(self) -> float:
+        """Largest displacement amplitude [m]: A, or V0 / (2 pi f0) at the lowest frequency."""
+        if self.amplitude is not None:
+            return self.amplitude
+        return self.velocity_amplitude / (2.0 * math.pi * self.start)
+
+
+class Motion(Growing):
     """Prescribed wall motion from the start of the stage: along the normal (positive: into the
-    particles) ``velocity * t + amplitude * sin(2 pi frequency t)``, and in the plane of the wall
-    at ``tangential_velocity`` (a vector with no component along the normal)."""
+    particles) ``velocity * t + amplitude * sin(2 pi frequency t)`` or ``velocity * t`` plus a
+    :class:`Chirp`, and in the plane of the wall at ``tangential_velocity`` (a vector with no
+    component along the normal)."""
+
+    _absent_when_none: ClassVar[tuple[str, ...]] = ("chirp",)
 
     velocity: Velocity = 0.0
     amplitude: Annotated[Length, Field(ge=0.0)] = 0.0
     frequency: Annotated[Frequency, Field(gt=0.0)] | None = None
     tangential_velocity: tuple[Velocity, Velocity, Velocity] = (0.0, 0.0, 0.0)
+    chirp: Chirp | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> "Motion":
         if (self.amplitude > 0.0) != (self.frequency is not None):
             raise ValueError("motion: amplitude and frequency go together (a sinusoid needs both)")
+        if self.chirp is not None and self.amplitude > 0.0:
+            raise ValueError("motion: a chirp replaces the sinusoid; give either chirp or amplitude and frequency")
         return self
+
+    @property
+    def oscillates(self) -> bool:
+        """A sinusoid or a chirp along the normal."""
+        return self.amplitude > 0.0 or self.chirp is not None
+
+    @property
+    def largest_amplitude(self) -> float:
+        """Largest displacement amplitude of the oscillation along the normal [m] (0 without one)."""
+        return self.chirp.largest_amplitude if self.chirp is not None else self.amplitude
 
 
 class WallControl(Frozen):
@@ -281,15 +349,19 @@ class Until(Frozen):
 STAGE_KINDS = ("settle", "compress", "relax", "strain", "shear", "drive")
 
 
-class Stage(Frozen):
+class Stage(Growing):
     """One step of a protocol. Walls not named in ``walls`` stay where they are.
 
     ``kind`` says what the stage is for and is checked against its wall controls: compress needs a
     servo, strain a normal motion, shear a tangential motion, drive an oscillation; relax and settle
     take anything. The stage lasts ``duration`` unless ``until`` ends it earlier; its end state is
     written as a neutral packing file. ``record_every``: wall forces and positions are recorded
-    every so many steps (default: 100 records over the stage).
+    every so many steps (default: 100 records over the stage). ``drag``: the global viscous drag
+    F = -gamma u on every particle during this stage, instead of the scene's ``[drag]`` (absent: the
+    scene's, or none).
     """
+
+    _absent_when_none: ClassVar[tuple[str, ...]] = ("drag",)
 
     name: Name
     kind: str
@@ -297,6 +369,7 @@ class Stage(Frozen):
     walls: dict[str, WallControl] = {}
     until: Until | None = None
     record_every: Annotated[int, Field(ge=1)] | None = None
+    drag: Annotated[DampingCoefficient, Field(gt=0.0)] | None = None
 
     @field_validator("kind")
     @classmethod
@@ -312,7 +385,7 @@ class Stage(Frozen):
             "compress": (any(c.servo for c in ctl), "a servo wall"),
             "strain": (any(c.motion and c.motion.velocity != 0.0 for c in ctl), "a wall moving along its normal"),
             "shear": (any(c.motion and any(c.motion.tangential_velocity) for c in ctl), "a wall moving in its plane"),
-            "drive": (any(c.motion and c.motion.amplitude > 0.0 for c in ctl), "an oscillating wall"),
+            "drive": (any(c.motion and c.motion.oscillates for c in ctl), "an oscillating wall (sinusoid or chirp)"),
         }.get(self.kind, (True, ""))
         if not need[0]:
             raise ValueError(f"stage {self.name!r} of kind {self.kind!r} needs {need[1]}")
@@ -323,12 +396,22 @@ PARTICLE_FIELDS = ("position", "velocity", "angular_velocity", "force", "torque"
 WALL_FIELDS = ("force",)
 
 
+PROBE_KINDS = ("particles", "walls", "layers")
+
+
 class Probe(Frozen):
     """What to record and how often (every ``every`` steps, step 0 included)."""
 
-    kind: Literal["particles", "walls"]
+    kind: str
     fields: tuple[str, ...]
     every: Annotated[int, Field(ge=1)] = 1
+
+    @field_validator("kind")
+    @classmethod
+    def _known_kind(cls, v: str) -> str:
+        if v not in PROBE_KINDS[:2]:  # "layers" is a LayersProbe (see Scenario.probes)
+            raise ValueError(f"unknown probe kind; allowed: {list(PROBE_KINDS)}")
+        return v
 
     @model_validator(mode="after")
     def _known_fields(self) -> "Probe":
@@ -339,6 +422,70 @@ class Probe(Frozen):
                 f"probe of kind {self.kind!r} has fields {list(self.fields)}; allowed: {list(allowed)}"
             )
         return self
+
+
+class Layer(Frozen):
+    """One layer: the particles whose centre at step 0 lies in (center - half_width, center + half_width].
+
+    ``center`` [m] is measured from the sample's bottom wall (the wall facing +axis), or
+    ``center_fraction`` of the sample height (bottom wall to top wall at step 0); ``half_width`` [m]
+    or ``half_width_fraction`` of that height. Each pair: exactly one.
+    """
+
+    center: Length | None = None
+    center_fraction: float | None = None
+    half_width: Annotated[Length, Field(gt=0.0)] | None = None
+    half_width_fraction: Annotated[float, Field(gt=0.0)] | None = None
+
+    @model_validator(mode="after")
+    def _one_of_each(self) -> "Layer":
+        for a, b, unit in (("center", "center_fraction", "m"), ("half_width", "half_width_fraction", "m")):
+            if (getattr(self, a) is None) == (getattr(self, b) is None):
+                raise ValueError(f"a layer needs exactly one of {a} [{unit}, from the bottom wall] or {b} "
+                                 "(of the sample height)")
+        return self
+
+
+class Slabs(Frozen):
+    """Consecutive layers of ``width`` [m] tiling the sample from its bottom wall to its top wall (the
+    last one ends at the top wall); slabs that hold no particle centre are left out."""
+
+    width: Annotated[Length, Field(gt=0.0)]
+
+
+class LayersProbe(Frozen):
+    """Mean position along ``axis`` of each of several groups of particles, chosen by their centre
+    at step 0 (:class:`Layer` list, or :class:`Slabs`), sampled inside the engine every ``every``
+    steps (step 0 included). The axis must be bounded by two walls normal to it (not periodic).
+    Membership: :mod:`demxval.scenarios.layers`; results: ``Results.layers``.
+    """
+
+    kind: Literal["layers"]
+    axis: Literal["x", "y", "z"]
+    every: Annotated[int, Field(ge=1)] = 1
+    layers: Annotated[tuple[Layer, ...], Field(min_length=1)] | None = None
+    slabs: Slabs | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "LayersProbe":
+        if (self.layers is None) == (self.slabs is None):
+            raise ValueError("a layers probe needs exactly one of layers = [{...}, ...] or slabs = {width = ...}")
+        return self
+
+    @property
+    def axis_index(self) -> int:
+        """0, 1, 2 for x, y, z."""
+        return AXES.index(self.axis)
+
+
+def _probe_tag(v) -> str:
+    kind = v.get("kind") if isinstance(v, dict) else getattr(v, "kind", None)
+    return "probe:layers" if kind == "layers" else "probe:record"
+
+
+#: a probe of any kind: particles or walls (:class:`Probe`), or layers (:class:`LayersProbe`)
+AnyProbe = Annotated[Annotated[Probe, Tag("probe:record")] | Annotated[LayersProbe, Tag("probe:layers")],
+                     Discriminator(_probe_tag)]
 
 
 class Scenario(Frozen):
@@ -355,7 +502,7 @@ class Scenario(Frozen):
     timestep: Timestep
     run: Run | None = None
     stages: tuple[Stage, ...] = ()
-    probes: Annotated[tuple[Probe, ...], Field(min_length=1)]
+    probes: Annotated[tuple[AnyProbe, ...], Field(min_length=1)]
     #: how generated or loaded particles came to be (particle sets, packing files): provenance only
     sources: tuple[dict, ...] = ()
 
@@ -397,19 +544,19 @@ class Scenario(Frozen):
             f.add("polydisperse")
         if any(p.angular_velocity != (0.0, 0.0, 0.0) for p in self.particles):
             f.add("initial_spin")
-        if any(pr.kind == "walls" for pr in self.probes):
-            f.add("probe.walls")
+        f.update(k for k, on in (("probe.walls", any(pr.kind == "walls" for pr in self.probes)),
+                                 ("probe.layers", any(pr.kind == "layers" for pr in self.probes))) if on)
         if self.stages:
             f.add("stages")
         for st in self.stages:
-            if st.until is not None:
-                f.add("stage.until")
+            f.update(k for k, on in (("stage.until", st.until is not None), ("stage.drag", st.drag is not None)) if on)
             for c in st.walls.values():
                 if c.servo is not None:
                     f.add("wall.servo")
                 if c.motion is not None:
                     m = c.motion
                     f.update(k for k, on in (("wall.motion", m.velocity != 0.0), ("wall.oscillation", m.amplitude > 0.0),
+                                             ("wall.chirp", m.chirp is not None),
                                              ("wall.shear", any(m.tangential_velocity))) if on)
         return frozenset(f)
 
@@ -450,6 +597,12 @@ class Scenario(Frozen):
     def stage_steps(self, stage: "Stage") -> int:
         """Most timesteps a stage can take."""
         return self.steps_for(stage.duration)
+
+    def stage_drag(self, stage: "Stage") -> float | None:
+        """The drag coefficient gamma acting during a stage [kg/s]: its own, else the scene's (None: no drag)."""
+        if stage.drag is not None:
+            return stage.drag
+        return self.drag.coefficient if self.drag is not None else None
 
     def cross_section(self, wall: "Wall") -> float:
         """Area of the box normal to a wall's axis [m^2] (the area its stress is over)."""

@@ -17,11 +17,31 @@ def servo_velocity(servo, stress):
     return clamp(servo["k"] * (servo["stress"] - stress), servo["max_velocity"])
 
 
+def chirp_constants(chirp):
+    """(c, f0, k, w0, q) of the chirp d(t) = c / (f0 + k t) sin(w0 t + q t^2) (velocity amplitude V0,
+    c = V0 / (2 pi)) or c sin(w0 t + q t^2) (amplitude A, c = A): k = (f1 - f0) / T, w0 = 2 pi f0,
+    q = pi k; computed as demxval's adapters/mapping.py chirp_constants computes them for the decks."""
+    k = (float(chirp["stop"]) - float(chirp["start"])) / float(chirp["duration"])
+    w0, q = 2.0 * math.pi * float(chirp["start"]), math.pi * k
+    v0 = chirp.get("velocity_amplitude")
+    c = float(v0) / (2.0 * math.pi) if v0 is not None else float(chirp["amplitude"])
+    return c, float(chirp["start"]), k, w0, q
+
+
+def chirp_offset(chirp, t):
+    """A chirp's displacement at stage time t, evaluated in the order of the decks' formula."""
+    c, f0, k, w0, q = chirp_constants(chirp)
+    wave = math.sin(w0 * t + q * t * t)
+    return c / (f0 + k * t) * wave if chirp.get("velocity_amplitude") is not None else c * wave
+
+
 def motion_offset(motion, t):
-    """Prescribed displacement along the normal at stage time t: v t + A sin(2 pi f t)."""
+    """Prescribed displacement along the normal at stage time t: v t + A sin(2 pi f t), or v t + a chirp."""
     d = motion["velocity"] * t
     if motion.get("amplitude"):
         d += motion["amplitude"] * math.sin(2.0 * math.pi * motion["frequency"] * t)
+    if motion.get("chirp"):
+        d += chirp_offset(motion["chirp"], t)
     return d
 
 

@@ -1,0 +1,235 @@
+"""The resonance inputs (no engine): layers probes and their membership, chirp drives, stage drag, and
+one test per kind of bad input, each refused with the field, the value and what is allowed."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+from demxval.scenarios import ScenarioError, load_scenario, scenario_from_dict
+from demxval.scenarios.layers import layer_bounds, resolve
+
+GLASS = {"name": "glass", "youngs_modulus": 65e9, "poisson_ratio": 0.25, "density": 2500.0}
+#: bead centres of the column scene (y, m): one exactly on 1.5 mm, a layer boundary below
+HEIGHTS = (0.5e-3, 1.2e-3, 1.5e-3, 2.0e-3, 2.6e-3, 3.3e-3, 4.1e-3)
+
+
+def column(**changes) -> dict:
+    """Seven beads stacked (not touching) between a bottom wall at y = 0 and a top wall at 5 mm, periodic
+    in x and z, one drive stage; ``changes`` replace top-level sections."""
+    beads = [{"position": [1e-3 + 1e-4 * (i % 2), y, 1e-3], "radius": 1e-4, "material": "glass"}
+             for i, y in enumerate(HEIGHTS)]
+    data = {
+        "meta": {"name": "layers-column"},
+        "domain": {"lo": [0.0, -1e-3, 0.0], "hi": [2e-3, 6e-3, 2e-3], "periodic": [True, False, True]},
+        "materials": [GLASS],
+        "particles": beads,
+        "walls": [{"name": "bottom", "point": [0.0, 0.0, 0.0], "normal": [0, 1, 0], "material": "glass"},
+                  {"name": "top", "point": [0.0, 5e-3, 0.0], "normal": [0, -1, 0], "material": "glass"}],
+        "contact": {"friction": 0.22},
+        "timestep": {"value": 8e-8},
+        "stages": [{"name": "drive", "kind": "drive", "duration": 1e-4,
+                    "walls": {"top": {"motion": {"amplitude": 1e-8, "frequency": 2e4}}}}],
+        "probes": [{"kind": "walls", "fields": ["force"], "every": 100},
+                   {"kind": "layers", "axis": "y", "every": 20,
+                    "layers": [{"center_fraction": 0.25, "half_width": "0.3 mm"},
+                               {"center": "2.3 mm", "half_width_fraction": 0.06}]}],
+    }
+    data.update(changes)
+    return data
+
+
+def problems(mutate) -> str:
+    """The validation message of the column scene after ``mutate`` (which must make it invalid)."""
+    data = copy.deepcopy(column())
+    mutate(data)
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict(data, "test")
+    return "\n".join(err.value.problems)
+
+
+def layers_probe(data: dict) -> dict:
+    return data["probes"][1]
+
+
+# ----------------------------------------------------------------------------- membership
+def test_layers_hold_the_centres_in_their_half_open_bounds():
+    sc = scenario_from_dict(column())
+    bounds, members = resolve(sc, sc.probes[1])
+    # 0.25 * 5 mm +- 0.3 mm = (0.95, 1.55] mm; 2.3 mm +- 0.06 * 5 mm = (2.0, 2.6] mm
+    np.testing.assert_allclose(bounds, [[0.95e-3, 1.55e-3], [2.0e-3, 2.6e-3]], rtol=1e-15)
+    assert [m.tolist() for m in members] == [[1, 2], [4]]  # 2.0 mm sits on a lower bound: out; 2.6 mm on hi: in
+    assert "probe.layers" in sc.features()
+
+
+def test_slabs_tile_the_sample_and_leave_out_empty_ones():
+    data = column()
+    data["probes"][1] = {"kind": "layers", "axis": "y", "every": 20, "slabs": {"width": "0.5 mm"}}
+    sc = scenario_from_dict(data)
+    bounds, members = resolve(sc, sc.probes[1])
+    edges = np.arange(11) * 0.5e-3
+    held = [[i for i, y in enumerate(HEIGHTS) if edges[k] < y <= edges[k + 1]] for k in range(10)]
+    kept = [k for k in range(10) if held[k]]
+    assert len(kept) == 6  # (0, 0.5] holds 0.5 mm; (1.0, 1.5] holds 1.2 and 1.5 mm (on its top); 4 slabs empty
+    np.testing.assert_allclose(bounds, np.column_stack([edges[kept], edges[np.array(kept) + 1]]), rtol=1e-15)
+    assert [m.tolist() for m in members] == [held[k] for k in kept]
+
+
+def test_slabs_end_at_the_top_wall():
+    data = column()
+    data["probes"][1] = {"kind": "layers", "axis": "y", "slabs": {"width": "0.7 mm"}}
+    sc = scenario_from_dict(data)
+    bounds = layer_bounds(sc, sc.probes[1])
+    assert len(bounds) == 8 and bounds[0][0] == 0.0 and np.all(bounds[1:, 0] == bounds[:-1, 1])
+    assert bounds[-1][1] == 5e-3 and bounds[-1][0] == pytest.approx(4.9e-3, rel=1e-12)  # a short last slab
+
+
+# ----------------------------------------------------------------------------- bad layers
+def test_layer_outside_the_sample():
+    msg = problems(lambda d: layers_probe(d)["layers"][0].update(center_fraction=0.99))
+    assert "probes[1].layers[0]" in msg and "outside the sample" in msg
+
+
+def test_layer_holding_no_particle():
+    msg = problems(lambda d: layers_probe(d)["layers"][1].update(center="3.7 mm", half_width_fraction=0.01))
+    assert "probes[1].layers[1]" in msg and "holds no particle" in msg
+
+
+def test_layers_on_a_periodic_axis():
+    msg = problems(lambda d: layers_probe(d).update(axis="x"))
+    assert "probes[1].axis = 'x'" in msg and "periodic" in msg
+
+
+def test_layers_without_two_walls():
+    def one_wall(d):
+        d["walls"].pop()
+        d["stages"][0]["walls"] = {"bottom": {"motion": {"amplitude": 1e-8, "frequency": 2e4}}}
+    msg = problems(one_wall)
+    assert "probes[1].axis = 'y'" in msg and "one facing -y" in msg
+
+
+@pytest.mark.parametrize("width, what", [(0.0, "greater than 0"), (-1e-4, "greater than 0"),
+                                         ("6 mm", "larger than the sample height")])
+def test_slab_width_not_positive_or_larger_than_the_sample(width, what):
+    msg = problems(lambda d: d["probes"].__setitem__(1, {"kind": "layers", "axis": "y", "slabs": {"width": width}}))
+    assert "probes[1].slabs.width" in msg and what in msg
+
+
+def test_layer_needs_one_form_of_each_bound():
+    msg = problems(lambda d: layers_probe(d)["layers"][0].update(center="1 mm"))
+    assert "probes[1].layers[0]" in msg and "exactly one of center" in msg
+    msg = problems(lambda d: layers_probe(d).update(slabs={"width": "1 mm"}))
+    assert "probes[1]" in msg and "exactly one of layers" in msg
+
+
+def test_unknown_probe_kind_lists_every_kind():
+    msg = problems(lambda d: layers_probe(d).update(kind="layer"))
+    assert "probes[1].kind = 'layer'" in msg and "'layers'" in msg
+
+
+# ----------------------------------------------------------------------------- chirp and drag
+CHIRP = {"start": "3 kHz", "stop": "80 kHz", "velocity_amplitude": "1e-4 m/s"}
+
+
+def with_motion(motion):
+    return lambda d: d["stages"][0]["walls"]["top"].update(motion=motion)
+
+
+def test_chirp_is_a_drive():
+    sc = scenario_from_dict(column(stages=[{"name": "chirp", "kind": "drive", "duration": 1e-4,
+                                             "walls": {"top": {"motion": {"chirp": CHIRP}}}}]))
+    chirp = sc.stages[0].walls["top"].motion.chirp
+    assert (chirp.start, chirp.stop, chirp.velocity_amplitude) == (3e3, 8e4, 1e-4)
+    assert chirp.largest_amplitude == pytest.approx(1e-4 / (2 * np.pi * 3e3), rel=1e-15)
+    assert {"wall.chirp", "stages"} <= sc.features() and "wall.oscillation" not in sc.features()
+
+
+def test_chirp_stop_not_above_start():
+    msg = problems(with_motion({"chirp": {**CHIRP, "stop": "3 kHz"}}))
+    assert "stages[0].walls.top.motion.chirp" in msg and "not above start" in msg
+
+
+def test_chirp_needs_one_amplitude_and_no_sinusoid():
+    msg = problems(with_motion({"chirp": {**CHIRP, "amplitude": "1e-8 m"}}))
+    assert "motion.chirp" in msg and "exactly one of velocity_amplitude" in msg
+    msg = problems(with_motion({"chirp": CHIRP, "amplitude": 1e-8, "frequency": 2e4}))
+    assert "motion" in msg and "either chirp or amplitude" in msg
+
+
+@pytest.mark.parametrize("motion", [{"amplitude": "5 mm", "frequency": "1 kHz"},
+                                    {"chirp": {"start": "3 kHz", "stop": "80 kHz", "amplitude": "5 mm"}},
+                                    {"chirp": {**CHIRP, "velocity_amplitude": "100 m/s"}}])
+def test_drive_amplitude_reaching_the_gap_it_would_close(motion):
+    msg = problems(with_motion(motion))
+    assert "stages[0].walls.top.motion" in msg and "not below the gap 0.005 m" in msg and "'bottom'" in msg
+
+
+@pytest.mark.parametrize("drag", [0.0, -1e-3, "-1e-3 kg/s"])
+def test_stage_drag_not_positive(drag):
+    msg = problems(lambda d: d["stages"][0].update(drag=drag))
+    assert "stages[0].drag" in msg and "greater than 0" in msg
+
+
+def test_stage_drag_replaces_the_scenes_during_its_stage():
+    stages = [{"name": "calm", "kind": "relax", "duration": 1e-5, "drag": "1e-3 kg/s"},
+              {"name": "free", "kind": "relax", "duration": 1e-5}]
+    sc = scenario_from_dict(column(stages=stages, drag={"coefficient": 1e-7}))
+    assert [sc.stage_drag(st) for st in sc.stages] == [1e-3, 1e-7]
+    assert {"stage.drag", "drag"} <= sc.features()
+    plain = scenario_from_dict(column(stages=stages[1:]))
+    assert plain.stage_drag(plain.stages[0]) is None and "stage.drag" not in plain.features()
+
+
+def test_optional_parts_are_absent_from_the_canonical_json():
+    """A scene that uses no chirp and no stage drag keeps the JSON (hence hash and run keys) it had
+    before they existed; using one changes the hash."""
+    sc = load_scenario("oedo-smoke-55kpa")
+    stages = json.loads(sc.canonical_json())["stages"]
+    assert all("drag" not in st for st in stages)
+    assert all("chirp" not in (c.get("motion") or {}) for st in stages for c in st["walls"].values())
+    data = json.loads(sc.canonical_json())
+    data["stages"][1]["drag"] = 1e-3
+    assert scenario_from_dict(data).content_hash() != sc.content_hash()
+
+
+# ----------------------------------------------------------------------------- the chirp formula, twice
+def _stage_rules():
+    import importlib.util
+
+    from demxval.adapters import staged
+
+    spec = importlib.util.spec_from_loader("stage_rules", loader=None)
+    module = importlib.util.module_from_spec(spec)
+    exec(staged.rules_source(), module.__dict__)  # the file the runners import, as shipped
+    return module
+
+
+def _deck_value(expression: str, tau: float) -> float:
+    """A deck formula of ``tau`` evaluated with the same double operations (Python's order is the decks')."""
+    import math
+
+    return eval(expression.replace("sin(", "math.sin(").replace("TAU", repr(float(tau))), {"math": math})
+
+
+@pytest.mark.parametrize("amplitude", [{"velocity_amplitude": 1e-4}, {"amplitude": 5e-8}])
+def test_the_decks_chirp_formula_is_the_runners(amplitude):
+    """mapping.chirp_expression (LIGGGHTS, LAMMPS) and stage_rules.motion_offset (YADE, pybullet)
+    give the same doubles, and both are the chirp of the scenario format."""
+    from demxval.adapters import mapping
+
+    rules = _stage_rules()
+    args = {"start": 3e3, "stop": 8e4, "duration": 2e-3, "velocity_amplitude": None, "amplitude": None, **amplitude}
+    text = mapping.chirp_expression(tau="TAU", **args)
+    t = [float(x) for x in np.linspace(0.0, 2e-3, 2001)]
+    deck = np.array([_deck_value(text, x) for x in t])
+    runner = np.array([rules.motion_offset({"velocity": 0.0, "chirp": args}, x) for x in t])
+    assert np.array_equal(deck, runner)
+    t = np.array(t)
+    f = 3e3 + (8e4 - 3e3) * t / 2e-3
+    a = 1e-4 / (2 * np.pi * f) if "velocity_amplitude" in amplitude else 5e-8
+    reference = a * np.sin(2 * np.pi * (3e3 * t + (8e4 - 3e3) * t**2 / (2 * 2e-3)))
+    np.testing.assert_allclose(deck, reference, rtol=0, atol=1e-12 * np.max(np.abs(reference)))
+    assert deck[0] == 0.0
