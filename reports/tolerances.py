@@ -121,8 +121,34 @@ REGRESS_COORDINATION = Tolerance(
     "standard deviation over seeds is up to 0.15 at smoke size, three of them 0.45 ~ 0.1 x 4.",
 )
 
+TIMESTEP_PEAK = Tolerance(
+    "resonance_timestep", 1e-3,
+    "a resonance peak frequency at dt against the same peak at dt/2, same packing and drive "
+    "(metrics.convergence.timestep_check)",
+    "Velocity Verlet and leapfrog integrate each mode of the linearised packing with the dispersion "
+    "w_h = (2/dt) arcsin(w dt/2), a relative frequency error (w dt)^2/24: 6e-6 at 23 kHz and 7e-5 "
+    "at 80 kHz for dt = 8e-8 s, so a sound run differs from its dt/2 twin by far less than 0.1 %; "
+    "what can move a peak more is a dt-dependent contact history (damping treated at the half step, "
+    "sliding contacts, rearrangements). 0.1 % is the issue's bound and half the tightest comparison "
+    "a converged peak licenses (broadband against stepped sine, target 0.2 %); the peak fit must "
+    "resolve it, so a check whose 95 % interval straddles it is reported inconclusive, not passed.",
+)
+
+LINEARITY_FREQUENCY = Tolerance(
+    "linearity_frequency", 1e-3,
+    "departure of a peak frequency from its small-amplitude value that marks the linearity "
+    "threshold (metrics.resonance.linearity_threshold; also required: outside 1.96 combined sigma)",
+    "A drive that moves a peak by less than 0.1 % can stand for the small-amplitude response in "
+    "every comparison the study makes (timestep 0.1 %, broadband against stepped 0.2-0.3 %, engines "
+    "1 %), and 0.1 % is finer than the paper's own resolution (shifts below 100 Hz, 0.4-0.5 % of "
+    "the 3 lambda/4 peak at 10 kPa), so the threshold is at least as strict as the paper's claim of "
+    "linearity at eps_drive = 4.13e-6. The significance test beside it keeps noise from counting "
+    "as softening.",
+)
+
 #: the pair report's tolerances, the packings report's, the regression check's
 ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, OBLIQUE_SLIDING)
 PACKINGS = (WALL_STRESS, PACKING_FRACTION_ENGINES, MODULI_ENGINES)
+RESONANCE = (TIMESTEP_PEAK, LINEARITY_FREQUENCY)
 REGRESS = (REGRESS_DETERMINISTIC, REGRESS_PACKING, REGRESS_COORDINATION, HERTZ_PEAKS, RESTITUTION, WALL_STRESS,
            PACKING_FRACTION_ENGINES)

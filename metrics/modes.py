@@ -1,0 +1,206 @@
+"""Mode identification: the strain profile over the height from many thin layers, fitted against the ideal modes.
+
+Heights ``x`` are measured from the servo-controlled wall, as in
+:mod:`demxval.metrics.theory.column` (whose :func:`~demxval.metrics.theory.column.column_strain`
+derives the ideal profiles: strain node at the servo wall, antinode at the driven wall).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .lockin import LockIn, analysis_window, local_strain, lock_in
+from .theory.column import mode_name, mode_profile
+
+
+@dataclass(frozen=True)
+class StrainProfile:
+    """Lock-in strain amplitude and phase of layer pairs over the height at one drive frequency.
+
+    Attributes
+    ----------
+    x_lower, x_upper : numpy.ndarray
+        Mean heights of each pair's two layers over the analysis window, from the servo wall [m].
+    height : float
+        ``L``, servo wall to driven wall [m].
+    frequency : float
+        Drive frequency [Hz].
+    lock : LockIn
+        The lock-in of every pair (arrays of shape (P,)): amplitude, phase and their 1 sigma.
+    pairs : numpy.ndarray
+        (P, 2) layer indices (lower, upper) in the series.
+    """
+
+    x_lower: np.ndarray
+    x_upper: np.ndarray
+    height: float
+    frequency: float
+    lock: LockIn
+    pairs: np.ndarray
+
+    @property
+    def x_mid(self) -> np.ndarray:
+        """Pair midpoints [m]."""
+        return 0.5 * (self.x_lower + self.x_upper)
+
+    @property
+    def complex(self) -> np.ndarray:
+        """Complex strain amplitude of each pair (``amplitude exp(i phase)``)."""
+        return self.lock.complex
+
+    def identify(self, modes=(1, 2, 3), use_phase: bool = True) -> "ModeIdentification":
+        """:func:`identify_mode` on this profile (weighted by the lock-in uncertainties)."""
+        return identify_mode(self.x_lower, self.x_upper, self.complex if use_phase else self.lock.amplitude,
+                             self.height, modes, self.lock.d_amplitude)
+
+
+def layer_pairs(centres, separation: float | None = None) -> np.ndarray:
+    """Pairs of layers ``(lower, upper)``: neighbours, or pairs ``separation`` apart.
+
+    ``centres`` are the layers' heights (any order). ``separation=None`` pairs each layer with
+    the next one up. Otherwise each layer is paired with the layer whose centre is nearest to its
+    own plus ``separation`` (the paper: ``0.214 l_y``), kept when that is within half the median
+    spacing of the layers (so a pair at the top, with no layer that far above, is dropped).
+
+    Raises
+    ------
+    ValueError
+        Fewer than two layers, or no pair at that separation.
+    """
+    c = np.asarray(centres, float)
+    if len(c) < 2:
+        raise ValueError(f"a profile needs >= 2 layers, got {len(c)}")
+    order = np.argsort(c)
+    if separation is None:
+        return np.column_stack([order[:-1], order[1:]])
+    if not separation > 0:
+        raise ValueError(f"separation must be > 0 m, got {separation}")
+    cs = c[order]
+    tol = 0.5 * float(np.median(np.diff(cs)))
+    j = np.clip(np.searchsorted(cs, cs + separation), 1, len(cs) - 1)
+    j = np.where(np.abs(cs[j - 1] - cs - separation) < np.abs(cs[j] - cs - separation), j - 1, j)
+    keep = (np.abs(cs[j] - cs - separation) <= tol) & (j > np.arange(len(cs)))
+    if not keep.any():
+        raise ValueError(f"no pair of layers is separation = {separation:.4g} m apart (layers span "
+                         f"{cs[0]:.4g}-{cs[-1]:.4g} m)")
+    return np.column_stack([order[np.arange(len(cs))[keep]], order[j[keep]]])
+
+
+def strain_profile(series, frequency: float, servo: float, driven: float, periods: float | None = None,
+                   t0: float = 0.0, stop: float | None = None, separation: float | None = None) -> StrainProfile:
+    """Strain amplitude and phase profile at one drive frequency from a :class:`LayerSeries`.
+
+    For every pair (:func:`layer_pairs`), ``eps(t)`` of eq. 8 (:func:`~demxval.metrics.lockin.local_strain`,
+    ``<dl>`` over the analysis window) and its lock-in (:func:`~demxval.metrics.lockin.lock_in`),
+    all pairs at once (one least-squares solve with P right-hand sides).
+
+    Parameters
+    ----------
+    series : LayerSeries
+        Many thin layers (e.g. 60 slabs of 0.2 mm over 12 mm).
+    frequency : float
+        Drive frequency [Hz].
+    servo, driven : float
+        Coordinates of the servo wall and the driven wall along the series' axis [m] (where they
+        are during the stage); ``x = |position - servo|``, ``L = |driven - servo|``.
+    periods, t0, stop :
+        As :func:`~demxval.metrics.lockin.lock_in`.
+    separation : float, optional
+        Distance between the two layers of a pair [m]; neighbouring layers by default.
+
+    Returns
+    -------
+    StrainProfile
+    """
+    height = abs(driven - servo)
+    if not height > 0:
+        raise ValueError(f"servo ({servo}) and driven ({driven}) walls must differ")
+    win = analysis_window(series.time, frequency, periods, t0, stop)
+    mean_pos = series.position[win].mean(axis=0)
+    sign = 1.0 if driven > servo else -1.0
+    pairs = layer_pairs(sign * mean_pos, separation)
+    pos = series.position
+    lo_pos, up_pos = (pos[:, pairs[:, 0]], pos[:, pairs[:, 1]]) if sign > 0 else (pos[:, pairs[:, 1]], pos[:, pairs[:, 0]])
+    eps = local_strain(lo_pos, up_pos, win).strain
+    lock = lock_in(series.time, eps, frequency, periods, t0, stop)
+    x = sign * (mean_pos - servo)
+    return StrainProfile(x[pairs[:, 0]], x[pairs[:, 1]], float(height), float(frequency), lock, pairs)
+
+
+@dataclass(frozen=True)
+class ModeIdentification:
+    """The profile fitted against each ideal mode; the best fit names the mode.
+
+    Attributes
+    ----------
+    mode : str
+        Name of the best-fitting mode (highest ``R^2``).
+    n : int
+        Its mode number.
+    r2 : dict
+        Mode name -> ``R^2`` of its fit (may be negative: worse than a constant).
+    amplitude : dict
+        Mode name -> fitted (complex) amplitude ``C`` of ``C s_n(x)``.
+    chi2 : dict
+        Mode name -> reduced chi-square with the given uncertainties (``nan`` without).
+    runner_up : str
+        The second-best mode.
+    margin : float
+        ``R^2(best) - R^2(runner-up)``: how decisive the naming is.
+    """
+
+    mode: str
+    n: int
+    r2: dict
+    amplitude: dict
+    chi2: dict
+    runner_up: str
+    margin: float
+
+
+def identify_mode(x_lower, x_upper, values, height: float, modes=(1, 2, 3), sigma=None) -> ModeIdentification:
+    """Name the mode of a measured strain profile by the best least-squares fit to the ideal ones.
+
+    For each mode ``n`` the ideal pair profile ``s_n`` (:func:`~demxval.metrics.theory.column.mode_profile`:
+    the mean of ``sin(k_n x)`` over each pair, ``k_n = (2n - 1) pi / (2 L)``) is fitted with a
+    free amplitude, ``z ~ C s_n``: ``C = sum(s z) / sum(s^2)`` (complex ``C`` for complex ``z``:
+    a common phase; ``s_n`` is real, so a node shows as a sign change, i.e. a phase jump of pi).
+    Goodness: ``R^2 = 1 - sum|z - C s_n|^2 / sum|z - mean z|^2``; with ``sigma`` (1 sigma per
+    pair) also the reduced chi-square ``sum|z - C s_n|^2 / sigma^2 / (m - k)`` (``k`` = 2 real
+    parameters for complex data, 1 for real; a complex residual counts as two real ones).
+
+    Real ``values`` are taken as signed strains; amplitudes alone (all positive, phase unknown)
+    cannot show a node's sign change: fit them against ``|s_n|`` by passing ``abs`` profiles
+    yourself, at the cost of discrimination.
+
+    Raises
+    ------
+    ValueError
+        Fewer pairs than 3, mismatched shapes, or fewer than two modes to compare.
+    """
+    x1, x2 = np.asarray(x_lower, float), np.asarray(x_upper, float)
+    z = np.asarray(values)
+    if not (x1.shape == x2.shape == z.shape) or z.ndim != 1:
+        raise ValueError(f"x_lower, x_upper and values must be 1-D of one length: {x1.shape}, {x2.shape}, {z.shape}")
+    if len(z) < 3:
+        raise ValueError(f"a profile fit needs >= 3 pairs, got {len(z)}")
+    if len(modes) < 2:
+        raise ValueError(f"modes must name >= 2 modes to compare, got {modes}")
+    sst = float(np.sum(np.abs(z - z.mean()) ** 2))
+    k = 2 if np.iscomplexobj(z) else 1
+    r2, amp, chi2 = {}, {}, {}
+    for n in modes:
+        s = mode_profile(n, x1, x2, height)
+        c = np.sum(s * z) / np.sum(s * s)
+        res = np.abs(z - c * s) ** 2
+        name = mode_name(n)
+        r2[name], amp[name] = (1.0 - float(res.sum()) / sst if sst > 0 else math.nan), c
+        dof = k * len(z) - k
+        chi2[name] = float(np.sum(res / np.asarray(sigma, float) ** 2) / dof) if sigma is not None else math.nan
+    ranked = sorted(r2, key=lambda m: -r2[m] if np.isfinite(r2[m]) else math.inf)
+    best = ranked[0]
+    n_best = next(n for n in modes if mode_name(n) == best)
+    return ModeIdentification(best, n_best, r2, amp, chi2, ranked[1], r2[best] - r2[ranked[1]])

@@ -1,0 +1,226 @@
+"""Broadband transfer function of a chirp record: H1 = P_xy / P_xx, coherence, and the chirp drive.
+
+PLACEHOLDER: the segment choice is documented in :func:`transfer_function`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal, special
+
+from .lockin import sample_spacing
+
+
+@dataclass(frozen=True)
+class TransferFunction:
+    """H1 estimate of ``y / x`` and the coherence, on the one-sided frequency grid.
+
+    Attributes
+    ----------
+    frequency : numpy.ndarray
+        [Hz], (F,).
+    h1 : numpy.ndarray (complex)
+        ``P_xy / P_xx``, (F,) or (F, P) for P outputs.
+    coherence : numpy.ndarray
+        ``|P_xy|^2 / (P_xx P_yy)`` in [0, 1].
+    pxx, pyy : numpy.ndarray
+        Auto spectral densities of input and output [unit^2 / Hz].
+    nperseg, noverlap, nfft : int
+        Segment length, overlap and FFT length used (samples).
+    window : str
+        The segment window.
+    segments : int
+        Number of segments averaged.
+    fs : float
+        Sampling rate [Hz].
+    """
+
+    frequency: np.ndarray
+    h1: np.ndarray
+    coherence: np.ndarray
+    pxx: np.ndarray
+    pyy: np.ndarray
+    nperseg: int
+    noverlap: int
+    nfft: int
+    window: str
+    segments: int
+    fs: float
+
+    def band(self, fmin: float, fmax: float) -> "TransferFunction":
+        """The same estimate restricted to ``fmin <= f <= fmax``."""
+        keep = (self.frequency >= fmin) & (self.frequency <= fmax)
+        if keep.sum() < 5:
+            raise ValueError(f"band {fmin:.6g}-{fmax:.6g} Hz holds {int(keep.sum())} frequencies; need >= 5")
+        return TransferFunction(self.frequency[keep], self.h1[keep], self.coherence[keep], self.pxx[keep],
+                                self.pyy[keep], self.nperseg, self.noverlap, self.nfft, self.window,
+                                self.segments, self.fs)
+
+
+def transfer_function(x, y, fs: float, smooth: int = 5, pad: int = 1, difference: bool = True) -> TransferFunction:
+    """H1 transfer function and coherence of a chirp-and-ring-down record.
+
+    ``H1 = P_xy / P_xx`` and ``gamma^2 = |P_xy|^2 / (P_xx P_yy)``, with the spectral densities of
+    ``scipy.signal.csd`` / ``scipy.signal.welch`` (``P_xy = conj(X) Y``, so ``H1 = Y / X``: the
+    phase convention of :mod:`demxval.metrics.lockin`).
+
+    Segments (the choice, and why). A chirp followed by a ring-down is a transient, not a
+    stationary signal: each frequency is excited once, while the sweep passes it, and the
+    response rings for ``Q / (pi f)`` after (0.25 ms for ``Q = 6`` at 7.5 kHz). Welch averaging
+    over segments therefore averages nothing (a frequency lives in one segment) and cuts the
+    ring-down of that segment's modes into the next: on a 1D damped column driven by the chirp of
+    the study (3-80 kHz in 3 ms, 1 ms ring-down, Q = 6) Hann segments of half the record
+    (50 % overlap) moved the lambda/4 peak by -0.8 % and 3 lambda/4 by -0.2 %, quarter-record
+    segments by -2.9 % and +1.3 %. So:
+
+    - ``nperseg`` = the whole record, one segment, ``noverlap = 0``;
+    - window: rectangular (``"boxcar"``): the record starts at rest and ends rung down, so no
+      taper is needed, and a taper would weight the start of the sweep (the lowest modes) and
+      the ring-down away;
+    - ``difference=True``: both records are first-differenced before the transform. A constant
+      wall-velocity chirp leaves the wall displaced when it stops, a step that the periodic
+      extension of the DFT would wrap around to the start, an input the system never saw; the
+      differenced records (velocities, times the sampling interval) both start and end at ~0.
+      The same linear filter applied to input and output leaves ``H1`` unchanged (and the
+      signal-to-noise ratio of each bin too). This replaces a mean or linear detrend;
+    - ``pad``: FFT length ``pad`` times the record (zero padding) interpolates the curve for a
+      plot; fit peaks on ``pad = 1``, whose bins are independent for white noise (interpolated
+      bins are not, which would make a fit's covariance optimistic).
+
+    With these, ``H1`` of a linear system rung down within the record is exact to the sampling
+    (the test against the damped column recovers its modes from ``H1`` as from the exact ``H``).
+    The frequency resolution is ``fs / N``, one over the record length (250 Hz for 4 ms).
+
+    Coherence needs averaging; over one segment ``gamma^2 = 1`` identically. It is computed from
+    the same periodograms averaged over ``smooth`` neighbouring bins (Daniell band averaging,
+    ``scipy.ndimage.uniform_filter1d``): ~1 where the output is linear in the input, falling
+    where noise, nonlinearity or a band without drive energy dominate. Near a sharp peak ``H``
+    itself varies over the ``smooth`` bins, which lowers ``gamma^2`` slightly even for a perfect
+    linear system (a resolution bias; ``smooth`` bins should span less than the narrowest peak
+    width ``f0 / Q``).
+
+    Parameters
+    ----------
+    x : array_like
+        Input record, (T,): the drive strain ``d(t) / l_y`` (from the wall table or
+        :func:`chirp_displacement`).
+    y : array_like
+        Output record(s), (T,) or (T, P): the local strain of one or P layer pairs.
+    fs : float
+        Sampling rate [Hz] (``1 / (every dt)``).
+    smooth : int
+        Bins averaged for the coherence (odd, >= 3).
+    pad : int
+        Zero-padding factor of the FFT (>= 1).
+    difference : bool
+        First-difference both records (see above).
+
+    Returns
+    -------
+    TransferFunction
+
+    Raises
+    ------
+    ValueError
+        Records of different length, too short (< 16 samples), ``smooth`` or ``pad`` out of range.
+    """
+    xa, ya = np.asarray(x, float), np.asarray(y, float)
+    _check_records(xa, ya, fs, smooth, pad)
+    if difference:
+        xa, ya = np.diff(xa), np.diff(ya, axis=0)
+    n = len(xa)
+    xb = xa.reshape((n,) + (1,) * (ya.ndim - 1))
+    kw = dict(fs=fs, window="boxcar", nperseg=n, noverlap=0, detrend=False, axis=0)
+    f, pxy = signal.csd(xb, ya, nfft=pad * n, **kw)
+    _, pxx = signal.welch(xb, nfft=pad * n, **kw)
+    _, pyy = signal.welch(ya, nfft=pad * n, **kw)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h1 = pxy / pxx
+    coh = _band_coherence(pxy, pxx, pyy, smooth * pad)
+    pxx = pxx[:, 0] if ya.ndim > 1 else pxx
+    return TransferFunction(f, h1, coh, pxx, pyy, n, 0, pad * n, "boxcar", 1, float(fs))
+
+
+def _check_records(x, y, fs, smooth, pad) -> None:
+    if x.ndim != 1:
+        raise ValueError(f"x (the input record) must be 1-D, got shape {x.shape}")
+    if y.shape[0] != x.shape[0]:
+        raise ValueError(f"x and y must have as many samples: {x.shape[0]} and {y.shape[0]}")
+    if len(x) < 16:
+        raise ValueError(f"records of {len(x)} samples are too short for a spectrum (need >= 16)")
+    if not fs > 0:
+        raise ValueError(f"fs must be > 0 Hz, got {fs}")
+    if smooth < 3 or smooth % 2 == 0:
+        raise ValueError(f"smooth must be an odd number of bins >= 3, got {smooth}")
+    if pad < 1:
+        raise ValueError(f"pad must be >= 1, got {pad}")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise ValueError("the records hold non-finite values")
+
+
+def _band_coherence(pxy, pxx, pyy, width: int) -> np.ndarray:
+    from scipy.ndimage import uniform_filter1d
+
+    def avg(a):
+        return uniform_filter1d(a, width, axis=0, mode="nearest")
+
+    sxy = avg(pxy.real) + 1j * avg(pxy.imag)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        coh = np.abs(sxy) ** 2 / (avg(pxx) * avg(pyy))
+    return np.clip(np.nan_to_num(coh, nan=0.0), 0.0, 1.0)
+
+
+def chirp_displacement(time, f_start: float, f_stop: float, duration: float, velocity: float) -> np.ndarray:
+    """Wall displacement of a linear chirp at constant velocity amplitude, then at rest.
+
+    The wall velocity is ``v(t) = V sin(phi(t))``, ``phi = 2 pi (f0 t + (f1 - f0) t^2 / (2 T))``
+    for ``0 <= t <= T`` (instantaneous frequency ``f0 + (f1 - f0) t / T``), 0 afterwards (the
+    ring-down: the wall holds where it stopped). The displacement ``d(t) = int_0^t v`` in closed
+    form: with ``a = pi (f1 - f0) / T``, ``b = 2 pi f0``, ``kappa = sqrt(2 a / pi)``,
+    ``theta = b^2 / (4 a)`` and ``s(t) = kappa (t + b / (2 a))``,
+
+        d(t) = (V / kappa) [cos(theta) (S(s(t)) - S(s(0))) - sin(theta) (C(s(t)) - C(s(0)))],
+
+    ``S``, ``C`` the Fresnel integrals (``scipy.special.fresnel``); for ``f1 = f0`` the sine's
+    integral ``V (1 - cos(b t)) / b``. Velocity and displacement are along the drive, positive
+    into the particles as ``scenarios.model.Motion``; divide by ``l_y`` for the drive strain.
+
+    Parameters
+    ----------
+    time : array_like
+        Times from the start of the chirp [s].
+    f_start, f_stop : float
+        ``f0``, ``f1`` [Hz], ``f0 >= 0``, ``f1 > 0``.
+    duration : float
+        ``T`` [s].
+    velocity : float
+        ``V`` [m/s].
+
+    Returns
+    -------
+    numpy.ndarray
+        ``d(t)`` [m].
+    """
+    if not duration > 0:
+        raise ValueError(f"duration must be > 0 s, got {duration}")
+    if f_start < 0 or not f_stop > 0:
+        raise ValueError(f"chirp frequencies must be f_start >= 0, f_stop > 0 Hz; got {f_start}, {f_stop}")
+    t = np.clip(np.asarray(time, float), 0.0, duration)
+    b = 2.0 * math.pi * f_start
+    a = math.pi * (f_stop - f_start) / duration
+    if abs(a) * duration**2 < 1e-9 * max(b * duration, 1.0):
+        return velocity * (1.0 - np.cos(b * t)) / b
+    if a < 0:  # a down-chirp: sin(-|a| t^2 + b t) = -sin(|a| t^2 - b t)
+        return _fresnel_chirp(t, -a, -b, -velocity)
+    return _fresnel_chirp(t, a, b, velocity)
+
+
+def _fresnel_chirp(t, a: float, b: float, velocity: float) -> np.ndarray:
+    """``V int_0^t sin(a s^2 + b s) ds`` for ``a > 0`` (see :func:`chirp_displacement`)."""
+    kappa, theta = math.sqrt(2.0 * a / math.pi), b * b / (4.0 * a)
+    s_t, c_t = special.fresnel(kappa * (t + b / (2.0 * a)))
+    s_0, c_0 = special.fresnel(kappa * b / (2.0 * a))
+    return velocity / kappa * (math.cos(theta) * (s_t - s_0) - math.sin(theta) * (c_t - c_0))
