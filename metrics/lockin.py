@@ -210,9 +210,10 @@ def moving_average(x, p: float) -> np.ndarray:
     ref = x[0]
     x = x - ref  # cumulative sums of a signal far from 0 would lose digits
     c = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
-    i = np.arange(m + 1, n - m - 1)
-    inner = c[i + m] - c[i - m + 1]  # sum of x[i-m+1 .. i+m-1]
-    out[i] = (w[m + 1] * inner + w[1] * (x[i - m] + x[i + m]) + w[0] * (x[i - m - 1] + x[i + m + 1])) + ref
+    a, b = m + 1, n - m - 1  # out[i] for a <= i < b; slices, not index arrays (10x faster on (T, P))
+    inner = c[a + m:b + m] - c[a - m + 1:b - m + 1]  # sum of x[i-m+1 .. i+m-1]
+    out[a:b] = (w[m + 1] * inner + w[1] * (x[a - m:b - m] + x[a + m:b + m])
+                + w[0] * (x[a - m - 1:b - m - 1] + x[a + m + 1:b + m + 1])) + ref
     return out
 
 
@@ -336,13 +337,14 @@ def _fit_sine(t, y, frequency, t0, p, gain) -> LockIn:
     """Linear least squares of ``y`` on (sin, cos, 1) and the amplitude/phase covariance."""
     wt = 2.0 * math.pi * frequency * (t - t0)
     x = np.column_stack([np.sin(wt), np.cos(wt), np.ones_like(wt)])
-    coef, _, rank, _ = np.linalg.lstsq(x, y, rcond=None)
-    if rank < 3:
+    xtx = x.T @ x  # normal equations: sin, cos and 1 are near-orthogonal over >= 1 period (cond ~ 2)
+    if np.linalg.cond(xtx) > 1e8:
         raise ValueError(f"the sine fit at {frequency:.6g} Hz is degenerate (window of {len(t)} samples)")
+    cinv = np.linalg.inv(xtx)
+    coef = cinv @ (x.T @ y)
     n = len(t)
     resid = y - x @ coef
     s2 = np.sum(resid**2, axis=0) / (n - 3)
-    cinv = np.linalg.inv(x.T @ x)
     a, b, c = coef[0], coef[1], coef[2]
     vaa, vbb, vab = s2 * cinv[0, 0], s2 * cinv[1, 1], s2 * cinv[0, 1]
     amp = np.hypot(a, b)
@@ -378,3 +380,52 @@ def response(lock: LockIn, amplitude: float, height: float) -> Measurement:
     return Measurement("response", lock.amplitude / e, "1", lock.d_amplitude / e,
                        f"eps_local / eps_drive at {lock.frequency:.6g} Hz, eps_drive = {e:.4g}, lock-in over "
                        f"{lock.periods:.4g} periods ({lock.samples_per_period:.4g} samples each)")
+
+
+# ============================================================================ a stepped-sine point
+@dataclass(frozen=True)
+class SweepPoint:
+    """One frequency of a stepped-sine sweep: the complex response and its uncertainty.
+
+    ``response = Z / eps_drive`` (``Z`` the lock-in's complex amplitude, phase relative to the
+    drive), ``d_response`` its 1 sigma (the same for the real and imaginary parts, and for
+    ``|response|``), ``gap`` the mean distance ``<dl>`` between the two layers [m].
+    """
+
+    frequency: float
+    response: complex
+    d_response: float
+    lock: LockIn
+    gap: float
+
+    @property
+    def magnitude(self) -> Measurement:
+        """``eps_local / eps_drive`` as a measurement."""
+        return Measurement("response", abs(self.response), "1", self.d_response,
+                           f"eps_local / eps_drive at {self.frequency:.6g} Hz")
+
+
+def stepped_point(series, lower: int, upper: int, frequency: float, amplitude: float, height: float,
+                  periods: float | None = None, t0: float = 0.0, stop: float | None = None) -> SweepPoint:
+    """The paper's analysis of one sweep frequency from a :class:`~demxval.adapters.results.LayerSeries`.
+
+    :func:`analysis_window` (the last ``periods`` periods of the stage ``[t0, stop]``), the local
+    strain between layers ``lower`` and ``upper`` with ``<dl>`` over that window
+    (:func:`layer_strain`), :func:`lock_in`, and the response over ``eps_drive = A / l_y``
+    (:func:`drive_strain`). Collect the points with :func:`sweep_curve` for
+    :func:`demxval.metrics.peaks.find_resonances`.
+    """
+    win = analysis_window(series.time, frequency, periods, t0, stop)
+    eps = layer_strain(series, lower, upper, win)
+    lock = lock_in(series.time, eps.strain, frequency, periods, t0, stop)
+    e = drive_strain(amplitude, height)
+    return SweepPoint(float(frequency), complex(lock.complex) / e, lock.d_amplitude / e, lock, float(eps.gap))
+
+
+def sweep_curve(points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(frequency, complex response, 1 sigma)`` arrays of sweep points, sorted by frequency."""
+    pts = sorted(points, key=lambda p: p.frequency)
+    if not pts:
+        raise ValueError("no sweep points")
+    return (np.array([p.frequency for p in pts]), np.array([p.response for p in pts]),
+            np.array([p.d_response for p in pts]))

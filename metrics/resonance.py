@@ -43,14 +43,6 @@ class ScalingExponent:
     contains_expected: bool
     deviation: float
 
-    @property
-    def exponent(self) -> float:
-        return self.law.exponent
-
-    @property
-    def half_width(self) -> float:
-        return self.law.half_width
-
 
 def scaling_exponent(stress, values, expected: float, confidence: float = CONFIDENCE) -> ScalingExponent:
     """Fit ``log value = n log sigma + c`` (:func:`demxval.metrics.moduli.power_law`) and compare ``n``.

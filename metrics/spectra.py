@@ -1,6 +1,12 @@
 """Broadband transfer function of a chirp record: H1 = P_xy / P_xx, coherence, and the chirp drive.
 
-PLACEHOLDER: the segment choice is documented in :func:`transfer_function`.
+Input ``x(t) = d(t) / l_y`` (the drive strain: the wall's displacement into the particles over the
+sample height, :func:`chirp_displacement` or the wall table), output ``y(t)`` the local strain of
+eq. 8; ``H1(f)`` is then directly the complex ``eps_local / eps_drive`` of a stepped-sine point
+(same phase convention, :mod:`demxval.metrics.lockin`), and its peaks are refined by
+:func:`demxval.metrics.peaks.find_resonances` on ``pad = 1`` bins within the chirp's band
+(:meth:`TransferFunction.band`). Why one unwindowed segment of differenced records: see
+:func:`transfer_function`.
 """
 
 from __future__ import annotations
@@ -10,8 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal, special
+from scipy.ndimage import uniform_filter1d
 
-from .lockin import sample_spacing
+from .lockin import layer_strain, sample_spacing
 
 
 @dataclass(frozen=True)
@@ -73,8 +80,8 @@ def transfer_function(x, y, fs: float, smooth: int = 5, pad: int = 1, difference
     over segments therefore averages nothing (a frequency lives in one segment) and cuts the
     ring-down of that segment's modes into the next: on a 1D damped column driven by the chirp of
     the study (3-80 kHz in 3 ms, 1 ms ring-down, Q = 6) Hann segments of half the record
-    (50 % overlap) moved the lambda/4 peak by -0.8 % and 3 lambda/4 by -0.2 %, quarter-record
-    segments by -2.9 % and +1.3 %. So:
+    (50 % overlap) moved the lambda/4 peak by -1.1 % and 3 lambda/4 by -0.2 %, quarter-record
+    segments by -4.0 % and +1.5 % (the whole record: +0.001 % and +0.002 %). So:
 
     - ``nperseg`` = the whole record, one segment, ``noverlap = 0``;
     - window: rectangular (``"boxcar"``): the record starts at rest and ends rung down, so no
@@ -162,8 +169,6 @@ def _check_records(x, y, fs, smooth, pad) -> None:
 
 
 def _band_coherence(pxy, pxx, pyy, width: int) -> np.ndarray:
-    from scipy.ndimage import uniform_filter1d
-
     def avg(a):
         return uniform_filter1d(a, width, axis=0, mode="nearest")
 
@@ -224,3 +229,20 @@ def _fresnel_chirp(t, a: float, b: float, velocity: float) -> np.ndarray:
     s_t, c_t = special.fresnel(kappa * (t + b / (2.0 * a)))
     s_0, c_0 = special.fresnel(kappa * b / (2.0 * a))
     return velocity / kappa * (math.cos(theta) * (s_t - s_0) - math.sin(theta) * (c_t - c_0))
+
+
+def layer_transfer_function(series, lower: int, upper: int, drive, height: float, **kw) -> TransferFunction:
+    """:func:`transfer_function` from the drive displacement to the local strain of two layers.
+
+    ``drive`` is the wall's displacement into the particles [m] at ``series.time`` (e.g.
+    ``chirp_displacement(series.time - t0, ...)``, or the wall table interpolated to those
+    times), ``x = drive / height``; ``y`` is eq. 8's strain between layers ``lower`` and
+    ``upper`` with ``<dl>`` over the whole record. ``kw`` go to :func:`transfer_function`.
+    """
+    d = np.asarray(drive, float)
+    if d.shape != series.time.shape:
+        raise ValueError(f"drive must have one value per sample time: {d.shape} vs {series.time.shape}")
+    if not height > 0:
+        raise ValueError(f"height must be > 0 m, got {height}")
+    fs = 1.0 / sample_spacing(series.time)
+    return transfer_function(d / height, layer_strain(series, lower, upper).strain, fs, **kw)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from resonance_helpers import L, TRUE_F, layer_series, pair_response
 
-from demxval.metrics.lockin import analysis_window, drive_strain, layer_strain, lock_in
+from demxval.metrics.lockin import stepped_point, sweep_curve
 from demxval.metrics.peaks import find_resonances, fit_peak, locate_peaks, name_quarter_wave_modes, single_mode
 
 
@@ -66,15 +66,11 @@ def test_stepped_sine_sweep_finds_the_three_modes_of_the_column():
     """The paper's protocol end to end: 300 Hz steps, 100 periods each, the last 60 analysed."""
     q, amp = 6.0, 5e-9
     freqs = np.arange(3e3, 45e3 + 1, 300.0)
-    z, dz = [], []
-    for i, f in enumerate(freqs):
-        s = layer_series(f, amp, q, [0.2 * L, 0.4 * L], noise=2e-11, drift=2e-9, seed=i)
-        win = analysis_window(s.time, f, periods=60)
-        lk = lock_in(s.time, layer_strain(s, 0, 1, win).strain, f, periods=60)
-        z.append(lk.complex / drive_strain(amp, L))
-        dz.append(lk.d_amplitude / drive_strain(amp, L))
-    z, dz = np.array(z), np.array(dz)
-    peaks = find_resonances(freqs, z, sigma=dz)
+    points = [stepped_point(layer_series(f, amp, q, [0.2 * L, 0.4 * L], noise=2e-11, drift=2e-9, seed=i), 0, 1, f,
+                            amp, L, periods=60) for i, f in enumerate(freqs[::-1])]  # any order
+    f, z, dz = sweep_curve(points)
+    assert np.array_equal(f, freqs) and points[0].magnitude.unit == "1"
+    peaks = find_resonances(f, z, sigma=dz)
     names = name_quarter_wave_modes(peaks)
     assert names.names == ("lambda/4", "3 lambda/4", "5 lambda/4")
     exact = name_quarter_wave_modes(find_resonances(freqs, -pair_response(freqs, 0.2 * L, 0.4 * L, q)))

@@ -11,7 +11,8 @@ from scipy import signal
 from scipy.integrate import cumulative_trapezoid
 
 from demxval.metrics.peaks import find_resonances, name_quarter_wave_modes
-from demxval.metrics.spectra import chirp_displacement, transfer_function
+from demxval.adapters.results import LayerSeries
+from demxval.metrics.spectra import chirp_displacement, layer_transfer_function, transfer_function
 
 FS = 1.0 / (EVERY * DT)  # 625 kHz
 BAND = (3e3, 80e3)
@@ -52,6 +53,21 @@ def test_chirp_on_a_damped_column_recovers_its_modes(q):
     # the estimate adds nothing: H1 equals the exact response to the sampling's precision
     exact = pair_response(tf.frequency, 0.2 * L, 0.4 * L, q)
     assert np.max(np.abs(tf.h1 - exact)) < 2e-2 * np.max(np.abs(exact))
+
+
+def test_from_a_layer_series():
+    """The same record as two layers' mean positions (eq. 8) and the chirp's wall displacement."""
+    t, x, y = chirp_record(q=6.0)
+    pos = np.column_stack([np.full(len(t), 0.2 * L), 0.4 * L + 0.2 * L * y])
+    series = LayerSeries(1, np.arange(len(t)) * EVERY, t, np.array([[0.19, 0.21], [0.39, 0.41]]) * L,
+                         np.array([100, 100]), pos)
+    tf = layer_transfer_function(series, 0, 1, chirp_displacement(t, 3e3, 80e3, 3e-3, 1e-4), L)
+    direct = transfer_function(x, y, FS)
+    assert tf.fs == pytest.approx(FS, rel=1e-9)
+    inside = (direct.frequency >= BAND[0]) & (direct.frequency <= BAND[1])
+    assert np.max(np.abs(tf.h1 - direct.h1)[inside]) < 1e-5 * np.max(np.abs(direct.h1[inside]))  # /(1 + mean y)
+    with pytest.raises(ValueError, match="one value per sample time"):
+        layer_transfer_function(series, 0, 1, x[:-1], L)
 
 
 def test_welch_segments_would_bias_the_peaks():
