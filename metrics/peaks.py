@@ -7,10 +7,12 @@ least-squares fit over its neighbourhood of the single-mode model (``r = f / f0`
     complex:    H(f) = R / (1 - r^2 + i r / Q) + B(f)           (R, B complex)
     magnitude: |H(f)| = | A0 / (1 - r^2 + i r / Q) + B(f) |      (A0 real, B complex)
 
-with ``B`` a polynomial in ``(f - f0) / f0``: constant, linear or quadratic (the default: the
-tails of the neighbouring modes of a column vary across a broad peak, and on a damped 1D column
-with Q = 6 a constant background left the 5 lambda/4 frequency 0.15 % off, a quadratic one
-0.01 %, tests/test_resonance_spectra.py). The magnitude model keeps the background complex:
+with ``B`` a polynomial in ``(f - f_ref) / f_ref`` (``f_ref`` the starting guess of ``f0``):
+constant, linear or quadratic (the default: the tails of the neighbouring modes of a column vary
+across a broad peak; on the damped 1D column of tests/resonance_helpers.py with Q = 6 a constant
+background left the three modes -0.06, +0.02 and +0.15 % off and Q up to 13 % low, a quadratic
+one +0.001, +0.002 and -0.05 % and Q within 2.2 %; at Q = 4, where the modes overlap more, the
+quadratic fit is within 0.05, 0.12 and 0.44 %). The magnitude model keeps the background complex:
 a mode and the tails of the others add as complex numbers, and a real additive background on
 ``|H|`` moved the lambda/4 peak of the column by 1-2 %. ``f0`` is the undamped
 natural frequency of the mode (the modulus of its pole over 2 pi): the quantity
@@ -25,7 +27,7 @@ slowly varying numerator of a base-driven column (``w^2 / (w0^2 - w^2 + i w w0 /
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -255,8 +257,9 @@ def fit_peak(frequency, response, index: int, sigma=None, level: float = FIT_LEV
     |H[index]|``, kept within ``limits`` (index range ``[lo, hi)``; :func:`find_resonances`
     passes the valleys towards the neighbouring peaks), widened to at least
     ``MIN_DOF`` degrees of freedom. Complex ``response`` is fitted with the complex model, real
-    with the magnitude model (module docstring). Least squares
-    (``scipy.optimize.least_squares``), weighted by ``1/sigma`` when the per-point 1 sigma
+    with the magnitude model (module docstring). Least squares (Levenberg-Marquardt,
+    ``scipy.optimize.least_squares(method="lm")``, analytic Jacobian), weighted by ``1/sigma``
+    when the per-point 1 sigma
     ``sigma`` is given (for complex data, the same in the real and imaginary part, as a lock-in
     gives). Covariance ``(J^T J)^-1`` times the reduced chi-square when no ``sigma`` is given,
     times ``max(1, reduced chi-square)`` when it is (stated errors are trusted unless the scatter
@@ -405,10 +408,12 @@ def find_resonances(frequency, response, sigma=None, band=None, snr: float = PEA
     if len(idx) == 0:
         raise ValueError(f"no peak found in response (max {a.max():.4g}, noise {noise_level(a):.3g}; "
                          f"threshold: prominence > max({snr} x noise, {min_relative} x max))")
-    f = np.asarray(frequency, float)
+    f, y = _curve(frequency, response)
     lo, hi = (0, len(f)) if band is None else (int(np.searchsorted(f, band[0])), int(np.searchsorted(f, band[1], "right")))
-    valleys = [lo] + [int(i + np.argmin(a[i:j + 1])) for i, j in zip(idx[:-1], idx[1:])] + [hi - 1]
-    return [fit_peak(frequency, response, int(i), sigma, level, background, (valleys[k], valleys[k + 1] + 1))
+    f, y, a, s = f[lo:hi], y[lo:hi], a[lo:hi], None if sigma is None else np.asarray(sigma, float)[lo:hi]
+    idx = idx - lo  # fit inside the band, so that reaching its end flags the peak as "edge"
+    valleys = [0] + [int(i + np.argmin(a[i:j + 1])) for i, j in zip(idx[:-1], idx[1:])] + [len(f) - 1]
+    return [replace(fit_peak(f, y, int(i), s, level, background, (valleys[k], valleys[k + 1] + 1)), index=int(i) + lo)
             for k, i in enumerate(idx)]
 
 

@@ -94,6 +94,9 @@ def test_edge_and_failed_fits_are_flagged():
     y = oscillator(f, q=3.0)
     (p,) = [fit_peak(f, y, int(np.argmax(np.abs(y))))]
     assert p.status == "edge" and "end of the range" in p.note
+    full = np.linspace(10e3, 40e3, 121)  # the same through a band that cuts the peak
+    (b,) = find_resonances(full, oscillator(full, q=3.0), band=(10e3, 23.5e3))
+    assert b.status == "edge" and full[b.index] == pytest.approx(f[p.index], abs=130.0)
     rng = np.random.default_rng(1)
     flat = 1.0 + 0.01 * rng.standard_normal(40)  # no resonance: a noise bump
     bump = fit_peak(np.linspace(1e3, 2e3, 40), flat, int(np.argmax(flat)))
