@@ -40,6 +40,7 @@ class TimestepCheck:
 
     @property
     def converged(self) -> bool:
+        """The verdict is "converged" (its 95 % upper bound within the tolerance)."""
         return self.verdict == "converged"
 
 

@@ -52,9 +52,10 @@ class StrainProfile:
         return self.lock.complex
 
     def identify(self, modes=(1, 2, 3), use_phase: bool = True) -> "ModeIdentification":
-        """:func:`identify_mode` on this profile (weighted by the lock-in uncertainties)."""
+        """:func:`identify_mode` on this profile (chi-square with the lock-in uncertainties);
+        ``use_phase=False`` fits the amplitudes alone (``magnitude=True``)."""
         return identify_mode(self.x_lower, self.x_upper, self.complex if use_phase else self.lock.amplitude,
-                             self.height, modes, self.lock.d_amplitude)
+                             self.height, modes, self.lock.d_amplitude, magnitude=not use_phase)
 
 
 def layer_pairs(centres, separation: float | None = None) -> np.ndarray:
@@ -161,7 +162,8 @@ class ModeIdentification:
     margin: float
 
 
-def identify_mode(x_lower, x_upper, values, height: float, modes=(1, 2, 3), sigma=None) -> ModeIdentification:
+def identify_mode(x_lower, x_upper, values, height: float, modes=(1, 2, 3), sigma=None,
+                  magnitude: bool = False) -> ModeIdentification:
     """Name the mode of a measured strain profile by the best least-squares fit to the ideal ones.
 
     For each mode ``n`` the ideal pair profile ``s_n`` (:func:`~demxval.metrics.theory.column.mode_profile`:
@@ -172,9 +174,9 @@ def identify_mode(x_lower, x_upper, values, height: float, modes=(1, 2, 3), sigm
     pair) also the reduced chi-square ``sum|z - C s_n|^2 / sigma^2 / (m - k)`` (``k`` = 2 real
     parameters for complex data, 1 for real; a complex residual counts as two real ones).
 
-    Real ``values`` are taken as signed strains; amplitudes alone (all positive, phase unknown)
-    cannot show a node's sign change: fit them against ``|s_n|`` by passing ``abs`` profiles
-    yourself, at the cost of discrimination.
+    Real ``values`` are taken as signed strains. ``magnitude=True`` fits amplitudes alone (phase
+    unknown) against ``|s_n|`` with ``C >= 0``: a node then shows only as a zero, not as a sign
+    change, which discriminates less.
 
     Raises
     ------
@@ -189,11 +191,14 @@ def identify_mode(x_lower, x_upper, values, height: float, modes=(1, 2, 3), sigm
         raise ValueError(f"a profile fit needs >= 3 pairs, got {len(z)}")
     if len(modes) < 2:
         raise ValueError(f"modes must name >= 2 modes to compare, got {modes}")
+    if magnitude:
+        z = np.abs(z)
     sst = float(np.sum(np.abs(z - z.mean()) ** 2))
     k = 2 if np.iscomplexobj(z) else 1
     r2, amp, chi2 = {}, {}, {}
     for n in modes:
         s = mode_profile(n, x1, x2, height)
+        s = np.abs(s) if magnitude else s
         c = np.sum(s * z) / np.sum(s * s)
         res = np.abs(z - c * s) ** 2
         name = mode_name(n)

@@ -101,6 +101,7 @@ class Peak:
 
     @property
     def ok(self) -> bool:
+        """The fit converged and the peak is inside the range."""
         return self.status == "ok"
 
     def interval(self, confidence: float = 0.95) -> tuple[float, float]:

@@ -86,6 +86,16 @@ def test_modes_are_named_from_a_noisy_profile(n, separation):
         assert len(prof.x_mid) == 59 and prof.lock.amplitude.shape == (59,)
 
 
+def test_amplitudes_alone_still_name_the_mode_but_fit_worse():
+    """Without the phase a node is only a dip, which noise fills (amplitudes are biased up)."""
+    f = TRUE_F[1]
+    prof = strain_profile(layer_series(f, 5e-9, 8.0, CENTRES, noise=5e-9, seed=2), f, servo=0.0, driven=L,
+                          periods=60)
+    with_phase, without = prof.identify(), prof.identify(use_phase=False)
+    assert without.mode == with_phase.mode == "3 lambda/4"
+    assert without.r2["3 lambda/4"] < with_phase.r2["3 lambda/4"] - 0.1  # 0.62 against 0.86 here
+
+
 def test_orientation_does_not_matter():
     f = TRUE_F[1]
     up = strain_profile(layer_series(f, 5e-9, 8.0, CENTRES), f, servo=0.0, driven=L, periods=60)
