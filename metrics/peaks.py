@@ -9,7 +9,7 @@ least-squares fit over its neighbourhood of the single-mode model (``r = f / f0`
 
 with ``B`` a polynomial in ``(f - f_ref) / f_ref`` (``f_ref`` the starting guess of ``f0``):
 constant, linear or quadratic (the default: the tails of the neighbouring modes of a column vary
-across a broad peak; on the damped 1D column of tests/resonance_helpers.py with Q = 6 a constant
+across a broad peak; on the damped 1D column of tests/column_helpers.py with Q = 6 a constant
 background left the three modes -0.06, +0.02 and +0.15 % off and Q up to 13 % low, a quadratic
 one +0.001, +0.002 and -0.05 % and Q within 2.2 %; at Q = 4, where the modes overlap more, the
 quadratic fit is within 0.05, 0.12 and 0.44 %). The magnitude model keeps the background complex:

@@ -1,7 +1,7 @@
 """Broadband transfer function of a chirp record: H1 = P_xy / P_xx, coherence, and the chirp drive.
 
 Input ``x(t) = d(t) / l_y`` (the drive strain: the wall's displacement into the particles over the
-sample height, :func:`chirp_displacement` or the wall table), output ``y(t)`` the local strain of
+sample height, from the wall table or :func:`chirp_displacement`), output ``y(t)`` the local strain of
 eq. 8; ``H1(f)`` is then directly the complex ``eps_local / eps_drive`` of a stepped-sine point
 (same phase convention, :mod:`demxval.metrics.lockin`), and its peaks are refined by
 :func:`demxval.metrics.peaks.find_resonances` on ``pad = 1`` bins within the chirp's band
@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal, special
+from scipy import signal
 from scipy.ndimage import uniform_filter1d
 
 from .lockin import layer_strain, sample_spacing
@@ -178,31 +178,34 @@ def _band_coherence(pxy, pxx, pyy, width: int) -> np.ndarray:
     return np.clip(np.nan_to_num(coh, nan=0.0), 0.0, 1.0)
 
 
-def chirp_displacement(time, f_start: float, f_stop: float, duration: float, velocity: float) -> np.ndarray:
-    """Wall displacement of a linear chirp at constant velocity amplitude, then at rest.
+def chirp_displacement(time, f_start: float, f_stop: float, duration: float, velocity: float | None = None,
+                       amplitude: float | None = None) -> np.ndarray:
+    """Wall displacement of the engines' linear chirp (``scenarios.probing.Broadband``), then held.
 
-    The wall velocity is ``v(t) = V sin(phi(t))``, ``phi = 2 pi (f0 t + (f1 - f0) t^2 / (2 T))``
-    for ``0 <= t <= T`` (instantaneous frequency ``f0 + (f1 - f0) t / T``), 0 afterwards (the
-    ring-down: the wall holds where it stopped). The displacement ``d(t) = int_0^t v`` in closed
-    form: with ``a = pi (f1 - f0) / T``, ``b = 2 pi f0``, ``kappa = sqrt(2 a / pi)``,
-    ``theta = b^2 / (4 a)`` and ``s(t) = kappa (t + b / (2 a))``,
+    With ``k = (f1 - f0) / T`` and the phase ``phi(t) = 2 pi f0 t + pi k t^2`` (instantaneous
+    frequency ``f(t) = f0 + k t``), for ``0 <= t <= T``:
 
-        d(t) = (V / kappa) [cos(theta) (S(s(t)) - S(s(0))) - sin(theta) (C(s(t)) - C(s(0)))],
+        constant velocity amplitude V:      d(t) = V / (2 pi f(t)) sin(phi(t))
+        constant displacement amplitude A:  d(t) = A sin(phi(t))
 
-    ``S``, ``C`` the Fresnel integrals (``scipy.special.fresnel``); for ``f1 = f0`` the sine's
-    integral ``V (1 - cos(b t)) / b``. Velocity and displacement are along the drive, positive
-    into the particles as ``scenarios.model.Motion``; divide by ``l_y`` for the drive strain.
+    and ``d(t) = d(T)`` afterwards (the ring-down: the wall holds where it stopped). This is the
+    formula the adapters write into the decks and runners (``adapters/mapping.py``
+    ``chirp_constants``, ``stage_rules.chirp_offset``); the wall's velocity is
+    ``V cos(phi) - V k sin(phi) / (2 pi f^2)``, i.e. ``V`` to within ``k / (2 pi f^2)`` (0.45 at
+    the start of a 3-80 kHz sweep in 3 ms, 6e-4 at its end). The displacement is along the drive,
+    positive into the particles; divide by ``l_y`` for the drive strain. The wall table, when
+    recorded, is the authority: this is for records that only have the layers.
 
     Parameters
     ----------
     time : array_like
-        Times from the start of the chirp [s].
+        Times from the start of the chirp stage [s].
     f_start, f_stop : float
-        ``f0``, ``f1`` [Hz], ``f0 >= 0``, ``f1 > 0``.
+        ``f0``, ``f1`` [Hz], both > 0.
     duration : float
         ``T`` [s].
-    velocity : float
-        ``V`` [m/s].
+    velocity, amplitude : float
+        Exactly one: ``V`` [m/s] or ``A`` [m].
 
     Returns
     -------
@@ -211,24 +214,16 @@ def chirp_displacement(time, f_start: float, f_stop: float, duration: float, vel
     """
     if not duration > 0:
         raise ValueError(f"duration must be > 0 s, got {duration}")
-    if f_start < 0 or not f_stop > 0:
-        raise ValueError(f"chirp frequencies must be f_start >= 0, f_stop > 0 Hz; got {f_start}, {f_stop}")
+    if not (f_start > 0 and f_stop > 0):
+        raise ValueError(f"chirp frequencies must be > 0 Hz; got f_start = {f_start}, f_stop = {f_stop}")
+    if (velocity is None) == (amplitude is None):
+        raise ValueError("give exactly one of velocity (m/s) or amplitude (m)")
     t = np.clip(np.asarray(time, float), 0.0, duration)
-    b = 2.0 * math.pi * f_start
-    a = math.pi * (f_stop - f_start) / duration
-    if abs(a) * duration**2 < 1e-9 * max(b * duration, 1.0):
-        return velocity * (1.0 - np.cos(b * t)) / b
-    if a < 0:  # a down-chirp: sin(-|a| t^2 + b t) = -sin(|a| t^2 - b t)
-        return _fresnel_chirp(t, -a, -b, -velocity)
-    return _fresnel_chirp(t, a, b, velocity)
-
-
-def _fresnel_chirp(t, a: float, b: float, velocity: float) -> np.ndarray:
-    """``V int_0^t sin(a s^2 + b s) ds`` for ``a > 0`` (see :func:`chirp_displacement`)."""
-    kappa, theta = math.sqrt(2.0 * a / math.pi), b * b / (4.0 * a)
-    s_t, c_t = special.fresnel(kappa * (t + b / (2.0 * a)))
-    s_0, c_0 = special.fresnel(kappa * b / (2.0 * a))
-    return velocity / kappa * (math.cos(theta) * (s_t - s_0) - math.sin(theta) * (c_t - c_0))
+    k = (f_stop - f_start) / duration
+    wave = np.sin(2.0 * math.pi * f_start * t + math.pi * k * t * t)
+    if velocity is not None:
+        return velocity / (2.0 * math.pi) / (f_start + k * t) * wave
+    return amplitude * wave
 
 
 def layer_transfer_function(series, lower: int, upper: int, drive, height: float, **kw) -> TransferFunction:

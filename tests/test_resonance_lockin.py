@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from resonance_helpers import DT, EVERY, L, layer_series, pair_response
+from column_helpers import DT, EVERY, L, layer_series, pair_response
 
 from demxval.adapters.results import LayerSeries
 from demxval.metrics.lockin import (

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from resonance_helpers import L, TRUE_F, layer_series
+from column_helpers import L, TRUE_F, layer_series
 from scipy.integrate import quad
 
 from demxval.metrics.modes import identify_mode, layer_pairs, strain_profile

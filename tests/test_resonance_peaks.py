@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from resonance_helpers import L, TRUE_F, layer_series, pair_response
+from column_helpers import L, TRUE_F, layer_series, pair_response
 
 from demxval.metrics.lockin import stepped_point, sweep_curve
 from demxval.metrics.peaks import find_resonances, fit_peak, locate_peaks, name_quarter_wave_modes, single_mode

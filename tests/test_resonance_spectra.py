@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from resonance_helpers import DT, EVERY, L, TRUE_F, chirp_record, pair_response
+from column_helpers import DT, EVERY, L, TRUE_F, chirp_record, pair_response
 from scipy import signal
-from scipy.integrate import cumulative_trapezoid
 
 from demxval.metrics.peaks import find_resonances, name_quarter_wave_modes
 from demxval.adapters.results import LayerSeries
@@ -18,14 +17,25 @@ FS = 1.0 / (EVERY * DT)  # 625 kHz
 BAND = (3e3, 80e3)
 
 
-@pytest.mark.parametrize("f0, f1", [(3e3, 80e3), (80e3, 3e3), (2e4, 2e4), (0.0, 5e4)])
-def test_chirp_displacement_is_the_integral_of_the_velocity(f0, f1):
-    t = np.linspace(0.0, 4e-3, 200001)
-    big_t, v = 3e-3, 1e-4
-    vel = np.where(t <= big_t, v * np.sin(2 * math.pi * (f0 * t + (f1 - f0) * t * t / (2 * big_t))), 0.0)
-    d = chirp_displacement(t, f0, f1, big_t, v)
-    assert np.max(np.abs(d - cumulative_trapezoid(vel, t, initial=0.0))) < 1e-6 * np.max(np.abs(d))
-    assert np.all(d[t > big_t] == d[-1])  # at rest after the chirp
+def test_chirp_displacement_is_the_engines_formula():
+    """d = V / (2 pi f(t)) sin(phi) as adapters/mapping.py writes it, held after T; its velocity is
+    V to within k / (2 pi f^2)."""
+    t = np.linspace(0.0, 4e-3, 400001)
+    big_t, v, f0, f1 = 3e-3, 1e-4, 3e3, 80e3
+    d = chirp_displacement(t, f0, f1, big_t, velocity=v)
+    k = (f1 - f0) / big_t
+    during = t <= big_t
+    inst = f0 + k * t[during]
+    assert np.allclose(d[during], v / (2 * math.pi * inst) * np.sin(2 * math.pi * f0 * t[during]
+                                                                     + math.pi * k * t[during] ** 2), rtol=1e-13)
+    assert np.all(d[~during] == d[during][-1])  # held during the ring-down
+    vel = np.gradient(d, t)[during][1:-1]
+    assert np.all(np.abs(vel) <= v * (1 + k / (2 * math.pi * inst[1:-1] ** 2)) * (1 + 1e-4))
+    late = t[during][1:-1] > 2e-3
+    assert np.max(np.abs(vel[late])) == pytest.approx(v, rel=2e-3)
+    tc = np.clip(t, 0, big_t)
+    assert np.allclose(chirp_displacement(t, f0, f1, big_t, amplitude=2e-9),
+                       2e-9 * np.sin(2 * math.pi * f0 * tc + math.pi * k * tc**2), rtol=0, atol=1e-20)
 
 
 def test_h1_of_a_gain_and_delay_is_exact():
@@ -61,7 +71,7 @@ def test_from_a_layer_series():
     pos = np.column_stack([np.full(len(t), 0.2 * L), 0.4 * L + 0.2 * L * y])
     series = LayerSeries(1, np.arange(len(t)) * EVERY, t, np.array([[0.19, 0.21], [0.39, 0.41]]) * L,
                          np.array([100, 100]), pos)
-    tf = layer_transfer_function(series, 0, 1, chirp_displacement(t, 3e3, 80e3, 3e-3, 1e-4), L)
+    tf = layer_transfer_function(series, 0, 1, chirp_displacement(t, 3e3, 80e3, 3e-3, velocity=1e-4), L)
     direct = transfer_function(x, y, FS)
     assert tf.fs == pytest.approx(FS, rel=1e-9)
     inside = (direct.frequency >= BAND[0]) & (direct.frequency <= BAND[1])
@@ -131,4 +141,6 @@ def test_bad_records_are_named():
     with pytest.raises(ValueError, match="fs must be > 0"):
         transfer_function(x, x, 0.0)
     with pytest.raises(ValueError, match="duration must be > 0"):
-        chirp_displacement([0.0], 1e3, 2e3, 0.0, 1.0)
+        chirp_displacement([0.0], 1e3, 2e3, 0.0, velocity=1.0)
+    with pytest.raises(ValueError, match="exactly one of velocity"):
+        chirp_displacement([0.0], 1e3, 2e3, 1e-3)

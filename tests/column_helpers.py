@@ -57,7 +57,7 @@ def chirp_record(q: float = 6.0, x1: float = 0.2 * L, x2: float = 0.4 * L, f0: f
     """(t, x = u_L / L, y = pair strain) of the chirp of the study, sampled every EVERY steps."""
     n = int(round((duration + ring) / DT)) + 1
     t = np.arange(n) * DT
-    x = chirp_displacement(t, f0, f1, duration, velocity) / L
+    x = chirp_displacement(t, f0, f1, duration, velocity=velocity) / L
     y = np.zeros(n)
     for k, wn, beta, qq in _modes(q):
         shape = (np.cos(k * x2) - np.cos(k * x1)) / (x2 - x1) * L
