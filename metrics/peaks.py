@@ -11,8 +11,8 @@ with ``B`` a polynomial in ``(f - f_ref) / f_ref`` (``f_ref`` the starting guess
 constant, linear or quadratic (the default: the tails of the neighbouring modes of a column vary
 across a broad peak; on the damped 1D column of tests/column_helpers.py with Q = 6 a constant
 background left the three modes -0.06, +0.02 and +0.15 % off and Q up to 13 % low, a quadratic
-one +0.001, +0.002 and -0.05 % and Q within 2.2 %; at Q = 4, where the modes overlap more, the
-quadratic fit is within 0.05, 0.12 and 0.44 %). The magnitude model keeps the background complex:
+one +0.002, +0.001 and -0.04 % and Q within 2.2 %; at Q = 4, where the modes overlap more, the
+quadratic fit is within 0.05, 0.12 and 0.44 %; at Q >= 10 within 0.005 %). The magnitude model keeps the background complex:
 a mode and the tails of the others add as complex numbers, and a real additive background on
 ``|H|`` moved the lambda/4 peak of the column by 1-2 %. ``f0`` is the undamped
 natural frequency of the mode (the modulus of its pole over 2 pi): the quantity

@@ -80,8 +80,8 @@ def transfer_function(x, y, fs: float, smooth: int = 5, pad: int = 1, difference
     over segments therefore averages nothing (a frequency lives in one segment) and cuts the
     ring-down of that segment's modes into the next: on a 1D damped column driven by the chirp of
     the study (3-80 kHz in 3 ms, 1 ms ring-down, Q = 6) Hann segments of half the record
-    (50 % overlap) moved the lambda/4 peak by -1.1 % and 3 lambda/4 by -0.2 %, quarter-record
-    segments by -4.0 % and +1.5 % (the whole record: +0.001 % and +0.002 %). So:
+    (50 % overlap) moved the lambda/4 peak by -1.2 % and 3 lambda/4 by -0.2 %, quarter-record
+    segments by -4.0 % and +1.5 % (the whole record: +0.002 % and +0.001 %). So:
 
     - ``nperseg`` = the whole record, one segment, ``noverlap = 0``;
     - window: rectangular (``"boxcar"``): the record starts at rest and ends rung down, so no
@@ -92,7 +92,9 @@ def transfer_function(x, y, fs: float, smooth: int = 5, pad: int = 1, difference
       extension of the DFT would wrap around to the start, an input the system never saw; the
       differenced records (velocities, times the sampling interval) both start and end at ~0.
       The same linear filter applied to input and output leaves ``H1`` unchanged (and the
-      signal-to-noise ratio of each bin too). This replaces a mean or linear detrend;
+      signal-to-noise ratio of each bin too). This replaces a mean or linear detrend: with the
+      chirp stopping at 5 % of its largest displacement, the mean-detrended ``H1`` of the column
+      was 1.7 % off the exact one (peaks up to 0.07 %), the differenced one 0.1 % (0.05 %);
     - ``pad``: FFT length ``pad`` times the record (zero padding) interpolates the curve for a
       plot; fit peaks on ``pad = 1``, whose bins are independent for white noise (interpolated
       bins are not, which would make a fit's covariance optimistic).
