@@ -16,6 +16,7 @@ from ..scenarios.model import Material, Wall
 from . import lammps_family as lf
 from . import mapping
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
+from .layers import cell_plan
 from .results import WALL_COLUMNS, Results
 
 DECK = "in.lammps"
@@ -84,6 +85,14 @@ class LammpsAdapter(Adapter):
         "stage.until": Support("exact", "runs of check_every steps from the stage start, each followed by "
                                         "if/jump on the conditions (fix halt would check multiples of N from "
                                         "step 0, not from the stage start)"),
+        "stage.drag": Support("exact", "fix addforce of atom-style -gamma v, created before the only init and "
+                                       "redefined per stage (bit for bit fix viscous)"),
+        "wall.chirp": Support("exact", "region plane moved by d = the chirp formula of the step "
+                                       "(mapping.chirp_expression); contacts see LAMMPS' backward-difference "
+                                       "wall velocity, as for wall.oscillation"),
+        "probe.layers": Support("exact", "chunks from an atomfile of each particle's cell (adapters/layers.py), "
+                                         "assigned once; compute reduce/chunk sums the coordinate per cell in one "
+                                         "pass; a one-atom dump of the sums at 17 digits every `every` steps"),
     }
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LAMMPS' own restitution input: damping tsuji fed the scene's e itself "
@@ -127,14 +136,17 @@ class LammpsAdapter(Adapter):
             raise ValueError(f"lammps has no variant {variant!r}; it has: {sorted(self.variants)}")
         self.check(scenario)
         native = variant == "native_damping"
+        plan = cell_plan(scenario)
+        extra = {} if plan is None else {CELLS_FILE: cells_file(plan)}
         if scenario.stages:
             deck = "\n".join(staged_deck_lines(scenario, native)) + "\n"
             outputs = (lf.STAGES_FILE, *(lf.stage_dump(k) for k in range(len(scenario.stages))),
                        *(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind == "particles"))
         else:
             deck = "\n".join(deck_lines(scenario, native=native)) + "\n"
-            outputs = tuple(lf.probe_file(k) for k in range(len(scenario.probes)))
-        return Job(self.name, {DECK: deck, lf.DATA_FILE: lf.data_file(scenario)},
+            outputs = tuple(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind != "layers")
+        outputs += lf.layer_outputs(scenario)
+        return Job(self.name, {DECK: deck, lf.DATA_FILE: lf.data_file(scenario), **extra},
                    ("{engine}", "-in", DECK, "-log", LOG, "-echo", "screen", "-nocite"), outputs,
                    dict(SERIAL_MPI_ENV))
 
@@ -214,8 +226,46 @@ def deck_lines(sc: Scenario, native: bool = False) -> list[str]:
         *lf.body_force_lines(sc),
         *lf.integrate_lines(sc),
         *lf.output_lines(sc, wall_attributes(sc), "format line"),
+        *layer_sum_lines(cell_plan(sc)),
+        *lf.layer_lines(sc, cell_plan(sc), "format line"),
         *lf.run_lines(sc),
     ]
+
+
+# ----------------------------------------------------------------------------- layers probes
+#: per particle its cell number (adapters/layers.py), an atomfile read by `variable ... atomfile`
+CELLS_FILE = "layers.cells"
+
+
+def cells_file(plan) -> str:
+    """The atomfile of the cells: a count line, then ``id cell`` per atom (0: in no cell)."""
+    return f"{plan.cell.size}\n" + "".join(f"{i + 1} {int(c)}\n" for i, c in enumerate(plan.cell))
+
+
+def layer_sum_lines(plan) -> list[str]:
+    """LAMMPS' cell sums: chunks from the cells atomfile, assigned once (``ids once``, cell 0 discarded),
+    and `compute reduce/chunk` summing the axis coordinate per chunk in one pass into ``c_dx_lsum``.
+    The data file stays as it is (no molecule ID, no other atom style)."""
+    if plan is None:
+        return []
+    return [f"variable dx_cell atomfile {CELLS_FILE}",
+            "compute dx_lch all chunk/atom v_dx_cell nchunk once ids once compress no discard yes",
+            f"compute dx_lx all property/atom {'xyz'[plan.axis]}",
+            f"compute {lf.LAYER_SUMS} all reduce/chunk dx_lch sum c_dx_lx"]
+
+
+def staged_drag_lines(sc: Scenario) -> list[str]:
+    """Per-stage drag (feature stage.drag): `fix addforce` of -gamma v with stage 0's gamma, created before
+    the only init; each later stage redefines the variables (same index: the fix keeps reading them)."""
+    return lf.drag_force_lines(lf.num(lf.stage_gammas(sc)[0])) if "stage.drag" in sc.features() else []
+
+
+def _stage_drag_lines(sc: Scenario, k: int) -> list[str]:
+    """Stage k's drag variables, if its gamma differs from the previous stage's."""
+    gammas = lf.stage_gammas(sc)
+    if k == 0 or "stage.drag" not in sc.features() or gammas[k] == gammas[k - 1]:
+        return []
+    return lf.drag_force_lines(lf.num(gammas[k]))[:-1]
 
 
 def pair_lines(sc: Scenario, native: bool = False) -> list[str]:
@@ -319,7 +369,7 @@ def moved_axes(sc: Scenario, j: int) -> list[int]:
         if ctl is None:
             continue
         m = ctl.motion
-        if ctl.servo is not None or (m is not None and (m.velocity or m.amplitude)):
+        if ctl.servo is not None or (m is not None and (m.velocity or m.oscillates)):
             axes.add(w.axis)
         if m is not None:
             axes.update(a for a in range(3) if a != w.axis and m.tangential_velocity[a])
@@ -382,8 +432,9 @@ def _displacement(sc: Scenario, k: int, j: int, a: int, current: bool) -> str:
         return f"{base}+f_s{k}_int[{2 * m + (2 if current else 1)}]"
     if ctl is not None and ctl.motion is not None:
         mo = ctl.motion
-        if a == w.axis and (mo.velocity or mo.amplitude):
-            return f"{base}+" + mapping.lammps_motion_expression(mo.velocity, mo.amplitude, mo.frequency, tau)
+        if a == w.axis and (mo.velocity or mo.oscillates):
+            chirp = None if mo.chirp is None else mapping.chirp_arguments(mo.chirp, stage.duration)
+            return f"{base}+" + mapping.lammps_motion_expression(mo.velocity, mo.amplitude, mo.frequency, tau, chirp)
         if a != w.axis and mo.tangential_velocity[a]:
             return f"{base}+{lf.num(mo.tangential_velocity[a])}*{tau}"
     return base
@@ -527,6 +578,7 @@ def _stage_setup_lines(sc: Scenario, k: int) -> list[str]:
         lines += [f"variable s{k}_n{m} equal f_s{k}_int[{2 * m + 1}]+{lf.num(sc.dt)}*{_servo_velocity(sc, k, j)}",
                   f"variable s{k}_o{m} equal f_s{k}_int[{2 * m + 1}]"]
     lines += [f"variable r{j}d atom {_displacement(sc, k, j, sc.walls[j].axis, True)}" for j in _normal_moving(sc)]
+    lines += _stage_drag_lines(sc, k)
     r = lf.record_every(sc, stage)
     lines.append(f"variable rnext equal v_s{k}_t0+{r}*(floor((step-v_s{k}_t0)/{r})+1)")
     if stage.until is not None:
@@ -580,11 +632,14 @@ def staged_deck_lines(sc: Scenario, native: bool = False) -> list[str]:
         *pair_lines(sc, native),
         *staged_wall_lines(sc, native),
         *lf.body_force_lines(sc),
+        *staged_drag_lines(sc),
         *lf.integrate_lines(sc),
         *servo_integrator_lines(sc),
         *monitor_lines(sc),
         *record_lines(sc),
         *lf.particle_output_lines(sc, "format line"),
+        *layer_sum_lines(cell_plan(sc)),
+        *lf.layer_lines(sc, cell_plan(sc), "format line"),
         "run 0 post no",
         f'print "start $(step) {_record(sc, None)}" file {lf.STAGES_FILE} screen no',
         *[ln for k in range(len(sc.stages)) for ln in stage_lines(sc, k)],

@@ -12,6 +12,7 @@ import pandas as pd
 from ..scenarios import Scenario
 from ..scenarios.model import Domain, Probe
 from ..scenarios.packing import Packing
+from . import layers as layer_files
 from .base import ReadError
 from .results import WALL_COLUMNS, Results
 
@@ -69,12 +70,12 @@ def title_line(sc: Scenario) -> str:
     return f"# demxval: scenario {sc.content_hash()}, dt = {num(sc.dt)} s, {sc.n_steps} steps"
 
 
-def header_lines(sc: Scenario) -> list[str]:
+def header_lines(sc: Scenario, atom_style: str = "sphere") -> list[str]:
     """Units, atom style and boundaries: everything before the particles are read."""
     return [
         "units si",
         "dimension 3",
-        "atom_style sphere",
+        f"atom_style {atom_style}",
         "atom_modify map array",
         boundary_line(sc.domain),
         "newton off",
@@ -86,11 +87,13 @@ def read_data_lines() -> list[str]:
     return [f"read_data {DATA_FILE}"]
 
 
-def data_file(sc: Scenario) -> str:
+def data_file(sc: Scenario, molecules: np.ndarray | None = None) -> str:
     """The data file (``atom_style sphere``): box from ``scenario.domain``, one atom per particle.
 
     Atom ``i + 1`` is ``scenario.particles[i]``; ``Atoms`` lines are ``id type diameter density x y
     z`` and ``Velocities`` lines ``id vx vy vz wx wy wz``. No scenario string is written.
+    ``molecules`` (one integer per particle): the ``atom_style hybrid sphere molecular`` form instead,
+    ``id type x y z diameter density molecule``.
     """
     types = material_types(sc)
     lo, hi = sc.domain.lo, sc.domain.hi
@@ -101,7 +104,10 @@ def data_file(sc: Scenario) -> str:
     for i, p in enumerate(sc.particles):
         rho = sc.material(p.material).density
         pos = " ".join(num(c) for c in p.position)
-        lines.append(f"{i + 1} {types[p.material]} {num(2.0 * p.radius)} {num(rho)} {pos}")
+        if molecules is None:
+            lines.append(f"{i + 1} {types[p.material]} {num(2.0 * p.radius)} {num(rho)} {pos}")
+        else:
+            lines.append(f"{i + 1} {types[p.material]} {pos} {num(2.0 * p.radius)} {num(rho)} {int(molecules[i])}")
     lines += ["", "Velocities", ""]
     for i, p in enumerate(sc.particles):
         vel = " ".join(num(c) for c in (*p.velocity, *p.angular_velocity))
@@ -128,9 +134,25 @@ def body_force_lines(sc: Scenario) -> list[str]:
         if mag > 0.0:  # a zero vector has no direction; zero gravity needs no command
             vec = " ".join(num(c / mag) for c in g)
             lines.append(f"fix gravity all gravity {num(mag)} vector {vec}")
-    if sc.drag is not None:
+    if sc.drag is not None and "stage.drag" not in sc.features():  # else each code's staged drag lines
         lines.append(f"fix drag all viscous {num(sc.drag.coefficient)}")
     return lines
+
+
+#: per-atom drag force variables of a staged drag (x y z)
+DRAG_VARIABLES = tuple(f"dx_g{a}" for a in "xyz")
+
+
+def drag_force_lines(gamma: str) -> list[str]:
+    """Drag F = -gamma v as atom-style variables (``gamma`` a formula) applied by one `fix addforce`
+    (what `fix viscous` does, bit for bit when gamma is a number: f + (-(gamma v)) = f - gamma v)."""
+    lines = [f"variable {name} atom -({gamma})*v{a}" for name, a in zip(DRAG_VARIABLES, "xyz")]
+    return lines + ["fix drag all addforce " + " ".join(f"v_{name}" for name in DRAG_VARIABLES)]
+
+
+def stage_gammas(sc: Scenario) -> list[float]:
+    """Per stage the drag coefficient acting in it [kg/s] (0.0: none)."""
+    return [sc.stage_drag(st) or 0.0 for st in sc.stages]
 
 
 def integrate_lines(sc: Scenario) -> list[str]:
@@ -148,24 +170,27 @@ def particle_attributes(probe: Probe) -> list[str]:
     return ["id"] + [a for f in probe.fields for a in DUMP_ATTRIBUTES[f]]
 
 
-def dump_lines(dump_id: str, every: int, filename: str, attributes: list[str], format_keyword: str) -> list[str]:
-    """A ``dump custom`` sorted by id, ids as integers and every float at :data:`FULL_PRECISION`.
+def dump_lines(dump_id: str, every: int, filename: str, attributes: list[str], format_keyword: str,
+               group: str = "all") -> list[str]:
+    """A ``dump custom`` of ``group`` sorted by id, ids as integers and every float at :data:`FULL_PRECISION`.
 
     ``format_keyword`` is where the codes differ: ``"format"`` in LIGGGHTS 3.x, ``"format line"``
     in LAMMPS since 2016; both then take one format string for the whole line.
     """
     fmt = " ".join(["%d"] + [FULL_PRECISION] * (len(attributes) - 1))
     return [
-        f"dump {dump_id} all custom {int(every)} {filename} {' '.join(attributes)}",
+        f"dump {dump_id} {group} custom {int(every)} {filename} {' '.join(attributes)}",
         f'dump_modify {dump_id} sort id {format_keyword} "{fmt}"',
     ]
 
 
 def output_lines(sc: Scenario, wall_attributes: list[str], format_keyword: str) -> list[str]:
-    """One full-precision ``dump custom`` per probe, file ``probe<k>.dump``; a walls probe dumps
-    ``wall_attributes`` (each code's per-atom wall forces)."""
+    """One full-precision ``dump custom`` per particles or walls probe, file ``probe<k>.dump``; a walls
+    probe dumps ``wall_attributes`` (each code's per-atom wall forces); layers probes: :func:`layer_lines`."""
     lines = []
     for k, probe in enumerate(sc.probes):
+        if probe.kind == "layers":
+            continue
         attrs = particle_attributes(probe) if probe.kind == "particles" else wall_attributes
         lines += dump_lines(f"probe{k}", probe.every, probe_file(k), attrs, format_keyword)
     return lines
@@ -333,13 +358,14 @@ def probe_results(sc: Scenario, workdir: Path, engine: str, wall_table, version:
         path = workdir / probe_file(k)
         if probe.kind == "particles":
             particles.append(particle_table(sc, probe, path, engine))
-        else:
+        elif probe.kind == "walls":
             walls.append(wall_table(sc, probe, path))
     table = merge_tables(particles) if particles else pd.DataFrame(columns=["step", "time", "id"])
     wall_df = sort_walls(sc, pd.concat(walls, ignore_index=True)) if walls else None
     if wall_df is None or wall_df.empty:
         wall_df = pd.DataFrame(columns=list(WALL_COLUMNS))
-    return Results(engine, table, wall_df, {"dt": float(sc.dt), "n_steps": sc.n_steps, "version": version})
+    return Results(engine, table, wall_df, {"dt": float(sc.dt), "n_steps": sc.n_steps, "version": version},
+                   layers=read_layers(sc, workdir, engine, sc.n_steps))
 
 
 def logged_banner(workdir: Path, log: str, banner: re.Pattern) -> re.Match | None:
@@ -446,5 +472,50 @@ def staged_results(sc: Scenario, workdir: Path, engine: str, ends: list[dict], w
                "ended_by": e["how"]} for st, e in zip(sc.stages, ends)]
     # n_steps: the steps run (an until may end a stage early), as every adapter reports it
     meta = {"dt": float(sc.dt), "n_steps": last, "steps": last, "version": version, "stages": stages}
-    return Results(engine, particles, walls, meta, packings)
+    return Results(engine, particles, walls, meta, packings, read_layers(sc, workdir, engine, last))
+
+
+# ----------------------------------------------------------------------------- layers probes
+# Both codes sum each cell of the layers probes (adapters/layers.py) into the global vector of one
+# compute, ``c_dx_lsum`` (element c: cell c), each in its own way; the outputs are the same: per probe a
+# one-atom dump every ``every`` steps of one atom-style variable per cell it reads, at 17 digits.
+
+LAYER_SUMS = "dx_lsum"
+#: the one-atom group the layer dumps are written from
+LAYER_GROUP = "dx_lrec"
+
+
+def layer_lines(sc: Scenario, plan, format_keyword: str) -> list[str]:
+    """Per cell an atom-style variable of its sum, and per layers probe a one-atom dump of its cells'
+    variables every ``every`` steps (file :func:`layers.probe_file`, ``dump``)."""
+    if plan is None:
+        return []
+    used = sorted({int(c) for pc in plan.probes for c in pc.cells})
+    lines = [f"variable dx_lc{c} atom c_{LAYER_SUMS}[{c}]" for c in used] + [f"group {LAYER_GROUP} id 1"]
+    for pc in plan.probes:
+        attrs = ["id", *(f"v_dx_lc{int(c)}" for c in pc.cells)]
+        lines += dump_lines(f"dx_l{pc.index}", pc.every, layer_files.probe_file(pc.index, "dump"), attrs,
+                            format_keyword, LAYER_GROUP)
+    return lines
+
+
+def layer_outputs(sc: Scenario) -> tuple[str, ...]:
+    """The layer dumps a deck writes."""
+    return tuple(layer_files.probe_file(k, "dump") for k, p in enumerate(sc.probes) if p.kind == "layers")
+
+
+def read_layers(sc: Scenario, workdir: Path, engine: str, last_step: int) -> tuple:
+    """The runs's :class:`LayerSeries`, one per layers probe, from its one-atom dumps of cell sums."""
+    plan = layer_files.cell_plan(sc)
+    if plan is None:
+        return ()
+    out = []
+    for pc in plan.probes:
+        path = workdir / layer_files.probe_file(pc.index, "dump")
+        steps, cols, data = read_dump(path, engine)
+        want = ["id", *(f"v_dx_lc{int(c)}" for c in pc.cells)]
+        if cols != want or data.shape[1] != 1:
+            raise ReadError(f"{path}: not this scene's layer sums (columns {cols[:4]}..., {data.shape[1]} atoms)")
+        out.append(layer_files.series(sc, plan, pc, steps, data[:, 0, 1:], path, last_step))
+    return tuple(out)
 

@@ -16,6 +16,7 @@ from ..scenarios import Scenario
 from . import lammps_family as lf
 from . import mapping
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
+from .layers import cell_plan
 from .results import WALL_COLUMNS, Results
 
 DECK = "in.liggghts"
@@ -61,6 +62,14 @@ class LiggghtsAdapter(Adapter):
         "wall.shear": Support("exact", _MOVING + "the mesh translates in its plane (periodic images follow): "
                                        "the same forces as fix wall/gran ... shear"),
         "stage.until": Support("exact", "loop of `run check_every` + `if` on an inlined condition + `jump`"),
+        "stage.drag": Support("exact", "fix addforce of atom-style -gamma_k v, gamma_k selected by the stage index "
+                                       "(bit for bit fix viscous; no fix created between stages)"),
+        "wall.chirp": Support("exact", _MOVING + "per-step velocity [d(t_n+1) - d(t_n)] / dt of the chirp "
+                                       "formula (mapping.chirp_expression), so the wall sits on d(t) at every step"),
+        "probe.layers": Support("exact", "each particle's cell (adapters/layers.py) as its molecule ID (atom_style "
+                                         "hybrid sphere molecular: the same forces, bit for bit), summed per "
+                                         "molecule by compute atom/molecule in one pass; a one-atom dump of the "
+                                         "sums at 17 digits every `every` steps"),
     }
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LIGGGHTS' own coefficientRestitution input: the same number as the "
@@ -92,7 +101,8 @@ class LiggghtsAdapter(Adapter):
         """
         if variant is not None and variant not in self.variants:
             raise ValueError(f"liggghts has no variant {variant!r}; it has: {sorted(self.variants)}")
-        files = {lf.DATA_FILE: lf.data_file(scenario)}
+        plan = cell_plan(scenario)
+        files = {lf.DATA_FILE: lf.data_file(scenario, None if plan is None else plan.cell)}
         if scenario.stages:
             deck = "\n".join(staged_deck_lines(scenario)) + "\n"
             files.update({mesh_file(j): stl_text(scenario, scenario.walls[j]) for j in moving_walls(scenario)})
@@ -101,7 +111,8 @@ class LiggghtsAdapter(Adapter):
                        *(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind == "particles"))
         else:
             deck = "\n".join(deck_lines(scenario)) + "\n"
-            outputs = tuple(lf.probe_file(k) for k in range(len(scenario.probes)))
+            outputs = tuple(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind != "layers")
+        outputs += lf.layer_outputs(scenario)
         return Job(self.name, {DECK: deck, **files},
                    ("{engine}", "-in", DECK, "-log", LOG, "-echo", "screen", "-nocite"), outputs,
                    dict(SERIAL_MPI_ENV))
@@ -118,9 +129,10 @@ class LiggghtsAdapter(Adapter):
 # ----------------------------------------------------------------------------- deck sections
 def deck_lines(sc: Scenario) -> list[str]:
     """The whole deck, section by section; every command is for something the scene has."""
+    plan = cell_plan(sc)
     return [
         lf.title_line(sc),
-        *lf.header_lines(sc),
+        *lf.header_lines(sc, atom_style(plan)),
         "communicate single vel yes",
         *lf.read_data_lines(),
         *lf.neighbor_lines(sc),
@@ -130,8 +142,33 @@ def deck_lines(sc: Scenario) -> list[str]:
         *lf.body_force_lines(sc),
         *lf.integrate_lines(sc),
         *lf.output_lines(sc, wall_attributes(sc), "format"),
+        *layer_sum_lines(sc, plan),
+        *lf.layer_lines(sc, plan, "format"),
         *lf.run_lines(sc),
     ]
+
+
+# ----------------------------------------------------------------------------- layers probes
+def atom_style(plan) -> str:
+    """``sphere``, or with layers probes ``hybrid sphere molecular``: the molecule ID carries the cell."""
+    return "sphere" if plan is None else "hybrid sphere molecular"
+
+
+def layer_sum_lines(sc: Scenario, plan) -> list[str]:
+    """LIGGGHTS' cell sums (adapters/layers.py): each particle's cell is its molecule ID, read from the
+    data file (0: in no cell); `compute atom/molecule` sums the axis coordinate per molecule in one
+    pass over the particles, molecules 1..C in order (every one is occupied), into ``c_dx_lsum``.
+
+    LIGGGHTS 3.8 has no chunks, and its groups (at most 32) cannot hold 60 slabs; the molecular
+    sub-style changes no force (bit-identical runs) and costs ~2.6 % per step (communication of the
+    hybrid atoms), measured with callgrind on 200 beads.
+    """
+    if plan is None:
+        return []
+    a = "xyz"[plan.axis]
+    return [f"group dx_lay molecule <> 1 {plan.n_cells}",
+            f"compute dx_lx dx_lay property/atom {a}",
+            f"compute {lf.LAYER_SUMS} dx_lay atom/molecule c_dx_lx"]
 
 
 def _per_pair(n: int, value: float) -> str:
@@ -458,10 +495,22 @@ def _velocity(sc: Scenario, stage, j: int) -> list[str]:
         normal = mapping.liggghts_servo_velocity_expression(_stress(sc, j), s.stress, s.k, s.max_velocity)
     elif ctl.motion is not None:
         m = ctl.motion
-        normal = mapping.liggghts_motion_velocity_expression(m.velocity, m.amplitude, m.frequency, sc.dt, "v_dx_s0")
+        chirp = None if m.chirp is None else mapping.chirp_arguments(m.chirp, stage.duration)
+        normal = mapping.liggghts_motion_velocity_expression(m.velocity, m.amplitude, m.frequency, sc.dt, "v_dx_s0",
+                                                             chirp)
         out = [lf.num(v) for v in m.tangential_velocity]
     out[w.axis] = normal if w.sign > 0 or normal == "0.0" else f"(-{normal})"
     return out
+
+
+def staged_drag_lines(sc: Scenario) -> list[str]:
+    """Per-stage drag (feature stage.drag): `fix addforce` of -gamma_k v, gamma_k selected by the stage
+    index ``v_dx_k`` (exactly 1 or 0 per term; ``<=0`` for stage 0 covers the set-up's -1), the
+    scene's drag in stages without their own. No fix is created after the set-up."""
+    if "stage.drag" not in sc.features():
+        return []
+    terms = [f"(v_dx_k{'<=' if k == 0 else '=='}{k})*{lf.num(g)}" for k, g in enumerate(lf.stage_gammas(sc)) if g]
+    return lf.drag_force_lines("+".join(terms))
 
 
 def _end_line(k: int, how: str) -> str:
@@ -501,10 +550,16 @@ def stage_lines(sc: Scenario, k: int) -> list[str]:
 
 
 def staged_deck_lines(sc: Scenario) -> list[str]:
-    """The deck of a staged scene: the pair decks' set-up, the walls, `run 0`, then stage after stage."""
+    """The deck of a staged scene: the pair decks' set-up, the walls, `run 0`, then stage after stage.
+
+    Layer sums and drag variables come before every variable that a stage redefines (LIGGGHTS
+    moves a redefined variable to the end of its list, and fixes and dumps keep the index they found
+    at the one set-up).
+    """
+    plan = cell_plan(sc)
     return [
         lf.title_line(sc),
-        *lf.header_lines(sc),
+        *lf.header_lines(sc, atom_style(plan)),
         "communicate single vel yes",
         *lf.read_data_lines(),
         *lf.neighbor_lines(sc),
@@ -512,7 +567,10 @@ def staged_deck_lines(sc: Scenario) -> list[str]:
         *pair_lines(sc),
         *staged_wall_lines(sc),
         *lf.body_force_lines(sc),
+        *staged_drag_lines(sc),
         *lf.integrate_lines(sc),
+        *layer_sum_lines(sc, plan),
+        *lf.layer_lines(sc, plan, "format"),
         *monitor_lines(sc),
         *lf.particle_output_lines(sc, "format"),
         "run 0 post no",

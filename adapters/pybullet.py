@@ -34,6 +34,7 @@ from ..scenarios import Scenario, physics
 from ..scenarios.checks import closing_speed
 from . import mapping, staged
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
+from .layers import read_runner_layers, runner_outputs, runner_settings
 from .results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 
 RUNNER = "pybullet_runner.py"
@@ -126,6 +127,14 @@ class PybulletAdapter(Adapter):
                            "of the beads"),
         "stage.until": Support("exact", "checked every check_every steps of the stage, with the state and "
                                         "wall forces of that step"),
+        "stage.drag": Support("exact", "applyExternalForce -gamma_k v(n) with the drag of the stage the step's "
+                                       "row belongs to (the force of the step from a stage's end belongs to that "
+                                       "stage, as in every engine's staggering)"),
+        "wall.chirp": Support("exact", "the chirp formula (stage_rules.motion_offset) from the stage start, set as the "
+                                       "plane's position every step (contacts see no wall velocity, as for "
+                                       "wall.motion)"),
+        "probe.layers": Support("exact", "the runner sums each cell's centre coordinates (adapters/layers.py ids) "
+                                         "from the positions it reads anyway, at the sample steps only, 17 digits"),
     }
 
     # ---------------------------------------------------------------- discovery
@@ -154,7 +163,7 @@ class PybulletAdapter(Adapter):
             SETTINGS_FILE: json.dumps(settings, indent=1, sort_keys=True) + "\n",
         }
         outputs = tuple(p["file"] for p in settings["probes"]) + tuple(settings.get("stage_output", {}).values())
-        outputs += (DONE_FILE,)
+        outputs += runner_outputs(scenario) + (DONE_FILE,)
         return Job(self.name, files, ("{engine}", RUNNER, SCENE_FILE, SETTINGS_FILE), outputs)
 
     # ---------------------------------------------------------------- reading
@@ -179,16 +188,17 @@ class PybulletAdapter(Adapter):
                 walls.append(wall_table(scenario, probe, path))
         table = merge_particle_tables(particles) if particles else pd.DataFrame(columns=["step", "time", "id"])
         meta = self._meta(scenario, done, settings)
+        layers = read_runner_layers(scenario, workdir, self.name, n_steps)
         if scenario.stages:
             path = workdir / STAGE_OUTPUT["walls"]
             wall_df = staged.staged_walls_table(scenario, _read_csv(path, staged.STAGED_WALL_RAW), path,
                                                 done["stages"])
             meta.update(stages=done["stages"], n_steps=n_steps)
             packings = staged.packings(scenario, workdir / STAGE_OUTPUT["stages"], self.name, meta["version"])
-            return Results(self.name, table, wall_df, meta, packings)
+            return Results(self.name, table, wall_df, meta, packings, layers)
         wall_df = (pd.concat(walls, ignore_index=True).drop_duplicates(["step", "wall"])
                    if walls else pd.DataFrame(columns=list(WALL_COLUMNS)))
-        return Results(self.name, table, wall_df, meta)
+        return Results(self.name, table, wall_df, meta, layers=layers)
 
     def _meta(self, scenario: Scenario, done: dict, settings: dict) -> dict:
         approximated = {f: s.reason for f, s in self.check(scenario).items()}
@@ -330,7 +340,8 @@ def _wall_speed(stage) -> float:
             speeds.append(c.servo.max_velocity)
         if c.motion is not None:
             m = c.motion
-            speeds.append(math.hypot(abs(m.velocity) + 2.0 * math.pi * m.amplitude * (m.frequency or 0.0),
+            chirp = 0.0 if m.chirp is None else m.chirp.velocity_amplitude or 2.0 * math.pi * m.chirp.stop * m.chirp.amplitude
+            speeds.append(math.hypot(abs(m.velocity) + 2.0 * math.pi * m.amplitude * (m.frequency or 0.0) + chirp,
                                      *m.tangential_velocity))
     return max(speeds)
 
@@ -372,15 +383,17 @@ def build_settings(sc: Scenario) -> dict:
         "probes": [{"kind": p.kind, "fields": list(p.fields), "every": p.every, "file": f"probe{k}.csv"}
                    for k, p in enumerate(recorded_probes(sc))],
         "contact_kinds": ck,
+        **runner_settings(sc),
         **({"stages": staged.stages_settings(sc), "stage_output": STAGE_OUTPUT,
             "breaking_threshold": breaking_threshold(sc)} if sc.stages else {}),
     }
 
 
 def recorded_probes(sc: Scenario) -> list:
-    """The probes the runner records itself: all, but for a staged scene, whose protocol records its
-    walls per stage (as YADE's), only the particle probes."""
-    return [p for p in sc.probes if not (sc.stages and p.kind == "walls")]
+    """The particle and walls probes the runner records row by row: all, but for a staged scene, whose
+    protocol records its walls per stage (as YADE's), only the particle probes (layers probes: the
+    runner's ``layers`` settings)."""
+    return [p for p in sc.probes if p.kind != "layers" and not (sc.stages and p.kind == "walls")]
 
 
 def _wall_entry(sc: Scenario, wall, dynamics: dict) -> dict:

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ..scenarios import Scenario
+from . import mapping
 from .base import ReadError
 
 #: pandas options that read a 17-digit float back to the same double (pandas 3 does by default)
@@ -50,8 +51,9 @@ def rules_source() -> str:
     return (resources.files("demxval.adapters") / "engine_scripts" / RULES).read_text()
 
 
-def control(sc: Scenario, name: str, ctl) -> dict:
-    """One wall's control in a stage as data: servo (gain resolved), motion, or neither (held)."""
+def control(sc: Scenario, name: str, ctl, stage) -> dict:
+    """One wall's control in a stage as data: servo (gain resolved), motion (a chirp with the stage's
+    duration), or neither (held)."""
     k = [w.name for w in sc.walls].index(name)
     if ctl.servo is not None:
         s = ctl.servo
@@ -61,6 +63,8 @@ def control(sc: Scenario, name: str, ctl) -> dict:
         motion = {"velocity": m.velocity, "tangential_velocity": list(m.tangential_velocity)}
         if m.amplitude > 0.0:
             motion.update(amplitude=m.amplitude, frequency=m.frequency)
+        if m.chirp is not None:
+            motion["chirp"] = mapping.chirp_arguments(m.chirp, stage.duration)
         return {"wall": k, "motion": motion}
     return {"wall": k}
 
@@ -71,13 +75,16 @@ def record_every(sc: Scenario, st) -> int:
 
 
 def stages_settings(sc: Scenario) -> list[dict]:
-    """The protocol as data: per stage its most steps, record interval, wall controls, until."""
-    stages = []
+    """The protocol as data: per stage its most steps, record interval, wall controls, until, and in a
+    scene with stage drag the drag coefficient acting in it (``drag``, 0.0: none)."""
+    stages, drag = [], "stage.drag" in sc.features()
     for st in sc.stages:
         entry = {"name": st.name, "kind": st.kind, "steps": sc.stage_steps(st), "record_every": record_every(sc, st),
-                 "walls": [control(sc, name, ctl) for name, ctl in sorted(st.walls.items())]}
+                 "walls": [control(sc, name, ctl, st) for name, ctl in sorted(st.walls.items())]}
         if st.until is not None:
             entry["until"] = st.until.model_dump(exclude_none=True)
+        if drag:
+            entry["drag"] = sc.stage_drag(st) or 0.0
         stages.append(entry)
     return stages
 

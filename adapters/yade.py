@@ -52,6 +52,7 @@ import pandas as pd
 from ..scenarios import Scenario
 from . import mapping, staged
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
+from .layers import read_runner_layers, runner_outputs, runner_settings
 from .results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 
 #: where Debian's yade-double package keeps the python module
@@ -126,6 +127,12 @@ CAPABILITIES = {
         "exact", "the wall box translates in its plane; its state.vel enters the contacts' relative velocity"),
     "stage.until": Support(
         "exact", "checked every check_every steps of the stage; mean speed from full-step velocities"),
+    "stage.drag": Support("exact", "LinearDragEngine per radius, nu = gamma / (6 pi r) set at each stage's start "
+                                   "(off in stages without drag)"),
+    "wall.chirp": Support("exact", "the chirp formula (stage_rules.motion_offset) from the stage start, position "
+                                   "set every step (secant velocity), as for wall.oscillation"),
+    "probe.layers": Support("exact", "the runner sums each cell's centre coordinates (adapters/layers.py ids) in "
+                                     "Python at the sample steps only, written at 17 digits"),
 }
 
 
@@ -142,10 +149,11 @@ def _record(sc: Scenario) -> dict:
 
 
 def _outputs(sc: Scenario) -> dict:
+    layers = {f"layers{k}": name for k, name in enumerate(runner_outputs(sc))}
     if sc.stages:  # a protocol always records its walls and its stages' end states
-        return {k: OUTPUTS[k] for k in ("particles", "done", "walls", "stages")}
+        return {**{k: OUTPUTS[k] for k in ("particles", "done", "walls", "stages")}, **layers}
     keys = ["particles", "done"] + (["walls"] if any(p.kind == "walls" for p in sc.probes) else [])
-    return {k: OUTPUTS[k] for k in keys}
+    return {**{k: OUTPUTS[k] for k in keys}, **layers}
 
 
 def _damping(sc: Scenario, damping_input: str) -> dict:
@@ -199,15 +207,26 @@ def _cell(sc: Scenario) -> dict:
 
 
 def _stages(sc: Scenario) -> dict:
-    """The protocol as data (:func:`staged.stages_settings`), leapfrog started from F(0)."""
-    return {"stages": staged.stages_settings(sc), "leapfrog_start": "forces"} if sc.stages else {}
+    """The protocol as data (:func:`staged.stages_settings`), leapfrog started from F(0); with stage
+    drag, per stage ``drag_nu``: the LinearDragEngine nu of each radius group (0: the engine is off)."""
+    if not sc.stages:
+        return {}
+    stages = staged.stages_settings(sc)
+    if "stage.drag" in sc.features():
+        radii = sorted({p.radius for p in sc.particles})
+        for st in stages:
+            st["drag_nu"] = [mapping.yade_drag_nu(st["drag"], r) for r in radii]
+    return {"stages": stages, "leapfrog_start": "forces"}
 
 
 def _drag(sc: Scenario) -> dict:
-    if sc.drag is None:
+    """LinearDragEngine per radius group: the scene's drag, or with stage drag the first stage's."""
+    gamma = staged.stages_settings(sc)[0]["drag"] if "stage.drag" in sc.features() else \
+        sc.drag.coefficient if sc.drag is not None else None
+    if gamma is None:
         return {}
     radii = sorted({p.radius for p in sc.particles})
-    groups = [{"nu": mapping.yade_drag_nu(sc.drag.coefficient, r),
+    groups = [{"nu": mapping.yade_drag_nu(gamma, r),
                "ids": [i for i, p in enumerate(sc.particles) if p.radius == r]} for r in radii]
     return {"drag": groups}
 
@@ -245,7 +264,7 @@ def yade_settings(sc: Scenario, damping_input: str = "mapped", hertzian_walls: b
         "collider": {"verlet_dist": _verlet_dist(sc)}, "record": _record(sc), "output": _outputs(sc),
     }
     for part in (_damping(sc, damping_input), _walls(sc, hertzian_walls), _drag(sc), _start(sc), _cell(sc),
-                 _stages(sc)):
+                 _stages(sc), runner_settings(sc)):
         s.update(part)
     if sc.gravity is not None:
         s["gravity"] = list(sc.gravity.acceleration)
@@ -410,13 +429,14 @@ class YadeAdapter(Adapter):
             "engine_parameters": _engine_parameters(workdir),
         }
         particles = _particles(scenario, raw, n_steps=steps_run)
+        layers = read_runner_layers(scenario, workdir, self.name, steps_run)
         if scenario.stages:
             meta["stages"] = done["stages"]
             path = workdir / OUTPUTS["walls"]
             walls = staged.staged_walls_table(scenario, _read_csv(path, staged.STAGED_WALL_RAW), path, done["stages"])
             packings = staged.packings(scenario, workdir / OUTPUTS["stages"], self.name, meta["version"])
-            return Results(self.name, particles, walls, meta=meta, packings=packings)
+            return Results(self.name, particles, walls, meta=meta, packings=packings, layers=layers)
         walls = _walls_table(scenario, workdir) if any(p.kind == "walls" for p in scenario.probes) else None
         if walls is None:
-            return Results(self.name, particles, meta=meta)
-        return Results(self.name, particles, walls, meta=meta)
+            return Results(self.name, particles, meta=meta, layers=layers)
+        return Results(self.name, particles, walls, meta=meta, layers=layers)

@@ -256,8 +256,10 @@ def validate(adapter, scenario: Scenario, outcome: Outcome, workdir: Path) -> Ou
         rec.log_tail = "\n".join(filter(None, [tail(workdir / "stdout.log"), tail(workdir / "stderr.log")]))
         return outcome
     numeric = results.particles.select_dtypes("number").to_numpy()
-    if numeric.size and not np.isfinite(numeric).all():
-        rec.status, rec.message = "blew up", "non-finite values in the particle output"
+    blown = [what for what, values in (("particle", numeric), *(("layers", ls.position) for ls in results.layers))
+             if values.size and not np.isfinite(values).all()]
+    if blown:
+        rec.status, rec.message = "blew up", f"non-finite values in the {blown[0]} output"
         rec.log_tail = tail(workdir / "stdout.log")
         return outcome
     outcome.results = results

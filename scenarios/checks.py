@@ -211,6 +211,11 @@ def _check_drive_gap(sc: "Scenario", where: str, w, amplitude: float) -> None:
 def _check_probes(sc: "Scenario") -> None:
     from .layers import check_probe
 
+    axes = []
     for k, probe in enumerate(sc.probes):
         if probe.kind == "layers":
             check_probe(sc, k, probe)
+            axes.append(probe.axis)
+            if axes[0] != probe.axis:
+                raise ValueError(f"probes[{k}].axis = {probe.axis!r}: every layers probe of a scene is along one "
+                                 f"axis (the engines sum one partition of the particles), here {axes[0]!r}")

@@ -101,7 +101,7 @@ def check_probe(sc: "Scenario", k: int, probe: "LayersProbe") -> None:
         return
     bounds, members = resolve(sc, probe)
     tol = EDGE_TOLERANCE * height
-    for j, ((a, b), m) in enumerate(zip(bounds, members)):
+    for j, ((a, b), m) in enumerate(zip(bounds.tolist(), members)):
         if a < lo - tol or b > hi + tol:
             raise ValueError(f"{where}.layers[{j}] = ({a!r}, {b!r}] m along {probe.axis} is outside the sample "
                              f"[{lo!r}, {hi!r}] m (bottom wall to top wall at step 0)")

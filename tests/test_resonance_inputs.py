@@ -233,3 +233,34 @@ def test_the_decks_chirp_formula_is_the_runners(amplitude):
     reference = a * np.sin(2 * np.pi * (3e3 * t + (8e4 - 3e3) * t**2 / (2 * 2e-3)))
     np.testing.assert_allclose(deck, reference, rtol=0, atol=1e-12 * np.max(np.abs(reference)))
     assert deck[0] == 0.0
+
+
+# ----------------------------------------------------------------------------- cells
+def test_overlapping_layers_of_several_probes_become_disjoint_cells():
+    """Two probes (slabs and two explicit layers) cut the axis into cells; each layer is exactly the
+    union of its cells' particles, and each particle lies in at most one cell."""
+    from demxval.adapters.layers import cell_plan
+
+    data = column()
+    data["probes"].append({"kind": "layers", "axis": "y", "every": 7, "slabs": {"width": "0.8 mm"}})
+    sc = scenario_from_dict(data)
+    plan = cell_plan(sc)
+    assert [pc.index for pc in plan.probes] == [1, 2] and [pc.every for pc in plan.probes] == [20, 7]
+    for pc, probe in zip(plan.probes, (sc.probes[1], sc.probes[2])):
+        bounds, members = resolve(sc, probe)
+        assert np.array_equal(pc.bounds, bounds)
+        for cells, m, n in zip(pc.layer_cells, members, pc.count):
+            union = np.sort(np.concatenate([plan.members(c) for c in cells]))
+            assert np.array_equal(union, m) and n == m.size
+    occupied = sorted(set(plan.cell[plan.cell > 0].tolist()))
+    assert occupied == list(range(1, plan.n_cells + 1))  # numbered 1..C, no empty cell
+
+
+def test_layers_probes_share_one_axis():
+    def box(d):
+        d["domain"]["periodic"] = [False, False, True]
+        d["walls"] += [{"name": "left", "point": [0.0, 0.0, 0.0], "normal": [1, 0, 0], "material": "glass"},
+                       {"name": "right", "point": [2e-3, 0.0, 0.0], "normal": [-1, 0, 0], "material": "glass"}]
+        d["probes"].append({"kind": "layers", "axis": "x", "slabs": {"width": "1 mm"}})
+    msg = problems(box)
+    assert "probes[2].axis = 'x'" in msg and "one axis" in msg

@@ -148,10 +148,13 @@ def apply_drag(cid, ids, gamma, vel, pos):
 
 
 class Recorder:
-    """Writes the probes' CSV files row by row (step, time, id or wall, then the fields)."""
+    """Writes the probes' CSV files row by row (step, time, id or wall, then the fields), and the layer
+    sums (stage_rules.LayerFiles) of the positions it is given."""
 
     def __init__(self, settings, dt):
         self.dt, self.probes, self.files = dt, settings["probes"], []
+        self.layers = stage_rules.LayerFiles(settings["layers"], lambda name: open(name, "w")) \
+            if "layers" in settings else None
         for pr in self.probes:
             fh = open(pr["file"], "w")
             if pr["kind"] == "particles":
@@ -184,9 +187,19 @@ class Recorder:
                 for j, f in enumerate(values["wall_force"]):
                     fh.write(head + f"{j},0.0," + ",".join(num(c) for c in f) + "\n")
 
+    def layers_due(self, s):
+        return self.layers is not None and self.layers.due(s)
+
+    def write_layers(self, s, x):
+        """The layer sums of step s from the particles' positions x(s)."""
+        if self.layers is not None:
+            self.layers.write(s, lambda i: x[i])
+
     def close(self):
         for fh in self.files:
             fh.close()
+        if self.layers is not None:
+            self.layers.close()
 
 
 def finite(*arrays):
@@ -263,6 +276,14 @@ class Protocol:
         self.index += 1
         self.start = step
 
+    def drag(self, scene_gamma):
+        """The drag coefficient of the step about to be taken (None: no drag): the current stage's own
+        (settings "drag", stage.drag; 0.0: none), else the scene's."""
+        stage = self.stages[self.index]
+        if "drag" not in stage:
+            return scene_gamma
+        return stage["drag"] or None
+
     def begin(self):
         """Start the current stage: where its walls start, which it controls."""
         stage = self.stages[self.index]
@@ -312,6 +333,7 @@ class Scene:
         self.masses = [settings["particle_kinds"][k]["mass"] for k in settings["particle_kind"]]
         self.gravity = scenario["gravity"]["acceleration"] if scenario.get("gravity") else [0.0, 0.0, 0.0]
         self.gamma = scenario["drag"]["coefficient"] if scenario.get("drag") else None
+        self.scene_gamma = self.gamma
         self.dt = settings["dt"]
 
     def step(self, s, x, v):
@@ -338,10 +360,11 @@ def run_fixed(sc, rec, n_steps):
     for s in range(n_steps + 1):
         due_state, due_forces = bool(rec.due(s, "state")), bool(rec.due(s, "forces"))
         x = v = w = None
-        if due_state or sc.gamma is not None or s == n_steps:
+        if due_state or sc.gamma is not None or s == n_steps or rec.layers_due(s):
             x, v, w = read_state(sc.cid, sc.ids)
             if not finite(x, v, w):
                 return f"blew up: non-finite state at step {s}", engine_steps
+            rec.write_layers(s, x)
         if s == n_steps and not due_forces:
             if due_state:
                 rec.write(s, {"position": x, "velocity": v, "angular_velocity": w})
@@ -387,6 +410,8 @@ def run_staged(sc, rec, protocol, max_steps, threshold):
         if not finite(x, v, w):
             return f"blew up: non-finite state at step {s}", s, s
         threshold.update(protocol.index, v, w)
+        rec.write_layers(s, x)
+        sc.gamma = protocol.drag(sc.scene_gamma)
         drag, points = sc.step(s, x, v)
         if rec.due(s, "state"):
             values = {"position": x, "velocity": v, "angular_velocity": w}

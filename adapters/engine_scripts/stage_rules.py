@@ -1,7 +1,7 @@
-"""The staged-protocol contract shared by demxval's Python runners (YADE, pybullet).
+"""The contract shared by demxval's Python runners (YADE, pybullet): staged protocols and layer sums.
 
-Copied into a staged job's folder beside the runner, which imports it: standard library only,
-no demxval. The runners own their engines' state; these functions only decide.
+Copied into a job's folder beside the runner, which imports it: standard library only, no demxval.
+The runners own their engines' state; these functions only decide (and write the layer sums).
 """
 
 import math
@@ -68,3 +68,39 @@ def stage_end(local, stage, holds):
     if u and local > 0 and local % u["check_every"] == 0 and holds():
         return "until"
     return None
+
+
+class LayerFiles:
+    """The layers probes' outputs (settings["layers"], see demxval's adapters/layers.py): per probe a
+    CSV ``step,c<cell>,...`` with, every ``every`` steps from step 0, the sum of the centre
+    coordinate along the axis of each cell's particles, added in the order the cell lists them."""
+
+    def __init__(self, spec, open_file):
+        self.axis, self.cells = spec["axis"], spec["cells"]
+        self.probes = []
+        for probe in spec["probes"]:
+            fh = open_file(probe["file"])
+            fh.write(",".join(["step"] + ["c%d" % c for c in probe["cells"]]) + "\n")
+            self.probes.append((probe["every"], probe["cells"], fh))
+
+    def due(self, step):
+        """Whether some probe samples at this step."""
+        return any(step % every == 0 for every, _, _ in self.probes)
+
+    def write(self, step, position):
+        """The rows of the probes due at ``step``; ``position(i)`` is particle i's centre (x, y, z)."""
+        due = [(cells, fh) for every, cells, fh in self.probes if step % every == 0]
+        if not due:
+            return
+        sums = {}
+        for c in sorted({c for cells, _ in due for c in cells}):
+            total = 0.0
+            for i in self.cells[c - 1]:
+                total += position(i)[self.axis]
+            sums[c] = total
+        for cells, fh in due:
+            fh.write(str(step) + "," + ",".join(repr(float(sums[c])) for c in cells) + "\n")
+
+    def close(self):
+        for _, _, fh in self.probes:
+            fh.close()

@@ -205,11 +205,16 @@ def leapfrog_start(O, n, g, dt):
 
 # ----------------------------------------------------------------------------- recording
 class Recorder:
-    """Writes particle rows (probes) and wall rows (probes, or a staged protocol's records)."""
+    """Writes particle rows (probes), wall rows (probes, or a staged protocol's records) and layer sums."""
 
     def __init__(self, O, n_particles, wall_ids, settings):
         out = settings["output"]
         self.O, self.n, self.wall_ids = O, n_particles, wall_ids
+        self.layers = None
+        if "layers" in settings:  # states kept once: a layer sample reads n positions, nothing else
+            states = [O.bodies[i].state for i in range(n_particles)]
+            self.layers = (stage_rules.LayerFiles(settings["layers"], lambda name: open(plain_name(name), "w")),
+                           lambda i: states[i].pos)
         self.g = settings.get("gravity", (0.0, 0.0, 0.0))
         self.every = settings["record"]["particles"]
         self.wall_every = settings["record"].get("walls", [])
@@ -226,6 +231,8 @@ class Recorder:
             self.particles(step)
         if self.wall_every and any(step % e == 0 for e in self.wall_every):
             self.walls(step)
+        if self.layers is not None:
+            self.layers[0].write(step, self.layers[1])
 
     def particles(self, step):
         forces, bodies, g = self.O.forces, self.O.bodies, self.g
@@ -253,6 +260,8 @@ class Recorder:
         self.pfile.close()
         if self.wfile:
             self.wfile.close()
+        if self.layers is not None:
+            self.layers[0].close()
 
 
 # ----------------------------------------------------------------------------- staged protocol
@@ -268,6 +277,7 @@ class Protocol:
 
     def __init__(self, O, n, wall_ids, settings, recorder):
         self.O, self.n, self.wall_ids, self.rec = O, n, wall_ids, recorder
+        self.drags = [e for e in O.engines if type(e).__name__ == "LinearDragEngine"]
         self.walls, self.stages, self.dt = settings["walls"], settings["stages"], settings["dt"]
         self.g = settings.get("gravity", (0.0, 0.0, 0.0))
         self.cell = settings.get("cell")
@@ -353,6 +363,8 @@ class Protocol:
         from yade.minieigenHP import Vector3
 
         self.start_pos = [tuple(self.O.bodies[w].state.pos) for w in self.wall_ids]
+        for engine, nu in zip(self.drags, stage.get("drag_nu", ())):  # the stage's own drag (stage.drag)
+            engine.nu, engine.dead = nu, nu == 0.0
         ctl = {c["wall"]: c for c in stage["walls"]}
         self.active = []
         for k, wid in enumerate(self.wall_ids):
