@@ -85,8 +85,9 @@ class LammpsAdapter(Adapter):
         "stage.until": Support("exact", "runs of check_every steps from the stage start, each followed by "
                                         "if/jump on the conditions (fix halt would check multiples of N from "
                                         "step 0, not from the stage start)"),
-        "stage.drag": Support("exact", "fix addforce of atom-style -gamma v, created before the only init and "
-                                       "redefined per stage (bit for bit fix viscous)"),
+        "stage.drag": Support("exact", "a fix viscous per distinct gamma on its own group, created before the only "
+                                       "init; each stage moves the particles to its gamma's group (group clear / "
+                                       "union): bit for bit fix viscous"),
         "wall.chirp": Support("exact", "region plane moved by d = the chirp formula of the step "
                                        "(mapping.chirp_expression); contacts see LAMMPS' backward-difference "
                                        "wall velocity, as for wall.oscillation"),
@@ -255,17 +256,35 @@ def layer_sum_lines(plan) -> list[str]:
 
 
 def staged_drag_lines(sc: Scenario) -> list[str]:
-    """Per-stage drag (feature stage.drag): `fix addforce` of -gamma v with stage 0's gamma, created before
-    the only init; each later stage redefines the variables (same index: the fix keeps reading them)."""
-    return lf.drag_force_lines(lf.num(lf.stage_gammas(sc)[0])) if "stage.drag" in sc.features() else []
+    """Per-stage drag (feature stage.drag): a `fix viscous` per distinct gamma, each on its own group,
+    created before the only init; stage 0's group holds every particle, the others none, and each
+    stage that changes gamma moves the particles to its group (:func:`_stage_drag_lines`): bit for bit
+    fix viscous in every stage, one masked loop per fix per step. (An atom-style `fix addforce`, the
+    other way that needs no new fix, costs 29 % of every step at 900 beads: callgrind.)"""
+    if "stage.drag" not in sc.features():
+        return []
+    gammas = lf.stage_gammas(sc)
+    lines = []
+    for j, g in enumerate(_drag_values(gammas)):
+        lines += [f"group dx_drag{j} {'union all' if g == gammas[0] else 'empty'}", f"fix drag{j} dx_drag{j} viscous {lf.num(g)}"]
+    return lines
+
+
+def _drag_values(gammas: list[float]) -> list[float]:
+    """The distinct non-zero drag coefficients of the stages, in order of first use."""
+    return list(dict.fromkeys(g for g in gammas if g))
 
 
 def _stage_drag_lines(sc: Scenario, k: int) -> list[str]:
-    """Stage k's drag variables, if its gamma differs from the previous stage's."""
-    gammas = lf.stage_gammas(sc)
-    if k == 0 or "stage.drag" not in sc.features() or gammas[k] == gammas[k - 1]:
+    """Stage k's drag: every particle into the group of its gamma (none for 0), if it differs from the previous stage's."""
+    if "stage.drag" not in sc.features():
         return []
-    return lf.drag_force_lines(lf.num(gammas[k]))[:-1]
+    gammas = lf.stage_gammas(sc)
+    if k == 0 or gammas[k] == gammas[k - 1]:
+        return []
+    values = _drag_values(gammas)
+    return [f"group dx_drag{j} clear" for j in range(len(values))] + (
+        [f"group dx_drag{values.index(gammas[k])} union all"] if gammas[k] else [])
 
 
 def pair_lines(sc: Scenario, native: bool = False) -> list[str]:

@@ -139,17 +139,6 @@ def body_force_lines(sc: Scenario) -> list[str]:
     return lines
 
 
-#: per-atom drag force variables of a staged drag (x y z)
-DRAG_VARIABLES = tuple(f"dx_g{a}" for a in "xyz")
-
-
-def drag_force_lines(gamma: str) -> list[str]:
-    """Drag F = -gamma v as atom-style variables (``gamma`` a formula) applied by one `fix addforce`
-    (what `fix viscous` does, bit for bit when gamma is a number: f + (-(gamma v)) = f - gamma v)."""
-    lines = [f"variable {name} atom -({gamma})*v{a}" for name, a in zip(DRAG_VARIABLES, "xyz")]
-    return lines + ["fix drag all addforce " + " ".join(f"v_{name}" for name in DRAG_VARIABLES)]
-
-
 def stage_gammas(sc: Scenario) -> list[float]:
     """Per stage the drag coefficient acting in it [kg/s] (0.0: none)."""
     return [sc.stage_drag(st) or 0.0 for st in sc.stages]

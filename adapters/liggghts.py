@@ -62,8 +62,10 @@ class LiggghtsAdapter(Adapter):
         "wall.shear": Support("exact", _MOVING + "the mesh translates in its plane (periodic images follow): "
                                        "the same forces as fix wall/gran ... shear"),
         "stage.until": Support("exact", "loop of `run check_every` + `if` on an inlined condition + `jump`"),
-        "stage.drag": Support("exact", "fix addforce of atom-style -gamma_k v, gamma_k selected by the stage index "
-                                       "(bit for bit fix viscous; no fix created between stages)"),
+        "stage.drag": Support("exact", "a telescoping sum of fix viscous: a fix of each change of gamma on a group "
+                                       "that takes every particle when its stage starts (groups only grow in "
+                                       "LIGGGHTS, no fix is created between stages): bit for bit fix viscous "
+                                       "until the first change, within an ulp of the force after it"),
         "wall.chirp": Support("exact", _MOVING + "per-step velocity [d(t_n+1) - d(t_n)] / dt of the chirp "
                                        "formula (mapping.chirp_expression), so the wall sits on d(t) at every step"),
         "probe.layers": Support("exact", "each particle's cell (adapters/layers.py) as its molecule ID (atom_style "
@@ -504,13 +506,24 @@ def _velocity(sc: Scenario, stage, j: int) -> list[str]:
 
 
 def staged_drag_lines(sc: Scenario) -> list[str]:
-    """Per-stage drag (feature stage.drag): `fix addforce` of -gamma_k v, gamma_k selected by the stage
-    index ``v_dx_k`` (exactly 1 or 0 per term; ``<=0`` for stage 0 covers the set-up's -1), the
-    scene's drag in stages without their own. No fix is created after the set-up."""
+    """Per-stage drag (feature stage.drag) as a telescoping sum of `fix viscous`: stage 0's gamma on all
+    particles, and for each later stage whose gamma changes a fix of the difference (negative when it
+    falls) on a group that starts empty and takes every particle when that stage starts (LIGGGHTS'
+    groups only grow, and no fix may be created after the set-up). In stage k the fixes add up to
+    -gamma_k v: bit for bit fix viscous until the first change, within an ulp of the force after it.
+    An atom-style `fix addforce` would be exact but costs 14 % of every step at 900 beads (callgrind)."""
     if "stage.drag" not in sc.features():
         return []
-    terms = [f"(v_dx_k{'<=' if k == 0 else '=='}{k})*{lf.num(g)}" for k, g in enumerate(lf.stage_gammas(sc)) if g]
-    return lf.drag_force_lines("+".join(terms))
+    gammas = lf.stage_gammas(sc)
+    lines = [f"fix drag all viscous {lf.num(gammas[0])}"] if gammas[0] else []
+    for k in _drag_changes(gammas):
+        lines += [f"group dx_drag{k} id 0", f"fix drag{k} dx_drag{k} viscous {lf.num(gammas[k] - gammas[k - 1])}"]
+    return lines
+
+
+def _drag_changes(gammas: list[float]) -> list[int]:
+    """The stages after the first whose drag differs from the stage before."""
+    return [k for k in range(1, len(gammas)) if gammas[k] != gammas[k - 1]]
 
 
 def _end_line(k: int, how: str) -> str:
@@ -541,6 +554,8 @@ def stage_lines(sc: Scenario, k: int) -> list[str]:
              "variable dx_s0 equal ${dx_step}",
              f"variable dx_next equal v_dx_s0+{r}*(floor((step-v_dx_s0)/{r})+1)"]
     lines.append(f"variable dx_k equal {k}")
+    if "stage.drag" in sc.features() and k in _drag_changes(lf.stage_gammas(sc)):
+        lines.append(f"group dx_drag{k} union all")
     if stage.until is not None:
         lines.append(f"variable dx_done equal {until_expression(sc, stage)}")
     fmt = _format(len(lf.STATE_ATTRIBUTES))

@@ -208,11 +208,13 @@ def test_a_layers_probe_changes_no_trajectory(driven, engine, tmp_path):
 @pytest.mark.parametrize("engine", [pytest.param("liggghts", marks=pytest.mark.liggghts),
                                     pytest.param("lammps", marks=pytest.mark.lammps)])
 def test_stage_drag_is_fix_viscous_bit_for_bit(engine, tmp_path):
-    """A stage drag equal to the scene's (fix addforce of -gamma v) gives the velocities of fix viscous."""
+    """A stage drag equal to the scene's (the stage-drag fixes and groups) gives the velocities of the
+    scene's one fix viscous."""
     info = require_engine(engine)
-    own, _ = run(get_adapter(engine), info, free_bead(stage_drag=1e-4), tmp_path / "own")
-    scene, _ = run(get_adapter(engine), info, free_bead(stage_drag=None), tmp_path / "scene")
-    assert "fix drag all addforce" in (tmp_path / "own" / get_adapter(engine).translate(free_bead()).argv[2]).read_text()
+    own_scene, plain_scene = free_bead(stage_drag=1e-4), free_bead(stage_drag=None)
+    assert "stage.drag" in own_scene.features() and "stage.drag" not in plain_scene.features()
+    own, _ = run(get_adapter(engine), info, own_scene, tmp_path / "own")
+    scene, _ = run(get_adapter(engine), info, plain_scene, tmp_path / "scene")
     assert own.particles[["vx", "vy", "vz"]].equals(scene.particles[["vx", "vy", "vz"]])
 
 

@@ -1,0 +1,132 @@
+"""Benchmark (not a test): what layers probes and a stage drag cost inside each engine, on a ci-size packing.
+
+The packing: LIGGGHTS' compress stage of oedo-ci-55kpa (900 beads, periodic in x and z; run through the
+run store, so ``--store`` reuses it), driven by a chirp of the top wall for ``--steps`` steps. pybullet
+has no periodic boundaries: it drives LIGGGHTS' packing of the walled box oedo-box-ci-55kpa instead
+(900 beads too; pybullet's softer linear contacts let it relax a little, which costs nothing here).
+Per engine the same drive runs with no probe but a final wall record, with the paper's 2 layers
+(0.2 and 0.4 of the height +- 0.2 mm), with 0.2 mm slabs over the whole height (~58 non-empty), each
+sampled every ``--every`` steps, and with no probe but a stage drag (fix addforce on LIGGGHTS and LAMMPS).
+Times are the engines' own integration loops (LIGGGHTS and LAMMPS "Loop time", the Python runners'
+wall_time: start-up and reading excluded, the same in every variant), the best of ``--repeats``;
+the ratios are each variant's loop time over the plain one's.
+
+    python3 bench/bench_layers.py [--engines liggghts,lammps,yade,pybullet] [--steps 3000] [--store DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import tempfile
+from pathlib import Path
+
+from demxval.adapters import get_adapter
+from demxval.adapters.base import execute
+from demxval.packing_suite import packing_file
+from demxval.runner import run_scenario
+from demxval.scenarios import Scenario, load_scenario, scenario_from_dict
+
+ENGINES = ("liggghts", "lammps", "yade", "pybullet")
+#: the packing each engine drives (pybullet: the walled box; it has no periodic boundaries)
+PACKING = {"pybullet": "oedo-box-ci-55kpa"}
+DEFAULT_PACKING = "oedo-ci-55kpa"
+CHIRP = {"start": "5 kHz", "stop": "60 kHz", "velocity_amplitude": "1e-4 m/s"}
+_LOOP = re.compile(r"^Loop time of ([0-9.eE+-]+) on", re.M)
+
+
+def packing_path(name: str, store: Path, timeout: float) -> Path:
+    """LIGGGHTS' packing of library scene ``name`` (its last stage), from the run store."""
+    out = run_scenario(load_scenario(name), "liggghts", store, stage="packing", timeout=timeout)
+    if not out.ok:
+        raise SystemExit(f"the LIGGGHTS packing of {name} failed: {out.record.status} {out.record.message}")
+    return packing_file(out, store, out.scenario.stages[-1].name)
+
+
+def variants(name: str, path: Path, steps: int, every: int) -> dict[str, Scenario]:
+    """The drive of the packing in ``path`` with each probe set: plain, 2 layers, slabs, stage drag."""
+    prep = load_scenario(name)
+    data = prep.model_dump(mode="json")
+    for key in ("particles", "sources", "stages", "probes", "run"):
+        data.pop(key, None)
+    stage = {"name": "drive", "kind": "drive", "duration": steps * prep.dt, "record_every": steps,
+             "walls": {"top": {"motion": {"chirp": CHIRP}}}}
+    walls = {"kind": "walls", "fields": ["force"], "every": steps}
+    layers = {"2 layers": [{"center_fraction": f, "half_width": "0.2 mm"} for f in (0.2, 0.4)]}
+    probes = {"plain": [walls], "2 layers": [walls, {"kind": "layers", "axis": "y", "every": every,
+                                                    "layers": layers["2 layers"]}],
+              "slabs": [walls, {"kind": "layers", "axis": "y", "every": every, "slabs": {"width": "0.2 mm"}}],
+              "stage drag": [walls]}
+    out = {}
+    for label, pr in probes.items():
+        st = dict(stage, drag="1e-3 kg/s") if label == "stage drag" else stage
+        out[label] = scenario_from_dict({**data, "packing": {"file": path.name, "velocities": "zero"},
+                                         "stages": [st], "probes": pr}, f"{name} {label}", path.parent)
+    return out
+
+
+def loop_time(engine: str, workdir: Path) -> float:
+    """The engine's own integration time of a finished run [s]."""
+    if engine in ("liggghts", "lammps"):
+        return sum(float(x) for x in _LOOP.findall((workdir / "stdout.log").read_text()))
+    done = json.loads((workdir / ("yade_done.json" if engine == "yade" else "done.json")).read_text())
+    return float(done["wall_time_s" if engine == "yade" else "wall_time"])
+
+
+def bench(engine: str, scenes: dict[str, Scenario], work: Path, repeats: int) -> dict:
+    """Best loop time of each variant, and the number of slabs the slab variant read."""
+    adapter = get_adapter(engine)
+    info = adapter.discover()
+    row = {"engine": engine, "particles": len(scenes["plain"].particles), "steps": scenes["plain"].n_steps}
+    for label, sc in scenes.items():
+        best = float("inf")
+        for r in range(repeats):
+            folder = work / engine / f"{label.replace(' ', '-')}-{r}"
+            rec = execute(adapter.translate(sc), info, folder, timeout=3600)
+            if rec.status != "ok":
+                raise SystemExit(f"{engine} {label}: {rec.status} {rec.message}\n{rec.log_tail}")
+            res = adapter.read_results(sc, folder)
+            best = min(best, loop_time(engine, folder))
+            if label == "slabs":
+                row["n_slabs"] = res.layers[0].position.shape[1]
+        row[label] = best
+    return row
+
+
+def table(rows: list[dict], every: int) -> str:
+    """Loop times and their ratios to the plain drive, one line per engine."""
+    head = ("engine", "particles", "steps", "plain [s]", "2 layers [s]", "slabs [s]", "stage drag [s]",
+            "2 layers / plain", "slabs / plain", "drag / plain")
+    body = [(r["engine"], r["particles"], r["steps"], *(f"{r[k]:.3f}" for k in ("plain", "2 layers", "slabs", "stage drag")),
+             *(f"{r[k] / r['plain']:.3f}" for k in ("2 layers", "slabs", "stage drag"))) for r in rows]
+    widths = [max(len(str(x)) for x in col) for col in zip(head, *body)]
+    lines = ["  ".join(str(x).ljust(w) for x, w in zip(line, widths)) for line in (head, *body)]
+    return "\n".join(lines + [f"layers sampled every {every} steps; slabs per engine: " +
+                              ", ".join(f"{r['engine']} {r['n_slabs']}" for r in rows)])
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--engines", default=",".join(ENGINES))
+    p.add_argument("--steps", type=int, default=3000, help="steps of the drive (pybullet: a third of them)")
+    p.add_argument("--every", type=int, default=20)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--store", default=None, help="run store for the packings (default: a temporary one)")
+    args = p.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="demxval-bench-layers-") as tmp:
+        store = Path(args.store or Path(tmp) / "store")
+        for engine in args.engines.split(","):
+            name = PACKING.get(engine, DEFAULT_PACKING)
+            steps = args.steps // 3 if engine == "pybullet" else args.steps
+            scenes = variants(name, packing_path(name, store, 3600.0), steps, args.every)
+            rows.append(bench(engine, scenes, Path(tmp) / "runs", args.repeats))
+            print(f"{engine}: done", file=sys.stderr, flush=True)
+    print(table(rows, args.every))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
