@@ -702,8 +702,8 @@ def _wall_rows(sc: Scenario, step: int, record: list[float], stage: str) -> list
 
 def _dump_records(sc: Scenario, path: Path) -> list[tuple[int, list[float]]]:
     """The records dump: (step, record) with d = 0 filled in for walls that never move."""
-    if not path.exists():
-        return []  # no stage lasted a record interval
+    if not path.exists() or path.stat().st_size == 0:
+        return []  # no stage lasted a record interval (the dump file is opened, never written)
     steps, cols, data = lf.read_dump(path, "lammps")
     moving = _normal_moving(sc)
     out = []

@@ -608,9 +608,9 @@ def read_stage_log(sc: Scenario, path: Path) -> list[dict]:
 
 def _records(sc: Scenario, path: Path, single: bool) -> tuple[np.ndarray, np.ndarray]:
     """Steps and record rows (columns of :func:`record_attributes` after ``id``) of a record dump."""
-    if single or path.exists():
+    if single or (path.exists() and path.stat().st_size > 0):
         steps, cols, data = lf.read_dump(path, "liggghts")
-    else:  # no stage was as long as its record interval
+    else:  # no stage was as long as its record interval (the dump file is opened, never written)
         return np.zeros(0, np.int64), np.zeros((0, len(record_attributes(sc)) - 1))
     if cols != record_attributes(sc) or data.shape[1] != 1 or (single and steps.size != 1):
         raise ReadError(f"{path}: not a wall record of this scene (columns {cols}, {data.shape[1]} atoms)")

@@ -149,6 +149,16 @@ def test_moving_region_wall_is_hertz_sphere_on_plane(adapter, lammps, tmp_path):
 
 
 @pytest.mark.lammps
+def test_stage_shorter_than_its_record_interval(adapter, lammps, tmp_path):
+    """No record falls inside the stage (the record dump is opened but never written): the walls table
+    holds the stage's start and end."""
+    sc = moving_floor()
+    short = sc.stages[0].model_copy(update={"duration": 50 * sc.dt, "record_every": 1000}).model_dump(mode="json")
+    res, _ = run(adapter, lammps, sc.with_changes(stages=[short]), tmp_path)
+    assert sorted(set(res.walls["step"])) == [0, 50]
+
+
+@pytest.mark.lammps
 def test_wall_damping_is_the_mapped_one_in_a_later_stage(adapter, lammps, tmp_path):
     """This LAMMPS re-applies Tsuji's polynomial to fix wall/gran's damping at every init: the
     deck inits once, so a contact in the third stage still rebounds at the scene's e."""

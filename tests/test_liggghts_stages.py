@@ -192,6 +192,15 @@ def test_until_stops_a_stage_early(adapter, liggghts, tmp_path):
 
 
 @pytest.mark.liggghts
+def test_stages_shorter_than_their_record_interval(adapter, liggghts, tmp_path):
+    """No record falls inside the stages (the record dump is opened but never written): the walls table
+    holds each stage's start and end."""
+    sc = three_stage_scene(stages=[{"name": "rest", "kind": "relax", "duration": 100 * 8e-8, "record_every": 1000}])
+    res, _ = run(adapter, liggghts, sc, tmp_path)
+    assert sorted(set(res.walls["step"])) == [0, 100]
+
+
+@pytest.mark.liggghts
 def test_motion_follows_its_formula(adapter, liggghts, tmp_path):
     """A drive stage: the wall sits on d(t) = v t + A sin(2 pi f t) at every record, and moves in
     its plane at the tangential velocity (measured: 6e-18 m off d, round-off of the summed steps)."""
