@@ -114,6 +114,18 @@ def test_layer_means_are_the_means_of_the_dumped_centres(driven, engine):
           f"layer motion up to {np.ptp(res.layers[0].position, axis=0).max():.3g} m")
 
 
+@pytest.mark.parametrize("engine", ENGINES)
+def test_layers_of_a_single_run(engine, tmp_path):
+    """The same in a single run ([run], fixed walls): the walled lattice under gravity."""
+    sc = walled_lattice(stages=(), run={"duration": 400 * 8e-8}, gravity={"acceleration": [0.0, -9.81, 0.0]})
+    res, _ = run(get_adapter(engine), require_engine(engine), sc, tmp_path)
+    for k, ls in zip((1, 2), res.layers):
+        steps, means = dump_means(sc, res, k, None)
+        assert np.array_equal(steps, ls.step) and ls.step[-1] == sc.n_steps
+        assert np.all(np.abs(ls.position - means) <= mean_tolerance(ls.count, float(np.abs(means).max())))
+    assert np.ptp(res.layers[0].position, axis=0).min() > 0.0  # every slab moved
+
+
 # ----------------------------------------------------------------------------- (b) the chirp
 def chirp_formula(t: np.ndarray, duration: float) -> np.ndarray:
     """The scenario format's chirp, written from its definition: d = V0 / (2 pi f(t)) sin(phi(t))."""

@@ -264,3 +264,33 @@ def test_layers_probes_share_one_axis():
         d["probes"].append({"kind": "layers", "axis": "x", "slabs": {"width": "1 mm"}})
     msg = problems(box)
     assert "probes[2].axis = 'x'" in msg and "one axis" in msg
+
+
+def test_the_documented_example_is_a_valid_scene(tmp_path):
+    """docs/scenario-format.md's example (stages and probes of a reloaded packing) loads, with the
+    chirp, the stage drag and both layers probes as documented."""
+    import re
+    import tomllib
+    from pathlib import Path
+
+    from demxval.scenarios import library_path
+    from demxval.scenarios.packing import Packing, write_packing
+
+    doc = (Path(__file__).parents[1] / "docs" / "scenario-format.md").read_text()
+    block = re.search(r"### Example: probing a reloaded packing\n```toml\n(.*?)```", doc, re.S).group(1)
+    example = tomllib.loads(block)
+    sc = load_scenario("oedo-ci-55kpa")
+    walls = [{"name": w.name, "point": list(w.point), "normal": list(w.normal), "stress": None} for w in sc.walls]
+    walls[1]["point"][1] = 1.2e-2  # the packing's top wall, above every bead centre of this stand-in
+    keep = sc.positions()[:, 1] < 1.2e-2 - 4e-4
+    pk = Packing(np.array(sc.domain.lo), np.array(sc.domain.hi), sc.domain.periodic,
+                 [p.material for p, k in zip(sc.particles, keep) if k], sc.radii()[keep], sc.positions()[keep],
+                 np.zeros((keep.sum(), 3)), np.zeros((keep.sum(), 3)), walls, {})
+    write_packing(tmp_path / example["packing"]["file"], pk)
+    data = tomllib.loads(library_path("oedo-ci-55kpa").read_text())
+    data.pop("particle_sets")
+    data.update(example)
+    scene = scenario_from_dict(data, "example", tmp_path)
+    assert {"probe.layers", "wall.chirp", "stage.drag", "wall.servo"} <= scene.features()
+    assert scene.stage_drag(scene.stages[0]) == 1e-3 and scene.stage_drag(scene.stages[1]) == 1e-7
+    assert len(resolve(scene, scene.probes[0])[1]) == 2 and len(resolve(scene, scene.probes[1])[1]) > 50  # of 60
