@@ -294,3 +294,74 @@ def test_the_documented_example_is_a_valid_scene(tmp_path):
     assert {"probe.layers", "wall.chirp", "stage.drag", "wall.servo"} <= scene.features()
     assert scene.stage_drag(scene.stages[0]) == 1e-3 and scene.stage_drag(scene.stages[1]) == 1e-7
     assert len(resolve(scene, scene.probes[0])[1]) == 2 and len(resolve(scene, scene.probes[1])[1]) > 50  # of 60
+
+
+# ----------------------------------------------------------------------------- decks (no engine)
+def resonance_scene():
+    """The column with everything the engine side adds: stage drag (changing twice), a chirp, two
+    overlapping layers probes."""
+    stages = [{"name": "calm", "kind": "relax", "duration": 1e-5, "drag": "1e-3 kg/s"},
+              {"name": "chirp", "kind": "drive", "duration": 1e-4, "walls": {"top": {"motion": {"chirp": CHIRP}}}},
+              {"name": "ring", "kind": "relax", "duration": 1e-5}]
+    data = column(stages=stages, drag={"coefficient": 1e-7})
+    data["probes"].append({"kind": "layers", "axis": "y", "every": 7, "slabs": {"width": "0.8 mm"}})
+    return scenario_from_dict(data, "resonance")
+
+
+@pytest.mark.parametrize("engine, deck", [("liggghts", "in.liggghts"), ("lammps", "in.lammps")])
+def test_decks_create_nothing_after_the_one_set_up(engine, deck):
+    """Everything the layers, the chirp and the stage drag need exists before `run 0`: after it only
+    variables and group memberships change, and every run skips the set-up (LAMMPS' wall damping,
+    LIGGGHTS' mesh stresses must not see a second init)."""
+    from demxval.adapters import get_adapter
+
+    job = get_adapter(engine).translate(resonance_scene())
+    lines = job.files[deck].splitlines()
+    start = lines.index("run 0 post no")
+    later = lines[start + 1:]
+    assert not [ln for ln in later if ln.split()[0] in ("fix", "unfix", "compute", "dump", "region")]
+    assert all(ln.endswith("pre no post no") for ln in later if ln.startswith("run "))
+    assert [ln for ln in later if ln.startswith("group")]  # the stage drag moves particles between groups
+    assert sum(ln.startswith("dump dx_l") for ln in lines[:start]) == 2
+    assert {"layers1.dump", "layers2.dump"} <= set(job.outputs)
+
+
+def test_lammps_moves_the_particles_to_each_stages_drag():
+    from demxval.adapters import get_adapter
+
+    lines = get_adapter("lammps").translate(resonance_scene()).files["in.lammps"].splitlines()
+    assert [ln for ln in lines if "viscous" in ln] == ["fix drag0 dx_drag0 viscous 0.001",
+                                                         "fix drag1 dx_drag1 viscous 1e-07"]
+    assert "group dx_drag0 union all" in lines and "group dx_drag1 empty" in lines
+    groups = [ln for ln in lines if ln.startswith("group dx_drag")]
+    assert groups[2:] == ["group dx_drag0 clear", "group dx_drag1 clear", "group dx_drag1 union all"]
+
+
+def test_liggghts_telescopes_the_stage_drag():
+    from demxval.adapters import get_adapter
+
+    lines = get_adapter("liggghts").translate(resonance_scene()).files["in.liggghts"].splitlines()
+    assert [ln for ln in lines if "viscous" in ln] == ["fix drag all viscous 0.001",
+                                                         "fix drag1 dx_drag1 viscous -0.0009999"]  # 1e-7 - 1e-3
+    assert lines.index("group dx_drag1 union all") > lines.index("variable dx_k equal 1")
+    assert "atom_style hybrid sphere molecular" in lines
+
+
+def test_runner_settings_carry_the_cells_the_chirp_and_the_drag():
+    import json as _json
+
+    from demxval.adapters import get_adapter
+
+    sc = resonance_scene()
+    for engine in ("yade", "pybullet"):
+        open_box = sc.with_changes(domain={**sc.domain.model_dump(mode="json"), "periodic": [False] * 3},
+                                   timestep={"value": 8e-8, "impact_velocity": 0.1})  # pybullet: no periodic axes
+        job = get_adapter(engine).translate(open_box if engine == "pybullet" else sc)
+        s = _json.loads(job.files["settings.json"])
+        assert [st["drag"] for st in s["stages"]] == [1e-3, 1e-7, 1e-7]
+        assert s["stages"][1]["walls"][0]["motion"]["chirp"] == {"start": 3e3, "stop": 8e4, "duration": 1e-4,
+                                                                 "velocity_amplitude": 1e-4, "amplitude": None}
+        cells = s["layers"]["cells"]
+        assert sorted(i for c in cells for i in c) == list(range(len(sc.particles)))  # the slabs hold every bead
+        assert [p["file"] for p in s["layers"]["probes"]] == ["layers1.csv", "layers2.csv"]
+        assert {"layers1.csv", "layers2.csv"} <= set(job.outputs)
