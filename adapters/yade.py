@@ -221,7 +221,7 @@ def _stages(sc: Scenario) -> dict:
 
 def _drag(sc: Scenario) -> dict:
     """LinearDragEngine per radius group: the scene's drag, or with stage drag the first stage's."""
-    gamma = staged.stages_settings(sc)[0]["drag"] if "stage.drag" in sc.features() else \
+    gamma = (sc.stage_drag(sc.stages[0]) or 0.0) if "stage.drag" in sc.features() else \
         sc.drag.coefficient if sc.drag is not None else None
     if gamma is None:
         return {}

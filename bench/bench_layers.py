@@ -9,7 +9,10 @@ Per engine the same drive runs with no probe but a final wall record, with the p
 sampled every ``--every`` steps, and with no probe but a stage drag of its own (1e-3 kg/s).
 Times are the engines' own integration loops (LIGGGHTS and LAMMPS "Loop time", the Python runners'
 wall_time: start-up and reading excluded, the same in every variant), the best of ``--repeats``;
-the ratios are each variant's loop time over the plain one's.
+the ratios are each variant's loop time over the plain one's. On a shared machine separate runs
+differ by more than the layers cost, so the Python runners also time their layer sums themselves
+(their share of the CPU time of the same run's loop), and ``--instructions`` counts what LIGGGHTS
+and LAMMPS do.
 
 With ``--instructions STEPS`` LIGGGHTS and LAMMPS also run under callgrind: instruction counts are what
 a variant costs whatever else the machine runs.
@@ -76,8 +79,20 @@ def loop_time(engine: str, workdir: Path) -> float:
     """The engine's own integration time of a finished run [s]."""
     if engine in ("liggghts", "lammps"):
         return sum(float(x) for x in _LOOP.findall((workdir / "stdout.log").read_text()))
-    done = json.loads((workdir / ("yade_done.json" if engine == "yade" else "done.json")).read_text())
-    return float(done["wall_time_s" if engine == "yade" else "wall_time"])
+    return float(_done(engine, workdir)["wall_time_s" if engine == "yade" else "wall_time"])
+
+
+def layer_share(engine: str, workdir: Path) -> float:
+    """A Python runner's CPU time in its layer sums over the CPU time of its loop (the same process,
+    so neither counts the time the machine gave to others)."""
+    done = _done(engine, workdir)
+    if engine == "yade":
+        return float(done["layer_cpu_time_s"]) / float(done["cpu_time_s"])
+    return float(done["layer_cpu_time"]) / float(done["cpu_time"])
+
+
+def _done(engine: str, workdir: Path) -> dict:
+    return json.loads((workdir / ("yade_done.json" if engine == "yade" else "done.json")).read_text())
 
 
 def instructions(workdir: Path) -> int:
@@ -99,15 +114,18 @@ def bench(engine: str, scenes: dict[str, Scenario], work: Path, repeats: int) ->
     adapter = get_adapter(engine)
     info = adapter.discover()
     row = {"engine": engine, "particles": len(scenes["plain"].particles), "steps": scenes["plain"].n_steps}
-    times = {label: [] for label in scenes}
+    times, shares = {label: [] for label in scenes}, {"2 layers": [], "slabs": []}
     for r in range(repeats):
         for label, sc in scenes.items():
             folder = work / engine / f"{label.replace(' ', '-')}-{r}"
             run_once(adapter, info, sc, folder)
             times[label].append(loop_time(engine, folder))
+            if label in shares and engine in ("yade", "pybullet"):
+                shares[label].append(layer_share(engine, folder))
     row["n_slabs"] = adapter.read_results(scenes["slabs"], folder.parent / "slabs-0").layers[0].position.shape[1]
     row.update({label: min(t) for label, t in times.items()})
     row["spread"] = max(max(t) / min(t) for t in times.values())
+    row["shares"] = {label: min(v) for label, v in shares.items() if v}
     return row
 
 
@@ -140,8 +158,11 @@ def table(rows: list[dict], every: int) -> str:
              *(f"{r[k] / r['plain']:.3f}" for k in ("2 layers", "slabs", "stage drag")), f"{r['spread']:.2f}")
             for r in rows]
     lines = _aligned(head, body)
-    return "\n".join(lines + [f"layers sampled every {every} steps; slabs per engine: " +
-                              ", ".join(f"{r['engine']} {r['n_slabs']}" for r in rows)])
+    lines.append(f"layers sampled every {every} steps; slabs per engine: " +
+                 ", ".join(f"{r['engine']} {r['n_slabs']}" for r in rows))
+    lines += [f"{r['engine']}: CPU time in the runner's layer sums / its loop's (same process, best of the repeats): "
+              + ", ".join(f"{label} {100 * v:.3f} %" for label, v in r["shares"].items()) for r in rows if r["shares"]]
+    return "\n".join(lines)
 
 
 def instruction_table(rows: list[dict]) -> str:

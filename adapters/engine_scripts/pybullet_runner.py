@@ -427,7 +427,7 @@ def run_staged(sc, rec, protocol, max_steps, threshold):
 def run(scenario, settings):
     """Build the scene, step it, record the probes; returns the done.json record."""
     sc = Scene(scenario, settings)
-    rec, t0, info = Recorder(settings, sc.dt), time.perf_counter(), {}
+    rec, t0, c0, info = Recorder(settings, sc.dt), time.perf_counter(), time.process_time(), {}
     try:
         if "stages" in settings:
             with open(settings["stage_output"]["walls"], "w") as wfile:
@@ -441,7 +441,9 @@ def run(scenario, settings):
             status, engine_steps = run_fixed(sc, rec, settings["n_steps"])
     finally:
         rec.close()
-    wall_time = time.perf_counter() - t0
+    wall_time, info["cpu_time"] = time.perf_counter() - t0, time.process_time() - c0
+    if rec.layers is not None:
+        info["layer_cpu_time"] = rec.layers.seconds
     params = pb.getPhysicsEngineParameters(physicsClientId=sc.cid)
     pb.disconnect(physicsClientId=sc.cid)
     return {"status": status, "scene_steps": settings["n_steps"], "engine_steps": engine_steps,

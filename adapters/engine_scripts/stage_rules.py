@@ -5,6 +5,7 @@ The runners own their engines' state; these functions only decide (and write the
 """
 
 import math
+import time
 
 
 def clamp(v, limit):
@@ -77,6 +78,7 @@ class LayerFiles:
 
     def __init__(self, spec, open_file):
         self.axis, self.cells = spec["axis"], spec["cells"]
+        self.seconds = 0.0  # CPU time spent in write (the runners report it: what the layers cost)
         self.probes = []
         for probe in spec["probes"]:
             fh = open_file(probe["file"])
@@ -92,6 +94,7 @@ class LayerFiles:
         due = [(cells, fh) for every, cells, fh in self.probes if step % every == 0]
         if not due:
             return
+        t0 = time.process_time()
         sums = {}
         for c in sorted({c for cells, _ in due for c in cells}):
             total = 0.0
@@ -100,6 +103,7 @@ class LayerFiles:
             sums[c] = total
         for cells, fh in due:
             fh.write(str(step) + "," + ",".join(repr(float(sums[c])) for c in cells) + "\n")
+        self.seconds += time.process_time() - t0
 
     def close(self):
         for _, _, fh in self.probes:

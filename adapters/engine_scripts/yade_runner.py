@@ -476,6 +476,7 @@ def main(argv):
         "particle_rows": recorder.rows,
         "yade_version": yade.config.version, "python": sys.version.split()[0],
         "omp_threads": os.environ.get("OMP_NUM_THREADS", ""), "particles": n,
+        **({"layer_cpu_time_s": recorder.layers[0].seconds} if recorder.layers is not None else {}),
     })
     return 0
 
