@@ -16,6 +16,7 @@ from ..scenarios import Scenario
 from . import lammps_family as lf
 from . import mapping
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
+from .layers import cell_plan
 from .results import WALL_COLUMNS, Results
 
 DECK = "in.liggghts"
@@ -61,6 +62,16 @@ class LiggghtsAdapter(Adapter):
         "wall.shear": Support("exact", _MOVING + "the mesh translates in its plane (periodic images follow): "
                                        "the same forces as fix wall/gran ... shear"),
         "stage.until": Support("exact", "loop of `run check_every` + `if` on an inlined condition + `jump`"),
+        "stage.drag": Support("exact", "a telescoping sum of fix viscous: a fix of each change of gamma on a group "
+                                       "that takes every particle when its stage starts (groups only grow in "
+                                       "LIGGGHTS, no fix is created between stages): bit for bit fix viscous "
+                                       "until the first change, within an ulp of the force after it"),
+        "wall.chirp": Support("exact", _MOVING + "per-step velocity [d(t_n+1) - d(t_n)] / dt of the chirp "
+                                       "formula (mapping.chirp_expression), so the wall sits on d(t) at every step"),
+        "probe.layers": Support("exact", "each particle's cell (adapters/layers.py) as its molecule ID (atom_style "
+                                         "hybrid sphere molecular: the same forces, bit for bit), summed per "
+                                         "molecule by compute atom/molecule in one pass; a one-atom dump of the "
+                                         "sums at 17 digits every `every` steps"),
     }
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LIGGGHTS' own coefficientRestitution input: the same number as the "
@@ -92,7 +103,8 @@ class LiggghtsAdapter(Adapter):
         """
         if variant is not None and variant not in self.variants:
             raise ValueError(f"liggghts has no variant {variant!r}; it has: {sorted(self.variants)}")
-        files = {lf.DATA_FILE: lf.data_file(scenario)}
+        plan = cell_plan(scenario)
+        files = {lf.DATA_FILE: lf.data_file(scenario, None if plan is None else plan.cell)}
         if scenario.stages:
             deck = "\n".join(staged_deck_lines(scenario)) + "\n"
             files.update({mesh_file(j): stl_text(scenario, scenario.walls[j]) for j in moving_walls(scenario)})
@@ -101,7 +113,8 @@ class LiggghtsAdapter(Adapter):
                        *(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind == "particles"))
         else:
             deck = "\n".join(deck_lines(scenario)) + "\n"
-            outputs = tuple(lf.probe_file(k) for k in range(len(scenario.probes)))
+            outputs = tuple(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind != "layers")
+        outputs += lf.layer_outputs(scenario)
         return Job(self.name, {DECK: deck, **files},
                    ("{engine}", "-in", DECK, "-log", LOG, "-echo", "screen", "-nocite"), outputs,
                    dict(SERIAL_MPI_ENV))
@@ -118,9 +131,10 @@ class LiggghtsAdapter(Adapter):
 # ----------------------------------------------------------------------------- deck sections
 def deck_lines(sc: Scenario) -> list[str]:
     """The whole deck, section by section; every command is for something the scene has."""
+    plan = cell_plan(sc)
     return [
         lf.title_line(sc),
-        *lf.header_lines(sc),
+        *lf.header_lines(sc, atom_style(plan)),
         "communicate single vel yes",
         *lf.read_data_lines(),
         *lf.neighbor_lines(sc),
@@ -130,8 +144,33 @@ def deck_lines(sc: Scenario) -> list[str]:
         *lf.body_force_lines(sc),
         *lf.integrate_lines(sc),
         *lf.output_lines(sc, wall_attributes(sc), "format"),
+        *layer_sum_lines(sc, plan),
+        *lf.layer_lines(sc, plan, "format"),
         *lf.run_lines(sc),
     ]
+
+
+# ----------------------------------------------------------------------------- layers probes
+def atom_style(plan) -> str:
+    """``sphere``, or with layers probes ``hybrid sphere molecular``: the molecule ID carries the cell."""
+    return "sphere" if plan is None else "hybrid sphere molecular"
+
+
+def layer_sum_lines(sc: Scenario, plan) -> list[str]:
+    """LIGGGHTS' cell sums (adapters/layers.py): each particle's cell is its molecule ID, read from the
+    data file (0: in no cell); `compute atom/molecule` sums the axis coordinate per molecule in one
+    pass over the particles, molecules 1..C in order (every one is occupied), into ``c_dx_lsum``.
+
+    LIGGGHTS 3.8 has no chunks, and its groups (at most 32) cannot hold 60 slabs; the molecular
+    sub-style changes no force (bit-identical runs) and costs ~2.6 % per step (communication of the
+    hybrid atoms), measured with callgrind on 200 beads.
+    """
+    if plan is None:
+        return []
+    a = "xyz"[plan.axis]
+    return [f"group dx_lay molecule <> 1 {plan.n_cells}",
+            f"compute dx_lx dx_lay property/atom {a}",
+            f"compute {lf.LAYER_SUMS} dx_lay atom/molecule c_dx_lx"]
 
 
 def _per_pair(n: int, value: float) -> str:
@@ -458,10 +497,33 @@ def _velocity(sc: Scenario, stage, j: int) -> list[str]:
         normal = mapping.liggghts_servo_velocity_expression(_stress(sc, j), s.stress, s.k, s.max_velocity)
     elif ctl.motion is not None:
         m = ctl.motion
-        normal = mapping.liggghts_motion_velocity_expression(m.velocity, m.amplitude, m.frequency, sc.dt, "v_dx_s0")
+        chirp = None if m.chirp is None else mapping.chirp_arguments(m.chirp, stage.duration)
+        normal = mapping.liggghts_motion_velocity_expression(m.velocity, m.amplitude, m.frequency, sc.dt, "v_dx_s0",
+                                                             chirp)
         out = [lf.num(v) for v in m.tangential_velocity]
     out[w.axis] = normal if w.sign > 0 or normal == "0.0" else f"(-{normal})"
     return out
+
+
+def staged_drag_lines(sc: Scenario) -> list[str]:
+    """Per-stage drag (feature stage.drag) as a telescoping sum of `fix viscous`: stage 0's gamma on all
+    particles, and for each later stage whose gamma changes a fix of the difference (negative when it
+    falls) on a group that starts empty and takes every particle when that stage starts (LIGGGHTS'
+    groups only grow, and no fix may be created after the set-up). In stage k the fixes add up to
+    -gamma_k v: bit for bit fix viscous until the first change, within an ulp of the force after it.
+    An atom-style `fix addforce` would be exact but costs 14 % of every step at 900 beads (callgrind)."""
+    if "stage.drag" not in sc.features():
+        return []
+    gammas = lf.stage_gammas(sc)
+    lines = [f"fix drag all viscous {lf.num(gammas[0])}"] if gammas[0] else []
+    for k in _drag_changes(gammas):
+        lines += [f"group dx_drag{k} id 0", f"fix drag{k} dx_drag{k} viscous {lf.num(gammas[k] - gammas[k - 1])}"]
+    return lines
+
+
+def _drag_changes(gammas: list[float]) -> list[int]:
+    """The stages after the first whose drag differs from the stage before."""
+    return [k for k in range(1, len(gammas)) if gammas[k] != gammas[k - 1]]
 
 
 def _end_line(k: int, how: str) -> str:
@@ -492,6 +554,8 @@ def stage_lines(sc: Scenario, k: int) -> list[str]:
              "variable dx_s0 equal ${dx_step}",
              f"variable dx_next equal v_dx_s0+{r}*(floor((step-v_dx_s0)/{r})+1)"]
     lines.append(f"variable dx_k equal {k}")
+    if "stage.drag" in sc.features() and k in _drag_changes(lf.stage_gammas(sc)):
+        lines.append(f"group dx_drag{k} union all")
     if stage.until is not None:
         lines.append(f"variable dx_done equal {until_expression(sc, stage)}")
     fmt = _format(len(lf.STATE_ATTRIBUTES))
@@ -501,10 +565,16 @@ def stage_lines(sc: Scenario, k: int) -> list[str]:
 
 
 def staged_deck_lines(sc: Scenario) -> list[str]:
-    """The deck of a staged scene: the pair decks' set-up, the walls, `run 0`, then stage after stage."""
+    """The deck of a staged scene: the pair decks' set-up, the walls, `run 0`, then stage after stage.
+
+    Layer sums and drag variables come before every variable that a stage redefines (LIGGGHTS
+    moves a redefined variable to the end of its list, and fixes and dumps keep the index they found
+    at the one set-up).
+    """
+    plan = cell_plan(sc)
     return [
         lf.title_line(sc),
-        *lf.header_lines(sc),
+        *lf.header_lines(sc, atom_style(plan)),
         "communicate single vel yes",
         *lf.read_data_lines(),
         *lf.neighbor_lines(sc),
@@ -512,7 +582,10 @@ def staged_deck_lines(sc: Scenario) -> list[str]:
         *pair_lines(sc),
         *staged_wall_lines(sc),
         *lf.body_force_lines(sc),
+        *staged_drag_lines(sc),
         *lf.integrate_lines(sc),
+        *layer_sum_lines(sc, plan),
+        *lf.layer_lines(sc, plan, "format"),
         *monitor_lines(sc),
         *lf.particle_output_lines(sc, "format"),
         "run 0 post no",
@@ -535,9 +608,9 @@ def read_stage_log(sc: Scenario, path: Path) -> list[dict]:
 
 def _records(sc: Scenario, path: Path, single: bool) -> tuple[np.ndarray, np.ndarray]:
     """Steps and record rows (columns of :func:`record_attributes` after ``id``) of a record dump."""
-    if single or path.exists():
+    if single or (path.exists() and path.stat().st_size > 0):
         steps, cols, data = lf.read_dump(path, "liggghts")
-    else:  # no stage was as long as its record interval
+    else:  # no stage was as long as its record interval (the dump file is opened, never written)
         return np.zeros(0, np.int64), np.zeros((0, len(record_attributes(sc)) - 1))
     if cols != record_attributes(sc) or data.shape[1] != 1 or (single and steps.size != 1):
         raise ReadError(f"{path}: not a wall record of this scene (columns {cols}, {data.shape[1]} atoms)")
