@@ -460,3 +460,39 @@ def name_quarter_wave_modes(peaks, count: int = 3) -> ModeAssignment:
     errors = tuple(float(r / k - 1.0) for r, k in zip(ratios, m))
     return ModeAssignment(tuple(mode_name(n) for n in range(1, len(usable) + 1)), tuple(usable), f1, ratios,
                           errors, float(np.max(np.abs(errors))))
+
+
+def name_by_ratio(peaks, count: int = 3, window: float = 0.12) -> ModeAssignment:
+    """Name peaks ``lambda/4, 3 lambda/4, 5 lambda/4`` by the best ``1 : 3 : 5`` comb, a mode may be missing.
+
+    A real column shows more peaks than its quarter-wave modes (transverse and rattler resonances,
+    noise) and may barely show one of them (a pair near a node, a heavily damped fundamental), so
+    the lowest peaks are not reliably the first modes (:func:`name_quarter_wave_modes` assumes they
+    are). Here every usable peak (status ``"ok"``) is tried as the n-th mode of a comb
+    ``f_n = (2n - 1) f_1``; each tooth takes the highest peak within ``window`` (relative) of it;
+    the comb whose teeth hold the largest summed height wins (ties: more teeth), and ``f_1`` is then
+    refined by least squares over its teeth. Raises ``ValueError`` when no comb has two teeth.
+    """
+    usable = [p for p in peaks if p.status == "ok"]
+    best = None
+    for p in usable:
+        for n in range(1, count + 1):
+            f1 = p.frequency.value / (2 * n - 1)
+            teeth = {}
+            for k in range(1, count + 1):
+                near = [q for q in usable if abs(q.frequency.value / ((2 * k - 1) * f1) - 1.0) < window]
+                if near:
+                    teeth[k] = max(near, key=lambda q: q.height.value)
+            score = (sum(q.height.value for q in teeth.values()), len(teeth))
+            if len(teeth) >= 2 and len({id(q) for q in teeth.values()}) == len(teeth) and (best is None or score > best[0]):
+                best = (score, teeth)
+    if best is None:
+        raise ValueError(f"no 1 : 3 : 5 comb of at least two of the {len(usable)} usable peaks within {window:.0%}")
+    teeth = dict(sorted(best[1].items()))
+    m = np.array([2 * k - 1 for k in teeth], float)
+    fr = np.array([q.frequency.value for q in teeth.values()])
+    f1 = float(np.sum(m * fr) / np.sum(m * m))
+    ratios = tuple(float(x) for x in fr / f1)
+    errors = tuple(float(r / k - 1.0) for r, k in zip(ratios, m))
+    return ModeAssignment(tuple(mode_name(k) for k in teeth), tuple(teeth.values()), f1, ratios, errors,
+                          float(np.max(np.abs(errors))))

@@ -10,15 +10,14 @@ The first layers probe's layers 0 and 1 are the paper's pair (lower, upper).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..scenarios.layers import sample_walls
-from .lockin import SweepPoint, stepped_point, sweep_curve
+from .lockin import SweepPoint, stepped_point
 from .modes import StrainProfile, strain_profile
-from .peaks import ModeAssignment, Peak, find_resonances, name_quarter_wave_modes
+from .peaks import ModeAssignment, Peak, find_resonances, name_by_ratio
 from .spectra import TransferFunction, chirp_displacement, layer_transfer_function
 
 
@@ -99,9 +98,17 @@ def chirp_drive(scenario, results) -> tuple[DriveStage, np.ndarray, np.ndarray]:
     return d, keep, drive
 
 
+#: a peak of |H1| counts only where the coherence there is at least this: below, the output at that
+#: frequency is not mostly the linear response to the drive (drift, rattlers, noise), and a fit to
+#: it finds structure in noise (measured: spurious low-frequency "peaks" of Q ~ 1e11 where the
+#: coherence of a ci run was 0.1-0.4)
+MIN_COHERENCE = 0.8
+
+
 def broadband(scenario, results, lower: int = 0, upper: int = 1, modes: int = 3) -> Broadband:
     """H1 from the drive strain to the pair's local strain over the chirp and its ring-down; its peaks
-    in the chirp's band, the lowest named lambda/4, 3 lambda/4, 5 lambda/4."""
+    in the chirp's band where the coherence is at least :data:`MIN_COHERENCE`, named lambda/4,
+    3 lambda/4, 5 lambda/4 by the best 1 : 3 : 5 comb (:func:`demxval.metrics.peaks.name_by_ratio`)."""
     from dataclasses import replace
 
     series = layer_series(results)
@@ -109,18 +116,14 @@ def broadband(scenario, results, lower: int = 0, upper: int = 1, modes: int = 3)
     part = replace(series, step=series.step[keep], time=series.time[keep], position=series.position[keep])
     tf = layer_transfer_function(part, lower, upper, drive, sample_height(scenario))
     band = (d.chirp.start, d.chirp.stop)
-    peaks = tuple(find_resonances(tf.frequency, tf.h1, band=band))
+    found = find_resonances(tf.frequency, tf.h1, band=band)
+    peaks = tuple(p for p in found if tf.coherence[p.index] >= MIN_COHERENCE)
     try:
-        named = name_quarter_wave_modes(peaks, modes)
+        named = name_by_ratio(peaks, modes)
         note = ""
     except ValueError as exc:
         named, note = None, str(exc)
     return Broadband(tf, peaks, named, band, note)
-
-
-def stepped_curve(points: list[SweepPoint]):
-    """``(frequency, complex response, 1 sigma)`` of sweep points, sorted (see :func:`sweep_curve`)."""
-    return sweep_curve(points)
 
 
 def mode_profile(scenario, results, separation: float | None = None, discard: float = 0.0) -> StrainProfile:
@@ -138,8 +141,3 @@ def stage_steps(results) -> int:
     """Steps the run took."""
     stages = results.meta.get("stages") or []
     return int(stages[-1]["end_step"]) if stages else int(results.meta.get("n_steps", 0))
-
-
-def nan_peak_table(names=("lambda/4", "3 lambda/4", "5 lambda/4")) -> dict:
-    """A row of NaN peak frequencies (a run that gave none)."""
-    return {n: math.nan for n in names}

@@ -23,6 +23,10 @@ REGISTRY = {
     "packings": "demxval.studies.packings:PACKINGS",
     "packings-smoke": "demxval.studies.packings:SMOKE",
     "packings-paper": "demxval.studies.packings:PAPER",
+    "resonance": "demxval.studies.resonance:RESONANCE",
+    "resonance-quick": "demxval.studies.resonance:RESONANCE_QUICK",
+    "resonance-ci": "demxval.studies.resonance:RESONANCE_CI",
+    "resonance-paper": "demxval.studies.resonance:RESONANCE_PAPER",
 }
 #: `demxval report` without --suite: the first look
 DEFAULT = "quick"

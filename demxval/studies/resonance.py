@@ -255,3 +255,194 @@ class ResonancePlan:
     softening_points: int = 7
     mode_periods: int = 40
     protocol: ProbeProtocol = field(default_factory=ProbeProtocol)
+
+
+# ============================================================================ running it
+@dataclass
+class Probed:
+    """The outcomes of a resonance study, each with its role (what the report does with it)."""
+
+    packings: list = field(default_factory=list)
+    moduli: list = field(default_factory=list)
+    #: (role, tag, outcome): role in broadband, broadband-dt/2, restress, linearity-<x>, stepped,
+    #: continuous, softening-<strain>, mode; tag the stress tag of the packing
+    probes: list = field(default_factory=list)
+    plan: ResonancePlan | None = None
+
+    @property
+    def outcomes(self) -> list:
+        """Every outcome, packings first."""
+        return [*self.packings, *self.moduli, *(o for _, _, o in self.probes)]
+
+
+def shared_packer(engines: list[str]) -> str:
+    """The engine that makes the packings every engine probes: the first of SHARED_PACKERS asked for."""
+    return next((e for e in SHARED_PACKERS if e in engines), SHARED_PACKERS[0])
+
+
+def _name(plan: ResonancePlan, tag: str, what: str) -> str:
+    return f"res-{plan.size}-{tag}-{what}"
+
+
+def _broadband_for(plan: ResonancePlan, factor: float) -> Broadband:
+    """The plan's chirp with its velocity (or displacement) amplitude scaled by ``factor``."""
+    bb = plan.broadband
+    if bb.velocity_amplitude is not None:
+        return bb.model_copy(update={"velocity_amplitude": bb.velocity_amplitude * factor})
+    key = "amplitude" if bb.amplitude is not None else "drive_strain"
+    return bb.model_copy(update={key: getattr(bb, key) * factor})
+
+
+def first_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: Path) -> list[tuple[str, str, Cell]]:
+    """Broadband runs (and their dt/2 twins) per stress, the one-packing re-servoed runs and the
+    linearity runs: (role, tag, cell)."""
+    out, first = [], plan.tags[0]
+    for tag, o in shared.items():
+        pk = packing_file(o, store)
+        bb = broadband_scene(o.scenario, pk, plan.broadband, _name(plan, tag, "bb"), plan.protocol)
+        out += [("broadband", tag, Cell(bb, e, stage="probe", upstream=(o.key,))) for e in engines]
+        if plan.halve_dt:
+            half = at_timestep_fraction(bb, 0.5)
+            out += [("broadband-dt/2", tag, Cell(half, e, stage="probe", upstream=(o.key,))) for e in engines]
+    if first in shared:
+        o = shared[first]
+        pk = packing_file(o, store)
+        if plan.restress:
+            for tag in plan.tags[1:]:
+                sc = broadband_scene(o.scenario, pk, plan.broadband, _name(plan, first, f"to-{tag}-bb"), plan.protocol,
+                                     stress=STRESSES[tag])
+                out += [("restress", tag, Cell(sc, e, stage="probe", upstream=(o.key,))) for e in engines]
+        for factor in plan.linearity:
+            sc = broadband_scene(o.scenario, pk, _broadband_for(plan, factor), _name(plan, first, f"x{factor:g}-bb"),
+                                 plan.protocol)
+            out += [(f"linearity-{factor:g}", first, Cell(sc, e, stage="probe", upstream=(o.key,))) for e in engines]
+    return out
+
+
+def window_sweep(plan: ResonancePlan, f0: float, amplitude: float, mode: str = "independent") -> Sweep:
+    """A stepped sine of ``plan.stepped`` points over ``f0 (1 +- window)`` at ``amplitude`` [m]."""
+    window, points = plan.stepped
+    lo, hi = f0 * (1.0 - window), f0 * (1.0 + window)
+    step = (hi - lo) / max(1, points - 1)
+    periods, discard = plan.stepped_periods
+    return Sweep(start=lo, stop=hi * (1 + 1e-9), step=step, periods=periods, discard=discard, amplitude=amplitude,
+                 mode=mode)
+
+
+def second_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: Path,
+                 peaks: dict[str, float]) -> list[tuple[str, str, Cell]]:
+    """Around the packer's broadband peaks of the first stress (``peaks``: mode name -> Hz): the
+    stepped sine (every engine, independent runs; the packer also continuous), the softening runs
+    and the mode profile at 3 lambda/4."""
+    first = plan.tags[0]
+    if first not in shared or not peaks:
+        return []
+    o = shared[first]
+    pk, prep, out = packing_file(o, store), o.scenario, []
+    height = sample_height(probe_scene(prep, pk, _name(plan, first, "height"), [], pair_probe(1), plan.protocol))
+    amp = {name: _amplitude(plan, f, height) for name, f in peaks.items()}
+    upstream = (o.key,)
+    if plan.stepped is not None:
+        for name, f in peaks.items():
+            label = name.replace(" ", "").replace("/", "o")
+            for sc in sweep_scenes(prep, pk, window_sweep(plan, f, amp[name]), _name(plan, first, f"st-{label}"),
+                                   plan.protocol):
+                out += [("stepped", first, Cell(sc, e, stage="probe", upstream=upstream)) for e in engines]
+            for e in [x for x in plan.continuous_on if x in engines]:
+                (sc,) = sweep_scenes(prep, pk, window_sweep(plan, f, amp[name], "continuous"),
+                                     _name(plan, first, f"ct-{label}"), plan.protocol)
+                out.append(("continuous", first, Cell(sc, e, stage="probe", upstream=upstream)))
+    f3 = peaks.get("3 lambda/4")
+    if f3 is not None:
+        for strain in plan.softening:
+            # peaks move down as the drive grows: the window reaches further below than above
+            periods, discard = plan.stepped_periods
+            sw = Sweep(start=f3 * 0.75, stop=f3 * 1.05, step=f3 * 0.3 / max(1, plan.softening_points - 1),
+                       periods=periods, discard=discard, amplitude=strain * height)
+            for sc in sweep_scenes(prep, pk, sw, _name(plan, first, f"soft{strain:g}"), plan.protocol):
+                out += [(f"softening-{strain:g}", first, Cell(sc, e, stage="probe", upstream=upstream)) for e in engines]
+        sc = mode_scene(prep, pk, f3, amp["3 lambda/4"], plan.mode_periods, _name(plan, first, "mode"),
+                        protocol=plan.protocol)
+        out += [("mode", first, Cell(sc, e, stage="probe", upstream=upstream)) for e in engines]
+    return out
+
+
+def _amplitude(plan: ResonancePlan, f: float, height: float) -> float:
+    """The displacement amplitude the chirp has at ``f`` (the stepped sine drives as the chirp did there)."""
+    bb = plan.broadband
+    if bb.velocity_amplitude is not None:
+        return bb.velocity_amplitude / (2.0 * math.pi * f)
+    return bb.amplitude if bb.amplitude is not None else bb.drive_strain * height
+
+
+def packer_peaks(probes: list, packer: str, tag: str) -> dict[str, float]:
+    """Mode name -> frequency [Hz] of the packer's broadband run at ``tag`` ({} if it found none)."""
+    from ..metrics.probe import broadband
+
+    for role, t, o in probes:
+        if role == "broadband" and t == tag and o.engine == packer and o.ok:
+            try:
+                b = broadband(o.scenario, o.results)
+            except ValueError:
+                return {}
+            if b.modes is None:
+                return {}
+            return {n: p.frequency.value for n, p in zip(b.modes.names, b.modes.peaks) if p.ok}
+    return {}
+
+
+def run_resonance(engines: list[str], run_cells, store: Path, plan: ResonancePlan) -> Probed:
+    """Packings by the shared packer, then moduli and broadband runs, then the runs around the peaks."""
+    from .packings import shared_outcomes
+
+    packer, store = shared_packer(engines), Path(store)
+    preps = run_cells(preparation_cells([packer], plan.size, plan.tags, (1,)))
+    shared = {tag: o for tag in plan.tags for o in shared_outcomes(preps).values()
+              if o.scenario.meta.name.startswith(f"oedo-{plan.size}-{tag}-")}
+    moduli = run_cells(moduli_cells(engines, shared_outcomes(preps), store)) if plan.moduli and shared else []
+    probes = _run_roles(run_cells, first_cells(plan, engines, shared, store))
+    peaks = packer_peaks(probes, packer, plan.tags[0])
+    probes += _run_roles(run_cells, second_cells(plan, engines, shared, store, peaks))
+    return Probed(preps, moduli, probes, plan)
+
+
+def _run_roles(run_cells, roles: list[tuple[str, str, Cell]]) -> list:
+    if not roles:
+        return []
+    outcomes = run_cells([c for _, _, c in roles])
+    return [(role, tag, o) for (role, tag, _), o in zip(roles, outcomes)]
+
+
+# ============================================================================ the variants
+#: the chirp of every variant: 3 -> 60 kHz in 3 ms (the three quarter-wave modes of a 12 mm column
+#: from 10 to 113 kPa lie in 6-50 kHz), then 0.8 ms of ring-down, at 1e-4 m/s (ENGINE-NOTES: a
+#: 900-bead column stayed linear up to ~1.5e-4 m/s), sampled every 20 steps (~25 samples per period
+#: at 60 kHz). 47.7k probing steps at dt = T_R / 4: 405 x fewer than the paper's full stepped sweep.
+CHIRP = Broadband(start=3e3, stop=60e3, duration=3e-3, ringdown=0.8e-3, velocity_amplitude=1e-4, sample_every=20)
+#: the paper's drive strains from 4.13e-6 to 4.95e-3, for the softening curve
+PAPER_STRAINS = (4.13e-6, 3e-5, 2e-4, 1e-3, 4.95e-3)
+
+FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS)
+QUICK = ResonancePlan("smoke", ("55kpa",), CHIRP, restress=False, stepped=None, continuous_on=(), linearity=(),
+                      mode_periods=0)
+CI = ResonancePlan("smoke", ("10kpa", "55kpa"), CHIRP, moduli=False, stepped=(0.05, 3), stepped_periods=(12, 6),
+                   linearity=(), mode_periods=0)
+PAPER = ResonancePlan("paper", ("10kpa",), CHIRP, halve_dt=False, restress=False, moduli=False, stepped=None,
+                      continuous_on=(), linearity=(), mode_periods=0)
+
+
+def write(probed: Probed, engines: list[str], out: Path) -> Path:
+    """The resonance report (:func:`demxval.reports.resonance.write_resonance_report`)."""
+    from ..reports.resonance import write_resonance_report
+
+    return write_resonance_report(probed, engines, out)
+
+
+def _study(name: str, plan: ResonancePlan, what: str) -> Study:
+    return Study(name, lambda engines, run_cells, store: run_resonance(engines, run_cells, store, plan), write, what)
+
+
+RESONANCE = _study("resonance", FULL, "ci-size resonance spectroscopy: Fig. 2-4 of the paper on every engine")
+RESONANCE_QUICK = _study("resonance-quick", QUICK, "one smoke packing's broadband response on every engine (dt, dt/2)")
+RESONANCE_CI = _study("resonance-ci", CI, "smoke size, two stresses, broadband and a few stepped frequencies")
+RESONANCE_PAPER = _study("resonance-paper", PAPER, "one paper-size packing (4100 beads, 10 kPa), one broadband run")
