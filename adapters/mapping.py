@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 from ..scenarios import physics
+from .lammps_family import num
 
 # ----------------------------------------------------------------------------- LIGGGHTS
 # (LIGGGHTS section)
@@ -63,7 +64,7 @@ def liggghts_clamp_expression(x: str, limit: float) -> str:
     term is x (or +-a) and the others exact zeros: the clamp is exact (``0.5 (|x+a| - |x-a|)``
     would round to ~eps a near x = 0, where a servo spends its time). ``x`` is parenthesised.
     """
-    a = repr(float(limit))
+    a = num(limit)
     return f"({x}*({x}>=-{a})*({x}<={a})+{a}*({x}>{a})-{a}*({x}<-{a}))"
 
 
@@ -75,7 +76,7 @@ def liggghts_wall_stress_expression(force_on_particles: str, sign: float, area: 
     ``force_on_particles`` is the formula of ``sum_i f_i,axis`` (a `compute reduce sum` of the
     wall fix's `store_force` per-atom forces), A the box cross-section normal to the wall.
     """
-    return f"({'' if sign > 0 else '-'}{force_on_particles}/{float(area)!r})"
+    return f"({'' if sign > 0 else '-'}{force_on_particles}/{num(area)})"
 
 
 def liggghts_servo_velocity_expression(stress: str, target: float, gain: float, max_velocity: float) -> str:
@@ -85,7 +86,7 @@ def liggghts_servo_velocity_expression(stress: str, target: float, gain: float, 
     ``target`` sigma [Pa], ``gain`` k [m/(s Pa)]; positive v is into the particles. Evaluated by
     `move/mesh linear/variable` at step n + 1, it moves the wall from x(n) to x(n) + v dt.
     """
-    return liggghts_clamp_expression(f"({float(gain)!r}*({float(target)!r}-{stress}))", max_velocity)
+    return liggghts_clamp_expression(f"({num(gain)}*({num(target)}-{stress}))", max_velocity)
 
 
 def liggghts_motion_velocity_expression(velocity: float, amplitude: float, frequency: float | None,
@@ -98,12 +99,12 @@ def liggghts_motion_velocity_expression(velocity: float, amplitude: float, frequ
     ``w = 2 pi frequency dt``, and the wall sits on ``d`` at every step (up to round-off).
     ``start`` is the formula of the stage's first step.
     """
-    v = repr(float(velocity))
+    v = num(velocity)
     if not amplitude:
         return v
-    w = repr(2.0 * math.pi * float(frequency) * float(dt))
+    w = num(2.0 * math.pi * float(frequency) * float(dt))
     m = f"(step-{start})"
-    return f"({v}+{float(amplitude) / float(dt)!r}*(sin({w}*{m})-sin({w}*({m}-1))))"
+    return f"({v}+{num(float(amplitude) / float(dt))}*(sin({w}*{m})-sin({w}*({m}-1))))"
 
 # ----------------------------------------------------------------------------- YADE
 # (YADE section)
@@ -444,7 +445,7 @@ def lammps_clamp_expression(x: str, limit: float) -> str:
     ~eps a, not eps |x|, near x = 0, where a servo spends its time.) ``x`` is a parenthesised
     formula; ``limit > 0``.
     """
-    a = repr(float(limit))
+    a = num(limit)
     return f"({x}*(abs({x})<={a})+{a}*({x}>{a})-{a}*({x}<-{a}))"
 
 
@@ -456,7 +457,7 @@ def lammps_wall_stress_expression(force_sum: str, sign: float, area: float) -> s
     ``force_sum`` is the formula of ``sum_i f_i,axis`` (LAMMPS `compute reduce sum` over the
     fixes' `contacts` columns).
     """
-    return f"({'' if sign > 0 else '-'}({force_sum})/{float(area)!r})"
+    return f"({'' if sign > 0 else '-'}({force_sum})/{num(area)})"
 
 
 def lammps_servo_velocity_expression(stress: str, target: float, gain: float, max_velocity: float) -> str:
@@ -465,7 +466,7 @@ def lammps_servo_velocity_expression(stress: str, target: float, gain: float, ma
     ``stress`` is the formula of sigma_w (:func:`lammps_wall_stress_expression`), ``target`` sigma
     [Pa], ``gain`` k [m/(s Pa)]; positive v moves the wall into the particles.
     """
-    return lammps_clamp_expression(f"({float(gain)!r}*({float(target)!r}-{stress}))", max_velocity)
+    return lammps_clamp_expression(f"({num(gain)}*({num(target)}-{stress}))", max_velocity)
 
 
 def lammps_motion_expression(velocity: float, amplitude: float, frequency: float | None, tau: str) -> str:
@@ -473,9 +474,9 @@ def lammps_motion_expression(velocity: float, amplitude: float, frequency: float
 
     ``d(tau) = velocity tau + amplitude sin(2 pi frequency tau)``; terms that are zero are left out.
     """
-    terms = [f"{float(velocity)!r}*{tau}"] if velocity else []
+    terms = [f"{num(velocity)}*{tau}"] if velocity else []
     if amplitude:
-        terms.append(f"{float(amplitude)!r}*sin({2.0 * math.pi * float(frequency)!r}*{tau})")
+        terms.append(f"{num(amplitude)}*sin({num(2.0 * math.pi * float(frequency))}*{tau})")
     return "+".join(terms) or "0.0"
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import math
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -25,6 +27,7 @@ def check_scenario(sc: "Scenario") -> None:
     _check_overlaps(sc)
     _check_timestep(sc)
     _check_stages(sc)
+    _check_counts(sc)
 
 
 def _check_names(sc: "Scenario") -> None:
@@ -118,6 +121,9 @@ def _check_timestep(sc: "Scenario") -> None:
         )
     t_r = sc.rayleigh_time()
     dt = sc.dt
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"timestep: dt = {dt!r} s is not a positive finite time (the scene's values give "
+                         f"Rayleigh time {t_r!r} s, Hertz time {sc.hertz_time() if ts.of == 'hertz' else None!r} s)")
     if dt > t_r and not ts.stability_study:
         raise ValueError(
             f"timestep = {dt:.4g} s exceeds the Rayleigh time {t_r:.4g} s of the smallest particle; "
@@ -152,7 +158,7 @@ def hertz_time(sc: "Scenario") -> float:
     counts: dict[tuple[float, str], int] = {}
     for p in sc.particles:
         counts[(p.radius, p.material)] = counts.get((p.radius, p.material), 0) + 1
-    kinds = sorted(counts)
+    kinds = _smallest_kinds(counts)
     times = []
     for a, (ra, ma) in enumerate(kinds):
         mat_a = sc.material(ma)
@@ -174,6 +180,47 @@ def hertz_time(sc: "Scenario") -> float:
             )
             times.append(physics.hertz_contact_time(y, ra, m_a, v))
     return min(times)
+
+
+def _smallest_kinds(counts: dict[tuple[float, str], int]) -> list[tuple[float, str]]:
+    """The two smallest radii of each material: the shortest contact time is among their pairs.
+
+    t_c = 2.9432 (15 m* v^2 / (16 Y* sqrt(R*)))^(2/5) / v grows with either radius (m* and R*
+    do, at a fixed density), so for each pair of materials the shortest time is that of their
+    smallest beads, or of the second smallest when the smallest is alone of its kind. Keeping
+    only those makes the search O(materials^2) instead of O(kinds^2) (a packing of 10^5 distinct
+    radii: 10^10 pairs).
+    """
+    by_material: dict[str, list[tuple[float, str]]] = {}
+    for kind in sorted(counts):
+        by_material.setdefault(kind[1], []).append(kind)
+    return sorted(k for kinds in by_material.values() for k in kinds[:2])
+
+
+def _check_counts(sc: "Scenario") -> None:
+    """Steps of the run and of every stage, and records of every probe, within their bounds."""
+    from .model import MAX_RECORDS, MAX_ROWS, MAX_STEPS
+
+    spans = [("run.duration", sc.run.duration)] if sc.run is not None else []
+    spans += [(f"stages[{i}].duration", st.duration) for i, st in enumerate(sc.stages)]
+    for field, duration in spans:
+        steps = duration / sc.dt
+        if not steps <= MAX_STEPS:
+            raise ValueError(f"{field} = {duration!r} s is {steps:.3g} steps of dt = {sc.dt:.4g} s; at most "
+                             f"{MAX_STEPS} (2^31 - 1, the largest `run` LAMMPS and LIGGGHTS take)")
+    if sum(duration / sc.dt for _, duration in spans) > MAX_STEPS:
+        raise ValueError(f"stages: {sum(d for _, d in spans)!r} s in all is more than {MAX_STEPS} steps of "
+                         f"dt = {sc.dt:.4g} s (the step counter of one engine run)")
+    for i, st in enumerate(sc.stages):
+        if st.record_every and sc.stage_steps(st) // st.record_every > MAX_RECORDS:
+            raise ValueError(f"stages[{i}].record_every = {st.record_every}: {sc.stage_steps(st) // st.record_every} "
+                             f"records of the stage's {sc.stage_steps(st)} steps; at most {MAX_RECORDS}")
+    for i, pr in enumerate(sc.probes):
+        records = sc.n_steps // pr.every + 1
+        rows = records * (len(sc.particles) if pr.kind == "particles" else max(1, len(sc.walls)))
+        if records > MAX_RECORDS or rows > MAX_ROWS:
+            raise ValueError(f"probes[{i}].every = {pr.every}: {records} records of {sc.n_steps} steps ({rows} rows); "
+                             f"at most {MAX_RECORDS} records and {MAX_ROWS} rows: record less often")
 
 
 def _check_stages(sc: "Scenario") -> None:

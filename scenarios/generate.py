@@ -23,6 +23,9 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from .errors import FieldErrors, format_validation_error
+from .model import MAX_ITEMS, MAX_PARTICLES, Domain, Int, Name, Particle, Real, Wall
+from .show import shown
 from .units import Length, Velocity
 
 #: bump when the placement algorithm changes (the generated particles would change)
@@ -32,24 +35,28 @@ GENERATOR_VERSION = "rsa/1"
 class Region(BaseModel):
     """An axis-aligned box inside the domain."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
     lo: tuple[Length, Length, Length]
     hi: tuple[Length, Length, Length]
+
+
+#: most tries per sphere (default 1000): a crowded set fails after at most count x this many
+MAX_ATTEMPTS = 10_000
 
 
 class ParticleSet(BaseModel):
     """A generated set of spheres of one material."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
-    material: str
-    count: Annotated[int, Field(ge=1, le=1_000_000)]
-    seed: Annotated[int, Field(ge=0)]
-    radii: Annotated[tuple[Annotated[Length, Field(gt=0.0)], ...], Field(min_length=1)]
-    fractions: Annotated[tuple[Annotated[float, Field(gt=0.0, le=1.0)], ...], Field(min_length=1)]
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+    material: Name
+    count: Annotated[Int, Field(ge=1, le=MAX_PARTICLES)]
+    seed: Annotated[Int, Field(ge=0, le=2**63 - 1)]
+    radii: Annotated[tuple[Annotated[Length, Field(gt=0.0)], ...], Field(min_length=1, max_length=MAX_ITEMS)]
+    fractions: Annotated[tuple[Annotated[Real, Field(gt=0.0, le=1.0)], ...], Field(min_length=1, max_length=MAX_ITEMS)]
     fraction_of: Literal["number", "volume"]
     region: Region | None = None
     velocity: tuple[Velocity, Velocity, Velocity] = (0.0, 0.0, 0.0)
-    max_attempts: Annotated[int, Field(ge=1)] = 1000
+    max_attempts: Annotated[Int, Field(ge=1, le=MAX_ATTEMPTS)] = 1000
 
     @model_validator(mode="after")
     def _fractions(self) -> "ParticleSet":
@@ -129,44 +136,71 @@ def place(ps: ParticleSet, domain: dict, walls: list[dict], existing: np.ndarray
 def resolve(data: dict, base_dir=None) -> dict:
     """Turn ``particle_sets`` and ``packing`` into explicit particles; returns a new dict.
 
+    What generation reads (the domain, the walls, the explicit particles, each set) is validated
+    by the scenario's own models first, so every problem is a message with its field path.
+
     Raises
     ------
-    ValueError
-        With the field path, for an invalid set or packing.
+    FieldErrors
+        With the field paths, for an invalid set, packing or part they need.
     """
     data = dict(data)
     sets, packing = data.pop("particle_sets", None), data.pop("packing", None)
     if sets is None and packing is None:
         return data
-    sources = list(data.get("sources", ()))
-    particles = list(data.get("particles", ()))
+    if not isinstance(sets, (list, tuple, type(None))) or len(sets or ()) > MAX_ITEMS:
+        raise FieldErrors([f"particle_sets = {shown(sets)}: a list of at most {MAX_ITEMS} tables"])
+    domain = _checked(Domain, data.get("domain"), "domain")
+    walls = [_checked(Wall, w, f"walls[{i}]") for i, w in enumerate(_items(data, "walls"))]
+    particles = list(_items(data, "particles"))
+    existing = [_checked(Particle, p, f"particles[{i}]") for i, p in enumerate(particles)]
+    sources = list(_items(data, "sources"))
     if packing is not None:
         from .packing import apply_packing
 
-        particles, walls, src = apply_packing(packing, data, base_dir)
-        data["walls"] = walls
-        sources.append(src)
-    for k, raw in enumerate(sets or ()):
         try:
-            ps = ParticleSet.model_validate(raw)
-        except ValidationError as err:
-            e = err.errors(include_url=False)[0]
-            loc = ".".join(str(p) for p in e["loc"])
-            msg = e["msg"].removeprefix("Value error, ")
-            if not loc:  # a whole-set check: its message starts with the field it is about
-                raise ValueError(f"particle_sets[{k}].{msg}") from None
-            raise ValueError(f"particle_sets[{k}].{loc}: {msg} (got {e['input']!r})") from None
-        ex_r = np.array([_length(p["radius"]) for p in particles], float)
-        try:
-            ex = np.array([[_length(c) for c in p["position"]] for p in particles], float).reshape(-1, 3)
-            new = place(ps, _si_domain(data), _si_walls(data), ex, ex_r)
+            particles, data["walls"], src = apply_packing(packing, data, base_dir)
         except ValueError as err:
-            raise ValueError(f"particle_sets[{k}]: {err}") from None
+            raise FieldErrors([str(err)]) from None
+        existing = [_checked(Particle, p, f"particles[{i}] (from packing.file)") for i, p in enumerate(particles)]
+        sources.append(src)
+    dom = {"lo": list(domain.lo), "hi": list(domain.hi), "periodic": domain.periodic}
+    si_walls = [{"point": list(w.point), "normal": list(w.normal)} for w in walls]
+    for k, raw in enumerate(sets or ()):
+        ps = _checked(ParticleSet, raw, f"particle_sets[{k}]")
+        if len(existing) + ps.count > MAX_PARTICLES:
+            raise FieldErrors([f"particle_sets[{k}].count = {ps.count}: {len(existing) + ps.count} particles in all; "
+                               f"at most {MAX_PARTICLES}"])
+        ex = np.array([p.position for p in existing], float).reshape(-1, 3)
+        try:
+            new = place(ps, dom, si_walls, ex, np.array([p.radius for p in existing], float))
+        except ValueError as err:
+            raise FieldErrors([f"particle_sets[{k}]: {err}"]) from None
         particles += new
+        existing += [Particle.model_validate(p) for p in new]
         sources.append({"kind": "particle_set", "generator": GENERATOR_VERSION, **ps.model_dump(mode="json"),
                         "counts": counts(ps)})
     data["particles"], data["sources"] = particles, sources
     return data
+
+
+def _checked(model, raw, path: str):
+    """``model.model_validate(raw)``, its errors as :class:`FieldErrors` under ``path``."""
+    if not isinstance(raw, dict):
+        raise FieldErrors([f"{path} = {shown(raw)}: expected a table of fields" if raw is not None
+                           else f"{path}: required field is missing"])
+    try:
+        return model.model_validate(raw)
+    except ValidationError as err:
+        raise FieldErrors(format_validation_error(err, path)) from None
+
+
+def _items(data: dict, name: str) -> list:
+    """The list under ``name`` (empty if absent); :class:`FieldErrors` if it is not a list."""
+    value = data.get(name, [])
+    if not isinstance(value, (list, tuple)):
+        raise FieldErrors([f"{name} = {shown(value)}: expected a list"])
+    return list(value)
 
 
 def _length(v) -> float:
@@ -179,11 +213,6 @@ def _si_domain(data: dict) -> dict:
     d = data.get("domain", {})
     return {"lo": [_length(c) for c in d["lo"]], "hi": [_length(c) for c in d["hi"]],
             "periodic": d.get("periodic", (False, False, False))}
-
-
-def _si_walls(data: dict) -> list[dict]:
-    return [{"point": [_length(c) for c in w["point"]], "normal": [float(c) for c in w["normal"]]}
-            for w in data.get("walls", ())]
 
 
 def packing_fraction_estimate(counts_radii: list[tuple[int, float]], volume: float) -> float:

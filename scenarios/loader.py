@@ -1,7 +1,13 @@
-"""Reading scenario files (TOML) into validated :class:`Scenario` objects with readable errors."""
+"""Reading scenario files (TOML) into validated :class:`Scenario` objects with readable errors.
+
+A scenario file is untrusted input: it is read bounded (:mod:`.files`), and every failure of
+loading (the file, the TOML, generation, packing files, validation) is a :class:`ScenarioError`
+whose lines name the field; nothing else escapes (tests/test_fuzz_scenarios.py checks it).
+"""
 
 from __future__ import annotations
 
+import os
 import tomllib
 from functools import lru_cache
 from importlib import resources
@@ -9,89 +15,100 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from .errors import FieldErrors, ScenarioError, format_validation_error
+from .files import MAX_SCENARIO_BYTES, inside, read_bounded
 from .generate import resolve
 from .model import Scenario
+from .show import shown
 
+__all__ = ["ScenarioError", "scenario_from_dict", "scenario_from_text", "load_scenario", "locate",
+           "library_names", "library_path", "format_validation_error"]
 
-class ScenarioError(ValueError):
-    """A scenario that cannot be used; ``problems`` lists one line per faulty field."""
-
-    def __init__(self, source: str, problems: list[str]):
-        self.source = source
-        self.problems = problems
-        super().__init__(f"{source}: invalid scenario\n" + "\n".join(f"  - {p}" for p in problems))
-
-
-def _loc(loc: tuple) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        elif part in ("function-after", "function-before") or "[" in str(part):
-            continue  # pydantic's internal validator names
-        else:
-            out += ("." if out else "") + str(part)
-    return out or "(scenario)"
-
-
-def format_validation_error(err: ValidationError) -> list[str]:
-    """One line per error: ``field.path = value: what is wrong / allowed``."""
-    lines = []
-    errors = err.errors(include_url=False)
-    deeper = [tuple(e["loc"]) for e in errors]
-    for e in errors:
-        loc_t = tuple(e["loc"])
-        if e["type"] == "too_short" and any(d[: len(loc_t)] == loc_t and d != loc_t for d in deeper):
-            continue  # pydantic repeats a failed item as "too short" on its list
-        loc = _loc(tuple(e["loc"]))
-        msg = e["msg"].removeprefix("Value error, ")
-        if e["type"] == "extra_forbidden":
-            lines.append(f"{loc}: unknown field (value {e['input']!r}); check the spelling against docs/scenario-format.md")
-        elif e["type"] in ("missing",):
-            lines.append(f"{loc}: required field is missing")
-        elif loc == "(scenario)" or e["type"] == "value_error" and msg.startswith(loc.split(".")[0]):
-            lines.append(msg)
-        elif isinstance(e["input"], dict):  # a whole section: its message says which field
-            lines.append(f"{loc}: {msg}")
-        else:
-            lines.append(f"{loc} = {e['input']!r}: {msg}")
-    return lines
+#: the first line of an error that is a bug of the harness, not of the scenario (the fuzz test looks for it)
+INTERNAL = "internal error"
 
 
 def scenario_from_dict(data: dict, source: str = "<dict>", base_dir=None) -> Scenario:
     """Validate a plain dict (as read from TOML or canonical JSON).
 
     ``particle_sets`` and ``packing`` are resolved into explicit particles first
-    (:func:`generate.resolve`); ``base_dir`` is where relative packing paths start.
+    (:func:`generate.resolve`); ``base_dir`` is the folder packing files are named in (default:
+    the working folder). Raises :class:`ScenarioError` and nothing else.
     """
+    if not isinstance(data, dict):
+        raise ScenarioError(source, [f"(scenario) = {shown(data)}: a scenario is a table of sections"])
     try:
         data = resolve(data, base_dir)
-    except ValueError as err:
-        raise ScenarioError(source, [str(err)]) from None
-    try:
         return Scenario.model_validate(data)
+    except FieldErrors as err:
+        raise ScenarioError(source, err.problems) from None
     except ValidationError as err:
         raise ScenarioError(source, format_validation_error(err)) from None
+    except RecursionError:
+        raise ScenarioError(source, ["(scenario): nested too deeply"]) from None
+    except Exception as exc:  # noqa: BLE001 - a harness bug must still not escape as a traceback
+        raise ScenarioError(source, [f"(scenario): {INTERNAL} ({type(exc).__name__}: {shown(str(exc), 120)}); "
+                                     "please report it with the scenario"]) from None
+
+
+def scenario_from_text(text: str, source: str = "<text>", base_dir=None) -> Scenario:
+    """Parse TOML text and validate it (:func:`scenario_from_dict`); :class:`ScenarioError` only."""
+    return scenario_from_dict(_toml(text, source), source, base_dir)
+
+
+def _toml(text: str, source: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(source, [f"not valid TOML: {shown(str(err), 200)[1:-1]}"]) from None
+    except RecursionError:
+        raise ScenarioError(source, ["not valid TOML: nested too deeply"]) from None
+
+
+def _is_bare(name: object) -> bool:
+    """A library name rather than a path: a string without a folder or a suffix."""
+    return isinstance(name, str) and "/" not in name and Path(name).suffix == "" and name not in ("", ".", "..")
+
+
+def locate(arg: str) -> tuple[str | Path, str | None]:
+    """What a command-line argument names, and a note when a bare name is a file of the working folder.
+
+    A bare name (no folder, no suffix) that exists in the working folder is that file (as any path
+    on a command line is), and the note says so; otherwise a bare name is a library scene.
+    """
+    if _is_bare(arg) and os.path.lexists(arg):
+        also = f" (not the library scene {arg!r})" if arg in library_names() else ""
+        return Path.cwd() / arg, f"note: {shown(arg)} is the file ./{shown(arg)[1:-1]} of the working folder{also}"
+    return arg, None
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Load a scenario file; a bare name (no suffix, no slash) is looked up in the library."""
+    """Load a scenario file, or a library scene by its bare name (never a file of the working folder).
+
+    Raises :class:`ScenarioError` (and nothing else) for every problem of the file or its content.
+    """
+    if _is_bare(path) and path in library_names():
+        path = library_path(path)
     path = Path(path)
-    if not path.exists() and path.suffix == "" and len(path.parts) == 1:
-        path = library_path(path.name)
     try:
-        text = path.read_text()
-        data = tomllib.loads(text)
-    except FileNotFoundError:
-        raise ScenarioError(str(path), [f"no such file; library scenarios: {', '.join(library_names())}"]) from None
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(str(path), [f"not valid TOML: {err}"]) from None
-    stamp = None
-    if isinstance(data.get("packing"), dict) and "file" in data["packing"]:
-        pk = Path(str(data["packing"]["file"]))
-        pk = pk if pk.is_absolute() else path.parent / pk
-        stamp = (str(pk), pk.stat().st_mtime_ns, pk.stat().st_size) if pk.exists() else None
-    return _load_cached(text, str(path), str(path.parent), stamp)
+        text = read_bounded(path, MAX_SCENARIO_BYTES, "scenario file")
+    except ValueError as err:
+        hint = f"; library scenarios: {', '.join(library_names())}" if str(err).startswith("no such file") else ""
+        raise ScenarioError(str(path), [f"{err}{hint}"]) from None
+    data = _toml(text, str(path))
+    return _load_cached(text, str(path), str(path.parent), _packing_stamp(data, path.parent))
+
+
+def _packing_stamp(data: dict, base_dir: Path):
+    """(path, mtime, size) of the packing file a scenario names, for the cache key (None if unusable)."""
+    pk = data.get("packing")
+    if not isinstance(pk, dict) or "file" not in pk:
+        return None
+    try:
+        st = inside(base_dir, pk["file"], "packing.file").stat()
+    except (OSError, ValueError):
+        return None
+    return pk["file"], st.st_mtime_ns, st.st_size, st.st_ino
 
 
 @lru_cache(maxsize=64)
@@ -99,13 +116,18 @@ def _load_cached(text: str, source: str, base_dir: str, packing_stamp) -> Scenar
     """Scenarios are immutable, so the same file text (and packing file) gives the same object;
     this spares regenerating large particle sets (4100 beads: seconds) on every load."""
     del packing_stamp  # part of the cache key only
-    return scenario_from_dict(tomllib.loads(text), source, base_dir)
+    return scenario_from_text(text, source, base_dir)
 
 
 def library_names() -> list[str]:
     """Names of the scenarios shipped in ``scenarios/library``."""
+    return list(_library_names())
+
+
+@lru_cache(maxsize=1)
+def _library_names() -> tuple[str, ...]:
     lib = resources.files("demxval.scenarios") / "library"
-    return sorted(p.name.removesuffix(".toml") for p in lib.iterdir() if p.name.endswith(".toml"))
+    return tuple(sorted(p.name.removesuffix(".toml") for p in lib.iterdir() if p.name.endswith(".toml")))
 
 
 def library_path(name: str) -> Path:

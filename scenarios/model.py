@@ -14,11 +14,12 @@ import math
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, StrictBool, field_validator, model_validator
 
 from . import physics
 from .units import (
     AngularVelocity, DampingCoefficient, Density, Frequency, Length, Pressure, Time, Velocity, Acceleration,
+    finite_number,
 )
 
 #: every feature a scene can use (see Scenario.features) -> what it means
@@ -44,14 +45,35 @@ FEATURES = {
 }
 
 Name = Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,39}$")]
-Vec3 = tuple[float, float, float]
+#: a plain number: an int or a finite float, never a bool or a string (no coercion)
+Real = Annotated[float, BeforeValidator(lambda v: finite_number(v))]
+#: a whole number: an int, never a bool or a float (``every = 1.0`` is refused, not rounded)
+Int = Annotated[int, Strict()]
+Vec3 = tuple[Real, Real, Real]
 AXES = "xyz"
+
+#: most steps of a run or a stage: LAMMPS and LIGGGHTS refuse a `run N` above 2^31 - 1
+MAX_STEPS = 2**31 - 1
+#: most records a probe may write over a run (a particle probe writes one row per particle each)
+MAX_RECORDS = 10**6
+#: most rows of particle output a run may write (records x particles): ~10 GB of dump text
+MAX_ROWS = 10**8
+#: most particles in a scene (25 x the reference study's 4100 beads)
+MAX_PARTICLES = 100_000
+#: most entries of the small lists (materials, walls, stages, probes, assumptions, sources)
+MAX_ITEMS = 64
+#: longest free text (description, one assumption)
+MAX_TEXT = 2000
+#: longest provenance record (one entry of ``sources``, as JSON)
+MAX_SOURCE = 20_000
+#: a count of steps: 1 .. MAX_STEPS
+Steps = Annotated[Int, Field(ge=1, le=MAX_STEPS)]
 
 
 class Frozen(BaseModel):
     """Base of every scenario model: immutable, unknown fields rejected."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, str_max_length=MAX_TEXT)
 
 
 class Meta(Frozen):
@@ -60,7 +82,7 @@ class Meta(Frozen):
     name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_.-]{0,79}$")]
     description: str = ""
     #: choices the scene makes where the reference is silent (see seed NOTES.md "assumed")
-    assumptions: tuple[str, ...] = ()
+    assumptions: Annotated[tuple[str, ...], Field(max_length=MAX_ITEMS)] = ()
 
 
 class Domain(Frozen):
@@ -68,7 +90,7 @@ class Domain(Frozen):
 
     lo: tuple[Length, Length, Length]
     hi: tuple[Length, Length, Length]
-    periodic: tuple[bool, bool, bool] = (False, False, False)
+    periodic: tuple[StrictBool, StrictBool, StrictBool] = (False, False, False)
 
     @model_validator(mode="after")
     def _ordered(self) -> "Domain":
@@ -85,7 +107,7 @@ class Material(Frozen):
 
     name: Name
     youngs_modulus: Annotated[Pressure, Field(gt=0)]
-    poisson_ratio: Annotated[float, Field(gt=-1.0, lt=0.5)]
+    poisson_ratio: Annotated[Real, Field(gt=-1.0, lt=0.5)]
     density: Annotated[Density, Field(gt=0)]
 
 
@@ -147,7 +169,7 @@ class Damping(Frozen):
     contact ("allowed", the LIGGGHTS default and the paper's model) or is clamped at zero.
     """
 
-    restitution: Annotated[float, Field(gt=0.0, le=1.0)]
+    restitution: Annotated[Real, Field(gt=0.0, le=1.0)]
     tensile: Literal["allowed", "clamped"] = "allowed"
 
 
@@ -155,14 +177,14 @@ class Rolling(Frozen):
     """Rolling resistance: constant directional torque T = mu_r |Fn| R dw/|dw|."""
 
     model: Literal["constant_directional_torque"] = "constant_directional_torque"
-    coefficient: Annotated[float, Field(ge=0.0)]
+    coefficient: Annotated[Real, Field(ge=0.0)]
 
 
 class Contact(Frozen):
     """Hertz normal + simplified Mindlin tangential contact with a Coulomb limit."""
 
     model: Literal["hertz_mindlin"] = "hertz_mindlin"
-    friction: Annotated[float, Field(ge=0.0)]
+    friction: Annotated[Real, Field(ge=0.0)]
     damping: Damping | None = None
     rolling: Rolling | None = None
 
@@ -188,10 +210,10 @@ class Timestep(Frozen):
     """
 
     value: Annotated[Time, Field(gt=0.0)] | None = None
-    fraction: Annotated[float, Field(gt=0.0, le=10.0)] | None = None
+    fraction: Annotated[Real, Field(gt=0.0, le=10.0)] | None = None
     of: Literal["rayleigh", "hertz"] | None = None
     impact_velocity: Annotated[Velocity, Field(gt=0.0)] | None = None
-    stability_study: bool = False
+    stability_study: StrictBool = False
 
     @model_validator(mode="after")
     def _one_form(self) -> "Timestep":
@@ -220,7 +242,7 @@ class Servo(Frozen):
 
     stress: Annotated[Pressure, Field(gt=0.0)]
     max_velocity: Annotated[Velocity, Field(gt=0.0)]
-    gain: Annotated[float, Field(gt=0.0)] | None = None
+    gain: Annotated[Real, Field(gt=0.0)] | None = None
 
     @property
     def k(self) -> float:
@@ -267,9 +289,9 @@ class Until(Frozen):
     """
 
     mean_speed: Annotated[Velocity, Field(gt=0.0)] | None = None
-    stress_error: Annotated[float, Field(gt=0.0, lt=1.0)] | None = None
+    stress_error: Annotated[Real, Field(gt=0.0, lt=1.0)] | None = None
     min_stress: Annotated[Pressure, Field(gt=0.0)] | None = None
-    check_every: Annotated[int, Field(ge=1)] = 1000
+    check_every: Steps = 1000
 
     @model_validator(mode="after")
     def _some(self) -> "Until":
@@ -294,9 +316,9 @@ class Stage(Frozen):
     name: Name
     kind: str
     duration: Annotated[Time, Field(gt=0.0)]
-    walls: dict[str, WallControl] = {}
+    walls: Annotated[dict[Name, WallControl], Field(max_length=MAX_ITEMS)] = {}
     until: Until | None = None
-    record_every: Annotated[int, Field(ge=1)] | None = None
+    record_every: Steps | None = None
 
     @field_validator("kind")
     @classmethod
@@ -327,8 +349,8 @@ class Probe(Frozen):
     """What to record and how often (every ``every`` steps, step 0 included)."""
 
     kind: Literal["particles", "walls"]
-    fields: tuple[str, ...]
-    every: Annotated[int, Field(ge=1)] = 1
+    fields: Annotated[tuple[str, ...], Field(max_length=len(PARTICLE_FIELDS))]
+    every: Steps = 1
 
     @model_validator(mode="after")
     def _known_fields(self) -> "Probe":
@@ -346,20 +368,32 @@ class Scenario(Frozen):
 
     meta: Meta
     domain: Domain
-    materials: Annotated[tuple[Material, ...], Field(min_length=1)]
-    particles: Annotated[tuple[Particle, ...], Field(min_length=1)]
-    walls: tuple[Wall, ...] = ()
+    materials: Annotated[tuple[Material, ...], Field(min_length=1, max_length=MAX_ITEMS)]
+    particles: Annotated[tuple[Particle, ...], Field(min_length=1, max_length=MAX_PARTICLES)]
+    walls: Annotated[tuple[Wall, ...], Field(max_length=MAX_ITEMS)] = ()
     contact: Contact
     drag: Drag | None = None
     gravity: Gravity | None = None
     timestep: Timestep
     run: Run | None = None
-    stages: tuple[Stage, ...] = ()
-    probes: Annotated[tuple[Probe, ...], Field(min_length=1)]
+    stages: Annotated[tuple[Stage, ...], Field(max_length=MAX_ITEMS)] = ()
+    probes: Annotated[tuple[Probe, ...], Field(min_length=1, max_length=MAX_ITEMS)]
     #: how generated or loaded particles came to be (particle sets, packing files): provenance only
-    sources: tuple[dict, ...] = ()
+    sources: Annotated[tuple[dict, ...], Field(max_length=MAX_ITEMS)] = ()
 
     # ----------------------------------------------------------------- validation
+    @field_validator("sources")
+    @classmethod
+    def _plain_sources(cls, v: tuple[dict, ...]) -> tuple[dict, ...]:
+        for i, src in enumerate(v):
+            try:
+                text = json.dumps(src, allow_nan=False)
+            except (TypeError, ValueError, RecursionError):
+                raise ValueError(f"sources[{i}] is not plain JSON with finite numbers") from None
+            if len(text) > MAX_SOURCE:
+                raise ValueError(f"sources[{i}] is {len(text)} characters of JSON; at most {MAX_SOURCE}")
+        return v
+
     @model_validator(mode="after")
     def _consistent(self) -> "Scenario":
         from .checks import check_scenario  # geometry checks live apart to keep this short

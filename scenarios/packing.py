@@ -24,6 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .files import MAX_PACKING_BYTES, inside, read_bounded
+from .show import shown
+
 FORMAT = "demxval-packing/1"
 
 
@@ -61,22 +64,73 @@ def write_packing(path: str | Path, packing: Packing) -> Path:
     return path
 
 
-def read_packing(path: str | Path) -> Packing:
-    """Read a packing file; ``ValueError`` naming what is wrong if it is not one."""
+def read_packing(path: str | Path, limit: int = MAX_PACKING_BYTES) -> Packing:
+    """Read a packing file; ``ValueError`` naming what is wrong if it is not one.
+
+    The file is read as untrusted input (:func:`files.read_bounded`: a regular file of at most
+    ``limit`` bytes) and every part is checked: shapes, finite numbers, at most
+    :data:`model.MAX_PARTICLES` particles.
+    """
     path = Path(path)
     try:
-        d = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read a packing file: {exc}") from None
-    if d.get("format") != FORMAT:
-        raise ValueError(f"{path}: format {d.get('format')!r} is not {FORMAT!r}")
-    p = d["particles"]
-    n = len(p["radius"])
-    arr = {k: np.array(p[k], dtype=float).reshape(n, 3) for k in ("position", "velocity", "angular_velocity")}
+        d = json.loads(read_bounded(path, limit, "packing file"))
+    except RecursionError:
+        raise ValueError(f"{path.name}: cannot read a packing file: nested too deeply") from None
+    except ValueError as exc:
+        raise ValueError(f"{path.name}: cannot read a packing file: {shown(str(exc), 200)[1:-1]}") from None
+    if not isinstance(d, dict) or d.get("format") != FORMAT:
+        fmt = d.get("format") if isinstance(d, dict) else None
+        raise ValueError(f"{path.name}: format {shown(fmt)} is not {FORMAT!r}")
+    try:
+        return _packing(d)
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        what = f"no {exc}" if isinstance(exc, KeyError) else str(exc)
+        raise ValueError(f"{path.name}: cannot read a packing file: {shown(what, 200)[1:-1]}") from None
+
+
+def _floats(value, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """``value`` as a finite float array of ``shape`` (-1: any length); ``ValueError`` otherwise."""
+    if isinstance(value, (str, bytes, dict)) or value is None:
+        raise ValueError(f"{what} is not a list of numbers")
+    arr = np.array(value, dtype=float)
+    if arr.ndim != len(shape) or any(n not in (-1, m) for n, m in zip(shape, arr.shape)):
+        raise ValueError(f"{what} has shape {list(arr.shape)}, not {[n if n >= 0 else 'N' for n in shape]}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{what} holds a non-finite number")
+    return arr
+
+
+def _packing(d: dict) -> Packing:
+    """A :class:`Packing` from a file's JSON object, every part checked (``ValueError``, ``KeyError``)."""
+    from .model import MAX_ITEMS, MAX_PARTICLES
+
+    p, box = d["particles"], d["box"]
+    radius = _floats(p["radius"], (-1,), "particles.radius")
+    n = len(radius)
+    if n > MAX_PARTICLES:
+        raise ValueError(f"{n} particles; at most {MAX_PARTICLES}")
+    arr = {k: _floats(p[k], (n, 3), f"particles.{k}") for k in ("position", "velocity", "angular_velocity")}
+    material = p["material"]
+    if not isinstance(material, list) or len(material) != n or not all(isinstance(m, str) and len(m) <= 40
+                                                                          for m in material):
+        raise ValueError(f"particles.material is not a list of {n} names")
+    periodic = box["periodic"]
+    if not isinstance(periodic, list) or len(periodic) != 3 or not all(isinstance(b, bool) for b in periodic):
+        raise ValueError("box.periodic is not 3 booleans")
+    walls = d.get("walls", [])
+    if not isinstance(walls, list) or len(walls) > MAX_ITEMS or not all(_wall_entry(w) for w in walls):
+        raise ValueError("walls is not a list of {name, point, normal, stress} entries")
     meta = {k: v for k, v in d.items() if k not in ("format", "box", "walls", "particles")}
-    return Packing(np.array(d["box"]["lo"], float), np.array(d["box"]["hi"], float), tuple(d["box"]["periodic"]),
-                   list(p["material"]), np.array(p["radius"], float), arr["position"], arr["velocity"],
-                   arr["angular_velocity"], d.get("walls", []), meta)
+    return Packing(_floats(box["lo"], (3,), "box.lo"), _floats(box["hi"], (3,), "box.hi"), tuple(periodic),
+                   list(material), radius, arr["position"], arr["velocity"], arr["angular_velocity"], walls, meta)
+
+
+def _wall_entry(w) -> bool:
+    """Is ``w`` a wall entry of a packing file: a name, a finite point (and normal) of 3 numbers?"""
+    if not isinstance(w, dict) or not isinstance(w.get("name"), str) or len(w["name"]) > 40:
+        return False
+    _floats(w.get("point"), (3,), f"walls.{w['name']}.point")
+    return True
 
 
 def apply_packing(cfg: dict, data: dict, base_dir=None) -> tuple[list[dict], list[dict], dict]:
@@ -88,25 +142,25 @@ def apply_packing(cfg: dict, data: dict, base_dir=None) -> tuple[list[dict], lis
     """
     from .generate import _length, _si_domain
 
+    if not isinstance(cfg, dict):
+        raise ValueError(f"packing = {shown(cfg)}: a table with file (required) and velocities")
     unknown = set(cfg) - {"file", "velocities"}
     if unknown or "file" not in cfg:
-        raise ValueError(f"packing: fields {sorted(cfg)}; allowed: file (required), velocities")
+        raise ValueError(f"packing: fields {shown(sorted(map(str, cfg)))}; allowed: file (required), velocities")
     velocities = cfg.get("velocities", "keep")
     if velocities not in ("keep", "zero"):
-        raise ValueError(f"packing.velocities = {velocities!r}: allowed 'keep' or 'zero'")
-    path = Path(cfg["file"])
-    if not path.is_absolute() and base_dir is not None:
-        path = Path(base_dir) / path
+        raise ValueError(f"packing.velocities = {shown(velocities)}: allowed 'keep' or 'zero'")
+    path = inside(base_dir, cfg["file"], "packing.file")
     try:
         pk = read_packing(path)
     except ValueError as exc:
-        raise ValueError(f"packing.file = {cfg['file']!r}: {exc}") from None
+        raise ValueError(f"packing.file = {shown(cfg['file'])}: {exc}") from None
     dom = _si_domain(data)
     scale = float(np.max(np.abs(np.array(dom["hi"]) - np.array(dom["lo"]))))
     if (not np.allclose(pk.box_lo, dom["lo"], rtol=0, atol=1e-12 * scale)
             or not np.allclose(pk.box_hi, dom["hi"], rtol=0, atol=1e-12 * scale)
             or tuple(pk.periodic) != tuple(dom["periodic"])):
-        raise ValueError(f"packing.file = {cfg['file']!r}: its box {pk.box_lo.tolist()} .. {pk.box_hi.tolist()} "
+        raise ValueError(f"packing.file = {shown(cfg['file'])}: its box {pk.box_lo.tolist()} .. {pk.box_hi.tolist()} "
                          f"periodic {list(pk.periodic)} is not this scene's domain {dom['lo']} .. {dom['hi']} "
                          f"periodic {list(dom['periodic'])} (a packing from another scene?)")
     zero = velocities == "zero"
@@ -117,5 +171,13 @@ def apply_packing(cfg: dict, data: dict, base_dir=None) -> tuple[list[dict], lis
     moved = {w["name"]: w["point"] for w in pk.walls}
     walls = [dict(w, point=moved.get(w["name"], [_length(c) for c in w["point"]])) for w in data.get("walls", ())]
     src = {"kind": "packing", "file": str(cfg["file"]), "velocities": velocities,
-           **{k: pk.meta.get(k) for k in ("scenario", "scenario_name", "engine", "engine_version", "stage", "step")}}
+           **{k: _meta_value(pk.meta.get(k)) for k in ("scenario", "scenario_name", "engine", "engine_version",
+                                                       "stage", "step")}}
     return particles, walls, src
+
+
+def _meta_value(v):
+    """A packing file's provenance value as kept in ``sources``: a short string or an int, else None."""
+    if isinstance(v, str) and len(v) <= 80:
+        return v
+    return v if isinstance(v, int) and not isinstance(v, bool) and abs(v) < 2**63 else None

@@ -1,16 +1,24 @@
-"""Unit strings on input ("65 GPa", "0.2 m/s"), converted once to SI floats.
+"""Unit strings on input ("65 GPa", "0.2 m/s"), read by a strict parser and converted once to SI floats.
 
-A bare number is taken as already in SI. A string is parsed with pint and must have the
-dimension the field expects; anything else is a validation error naming the expected unit.
+A bare number is taken as already in SI. A string must be a number followed by unit tokens and
+nothing else (:data:`UNIT_PATTERN`, at most :data:`MAX_UNIT_STRING` characters); only the unit
+part goes to pint, and it must have the dimension the field expects. pint never sees a whole
+input string: it evaluates ``**`` of big integers exactly, in C, where no timeout can stop it
+(``"9**9**9 mm"``), its parser is quadratic in the string length, and it drops what follows a
+``#`` silently. Every value returned is finite.
 """
 
 from __future__ import annotations
 
+import math
+import re
 from functools import lru_cache
 from typing import Annotated
 
 import pint
 from pydantic import BeforeValidator
+
+from .show import shown
 
 #: field kind -> (pint dimensionality, SI unit shown in messages)
 DIMENSIONS = {
@@ -25,39 +33,100 @@ DIMENSIONS = {
     "frequency": ("1 / [time]", "Hz"),
 }
 
+#: longest unit string read ("2500 kg/m^3" is 11 characters)
+MAX_UNIT_STRING = 64
+#: a decimal number: optional sign, digits with an optional point, an exponent of at most 3 digits
+NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d{1,3})?"
+#: one unit name (letters, micro signs, underscores) with an optional one-digit power: m, s^2, m**-3
+_TOKEN = r"[A-Za-z\u00b5\u03bc_]{1,32}(?:(?:\^|\*\*)[+-]?[1-9])?"
+#: unit tokens joined by *, / or spaces, optionally after "1/": "kg/m^3", "m s^-1", "1/s"
+UNIT = rf"(?:1\s*/\s*)?{_TOKEN}(?:\s*[*/]\s*{_TOKEN}|\s+{_TOKEN}){{0,7}}"
+UNIT_PATTERN = re.compile(rf"\s*({NUMBER})\s*({UNIT})\s*")
+_BARE_NUMBER = re.compile(rf"\s*{NUMBER}\s*")
+#: the largest integer taken as a number (TOML's own range: 64-bit signed)
+MAX_INT = 2**63 - 1
+#: every number (SI) is 0 or of magnitude in [1/MAX_MAGNITUDE, MAX_MAGNITUDE]: far beyond any DEM
+#: scene, and small enough that the physics (r^3 rho v^2 / Y ...) never overflows a double
+MAX_MAGNITUDE = 1e30
+
 
 @lru_cache(maxsize=1)
 def _registry() -> pint.UnitRegistry:
     return pint.UnitRegistry()
 
 
+@lru_cache(maxsize=256)
+def _units(text: str):
+    """pint's units of a unit string that already matched :data:`UNIT` (bounded, no numbers)."""
+    return _registry().parse_units(text)
+
+
+def finite_number(value: object, what: str = "a number") -> float:
+    """A finite float from an int or float (never a bool); ``ValueError`` naming ``what`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"expected {what}, got {shown(value)}")
+    if isinstance(value, int) and abs(value) > MAX_INT:
+        raise ValueError(f"{shown(value)} is out of range for {what}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ValueError(f"{shown(value)} is not a finite number ({what})")
+    return in_range(x, shown(value), what)
+
+
+def in_range(x: float, text: str, what: str) -> float:
+    """``x`` if it is 0 or of magnitude within [1/MAX_MAGNITUDE, MAX_MAGNITUDE]; ``ValueError`` otherwise."""
+    if x != 0.0 and not 1.0 / MAX_MAGNITUDE <= abs(x) <= MAX_MAGNITUDE:
+        raise ValueError(f"{text} is out of range for {what}: numbers are 0 or of magnitude "
+                         f"{1.0 / MAX_MAGNITUDE:g} .. {MAX_MAGNITUDE:g} (SI)")
+    return x
+
+
 def to_si(value: object, kind: str) -> float:
-    """Convert a number (already SI) or a unit string to an SI float of dimension ``kind``.
+    """Convert a number (already SI) or a unit string to a finite SI float of dimension ``kind``.
 
     Raises
     ------
     ValueError
-        If the string does not parse, or parses to another dimension.
+        If the string is not a number and units, is too long, names an unknown unit, has another
+        dimension, or the value is not finite.
     """
     dim, unit = DIMENSIONS[kind]
     if isinstance(value, bool):
         raise ValueError(f"expected a {kind} in {unit}, got a boolean")
     if isinstance(value, (int, float)):
-        return float(value)
+        return finite_number(value, f"a {kind} in {unit}")
     if not isinstance(value, str):
         raise ValueError(f"expected a {kind} in {unit} (a number or a string like '1 {unit}')")
-    ureg = _registry()
+    if len(value) > MAX_UNIT_STRING:
+        raise ValueError(f"{shown(value)} is too long for a {kind} ({len(value)} characters; at most "
+                         f"{MAX_UNIT_STRING}): write a number and its unit, like '1 {unit}'")
+    m = UNIT_PATTERN.fullmatch(value)
+    if m is None:
+        if _BARE_NUMBER.fullmatch(value):
+            raise ValueError(f"{shown(value)} has no unit; write a number for SI or a {kind} like '1 {unit}'")
+        raise ValueError(f"cannot read {shown(value)} as a {kind}: write a number, then units, nothing else "
+                         f"(like '1 {unit}')")
+    return _convert(value, float(m.group(1)), m.group(2), kind)
+
+
+def _convert(value: str, magnitude: float, unit_text: str, kind: str) -> float:
+    """SI value of ``magnitude`` in the units ``unit_text`` (checked: known, of dimension ``kind``)."""
+    dim, unit = DIMENSIONS[kind]
     try:
-        q = ureg.Quantity(value.strip())
-    except Exception as exc:  # pint raises several unrelated exception types
-        raise ValueError(f"cannot read {value!r} as a {kind}: {exc}") from None
-    if isinstance(q, (int, float)) or q.dimensionless:
-        if kind == "angular_velocity" and (q.dimensionless or str(q.units) == "radian"):
-            raise ValueError(f"{value!r} has no time unit; a {kind} is in {unit}")
-        raise ValueError(f"{value!r} has no unit; write a number for SI or a {kind} like '1 {unit}'")
+        units = _units(unit_text)
+    except Exception as exc:  # noqa: BLE001 - pint raises several unrelated exception types
+        raise ValueError(f"cannot read {shown(value)} as a {kind}: {shown(str(exc), 80)}") from None
+    q = _registry().Quantity(magnitude, units)
+    if q.dimensionless:
+        if kind == "angular_velocity":
+            raise ValueError(f"{shown(value)} has no time unit; a {kind} is in {unit}")
+        raise ValueError(f"{shown(value)} has no unit; write a number for SI or a {kind} like '1 {unit}'")
     if not q.check(dim):
-        raise ValueError(f"{value!r} is not a {kind}: expected units of {unit}")
-    return float(q.to_base_units().magnitude)
+        raise ValueError(f"{shown(value)} is not a {kind}: expected units of {unit}")
+    si = float(q.to_base_units().magnitude)
+    if not math.isfinite(magnitude) or not math.isfinite(si):
+        raise ValueError(f"{shown(value)} is not a finite {kind}")
+    return in_range(si, shown(value), f"a {kind} in {unit}")
 
 
 def quantity(kind: str) -> BeforeValidator:

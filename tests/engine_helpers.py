@@ -4,6 +4,7 @@ scene from a packing file, and the failure checks every adapter with a command-l
 from __future__ import annotations
 
 import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -27,10 +28,10 @@ def from_packing(path, stages, probes=None, name="oedo-smoke-10kpa"):
     the library scene's)."""
     data = tomllib.loads(library_path(name).read_text())
     data.pop("particle_sets")
-    data.update(packing={"file": str(path)}, stages=stages)
+    data.update(packing={"file": Path(path).name}, stages=stages)
     if probes is not None:
         data["probes"] = probes
-    return scenario_from_dict(data, f"{name} from {path}")
+    return scenario_from_dict(data, f"{name} from {path}", Path(path).parent)
 
 
 def check_hertz_convergence(adapter, info, tmp_path, name, hertz_errors, tol):

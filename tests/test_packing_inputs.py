@@ -47,7 +47,7 @@ def test_bad_servo(base, field, value, expected):
 @pytest.mark.parametrize("fractions, expected", [
     ([0.5, 0.4], "particle_sets[0].fractions = [0.5, 0.4]: they sum to 0.9, not 1"),
     ([1.0], "particle_sets[0].fractions = [1.0]: 1 values for 2 radii"),
-    ([-0.5, 1.5], "particle_sets[0].fractions.0: Input should be greater than 0 (got -0.5)"),
+    ([-0.5, 1.5], "particle_sets[0].fractions[0] = -0.5: Input should be greater than 0"),
 ])
 def test_size_fractions(base, fractions, expected):
     data = copy.deepcopy(base)

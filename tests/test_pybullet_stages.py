@@ -237,6 +237,6 @@ def test_box_packing_reaches_its_stress(tmp_path):
     data = json.loads(sc.canonical_json())
     for key in ("particles", "sources"):
         data.pop(key)
-    data.update(packing={"file": str(path)}, stages=[{"name": "hold", "kind": "relax", "duration": 10 * sc.dt}])
-    again = scenario_from_dict(data, "test")
+    data.update(packing={"file": path.name}, stages=[{"name": "hold", "kind": "relax", "duration": 10 * sc.dt}])
+    again = scenario_from_dict(data, "test", path.parent)
     assert np.array_equal(again.positions(), read_packing(path).position)

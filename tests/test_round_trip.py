@@ -53,11 +53,11 @@ def reader_scene(path):
     for key in ("particles", "sources", "run"):
         data.pop(key, None)
     data["meta"]["name"] = f"{SCENE}-from-{path.stem}"
-    data["packing"] = {"file": str(path)}
+    data["packing"] = {"file": path.name}
     data["stages"] = [{"name": "hold", "kind": "relax", "duration": HOLD_STEPS * sc.dt, "record_every": HOLD_STEPS}]
     data["probes"] = [{"kind": "particles", "fields": ["position"], "every": HOLD_STEPS},
                       {"kind": "walls", "fields": ["force"], "every": HOLD_STEPS}]
-    return scenario_from_dict(data, f"round trip of {path.name}")
+    return scenario_from_dict(data, f"round trip of {path.name}", path.parent)
 
 
 def step0_stress(sc, res, name: str) -> float:
