@@ -70,13 +70,13 @@ def finite_number(value: object, what: str = "a number") -> float:
     x = float(value)
     if not math.isfinite(x):
         raise ValueError(f"{shown(value)} is not a finite number ({what})")
-    return in_range(x, shown(value), what)
+    return in_range(x, value, what)
 
 
-def in_range(x: float, text: str, what: str) -> float:
+def in_range(x: float, given: object, what: str) -> float:
     """``x`` if it is 0 or of magnitude within [1/MAX_MAGNITUDE, MAX_MAGNITUDE]; ``ValueError`` otherwise."""
     if x != 0.0 and not 1.0 / MAX_MAGNITUDE <= abs(x) <= MAX_MAGNITUDE:
-        raise ValueError(f"{text} is out of range for {what}: numbers are 0 or of magnitude "
+        raise ValueError(f"{shown(given)} is out of range for {what}: numbers are 0 or of magnitude "
                          f"{1.0 / MAX_MAGNITUDE:g} .. {MAX_MAGNITUDE:g} (SI)")
     return x
 
@@ -126,7 +126,7 @@ def _convert(value: str, magnitude: float, unit_text: str, kind: str) -> float:
     si = float(q.to_base_units().magnitude)
     if not math.isfinite(magnitude) or not math.isfinite(si):
         raise ValueError(f"{shown(value)} is not a finite {kind}")
-    return in_range(si, shown(value), f"a {kind} in {unit}")
+    return in_range(si, value, f"a {kind} in {unit}")
 
 
 def quantity(kind: str) -> BeforeValidator:
