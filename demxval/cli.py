@@ -6,17 +6,26 @@ import argparse
 import sys
 from pathlib import Path
 
-from .scenarios import ScenarioError, library_names, load_scenario
+from .scenarios import ScenarioError, library_names, load_scenario, locate
 
 #: `demxval report` without --suite (a key of demxval.suites.SUITES, imported only when a report runs)
 DEFAULT_SUITE = "quick"
+
+
+def _load(arg: str):
+    """The scenario an argument names (a path, or a library name); a note on stderr when a bare
+    name is a file of the working folder. :class:`ScenarioError` if it cannot be used."""
+    target, note = locate(arg)
+    if note:
+        print(note, file=sys.stderr)
+    return load_scenario(target)
 
 
 def _validate(args) -> int:
     status = 0
     for path in args.files:
         try:
-            sc = load_scenario(path)
+            sc = _load(path)
         except ScenarioError as err:
             print(err, file=sys.stderr)
             status = 1
@@ -33,7 +42,7 @@ def _translate(args) -> int:
     from .translate import job_readme
 
     try:
-        sc = load_scenario(args.scenario)
+        sc = _load(args.scenario)
     except ScenarioError as err:
         print(err, file=sys.stderr)
         return 1
