@@ -29,7 +29,9 @@ from .adapters import get_adapter
 from .adapters.base import EngineInfo, ReadError, RunRecord, Support, UnsupportedFeatures, execute, tail
 from .adapters.results import Results
 from .scenarios import Scenario
-from .store import HARNESS_LOG, PROVENANCE, RECORD, RunIdentity, RunStore, StoreError, read_json, write_json_atomic
+from .store import (
+    COMPLETE, HARNESS_LOG, PROVENANCE, RECORD, RunIdentity, RunStore, StoreError, read_json, verify, write_json_atomic,
+)
 
 _DISCOVERED: dict[tuple[str, str | None], EngineInfo] = {}
 #: how each engine uses more than one core: MPI ranks or OpenMP threads (others: one core)
@@ -134,7 +136,9 @@ def run_scenario(scenario: Scenario, engine: str, store: Path | RunStore, *, var
     if prep.early is not None:
         return Outcome(scenario, engine, prep.early, variant)
     if store.is_complete(store.folder(prep.identity), prep.key):
-        return load_outcome(prep, store, reused=True)
+        out = load_outcome(prep, store, reused=True)
+        if out.ok:
+            return out  # else: marked unreadable by load_outcome, and run again now
     store.ensure_writable()
     record, results, provenance, timings = execute_run(prep, store, timeout=timeout, cores=cores)
     return Outcome(scenario, engine, record, variant, results, prep.approximations, prep.key, False, provenance,
@@ -151,7 +155,14 @@ def load_outcome(prep: Prepared, store: RunStore, reused: bool) -> Outcome:
     record.workdir = str(folder)  # where it is now, even if the store was moved
     out = Outcome(prep.scenario, prep.engine, record, prep.variant, None, prep.approximations, prep.key, reused,
                   read_json(folder / PROVENANCE))
-    return validate(get_adapter(prep.engine), prep.scenario, out, folder)
+    stored_ok = record.status == "ok"
+    problem = verify(folder, read_json(folder / COMPLETE)) if stored_ok else None
+    if problem is not None:
+        record.status, record.message = "unreadable", f"stored run changed: {problem}"
+    out = validate(get_adapter(prep.engine), prep.scenario, out, folder)
+    if stored_ok and not out.ok:
+        store.mark_unreadable(folder, record.message)  # never reused as ok: rerun next time
+    return out
 
 
 # ----------------------------------------------------------------------------- one engine run

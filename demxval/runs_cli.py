@@ -102,7 +102,7 @@ def _list(store: RunStore, args) -> int:
             print(f"{r.key}  {r.state:11s} {r.engine:9s} {r.name:28s} {r.identity.get('stage', '?'):7s} "
                   f"{(f'{wall:.2f} s' if wall else '-'):>10s}  {_age(r.age)} ago")
     if not args.json:
-        states = {s: sum(r.state == s for r in runs) for s in ("complete", "failed", "interrupted", "running")}
+        states = {s: sum(r.state == s for r in runs) for s in ("complete", "corrupt", "failed", "interrupted", "running")}
         print(f"{len(runs)} run(s): " + ", ".join(f"{n} {s}" for s, n in states.items() if n), file=sys.stderr)
     return 0
 

@@ -6,6 +6,12 @@ Layout: ``<root>/<engine>/<scenario name>-<key>/``. A run is written into a sibl
 good. So a kill -9 at any instant leaves either a ``.partial-`` folder (never mistaken for a
 result) or a finished folder, and a folder without the marker is a finished run that failed.
 
+The store deletes only what it made: a store folder is created by the harness, or is empty, or
+already carries the store's marker (an existing non-empty folder without it is refused), and
+:meth:`RunStore.prune` removes only entries of the store's own shape (an engine folder, a
+key-shaped name, the run's ``identity.json`` naming that key). ``complete.json`` lists the SHA-256
+of every file of the run; a run whose files do not match is not complete, so it is rerun.
+
 The key is 20 hex digits of SHA-256 over the run's identity (:class:`RunIdentity`): the canonical
 scenario, the stage, the engine and its version, the adapter version, the variant and the keys of
 the runs it starts from (``upstream``), so a change anywhere upstream changes every key below it
@@ -27,6 +33,8 @@ from pathlib import Path
 MARKER = "demxval-store.json"
 FORMAT = 1
 COMPLETE = "complete.json"
+#: a complete run's marker once it failed to read back (it is then rerun)
+UNREADABLE = "unreadable.json"
 RECORD = "record.json"
 IDENTITY = "identity.json"
 PROVENANCE = "provenance.json"
@@ -36,6 +44,9 @@ STALE = ".stale-"
 KEY_DIGITS = 20
 #: a partial folder of another host (or of no live process here) untouched this long is abandoned
 ABANDONED_AFTER = 600.0
+#: the name of a run folder the store made: <scenario name>-<key>, maybe .partial-<host>-<pid>-<ns> or .stale-<pid>-<ns>
+ENTRY = re.compile(rf"[A-Za-z0-9_][A-Za-z0-9_.-]{{0,59}}-(?P<key>[0-9a-f]{{{KEY_DIGITS}}})"
+                   rf"(?:{re.escape(PARTIAL)}[A-Za-z0-9_.-]{{1,200}}|{re.escape(STALE)}[0-9]+-[0-9]+)?")
 
 
 class StoreError(RuntimeError):
@@ -95,7 +106,7 @@ class StoredRun:
     key: str
     engine: str
     name: str
-    state: str  # complete | failed | interrupted | running
+    state: str  # complete | corrupt | failed | interrupted | running
     status: str = ""
     finished: float | None = None
     identity: dict = field(default_factory=dict)
@@ -142,7 +153,13 @@ class RunStore:
 
     # ------------------------------------------------------------------ checks
     def ensure_writable(self) -> None:
-        """Create the store if needed and prove it writable; :class:`StoreError` if not."""
+        """Create the store if needed and prove it writable; :class:`StoreError` if not.
+
+        A new or empty folder becomes a store (its marker is written first); an existing folder
+        without the marker that holds anything is refused, so that no command of the store ever
+        works in a folder it did not make (``--store ~`` or ``--store .`` in a checkout).
+        """
+        self._refuse_foreign()
         try:
             self.root.mkdir(parents=True, exist_ok=True)
             probe = self.root / f".write-test-{os.getpid()}-{time.time_ns()}"
@@ -157,6 +174,19 @@ class RunStore:
         if fmt != FORMAT:
             raise StoreError(f"{self.root / MARKER} says format {fmt!r}; this demxval writes format {FORMAT}")
 
+    def _refuse_foreign(self) -> None:
+        if (self.root / MARKER).is_file() or not os.path.lexists(self.root):
+            return
+        if not self.root.is_dir():
+            raise StoreError(f"run store {str(self.root)!r} exists and is not a folder (choose another with --store)")
+        try:
+            empty = next(os.scandir(self.root), None) is None
+        except OSError as exc:
+            raise StoreError(f"run store {str(self.root)!r} cannot be read: {exc.strerror or exc}") from None
+        if not empty:
+            raise StoreError(f"{str(self.root)!r} is not a demxval run store (no {MARKER}) and is not empty: "
+                             "give a new or empty folder to --store, or an existing store")
+
     def ensure_store(self) -> None:
         """:class:`StoreError` unless ``root`` is an existing store (before listing or pruning)."""
         if not (self.root / MARKER).is_file():
@@ -170,15 +200,16 @@ class RunStore:
 
     @staticmethod
     def is_complete(folder: Path, key: str | None = None) -> bool:
-        """True when ``folder`` holds a finished good run (of ``key``, if given)."""
+        """True when ``folder`` holds a finished good run (of ``key``, if given) whose files all
+        match the checksums of its ``complete.json`` (:func:`verify`)."""
         marker = read_json(Path(folder) / COMPLETE)
-        return bool(marker) and (key is None or marker.get("key") == key)
+        return bool(marker) and (key is None or marker.get("key") == key) and verify(Path(folder), marker) is None
 
     def find(self, key: str) -> Path:
         """The finished folder whose key is or starts with ``key``; :class:`StoreError` if none or many."""
         if not re.fullmatch(r"[0-9a-f]{4,20}", key):
             raise StoreError(f"{key!r} is not a run key (4 to 20 hex digits, as `demxval runs list` shows)")
-        hits = [p for p in self.root.glob(f"*/*-{key}*") if PARTIAL not in p.name and STALE not in p.name
+        hits = [p for p in self._folders() if PARTIAL not in p.name and STALE not in p.name
                 and p.name.rsplit("-", 1)[-1].startswith(key)]
         if not hits:
             raise StoreError(f"no run {key} in {self.root}")
@@ -210,7 +241,8 @@ class RunStore:
         """
         final = self.folder(ident)
         if ok:
-            write_json_atomic(partial / COMPLETE, {"key": ident.key, "finished": time.time()})
+            write_json_atomic(partial / COMPLETE, {"key": ident.key, "finished": time.time(),
+                                                   "checksums": checksums(partial)})
         if self.is_complete(final, ident.key):
             shutil.rmtree(partial, ignore_errors=True)
             return final
@@ -228,13 +260,36 @@ class RunStore:
             shutil.rmtree(stale, ignore_errors=True)
         return final
 
+    def mark_unreadable(self, folder: Path, message: str) -> None:
+        """A complete run that could not be read back: its marker is set aside (``unreadable.json``,
+        with why), so it is listed as failed, pruned with --incomplete and rerun, never reused as ok."""
+        folder = Path(folder)
+        marker = read_json(folder / COMPLETE)
+        if not marker or not _own(folder):
+            return
+        write_json_atomic(folder / UNREADABLE, {**marker, "unreadable": message, "when": time.time()})
+        try:
+            os.unlink(folder / COMPLETE)
+        except FileNotFoundError:
+            pass
+
     # ------------------------------------------------------------------ listing
     def entries(self) -> list[StoredRun]:
-        """Every run folder (finished or not), oldest first."""
-        if not self.root.is_dir():
-            return []
-        runs = [self._entry(p) for p in self.root.glob("*/*") if p.is_dir()]
+        """Every run folder the store made (finished or not), oldest first."""
+        runs = [self._entry(p) for p in self._folders() if _own(p)]
         return sorted(runs, key=lambda r: (r.finished or _newest_mtime(r.path), r.path.name))
+
+    def _folders(self) -> list[Path]:
+        """``<root>/<engine>/<entry>`` folders of entry-shaped names (no links, no dot-folders)."""
+        from .adapters import ENGINES
+
+        out = []
+        for engine in ENGINES:
+            top = self.root / engine
+            if top.is_symlink() or not top.is_dir():
+                continue
+            out += [p for p in top.iterdir() if ENTRY.fullmatch(p.name) and not p.is_symlink() and p.is_dir()]
+        return out
 
     def _entry(self, path: Path) -> StoredRun:
         base = path.name.split(PARTIAL)[0].split(STALE)[0]
@@ -245,8 +300,10 @@ class RunStore:
             state = "running" if _live(path.name.split(PARTIAL)[1], path) else "interrupted"
         elif STALE in path.name:
             state = "interrupted"
+        elif marker.get("key") == key:
+            state = "complete" if verify(path, marker) is None else "corrupt"
         else:
-            state = "complete" if marker.get("key") == key else ("failed" if record else "interrupted")
+            state = "failed" if record else "interrupted"
         return StoredRun(path, key, path.parent.name, name, state, record.get("status", ""),
                          marker.get("finished"), ident, record, read_json(path / PROVENANCE))
 
@@ -269,8 +326,65 @@ class RunStore:
                   and (older_than is None or r.age > older_than)]
         if not dry_run:
             for r in doomed:
-                shutil.rmtree(r.path, ignore_errors=True)
+                _remove(r.path)
         return doomed
+
+
+def _own(path: Path) -> bool:
+    """Did the store make this folder? Its name is entry-shaped and its identity.json names that key
+    (an attempt killed before writing it is an empty folder: also its own)."""
+    m = ENTRY.fullmatch(path.name)
+    if m is None or path.is_symlink():
+        return False
+    if read_json(path / IDENTITY).get("key") == m.group("key"):
+        return True
+    return PARTIAL in path.name and next(os.scandir(path), None) is None
+
+
+def _remove(path: Path) -> None:
+    """Delete a run folder of the store, re-checked just before (never a link, never a foreign folder)."""
+    if not _own(path):
+        return
+    if next(os.scandir(path), None) is None:
+        os.rmdir(path)
+    else:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+def checksums(folder: Path) -> dict[str, str]:
+    """SHA-256 of every regular file under ``folder`` (relative POSIX path -> hex), complete.json aside."""
+    out = {}
+    for dirpath, _dirs, files in os.walk(folder):
+        for name in files:
+            p = Path(dirpath) / name
+            rel = p.relative_to(folder).as_posix()
+            if rel != COMPLETE and p.is_file() and not p.is_symlink():
+                out[rel] = _sha256(p)
+    return dict(sorted(out.items()))
+
+
+def verify(folder: Path, marker: dict) -> str | None:
+    """None if the files of ``folder`` are exactly those of ``marker["checksums"]``; else what differs."""
+    want = marker.get("checksums")
+    if not isinstance(want, dict):
+        return "complete.json holds no checksums (a run stored before they were kept)"
+    try:
+        have = checksums(folder)
+    except OSError as exc:
+        return f"cannot read the run's files: {exc.strerror or exc}"
+    for rel in sorted(set(want) | set(have)):
+        if want.get(rel) != have.get(rel):
+            what = "missing" if rel not in have else ("not listed" if rel not in want else "changed")
+            return f"{rel} is {what} since the run was stored"
+    return None
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def _live(tag: str, path: Path) -> bool:

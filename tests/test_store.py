@@ -13,7 +13,7 @@ from runs_helpers import counting_engine, failing_scene, launches, pair_cells
 from demxval.cli import main
 from demxval.runner import prepare, run_scenario
 from demxval.scenarios import load_scenario
-from demxval.store import COMPLETE, PARTIAL, RECORD, RunIdentity, RunStore, StoreError, parse_age
+from demxval.store import COMPLETE, IDENTITY, PARTIAL, RECORD, RunIdentity, RunStore, StoreError, parse_age
 from demxval.suites import Cell, at_fraction, cell_key, run_matrix
 
 
@@ -106,6 +106,7 @@ def test_an_interrupted_attempt_is_rerun_from_scratch_in_a_fresh_folder(liggghts
     final = store.folder(prep.identity)
     dead = final.with_name(final.name + f"{PARTIAL}{os.uname().nodename}-999999999-1")  # a pid that is not alive
     dead.mkdir(parents=True)
+    (dead / IDENTITY).write_text(json.dumps({"key": prep.key}))  # begin() writes it first
     (dead / "probe0.dump").write_text("ITEM: TIMESTEP\n0\n")  # what a kill -9 leaves
     out = run_scenario(sc, "liggghts", store)
     assert out.ok and not out.reused and launches(counter) == 1
