@@ -15,6 +15,7 @@ from ..scenarios import Scenario, physics
 from ..scenarios.model import Material, Wall
 from . import lammps_family as lf
 from . import mapping
+from .mpi import mpi_env
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
 from .results import WALL_COLUMNS, Results
 
@@ -26,9 +27,6 @@ _HELP_BANNER = re.compile(r"Massively Parallel Simulator - ([0-9]{1,2} [A-Z][a-z
 _RUN_BANNER = re.compile(r"^LAMMPS \(([^)\n]+)\)", re.M)
 #: `lmp -h` section -> styles of it the decks use (missing: the GRANULAR package is not built in)
 REQUIRED_STYLES = {"Pair styles": ("granular",), "Fix styles": ("wall/gran", "nve/sphere", "viscous", "gravity")}
-#: Debian's LAMMPS is an OpenMPI program; a serial run needs no UCX transport, and the classic ob1
-#: layer halves its start-up (measured: `lmp -h` 0.35 s -> 0.17 s)
-SERIAL_MPI_ENV = {"OMPI_MCA_pml": "ob1"}
 _NO_CDT = ("rolling sds is a spring-dashpot-slider: it stores a torque in a static contact (and "
            "needs a rolling stiffness) where constant directional torque gives mu_r |F_n| R* against "
            "the relative spin only while it spins; no parameter choice makes one the other")
@@ -101,7 +99,7 @@ class LammpsAdapter(Adapter):
         """
         with tempfile.TemporaryDirectory(prefix="demxval-lammps-") as scratch:
             proc = subprocess.run([*argv, "-log", "none", "-h"], cwd=scratch, capture_output=True, text=True,
-                                  timeout=60, stdin=subprocess.DEVNULL, env={**os.environ, **SERIAL_MPI_ENV})
+                                  timeout=60, stdin=subprocess.DEVNULL, env={**os.environ, **mpi_env()})
         text = proc.stdout + proc.stderr
         match = _HELP_BANNER.search(text)
         if not match:
@@ -136,7 +134,7 @@ class LammpsAdapter(Adapter):
             outputs = tuple(lf.probe_file(k) for k in range(len(scenario.probes)))
         return Job(self.name, {DECK: deck, lf.DATA_FILE: lf.data_file(scenario)},
                    ("{engine}", "-in", DECK, "-log", LOG, "-echo", "screen", "-nocite"), outputs,
-                   dict(SERIAL_MPI_ENV))
+                   mpi_env())
 
     # ---------------------------------------------------------------- reading
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:

@@ -15,6 +15,7 @@ import pandas as pd
 from ..scenarios import Scenario
 from . import lammps_family as lf
 from . import mapping
+from .mpi import mpi_env
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
 from .results import WALL_COLUMNS, Results
 
@@ -23,9 +24,6 @@ LOG = "log.liggghts"
 #: LIGGGHTS refuses Young's moduli outside [5e6, 1e9] Pa in SI unless told the particles are so
 HARD_ABOVE, SOFT_BELOW = 1e9, 5e6
 _VERSION = re.compile(r"LIGGGHTS \(Version (LIGGGHTS-\S+ [0-9][\w.]*)")
-#: Debian's LIGGGHTS is an OpenMPI program; its default UCX transport takes ~0.2 s to start and a
-#: serial run needs none of it: the classic ob1 layer halves the start-up time of every run
-SERIAL_MPI_ENV = {"OMPI_MCA_pml": "ob1"}
 #: how a wall that a stage moves is driven (see "staged protocols" below)
 _MOVING = ("a mesh plane spanning the cross-section (bit for bit the forces of a primitive plane, except on a "
            "bead centred within ~1e-5 R of the mesh's boundary edge, which LIGGGHTS under-loads) moved by fix "
@@ -76,7 +74,7 @@ class LiggghtsAdapter(Adapter):
         """Version from the banner of ``liggghts -h`` (run in a scratch folder, no log file)."""
         with tempfile.TemporaryDirectory(prefix="demxval-liggghts-") as scratch:
             proc = subprocess.run([*argv, "-log", "none", "-h"], cwd=scratch, capture_output=True, text=True,
-                                  timeout=60, stdin=subprocess.DEVNULL, env={**os.environ, **SERIAL_MPI_ENV})
+                                  timeout=60, stdin=subprocess.DEVNULL, env={**os.environ, **mpi_env()})
         match = _VERSION.search(proc.stdout + proc.stderr)
         if not match:
             raise AdapterError(f"no 'LIGGGHTS (Version ...)' banner from {' '.join(argv)} -h "
@@ -104,7 +102,7 @@ class LiggghtsAdapter(Adapter):
             outputs = tuple(lf.probe_file(k) for k in range(len(scenario.probes)))
         return Job(self.name, {DECK: deck, **files},
                    ("{engine}", "-in", DECK, "-log", LOG, "-echo", "screen", "-nocite"), outputs,
-                   dict(SERIAL_MPI_ENV))
+                   mpi_env())
 
     # ---------------------------------------------------------------- reading
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:

@@ -27,6 +27,7 @@ import numpy as np
 
 from .adapters import get_adapter
 from .adapters.base import EngineInfo, ReadError, RunRecord, Support, UnsupportedFeatures, execute, tail
+from .adapters.mpi import SINGLETON, mpi_env
 from .adapters.results import Results
 from .scenarios import Scenario
 from .store import (
@@ -248,10 +249,12 @@ def parallel_job(job, engine: str, cores: int):
     cores = run_cores(engine, cores)
     env = {**job.env, "OMP_NUM_THREADS": str(cores)}
     argv = job.argv
-    if cores > 1 and PARALLELISM.get(engine) == "mpi":
-        argv = (*os.environ.get("DEMXVAL_MPIRUN", MPIRUN).split(), "-np", str(cores), *job.argv)
-        if hasattr(os, "geteuid") and os.geteuid() == 0:  # OpenMPI refuses root unless told
-            env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    if PARALLELISM.get(engine) == "mpi":
+        env.update(mpi_env(cores))  # adapters/mpi.py: the one place the MPI environment is set
+        if cores > 1:
+            for k in SINGLETON:
+                env.pop(k, None)
+            argv = (*os.environ.get("DEMXVAL_MPIRUN", MPIRUN).split(), "-np", str(cores), *job.argv)
     return dataclasses.replace(job, argv=argv, env=env)
 
 

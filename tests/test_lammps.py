@@ -15,6 +15,7 @@ from engine_helpers import (check_bad_binary, check_engine_error, check_hertz_co
 from demxval.adapters import get_adapter, mapping
 from demxval.adapters import lammps_family as lf
 from demxval.adapters.base import ReadError, UnsupportedFeatures
+from demxval.adapters.mpi import mpi_env
 from demxval.adapters.lammps import missing_styles
 from demxval.metrics.contact import compare, hertz_contact, histories, measure_contact, reference_for
 from demxval.scenarios import library_names, load_scenario, physics
@@ -102,7 +103,7 @@ def test_golden_deck(adapter, name):
 def test_job_shape(adapter):
     job = adapter.translate(load_scenario("pair-elastic"))
     assert job.argv[0] == "{engine}" and "-in" in job.argv and "in.lammps" in job.argv
-    assert job.outputs == ("probe0.dump",) and job.env == {"OMPI_MCA_pml": "ob1"}
+    assert job.outputs == ("probe0.dump",) and job.env == mpi_env()  # adapters/mpi.py: no listener
 
 
 # ----------------------------------------------------------------------------- (b) what is emitted
