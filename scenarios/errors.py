@@ -6,9 +6,16 @@ a scenario cannot forge a line of output (a key ``"x\\n::error file=x::"``) or f
 
 from __future__ import annotations
 
+import re
+
 from pydantic import ValidationError
 
 from .show import key, shown
+
+
+#: a part of a pydantic location that names its own validators, not a field ("function-after[...]")
+INTERNAL_LOC = re.compile(r"(?:function-(?:after|before|wrap|plain)|lax-or-strict|json-or-python|tagged-union|union|"
+                          r"chain|default|nullable|constrained-\w+)(?:\[.*\])?", re.S)
 
 
 class ScenarioError(ValueError):
@@ -35,7 +42,7 @@ def field_path(loc: tuple, prefix: str = "") -> str:
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif part in ("function-after", "function-before", "function-wrap") or "[" in str(part):
+        elif part == "[key]" or INTERNAL_LOC.fullmatch(str(part)):
             continue  # pydantic's internal validator names
         else:
             out += key(part) if out else key(part).removeprefix(".")
