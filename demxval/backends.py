@@ -13,6 +13,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import logging
 import os
+import re
 import signal
 import socket
 import sys
@@ -451,10 +452,19 @@ def _connect(client_cls, address: str):
                            f"({type(exc).__name__}: {exc}); check --scheduler (e.g. tcp://host:8786)") from None
 
 
+#: what --scheduler takes: a protocol (optional), a host name or address, a port (optional, default 8786)
+SCHEDULER_ADDRESS = re.compile(r"(?:(?:tcp|tls|ucx|ws|wss)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_][A-Za-z0-9_.-]{0,252})"
+                               r"(?::(?P<port>[0-9]{1,5}))?/?")
+
+
 def check_backend_args(name: str = "pool", scheduler: str | None = None, workers: int | None = None,
                        cores_per_run: int = 1) -> str:
     """The backend name to use; :class:`BackendError` for bad arguments (before anything runs)."""
     if scheduler is not None:
+        m = SCHEDULER_ADDRESS.fullmatch(scheduler)
+        if m is None or not 0 < int(m["port"] or 8786) < 65536:
+            raise BackendError(f"--scheduler {scheduler[:200]!r} is not a Dask scheduler address: write "
+                               "[tcp://]HOST[:PORT], e.g. tcp://10.0.0.5:8786")
         if name not in ("dask", "pool"):
             raise BackendError(f"--scheduler is for the dask backend, not {name!r}")
         name = "dask"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -49,14 +50,30 @@ def _translate(args) -> int:
     adapter = get_adapter(args.engine)
     try:
         job = adapter.translate(sc, args.variant)
-    except UnsupportedFeatures as exc:
-        print(f"{args.engine}: {exc}; nothing written", file=sys.stderr)
+    except (UnsupportedFeatures, ValueError) as exc:
+        print(f"demxval translate: {args.engine}: {exc}; nothing written", file=sys.stderr)
         return 2
     out = Path(args.out)
+    problem = _unwritable(out, [*job.files, "README.md"], args.force)
+    if problem:
+        print(f"demxval translate: {problem}; nothing written", file=sys.stderr)
+        return 2
     write_job(job, out)
     (out / "README.md").write_text(job_readme(sc, adapter, job))
     print(f"wrote {len(job.files)} file(s) for {args.engine} to {out}/ (see {out}/README.md to run them)")
     return 0
+
+
+def _unwritable(out: Path, names: list[str], force: bool) -> str:
+    """Why ``names`` cannot be written into the folder ``out`` ('' if they can)."""
+    if out.exists() and not out.is_dir():
+        return f"--out {str(out)!r} is a file, not a folder"
+    clash = sorted(n for n in names if os.path.lexists(out / n))
+    if clash and not force:
+        return f"--out {str(out)!r} already holds {', '.join(clash)} (give --force to overwrite)"
+    if any((out / n).is_dir() and not (out / n).is_symlink() for n in clash):
+        return f"--out {str(out)!r} holds a folder where a file goes"
+    return ""
 
 
 def _engines(args) -> int:
@@ -91,6 +108,9 @@ def _report(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for tests and docs)."""
+    from .adapters import ENGINES
+    from .runs_cli import engine_names, positive_seconds
+
     p = argparse.ArgumentParser(prog="demxval", description="Cross-validate DEM engines on one scenario format.")
     sub = p.add_subparsers(dest="cmd", required=True)
     v = sub.add_parser("validate", help="check scenario files (paths, or library names: " + ", ".join(library_names()) + ")")
@@ -98,9 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=_validate)
     t = sub.add_parser("translate", help="write an engine's input files for a scenario, without running them")
     t.add_argument("scenario")
-    t.add_argument("--engine", required=True)
-    t.add_argument("--out", required=True)
+    t.add_argument("--engine", required=True, choices=ENGINES)
+    t.add_argument("--out", required=True, help="folder to write into (created if needed)")
     t.add_argument("--variant", default=None, help="an adapter variant, e.g. native_damping")
+    t.add_argument("--force", action="store_true", help="overwrite files that already exist in --out")
     t.set_defaults(func=_translate)
     e = sub.add_parser("engines", help="engines found, their versions and capability table")
     e.add_argument("--markdown", action="store_true")
@@ -111,8 +132,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "packings, ...)")
     r.add_argument("--out", default="demxval-report", help="report folder (default: ./demxval-report)")
     r.add_argument("--store", default="demxval-runs", help="run store folder (default: ./demxval-runs)")
-    r.add_argument("--engines", default=None, help="comma-separated subset of engines")
-    r.add_argument("--timeout", type=float, default=600.0, help="per-run timeout in seconds")
+    r.add_argument("--engines", type=engine_names, default=None, help="comma-separated subset of engines")
+    r.add_argument("--timeout", type=positive_seconds, default=600.0, help="per-run timeout in seconds (> 0)")
     r.set_defaults(func=_report)
     from .runs_cli import add_execution_options, add_runs_parser
 

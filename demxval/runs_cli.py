@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 
@@ -26,13 +27,47 @@ def positive_int(text: str) -> int:
     return n
 
 
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0 (``--timeout -1``, ``nan`` and ``inf`` are refused)."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0 (got {text!r})")
+    return x
+
+
+def scheduler_address(text: str) -> str:
+    """argparse type: a Dask scheduler address ([tcp://]HOST[:PORT]), checked before anything starts."""
+    from .backends import check_backend_args
+
+    try:
+        check_backend_args("dask", text)
+    except BackendError as err:
+        raise argparse.ArgumentTypeError(str(err).removeprefix("--scheduler ")) from None
+    return text
+
+
+def engine_names(text: str) -> str:
+    """argparse type: a comma-separated list of known engines, at least one (``''`` is not "all")."""
+    from .adapters import ENGINES
+
+    names = [n.strip() for n in text.split(",")]
+    bad = [n for n in names if n not in ENGINES]
+    if not text.strip() or bad:
+        what = "no engine given" if not text.strip() else f"unknown engine(s) {', '.join(map(repr, bad))}"
+        raise argparse.ArgumentTypeError(f"{what}; known: {', '.join(ENGINES)} (omit --engines for all)")
+    return ",".join(dict.fromkeys(names))
+
+
 def add_execution_options(p: argparse.ArgumentParser) -> None:
     """--backend, --scheduler, --workers, --cores-per-run, --quiet/--verbose, --max-cost, --yes."""
     g = p.add_argument_group("execution")
     g.add_argument("--backend", choices=BACKENDS, default="pool",
                    help="serial (one run at a time, in this process), pool (local worker processes, the "
                         "default) or dask (a LocalCluster, or the scheduler given by --scheduler)")
-    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
+    g.add_argument("--scheduler", metavar="ADDRESS", default=None, type=scheduler_address,
                    help="address of a running Dask scheduler (e.g. tcp://host:8786); implies --backend dask")
     g.add_argument("--workers", type=positive_int, default=None,
                    help="runs at once (default: this machine's cores / --cores-per-run)")

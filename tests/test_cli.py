@@ -1,0 +1,72 @@
+"""Command-line arguments are checked before anything runs (issue 13, item 11): a finite positive
+--timeout, known engines (an empty --engines is an error, not "all"), a --scheduler that parses,
+and a translate that names a bad engine or --out and never overwrites without --force."""
+
+from __future__ import annotations
+
+import pytest
+
+from demxval.cli import main
+
+
+def usage_error(argv, capsys) -> str:
+    """argparse's exit status 2 and its message."""
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    return capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value", ["-1", "0", "nan", "inf", "-inf", "soon"])
+def test_timeout_must_be_finite_and_positive(value, capsys):
+    assert "--timeout" in usage_error(["report", "--timeout", value], capsys)
+
+
+@pytest.mark.parametrize("value, expected", [("", "no engine given"), (",", "unknown engine"),
+                                             ("ligghts", "unknown engine(s) 'ligghts'"),
+                                             ("liggghts,,yade", "unknown engine(s) ''")])
+def test_engines_must_be_known_and_not_empty(value, expected, capsys):
+    err = usage_error(["report", "--engines", value], capsys)
+    assert expected in err and "liggghts, yade, lammps, pybullet" in err
+
+
+@pytest.mark.parametrize("address", ["not an address", "tcp://", "tcp://host:99999", "http://host:8786",
+                                     "tcp://host:8786 --x"])
+def test_a_scheduler_that_does_not_parse_says_so(address, capsys):
+    assert "is not a Dask scheduler address" in usage_error(["report", "--scheduler", address], capsys)
+
+
+def test_what_held_valid_arguments_parse():
+    from demxval.cli import build_parser
+
+    args = build_parser().parse_args(["report", "--timeout", "30", "--engines", "yade,liggghts,yade",
+                                      "--scheduler", "tcp://10.0.0.5:8786"])
+    assert args.timeout == 30.0 and args.engines == "yade,liggghts" and args.scheduler == "tcp://10.0.0.5:8786"
+
+
+def test_translate_an_unknown_engine_is_a_clear_error(tmp_path, capsys):
+    err = usage_error(["translate", "pair-elastic", "--engine", "ligghts", "--out", str(tmp_path)], capsys)
+    assert "invalid choice: 'ligghts'" in err and "liggghts" in err
+
+
+def test_translate_into_a_file_is_a_clear_error(tmp_path, capsys):
+    (tmp_path / "afile").write_text("x")
+    assert main(["translate", "pair-elastic", "--engine", "liggghts", "--out", str(tmp_path / "afile")]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+    assert (tmp_path / "afile").read_text() == "x"
+
+
+def test_translate_never_overwrites_without_force(tmp_path, capsys):
+    (tmp_path / "README.md").write_text("my notes")
+    assert main(["translate", "pair-elastic", "--engine", "liggghts", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "already holds README.md" in err and "--force" in err
+    assert (tmp_path / "README.md").read_text() == "my notes" and not (tmp_path / "in.liggghts").exists()
+    assert main(["translate", "pair-elastic", "--engine", "liggghts", "--out", str(tmp_path), "--force"]) == 0
+    assert (tmp_path / "in.liggghts").exists() and "pair-elastic for liggghts" in (tmp_path / "README.md").read_text()
+
+
+def test_translate_an_unknown_variant_is_a_clear_error(tmp_path, capsys):
+    assert main(["translate", "pair-elastic", "--engine", "liggghts", "--out", str(tmp_path / "o"),
+                 "--variant", "nope"]) == 2
+    assert "has no variant 'nope'" in capsys.readouterr().err and not (tmp_path / "o").exists()
