@@ -225,7 +225,8 @@ def _check_counts(sc: "Scenario") -> None:
 
 def _check_stages(sc: "Scenario") -> None:
     if (sc.run is None) == (not sc.stages):
-        raise ValueError("a scenario needs exactly one of [run] (a single fixed-wall run) or [[stages]] (a protocol)")
+        raise ValueError("run, stages: a scenario needs exactly one of [run] (a single fixed-wall run) or [[stages]] "
+                         "(a protocol)")
     names = [w.name for w in sc.walls]
     seen = set()
     for i, st in enumerate(sc.stages):

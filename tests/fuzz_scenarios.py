@@ -167,6 +167,9 @@ def mutated_text(draw) -> tuple[str, str]:
     return name, text
 
 
+#: the top-level fields of a scenario: each refusal is counted under the one its first problem names
+SECTIONS = ("meta", "domain", "materials", "particles", "walls", "contact", "drag", "gravity", "timestep", "run",
+            "stages", "probes", "sources", "particle_sets", "packing", "(scenario)")
 _DICT_KEYS = st.sampled_from(["meta", "domain", "materials", "particles", "walls", "contact", "drag", "gravity",
                               "timestep", "run", "stages", "probes", "sources", "particle_sets", "packing"])
 random_dict = st.dictionaries(st.one_of(_DICT_KEYS, st.text(max_size=6)), _VALUES, max_size=8)
@@ -188,8 +191,8 @@ def kind_of(err: ScenarioError) -> str:
         return "refused: TOML"
     if first.startswith(("no such file", "cannot ", "'")):
         return "refused: file"
-    head = first.split(" ", 1)[0].split(":")[0]
-    return "refused: " + (head.split(".")[0].split("[")[0] or "(empty)")
+    head = first.split(" ", 1)[0].split(":")[0].split(",")[0].split(".")[0].split("[")[0]
+    return "refused: " + (head if head in SECTIONS else "(unknown section)")
 
 
 class Tally:
