@@ -87,13 +87,14 @@ class LammpsAdapter(Adapter):
                                         "step 0, not from the stage start)"),
         "stage.drag": Support("exact", "a fix viscous per distinct gamma on its own group, created before the only "
                                        "init; each stage moves the particles to its gamma's group (group clear / "
-                                       "union): bit for bit fix viscous"),
+                                       "union): bit for bit fix viscous, at no cost beyond it (callgrind)"),
         "wall.chirp": Support("exact", "region plane moved by d = the chirp formula of the step "
                                        "(mapping.chirp_expression); contacts see LAMMPS' backward-difference "
                                        "wall velocity, as for wall.oscillation"),
         "probe.layers": Support("exact", "chunks from an atomfile of each particle's cell (adapters/layers.py), "
                                          "assigned once; compute reduce/chunk sums the coordinate per cell in one "
-                                         "pass; a one-atom dump of the sums at 17 digits every `every` steps"),
+                                         "pass; a one-atom dump of the sums at 17 digits every `every` steps; " +
+                                         "per step at 900 beads sampled every 20 steps: +0.78 % for 2 layers, +2.9 % for 54 slabs (callgrind; bench/bench_layers.py)"),
     }
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LAMMPS' own restitution input: damping tsuji fed the scene's e itself "

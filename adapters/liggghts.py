@@ -65,13 +65,15 @@ class LiggghtsAdapter(Adapter):
         "stage.drag": Support("exact", "a telescoping sum of fix viscous: a fix of each change of gamma on a group "
                                        "that takes every particle when its stage starts (groups only grow in "
                                        "LIGGGHTS, no fix is created between stages): bit for bit fix viscous "
-                                       "until the first change, within an ulp of the force after it"),
+                                       "until the first change, within an ulp of the force after it; no cost "
+                                       "beyond fix viscous (callgrind)"),
         "wall.chirp": Support("exact", _MOVING + "per-step velocity [d(t_n+1) - d(t_n)] / dt of the chirp "
                                        "formula (mapping.chirp_expression), so the wall sits on d(t) at every step"),
         "probe.layers": Support("exact", "each particle's cell (adapters/layers.py) as its molecule ID (atom_style "
                                          "hybrid sphere molecular: the same forces, bit for bit), summed per "
                                          "molecule by compute atom/molecule in one pass; a one-atom dump of the "
-                                         "sums at 17 digits every `every` steps"),
+                                         "sums at 17 digits every `every` steps; " +
+                                         "per step at 900 beads sampled every 20 steps: +0.75 % for 2 layers, +3.7 % for 54 slabs (callgrind; bench/bench_layers.py)"),
     }
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LIGGGHTS' own coefficientRestitution input: the same number as the "
@@ -162,8 +164,9 @@ def layer_sum_lines(sc: Scenario, plan) -> list[str]:
     pass over the particles, molecules 1..C in order (every one is occupied), into ``c_dx_lsum``.
 
     LIGGGHTS 3.8 has no chunks, and its groups (at most 32) cannot hold 60 slabs; the molecular
-    sub-style changes no force (bit-identical runs) and costs ~2.6 % per step (communication of the
-    hybrid atoms), measured with callgrind on 200 beads.
+    sub-style changes no force (bit-identical runs). All of it costs +0.75 % per step for 2 layers and
+    +3.7 % for 54 slabs sampled every 20 steps at 900 beads (callgrind; bench/bench_layers.py), the
+    hybrid atoms' communication included.
     """
     if plan is None:
         return []
@@ -567,9 +570,9 @@ def stage_lines(sc: Scenario, k: int) -> list[str]:
 def staged_deck_lines(sc: Scenario) -> list[str]:
     """The deck of a staged scene: the pair decks' set-up, the walls, `run 0`, then stage after stage.
 
-    Layer sums and drag variables come before every variable that a stage redefines (LIGGGHTS
-    moves a redefined variable to the end of its list, and fixes and dumps keep the index they found
-    at the one set-up).
+    The layer variables come before every variable that a stage redefines (LIGGGHTS moves a
+    redefined variable to the end of its list, and computes and dumps keep the index they found at
+    the one set-up).
     """
     plan = cell_plan(sc)
     return [

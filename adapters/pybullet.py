@@ -134,7 +134,8 @@ class PybulletAdapter(Adapter):
                                        "plane's position every step (contacts see no wall velocity, as for "
                                        "wall.motion)"),
         "probe.layers": Support("exact", "the runner sums each cell's centre coordinates (adapters/layers.py ids) "
-                                         "from the positions it reads anyway, at the sample steps only, 17 digits"),
+                                         "from the positions it reads anyway, at the sample steps only, 17 digits; " +
+                                         "per step at 900 beads sampled every 20 steps: +0.004 % for 2 layers, +0.015 % for 54 slabs (of the loop's CPU time; bench/bench_layers.py)"),
     }
 
     # ---------------------------------------------------------------- discovery

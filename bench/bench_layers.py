@@ -32,9 +32,9 @@ from pathlib import Path
 
 from demxval.adapters import get_adapter
 from demxval.adapters.base import EngineInfo, execute
-from demxval.packing_suite import packing_file
 from demxval.runner import run_scenario
 from demxval.scenarios import Scenario, load_scenario, scenario_from_dict
+from demxval.scenarios.packing import write_packing
 
 ENGINES = ("liggghts", "lammps", "yade", "pybullet")
 #: the packing each engine drives (pybullet: the walled box; it has no periodic boundaries)
@@ -46,11 +46,16 @@ _COLLECTED = re.compile(r"Collected : ([0-9]+)")
 
 
 def packing_path(name: str, store: Path, timeout: float) -> Path:
-    """LIGGGHTS' packing of library scene ``name`` (its last stage), from the run store."""
+    """LIGGGHTS' packing of library scene ``name`` (its last stage), from the run store, as a packing
+    file named by the run's key beside the store's runs."""
     out = run_scenario(load_scenario(name), "liggghts", store, stage="packing", timeout=timeout)
     if not out.ok:
         raise SystemExit(f"the LIGGGHTS packing of {name} failed: {out.record.status} {out.record.message}")
-    return packing_file(out, store, out.scenario.stages[-1].name)
+    path = store / "bench-layers-packings" / f"{out.key}.json"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_packing(path, out.results.packings[out.scenario.stages[-1].name])
+    return path
 
 
 def variants(name: str, path: Path, steps: int, every: int) -> dict[str, Scenario]:
