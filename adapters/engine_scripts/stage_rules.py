@@ -1,10 +1,11 @@
-"""The staged-protocol contract shared by demxval's Python runners (YADE, pybullet).
+"""The contract shared by demxval's Python runners (YADE, pybullet): staged protocols and layer sums.
 
-Copied into a staged job's folder beside the runner, which imports it: standard library only,
-no demxval. The runners own their engines' state; these functions only decide.
+Copied into a job's folder beside the runner, which imports it: standard library only, no demxval.
+The runners own their engines' state; these functions only decide (and write the layer sums).
 """
 
 import math
+import time
 
 
 def clamp(v, limit):
@@ -17,11 +18,31 @@ def servo_velocity(servo, stress):
     return clamp(servo["k"] * (servo["stress"] - stress), servo["max_velocity"])
 
 
+def chirp_constants(chirp):
+    """(c, f0, k, w0, q) of the chirp d(t) = c / (f0 + k t) sin(w0 t + q t^2) (velocity amplitude V0,
+    c = V0 / (2 pi)) or c sin(w0 t + q t^2) (amplitude A, c = A): k = (f1 - f0) / T, w0 = 2 pi f0,
+    q = pi k; computed as demxval's adapters/mapping.py chirp_constants computes them for the decks."""
+    k = (float(chirp["stop"]) - float(chirp["start"])) / float(chirp["duration"])
+    w0, q = 2.0 * math.pi * float(chirp["start"]), math.pi * k
+    v0 = chirp.get("velocity_amplitude")
+    c = float(v0) / (2.0 * math.pi) if v0 is not None else float(chirp["amplitude"])
+    return c, float(chirp["start"]), k, w0, q
+
+
+def chirp_offset(chirp, t):
+    """A chirp's displacement at stage time t, evaluated in the order of the decks' formula."""
+    c, f0, k, w0, q = chirp_constants(chirp)
+    wave = math.sin(w0 * t + q * t * t)
+    return c / (f0 + k * t) * wave if chirp.get("velocity_amplitude") is not None else c * wave
+
+
 def motion_offset(motion, t):
-    """Prescribed displacement along the normal at stage time t: v t + A sin(2 pi f t)."""
+    """Prescribed displacement along the normal at stage time t: v t + A sin(2 pi f t), or v t + a chirp."""
     d = motion["velocity"] * t
     if motion.get("amplitude"):
         d += motion["amplitude"] * math.sin(2.0 * math.pi * motion["frequency"] * t)
+    if motion.get("chirp"):
+        d += chirp_offset(motion["chirp"], t)
     return d
 
 
@@ -48,3 +69,42 @@ def stage_end(local, stage, holds):
     if u and local > 0 and local % u["check_every"] == 0 and holds():
         return "until"
     return None
+
+
+class LayerFiles:
+    """The layers probes' outputs (settings["layers"], see demxval's adapters/layers.py): per probe a
+    CSV ``step,c<cell>,...`` with, every ``every`` steps from step 0, the sum of the centre
+    coordinate along the axis of each cell's particles, added in the order the cell lists them."""
+
+    def __init__(self, spec, open_file):
+        self.axis, self.cells = spec["axis"], spec["cells"]
+        self.seconds = 0.0  # CPU time spent in write (the runners report it: what the layers cost)
+        self.probes = []
+        for probe in spec["probes"]:
+            fh = open_file(probe["file"])
+            fh.write(",".join(["step"] + ["c%d" % c for c in probe["cells"]]) + "\n")
+            self.probes.append((probe["every"], probe["cells"], fh))
+
+    def due(self, step):
+        """Whether some probe samples at this step."""
+        return any(step % every == 0 for every, _, _ in self.probes)
+
+    def write(self, step, position):
+        """The rows of the probes due at ``step``; ``position(i)`` is particle i's centre (x, y, z)."""
+        due = [(cells, fh) for every, cells, fh in self.probes if step % every == 0]
+        if not due:
+            return
+        t0 = time.process_time()
+        sums = {}
+        for c in sorted({c for cells, _ in due for c in cells}):
+            total = 0.0
+            for i in self.cells[c - 1]:
+                total += position(i)[self.axis]
+            sums[c] = total
+        for cells, fh in due:
+            fh.write(str(step) + "," + ",".join(repr(float(sums[c])) for c in cells) + "\n")
+        self.seconds += time.process_time() - t0
+
+    def close(self):
+        for _, _, fh in self.probes:
+            fh.close()
