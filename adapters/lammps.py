@@ -15,6 +15,7 @@ from ..scenarios import Scenario, physics
 from ..scenarios.model import Material, Wall
 from . import lammps_family as lf
 from . import mapping
+from .mpi import mpi_env
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
 from .layers import cell_plan
 from .results import WALL_COLUMNS, Results
@@ -27,9 +28,6 @@ _HELP_BANNER = re.compile(r"Massively Parallel Simulator - ([0-9]{1,2} [A-Z][a-z
 _RUN_BANNER = re.compile(r"^LAMMPS \(([^)\n]+)\)", re.M)
 #: `lmp -h` section -> styles of it the decks use (missing: the GRANULAR package is not built in)
 REQUIRED_STYLES = {"Pair styles": ("granular",), "Fix styles": ("wall/gran", "nve/sphere", "viscous", "gravity")}
-#: Debian's LAMMPS is an OpenMPI program; a serial run needs no UCX transport, and the classic ob1
-#: layer halves its start-up (measured: `lmp -h` 0.35 s -> 0.17 s)
-SERIAL_MPI_ENV = {"OMPI_MCA_pml": "ob1"}
 _NO_CDT = ("rolling sds is a spring-dashpot-slider: it stores a torque in a static contact (and "
            "needs a rolling stiffness) where constant directional torque gives mu_r |F_n| R* against "
            "the relative spin only while it spins; no parameter choice makes one the other")
@@ -87,13 +85,14 @@ class LammpsAdapter(Adapter):
                                         "step 0, not from the stage start)"),
         "stage.drag": Support("exact", "a fix viscous per distinct gamma on its own group, created before the only "
                                        "init; each stage moves the particles to its gamma's group (group clear / "
-                                       "union): bit for bit fix viscous"),
+                                       "union): bit for bit fix viscous, at no cost beyond it (callgrind)"),
         "wall.chirp": Support("exact", "region plane moved by d = the chirp formula of the step "
                                        "(mapping.chirp_expression); contacts see LAMMPS' backward-difference "
                                        "wall velocity, as for wall.oscillation"),
         "probe.layers": Support("exact", "chunks from an atomfile of each particle's cell (adapters/layers.py), "
                                          "assigned once; compute reduce/chunk sums the coordinate per cell in one "
-                                         "pass; a one-atom dump of the sums at 17 digits every `every` steps"),
+                                         "pass; a one-atom dump of the sums at 17 digits every `every` steps; " +
+                                         "per step at 900 beads sampled every 20 steps: +0.78 % for 2 layers, +2.9 % for 54 slabs (callgrind; bench/bench_layers.py)"),
     }
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LAMMPS' own restitution input: damping tsuji fed the scene's e itself "
@@ -111,7 +110,7 @@ class LammpsAdapter(Adapter):
         """
         with tempfile.TemporaryDirectory(prefix="demxval-lammps-") as scratch:
             proc = subprocess.run([*argv, "-log", "none", "-h"], cwd=scratch, capture_output=True, text=True,
-                                  timeout=60, stdin=subprocess.DEVNULL, env={**os.environ, **SERIAL_MPI_ENV})
+                                  timeout=60, stdin=subprocess.DEVNULL, env={**os.environ, **mpi_env()})
         text = proc.stdout + proc.stderr
         match = _HELP_BANNER.search(text)
         if not match:
@@ -149,7 +148,7 @@ class LammpsAdapter(Adapter):
         outputs += lf.layer_outputs(scenario)
         return Job(self.name, {DECK: deck, lf.DATA_FILE: lf.data_file(scenario), **extra},
                    ("{engine}", "-in", DECK, "-log", LOG, "-echo", "screen", "-nocite"), outputs,
-                   dict(SERIAL_MPI_ENV))
+                   mpi_env())
 
     # ---------------------------------------------------------------- reading
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:

@@ -15,6 +15,7 @@ import pandas as pd
 from ..scenarios import Scenario
 from . import lammps_family as lf
 from . import mapping
+from .mpi import mpi_env
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
 from .layers import cell_plan
 from .results import WALL_COLUMNS, Results
@@ -24,9 +25,6 @@ LOG = "log.liggghts"
 #: LIGGGHTS refuses Young's moduli outside [5e6, 1e9] Pa in SI unless told the particles are so
 HARD_ABOVE, SOFT_BELOW = 1e9, 5e6
 _VERSION = re.compile(r"LIGGGHTS \(Version (LIGGGHTS-\S+ [0-9][\w.]*)")
-#: Debian's LIGGGHTS is an OpenMPI program; its default UCX transport takes ~0.2 s to start and a
-#: serial run needs none of it: the classic ob1 layer halves the start-up time of every run
-SERIAL_MPI_ENV = {"OMPI_MCA_pml": "ob1"}
 #: how a wall that a stage moves is driven (see "staged protocols" below)
 _MOVING = ("a mesh plane spanning the cross-section (bit for bit the forces of a primitive plane, except on a "
            "bead centred within ~1e-5 R of the mesh's boundary edge, which LIGGGHTS under-loads) moved by fix "
@@ -65,13 +63,15 @@ class LiggghtsAdapter(Adapter):
         "stage.drag": Support("exact", "a telescoping sum of fix viscous: a fix of each change of gamma on a group "
                                        "that takes every particle when its stage starts (groups only grow in "
                                        "LIGGGHTS, no fix is created between stages): bit for bit fix viscous "
-                                       "until the first change, within an ulp of the force after it"),
+                                       "until the first change, within an ulp of the force after it; no cost "
+                                       "beyond fix viscous (callgrind)"),
         "wall.chirp": Support("exact", _MOVING + "per-step velocity [d(t_n+1) - d(t_n)] / dt of the chirp "
                                        "formula (mapping.chirp_expression), so the wall sits on d(t) at every step"),
         "probe.layers": Support("exact", "each particle's cell (adapters/layers.py) as its molecule ID (atom_style "
                                          "hybrid sphere molecular: the same forces, bit for bit), summed per "
                                          "molecule by compute atom/molecule in one pass; a one-atom dump of the "
-                                         "sums at 17 digits every `every` steps"),
+                                         "sums at 17 digits every `every` steps; " +
+                                         "per step at 900 beads sampled every 20 steps: +0.75 % for 2 layers, +3.7 % for 54 slabs (callgrind; bench/bench_layers.py)"),
     }
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LIGGGHTS' own coefficientRestitution input: the same number as the "
@@ -87,7 +87,7 @@ class LiggghtsAdapter(Adapter):
         """Version from the banner of ``liggghts -h`` (run in a scratch folder, no log file)."""
         with tempfile.TemporaryDirectory(prefix="demxval-liggghts-") as scratch:
             proc = subprocess.run([*argv, "-log", "none", "-h"], cwd=scratch, capture_output=True, text=True,
-                                  timeout=60, stdin=subprocess.DEVNULL, env={**os.environ, **SERIAL_MPI_ENV})
+                                  timeout=60, stdin=subprocess.DEVNULL, env={**os.environ, **mpi_env()})
         match = _VERSION.search(proc.stdout + proc.stderr)
         if not match:
             raise AdapterError(f"no 'LIGGGHTS (Version ...)' banner from {' '.join(argv)} -h "
@@ -117,7 +117,7 @@ class LiggghtsAdapter(Adapter):
         outputs += lf.layer_outputs(scenario)
         return Job(self.name, {DECK: deck, **files},
                    ("{engine}", "-in", DECK, "-log", LOG, "-echo", "screen", "-nocite"), outputs,
-                   dict(SERIAL_MPI_ENV))
+                   mpi_env())
 
     # ---------------------------------------------------------------- reading
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:
@@ -162,8 +162,9 @@ def layer_sum_lines(sc: Scenario, plan) -> list[str]:
     pass over the particles, molecules 1..C in order (every one is occupied), into ``c_dx_lsum``.
 
     LIGGGHTS 3.8 has no chunks, and its groups (at most 32) cannot hold 60 slabs; the molecular
-    sub-style changes no force (bit-identical runs) and costs ~2.6 % per step (communication of the
-    hybrid atoms), measured with callgrind on 200 beads.
+    sub-style changes no force (bit-identical runs). All of it costs +0.75 % per step for 2 layers and
+    +3.7 % for 54 slabs sampled every 20 steps at 900 beads (callgrind; bench/bench_layers.py), the
+    hybrid atoms' communication included.
     """
     if plan is None:
         return []
@@ -567,9 +568,9 @@ def stage_lines(sc: Scenario, k: int) -> list[str]:
 def staged_deck_lines(sc: Scenario) -> list[str]:
     """The deck of a staged scene: the pair decks' set-up, the walls, `run 0`, then stage after stage.
 
-    Layer sums and drag variables come before every variable that a stage redefines (LIGGGHTS
-    moves a redefined variable to the end of its list, and fixes and dumps keep the index they found
-    at the one set-up).
+    The layer variables come before every variable that a stage redefines (LIGGGHTS moves a
+    redefined variable to the end of its list, and computes and dumps keep the index they found at
+    the one set-up).
     """
     plan = cell_plan(sc)
     return [
