@@ -66,6 +66,9 @@ def timestep_check(coarse: Measurement, fine: Measurement, rtol: float, z: float
         raise ValueError(f"rtol must be > 0, got {rtol}")
     d = (coarse.value - fine.value) / fine.value
     u = math.hypot(coarse.uncertainty or 0.0, fine.uncertainty or 0.0) / abs(fine.value)
-    verdict = ("converged" if abs(d) + z * u <= rtol else "not converged" if abs(d) - z * u > rtol
-               else "inconclusive")
-    return TimestepCheck(coarse.name, coarse.value, fine.value, d, u, rtol, verdict)
+    return TimestepCheck(coarse.name, coarse.value, fine.value, d, u, rtol, check_verdict(d, u, rtol, z))
+
+
+def check_verdict(d: float, u: float, rtol: float, z: float = 1.96) -> str:
+    """"converged" if ``|d| + z u <= rtol``, "not converged" if ``|d| - z u > rtol``, else "inconclusive"."""
+    return "converged" if abs(d) + z * u <= rtol else "not converged" if abs(d) - z * u > rtol else "inconclusive"

@@ -496,3 +496,49 @@ def name_by_ratio(peaks, count: int = 3, window: float = 0.12) -> ModeAssignment
     errors = tuple(float(r / k - 1.0) for r, k in zip(ratios, m))
     return ModeAssignment(tuple(mode_name(k) for k in teeth), tuple(teeth.values()), f1, ratios, errors,
                           float(np.max(np.abs(errors))))
+
+
+@dataclass(frozen=True)
+class CurveShift:
+    """The relative frequency shift ``s`` that maps one response curve onto another around a peak.
+
+    ``other(f) ~ g reference(f / (1 + s))`` in magnitude over ``band``, with a free gain ``g``:
+    ``s > 0`` means the other curve's features sit at higher frequencies. ``uncertainty`` is the
+    1 sigma of ``s`` from the residuals (Gauss-Newton), ``points`` the samples compared.
+    """
+
+    shift: float
+    uncertainty: float
+    gain: float
+    band: tuple[float, float]
+    points: int
+
+
+def curve_shift(frequency, reference, other, band: tuple[float, float], other_frequency=None) -> CurveShift:
+    """Differential peak comparison: the shift of ``|other|`` against ``|reference|`` over ``band`` [Hz].
+
+    Two records of the same packing (the same scene at ``dt`` and ``dt/2``, or two engines) share
+    most of their fine structure (it is this packing's response, not noise), so the shift between
+    the whole curves around a peak is far better determined than the difference of two separate
+    peak fits, whose uncertainties count that structure as noise twice. ``other`` is on
+    ``other_frequency`` (default: ``frequency``); the reference is interpolated (linearly, in
+    frequency) to ``f / (1 + s)`` at the other's frequencies inside the band.
+    """
+    f = np.asarray(frequency, float)
+    fo = f if other_frequency is None else np.asarray(other_frequency, float)
+    a, b = np.abs(np.asarray(reference)), np.abs(np.asarray(other))
+    if f.shape != a.shape or fo.shape != b.shape:
+        raise ValueError(f"each curve needs its frequencies: {f.shape} vs {a.shape}, {fo.shape} vs {b.shape}")
+    lo, hi = band
+    m = (fo >= lo) & (fo <= hi)
+    if m.sum() < 5:
+        raise ValueError(f"band {band} holds {int(m.sum())} points; at least 5 are needed")
+
+    def resid(p):
+        s, g = p
+        return g * np.interp(fo[m] / (1.0 + s), f, a) - b[m]
+
+    fit = optimize.least_squares(resid, x0=(0.0, 1.0), x_scale=(1e-3, 1.0), method="lm")
+    cov = _covariance(fit.jac, fit.fun, max(1, int(m.sum()) - 2), False)
+    ds = math.sqrt(cov[0, 0]) if cov is not None else math.nan
+    return CurveShift(float(fit.x[0]), float(ds), float(fit.x[1]), (float(lo), float(hi)), int(m.sum()))

@@ -146,9 +146,32 @@ LINEARITY_FREQUENCY = Tolerance(
     "as softening.",
 )
 
+RESONANCE_ENGINES = Tolerance(
+    "resonance_engines", 1e-2,
+    "a resonance peak frequency from two engines probing the same packing with the same drive, at "
+    "converged timesteps",
+    "Every engine loads the same packing file, so what differs is the contact implementation (the "
+    "tangential model's lever arm and dashpot, YADE's clamped damping and its box walls' stiffness "
+    "correction) and the loss of the tangential history on reloading, which each engine rebuilds in "
+    "its own equilibration: the mode frequencies scale as the square root of the contact stiffness, so "
+    "a 2 % difference in the effective stiffness of the network moves them by 1 % (the issue's "
+    "target). Agreement counts only where both peaks are converged in dt (TIMESTEP_PEAK).",
+)
+
+BROADBAND_STEPPED = Tolerance(
+    "broadband_stepped", 3e-3,
+    "a peak frequency from the broadband chirp against the stepped sine around it, same engine, "
+    "packing and drive amplitude",
+    "Both measure the same linear response: the chirp's transfer function over one record, the stepped "
+    "sine's steady-state lock-in point by point; the chirp passes a peak of quality factor Q in ~Q/pi "
+    "periods, so a peak whose response is not quite linear, or whose fit window differs, can sit a few "
+    "tenths of a percent apart. 0.3 % is the issue's bound (its target 0.2 %); ENGINE-NOTES found "
+    "0.1-0.2 % on a LIGGGHTS column of this size.",
+)
+
 #: the pair report's tolerances, the packings report's, the regression check's
 ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, OBLIQUE_SLIDING)
 PACKINGS = (WALL_STRESS, PACKING_FRACTION_ENGINES, MODULI_ENGINES)
-RESONANCE = (TIMESTEP_PEAK, LINEARITY_FREQUENCY)
+RESONANCE = (TIMESTEP_PEAK, LINEARITY_FREQUENCY, RESONANCE_ENGINES, BROADBAND_STEPPED)
 REGRESS = (REGRESS_DETERMINISTIC, REGRESS_PACKING, REGRESS_COORDINATION, HERTZ_PEAKS, RESTITUTION, WALL_STRESS,
            PACKING_FRACTION_ENGINES)

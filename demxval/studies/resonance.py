@@ -244,10 +244,13 @@ class ResonancePlan:
     size: str
     tags: tuple[str, ...]
     broadband: Broadband
-    halve_dt: bool = True
+    #: which packings' broadband runs get a dt/2 twin: "all", "first" (the first tag's) or "none"
+    halve_dt: str = "all"
     restress: bool = True
     moduli: bool = True
-    stepped: tuple[float, int] | None = (0.12, 13)
+    stepped: tuple[float, int] | None = (0.12, 9)
+    #: which named modes get a stepped window (all of them by default)
+    stepped_modes: tuple[str, ...] = ("lambda/4", "3 lambda/4", "5 lambda/4")
     stepped_periods: tuple[int, int] = (24, 12)
     continuous_on: tuple[str, ...] = ("liggghts",)
     linearity: tuple[float, ...] = (10.0, 100.0)
@@ -264,8 +267,9 @@ class Probed:
 
     packings: list = field(default_factory=list)
     moduli: list = field(default_factory=list)
-    #: (role, tag, outcome): role in broadband, broadband-dt/2, restress, linearity-<x>, stepped,
-    #: continuous, softening-<strain>, mode; tag the stress tag of the packing
+    #: (role, tag, outcome): role "broadband", "broadband-dt/2", "restress" (tag: the stress it was
+    #: brought to), "linearity:<factor>", "stepped:<mode>", "continuous:<mode>",
+    #: "softening:<drive strain>", "mode"; tag the stress tag
     probes: list = field(default_factory=list)
     plan: ResonancePlan | None = None
 
@@ -301,7 +305,7 @@ def first_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: Pa
         pk = packing_file(o, store)
         bb = broadband_scene(o.scenario, pk, plan.broadband, _name(plan, tag, "bb"), plan.protocol)
         out += [("broadband", tag, Cell(bb, e, stage="probe", upstream=(o.key,))) for e in engines]
-        if plan.halve_dt:
+        if plan.halve_dt == "all" or (plan.halve_dt == "first" and tag == first):
             half = at_timestep_fraction(bb, 0.5)
             out += [("broadband-dt/2", tag, Cell(half, e, stage="probe", upstream=(o.key,))) for e in engines]
     if first in shared:
@@ -315,7 +319,7 @@ def first_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: Pa
         for factor in plan.linearity:
             sc = broadband_scene(o.scenario, pk, _broadband_for(plan, factor), _name(plan, first, f"x{factor:g}-bb"),
                                  plan.protocol)
-            out += [(f"linearity-{factor:g}", first, Cell(sc, e, stage="probe", upstream=(o.key,))) for e in engines]
+            out += [(f"linearity:{factor:g}", first, Cell(sc, e, stage="probe", upstream=(o.key,))) for e in engines]
     return out
 
 
@@ -343,16 +347,20 @@ def second_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: P
     amp = {name: _amplitude(plan, f, height) for name, f in peaks.items()}
     upstream = (o.key,)
     if plan.stepped is not None:
-        for name, f in peaks.items():
+        for name, f in ((n, f) for n, f in peaks.items() if n in plan.stepped_modes):
             label = name.replace(" ", "").replace("/", "o")
             for sc in sweep_scenes(prep, pk, window_sweep(plan, f, amp[name]), _name(plan, first, f"st-{label}"),
                                    plan.protocol):
-                out += [("stepped", first, Cell(sc, e, stage="probe", upstream=upstream)) for e in engines]
+                out += [(f"stepped:{name}", first, Cell(sc, e, stage="probe", upstream=upstream)) for e in engines]
             for e in [x for x in plan.continuous_on if x in engines]:
                 (sc,) = sweep_scenes(prep, pk, window_sweep(plan, f, amp[name], "continuous"),
                                      _name(plan, first, f"ct-{label}"), plan.protocol)
-                out.append(("continuous", first, Cell(sc, e, stage="probe", upstream=upstream)))
+                out.append((f"continuous:{name}", first, Cell(sc, e, stage="probe", upstream=upstream)))
     f3 = peaks.get("3 lambda/4")
+    if f3 is not None and plan.mode_periods > 0:
+        sc = mode_scene(prep, pk, f3, amp["3 lambda/4"], plan.mode_periods, _name(plan, first, "mode"),
+                        protocol=plan.protocol)
+        out += [("mode", first, Cell(sc, e, stage="probe", upstream=upstream)) for e in engines]
     if f3 is not None:
         for strain in plan.softening:
             # peaks move down as the drive grows: the window reaches further below than above
@@ -360,10 +368,7 @@ def second_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: P
             sw = Sweep(start=f3 * 0.75, stop=f3 * 1.05, step=f3 * 0.3 / max(1, plan.softening_points - 1),
                        periods=periods, discard=discard, amplitude=strain * height)
             for sc in sweep_scenes(prep, pk, sw, _name(plan, first, f"soft{strain:g}"), plan.protocol):
-                out += [(f"softening-{strain:g}", first, Cell(sc, e, stage="probe", upstream=upstream)) for e in engines]
-        sc = mode_scene(prep, pk, f3, amp["3 lambda/4"], plan.mode_periods, _name(plan, first, "mode"),
-                        protocol=plan.protocol)
-        out += [("mode", first, Cell(sc, e, stage="probe", upstream=upstream)) for e in engines]
+                out += [(f"softening:{strain:g}", first, Cell(sc, e, stage="probe", upstream=upstream)) for e in engines]
     return out
 
 
@@ -425,9 +430,9 @@ PAPER_STRAINS = (4.13e-6, 3e-5, 2e-4, 1e-3, 4.95e-3)
 FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS)
 QUICK = ResonancePlan("smoke", ("55kpa",), CHIRP, restress=False, stepped=None, continuous_on=(), linearity=(),
                       mode_periods=0)
-CI = ResonancePlan("smoke", ("10kpa", "55kpa"), CHIRP, moduli=False, stepped=(0.05, 3), stepped_periods=(12, 6),
-                   linearity=(), mode_periods=0)
-PAPER = ResonancePlan("paper", ("10kpa",), CHIRP, halve_dt=False, restress=False, moduli=False, stepped=None,
+CI = ResonancePlan("smoke", ("10kpa", "55kpa"), CHIRP, halve_dt="first", moduli=False, stepped=(0.06, 5), stepped_periods=(12, 6),
+                   stepped_modes=("3 lambda/4",), linearity=(), mode_periods=0)
+PAPER = ResonancePlan("paper", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
                       continuous_on=(), linearity=(), mode_periods=0)
 
 

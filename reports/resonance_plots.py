@@ -1,0 +1,141 @@
+"""Figures of the resonance report: the paper's Fig. 2 (response), Fig. 3 (scaling, collapse), Fig. 4 (mode)."""
+
+from __future__ import annotations
+
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..metrics.resonance import FREQUENCY_EXPONENT  # noqa: E402
+from ..metrics.theory.column import mode_profile  # noqa: E402
+from . import html  # noqa: E402
+from .plots import style  # noqa: E402
+
+MODE_MARKERS = {"lambda/4": "v", "3 lambda/4": "o", "5 lambda/4": "^"}
+
+
+def figures(a: dict, probed, tables: dict, first: str) -> dict:
+    """Every figure the report has data for, as HTML ``<img>`` strings."""
+    out = {}
+    engines = sorted({e for (_, _, e) in a["broadband"]} | set(a["stepped"].engine if not a["stepped"].empty else []))
+    if engines:
+        out["fig2"] = html.figure(response(a, engines, first))
+    if not tables["scaling"].empty and "exponent" in tables["scaling"]:
+        out["fig3"] = html.figure(scaling(a, probed))
+    if a["mode"]:
+        out["fig4"] = html.figure(mode_profiles(a))
+    if not tables["softening"].empty:
+        out["softening"] = html.figure(softening(a))
+    return out
+
+
+def response(a: dict, engines: list[str], first: str) -> plt.Figure:
+    """Fig. 2: |eps_local / eps_drive| against f per engine (broadband line, stepped markers)."""
+    fig, axes = plt.subplots(1, len(engines), figsize=(5.2 * len(engines), 3.8), squeeze=False, sharey=True)
+    st = a["stepped"]
+    for ax, engine in zip(axes[0], engines):
+        c = style(engine)["color"]
+        item = a["broadband"].get(("broadband", first, engine))
+        if item is not None:
+            _, b = item
+            f, h = b.transfer.frequency, np.abs(b.transfer.h1)
+            m = (f >= b.band[0]) & (f <= b.band[1])
+            ax.semilogy(f[m] / 1e3, h[m], "-", color=c, lw=1, label="broadband (dt)")
+            half = a["broadband"].get(("broadband-dt/2", first, engine))
+            if half is not None:
+                fh, hh = half[1].transfer.frequency, np.abs(half[1].transfer.h1)
+                mh = (fh >= b.band[0]) & (fh <= b.band[1])
+                ax.semilogy(fh[mh] / 1e3, hh[mh], ":", color="k", lw=0.8, label="broadband (dt/2)")
+            if b.modes is not None:
+                for name, p in zip(b.modes.names, b.modes.peaks):
+                    ax.axvline(p.frequency.value / 1e3, color=c, alpha=0.3, lw=3)
+                    ax.text(p.frequency.value / 1e3, ax.get_ylim()[1] * 0.5, name, rotation=90, fontsize=7, va="top")
+        if not st.empty:
+            for kind, mk in (("stepped", "o"), ("continuous", "s")):
+                g = st[(st.engine == engine) & (st.kind == kind) & (st.tag == first)]
+                if len(g):
+                    ax.errorbar(g.frequency_Hz / 1e3, g.magnitude, yerr=g.sd, fmt=mk, ms=3, color="k" if kind == "stepped"
+                                else "tab:gray", label=f"stepped sine ({'independent' if kind == 'stepped' else 'continuous'})")
+        ax.set(title=engine, xlabel="f [kHz]")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("eps_local / eps_drive")
+    fig.tight_layout()
+    return fig
+
+
+def scaling(a: dict, probed) -> plt.Figure:
+    """Fig. 3: f(3 lambda/4) against sigma, both ways, per engine; and the Hertzian collapse."""
+    from ..studies.packings import STRESSES
+
+    peaks = a["peaks"]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    first = probed.plan.tags[0]
+    for engine in sorted(set(peaks.engine)):
+        c = style(engine)
+        p3 = peaks[(peaks.engine == engine) & (peaks["mode"] == "3 lambda/4") & np.isfinite(peaks.frequency_Hz)]
+        ind = p3[p3.role == "broadband"]
+        one = p3[(p3.role == "restress") | ((p3.role == "broadband") & (p3.tag == first))]
+        for g, ls, label in ((ind, "-", "independent packings"), (one, "--", "one packing re-servoed")):
+            if len(g) == 0:
+                continue
+            s = np.array([STRESSES[t] for t in g.tag])
+            o = np.argsort(s)
+            ax1.errorbar(s[o] / 1e3, g.frequency_Hz.to_numpy()[o] / 1e3, yerr=g.frequency_sd_Hz.to_numpy()[o] / 1e3,
+                         fmt=c["marker"] + ls, color=c["color"], ms=4, label=f"{engine}, {label}")
+            y = probed.packings[0].scenario.materials[0].youngs_modulus if probed.packings else 65e9
+            ax2.plot(s[o] / 1e3, g.frequency_Hz.to_numpy()[o] / (s[o] / y) ** FREQUENCY_EXPONENT / 1e6,
+                     c["marker"] + ls, color=c["color"], ms=4, label=f"{engine}, {label}")
+    if len(peaks):
+        s = np.array(sorted(STRESSES.values()))
+        ref = peaks[(peaks["mode"] == "3 lambda/4") & (peaks.role == "broadband")].frequency_Hz.median()
+        if math.isfinite(ref):
+            ax1.plot(s / 1e3, ref * (s / s[0]) ** FREQUENCY_EXPONENT, "k:", label="sigma^(1/6)")
+    ax1.set(xscale="log", yscale="log", xlabel="sigma [kPa]", ylabel="f(3 lambda/4) [kHz]", title="Fig. 3 (top)")
+    ax2.set(xscale="log", xlabel="sigma [kPa]", ylabel="f / (sigma/Y)^(1/6) [MHz]",
+            title="Hertzian collapse: flat if f ~ sigma^(1/6)")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    return fig
+
+
+def mode_profiles(a: dict) -> plt.Figure:
+    """Fig. 4: the strain amplitude profile over the height per engine, with the ideal modes."""
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    x = np.linspace(0, 1, 200)
+    for n, ls in ((1, ":"), (2, "-"), (3, "--")):
+        prof = np.abs(mode_profile(n, x, x, 1.0))
+        ax.plot(prof / prof.max(), x, "k" + ls, lw=1, alpha=0.5, label=f"ideal {(2 * n - 1)} lambda/4")
+    for engine, (prof, ident) in a["mode"].items():
+        amp = prof.lock.amplitude
+        ax.plot(amp / np.nanmax(amp), prof.x_mid / prof.height, style(engine)["marker"], color=style(engine)["color"],
+                ms=3, label=f"{engine}: {ident.mode} (R2 {ident.r2[ident.mode]:.2f})")
+    ax.set(xlabel="|eps_local| (normalised)", ylabel="height from the servo wall / l_y", title="Fig. 4: mode profile")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    return fig
+
+
+def softening(a: dict) -> plt.Figure:
+    """Peak frequency of 3 lambda/4 against drive strain per engine (stepped sines)."""
+    from .resonance import stepped_peaks
+
+    sp = stepped_peaks(a)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    soft = sp[(sp.kind == "softening") & np.isfinite(sp.frequency_Hz)]
+    for engine, g in soft.groupby("engine"):
+        g = g.sort_values("drive_strain")
+        c = style(engine)
+        ax.errorbar(g.drive_strain, g.frequency_Hz / 1e3, yerr=g.frequency_sd_Hz / 1e3, fmt=c["marker"] + "-",
+                    color=c["color"], label=engine)
+    ax.axvline(4.13e-6, color="k", ls=":", label="paper: linear at 4.13e-6")
+    ax.set(xscale="log", xlabel="drive strain A / l_y", ylabel="f(3 lambda/4) [kHz]", title="Softening")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    return fig

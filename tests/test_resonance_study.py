@@ -1,0 +1,102 @@
+"""The resonance study: its scenes (no engine), then the CI variant end to end on the real engines."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from demxval.scenarios import ScenarioError
+from demxval.scenarios.probing import Sweep, check_probe
+from demxval.studies.resonance import (CHIRP, ProbeProtocol, at_timestep_fraction, broadband_scene, every_for,
+                                       mode_scene, probe_scene, sweep_scenes)
+from packing_helpers import lattice
+from demxval.scenarios.packing import write_packing
+
+
+@pytest.fixture(scope="module")
+def lattice_packing(tmp_path_factory):
+    """A lattice packing and its scene (a servo stage: the probe takes the servo's gain and speed limit)."""
+    sc, pk, lat = lattice(n=(4, 24, 4))
+    folder = tmp_path_factory.mktemp("lattice")
+    path = write_packing(folder / "lattice.json", pk)
+    return sc, path
+
+
+def test_probe_scene_loads_at_rest_equilibrates_then_drives(lattice_packing):
+    sc, path = lattice_packing
+    bb = broadband_scene(sc, path, CHIRP, "bb-test")
+    names = [st.name for st in bb.stages]
+    assert names == ["equilibrate", "settle", "chirp", "ringdown"]
+    eq = bb.stages[0]
+    assert eq.drag == ProbeProtocol().equilibrate_drag and eq.walls["bottom"].servo is not None
+    assert bb.stages[2].walls["top"].motion.chirp.velocity_amplitude == CHIRP.velocity_amplitude
+    assert all(st.walls["bottom"].servo is not None for st in bb.stages)  # the servo holds the stress throughout
+    assert bb.probes[0].kind == "layers" and len(bb.probes[0].layers) == 2
+    assert all(p == (0.0, 0.0, 0.0) for p in (q.velocity for q in bb.particles))  # loaded at rest
+
+
+def test_a_sweep_expands_into_runs_or_one_run(lattice_packing):
+    sc, path = lattice_packing
+    sw = dict(start="20 kHz", stop="24 kHz", step="1 kHz", periods=10, discard=4, drive_strain=1e-7)
+    runs = sweep_scenes(sc, path, Sweep(**sw), "sw")
+    assert [r.meta.name for r in runs] == [f"sw-f{f}000hz" for f in range(20, 25)]
+    assert all(r.stages[-1].kind == "drive" and r.stages[-1].duration == pytest.approx(10 / f)
+               for r, f in zip(runs, (20e3, 21e3, 22e3, 23e3, 24e3)))
+    (one,) = sweep_scenes(sc, path, Sweep(**sw, mode="continuous"), "sw")
+    assert [st.name for st in one.stages[2:]] == [f"drive-f{f}000hz" for f in range(20, 25)]
+    assert one.probes[0].every == every_for(one.dt, 24e3, 50)
+
+
+def test_bad_sweeps_are_refused_before_anything_runs(lattice_packing):
+    sc, path = lattice_packing
+    base = dict(start="20 kHz", stop="24 kHz", step="1 kHz", periods=10, discard=4)
+    with pytest.raises(ValueError, match="a period holds only"):
+        sweep_scenes(sc, path, Sweep(**base, drive_strain=1e-7, samples_per_period=10_000), "sw")
+    with pytest.raises((ValueError, ScenarioError), match="would close"):
+        sweep_scenes(sc, path, Sweep(**base, amplitude="1 m"), "sw")
+    with pytest.raises(ValueError, match="a sweep needs a driven wall"):
+        check_probe(sc, "lid", "bottom", 2e4, 50, 1e-9)
+
+
+def test_dt_halved_keeps_the_sampling_in_time(lattice_packing):
+    sc, path = lattice_packing
+    bb = broadband_scene(sc, path, CHIRP, "bb-test")
+    half = at_timestep_fraction(bb, 0.5)
+    assert half.dt == pytest.approx(bb.dt / 2)
+    assert half.probes[0].every * half.dt == pytest.approx(bb.probes[0].every * bb.dt)
+    assert half.meta.name == "bb-test-dt0.5"
+
+
+def test_mode_scene_records_slabs(lattice_packing):
+    sc, path = lattice_packing
+    m = mode_scene(sc, path, 23e3, 1e-9, 8, "mode")
+    assert m.probes[0].slabs is not None and m.stages[-1].walls["top"].motion.frequency == 23e3
+
+
+# ----------------------------------------------------------------------------- the CI variant, real engines
+@pytest.mark.slow
+def test_resonance_ci_study_end_to_end(tmp_path, liggghts, lammps, yade):
+    """Smoke packings at two stresses, broadband (and dt/2) on every engine, a few stepped frequencies:
+    every run ok (pybullet: unsupported, periodic), the report written, peaks named on every engine,
+    the dt/2 check converged, LIGGGHTS and LAMMPS (the same contact code family) agreeing on the same
+    packing within the engines' tolerance."""
+    from demxval.studies import run_study
+
+    out = tmp_path / "report"
+    run_study("resonance-ci", out, tmp_path / "store", engines=["liggghts", "lammps", "yade", "pybullet"],
+              timeout=900, yes=True, quiet=True)
+    data = json.loads((out / "results.json").read_text())
+    runs = data["runs"]
+    assert {r["status"] for r in runs if r["engine"] != "pybullet"} == {"ok"}, [r for r in runs if r["status"] != "ok"]
+    assert {r["status"] for r in runs if r["engine"] == "pybullet"} == {"unsupported"}
+    named = {(p["engine"], p["tag"]) for p in data["peaks"] if p["role"] == "broadband" and p["frequency_Hz"] == p["frequency_Hz"]}
+    assert {e for e, _ in named} == {"liggghts", "lammps", "yade"}
+    conv = data["timestep_convergence"]
+    assert conv and all(c["verdict"] == "converged" for c in conv), conv
+    ll = [r for r in data["engine_agreement"] if r["engine"] == "lammps" and r["tag"] == "10kpa"]
+    assert ll and all(r["verdict"] == "agree" for r in ll), ll
+    assert data["stepped_peaks"] and data["broadband_ratio"]["ratio_probe"] > 400
+    assert (out / "report.html").read_text().count("<img") >= 1
