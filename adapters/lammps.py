@@ -60,6 +60,7 @@ class LammpsAdapter(Adapter):
         "wall.plane": Support("exact", "fix wall/gran granular xplane/yplane/zplane: R* = R, infinite "
                                        "mass; explicit hertz 4/3 Y* (this version's wall hertz/material "
                                        "uses Y* = E / (2 (1 - nu)))"),
+        "wall.rigid": Support("exact", "the wall fix's explicit 4/3 Y* and 8 G* from the particle's material alone"),
         "periodic": EXACT,
         "damping.tensile_allowed": Support("approximated", _DAMPED_SLIP),
         "damping.tensile_clamped": Support("approximated", _DAMPED_SLIP + "; clamped by limit_damping"),
@@ -179,15 +180,17 @@ def _damping(sc: Scenario, native: bool) -> tuple[float | None, str]:
     return d, " limit_damping" if damping.tensile == "clamped" else ""
 
 
-def contact_words(sc: Scenario, a: Material, b: Material, explicit: bool, native: bool = False) -> str:
+def contact_words(sc: Scenario, a: Material, b: Material | None, explicit: bool, native: bool = False) -> str:
     """Model keywords of one contact kind (a pair_coeff's or a wall fix's).
 
     ``explicit=False`` and ``a == b``: ``hertz/material E d nu ... mindlin NULL`` (LAMMPS computes
-    Y* and G*); otherwise ``hertz 4/3 Y* d ... mindlin 8 G*`` from our effective moduli. Undamped:
-    d = 0 with the default viscoelastic model (no damping at all) and tangential factor 0.
+    Y* and G*); otherwise ``hertz 4/3 Y* d ... mindlin 8 G*`` from our effective moduli (``b=None``:
+    a rigid wall, Y* and G* of ``a`` alone). Undamped: d = 0 with the default viscoelastic model
+    (no damping at all) and tangential factor 0.
     """
-    y_star = physics.effective_youngs_modulus(a.youngs_modulus, a.poisson_ratio, b.youngs_modulus, b.poisson_ratio)
-    g_star = physics.effective_shear_modulus(a.youngs_modulus, a.poisson_ratio, b.youngs_modulus, b.poisson_ratio)
+    other = () if b is None else (b.youngs_modulus, b.poisson_ratio)
+    y_star = physics.effective_youngs_modulus(a.youngs_modulus, a.poisson_ratio, *other)
+    g_star = physics.effective_shear_modulus(a.youngs_modulus, a.poisson_ratio, *other)
     d, limit = _damping(sc, native)
     x = 0.0 if d is None else mapping.lammps_tangential_damping_factor(y_star, g_star)
     d_word = lf.num(0.0 if d is None else d)
@@ -263,9 +266,14 @@ def wall_lines(sc: Scenario, native: bool = False) -> list[str]:
     for j, w in enumerate(sc.walls):
         for fix_id, t in wall_fix_ids(sc, j):
             group = "all" if len(used) == 1 else f"type{t}"
-            words = contact_words(sc, mats[t], sc.material(w.material), True, native)
+            words = contact_words(sc, mats[t], _wall_material(sc, w), True, native)
             lines.append(f"fix {fix_id} {group} wall/gran granular {words} {_plane(w)}{store}")
     return lines
+
+
+def _wall_material(sc: Scenario, w: Wall) -> Material | None:
+    """A wall's material, ``None`` for a rigid wall (its stiffness is then the particle's alone)."""
+    return None if w.rigid else sc.material(w.material)
 
 
 def wall_attributes(sc: Scenario) -> list[str]:
@@ -436,7 +444,7 @@ def staged_wall_lines(sc: Scenario, native: bool = False) -> list[str]:
             lines.append(f"region w{j} plane {point} {normal} side in units box move {move}")
         for fix_id, t in wall_fix_ids(sc, j):
             group = "all" if len(used) == 1 else f"type{t}"
-            words = contact_words(sc, mats[t], sc.material(w.material), True, native)
+            words = contact_words(sc, mats[t], _wall_material(sc, w), True, native)
             where = f"wall/gran/region granular {words} region w{j}" if axes else f"wall/gran granular {words} {_plane(w)}"
             lines.append(f"fix {fix_id} {group} {where} contacts")
         cols = " ".join(f"f_{fid}[{c}]" for fid, _ in wall_fix_ids(sc, j) for c in (2, 3, 4))

@@ -86,16 +86,17 @@ def read_data_lines() -> list[str]:
     return [f"read_data {DATA_FILE}"]
 
 
-def data_file(sc: Scenario) -> str:
+def data_file(sc: Scenario, n_types: int | None = None) -> str:
     """The data file (``atom_style sphere``): box from ``scenario.domain``, one atom per particle.
 
     Atom ``i + 1`` is ``scenario.particles[i]``; ``Atoms`` lines are ``id type diameter density x y
     z`` and ``Velocities`` lines ``id vx vy vz wx wy wz``. No scenario string is written.
+    ``n_types``: the atom types the deck defines (default: one per material).
     """
     types = material_types(sc)
     lo, hi = sc.domain.lo, sc.domain.hi
     lines = ["demxval particles (atom_style sphere, SI units)", "",
-             f"{len(sc.particles)} atoms", f"{len(types)} atom types", ""]
+             f"{len(sc.particles)} atoms", f"{n_types or len(types)} atom types", ""]
     lines += [f"{num(lo[k])} {num(hi[k])} {a}lo {a}hi" for k, a in enumerate("xyz")]
     lines += ["", "Atoms", ""]
     for i, p in enumerate(sc.particles):

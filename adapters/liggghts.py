@@ -42,6 +42,9 @@ class LiggghtsAdapter(Adapter):
         "sphere": EXACT,
         "hertz_mindlin": EXACT,
         "wall.plane": Support("exact", "fix wall/gran primitive: R* = R, infinite mass"),
+        "wall.rigid": Support("exact", "the wall's atom type gets the stand-in material of mapping.rigid_wall_stand_in "
+                                       "(Y_w = 2^60 Y/(1 - nu^2), nu_w = 0), whose compliance is below half an ulp "
+                                       "of the particle's: Y* and G* are the particle's alone to the last bit"),
         "periodic": EXACT,
         "damping.tensile_allowed": EXACT,
         "damping.tensile_clamped": Support("exact", "limitForce on"),
@@ -92,7 +95,7 @@ class LiggghtsAdapter(Adapter):
         """
         if variant is not None and variant not in self.variants:
             raise ValueError(f"liggghts has no variant {variant!r}; it has: {sorted(self.variants)}")
-        files = {lf.DATA_FILE: lf.data_file(scenario)}
+        files = {lf.DATA_FILE: lf.data_file(scenario, len(atom_types(scenario)))}
         if scenario.stages:
             deck = "\n".join(staged_deck_lines(scenario)) + "\n"
             files.update({mesh_file(j): stl_text(scenario, scenario.walls[j]) for j in moving_walls(scenario)})
@@ -139,10 +142,36 @@ def _per_pair(n: int, value: float) -> str:
     return f"peratomtypepair {n} " + " ".join([lf.num(value)] * (n * n))
 
 
+#: the key of :func:`atom_types` for the stand-in material of rigid walls (not a material name)
+RIGID = "(rigid)"
+
+
+def atom_types(sc: Scenario) -> dict[str, int]:
+    """Atom type of each material, and of the rigid walls' stand-in (:data:`RIGID`) after them if any."""
+    types = lf.material_types(sc)
+    return {**types, RIGID: len(types) + 1} if any(w.rigid for w in sc.walls) else types
+
+
+def type_moduli(sc: Scenario) -> list[tuple[float, float]]:
+    """(Y, nu) of each atom type: the materials, then :func:`mapping.rigid_wall_stand_in` for rigid walls."""
+    moduli = [(m.youngs_modulus, m.poisson_ratio) for m in sc.materials]
+    if RIGID in atom_types(sc):
+        used = {p.material for p in sc.particles}
+        moduli.append(mapping.rigid_wall_stand_in([(m.youngs_modulus, m.poisson_ratio) for m in sc.materials
+                                                   if m.name in used]))
+    return moduli
+
+
+def wall_type(sc: Scenario, w) -> int:
+    """Atom type a wall's fix gives its contacts: its material's, or the rigid stand-in's."""
+    return atom_types(sc)[RIGID if w.rigid else w.material]
+
+
 def material_lines(sc: Scenario) -> list[str]:
     """Stiffness range switches and the ``fix property/global`` material tables."""
-    n = len(sc.materials)
-    moduli = [m.youngs_modulus for m in sc.materials]
+    table = type_moduli(sc)
+    n = len(table)
+    moduli = [y for y, _ in table]
     damping = sc.contact.damping
     lines = []
     if max(moduli) > HARD_ABOVE:
@@ -151,8 +180,7 @@ def material_lines(sc: Scenario) -> list[str]:
         lines.append("soft_particles yes")
     lines += [
         "fix m_youngs all property/global youngsModulus peratomtype " + " ".join(lf.num(y) for y in moduli),
-        "fix m_poisson all property/global poissonsRatio peratomtype "
-        + " ".join(lf.num(m.poisson_ratio) for m in sc.materials),
+        "fix m_poisson all property/global poissonsRatio peratomtype " + " ".join(lf.num(nu) for _, nu in table),
         "fix m_restitution all property/global coefficientRestitution "
         + _per_pair(n, mapping.liggghts_restitution(damping.restitution if damping else None)),
         "fix m_friction all property/global coefficientFriction " + _per_pair(n, sc.contact.friction),
@@ -184,10 +212,9 @@ def pair_lines(sc: Scenario) -> list[str]:
 
 def wall_lines(sc: Scenario) -> list[str]:
     """One primitive plane per wall (fix ids ``wall0``, ``wall1``...: no scenario name in the deck)."""
-    types = lf.material_types(sc)
     store = " store_force yes" if any(p.kind == "walls" for p in sc.probes) else ""
     return [
-        f"fix wall{j} all wall/gran {_models(sc)} primitive type {types[w.material]} "
+        f"fix wall{j} all wall/gran {_models(sc)} primitive type {wall_type(sc, w)} "
         f"{'xyz'[w.axis]}plane {lf.num(w.offset)}{store}{_limit_force(sc)}"
         for j, w in enumerate(sc.walls)
     ]
@@ -315,15 +342,15 @@ def _mask(sc: Scenario, j: int) -> str:
 
 def _wall_fix_lines(sc: Scenario) -> list[str]:
     """A primitive plane per fixed wall, a mesh per moving wall, and the one wall fix of the meshes."""
-    types, moving = lf.material_types(sc), moving_walls(sc)
+    moving = moving_walls(sc)
     lines = []
     for j, w in enumerate(sc.walls):
         if j in moving:
             point = " ".join(lf.num(x) for x in w.point)
-            lines.append(f"fix mesh{j} all mesh/surface/stress file {mesh_file(j)} type {types[w.material]} "
+            lines.append(f"fix mesh{j} all mesh/surface/stress file {mesh_file(j)} type {wall_type(sc, w)} "
                          f"reference_point {point}")
         else:
-            lines.append(f"fix wall{j} all wall/gran {_models(sc)} primitive type {types[w.material]} "
+            lines.append(f"fix wall{j} all wall/gran {_models(sc)} primitive type {wall_type(sc, w)} "
                          f"{'xyz'[w.axis]}plane {lf.num(w.offset)} store_force yes{_limit_force(sc)}")
     if moving:
         meshes = " ".join(f"mesh{j}" for j in moving)

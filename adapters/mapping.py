@@ -12,6 +12,30 @@ import math
 
 from ..scenarios import physics
 
+# ----------------------------------------------------------------------------- rigid walls
+# A `rigid = true` wall adds no compliance to Y* and G* (physics.effective_youngs_modulus with no
+# second body). LAMMPS and pybullet are given the effective stiffness itself; LIGGGHTS and YADE
+# compute Y* and G* from two materials, so a rigid wall gets a stand-in material whose compliance
+# is below half an ulp of every particle's: adding it changes no bit of the sums.
+
+#: the stand-in's compliance is at most this fraction of the stiffest particle material's
+RIGID_COMPLIANCE_FRACTION = 2.0**-60
+
+
+def rigid_wall_stand_in(particle_moduli: list[tuple[float, float]]) -> tuple[float, float]:
+    """Young's modulus and Poisson ratio of the material standing for a rigid wall: ``(Y_w, 0)``.
+
+    ``Y_w = 2^60 max_i Y_i / (1 - nu_i^2)`` over the particle materials ``(Y_i, nu_i)``, so the
+    wall's compliance ``1 / Y_w`` is at most ``2^-60`` of every particle's ``(1 - nu_i^2) / Y_i``
+    (and its shear compliance ``4 / Y_w`` at most ``2^-58`` of ``2 (2 - nu)(1 + nu) / Y``): below half
+    an ulp (2^-53), so ``(1 - nu^2)/Y + 1/Y_w`` rounds to ``(1 - nu^2)/Y`` and the engine's Y*, G*
+    are the rigid wall's to the last bit (YADE's form ``Y_a Y_b / ((1 - nu_a^2) Y_b + ...)`` to
+    1-2 ulp). 8e28 Pa for glass (65 GPa, nu = 0.25).
+    """
+    stiffest = max(y / (1.0 - nu**2) for y, nu in particle_moduli)
+    return stiffest / RIGID_COMPLIANCE_FRACTION, 0.0
+
+
 # ----------------------------------------------------------------------------- LIGGGHTS
 # (LIGGGHTS section)
 # LIGGGHTS' `pair_style gran model hertz tangential history` is the reference model of the study

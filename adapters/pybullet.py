@@ -85,6 +85,8 @@ class PybulletAdapter(Adapter):
             "time at the impact velocity, giving 0.937 of Hertz's delta_max and 0.854 of F_max, and "
             "backward Euler dissipates: restitution ~ exp(-pi omega dt / 2) (0.91 at dt = T_c / 50)"),
         "wall.plane": Support("exact", "static GEOM_PLANE body of mass 0 (infinite mass and radius)"),
+        "wall.rigid": Support("exact", "the wall contact's Hertz target (the linear stiffness matched to its contact "
+                                       "time) from the particle's Y* alone; the contact law stays approximated"),
         "periodic": Support("unsupported", "pybullet has no periodic boundaries"),
         "damping.tensile_allowed": Support(
             "approximated",
@@ -238,8 +240,8 @@ def contact_kinds(sc: Scenario, kinds, counts) -> list[dict]:
             out.append(_kind(f"p{a}-p{b}", a, b, a != b or counts[a] > 1, _y_star(ma, mb),
                              physics.effective_radius(ra, rb), physics.effective_mass(mass_a, mass_b), v))
         for j, w in enumerate(sc.walls):
-            out.append(_kind(f"p{a}-w{j}", a, len(props) + j, True, _y_star(ma, sc.material(w.material)),
-                             ra, mass_a, v))
+            y_wall = physics.effective_youngs_modulus(ma.youngs_modulus, ma.poisson_ratio, *sc.wall_moduli(w))
+            out.append(_kind(f"p{a}-w{j}", a, len(props) + j, True, y_wall, ra, mass_a, v))
     return out
 
 

@@ -93,6 +93,9 @@ CAPABILITIES = {
     "wall.plane": Support(
         "exact", "one large facet, Ig2_Facet_Sphere_ScGeom(hertzian=True): R* = R (1 - 1e-8), k_n 5e-9 below "
                  "Hertz; not utils.wall, whose R* = R/2"),
+    "wall.rigid": Support(
+        "exact", "a facet of the stand-in material of mapping.rigid_wall_stand_in (compliance below half an ulp "
+                 "of the particle's): Y* and G* the particle's alone to 1-2 ulp"),
     "damping.tensile_clamped": Support(
         "exact", "betan = sqrt(5/6) beta(e); YADE clamps the damped normal force at 0"),
     "damping.tensile_allowed": Support(
@@ -164,10 +167,21 @@ def _walls(sc: Scenario, hertzian: bool) -> dict:
     if any(sc.domain.periodic):
         return _box_walls(sc)
     walls = [{"axis": w.axis, "position": w.offset, "material": w.material,
-              "vertices": mapping.yade_plane_facet(w.axis, sc.domain.lo, sc.domain.hi)} for w in sc.walls]
+              "vertices": mapping.yade_plane_facet(w.axis, sc.domain.lo, sc.domain.hi), **_rigid(sc, w)}
+             for w in sc.walls]
     if sc.stages:
         walls = [dict(e, sign=w.sign, area=sc.cross_section(w)) for e, w in zip(walls, sc.walls)]
     return {"walls": walls, "wall_geometry": {"hertzian": hertzian}}
+
+
+def _rigid(sc: Scenario, w) -> dict:
+    """A rigid facet's own material: the stand-in of :func:`mapping.rigid_wall_stand_in` ({} otherwise)."""
+    if not w.rigid:
+        return {}
+    used = {p.material for p in sc.particles}
+    young, poisson = mapping.rigid_wall_stand_in([(m.youngs_modulus, m.poisson_ratio) for m in sc.materials
+                                                  if m.name in used])
+    return {"wall_material": {"young": young, "poisson": poisson, "density": 1.0}}
 
 
 def _box_walls(sc: Scenario) -> dict:
@@ -180,6 +194,8 @@ def _box_walls(sc: Scenario) -> dict:
     thickness = max(p.radius for p in sc.particles)
     walls = []
     for w in sc.walls:
+        if w.rigid:  # refused before translation (the adapter's limits): no box material can do it
+            raise ValueError("yade: a rigid wall in a periodic cell has no Hertzian box-wall material")
         mw = sc.material(w.material)
         young, poisson = mapping.yade_box_wall_material(mp.youngs_modulus, mp.poisson_ratio,
                                                         mw.youngs_modulus, mw.poisson_ratio)

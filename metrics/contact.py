@@ -419,9 +419,8 @@ def hertz_contact(scenario: Scenario) -> HertzContact:
     bodies = two_bodies(scenario)
     p0, mat0 = scenario.particles[0], scenario.material(scenario.particles[0].material)
     if bodies.wall is not None:
-        mw = scenario.material(bodies.wall.material)
         return HertzContact.plane(p0.radius, scenario.particle_mass(0), mat0.youngs_modulus,
-                                  mat0.poisson_ratio, mw.youngs_modulus, mw.poisson_ratio)
+                                  mat0.poisson_ratio, *scenario.wall_moduli(bodies.wall))
     p1, mat1 = scenario.particles[1], scenario.material(scenario.particles[1].material)
     return HertzContact.spheres(p0.radius, scenario.particle_mass(0), mat0.youngs_modulus, mat0.poisson_ratio,
                                 p1.radius, scenario.particle_mass(1), mat1.youngs_modulus, mat1.poisson_ratio)

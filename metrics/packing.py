@@ -381,6 +381,12 @@ def _materials(scenario: Scenario, packing: Packing):
     return y, nu, rho
 
 
+def _wall_compliance(scenario: Scenario, wall) -> float:
+    """``(1 - nu^2) / Y`` of a wall's material; 0 for a rigid wall."""
+    y, nu = scenario.wall_moduli(wall)
+    return 0.0 if y is None else (1 - nu**2) / y
+
+
 def contact_stiffness(scenario: Scenario, packing: Packing, contacts: Contacts):
     """``Y* sqrt(R*)`` of every particle-particle and particle-wall contact (two arrays)."""
     y, nu, _ = _materials(scenario, packing)
@@ -388,11 +394,10 @@ def contact_stiffness(scenario: Scenario, packing: Packing, contacts: Contacts):
     i, j = contacts.i, contacts.j
     ys_pp = 1.0 / ((1 - nu[i] ** 2) / y[i] + (1 - nu[j] ** 2) / y[j])
     rs_pp = r[i] * r[j] / (r[i] + r[j])
-    wall_mat = {w.name: scenario.material(w.material) for w in scenario.walls}
+    wall_compliance = {w.name: _wall_compliance(scenario, w) for w in scenario.walls}
     p = contacts.wall_particle
-    yw = np.array([wall_mat[n].youngs_modulus for n in contacts.wall_name], float)
-    nuw = np.array([wall_mat[n].poisson_ratio for n in contacts.wall_name], float)
-    ys_pw = 1.0 / ((1 - nu[p] ** 2) / y[p] + (1 - nuw**2) / yw) if len(p) else np.zeros(0)
+    cw = np.array([wall_compliance[n] for n in contacts.wall_name], float)
+    ys_pw = 1.0 / ((1 - nu[p] ** 2) / y[p] + cw) if len(p) else np.zeros(0)
     return ys_pp * np.sqrt(rs_pp), ys_pw * np.sqrt(r[p])
 
 

@@ -37,7 +37,7 @@ def _check_names(sc: "Scenario") -> None:
             raise ValueError(f"particles[{i}].material = {p.material!r}: no such material; defined: {names}")
     wall_names = [w.name for w in sc.walls]
     for i, w in enumerate(sc.walls):
-        if w.material not in names:
+        if w.material is not None and w.material not in names:
             raise ValueError(f"walls[{i}].material = {w.material!r}: no such material; defined: {names}")
         if wall_names.count(w.name) > 1:
             raise ValueError(f"walls[{i}].name = {w.name!r} is used by more than one wall")
@@ -168,10 +168,7 @@ def hertz_time(sc: "Scenario") -> float:
             times.append(physics.hertz_contact_time(
                 y, physics.effective_radius(ra, rb), physics.effective_mass(m_a, m_b), v))
         for w in sc.walls:
-            mat_w = sc.material(w.material)
-            y = physics.effective_youngs_modulus(
-                mat_a.youngs_modulus, mat_a.poisson_ratio, mat_w.youngs_modulus, mat_w.poisson_ratio
-            )
+            y = physics.effective_youngs_modulus(mat_a.youngs_modulus, mat_a.poisson_ratio, *sc.wall_moduli(w))
             times.append(physics.hertz_contact_time(y, ra, m_a, v))
     return min(times)
 

@@ -14,7 +14,7 @@ import math
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, field_validator, model_serializer, model_validator
 
 from . import physics
 from .units import (
@@ -26,6 +26,7 @@ FEATURES = {
     "sphere": "spherical particles",
     "hertz_mindlin": "Hertz normal + simplified Mindlin tangential contact, Coulomb limit",
     "wall.plane": "fixed rigid plane walls (R* = R, infinite mass)",
+    "wall.rigid": "a wall that does not deform: Y* from the particle alone, 1/Y* = (1 - nu^2)/Y",
     "periodic": "periodic boundaries on at least one axis",
     "damping.tensile_allowed": "viscous contact damping, normal force may turn attractive",
     "damping.tensile_clamped": "viscous contact damping, normal force clamped at zero",
@@ -100,13 +101,35 @@ class Particle(Frozen):
 
 
 class Wall(Frozen):
-    """A fixed rigid plane of infinite extent and mass; ``normal`` points into the particles."""
+    """A fixed plane of infinite extent, radius and mass; ``normal`` points into the particles.
+
+    Its elastic constants are those of ``material`` (they enter Y* with the particle's), or, with
+    ``rigid = true`` and no material, it does not deform: Y* and G* are the particle's alone
+    (:func:`physics.effective_youngs_modulus` with no second body).
+    """
 
     name: Name
     kind: Literal["plane"] = "plane"
     point: tuple[Length, Length, Length]
     normal: Vec3
-    material: Name
+    material: Name | None = None
+    rigid: StrictBool = False
+
+    @model_validator(mode="after")
+    def _material_or_rigid(self) -> "Wall":
+        if self.rigid and self.material is not None:
+            raise ValueError(f"wall {self.name!r} is rigid = true and has material = {self.material!r}: a rigid "
+                             "wall does not deform, so no material of its own enters Y*; give one or the other")
+        if not self.rigid and self.material is None:
+            raise ValueError(f"wall {self.name!r} needs a material (its elastic constants enter Y*) or rigid = true")
+        return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        """The absent choice is left out, so a wall with a material dumps (and hashes) as before rigid walls."""
+        data = handler(self)
+        data.pop("rigid" if not self.rigid else "material", None)
+        return data
 
     @field_validator("normal")
     @classmethod
@@ -372,6 +395,14 @@ class Scenario(Frozen):
         """The material called ``name``."""
         return next(m for m in self.materials if m.name == name)
 
+    def wall_moduli(self, wall: Wall) -> tuple[float | None, float | None]:
+        """Young's modulus and Poisson ratio of a wall's material; ``(None, None)`` for a rigid wall
+        (the second body of :func:`physics.effective_youngs_modulus`)."""
+        if wall.rigid:
+            return None, None
+        m = self.material(wall.material)
+        return m.youngs_modulus, m.poisson_ratio
+
     def particle_mass(self, i: int) -> float:
         """Mass of particle ``i`` [kg]."""
         p = self.particles[i]
@@ -383,6 +414,8 @@ class Scenario(Frozen):
         f = {"sphere", "hertz_mindlin"}
         if self.walls:
             f.add("wall.plane")
+        if any(w.rigid for w in self.walls):
+            f.add("wall.rigid")
         if any(self.domain.periodic):
             f.add("periodic")
         if self.contact.damping is not None:

@@ -16,23 +16,26 @@ from scipy.special import gamma as _gamma
 HERTZ_DURATION_FACTOR = 0.8 * math.sqrt(math.pi) * _gamma(0.4) / _gamma(0.9)
 
 
-def effective_youngs_modulus(e1: float, nu1: float, e2: float, nu2: float) -> float:
+def effective_youngs_modulus(e1: float, nu1: float, e2: float | None = None, nu2: float | None = None) -> float:
     """Hertz effective modulus Y*.
 
     ``1 / Y* = (1 - nu1^2) / Y1 + (1 - nu2^2) / Y2``; for identical materials
-    ``Y* = Y / (2 (1 - nu^2))`` (34.67 GPa for the paper's glass).
+    ``Y* = Y / (2 (1 - nu^2))`` (34.67 GPa for the paper's glass). ``e2=None`` is a rigid body
+    (a ``rigid = true`` wall: infinite modulus, no compliance), so ``Y* = Y1 / (1 - nu1^2)``
+    (69.33 GPa for glass).
     """
-    return 1.0 / ((1.0 - nu1**2) / e1 + (1.0 - nu2**2) / e2)
+    return 1.0 / ((1.0 - nu1**2) / e1 + (0.0 if e2 is None else (1.0 - nu2**2) / e2))
 
 
-def effective_shear_modulus(e1: float, nu1: float, e2: float, nu2: float) -> float:
+def effective_shear_modulus(e1: float, nu1: float, e2: float | None = None, nu2: float | None = None) -> float:
     """Mindlin effective shear modulus G*.
 
     ``1 / G* = 2 (2 - nu1)(1 + nu1) / Y1 + 2 (2 - nu2)(1 + nu2) / Y2``; for identical materials
     ``G* = Y / (4 (2 - nu)(1 + nu))`` (7.43 GPa for the paper's glass). This is the quantity the
-    paper calls "shear modulus G"; the material shear modulus is ``Y / (2 (1 + nu))``.
+    paper calls "shear modulus G"; the material shear modulus is ``Y / (2 (1 + nu))``. ``e2=None``
+    is a rigid body: ``G* = Y1 / (2 (2 - nu1)(1 + nu1))``.
     """
-    return 1.0 / (2 * (2 - nu1) * (1 + nu1) / e1 + 2 * (2 - nu2) * (1 + nu2) / e2)
+    return 1.0 / (2 * (2 - nu1) * (1 + nu1) / e1 + (0.0 if e2 is None else 2 * (2 - nu2) * (1 + nu2) / e2))
 
 
 def effective_radius(r1: float, r2: float | None) -> float:

@@ -34,8 +34,8 @@ def at_angle(sc: Scenario, degrees: float) -> Scenario:
     vel = [v_t * c / norm_t for c in tang]
     vel[w.axis] = -w.sign * v_n
     gap = w.sign * (p.position[w.axis] - w.offset) - p.radius
-    m, mw = sc.material(p.material), sc.material(w.material)
-    y = effective_youngs_modulus(m.youngs_modulus, m.poisson_ratio, mw.youngs_modulus, mw.poisson_ratio)
+    m = sc.material(p.material)
+    y = effective_youngs_modulus(m.youngs_modulus, m.poisson_ratio, *sc.wall_moduli(w))
     t_c = hertz_contact_time(y, p.radius, sc.particle_mass(0), v_n)
     meta = sc.meta.model_dump(mode="json")
     meta["name"] = f"{sc.meta.name}-{degrees:g}deg"

@@ -126,7 +126,8 @@ def add_walls(yade, O, settings, materials):
 
     A facet's vertices have a zero coordinate along the plane's axis, so that its centre is
     exactly on the axis origin; the body is then moved to the plane's position exactly. A box
-    gets its own material (settings' ``wall_material``: the stiffness correction).
+    gets its own material (settings' ``wall_material``: the stiffness correction), and so does a
+    rigid facet (the stand-in material of a wall that does not deform).
     """
     ids = []
     for w in settings.get("walls", []):
@@ -138,7 +139,13 @@ def add_walls(yade, O, settings, materials):
                                   material=mat)
         else:
             vertices = [tuple(v) for v in w["vertices"]]
-            body = yade.utils.facet(vertices, fixed=True, material=materials[w["material"]])
+            if "wall_material" in w:  # a rigid wall's stand-in material
+                wm = w["wall_material"]
+                mat = O.materials.append(yade.FrictMat(young=wm["young"], poisson=wm["poisson"],
+                                                       density=wm["density"], frictionAngle=settings["friction_angle"]))
+            else:
+                mat = materials[w["material"]]
+            body = yade.utils.facet(vertices, fixed=True, material=mat)
             pos = body.state.pos
             pos[w["axis"]] = w["position"]
             body.state.pos = pos

@@ -48,8 +48,9 @@ class HertzContact:
                    physics.effective_radius(r1, r2), physics.effective_mass(m1, m2))
 
     @classmethod
-    def plane(cls, r, m, youngs, poisson, wall_youngs, wall_poisson) -> "HertzContact":
-        """A sphere on a rigid plane of infinite radius and mass: ``R* = r``, ``m* = m``."""
+    def plane(cls, r, m, youngs, poisson, wall_youngs=None, wall_poisson=None) -> "HertzContact":
+        """A sphere on a plane of infinite radius and mass: ``R* = r``, ``m* = m``; a rigid plane
+        (``wall_youngs=None``) adds no compliance to Y*."""
         return cls(physics.effective_youngs_modulus(youngs, poisson, wall_youngs, wall_poisson),
                    physics.effective_radius(r, None), physics.effective_mass(m, None))
 
