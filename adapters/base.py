@@ -18,7 +18,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import ClassVar, Literal
+from typing import Callable, ClassVar, Literal
 
 from ..scenarios import Scenario
 from .results import Results
@@ -38,6 +38,76 @@ class Support:
 
 
 EXACT = Support("exact")
+
+
+@dataclass(frozen=True)
+class Limit:
+    """A bound an engine puts on a scene's values, declared once beside its capabilities.
+
+    Features say *what* an engine can do; limits say for *which values*: LIGGGHTS' restitution
+    range, LAMMPS' reach of `damping tsuji`, the moduli at which a deck switches LIGGGHTS'
+    stiffness checks. :meth:`Adapter.check` applies them (so translation and the run matrix give
+    the same "unsupported: why"), ``demxval validate --engines`` prints them for a scene, and
+    ``demxval engines --markdown`` tabulates them (docs/capabilities.md).
+
+    Attributes
+    ----------
+    name : str
+        Short identifier (``restitution``, ``stiffness_switches``...).
+    field : str
+        The scenario field it bounds, as in docs/scenario-format.md.
+    allowed : str
+        What the engine takes, with the numbers (``0.05 < e <= 1``).
+    level : {"unsupported", "approximated", "note"}
+        What happens outside: the engine refuses, runs an approximation, or it runs as asked and the
+        note says how (a switch the deck emits, what the engine gives at e = 0).
+    reason : str
+        Why, and what the engine gives there.
+    outside : callable
+        ``outside(scenario) -> str | None``: the scene's offending values in words, None inside.
+    """
+
+    name: str
+    field: str
+    allowed: str
+    level: Literal["unsupported", "approximated", "note"]
+    reason: str
+    outside: Callable[[Scenario], str | None]
+
+    def applies(self, scenario: Scenario) -> str | None:
+        """The offending values of ``scenario`` (None when it is inside the limit)."""
+        return self.outside(scenario)
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """What an engine will do with one scene, feature by feature and limit by limit (nothing started)."""
+
+    engine: str
+    features: dict[str, Support]
+    #: limit -> the scene's values outside it (only the limits the scene reaches)
+    limits: dict[str, tuple[Limit, str]]
+
+    @property
+    def unsupported(self) -> list[str]:
+        """Features it lacks and limits it refuses, each with why: the "unsupported: ..." message."""
+        bad = [f for f, s in self.features.items() if s.level == "unsupported"]
+        return bad + [f"{lim.field} ({values}: {lim.reason})" for lim, values in self.limits.values()
+                      if lim.level == "unsupported"]
+
+    @property
+    def approximated(self) -> dict[str, Support]:
+        """Approximated features and limits (a limit as ``limit.<name>``), to flag beside the numbers."""
+        out = {f: s for f, s in self.features.items() if s.level == "approximated"}
+        out.update({f"limit.{name}": Support("approximated", f"{values}: {lim.reason}")
+                    for name, (lim, values) in self.limits.items() if lim.level == "approximated"})
+        return out
+
+    @property
+    def notes(self) -> dict[str, str]:
+        """Notes of the limits the scene reaches that the engine runs as asked (what it does there)."""
+        return {f"limit.{name}": f"{values}: {lim.reason}" for name, (lim, values) in self.limits.items()
+                if lim.level == "note"}
 
 
 @dataclass(frozen=True)
@@ -121,6 +191,8 @@ class Adapter:
     name: ClassVar[str]
     #: feature -> support; a feature not listed is unsupported
     capabilities: ClassVar[dict[str, Support]]
+    #: bounds on the scene's values (see :class:`Limit`), checked with the features
+    limits: ClassVar[tuple[Limit, ...]] = ()
     #: environment variable that overrides discovery with a command (split on spaces)
     env_var: ClassVar[str]
     install_hint: ClassVar[str]
@@ -134,17 +206,27 @@ class Adapter:
         """Support level of one feature."""
         return self.capabilities.get(feature, Support("unsupported", "not implemented"))
 
-    def check(self, scenario: Scenario) -> dict[str, Support]:
-        """Raise :class:`UnsupportedFeatures` if the scene needs a missing feature.
+    def assess(self, scenario: Scenario) -> Assessment:
+        """Every feature the scene uses with its support, and every limit it reaches (never raises)."""
+        features = {f: self.support(f) for f in sorted(scenario.features())}
+        reached = {}
+        for lim in self.limits:
+            values = lim.applies(scenario)
+            if values:
+                reached[lim.name] = (lim, values)
+        return Assessment(self.name, features, reached)
 
-        Returns the approximated features the scene uses (feature -> support), to be flagged
-        beside every number they affect.
+    def check(self, scenario: Scenario) -> dict[str, Support]:
+        """Raise :class:`UnsupportedFeatures` if the scene needs a missing feature or is outside a
+        limit the engine refuses (:attr:`limits`).
+
+        Returns the approximated features and limits the scene reaches (name -> support), to be
+        flagged beside every number they affect.
         """
-        levels = {f: self.support(f) for f in sorted(scenario.features())}
-        bad = [f for f, s in levels.items() if s.level == "unsupported"]
-        if bad:
-            raise UnsupportedFeatures(self.name, bad)
-        return {f: s for f, s in levels.items() if s.level == "approximated"}
+        found = self.assess(scenario)
+        if found.unsupported:
+            raise UnsupportedFeatures(self.name, found.unsupported)
+        return found.approximated
 
     # ---- discovery
     def discover(self) -> EngineInfo:

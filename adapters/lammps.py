@@ -15,7 +15,7 @@ from ..scenarios import Scenario, physics
 from ..scenarios.model import Material, Wall
 from . import lammps_family as lf
 from . import mapping
-from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
+from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
 from .results import WALL_COLUMNS, Results
 
 DECK = "in.lammps"
@@ -86,6 +86,13 @@ class LammpsAdapter(Adapter):
                                         "if/jump on the conditions (fix halt would check multiples of N from "
                                         "step 0, not from the stage start)"),
     }
+    limits: ClassVar[tuple[Limit, ...]] = (
+        Limit("restitution", "contact.damping.restitution", f"e >= {mapping.lammps_tsuji_min_restitution():.4f}",
+              "unsupported", "damping tsuji turns its input d into alpha(d) <= alpha(0) = 1.2728, the damping of "
+              f"e = {mapping.lammps_tsuji_min_restitution():.4f} (alpha = sqrt(5) beta(e)): no input damps more, and "
+              "this LAMMPS has no other damping of LIGGGHTS' form; e = 0 (perfectly plastic) is out",
+              lambda sc: _beyond_tsuji(sc)),
+    )
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LAMMPS' own restitution input: damping tsuji fed the scene's e itself "
                           "(rebound 0.965 for e = 0.95), tangential factor as mapped",
@@ -149,6 +156,11 @@ class LammpsAdapter(Adapter):
         if scenario.stages:
             return read_staged(scenario, workdir)
         return lf.probe_results(scenario, workdir, self.name, wall_table, _logged_version(workdir))
+
+
+def _beyond_tsuji(sc: Scenario) -> str | None:
+    d = sc.contact.damping
+    return f"e = {d.restitution:g}" if d is not None and d.restitution < mapping.lammps_tsuji_min_restitution() else None
 
 
 def missing_styles(help_text: str) -> list[str]:

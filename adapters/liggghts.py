@@ -15,13 +15,15 @@ import pandas as pd
 from ..scenarios import Scenario
 from . import lammps_family as lf
 from . import mapping
-from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
+from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support
 from .results import WALL_COLUMNS, Results
 
 DECK = "in.liggghts"
 LOG = "log.liggghts"
 #: LIGGGHTS refuses Young's moduli outside [5e6, 1e9] Pa in SI unless told the particles are so
 HARD_ABOVE, SOFT_BELOW = 1e9, 5e6
+#: LIGGGHTS refuses coefficientRestitution <= this ("0.05 < coefficientRestitution <= 1 required")
+RESTITUTION_ABOVE = 0.05
 _VERSION = re.compile(r"LIGGGHTS \(Version (LIGGGHTS-\S+ [0-9][\w.]*)")
 #: Debian's LIGGGHTS is an OpenMPI program; its default UCX transport takes ~0.2 s to start and a
 #: serial run needs none of it: the classic ob1 layer halves the start-up time of every run
@@ -65,6 +67,19 @@ class LiggghtsAdapter(Adapter):
                                        "the same forces as fix wall/gran ... shear"),
         "stage.until": Support("exact", "loop of `run check_every` + `if` on an inlined condition + `jump`"),
     }
+    limits: ClassVar[tuple[Limit, ...]] = (
+        Limit("restitution", "contact.damping.restitution", f"{RESTITUTION_ABOVE:g} < e <= 1", "unsupported",
+              "LIGGGHTS stops at its first run: '0.05 < coefficientRestitution <= 1 required' (global_properties.cpp); "
+              "e = 0 (perfectly plastic) is out", lambda sc: _low_restitution(sc)),
+        Limit("stiffness_switches", "materials.youngs_modulus", f"{SOFT_BELOW:g} Pa <= Y <= {HARD_ABOVE:g} Pa without "
+              "a switch", "note", "LIGGGHTS refuses moduli outside [5e6, 1e9] Pa in SI units unless told: the deck "
+              "says hard_particles yes above 1e9 Pa, soft_particles yes below 5e6 Pa (a rigid wall's stand-in "
+              "material is above); the contact law is the same", lambda sc: _switched_moduli(sc)),
+        Limit("moving_walls", "stages.walls", "at most two moving walls, facing each other along one axis",
+              "unsupported", "LIGGGHTS has one mesh wall fix, whose store_force sums all meshes per particle: two "
+              "moving walls are told apart by the side of their midplane a particle is on",
+              lambda sc: moving_walls_problem(sc)),
+    )
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LIGGGHTS' own coefficientRestitution input: the same number as the "
                           "harness mapping (LIGGGHTS defines the reference damping model), so the "
@@ -283,8 +298,8 @@ def moving_walls(sc: Scenario) -> list[int]:
             (st.walls[w.name].servo is not None or st.walls[w.name].motion is not None) for st in sc.stages)]
 
 
-def check_moving_walls(sc: Scenario) -> None:
-    """Raise :class:`AdapterError` unless the moving walls can have separate forces.
+def moving_walls_problem(sc: Scenario) -> str | None:
+    """The moving walls LIGGGHTS cannot tell apart, in words (None if it can).
 
     LIGGGHTS allows one mesh wall fix, whose `store_force` sums all meshes per particle: two
     meshes are told apart by which side of their midplane a particle is, so they must be normal to
@@ -293,9 +308,30 @@ def check_moving_walls(sc: Scenario) -> None:
     moving = moving_walls(sc)
     if len(moving) > 2 or len({sc.walls[j].axis for j in moving}) > 1 or (
             len(moving) == 2 and sc.walls[moving[0]].sign == sc.walls[moving[1]].sign):
-        names = [sc.walls[j].name for j in moving]
-        raise AdapterError(f"liggghts: walls {names} move in some stage; LIGGGHTS has one mesh wall fix, so at most "
-                           "two moving walls facing each other along one axis are supported")
+        return f"walls {[sc.walls[j].name for j in moving]} move in some stage"
+    return None
+
+
+def check_moving_walls(sc: Scenario) -> None:
+    """Raise :class:`AdapterError` unless the moving walls can have separate forces (:func:`moving_walls_problem`)."""
+    problem = moving_walls_problem(sc)
+    if problem:
+        raise AdapterError(f"liggghts: {problem}; LIGGGHTS has one mesh wall fix, so at most two moving walls facing "
+                           "each other along one axis are supported")
+
+
+def _low_restitution(sc: Scenario) -> str | None:
+    d = sc.contact.damping
+    return f"e = {d.restitution:g}" if d is not None and not d.restitution > RESTITUTION_ABOVE else None
+
+
+def _switched_moduli(sc: Scenario) -> str | None:
+    """Which switch the deck emits for this scene's moduli (None: neither)."""
+    moduli = [y for y, _ in type_moduli(sc)]
+    parts = [f"{word} yes for Y = {y:.4g} Pa" for word, y, on in (
+        ("hard_particles", max(moduli), max(moduli) > HARD_ABOVE), ("soft_particles", min(moduli), min(moduli) < SOFT_BELOW))
+        if on]
+    return "; ".join(parts) or None
 
 
 def stl_text(sc: Scenario, w) -> str:

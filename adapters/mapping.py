@@ -59,7 +59,7 @@ def liggghts_restitution(e: float | None) -> float:
     """
     if e is None:
         return LIGGGHTS_ELASTIC_RESTITUTION
-    physics.beta_from_restitution(e)  # validates 0 < e <= 1
+    physics.beta_from_restitution(e)  # validates 0 <= e <= 1 (the adapter's limits refuse e <= 0.05)
     return float(e)
 
 
@@ -414,6 +414,16 @@ def lammps_tsuji_target_alpha(e: float) -> float:
     return math.sqrt(5.0) * physics.beta_from_restitution(e)
 
 
+def lammps_tsuji_min_restitution() -> float:
+    """The smallest restitution ``damping tsuji`` can reproduce: 0.1136.
+
+    alpha falls monotonically from its largest value alpha(0) = 1.2728, and the damping of
+    restitution e needs ``alpha = sqrt(5) beta(e)`` (:func:`lammps_tsuji_target_alpha`), so the
+    reach is ``e = restitution_from_beta(alpha(0) / sqrt(5))``.
+    """
+    return physics.restitution_from_beta(lammps_tsuji_alpha(0.0) / math.sqrt(5.0))
+
+
 def lammps_tsuji_restitution(e: float) -> float:
     """The restitution input for ``damping tsuji`` whose damping equals LIGGGHTS' at restitution e.
 
@@ -436,8 +446,8 @@ def lammps_tsuji_restitution(e: float) -> float:
     target = lammps_tsuji_target_alpha(e)
     top = brentq(lammps_tsuji_alpha, 0.9, 1.01, xtol=1e-16)  # alpha(top) = 0
     if target > lammps_tsuji_alpha(0.0):
-        lowest = physics.restitution_from_beta(lammps_tsuji_alpha(0.0) / math.sqrt(5.0))
-        raise ValueError(f"restitution {e!r} is beyond LAMMPS tsuji damping (it reaches e >= {lowest:.4f})")
+        raise ValueError(f"restitution {e!r} is beyond LAMMPS tsuji damping (it reaches e >= "
+                         f"{lammps_tsuji_min_restitution():.4f})")
     return float(brentq(lambda d: lammps_tsuji_alpha(d) - target, 0.0, top, xtol=1e-17))
 
 

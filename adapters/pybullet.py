@@ -33,7 +33,7 @@ import pandas as pd
 from ..scenarios import Scenario, physics
 from ..scenarios.checks import closing_speed
 from . import mapping, staged
-from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
+from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
 from .results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 
 RUNNER = "pybullet_runner.py"
@@ -76,6 +76,22 @@ class PybulletAdapter(Adapter):
     name = "pybullet"
     env_var = "DEMXVAL_PYBULLET_PYTHON"
     install_hint = "pip install pybullet==3.2.7"
+    limits: ClassVar[tuple[Limit, ...]] = (
+        Limit("impact_velocity", "timestep.impact_velocity", "a closing speed: two bodies approaching at t = 0, "
+              "or timestep.impact_velocity", "unsupported", "the linear stiffness is matched to the Hertz contact "
+              "time at an impact velocity", lambda sc: _no_impact_velocity(sc)),
+        Limit("rolling_friction", "contact.friction", "friction > 0 with rolling resistance", "unsupported",
+              "Bullet multiplies rolling friction by the sliding friction: with friction 0 the rolling torque vanishes",
+              lambda sc: "friction 0 with rolling" if sc.contact.rolling and sc.contact.friction <= 0.0 else None),
+        Limit("linear_contact", "timestep", "any dt (a linear, implicit contact law)", "approximated",
+              "Hertz becomes a linear spring-dashpot matched to the contact time (delta_max x 0.937, F_max x 0.854 at "
+              "the matched speed) and backward Euler dissipates an elastic contact: e ~ exp(-pi omega dt / 2)",
+              lambda sc: _backward_euler(sc)),
+        Limit("plastic", "contact.damping.restitution", "0 <= e <= 1", "note",
+              "a critically damped linear dashpot (zeta = 1) whose force Bullet clamps at zero: the bead still "
+              "leaves, at e = 0.127 (measured at T_c/50, glass bead on a glass plane at 0.2 m/s)",
+              lambda sc: "e = 0" if sc.contact.damping and sc.contact.damping.restitution == 0.0 else None),
+    )
     capabilities: ClassVar[dict[str, Support]] = {
         "sphere": Support("exact", "GEOM_SPHERE rigid bodies (maximal coordinates), I = 2/5 m R^2, double precision"),
         "hertz_mindlin": Support(
@@ -216,6 +232,22 @@ def impact_velocity(sc: Scenario) -> float:
         raise AdapterError("pybullet's linear contact is matched to the Hertz contact at an impact velocity, "
                            "and no two bodies approach at t = 0: set timestep.impact_velocity")
     return float(v)
+
+
+def _no_impact_velocity(sc: Scenario) -> str | None:
+    return None if (sc.timestep.impact_velocity or closing_speed(sc)) > 0.0 else "no closing speed at t = 0"
+
+
+def _backward_euler(sc: Scenario) -> str | None:
+    """This scene's steps per contact and the restitution backward Euler alone gives it (None: no speed to map)."""
+    if _no_impact_velocity(sc) or sc.stages:
+        return None  # the impact_velocity limit says why; a protocol has no single contact to speak of
+    kinds, _, counts = particle_kinds(sc)
+    ck = [c for c in contact_kinds(sc, kinds, counts) if c["present"]]
+    omega_dt = max(math.sqrt(mapping.pybullet_linear_stiffness(c["m_star"], c["hertz_time"]) / c["m_star"]) * sc.dt
+                   for c in ck)
+    return (f"dt = T_c/{math.pi / omega_dt:.3g}: an elastic contact rebounds at "
+            f"e = {mapping.pybullet_numerical_restitution(omega_dt):.4f}")
 
 
 def particle_kinds(sc: Scenario) -> tuple[list[tuple[float, str]], list[int], list[int]]:

@@ -51,7 +51,7 @@ import pandas as pd
 
 from ..scenarios import Scenario
 from . import mapping, staged
-from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
+from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support
 from .results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 
 #: where Debian's yade-double package keeps the python module
@@ -84,6 +84,20 @@ VARIANTS = {
     "default_plane_geometry": "YADE's default facet geometry for planes (plane radius 2R, so R* = 2R/3), "
                               "to show what the Hertzian correction changes",
 }
+
+LIMITS = (
+    Limit("periodic_walls", "walls (in a periodic domain)", "one particle material; each wall softer than "
+          "Y*(wall box) = sqrt(2) Y*(plane) allows; no rigid wall", "unsupported",
+          "in a periodic cell a plane is a box, whose Mindlin contact has R* = R/2; its own material "
+          "(mapping.yade_box_wall_material) restores R* = R by a compliance (1 - nu'^2)/E' = 1/(sqrt(2) Y*) - "
+          "(1 - nu_p^2)/E_p, which must be positive and is per particle material: a rigid wall (or one much stiffer "
+          "than the particles) would need a negative one", lambda sc: _periodic_wall_problem(sc)),
+    Limit("plastic", "contact.damping.restitution", "0 <= e <= 1", "note",
+          "beta = 1 (critical damping), betan = sqrt(5/6); YADE clamps the damped normal force at zero, so the "
+          "bead still leaves: the clamped Hertz model gives e = 0.1353 (measured 0.1292 at T_c/50, glass on glass "
+          "at 0.2 m/s); exact for tensile = 'clamped', the approximation of damping.tensile_allowed otherwise",
+          lambda sc: _plastic(sc)),
+)
 
 CAPABILITIES = {
     "sphere": EXACT,
@@ -172,6 +186,31 @@ def _walls(sc: Scenario, hertzian: bool) -> dict:
     if sc.stages:
         walls = [dict(e, sign=w.sign, area=sc.cross_section(w)) for e, w in zip(walls, sc.walls)]
     return {"walls": walls, "wall_geometry": {"hertzian": hertzian}}
+
+
+def _plastic(sc: Scenario) -> str | None:
+    d = sc.contact.damping
+    return "e = 0" if d is not None and d.restitution == 0.0 else None
+
+
+def _periodic_wall_problem(sc: Scenario) -> str | None:
+    """Why the walls of a periodic scene cannot be YADE box walls (None if they can, or the scene is open)."""
+    if not (sc.walls and any(sc.domain.periodic)):
+        return None
+    rigid = [w.name for w in sc.walls if w.rigid]
+    if rigid:
+        return f"rigid wall(s) {rigid} in a periodic domain"
+    materials = sorted({p.material for p in sc.particles})
+    if len(materials) != 1:
+        return f"walls in a periodic domain with particles of {len(materials)} materials {materials}"
+    mp = sc.material(materials[0])
+    for w in sc.walls:
+        mw = sc.material(w.material)
+        try:
+            mapping.yade_box_wall_material(mp.youngs_modulus, mp.poisson_ratio, mw.youngs_modulus, mw.poisson_ratio)
+        except ValueError:
+            return f"wall {w.name!r} of E = {mw.youngs_modulus:.4g} Pa against particles of E = {mp.youngs_modulus:.4g} Pa"
+    return None
 
 
 def _rigid(sc: Scenario, w) -> dict:
@@ -369,6 +408,7 @@ class YadeAdapter(Adapter):
 
     name = "yade"
     capabilities = CAPABILITIES
+    limits = LIMITS
     env_var = "DEMXVAL_YADE_PYTHON"
     install_hint = "apt-get install -y yade"
     adapter_version = "1"

@@ -13,6 +13,9 @@ from .studies import study_names
 
 
 def _validate(args) -> int:
+    from .capabilities import assessment_lines
+
+    engines = _engine_list(args.engines)
     status = 0
     for path in args.files:
         try:
@@ -24,7 +27,23 @@ def _validate(args) -> int:
         print(f"{path}: ok  name={sc.meta.name}  hash={sc.content_hash()}")
         print(f"  dt = {sc.dt:.6g} s ({sc.dt / sc.rayleigh_time():.3g} T_Rayleigh), steps = {sc.n_steps}")
         print(f"  features: {', '.join(sorted(sc.features()))}")
+        if engines:
+            print("  engines (declared capabilities and limits; nothing is run):")
+            print("\n".join(assessment_lines(sc, engines)))
     return status
+
+
+def _engine_list(text: str | None) -> list[str]:
+    """``--engines``: ``all``, a comma-separated list, or none; an unknown name is a usage error."""
+    from .adapters import ENGINES
+
+    if not text:
+        return []
+    names = list(ENGINES) if text == "all" else [e.strip() for e in text.split(",") if e.strip()]
+    unknown = [e for e in names if e not in ENGINES]
+    if unknown:
+        raise SystemExit(f"demxval: unknown engine(s) {unknown}; known: {', '.join(ENGINES)} (or all)")
+    return names
 
 
 def _translate(args) -> int:
@@ -86,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True)
     v = sub.add_parser("validate", help="check scenario files (paths, or library names: " + ", ".join(library_names()) + ")")
     v.add_argument("files", nargs="+")
+    v.add_argument("--engines", default=None, metavar="all|E1,E2",
+                   help="also say, per engine, whether it will run the scene, approximate it or refuse it, and why "
+                        "(from the adapters' declared capabilities and limits; nothing is run)")
     v.set_defaults(func=_validate)
     t = sub.add_parser("translate", help="write an engine's input files for a scenario, without running them")
     t.add_argument("scenario")

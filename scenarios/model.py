@@ -165,12 +165,13 @@ class Damping(Frozen):
     """Normal and tangential viscous damping of the Hertz-Mindlin contact.
 
     ``restitution`` is the coefficient of restitution e that sets the damping ratio
-    beta = -ln e / sqrt(ln^2 e + pi^2) (see :func:`physics.beta_from_restitution`).
+    beta = -ln e / sqrt(ln^2 e + pi^2) (see :func:`physics.beta_from_restitution`); e = 0, perfectly
+    plastic, is beta = 1 (critical damping), which not every engine can do (its limits say).
     ``tensile`` says whether the damped normal force may turn attractive at the end of a
     contact ("allowed", the LIGGGHTS default and the paper's model) or is clamped at zero.
     """
 
-    restitution: Annotated[float, Field(gt=0.0, le=1.0)]
+    restitution: Annotated[float, Field(ge=0.0, le=1.0)]
     tensile: Literal["allowed", "clamped"] = "allowed"
 
 

@@ -62,20 +62,25 @@ def beta_from_restitution(e: float) -> float:
 
     ``beta = -ln(e) / sqrt(ln(e)^2 + pi^2)`` (positive convention, 0 for e = 1). The paper's
     beta = 0.0163 is e = 0.9501. The normal damping coefficient of a contact is then
-    ``gamma_n = 2 sqrt(5/6) beta sqrt(S_n m*)`` with ``S_n = 2 Y* sqrt(R* delta)``.
+    ``gamma_n = 2 sqrt(5/6) beta sqrt(S_n m*)`` with ``S_n = 2 Y* sqrt(R* delta)``. e = 0
+    (perfectly plastic) is the limit beta = 1, critical damping.
     """
-    if not 0.0 < e <= 1.0:
-        raise ValueError(f"restitution must be in (0, 1], got {e!r}")
+    if not 0.0 <= e <= 1.0:
+        raise ValueError(f"restitution must be in [0, 1], got {e!r}")
     if e == 1.0:
         return 0.0
+    if e == 0.0:
+        return 1.0
     ln_e = math.log(e)
     return -ln_e / math.sqrt(ln_e**2 + math.pi**2)
 
 
 def restitution_from_beta(beta: float) -> float:
-    """Inverse of :func:`beta_from_restitution`: ``e = exp(-pi beta / sqrt(1 - beta^2))``."""
-    if not 0.0 <= beta < 1.0:
-        raise ValueError(f"beta must be in [0, 1), got {beta!r}")
+    """Inverse of :func:`beta_from_restitution`: ``e = exp(-pi beta / sqrt(1 - beta^2))`` (0 at beta = 1)."""
+    if not 0.0 <= beta <= 1.0:
+        raise ValueError(f"beta must be in [0, 1], got {beta!r}")
+    if beta == 1.0:
+        return 0.0
     return math.exp(-math.pi * beta / math.sqrt(1.0 - beta**2))
 
 
