@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .scenarios import ScenarioError, library_names, load_scenario
+from .scenarios import ScenarioError, library_names, load_scenario, load_scenarios
 from .studies import DEFAULT as DEFAULT_SUITE
 from .studies import study_names
 
@@ -19,17 +19,21 @@ def _validate(args) -> int:
     status = 0
     for path in args.files:
         try:
-            sc = load_scenario(path)
+            scenes = load_scenarios(path)
         except ScenarioError as err:
             print(err, file=sys.stderr)
             status = 1
             continue
-        print(f"{path}: ok  name={sc.meta.name}  hash={sc.content_hash()}")
-        print(f"  dt = {sc.dt:.6g} s ({sc.dt / sc.rayleigh_time():.3g} T_Rayleigh), steps = {sc.n_steps}")
-        print(f"  features: {', '.join(sorted(sc.features()))}")
-        if engines:
-            print("  engines (declared capabilities and limits; nothing is run):")
-            print("\n".join(assessment_lines(sc, engines)))
+        if scenes[0].meta.family is not None:
+            print(f"{path}: ok  family {scenes[0].meta.family.name!r} of {len(scenes)} members")
+        for sc in scenes:
+            where = f"  member {sc.meta.name}" if sc.meta.family is not None else f"{path}"
+            print(f"{where}: ok  name={sc.meta.name}  hash={sc.content_hash()}")
+            print(f"  dt = {sc.dt:.6g} s ({sc.dt / sc.rayleigh_time():.3g} T_Rayleigh), steps = {sc.n_steps}")
+            print(f"  features: {', '.join(sorted(sc.features()))}")
+            if engines:
+                print("  engines (declared capabilities and limits; nothing is run):")
+                print("\n".join(assessment_lines(sc, engines)))
     return status
 
 

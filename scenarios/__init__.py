@@ -2,5 +2,7 @@
 
 from .loader import ScenarioError, library_names, library_path, load_scenario, scenario_from_dict
 from .model import Scenario
+from .families import load_scenarios, scenarios_from_dict  # noqa: E402 - families builds on the loader
 
-__all__ = ["Scenario", "ScenarioError", "load_scenario", "scenario_from_dict", "library_names", "library_path"]
+__all__ = ["Scenario", "ScenarioError", "load_scenario", "load_scenarios", "scenario_from_dict", "scenarios_from_dict",
+           "library_names", "library_path"]

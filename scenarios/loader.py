@@ -64,6 +64,9 @@ def scenario_from_dict(data: dict, source: str = "<dict>", base_dir=None) -> Sce
     ``particle_sets`` and ``packing`` are resolved into explicit particles first
     (:func:`generate.resolve`); ``base_dir`` is where relative packing paths start.
     """
+    if isinstance(data, dict) and "family" in data:
+        raise ScenarioError(source, ["family: this file is a family of scenes; read it with load_scenarios() "
+                                     "(demxval run and demxval validate do)"])
     try:
         data = resolve(data, base_dir)
     except ValueError as err:
@@ -74,18 +77,23 @@ def scenario_from_dict(data: dict, source: str = "<dict>", base_dir=None) -> Sce
         raise ScenarioError(source, format_validation_error(err)) from None
 
 
+def read_scenario_tables(path: Path) -> dict:
+    """The TOML tables of a scenario file; :class:`ScenarioError` for a missing file or bad TOML."""
+    try:
+        return tomllib.loads(path.read_text())
+    except (FileNotFoundError, IsADirectoryError):
+        raise ScenarioError(str(path), [f"no such file; library scenarios: {', '.join(library_names())}"]) from None
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(str(path), [f"not valid TOML: {err}"]) from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Load a scenario file; a bare name (no suffix, no slash) is looked up in the library."""
     path = Path(path)
     if not path.exists() and path.suffix == "" and len(path.parts) == 1:
         path = library_path(path.name)
-    try:
-        text = path.read_text()
-        data = tomllib.loads(text)
-    except FileNotFoundError:
-        raise ScenarioError(str(path), [f"no such file; library scenarios: {', '.join(library_names())}"]) from None
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(str(path), [f"not valid TOML: {err}"]) from None
+    data = read_scenario_tables(path)
+    text = path.read_text()
     stamp = None
     if isinstance(data.get("packing"), dict) and "file" in data["packing"]:
         pk = Path(str(data["packing"]["file"]))

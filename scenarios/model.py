@@ -55,6 +55,23 @@ class Frozen(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
 
+class Swept(Frozen):
+    """One quantity a family varies, as one member has it: ``name`` is the field path or the named
+    parameter, ``label`` its short name, ``value`` the member's value in ``unit`` (SI; degrees for angles)."""
+
+    name: str
+    label: str
+    value: float
+    unit: str = ""
+
+
+class FamilyTag(Frozen):
+    """Which family a scene is a member of (``[family]`` of its file, see ``scenarios/families.py``)."""
+
+    name: str
+    swept: Annotated[tuple[Swept, ...], Field(min_length=1)]
+
+
 class Meta(Frozen):
     """Identity and provenance of a scenario."""
 
@@ -62,6 +79,16 @@ class Meta(Frozen):
     description: str = ""
     #: choices the scene makes where the reference is silent (see seed NOTES.md "assumed")
     assumptions: tuple[str, ...] = ()
+    #: set by a family's expansion, never written by hand
+    family: FamilyTag | None = None
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        """A scene of no family dumps (and hashes) as before families existed."""
+        data = handler(self)
+        if self.family is None:
+            data.pop("family", None)
+        return data
 
 
 class Domain(Frozen):

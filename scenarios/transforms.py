@@ -1,8 +1,19 @@
-"""Scene transformations the studies share: the same scene at another timestep or incidence angle."""
+"""Scene transformations: the same scene at another timestep, incidence angle, impact speed or radius.
+
+Each is also a *named parameter* a family can vary (:data:`PARAMETERS`): a derived quantity that
+sets several fields at once (an incidence angle sets the velocity components), where a field path
+sets one. Transformations of the impact (angle, speed, radius) keep the gap and the direction of
+approach, and re-time the run: the approach at the new normal speed, then as many contact times
+after first touch as the base scene recorded (at least 1.5 times 1.25, if the base never touches).
+"""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
 
 from .model import Scenario
 
@@ -14,15 +25,47 @@ def at_fraction(sc: Scenario, fraction: float) -> Scenario:
     return sc.with_changes(timestep=ts)
 
 
+def _two_bodies(sc: Scenario, what: str) -> None:
+    n, w = len(sc.particles), len(sc.walls)
+    if not ((n == 2 and w == 0) or (n == 1 and w == 1)):
+        raise ValueError(f"{what} needs a two-body scene (two particles, or one particle and one wall); "
+                         f"this one has {n} particle(s) and {w} wall(s)")
+
+
+def _gap_and_normal_speed(sc: Scenario) -> tuple[float, float]:
+    """Surface gap [m] and normal approach speed [m/s] of a two-body scene at t = 0."""
+    p = sc.particles
+    if sc.walls:
+        w = sc.walls[0]
+        return w.sign * (p[0].position[w.axis] - w.offset) - p[0].radius, -w.sign * p[0].velocity[w.axis]
+    d = np.array(p[1].position) - np.array(p[0].position)
+    n = d / np.linalg.norm(d)
+    return float(np.linalg.norm(d)) - p[0].radius - p[1].radius, float((np.array(p[0].velocity) - p[1].velocity) @ n)
+
+
+def _retimed(base: Scenario, new: Scenario) -> Scenario:
+    """``new`` with a run that covers its approach and as many contact times after touch as ``base`` had."""
+    if new.run is None:
+        return new
+    gap0, vn0 = _gap_and_normal_speed(base)
+    gap, vn = _gap_and_normal_speed(new)
+    if not vn > 0.0:
+        raise ValueError(f"the bodies do not approach (normal speed {vn:.4g} m/s)")
+    after = (base.run.duration - gap0 / vn0) / base.hertz_time() if vn0 > 0.0 else 0.0
+    duration = gap / vn + max(after, 1.875) * new.hertz_time()
+    return new.with_changes(run={"duration": duration})
+
 
 def at_angle(sc: Scenario, degrees: float) -> Scenario:
     """A one-bead-on-a-plane scene re-aimed at ``degrees`` from the wall normal, same speed.
 
-    The tangential velocity keeps the base scene's direction; the run lasts the approach, 1.5 elastic contact
-    times at the new normal speed and a margin of a quarter of that.
+    The tangential velocity keeps the base scene's direction (the wall's second in-plane axis if it
+    has none); the run is re-timed (module docstring).
     """
-    from .physics import effective_youngs_modulus, hertz_contact_time
-
+    if not (len(sc.particles) == 1 and len(sc.walls) == 1):
+        raise ValueError("incidence_angle needs one particle and one wall (a bead on a plane)")
+    if not 0.0 <= degrees < 90.0:
+        raise ValueError("allowed 0 <= angle < 90 deg (from the wall normal)")
     p, w = sc.particles[0], sc.walls[0]
     speed = math.sqrt(sum(v * v for v in p.velocity))
     th = math.radians(degrees)
@@ -33,12 +76,65 @@ def at_angle(sc: Scenario, degrees: float) -> Scenario:
         tang, norm_t = [1.0 if k == (w.axis + 2) % 3 else 0.0 for k in range(3)], 1.0
     vel = [v_t * c / norm_t for c in tang]
     vel[w.axis] = -w.sign * v_n
-    gap = w.sign * (p.position[w.axis] - w.offset) - p.radius
-    m = sc.material(p.material)
-    y = effective_youngs_modulus(m.youngs_modulus, m.poisson_ratio, *sc.wall_moduli(w))
-    t_c = hertz_contact_time(y, p.radius, sc.particle_mass(0), v_n)
-    meta = sc.meta.model_dump(mode="json")
-    meta["name"] = f"{sc.meta.name}-{degrees:g}deg"
-    particles = [p.model_dump(mode="json") | {"velocity": vel}]
-    return sc.with_changes(meta=meta, particles=particles, run={"duration": (gap / v_n + 1.5 * t_c) * 1.25})
+    return _retimed(sc, sc.with_changes(particles=[p.model_dump(mode="json") | {"velocity": vel}]))
 
+
+def at_speed(sc: Scenario, speed: float) -> Scenario:
+    """A two-body scene with every velocity scaled so that the relative speed at t = 0 is ``speed`` [m/s]."""
+    _two_bodies(sc, "impact_speed")
+    if not speed > 0.0:
+        raise ValueError("allowed > 0 m/s")
+    v = [np.array(p.velocity, dtype=float) for p in sc.particles]
+    rel = float(np.linalg.norm(v[0] - v[1] if len(v) == 2 else v[0]))
+    if rel == 0.0:
+        raise ValueError("impact_speed: the bodies have no relative velocity to scale")
+    particles = [p.model_dump(mode="json") | {"velocity": [float(c) * speed / rel for c in p.velocity]}
+                 for p in sc.particles]
+    ts = sc.timestep.model_dump(mode="json")
+    if ts.get("impact_velocity") is not None:
+        ts["impact_velocity"] = ts["impact_velocity"] * speed / rel
+    return _retimed(sc, sc.with_changes(particles=particles, timestep=ts))
+
+
+def at_radius(sc: Scenario, radius: float) -> Scenario:
+    """A two-body scene whose particle 0 has ``radius`` [m] (the other scaled alike), surface gaps kept."""
+    _two_bodies(sc, "radius")
+    if not radius > 0.0:
+        raise ValueError("allowed > 0 m")
+    scale = radius / sc.particles[0].radius
+    ps = [p.model_dump(mode="json") for p in sc.particles]
+    if sc.walls:
+        w = sc.walls[0]
+        ps[0]["position"][w.axis] += w.sign * (radius - sc.particles[0].radius)
+    else:
+        x0, x1 = (np.array(p.position, dtype=float) for p in sc.particles)
+        n = (x1 - x0) / np.linalg.norm(x1 - x0)
+        ps[0]["position"] = (x0 - n * (scale - 1.0) * sc.particles[0].radius).tolist()
+        ps[1]["position"] = (x1 + n * (scale - 1.0) * sc.particles[1].radius).tolist()
+    for p, old in zip(ps, sc.particles):
+        p["radius"] = old.radius * scale
+    return _retimed(sc, sc.with_changes(particles=ps))
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A named parameter a family can vary: its unit, short label, and the transformation it applies."""
+
+    name: str
+    unit: str
+    label: str
+    apply: Callable[[Scenario, float], Scenario]
+    doc: str
+
+
+#: the named parameters of families (docs/scenario-format.md lists them)
+PARAMETERS = {p.name: p for p in (
+    Parameter("incidence_angle", "deg", "angle", at_angle,
+              "angle of the bead's velocity from the wall normal, speed kept (one bead on one plane)"),
+    Parameter("impact_speed", "m/s", "v", at_speed,
+              "relative speed of the two bodies at t = 0, direction kept (two-body scenes)"),
+    Parameter("radius", "m", "r", at_radius,
+              "radius of particle 0, the other scaled alike, surface gaps kept (two-body scenes)"),
+    Parameter("hertz_fraction", "", "dt", at_fraction,
+              "timestep as a fraction of the Hertz contact time"),
+)}

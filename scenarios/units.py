@@ -60,9 +60,25 @@ def to_si(value: object, kind: str) -> float:
     return float(q.to_base_units().magnitude)
 
 
+class ToSI:
+    """The conversion a quantity field applies, ``to_si(value, kind)``; the field's kind is readable
+    (the JSON schema and families name a field's unit from it)."""
+
+    def __init__(self, kind: str):
+        self.kind = kind
+
+    def __call__(self, value: object) -> float:
+        return to_si(value, self.kind)
+
+    @property
+    def unit(self) -> str:
+        """The SI unit of the kind (m, Pa, ...)."""
+        return DIMENSIONS[self.kind][1]
+
+
 def quantity(kind: str) -> BeforeValidator:
     """A pydantic validator that turns a unit string of ``kind`` into an SI float."""
-    return BeforeValidator(lambda v: to_si(v, kind))
+    return BeforeValidator(ToSI(kind))
 
 
 Length = Annotated[float, quantity("length")]
