@@ -81,26 +81,56 @@ def _engines(args) -> int:
 
 
 def _report(args) -> int:
-    from .studies import run_study
-
     if args.suite not in study_names():
         print(f"unknown suite {args.suite!r}; known: {', '.join(study_names())}", file=sys.stderr)
         return 2
-    from .runs_cli import SETUP_ERRORS, execution_options
+    if args.suite == "user":
+        print("demxval report: the user study runs your files: demxval run FILE|DIR|GLOB ...", file=sys.stderr)
+        return 2
+    return _study(args, args.suite, None, "report")
 
-    engines = args.engines.split(",") if args.engines else None
+
+def _run(args) -> int:
+    from .studies.user import scenes
+
     try:
-        path = run_study(args.suite, Path(args.out), Path(args.store), engines=engines, timeout=args.timeout,
-                         **execution_options(args))
+        inputs = scenes(args.inputs)  # every file validated before any engine starts
+    except ScenarioError as err:
+        print(err, file=sys.stderr)
+        return 1
+    print(f"{len(inputs)} scene(s) from {len(args.inputs)} input(s)", file=sys.stderr)
+    return _study(args, "user", inputs, "run")
+
+
+def _study(args, name: str, inputs, verb: str) -> int:
+    """Run a registered study with the command line's execution options; the report's path, or why not."""
+    from .runs_cli import SETUP_ERRORS, execution_options
+    from .studies import run_study
+
+    engines = _engine_list(args.engines) or None
+    try:
+        path = run_study(name, Path(args.out), Path(args.store), engines=engines, timeout=args.timeout,
+                         inputs=inputs, **execution_options(args))
     except SETUP_ERRORS as err:
-        print(f"demxval report: {err}", file=sys.stderr)
+        print(f"demxval {verb}: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"\ndemxval report: interrupted; finished runs are kept in {args.store} and reused next time",
+        print(f"\ndemxval {verb}: interrupted; finished runs are kept in {args.store} and reused next time",
               file=sys.stderr)
         return 130
     print(f"report written: {path}")
     return 0
+
+
+def _matrix_options(p: argparse.ArgumentParser) -> None:
+    """What report and run share: report folder, run store, engines, timeout, execution options."""
+    from .runs_cli import add_execution_options
+
+    p.add_argument("--out", default="demxval-report", help="report folder (default: ./demxval-report)")
+    p.add_argument("--store", default="demxval-runs", help="run store folder (default: ./demxval-runs)")
+    p.add_argument("--engines", default=None, help="comma-separated subset of engines (or all)")
+    p.add_argument("--timeout", type=float, default=600.0, help="per-run timeout in seconds")
+    add_execution_options(p)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -124,15 +154,17 @@ def build_parser() -> argparse.ArgumentParser:
     e.set_defaults(func=_engines)
     r = sub.add_parser("report", help="run a suite on every installed engine and write the report")
     r.add_argument("--suite", default=DEFAULT_SUITE,
-                   help=f"named study (default: {DEFAULT_SUITE}, the first look); one of: {', '.join(study_names())}")
-    r.add_argument("--out", default="demxval-report", help="report folder (default: ./demxval-report)")
-    r.add_argument("--store", default="demxval-runs", help="run store folder (default: ./demxval-runs)")
-    r.add_argument("--engines", default=None, help="comma-separated subset of engines")
-    r.add_argument("--timeout", type=float, default=600.0, help="per-run timeout in seconds")
+                   help=f"named study (default: {DEFAULT_SUITE}, the first look); one of: "
+                        f"{', '.join(n for n in study_names() if n != 'user')}")
+    _matrix_options(r)
     r.set_defaults(func=_report)
-    from .runs_cli import add_execution_options, add_runs_parser
+    u = sub.add_parser("run", help="run your scenario files on every engine that supports them and write the report")
+    u.add_argument("inputs", nargs="+", metavar="FILE|DIR|GLOB",
+                   help="scenario files, folders (their *.toml), globs (quote them) or library names; families expand")
+    _matrix_options(u)
+    u.set_defaults(func=_run)
+    from .runs_cli import add_runs_parser
 
-    add_execution_options(r)
     add_runs_parser(sub)
     from .studies.regress import add_regress_parser
 

@@ -33,16 +33,53 @@ class Measurement:
 
 
 @dataclass(frozen=True)
+class Validity:
+    """Where a reference holds, and whether this scene is inside.
+
+    Attributes
+    ----------
+    reference : str
+        Which theory (``"Hertz impact ODE"``, ``"rigid-body impulse theory"``).
+    holds : str
+        Where it holds, in words, with its conditions.
+    inside : bool
+        Whether the scene meets them.
+    detail : str
+        The scene's numbers for the conditions (why it is outside, or how far inside).
+    condition : str
+        The condition the scene fails (or meets), in a few words (``"in gross sliding only"``).
+    """
+
+    reference: str
+    holds: str
+    inside: bool
+    detail: str = ""
+    condition: str = ""
+
+    @property
+    def reason(self) -> str:
+        """What a "no reference" verdict says: which theory, the condition, and this scene's numbers."""
+        return f"{self.reference} holds {self.condition or self.holds}" + (f"; here {self.detail}" if self.detail else "")
+
+
+@dataclass(frozen=True)
 class Comparison:
     """A measurement set against a reference value of the same name.
 
     ``relative_error`` is ``(measured - reference) / |reference|`` (signed), see
-    :func:`relative_error`.
+    :func:`relative_error`; ``nan`` when the scene is outside the reference's domain
+    (``validity.inside`` False: there is no reference to compare with, ``validity.reason`` says why).
     """
 
     measured: Measurement
     reference: Measurement
     relative_error: float
+    validity: Validity | None = None
+
+    @property
+    def outside(self) -> str:
+        """Why the reference does not hold for this scene ('' when it does)."""
+        return self.validity.reason if self.validity is not None and not self.validity.inside else ""
 
     @property
     def name(self) -> str:

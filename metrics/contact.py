@@ -25,10 +25,10 @@ import numpy as np
 from ..adapters.results import Results
 from ..scenarios import Scenario
 from ..scenarios.model import Wall
-from .base import Comparison, Measurement, relative_error
+from .base import Comparison, Measurement, Validity, relative_error
 from .theory import (
     ClosedForm, HertzContact, ImpactHistory, ObliqueRebound, PairRebound, closed_form, integrate_impact,
-    pair_spin_impact, sphere_plane_oblique,
+    pair_spin_impact, sliding_threshold, sphere_plane_oblique,
 )
 from .theory.hertz import RTOL
 
@@ -309,13 +309,16 @@ class ContactMetrics:
     """Measured single-contact quantities of a two-body record.
 
     ``contact_start`` and ``contact_end`` are the interpolated zero crossings of the overlap [s];
-    ``measurements`` are named as in the reference (:func:`reference_for`).
+    ``measurements`` are named as in the reference (:func:`reference_for`). ``incomplete`` says
+    why some are missing (a record that ends in contact, measured with ``partial=True``: no
+    duration and no rebound, ``contact_end`` nan), '' when all are there.
     """
 
     histories: Histories
     contact_start: float
     contact_end: float
     measurements: tuple[Measurement, ...]
+    incomplete: str = ""
 
     def __getitem__(self, name: str) -> Measurement:
         for m in self.measurements:
@@ -324,7 +327,23 @@ class ContactMetrics:
         raise KeyError(f"no measurement {name!r}; have {[m.name for m in self.measurements]}")
 
 
-def measure_contact(scenario: Scenario, results: Results) -> ContactMetrics:
+def _partial(h: Histories, t, d, exc: ValueError) -> ContactMetrics:
+    """The peaks of a record that ends in contact, when they lie inside it (else the error again)."""
+    inside = np.flatnonzero(d > 0.0)
+    if not inside.size or inside[0] == 0 or inside.size != len(d) - inside[0]:
+        raise exc
+    i0, i1 = int(inside[0]), len(d) - 1
+    k = i0 + int(np.argmax(d[i0:]))
+    if k >= len(d) - 2:  # still pressing in at the end: no peak to measure
+        raise exc
+    t_a, e_a = _crossing(t, d, i0 - 1, i0, i0 - 2)
+    ms = _peak("max_overlap", "m", t, d, i0, i1 - 1)
+    if h.force is not None and int(np.argmax(h.force[i0:])) + i0 < len(d) - 2:
+        ms += _peak("max_normal_force", "N", t, h.force, i0, i1 - 1)
+    return ContactMetrics(h, t_a, math.nan, tuple(ms), str(exc))
+
+
+def measure_contact(scenario: Scenario, results: Results, partial: bool = False) -> ContactMetrics:
     """Contact duration, peak overlap and force, restitution (and oblique rebound) of a record.
 
     Parameters
@@ -333,6 +352,9 @@ def measure_contact(scenario: Scenario, results: Results) -> ContactMetrics:
         A two-body scene.
     results : Results
         Its record, one contact inside it, starting and ending out of contact.
+    partial : bool
+        For a record that ends in contact, return the peaks it holds (``incomplete`` says why the
+        rest is missing) instead of raising.
 
     Returns
     -------
@@ -344,7 +366,12 @@ def measure_contact(scenario: Scenario, results: Results) -> ContactMetrics:
     """
     h = histories(scenario, results)
     t, d = h.time, h.overlap
-    i0, i1 = contact_window(t, d)
+    try:
+        i0, i1 = contact_window(t, d)
+    except ValueError as exc:
+        if partial and "ends in contact" in str(exc):
+            return _partial(h, t, d, exc)
+        raise
     t_a, e_a = _crossing(t, d, i0 - 1, i0, i0 - 2)
     t_b, e_b = _crossing(t, d, i1 + 1, i1, i1 + 2)
     ms = [Measurement("contact_duration", t_b - t_a, "s", e_a + e_b,
@@ -426,6 +453,27 @@ def hertz_contact(scenario: Scenario) -> HertzContact:
                                 p1.radius, scenario.particle_mass(1), mat1.youngs_modulus, mat1.poisson_ratio)
 
 
+#: the reference neglects drag: it holds while drag changes the impact speed by less than this
+#: (gamma (t_touch + t_c) / m), a tenth of the tightest tolerance it is judged by (the Hertz peaks, 1e-3)
+DRAG_NEGLIGIBLE = 1e-4
+NORMAL_REFERENCE = "the Hertz impact ODE"
+NORMAL_HOLDS = ("for the scenario's contact law (Hertz normal force and its viscoelastic damping, tensile force "
+                "allowed or clamped as set) between two bodies that meet in free flight, drag negligible, and part "
+                "again; at any overlap for the model, as the physics of elastic spheres for small strain "
+                "(delta_max / R* << 1)")
+OBLIQUE_REFERENCE = "rigid-body impulse theory with Coulomb friction"
+OBLIQUE_HOLDS = ("in gross sliding only: the slip never stops during the contact (|u| >= 7/2 mu (1 + e) v_n; a bead "
+                 "on a plane without spin: tan(theta) >= 7/2 mu (1 + e)), friction in the plane of incidence and no "
+                 "rolling resistance; below, the rebound depends on the tangential compliance (Maw, Barber & "
+                 "Fawcett 1976), which rigid bodies do not have")
+KINEMATICS = "free-flight kinematics"
+KINEMATICS_HOLDS = "from the initial state to first touch, drag negligible"
+#: metric -> which part of the theory gives its reference
+NORMAL_METRICS = ("contact_duration", "max_overlap", "max_normal_force", "normal_restitution")
+OBLIQUE_METRIC_NAMES = ("rebound_angle", "tangential_restitution", "rebound_angular_velocity",
+                        "rebound_angular_velocity_1")
+
+
 @dataclass(frozen=True, eq=False)
 class ContactReference:
     """The theory of a two-body scene.
@@ -437,7 +485,8 @@ class ContactReference:
     approach : Approach
         Free flight to first touch.
     history : ImpactHistory
-        The normal impact integrated (elastic or damped, tensile allowed or clamped).
+        The normal impact integrated (elastic or damped, tensile allowed or clamped); its
+        ``finished`` is False when the bodies do not part (e = 0 with the tensile force allowed).
     elastic : ClosedForm
         Closed-form elastic impact at the same speed (equal to ``history`` when undamped).
     oblique : ObliqueRebound or PairRebound or None
@@ -446,6 +495,11 @@ class ContactReference:
         Reference values under the names :func:`measure_contact` uses.
     notes : tuple of str
         What the reference neglects or omits.
+    validity : dict of str to Validity
+        Per measurement name (and per oblique metric the theory cannot give): where its
+        reference holds and whether this scene is inside (:func:`compare` uses it).
+    damping : (float, str)
+        The restitution and tensile choice of the normal impact ((1, "allowed") when elastic).
     """
 
     kind: str
@@ -456,6 +510,9 @@ class ContactReference:
     oblique: ObliqueRebound | PairRebound | None
     measurements: tuple[Measurement, ...]
     notes: tuple[str, ...] = field(default=())
+    validity: dict = field(default_factory=dict)
+    #: the restitution and tensile choice the normal impact was integrated with
+    damping: tuple[float, str] = (1.0, "allowed")
 
 
 def _normal_measurements(hist: ImpactHistory, speed: float, note: str) -> list[Measurement]:
@@ -469,17 +526,23 @@ def _normal_measurements(hist: ImpactHistory, speed: float, note: str) -> list[M
 
 
 def _oblique_reference(scenario: Scenario, app: Approach, hist: ImpactHistory):
-    """Rigid-body oblique rebound of the scene, its measurements and notes (None if head-on)."""
+    """Rigid-body oblique rebound of the scene, its measurements and notes (None if head-on).
+
+    The measurements are given in every regime (the theory's numbers); whether they hold is
+    :func:`_oblique_validity`'s to say.
+    """
     t_hat = _tangent(scenario, app.velocity, app.normal, app.spins)
     if t_hat is None:
         return None, [], []
     slip_dir_ok = _slip_in_plane(scenario, app, t_hat)
-    if scenario.contact.rolling is not None or not slip_dir_ok:
-        why = ("rolling resistance is not in the rigid-body theory" if slip_dir_ok
-               else "the contact slip is not along the plane of incidence (3D friction)")
-        return None, [], [f"no tangential reference: {why}"]
     a = np.cross(t_hat, app.normal)
     v_n, v_t = app.speed, float(app.velocity @ t_hat)
+    incidence = [Measurement("incidence_angle", math.atan2(v_t, v_n), "rad", None, "from the normal")]
+    if scenario.contact.rolling is not None or not slip_dir_ok or not hist.finished:
+        why = ("rolling resistance is not in the rigid-body theory" if scenario.contact.rolling is not None
+               else "the contact slip is not along the plane of incidence (3D friction)" if not slip_dir_ok
+               else "the normal impact does not end, so there is no rebound")
+        return None, incidence, [f"no tangential reference: {why}"]
     w = [float(s @ a) for s in app.spins]
     mu, e = scenario.contact.friction, hist.restitution
     factor = 1.0 - 2.0 * hist.tensile_impulse / hist.impulse
@@ -493,8 +556,7 @@ def _oblique_reference(scenario: Scenario, app: Approach, hist: ImpactHistory):
                                scenario.particle_mass(1), ps[1].radius, w[0], w[1], v_t, factor)
         vt_out = v_t + reb.tangential_velocity_changes[0] - reb.tangential_velocity_changes[1]
         spins_out = reb.angular_velocities
-    ms = [Measurement("incidence_angle", math.atan2(v_t, v_n), "rad", None, "from the normal"),
-          Measurement("rebound_angle", math.atan2(vt_out, e * v_n), "rad", None, note)]
+    ms = incidence + [Measurement("rebound_angle", math.atan2(vt_out, e * v_n), "rad", None, note)]
     if abs(v_t) > 1e-9 * np.linalg.norm(app.velocity):
         ms.append(Measurement("tangential_restitution", vt_out / v_t, "1", None, note))
     for i, s in enumerate(spins_out):
@@ -510,8 +572,67 @@ def _slip_in_plane(scenario: Scenario, app: Approach, t_hat: np.ndarray) -> bool
     return bool(np.linalg.norm(slip - (slip @ t_hat) * t_hat) <= 1e-9 * max(np.linalg.norm(slip), app.speed))
 
 
+def _drag_effect(scenario: Scenario, app: Approach, hist: ImpactHistory) -> float:
+    """Relative change of the impact speed drag would make, ``gamma (t_touch + t_c) / m`` (0 without drag)."""
+    if scenario.drag is None:
+        return 0.0
+    m = min(scenario.particle_mass(i) for i in range(len(scenario.particles)))
+    t_c = hist.duration if hist.finished else hist.t[-1]
+    return scenario.drag.coefficient * (app.time + t_c) / m
+
+
+def _normal_validity(scenario: Scenario, ref_parts) -> dict[str, Validity]:
+    """Where the normal references hold, per metric, with the scene's numbers."""
+    app, hist, contact = ref_parts
+    drag = _drag_effect(scenario, app, hist)
+    strain = hist.max_overlap / contact.r_star
+    problems, conditions = [], []
+    if drag > DRAG_NEGLIGIBLE:
+        problems.append(f"drag changes the impact speed by ~{drag:.1e} (gamma (t_touch + t_c) / m > "
+                        f"{DRAG_NEGLIGIBLE:g}): reduce the drag or the approach distance")
+        conditions.append("with drag negligible")
+    if strain >= 1.0:
+        problems.append(f"the overlap exceeds R* (delta_max / R* = {strain:.3g}): the bodies pass through each other")
+        conditions.append("for overlaps below R*")
+    detail = "; ".join(problems) or f"delta_max / R* = {strain:.2e}" + (f", drag effect {drag:.1e}" if drag else "")
+    base = Validity(NORMAL_REFERENCE, NORMAL_HOLDS, not problems, detail, " and ".join(conditions))
+    unended = Validity(NORMAL_REFERENCE, NORMAL_HOLDS, False, "the contact does not end within 17 elastic contact "
+                       "times (critical damping: e = 0 with the tensile force allowed); set tensile = 'clamped' "
+                       "or e > 0 for a rebound to compare", "for contacts that end (the bodies part again)")
+    out = {m: base for m in NORMAL_METRICS}
+    if not hist.finished:
+        out.update(contact_duration=unended, normal_restitution=unended)
+    kin = Validity(KINEMATICS, KINEMATICS_HOLDS, drag <= DRAG_NEGLIGIBLE, f"drag effect {drag:.1e}" if drag else "",
+                   "with drag negligible")
+    out.update(impact_speed=kin, incidence_angle=kin)
+    return out
+
+
+def _stick_detail(reb, scenario: Scenario, e: float) -> str:
+    """The numbers of a contact that stops slipping: for a bead on a plane, tan(theta) against the threshold."""
+    what = "the slip stops before the bodies part (stick-slip regime, where the rebound is the contact's compliance)"
+    if isinstance(reb, ObliqueRebound):
+        thr = sliding_threshold(scenario.contact.friction, e)
+        return f"{what}: tan(theta) = {math.tan(reb.incidence_angle):.3g} < 7/2 mu (1 + e) = {thr:.3g}"
+    return what
+
+
+def _oblique_validity(reb, notes: list[str], normal: Validity, scenario: Scenario, e: float) -> dict[str, Validity]:
+    """Where the rigid-body rebound holds (gross sliding), per oblique metric."""
+    cond = "in gross sliding only"
+    if reb is None:
+        why = next((n.removeprefix("no tangential reference: ") for n in notes if n.startswith("no tangential")), "")
+        v = Validity(OBLIQUE_REFERENCE, OBLIQUE_HOLDS, False, why, cond) if why else None
+    elif reb.regime != "sliding":
+        v = Validity(OBLIQUE_REFERENCE, OBLIQUE_HOLDS, False, _stick_detail(reb, scenario, e), cond)
+    else:
+        v = Validity(OBLIQUE_REFERENCE, OBLIQUE_HOLDS, normal.inside, "gross sliding" + (
+            "" if normal.inside else f"; but the normal impulse is outside its own reference: {normal.detail}"), cond)
+    return {m: v for m in OBLIQUE_METRIC_NAMES} if v is not None else {}
+
+
 def reference_for(scenario: Scenario, rtol: float = RTOL) -> ContactReference:
-    """Build the theory matching a two-body scene.
+    """Build the theory matching a two-body scene, and where each of its numbers holds.
 
     Parameters
     ----------
@@ -527,21 +648,31 @@ def reference_for(scenario: Scenario, rtol: float = RTOL) -> ContactReference:
         at the free-flight approach speed, with gravity towards a plane acting during the
         contact; for oblique or spinning impacts, the rigid-body rebound with the scene's
         friction, the integrated restitution and the friction impulse ``mu int |F_n| dt``.
+        ``validity`` says, per metric, where each holds (:data:`NORMAL_HOLDS`,
+        :data:`OBLIQUE_HOLDS`) and whether the scene is inside. A contact that does not end
+        (e = 0 with the tensile force allowed) keeps its peaks; its duration and restitution
+        are ``nan``, outside.
+
+    Raises
+    ------
+    ValueError
+        For a scene that is not two bodies, or whose bodies never touch in free flight.
     """
     bodies = two_bodies(scenario)
     contact, app = hertz_contact(scenario), approach(scenario)
     damping = scenario.contact.damping
     e, tensile = (damping.restitution, damping.tensile) if damping is not None else (1.0, "allowed")
-    hist = integrate_impact(contact, app.speed, e, tensile, app.acceleration, rtol)
+    hist = integrate_impact(contact, app.speed, e, tensile, app.acceleration, rtol, unfinished=True)
     label = "elastic" if damping is None else f"damped e = {e}, tensile {tensile}"
     ms = _normal_measurements(hist, app.speed, f"Hertz impact ODE ({label}), rtol {rtol:g}")
     reb, obl_ms, notes = _oblique_reference(scenario, app, hist)
     if scenario.drag is not None:
-        m = min(scenario.particle_mass(i) for i in range(len(scenario.particles)))
         notes.append(f"drag neglected: relative effect ~ gamma (t_touch + t_c) / m = "
-                     f"{scenario.drag.coefficient * (app.time + hist.duration) / m:.1e}")
+                     f"{_drag_effect(scenario, app, hist):.1e}")
+    validity = _normal_validity(scenario, (app, hist, contact))
+    validity.update(_oblique_validity(reb, notes, validity["contact_duration"], scenario, hist.restitution))
     return ContactReference(bodies.kind, contact, app, hist, closed_form(contact, app.speed),
-                            reb, tuple(ms + obl_ms), tuple(notes))
+                            reb, tuple(ms + obl_ms), tuple(notes), validity, (e, tensile))
 
 
 # ============================================================================ comparison
@@ -561,14 +692,20 @@ def compare(measured, reference) -> list[Comparison]:
     -------
     list of Comparison
         In the measured order; measurements without a reference are left out. The relative
-        error is ``nan`` against a zero reference.
+        error is ``nan`` against a zero reference, and where the scene is outside the
+        reference's domain (``Comparison.outside`` says why): no error against a number
+        that does not hold.
     """
     refs = {m.name: m for m in _measurement_list(reference)}
+    validity = getattr(reference, "validity", {})
     out = []
     for m in _measurement_list(measured):
-        r = refs.get(m.name) or refs.get(m.name.removesuffix("_sampled"))
+        base = m.name.removesuffix("_sampled")
+        r = refs.get(m.name) or refs.get(base)
         if r is None:
             continue
-        err = relative_error(m.value, r.value) if r.value != 0.0 else math.nan
-        out.append(Comparison(m, r, err))
+        v = validity.get(base)
+        inside = v is None or v.inside
+        err = relative_error(m.value, r.value) if inside and r.value != 0.0 and math.isfinite(r.value) else math.nan
+        out.append(Comparison(m, r, err, v))
     return out

@@ -10,7 +10,6 @@ import numpy as np
 import pandas as pd
 
 from ..metrics.base import relative_error
-from ..metrics.contact import compare, measure_contact, reference_for
 from ..metrics.convergence import observed_order
 from . import html, plots
 from .provenance import machine_info
@@ -29,101 +28,156 @@ JUDGED = {
 }
 OBLIQUE_METRICS = {k for k, v in JUDGED.items() if v is OBLIQUE_SLIDING or k == "rebound_angle"}
 AGREEMENT_METRICS = ("contact_duration", "max_overlap", "max_normal_force", "normal_restitution")
+#: the engine others are compared with, the first of these that ran the scene: the study's own engine,
+#: then the other exact ones (an engine that approximates the contact law is never the yardstick if another ran)
+REFERENCE_ENGINES = ("liggghts", "lammps", "yade")
 
 
 def _steps_per_contact(o) -> float:
     return o.scenario.hertz_time() / o.scenario.dt
 
 
+def _swept(sc) -> tuple[str, float, str, str]:
+    """(family, first swept value, its label with unit, the other swept values in words) ('' / nan if none)."""
+    fam = sc.meta.family
+    if fam is None:
+        return "", math.nan, "", ""
+    first = fam.swept[0]
+    label = first.label + (f" [{first.unit}]" if first.unit else "")
+    rest = ", ".join(f"{s.label} = {s.value:g}{' ' + s.unit if s.unit else ''}" for s in fam.swept[1:])
+    return fam.name, first.value, label, rest
+
+
 def _run_row(o) -> dict:
     rec = o.record
+    family, value, label, rest = _swept(o.scenario)
     return {
         "scenario": o.scenario.meta.name, "engine": o.engine, "variant": o.variant or "",
         "dt": o.scenario.dt, "steps_per_contact": _steps_per_contact(o), "steps": o.scenario.n_steps,
         "wall_time": rec.wall_time, "status": rec.status, "message": rec.message,
         "approximated": ", ".join(sorted(o.approximations)),  # reasons: the capability table
         "run": o.key, "workdir": rec.workdir, "reused": o.reused,
+        # what the report groups by, from the scene itself: the same scene, the same scene at other dt, a family
+        "scene": o.scenario.content_hash(), "series": o.scenario.series_key(),
+        "family": family, "swept": value, "swept_label": label, "swept_other": rest,
     }
 
 
-def _verdict(tol: Tolerance | None, err: float, o) -> str:
+def _verdict(tol: Tolerance | None, comp, o, predicted: dict, ref) -> tuple[str, str]:
+    """(verdict, what to change): pass / FAIL, or info, no reference, too coarse, each with why."""
+    if comp.outside:
+        return "no reference", comp.outside
     if tol is None:
-        return "info"
+        return "info", ""
     if tol.max_dt_fraction is not None and o.scenario.dt > tol.max_dt_fraction * o.scenario.hertz_time() * (1 + 1e-9):
-        return "info"
-    return "pass" if abs(err) <= tol.rel else "FAIL"
+        return "info", f"coarser than the tolerance's dt <= T_c/{1 / tol.max_dt_fraction:.0f} (convergence study)"
+    base = comp.name.removesuffix("_sampled")
+    err = predicted.get(base)
+    if err is not None and abs(err) > tol.rel:
+        return "too coarse", _finer(o, ref, base, tol, err)
+    return ("pass" if abs(comp.relative_error) <= tol.rel else "FAIL"), ""
 
 
-def _metric_rows(o, measured, reference) -> list[dict]:
+def _finer(o, ref, metric: str, tol: Tolerance, err: float) -> str:
+    """Why a timestep is too coarse for a tolerance, and the one that is fine enough."""
+    from ..metrics.discrete import steps_for_tolerance
+
+    n = _steps_per_contact(o)
+    need = steps_for_tolerance(ref, metric, tol.rel, 2 * n)
+    fix = f"use dt <= T_c/{need:.0f} (timestep.fraction = {1 / need:.3g} of hertz)" if need else \
+        "no dt down to T_c/64000 reaches it"
+    return (f"at dt = T_c/{n:.0f} an exact second-order engine is off by {err:+.2e} in {metric} (the reference "
+            f"stepped by velocity Verlet), beyond the tolerance {tol.rel:g}: {fix}")
+
+
+def _metric_rows(o, ev, predicted: dict) -> list[dict]:
     base = _run_row(o)
     rows = []
     requested = o.scenario.contact.damping.restitution if o.scenario.contact.damping else 1.0
-    for c in compare(measured, reference):
+    regime = getattr(getattr(ev.reference, "oblique", None), "regime", None)
+    for c in ev.comparisons:
         if c.name not in JUDGED:
             continue
-        ref_value, ref_note = c.reference.value, c.reference.note
-        if c.name == "normal_restitution":  # judged against what the user asked for
-            ref_value, ref_note = requested, f"requested (the damped Hertz ODE gives {c.reference.value:.6f})"
-        err = relative_error(c.measured.value, ref_value) if ref_value != 0.0 else math.nan
         tol = JUDGED[c.name]
-        regime = getattr(getattr(reference, "oblique", None), "regime", None)
-        if c.name in OBLIQUE_METRICS and regime != "sliding":
-            tol = None  # the rolling limit ignores tangential elasticity: no reference to judge by
+        verdict, why = _verdict(tol, c, o, predicted, ev.reference)
+        ref_value = c.reference.value if not c.outside else math.nan
         rows.append({**base, "metric": c.name, "unit": c.unit, "value": c.measured.value,
-                     "reference": ref_value, "reference_from": ref_note, "rel_error": err,
-                     "tolerance": tol.rel if tol else math.nan, "tolerance_name": tol.name if tol else "",
-                     "regime": regime or "", "verdict": _verdict(tol, err, o)})
+                     "reference": ref_value, "reference_from": c.reference.note if not c.outside else "",
+                     "requested": requested if c.name == "normal_restitution" else math.nan,
+                     "rel_error": c.relative_error, "tolerance": tol.rel if tol else math.nan,
+                     "tolerance_name": tol.name if tol else "", "regime": regime or "",
+                     "predicted_error": predicted.get(c.name.removesuffix("_sampled"), math.nan),
+                     "verdict": verdict, "why": why})
     return rows
 
 
+def _theory(o, cache: dict):
+    """The scene's reference (or why none) and the timestep errors an exact engine makes, once per scene."""
+    from ..metrics.discrete import timestep_errors
+    from ..metrics.evaluation import reference_or_reason
+
+    key = o.scenario.content_hash()
+    if key not in cache:
+        ref, why = reference_or_reason(o.scenario)
+        cache[key] = (ref, why, timestep_errors(ref, o.scenario.dt) if ref is not None else {})
+    return cache[key]
+
+
 def analyse(outcomes) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
-    """Run table, metric table and the curves of each measured run (keyed by outcome index)."""
-    runs, metrics, curves = [], [], {}
-    refs: dict[str, object] = {}
+    """Run table, metric table and the curves of each measured run (keyed by outcome index).
+
+    Nothing here raises for a scene or a record: a scene that is not two bodies is "not measured",
+    a record that ends in contact keeps its peaks and says how long to run, a metric whose reference
+    does not hold is "no reference" with why, a timestep too coarse for a tolerance says which dt is not.
+    """
+    from ..metrics.evaluation import evaluate
+
+    runs, metrics, curves, cache = [], [], {}, {}
     for i, o in enumerate(outcomes):
         row = _run_row(o)
         if o.ok:
-            try:
-                measured = measure_contact(o.scenario, o.results)
-                key = o.scenario.content_hash()
-                refs.setdefault(key, reference_for(o.scenario))
-                metrics += _metric_rows(o, measured, refs[key])
-                h = measured.histories
-                curves[i] = {"t": h.time - measured.contact_start, "delta": h.overlap,
+            ref, why, predicted = _theory(o, cache)
+            ev = evaluate(o.scenario, o.results, ref)
+            if ev.problem and ev.measured is None:
+                row["status"] = "not measured" if ev.problem.startswith("not measured") else "unmeasurable"
+            row["message"] = "; ".join(filter(None, [ev.problem, why if ev.measured is not None else ""]))
+            metrics += _metric_rows(o, ev, predicted)
+            if ev.measured is not None:
+                h = ev.measured.histories
+                curves[i] = {"t": h.time - ev.measured.contact_start, "delta": h.overlap,
                              "force": h.force if h.force is not None else np.full_like(h.time, np.nan)}
-            except (ValueError, KeyError) as exc:
-                row["status"], row["message"] = "unmeasurable", str(exc)
         runs.append(row)
+    refs = {k: v[0] for k, v in cache.items() if v[0] is not None}
     return pd.DataFrame(runs), pd.DataFrame(metrics), {"curves": curves, "references": refs}
 
 
 def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
-    """Exact engines against each other: same scene, same dt, each metric and the force history."""
+    """Exact engines against each other: same scene (content hash), so same dt, each metric and the force history."""
     rows = []
     if metrics.empty:
         return pd.DataFrame(rows)
     base = metrics[metrics["variant"] == ""]
-    for (scene, dt), g in base.groupby(["scenario", "dt"]):
+    for scene_hash, g in base.groupby("scene"):
         engines = sorted(g["engine"].unique())
         if len(engines) < 2:
             continue
-        ref_engine = "liggghts" if "liggghts" in engines else engines[0]
+        where = (g["scenario"].iloc[0], g["dt"].iloc[0], g["series"].iloc[0])
+        ref_engine = next((e for e in REFERENCE_ENGINES if e in engines), engines[0])
         for metric in AGREEMENT_METRICS:
             vals = g[g["metric"] == metric].set_index("engine")["value"]
             for e in engines:
-                if e == ref_engine or metric not in set(g["metric"]) or e not in vals:
+                if e == ref_engine or metric not in set(g["metric"]) or e not in vals or ref_engine not in vals:
                     continue
-                diff = relative_error(vals[e], vals[ref_engine])
-                rows.append(_agree_row(scene, dt, metric, e, ref_engine, diff))
-        rows += _curve_agreement(outcomes, curves, scene, dt, engines, ref_engine)
+                rows.append(_agree_row(where, metric, e, ref_engine, relative_error(vals[e], vals[ref_engine])))
+        rows += _curve_agreement(outcomes, curves, scene_hash, where, engines, ref_engine)
     out = pd.DataFrame(rows)
     if not out.empty:
-        out["approximated"] = [_scene_flags(base, r.scenario, r.engine) for r in out.itertuples()]
+        out["approximated"] = [_scene_flags(base, r.series, r.engine) for r in out.itertuples()]
     return out
 
 
-def _scene_flags(metrics: pd.DataFrame, scene: str, engine: str) -> str:
-    sel = metrics[(metrics["scenario"] == scene) & (metrics["engine"] == engine)]["approximated"]
+def _scene_flags(metrics: pd.DataFrame, series: str, engine: str) -> str:
+    sel = metrics[(metrics["series"] == series) & (metrics["engine"] == engine)]["approximated"]
     return ", ".join(sorted({f for a in sel if a for f in a.split(", ")}))
 
 
@@ -132,23 +186,24 @@ def agreement_summary(agree: pd.DataFrame) -> pd.DataFrame:
     if agree.empty:
         return agree
     agree = agree.assign(abs_difference=agree["rel_difference"].abs())
-    idx = agree.groupby(["scenario", "quantity", "engine"])["abs_difference"].idxmax()
+    idx = agree.groupby(["series", "quantity", "engine"])["abs_difference"].idxmax()
     out = agree.loc[idx, ["scenario", "quantity", "engine", "against", "dt", "rel_difference",
                           "tolerance", "verdict", "approximated"]]
     return out.rename(columns={"dt": "at dt", "rel_difference": "largest rel. difference"})
 
 
-def _agree_row(scene, dt, metric, e, ref_engine, diff) -> dict:
+def _agree_row(where, metric, e, ref_engine, diff) -> dict:
+    scene, dt, series = where
     ok = abs(diff) <= CROSS_ENGINE.rel
-    return {"scenario": scene, "dt": dt, "quantity": metric, "engine": e, "against": ref_engine,
+    return {"scenario": scene, "dt": dt, "series": series, "quantity": metric, "engine": e, "against": ref_engine,
             "rel_difference": diff, "tolerance": CROSS_ENGINE.rel, "verdict": "agree" if ok else "disagree"}
 
 
-def _curve_agreement(outcomes, curves, scene, dt, engines, ref_engine) -> list[dict]:
+def _curve_agreement(outcomes, curves, scene_hash, where, engines, ref_engine) -> list[dict]:
     """max |F_e(step) - F_ref(step)| / max F_ref over the steps both recorded."""
     by_engine = {}
     for i, o in enumerate(outcomes):
-        if i in curves and o.scenario.meta.name == scene and o.scenario.dt == dt and not o.variant:
+        if i in curves and not o.variant and o.scenario.content_hash() == scene_hash:
             df = o.results.particles
             by_engine[o.engine] = (df[df["id"] == 0]["step"].to_numpy(), curves[i]["force"])
     rows = []
@@ -160,71 +215,107 @@ def _curve_agreement(outcomes, curves, scene, dt, engines, ref_engine) -> list[d
             continue
         s_e, f_e = by_engine[e]
         common, ia, ib = np.intersect1d(s_ref, s_e, return_indices=True)
-        if len(common) == 0:
+        if len(common) == 0 or not np.isfinite(f_ref).any():
             continue
         diff = float(np.nanmax(np.abs(f_e[ib] - f_ref[ia])) / np.nanmax(np.abs(f_ref)))
-        rows.append(_agree_row(scene, dt, "force history (max over steps)", e, ref_engine, diff))
+        rows.append(_agree_row(where, "force history (max over steps)", e, ref_engine, diff))
     return rows
 
 
 def convergence(metrics: pd.DataFrame) -> pd.DataFrame:
-    """Observed order of each metric per scene and engine, from the dt series."""
+    """Observed order of each metric per scene and engine, from its timestep series (>= 3 dt)."""
     rows = []
     if metrics.empty:
         return pd.DataFrame(rows)
-    base = metrics[(metrics["variant"] == "") & ~metrics["metric"].isin(OBLIQUE_METRICS)]
-    for (scene, engine, metric), g in base.groupby(["scenario", "engine", "metric"]):
+    base = metrics[(metrics["variant"] == "") & ~metrics["metric"].isin(OBLIQUE_METRICS)
+                   & np.isfinite(metrics["rel_error"].astype(float))]
+    for (_, engine, metric), g in base.groupby(["series", "engine", "metric"]):
         if g["dt"].nunique() < 3:
             continue
-        if metric == "normal_restitution" and (g["reference"] != 1.0).any():
-            continue  # judged against the requested e, whose error does not vanish with dt
         order = observed_order(g["dt"].to_numpy(), g["rel_error"].to_numpy())
         finest = g.loc[g["dt"].idxmin()]
-        rows.append({"scenario": scene, "engine": engine, "metric": metric, "observed_order": order,
+        rows.append({"scenario": finest["scenario"], "engine": engine, "metric": metric, "observed_order": order,
                      "error_at_finest_dt": finest["rel_error"], "finest_steps_per_contact": finest["steps_per_contact"]})
     return pd.DataFrame(rows)
 
 
 def native_table(metrics: pd.DataFrame) -> pd.DataFrame:
-    """Restitution with the harness's mapping beside each engine's native restitution input."""
+    """Restitution with the harness's mapping beside each engine's native restitution input, per scene
+    run with the ``native_damping`` variant (same dt)."""
     if metrics.empty:
         return pd.DataFrame()
-    r = metrics[(metrics["metric"] == "normal_restitution") & (metrics["scenario"] == "pair-damped")]
+    r = metrics[metrics["metric"] == "normal_restitution"]
     rows = []
-    for engine, g in r.groupby("engine"):
-        dt_native = g[g["variant"] == "native_damping"]["dt"]
-        at = g[g["dt"].isin(dt_native)] if len(dt_native) else g[g["steps_per_contact"].round() == 50]
-        mapped = at[at["variant"] == ""]["value"]
-        native = at[at["variant"] == "native_damping"]["value"]
-        rows.append({"engine": engine, "requested": g["reference"].iloc[0],
-                     "mapped": mapped.iloc[0] if len(mapped) else math.nan,
-                     "native input": native.iloc[0] if len(native) else math.nan,
-                     "mapped error": relative_error(mapped.iloc[0], g["reference"].iloc[0]) if len(mapped) else math.nan,
-                     "native error": relative_error(native.iloc[0], g["reference"].iloc[0]) if len(native) else math.nan})
+    for (series, engine), g in r.groupby(["series", "engine"]):
+        native = g[g["variant"] == "native_damping"]
+        if native.empty:
+            continue
+        mapped = g[(g["variant"] == "") & g["dt"].isin(native["dt"])]["value"]
+        requested = native["requested"].iloc[0]
+        rows.append({"scenario": native["scenario"].iloc[0], "engine": engine, "requested": requested,
+                     "mapped": mapped.iloc[0] if len(mapped) else math.nan, "native input": native["value"].iloc[0],
+                     "mapped error": relative_error(mapped.iloc[0], requested) if len(mapped) else math.nan,
+                     "native error": relative_error(native["value"].iloc[0], requested)})
     return pd.DataFrame(rows)
 
 
 def _force_plots(outcomes, runs, curves, refs) -> str:
-    from ..studies.pairs import PAIR_SCENES
-
+    """F(t) and F(delta) of each scene (its finest dt per engine) against the reference; family members
+    are drawn as their family's curves instead."""
     out = []
-    for scene in [s for s in dict.fromkeys(o.scenario.meta.name for o in outcomes) if s in PAIR_SCENES]:
+    series = dict.fromkeys(o.scenario.series_key() for o in outcomes if o.scenario.meta.family is None)
+    for key in series:
         finest = {}
         for i, o in enumerate(outcomes):
-            if i in curves and o.scenario.meta.name == scene and not o.variant:
+            if i in curves and not o.variant and o.scenario.series_key() == key:
                 if o.engine not in finest or o.scenario.dt < outcomes[finest[o.engine]].scenario.dt:
                     finest[o.engine] = i
         if not finest:
             continue
-        ref = refs[outcomes[next(iter(finest.values()))].scenario.content_hash()].history
-        theory = {"t": ref.t, "delta": ref.delta, "force": ref.force}
-        out.append(html.figure(plots.force_histories(scene, {e: curves[i] for e, i in finest.items()}, theory)))
+        first = outcomes[next(iter(finest.values()))].scenario
+        ref = refs.get(first.content_hash())
+        theory = ({"t": ref.history.t, "delta": ref.history.delta, "force": ref.history.force} if ref is not None
+                  else {"t": np.array([0.0, 1e-30]), "delta": np.full(2, np.nan), "force": np.full(2, np.nan)})
+        out.append(html.figure(plots.force_histories(first.meta.name, {e: curves[i] for e, i in finest.items()},
+                                                     theory)))
     return "".join(out) or "<p>No engine produced a force history.</p>"
 
 
-def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dict | None = None) -> Path:
-    """Analyse the outcomes of the pairs suite and write report.html, results.json, results.csv."""
-    from ..capabilities import capability_rows  # declarations only: no engine is started
+def _families(metrics: pd.DataFrame) -> str:
+    """Each family as curves (the metric against the swept value, per engine, reference beside it) and a table."""
+    if metrics.empty or not (metrics["family"] != "").any():
+        return ""
+    fam = metrics[(metrics["family"] != "") & (metrics["variant"] == "")]
+    parts = []
+    for name, g in fam.groupby("family", sort=False):
+        label = g["swept_label"].iloc[0]
+        parts.append(f"<h3>{html.esc(name)}: against {html.esc(label)}</h3>"
+                     + html.figure(plots.family_curves(g, name, label))
+                     + html.table(g.sort_values(["metric", "engine", "swept"])[
+                         ["scenario", "engine", "swept", "swept_other", "metric", "value", "reference", "rel_error",
+                          "verdict", "why"]].rename(columns={"swept": label})))
+    return "".join(parts)
+
+
+def _reference_table(refs: dict, metrics: pd.DataFrame) -> pd.DataFrame:
+    """Each reference the report uses, where it holds, and the scenes outside it."""
+    holds = {v.reference: v.holds for ref in refs.values() for v in ref.validity.values()}
+    outside = metrics[metrics["verdict"] == "no reference"] if not metrics.empty else metrics
+    rows = []
+    for name, text in holds.items():
+        scenes = sorted({r.scenario for r in outside.itertuples() if str(r.why).startswith(name)})
+        rows.append({"reference": name, "holds": text, "scenes outside": ", ".join(scenes)})
+    return pd.DataFrame(rows)
+
+
+def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dict | None = None,
+                      title: str = "demxval: pair-impact verification") -> Path:
+    """Analyse the outcomes of two-body scenes and write report.html, results.json, results.csv.
+
+    Everything is drawn from the outcomes themselves (any scene, library or not): the same scene at
+    several dt is a timestep series, a family's members (``meta.family``) are one curve.
+    """
+    from ..capabilities import capability_rows, limit_rows  # declarations only: no engine is started
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -235,15 +326,20 @@ def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dic
     machine = machine_info()
     engine_rows = _engine_rows(engines, engine_infos, runs)
     caps = pd.DataFrame([{"feature": f, **r} for f, r in capability_rows().items()])
+    limits = pd.DataFrame(limit_rows())
     tols = pd.DataFrame([{"name": t.name, "relative": t.rel, "applies to": t.applies, "why": t.why} for t in ALL])
-    sections = _sections(outcomes, runs, metrics, agree, conv, native, engine_rows, caps, tols, machine, extra)
-    (out / "report.html").write_text(html.page("demxval: pair-impact verification", sections, _intro(metrics)))
+    refs = _reference_table(extra["references"], metrics)
+    tables = {"runs": runs, "metrics": metrics, "agree": agree, "conv": conv, "native": native,
+              "engines": engine_rows, "caps": caps, "limits": limits, "tols": tols, "refs": refs}
+    sections = _sections(outcomes, tables, machine, extra)
+    (out / "report.html").write_text(html.page(title, sections, _intro(metrics)))
     metrics.to_csv(out / "results.csv", index=False, float_format="%.17g")
     payload = {"machine": machine, "engines": engine_rows.to_dict("records"),
-               "tolerances": tols.to_dict("records"), "runs": runs.to_dict("records"),
-               "metrics": metrics.to_dict("records"), "agreement": agree.to_dict("records"),
-               "convergence": conv.to_dict("records"), "native_restitution": native.to_dict("records"),
-               "capabilities": caps.to_dict("records")}
+               "tolerances": tols.to_dict("records"), "references": refs.to_dict("records"),
+               "runs": runs.to_dict("records"), "metrics": metrics.to_dict("records"),
+               "agreement": agree.to_dict("records"), "convergence": conv.to_dict("records"),
+               "native_restitution": native.to_dict("records"), "capabilities": caps.to_dict("records"),
+               "limits": limits.to_dict("records")}
     (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
     return out / "report.html"
 
@@ -271,26 +367,26 @@ def _engine_rows(engines, infos, runs: pd.DataFrame) -> pd.DataFrame:
 
 def _variant_section(metrics: pd.DataFrame, native: pd.DataFrame) -> str:
     """Each engine's native inputs or default geometry beside the harness's mapping, same scene and dt."""
-    parts = ["<p>Restitution of the damped pair with the harness's mapping and with each engine's own "
-             "restitution input (same dt, T_c/50):</p>" + html.table(native, None)] if not native.empty else []
+    parts = ["<p>Restitution with the harness's mapping and with each engine's own restitution input "
+             "(same scene, same dt):</p>" + html.table(native, None)] if not native.empty else []
     var = metrics[metrics["variant"] != ""]
-    for (scene, variant), g in var.groupby(["scenario", "variant"]):
+    for (scene, variant), g in var.groupby(["scene", "variant"]):
         if variant == "native_damping":
             continue
-        mapped = metrics[(metrics["scenario"] == scene) & (metrics["variant"] == "")
-                         & metrics["engine"].isin(g["engine"]) & metrics["dt"].isin(g["dt"])]
+        mapped = metrics[(metrics["scene"] == scene) & (metrics["variant"] == "") & metrics["engine"].isin(g["engine"])]
         both = pd.concat([mapped, g])[["scenario", "engine", "variant", "metric", "value", "reference", "rel_error", "verdict"]]
-        parts.append(f"<p>{html.esc(scene)}: the harness's mapping against the variant "
+        parts.append(f"<p>{html.esc(g['scenario'].iloc[0])}: the harness's mapping against the variant "
                      f"<code>{html.esc(variant)}</code>:</p>" + html.table(both.sort_values(["engine", "metric", "variant"])))
     return "".join(parts)
 
 
 def _series(metrics: pd.DataFrame) -> pd.DataFrame:
-    """Metric rows of the timestep series (the pair scenes, harness mapping)."""
-    from ..studies.pairs import PAIR_SCENES
-
-    return metrics[(metrics["variant"] == "") & metrics["scenario"].isin(PAIR_SCENES)
-                   & metrics["metric"].isin(["contact_duration", "max_overlap", "max_normal_force"])]
+    """Metric rows of the timestep series: scenes run at more than one dt (harness mapping, peak metrics)."""
+    if metrics.empty:
+        return metrics
+    base = metrics[(metrics["variant"] == "") & metrics["metric"].isin(["contact_duration", "max_overlap", "max_normal_force"])]
+    several = base.groupby("series")["dt"].nunique()
+    return base[base["series"].isin(several[several > 1].index)]
 
 
 def _intro(metrics: pd.DataFrame) -> str:
@@ -299,42 +395,64 @@ def _intro(metrics: pd.DataFrame) -> str:
     counts = metrics["verdict"].value_counts().to_dict()
     parts = ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
     return (f"<p>Metric verdicts: {html.esc(parts)}. <i>info</i> rows are coarser than the timestep a "
-            "tolerance applies at (convergence study); <i>approximated</i> rows come from an engine "
-            "that approximates a feature the scene uses.</p>")
+            "tolerance applies at (convergence study) or not judged; <i>no reference</i> rows are outside the "
+            "domain of every reference the harness has (the row says why, and no error is computed against a "
+            "number that does not hold); <i>too coarse</i> rows are at a timestep where even an exact "
+            "second-order engine misses the tolerance (the row says which dt does not); <i>approximated</i> "
+            "rows come from an engine that approximates a feature the scene uses.</p>")
 
 
-def _sections(outcomes, runs, metrics, agree, conv, native, engine_rows, caps, tols, machine, extra):
+def _problems(outcomes, runs: pd.DataFrame) -> str:
+    """Runs that failed, could not be measured, or were measured in part: status, why, what to change, log tail."""
+    bad = runs[(runs["status"] != "ok") | (runs["message"].astype(str) != "")] if not runs.empty else runs
+    if bad.empty:
+        return ""
+    tails = "".join(f"<h3>{html.esc(o.engine)} {html.esc(o.scenario.meta.name)}: {html.esc(o.record.status)}</h3>"
+                    f"<p>{html.esc(o.record.message)}</p><pre>{html.esc(o.record.log_tail)}</pre>"
+                    for o in outcomes if o.record.status != "ok" and o.record.log_tail)
+    return html.table(bad[["scenario", "engine", "variant", "dt", "status", "message"]], None) + tails
+
+
+def _sections(outcomes, t: dict, machine, extra):
     S = html.Section
-    failed = runs[runs["status"] != "ok"] if not runs.empty else runs
-    sec = [S("Engines and machine", html.table(engine_rows, None)
-             + html.table(pd.DataFrame([machine]), None))]
+    metrics = t["metrics"]
+    sec = [S("Engines and machine", html.table(t["engines"], None) + html.table(pd.DataFrame([machine]), None))]
     if not metrics.empty:
         cols = ["scenario", "engine", "variant", "steps_per_contact", "metric", "value", "reference",
-                "rel_error", "tolerance", "verdict", "wall_time", "approximated", "run"]
-        judged = metrics[(metrics["verdict"] != "info") & ~metrics["metric"].isin(OBLIQUE_METRICS)
-                         & (metrics["variant"] == "")]
+                "rel_error", "tolerance", "verdict", "why", "wall_time", "approximated", "run"]
+        plain = (metrics["variant"] == "") & ~metrics["metric"].isin(OBLIQUE_METRICS)
+        judged = metrics[plain & metrics["verdict"].isin(["pass", "FAIL", "too coarse"])]
         sec.append(S("Metrics against theory (judged rows)", html.table(judged[cols])))
-        sec.append(S("Force histories against theory", _force_plots(outcomes, runs, extra["curves"], extra["references"])))
+        unref = metrics[metrics["verdict"] == "no reference"]
+        if not unref.empty:
+            sec.append(S("Metrics without a reference, and why", html.table(
+                unref[["scenario", "engine", "metric", "value", "why"]], None)))
+        families = _families(metrics)
+        if families:
+            sec.append(S("Families (the metric against the varied quantity)", families))
+        sec.append(S("Force histories against theory", _force_plots(outcomes, t["runs"], extra["curves"],
+                                                                    extra["references"])))
         obl = metrics[metrics["metric"].isin(OBLIQUE_METRICS)]
         if not obl.empty:
-            sec.append(S("Oblique and spinning impacts against rigid-body theory",
-                         html.figure(plots.oblique_sweep(obl)) + html.table(obl[cols + ["regime"]])))
-        sec.append(S("Error against run time",
-                     html.figure(plots.error_vs(_series(metrics), "wall_time", "wall time [s]"))
-                     + html.figure(plots.error_vs(_series(metrics), "dt", "timestep [s]"))
-                     + html.table(conv, None)))
-    if not native.empty or (not metrics.empty and (metrics["variant"] != "").any()):
-        sec.append(S("What the harness's mappings are worth", _variant_section(metrics, native)))
-    if not agree.empty:
+            sec.append(S("Oblique and spinning impacts against rigid-body theory", html.table(obl[cols + ["regime"]])))
+        series = _series(metrics)
+        if not series.empty:
+            sec.append(S("Error against run time",
+                         html.figure(plots.error_vs(series, "wall_time", "wall time [s]"))
+                         + html.figure(plots.error_vs(series, "dt", "timestep [s]")) + html.table(t["conv"], None)))
+    if not t["native"].empty or (not metrics.empty and (metrics["variant"] != "").any()):
+        sec.append(S("What the harness's mappings are worth", _variant_section(metrics, t["native"])))
+    if not t["agree"].empty:
         sec.append(S("Agreement between engines (same scene, same dt; largest difference over the timesteps)",
-                     html.table(agreement_summary(agree))))
-    if not failed.empty:
-        tails = "".join(f"<h3>{html.esc(o.engine)} {html.esc(o.scenario.meta.name)}: {html.esc(o.record.status)}</h3>"
-                        f"<p>{html.esc(o.record.message)}</p><pre>{html.esc(o.record.log_tail)}</pre>"
-                        for o in outcomes if o.record.status not in ("ok",) and o.record.log_tail)
-        sec.append(S("Runs that did not complete", html.table(failed[["scenario", "engine", "variant", "dt", "status", "message"]], None) + tails))
-    sec.append(S("Capabilities (engine x feature)", html.table(caps, None)))
-    sec.append(S("Tolerances and why", html.table(tols, None)))
+                     html.table(agreement_summary(t["agree"]))))
+    problems = _problems(outcomes, t["runs"])
+    if problems:
+        sec.append(S("Runs that did not complete, or could not be measured in full", problems))
+    if not t["refs"].empty:
+        sec.append(S("References and where they hold", html.table(t["refs"], None)))
+    sec.append(S("Capabilities (engine x feature)", html.table(t["caps"], None)))
+    sec.append(S("Engine limits", html.table(t["limits"], None)))
+    sec.append(S("Tolerances and why", html.table(t["tols"], None)))
     if not metrics.empty:
         sec.append(S("All metric rows", html.table(metrics[["scenario", "engine", "variant", "steps_per_contact", "metric",
                                                             "value", "reference", "rel_error", "verdict", "wall_time", "run"]])))

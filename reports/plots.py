@@ -45,13 +45,14 @@ def force_histories(scene: str, curves: dict[str, dict], theory: dict) -> plt.Fi
 def error_vs(metric_rows: pd.DataFrame, x: str, xlabel: str) -> plt.Figure:
     """Relative error of each metric against ``x`` (wall time or dt), log-log, per engine."""
     metrics = sorted(metric_rows["metric"].unique())
+    lines = dict(zip(dict.fromkeys(metric_rows["scenario"]), ["-", "--", ":", "-."] * len(metric_rows)))
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.8), squeeze=False)
     for ax, metric in zip(axes[0], metrics):
         sub = metric_rows[(metric_rows["metric"] == metric) & (metric_rows["rel_error"].abs() > 0)]
         for (engine, scene), g in sub.groupby(["engine", "scenario"]):
             g = g.sort_values(x)
             st = style(engine)
-            ls = {"pair-elastic": "-", "plane-elastic": "--", "pair-bidisperse": ":", "pair-damped": "-."}.get(scene, "-")
+            ls = lines.get(scene, "-")
             ax.loglog(g[x], g["rel_error"].abs(), ls, color=st["color"], marker=st["marker"], ms=4,
                       label=f"{engine} {scene}")
         ax.set(xlabel=xlabel, ylabel="|relative error|", title=metric)
@@ -61,34 +62,35 @@ def error_vs(metric_rows: pd.DataFrame, x: str, xlabel: str) -> plt.Figure:
     return fig
 
 
-def oblique_sweep(rows: pd.DataFrame) -> plt.Figure:
-    """Tangential restitution and rebound spin against incidence angle, per engine, with theory."""
-    from ..metrics.theory.oblique import sphere_plane_oblique
-    from ..scenarios import load_scenario
+#: the metrics a family's curves show, in order: the rebound of oblique families first
+FAMILY_PANELS = ("tangential_restitution", "rebound_angular_velocity", "normal_restitution", "contact_duration",
+                 "max_normal_force", "max_overlap")
 
-    sweep = rows[rows["scenario"].str.startswith("plane-oblique")]
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 3.8))
-    base = load_scenario("plane-oblique")
-    p = base.particles[0]
-    mu, e = base.contact.friction, base.contact.damping.restitution
-    speed = float(np.linalg.norm(p.velocity))
-    th = np.radians(np.linspace(1, 85, 200))
-    theory = [sphere_plane_oblique(t, mu, e, p.radius, speed) for t in th]
-    ax1.plot(np.degrees(th), [r.tangential_restitution for r in theory], "k-", lw=3, alpha=0.35, label="rigid-body theory")
-    ax2.plot(np.degrees(th), [r.angular_velocity * p.radius / speed for r in theory], "k-", lw=3, alpha=0.35,
-             label="rigid-body theory")
-    for engine, g in sweep.groupby("engine"):
-        st = style(engine)
-        angle = g["scenario"].str.extract(r"-([0-9.]+)deg$")[0].astype(float)
-        et = g["metric"] == "tangential_restitution"
-        w = g["metric"] == "rebound_angular_velocity"
-        ax1.plot(angle[et], g["value"][et], st["marker"], color=st["color"], label=engine, mfc="none")
-        ax2.plot(angle[w], g["value"][w] * p.radius / speed, st["marker"], color=st["color"], label=engine, mfc="none")
-    ax1.set(xlabel="incidence angle [deg]", ylabel="tangential restitution v_t'/v_t", title="plane-oblique sweep")
-    ax2.set(xlabel="incidence angle [deg]", ylabel="rebound spin w' R / v", title="plane-oblique sweep")
-    for ax in (ax1, ax2):
-        ax.axvline(np.degrees(np.arctan(3.5 * mu * (1 + e))), color="grey", ls=":", lw=1)
+
+def family_curves(rows: pd.DataFrame, family: str, xlabel: str) -> plt.Figure:
+    """Each metric of a family against its swept value: per engine, with the reference beside it.
+
+    The reference is drawn where it holds (rows whose reference is finite); one line style per value
+    of the family's other swept quantities (a grid). At most four panels (:data:`FAMILY_PANELS`).
+    """
+    present = [m for m in FAMILY_PANELS if m in set(rows["metric"])][:4]
+    fig, axes = plt.subplots(1, max(len(present), 1), figsize=(4.2 * max(len(present), 1), 3.6), squeeze=False)
+    styles = {other: ls for other, ls in zip(dict.fromkeys(rows["swept_other"]), ("-", "--", ":", "-."))}
+    for ax, metric in zip(axes[0], present):
+        sub = rows[rows["metric"] == metric]
+        for other, g in sub.groupby("swept_other", sort=False):
+            ref = g[np.isfinite(g["reference"].astype(float))].drop_duplicates("swept").sort_values("swept")
+            if not ref.empty:
+                ax.plot(ref["swept"], ref["reference"], "k" + styles.get(other, "-"), lw=3, alpha=0.35,
+                        label="reference" + (f" ({other})" if other else ""))
+            for engine, ge in g.groupby("engine"):
+                ge = ge.sort_values("swept")
+                st = style(engine)
+                ax.plot(ge["swept"], ge["value"], styles.get(other, "-"), color=st["color"], marker=st["marker"],
+                        ms=4, lw=1, mfc="none", label=engine + (f" ({other})" if other else ""))
+        unit = sub["unit"].iloc[0] if len(sub) else ""
+        ax.set(xlabel=xlabel, ylabel=f"{metric} [{unit}]", title=f"{family}: {metric}")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+    axes[0][-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
     fig.tight_layout()
     return fig

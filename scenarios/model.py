@@ -538,6 +538,12 @@ class Scenario(Frozen):
         """First 16 hex digits of the SHA-256 of :meth:`canonical_json`."""
         return hashlib.sha256(self.canonical_json().encode()).hexdigest()[:16]
 
+    def series_key(self) -> str:
+        """The content hash of the scene without its timestep: the same scene at several dt shares it."""
+        data = self.model_dump(mode="json")
+        data.pop("timestep")
+        return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
+
     def with_changes(self, **sections) -> "Scenario":
         """A re-validated copy with top-level sections replaced (dicts or models)."""
         data = self.model_dump(mode="json")

@@ -5,7 +5,8 @@ line of ``demxval.adapters.REGISTRY``). The execution layer (``demxval.matrix``,
 backends) knows no study; a study knows the execution layer only through the ``run_cells``
 callable it is given, which runs a list of :class:`demxval.matrix.Cell` with the options of the
 command line and returns one outcome per cell (a study may run several matrices, each built from
-the last one's outcomes: packings, then the moduli of a shared packing).
+the last one's outcomes: packings, then the moduli of a shared packing). A study that takes inputs
+(``user``: the scenario files of ``demxval run``) is given them as a fourth argument.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ REGISTRY = {
     "packings": "demxval.studies.packings:PACKINGS",
     "packings-smoke": "demxval.studies.packings:SMOKE",
     "packings-paper": "demxval.studies.packings:PAPER",
+    "user": "demxval.studies.user:STUDY",
 }
 #: `demxval report` without --suite: the first look
 DEFAULT = "quick"
@@ -36,17 +38,21 @@ class Study:
     ----------
     name : str
     run : callable
-        ``run(engines, run_cells, store) -> outcomes``; ``run_cells(cells)`` executes a matrix.
+        ``run(engines, run_cells, store) -> outcomes``; ``run_cells(cells)`` executes a matrix
+        (``run(engines, run_cells, store, inputs)`` for a study that takes inputs).
     write : callable
         ``write(outcomes, engines, out) -> Path`` of the report's HTML.
     description : str
         One line for ``--help`` and the index.
+    takes_inputs : bool
+        The study runs what it is given (scenario files, scenes), not a fixed matrix.
     """
 
     name: str
     run: Callable
     write: Callable
     description: str = ""
+    takes_inputs: bool = False
 
 
 def study_names() -> list[str]:
@@ -64,17 +70,21 @@ def get_study(name: str) -> Study:
 
 
 def run_study(name: str, out: Path, store: Path, engines: list[str] | None = None, timeout: float = 600.0,
-              **options) -> Path:
+              inputs: list | None = None, **options) -> Path:
     """Run a registered study and write its report into ``out``; returns the HTML path.
 
-    ``options`` go to :func:`demxval.matrix.run_matrix` (backend, scheduler, workers,
-    cores_per_run, max_cost, yes, ask, quiet, verbose).
+    ``inputs`` go to a study that takes them (``user``: scenario files, folders, globs or
+    :class:`~demxval.scenarios.Scenario` objects); ``options`` go to
+    :func:`demxval.matrix.run_matrix` (backend, scheduler, workers, cores_per_run, max_cost, yes,
+    ask, quiet, verbose).
     """
     from ..adapters import ENGINES
     from ..matrix import run_matrix
     from ..runner import discover
 
     study = get_study(name)
+    if study.takes_inputs != (inputs is not None):
+        raise ValueError(f"the study {name!r} {'needs inputs (demxval run FILE ...)' if study.takes_inputs else 'takes no inputs'}")
     engines = engines or list(ENGINES)
     unknown = [e for e in engines if e not in ENGINES]
     if unknown:
@@ -82,5 +92,7 @@ def run_study(name: str, out: Path, store: Path, engines: list[str] | None = Non
     for e in engines:
         info = discover(e)
         print(f"{e:9s} {info.version if info.available else info.missing}", file=sys.stderr)
-    outcomes = study.run(engines, lambda cells: run_matrix(cells, store, timeout, **options), Path(store))
+    run_cells = lambda cells: run_matrix(cells, store, timeout, **options)  # noqa: E731
+    outcomes = (study.run(engines, run_cells, Path(store), inputs) if study.takes_inputs
+                else study.run(engines, run_cells, Path(store)))
     return study.write(outcomes, engines, out)

@@ -9,12 +9,13 @@ from pathlib import Path
 from ..adapters import get_adapter
 from ..matrix import Cell
 from ..runner import Outcome
-from ..scenarios import load_scenario
-from ..scenarios.transforms import at_angle, at_fraction
+from ..scenarios import load_scenario, scenarios_from_dict
+from ..scenarios.transforms import at_fraction
 from . import Study
 
 #: timesteps of the convergence study, as fractions of the Hertz contact time
 DT_FRACTIONS = (1 / 25, 1 / 50, 1 / 100, 1 / 200, 1 / 400)
+#: the library's pair scenes the study runs (the report knows none of them: it reads the outcomes)
 PAIR_SCENES = ("pair-elastic", "plane-elastic", "pair-bidisperse", "pair-damped", "pair-damped-clamped")
 #: incidence angles [deg] of the oblique sweep on plane-oblique (gross sliding above ~56 deg)
 OBLIQUE_ANGLES = (5.0, 15.0, 30.0, 45.0, 52.0, 60.0, 65.0, 70.0, 80.0)
@@ -25,10 +26,16 @@ VARIANT_SCENES = {"native_damping": "pair-damped", "default_plane_geometry": "pl
 OBLIQUE_DT_FRACTION = 1 / 100
 
 
+def oblique_family() -> list:
+    """plane-oblique as a family over the incidence angle (the format's own expansion, as a user's file would)."""
+    base = load_scenario("plane-oblique").model_dump(mode="json")
+    family = {"vary": [{"parameter": "incidence_angle", "values": list(OBLIQUE_ANGLES)}]}
+    return scenarios_from_dict({**base, "family": family}, "pairs study: plane-oblique over incidence_angle")
+
+
 def oblique_cells(engines: list[str]) -> list[Cell]:
     """The oblique sweep of plane-oblique and the spinning pair, at OBLIQUE_DT_FRACTION."""
-    base = load_scenario("plane-oblique")
-    scenes = [at_fraction(at_angle(base, a), OBLIQUE_DT_FRACTION) for a in OBLIQUE_ANGLES]
+    scenes = [at_fraction(sc, OBLIQUE_DT_FRACTION) for sc in oblique_family()]
     scenes += [at_fraction(load_scenario(n), OBLIQUE_DT_FRACTION) for n in OBLIQUE_SCENES]
     return [Cell(sc, e) for sc in scenes for e in engines]
 

@@ -129,6 +129,9 @@ class ImpactHistory:
         ``impulse - 2 tensile_impulse``.
     tension_onset : float or None
         When the force turns attractive [s] (``None`` if it never does).
+    finished : bool
+        False for an integration that stopped before the bodies parted (``integrate_impact(...,
+        unfinished=True)``): the grid then covers what was integrated.
     """
 
     t: np.ndarray
@@ -147,6 +150,8 @@ class ImpactHistory:
     tensile_impulse: float
     tension_onset: float | None
     _eval: object = field(repr=False)
+    #: False when the bodies did not part within T_MAX (duration, restitution, impulses are nan)
+    finished: bool = True
 
     def at(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Overlap, overlap rate and force at arbitrary ``times`` [s] (t = 0 at first touch).
@@ -197,8 +202,24 @@ def _phase(y0, t0, loaded: bool, b: float, accel: float, clamped: bool, rtol: fl
                      events=events, dense_output=True)
 
 
-def _solve_nd(b: float, accel: float, clamped: bool, rtol: float, t_max: float = 50.0):
-    """All phases from first touch to separation: list of solve_ivp results, in time order."""
+#: the integration gives up on separation after this many time units delta_m / v (17 elastic contacts)
+T_MAX = 50.0
+
+
+class NoSeparation(RuntimeError):
+    """The bodies did not part within :data:`T_MAX`: ``phases`` holds what was integrated."""
+
+    def __init__(self, message: str, phases):
+        super().__init__(message)
+        self.phases = phases
+
+
+def _solve_nd(b: float, accel: float, clamped: bool, rtol: float, t_max: float = T_MAX):
+    """All phases from first touch to separation: list of solve_ivp results, in time order.
+
+    Raises :class:`NoSeparation` (with the phases so far) when the bodies do not part within
+    ``t_max``: critical damping (e = 0, tensile force allowed) or a body force holding them.
+    """
     phases, y0, t0, loaded = [], [0.0, 1.0], 0.0, True
     while True:
         sol = _phase(y0, t0, loaded, b, accel, clamped, rtol, t_max)
@@ -208,9 +229,10 @@ def _solve_nd(b: float, accel: float, clamped: bool, rtol: float, t_max: float =
         if sol.t_events[0].size:
             return phases
         if sol.status == 0 or len(phases) > 20:
-            raise RuntimeError(
-                f"the bodies did not separate within {t_max} contact time units "
-                "(a body acceleration holds them together?)")
+            why = ("critical damping: at e = 0 with the tensile force allowed the overlap only creeps back to zero"
+                   if b >= 2.5 and not clamped else "a body acceleration holds them together?")
+            raise NoSeparation(f"the bodies did not separate within {t_max / physics.HERTZ_DURATION_FACTOR:.0f} "
+                               f"elastic contact times ({why})", phases)
         y0, t0, loaded = sol.y[:, -1].tolist(), sol.t[-1], not loaded
 
 
@@ -237,7 +259,7 @@ def _state_nd(phases, tau: np.ndarray) -> np.ndarray:
 
 def integrate_impact(contact: HertzContact, speed: float, restitution: float = 1.0,
                      tensile: Tensile = "allowed", acceleration: float = 0.0,
-                     rtol: float = RTOL, n_points: int = 2001) -> ImpactHistory:
+                     rtol: float = RTOL, n_points: int = 2001, unfinished: bool = False) -> ImpactHistory:
     """Integrate one normal Hertz impact with :func:`scipy.integrate.solve_ivp` (DOP853).
 
     Parameters
@@ -257,6 +279,10 @@ def integrate_impact(contact: HertzContact, speed: float, restitution: float = 1
         Relative tolerance; the absolute ones are ``rtol delta_m`` and ``rtol speed``.
     n_points : int
         Size of the uniform output grid over the contact.
+    unfinished : bool
+        If the bodies do not part within :data:`T_MAX` (e = 0 with the tensile force allowed),
+        return what was integrated (peaks, histories; ``finished`` False, duration, restitution
+        and impulses ``nan``) instead of raising :class:`NoSeparation`.
 
     Returns
     -------
@@ -269,7 +295,12 @@ def integrate_impact(contact: HertzContact, speed: float, restitution: float = 1
     d_m = physics.hertz_max_overlap(contact.y_star, contact.r_star, contact.m_star, speed)
     t_s, f_s = d_m / speed, contact.m_star * speed**2 / d_m  # time and force scales
     clamped = tensile == "clamped"
-    phases = _solve_nd(b, acceleration * d_m / speed**2, clamped, rtol)
+    try:
+        phases, finished = _solve_nd(b, acceleration * d_m / speed**2, clamped, rtol), True
+    except NoSeparation as exc:
+        if not unfinished:
+            raise
+        phases, finished = exc.phases, False
 
     def force_nd(x, u):
         f = _force_nd(x, u, b)
@@ -279,13 +310,15 @@ def integrate_impact(contact: HertzContact, speed: float, restitution: float = 1
         x, u = _state_nd(phases, np.atleast_1d(times / t_s))
         return x * d_m, u * speed, force_nd(x, u) * f_s
 
-    t_end = phases[-1][1].t_events[0][0]
-    u_end = phases[-1][1].y_events[0][0][1]
+    last = phases[-1][1]
+    t_end, u_end = (last.t_events[0][0], last.y_events[0][0][1]) if finished else (last.t[-1], math.nan)
     tau = np.linspace(0.0, t_end, n_points)
     x, u = _state_nd(phases, tau)
     peaks = _peaks_nd(phases, force_nd, tau, x, u)
     impulse_nd = 1.0 - u_end + acceleration * d_m / speed**2 * t_end
-    onset, tensile_nd = _tensile_nd(phases, force_nd, clamped, t_end)
+    onset, tensile_nd = _tensile_nd(phases, force_nd, clamped, t_end) if finished else (None, math.nan)
+    if not finished:
+        t_end = math.nan
     return ImpactHistory(
         t=tau * t_s, delta=x * d_m, ddelta=u * speed, force=force_nd(x, u) * f_s,
         speed=speed, duration=float(t_end * t_s),
@@ -295,7 +328,7 @@ def integrate_impact(contact: HertzContact, speed: float, restitution: float = 1
         impulse=float(impulse_nd * contact.m_star * speed),
         tensile_impulse=float(tensile_nd * contact.m_star * speed),
         tension_onset=None if onset is None else float(onset * t_s),
-        _eval=evaluate,
+        _eval=evaluate, finished=finished,
     )
 
 

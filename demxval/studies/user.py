@@ -1,0 +1,82 @@
+"""The user study: your own scenario files (files, folders, globs; families expanded), every scene on
+every engine, into the same report as the library's pair scenes (``demxval run``).
+
+Nothing here knows a library scene: a file of the library and a file of yours take the same path
+(:func:`scenes` loads them, :func:`user_matrix` crosses them with the engines, the run matrix runs
+what each engine supports and says why it will not run the rest, and
+:func:`demxval.reports.pairs.write_pair_report` reads everything from the outcomes).
+"""
+
+from __future__ import annotations
+
+import glob
+from pathlib import Path
+
+from ..matrix import Cell
+from ..runner import Outcome
+from ..scenarios import Scenario, ScenarioError, library_names, load_scenarios
+from . import Study
+
+
+def scenario_files(inputs: list[str]) -> list[Path | str]:
+    """The scenario files named by ``inputs``: files, folders (their ``*.toml``, sorted), globs, or
+    library names; ``ScenarioError`` for one that names nothing."""
+    out: list[Path | str] = []
+    missing = []
+    for item in inputs:
+        p = Path(item)
+        if p.is_dir():
+            found = sorted(p.glob("*.toml"))
+        elif p.is_file():
+            found = [p]
+        elif any(c in item for c in "*?["):
+            found = sorted(Path(f) for f in glob.glob(item, recursive=True) if Path(f).is_file())
+        elif item in library_names():
+            found = [item]
+        else:
+            found = []
+        if not found:
+            missing.append(f"{item}: no such file, folder with *.toml files, matching glob, or library scene")
+        out += found
+    if missing:
+        raise ScenarioError("demxval run", missing)
+    return list(dict.fromkeys(out))
+
+
+def scenes(inputs: list) -> list[Scenario]:
+    """Every scene of the inputs (Scenario objects as they are; files loaded, families expanded), each file
+    validated before any engine starts: one ``ScenarioError`` naming every bad file and field."""
+    out, problems = [], []
+    paths = [x for x in inputs if not isinstance(x, Scenario)]
+    files = scenario_files([str(x) for x in paths]) if paths else []
+    for x in inputs:
+        if isinstance(x, Scenario):
+            out.append(x)
+    for f in files:
+        try:
+            out += load_scenarios(f)
+        except ScenarioError as err:
+            problems += [f"{err.source}: {p}" for p in err.problems]
+    if problems:
+        raise ScenarioError("demxval run", problems)
+    return list({sc.content_hash(): sc for sc in out}.values())  # a scene given twice runs once
+
+
+def user_matrix(scenarios: list[Scenario], engines: list[str]) -> list[Cell]:
+    """Every scene on every engine (an engine that cannot run one says why, in its outcome)."""
+    return [Cell(sc, e) for sc in scenarios for e in engines]
+
+
+def run(engines: list[str], run_cells, store: Path, inputs: list) -> list[Outcome]:
+    """The inputs' scenes, run."""
+    return run_cells(user_matrix(scenes(inputs), engines))
+
+
+def write(outcomes, engines: list[str], out: Path) -> Path:
+    """The report of the pair scenes (:func:`demxval.reports.pairs.write_pair_report`), titled for your scenes."""
+    from ..reports.pairs import write_pair_report
+
+    return write_pair_report(outcomes, engines, out, title="demxval: your scenes on every engine")
+
+
+STUDY = Study("user", run, write, "your own scenario files (demxval run FILE|DIR|GLOB ...)", takes_inputs=True)
