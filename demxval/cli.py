@@ -73,6 +73,20 @@ def _translate(args) -> int:
     return 0
 
 
+def _schema(args) -> int:
+    import json
+
+    from .scenarios.schema import scenario_schema
+
+    text = json.dumps(scenario_schema(), indent=1, sort_keys=True) + "\n"
+    if args.out:
+        Path(args.out).write_text(text)
+        print(f"wrote {args.out} (first line of a scenario file: #:schema {args.out})", file=sys.stderr)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def _engines(args) -> int:
     from .capabilities import capability_markdown, engine_lines
 
@@ -149,6 +163,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", required=True)
     t.add_argument("--variant", default=None, help="an adapter variant, e.g. native_damping")
     t.set_defaults(func=_translate)
+    s = sub.add_parser("schema", help="the JSON Schema of the scenario format (for editors: taplo's #:schema)")
+    s.add_argument("--out", default=None, help="write it to this file instead of standard output")
+    s.set_defaults(func=_schema)
     e = sub.add_parser("engines", help="engines found, their versions and capability table")
     e.add_argument("--markdown", action="store_true")
     e.set_defaults(func=_engines)
