@@ -29,7 +29,8 @@ _METRICS = ("contact_duration", "max_overlap", "max_normal_force", "normal_resti
 
 
 def _step(b: float, accel: float, clamped: bool, h: float, phase: float):
-    """Velocity Verlet of ``x'' = accel - F(x, x')`` from ``x = -phase h``, ``x' = 1``, past separation."""
+    """Velocity Verlet of ``x'' = accel - F(x, x')`` from ``x = -phase h``, ``x' = 1``, past separation:
+    arrays of x, x' and F, and whether the contact ended (else they stop after MAX_CONTACT_TIMES)."""
     def force(x, u):
         if x <= 0.0:
             return 0.0
@@ -39,7 +40,8 @@ def _step(b: float, accel: float, clamped: bool, h: float, phase: float):
     x, u, a = -phase * h, 1.0, accel
     xs, us, fs = [x], [u], [0.0]
     n_max = int(MAX_CONTACT_TIMES * physics.HERTZ_DURATION_FACTOR / h)
-    touched, after = False, 0
+    touched, after, top = False, 0, 0.0
+    creeps = b >= 2.5 and not clamped  # critical damping, tensile allowed: never ends; stop past the peaks
     for _ in range(n_max):
         uh = u + 0.5 * h * a
         x += h * uh
@@ -51,9 +53,12 @@ def _step(b: float, accel: float, clamped: bool, h: float, phase: float):
         fs.append(f)
         touched = touched or x > 0.0
         after = after + 1 if touched and x < 0.0 else 0
+        top = max(top, x)
         if after >= 3:
-            return np.array(xs), np.array(us), np.array(fs)
-    return None
+            return np.array(xs), np.array(us), np.array(fs), True
+        if creeps and u < 0.0 and x < 0.5 * top:
+            break
+    return np.array(xs), np.array(us), np.array(fs), False
 
 
 def stepped_metrics(reference: ContactReference, steps_per_contact: float, phase: float = 0.5) -> dict[str, float]:
@@ -72,7 +77,7 @@ def stepped_metrics(reference: ContactReference, steps_per_contact: float, phase
     -------
     dict
         metric -> value in SI, as :func:`demxval.metrics.contact.measure_contact` would read them
-        from an exact engine's record; {} when the stepped contact does not end.
+        from an exact engine's record; only the peaks when the stepped contact does not end.
     """
     hist, contact, app = reference.history, reference.contact, reference.approach
     d_m = physics.hertz_max_overlap(contact.y_star, contact.r_star, contact.m_star, app.speed)
@@ -80,11 +85,12 @@ def stepped_metrics(reference: ContactReference, steps_per_contact: float, phase
     e, tensile = reference.damping
     b = 2.5 * physics.beta_from_restitution(e)
     h = physics.HERTZ_DURATION_FACTOR / steps_per_contact
-    got = _step(b, app.acceleration * d_m / app.speed**2, tensile == "clamped", h, phase)
-    if got is None:
-        return {}
-    x, u, f = got
+    x, u, f, ended = _step(b, app.acceleration * d_m / app.speed**2, tensile == "clamped", h, phase)
     t = h * np.arange(len(x))
+    if not ended:
+        i0 = int(np.flatnonzero(x > 0.0)[0])
+        return {"max_overlap": _peak("m", "m", t, x, i0, len(x) - 3)[0].value * d_m,
+                "max_normal_force": _peak("f", "N", t, f, i0, len(x) - 3)[0].value * f_s}
     i0, i1 = contact_window(t, x)
     t_a, _ = _crossing(t, x, i0 - 1, i0, i0 - 2)
     t_b, _ = _crossing(t, x, i1 + 1, i1, i1 + 2)
@@ -96,18 +102,17 @@ def stepped_metrics(reference: ContactReference, steps_per_contact: float, phase
 def timestep_errors(reference: ContactReference, dt: float) -> dict[str, float]:
     """Relative error of each normal metric that an exact second-order engine makes at ``dt``.
 
-    The phase of first touch within a step is the scene's own (``approach.time / dt``). {} when
-    the reference contact does not end (nothing to predict against).
+    The phase of first touch within a step is the scene's own (``approach.time / dt``). Only the
+    peaks when the reference contact does not end (e = 0 with the tensile force allowed).
     """
     hist = reference.history
-    if not hist.finished:
-        return {}
     n = reference.elastic.duration / dt
     phase = math.modf(reference.approach.time / dt)[0]
     got = stepped_metrics(reference, n, phase)
     exact = {"contact_duration": hist.duration, "max_overlap": hist.max_overlap,
              "max_normal_force": hist.max_force, "normal_restitution": hist.restitution}
-    return {k: (got[k] - exact[k]) / abs(exact[k]) for k in _METRICS if k in got and exact[k] != 0.0}
+    return {k: (got[k] - exact[k]) / abs(exact[k]) for k in _METRICS
+            if k in got and math.isfinite(exact[k]) and exact[k] != 0.0}
 
 
 def steps_for_tolerance(reference: ContactReference, metric: str, tolerance: float, start: float) -> float | None:

@@ -172,13 +172,15 @@ def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
         rows += _curve_agreement(outcomes, curves, scene_hash, where, engines, ref_engine)
     out = pd.DataFrame(rows)
     if not out.empty:
-        out["approximated"] = [_scene_flags(base, r.series, r.engine) for r in out.itertuples()]
+        flags = _scene_flags(base)
+        out["approximated"] = [flags.get((r.series, r.engine), "") for r in out.itertuples()]
     return out
 
 
-def _scene_flags(metrics: pd.DataFrame, series: str, engine: str) -> str:
-    sel = metrics[(metrics["series"] == series) & (metrics["engine"] == engine)]["approximated"]
-    return ", ".join(sorted({f for a in sel if a for f in a.split(", ")}))
+def _scene_flags(metrics: pd.DataFrame) -> dict:
+    """(series, engine) -> the approximated features of its runs, joined."""
+    return {key: ", ".join(sorted({f for a in g if a for f in a.split(", ")}))
+            for key, g in metrics.groupby(["series", "engine"])["approximated"]}
 
 
 def agreement_summary(agree: pd.DataFrame) -> pd.DataFrame:

@@ -185,3 +185,34 @@ def test_run_names_what_it_cannot_read(tmp_path, capsys):
     assert "demxval run FILE" in capsys.readouterr().err
     assert main(["report", "--suite", str(bad)]) == 2
     assert "unknown suite" in capsys.readouterr().err
+
+
+def test_stepped_reference_of_a_contact_that_never_ends_gives_its_peaks():
+    sc = floor(contact={"friction": 0.3, "damping": {"restitution": 0.0}})
+    errors = timestep_errors(reference_for(sc), sc.dt)
+    assert set(errors) == {"max_overlap", "max_normal_force"} and all(abs(e) < 0.1 for e in errors.values())
+
+
+def test_the_benchmark_folder_holds_what_the_acceptance_asks():
+    """examples/benchmarks: >= 10 files, none in the library, with a family, a rigid wall, two materials, an
+    oblique series through the sliding transition, a damped series down to each engine's smallest e."""
+    from demxval.adapters import get_adapter
+    from demxval.metrics.theory.oblique import sliding_threshold
+    from demxval.scenarios import load_scenarios
+
+    files = sorted((Path(__file__).resolve().parents[1] / "examples" / "benchmarks").glob("*.toml"))
+    assert len(files) >= 10 and not {f.stem for f in files} & set(library_names())
+    scenes = [sc for f in files for sc in load_scenarios(f)]
+    assert any(sc.meta.family for sc in scenes) and any("wall.rigid" in sc.features() for sc in scenes)
+    assert any(len({p.material for p in sc.particles}) == 2 for sc in scenes)
+    oblique = [sc for sc in scenes if sc.meta.family and sc.meta.family.swept[0].name == "incidence_angle"]
+    tans = [math.tan(math.radians(sc.meta.family.swept[0].value)) / sliding_threshold(sc.contact.friction, 0.98)
+            for sc in oblique]
+    assert min(tans) < 1 < max(tans)
+    damped = [sc for sc in scenes if sc.contact.damping and sc.meta.family
+              and sc.meta.family.swept[0].name == "contact.damping.restitution"]
+    for engine in ("liggghts", "lammps", "yade", "pybullet"):
+        runs = [sc.contact.damping.restitution for sc in damped if not get_adapter(engine).assess(sc).unsupported]
+        refused = [sc.contact.damping.restitution for sc in damped if get_adapter(engine).assess(sc).unsupported]
+        assert runs and (not refused or min(runs) - max(refused) < 0.1), (engine, runs, refused)
+    assert min(sc.contact.damping.restitution for sc in damped) == 0.0
