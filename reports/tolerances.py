@@ -39,11 +39,14 @@ HERTZ_PEAKS = Tolerance(
 
 RESTITUTION = Tolerance(
     "restitution", 5e-3,
-    "measured restitution against the requested one, at dt <= T_c/40",
+    "measured restitution against the damped Hertz model's (the requested e when the tensile force is "
+    "allowed; above it when clamped), at dt <= T_c/40 and where an exact second-order engine is within it",
     "The harness maps e to each engine's damping so that the damped Hertz equation gives e; "
-    "the measured value differs by the integrator error (second order, ~1e-4 at 40 steps) and by "
-    "whether the damped force may turn attractive (a few 1e-4 at e = 0.95). 0.5 % is the "
-    "precision at which a user would call two engines' dissipation the same.",
+    "the measured value differs by the integrator error (second order near e = 1, ~1e-4 at 40 steps; "
+    "first order at low e, where a dt that misses this tolerance is reported too coarse, with the dt that "
+    "does not) and by whether the damped force may turn attractive (a few 1e-4 at e = 0.95, +0.12 at "
+    "e = 0.2: the clamped model is its own reference). 0.5 % is the precision at which a user would call "
+    "two engines' dissipation the same.",
     max_dt_fraction=1 / 40,
 )
 
