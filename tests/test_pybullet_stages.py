@@ -96,7 +96,8 @@ def test_periodic_and_shear_are_refused():
     adapter = get_adapter("pybullet")
     with pytest.raises(UnsupportedFeatures) as err:
         adapter.translate(load_scenario("oedo-smoke-55kpa"))
-    assert err.value.features == ["periodic"]
+    # every reason at once: the feature, and the limit its Hertz mapping needs (no closing speed at t = 0)
+    assert err.value.features[0] == "periodic" and err.value.features[1].startswith("timestep.impact_velocity")
     data = small_scene()
     data["stages"].append({"name": "shear", "kind": "shear", "duration": 1e-5,
                            "walls": {"top": {"motion": {"tangential_velocity": [0.01, 0.0, 0.0]}}}})

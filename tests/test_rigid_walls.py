@@ -16,7 +16,8 @@ import pytest
 from demxval.adapters import get_adapter, mapping
 from demxval.metrics.contact import compare, measure_contact, reference_for
 from demxval.reports.tolerances import CROSS_ENGINE, HERTZ_PEAKS
-from demxval.scenarios import ScenarioError, library_names, load_scenario, physics, scenario_from_dict
+from demxval.scenarios import ScenarioError, load_scenario, physics, scenario_from_dict
+from conftest import GOLDEN_SCENES
 from engine_helpers import run
 
 SCENE = Path(__file__).parent / "scenes" / "rigid-floor.toml"
@@ -47,8 +48,9 @@ def test_rigid_wall_with_a_material_or_neither_is_refused_naming_the_wall():
 
 
 def test_library_walls_dump_as_before_rigid_walls_existed():
-    """The absent choice is left out of the canonical JSON: no library scene's hash changed."""
-    for name in library_names():
+    """The absent choice is left out of the canonical JSON: no library scene's hash changed (the golden
+    scenes: the paper-size packings only add generation time, 90 s, with the same walls)."""
+    for name in GOLDEN_SCENES:
         for w in json.loads(load_scenario(name).canonical_json())["walls"]:
             assert "rigid" not in w and "material" in w
 
