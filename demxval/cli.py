@@ -3,13 +3,28 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
-from .scenarios import ScenarioError, library_names, load_scenario, load_scenarios
+from .scenarios import ScenarioError, library_names, load_scenario, load_scenarios, locate
 from .studies import DEFAULT as DEFAULT_SUITE
 from .studies import study_names
 
+
+
+def _located(arg: str):
+    """What an argument names (:func:`locate`: a path, or a library name); a note on stderr when a
+    bare name is a file of the working folder."""
+    target, note = locate(arg)
+    if note:
+        print(note, file=sys.stderr)
+    return target
+
+
+def _load(arg: str):
+    """The scenario an argument names; :class:`ScenarioError` if it cannot be used."""
+    return load_scenario(_located(arg))
 
 
 def _validate(args) -> int:
@@ -19,7 +34,7 @@ def _validate(args) -> int:
     status = 0
     for path in args.files:
         try:
-            scenes = load_scenarios(path)
+            scenes = load_scenarios(_located(path))
         except ScenarioError as err:
             print(err, file=sys.stderr)
             status = 1
@@ -38,16 +53,8 @@ def _validate(args) -> int:
 
 
 def _engine_list(text: str | None) -> list[str]:
-    """``--engines``: ``all``, a comma-separated list, or none; an unknown name is a usage error."""
-    from .adapters import ENGINES
-
-    if not text:
-        return []
-    names = list(ENGINES) if text == "all" else [e.strip() for e in text.split(",") if e.strip()]
-    unknown = [e for e in names if e not in ENGINES]
-    if unknown:
-        raise SystemExit(f"demxval: unknown engine(s) {unknown}; known: {', '.join(ENGINES)} (or all)")
-    return names
+    """The engines of an ``--engines`` that :func:`runs_cli.engine_names` checked (none: [])."""
+    return text.split(",") if text else []
 
 
 def _translate(args) -> int:
@@ -56,17 +63,21 @@ def _translate(args) -> int:
     from .translate import job_readme
 
     try:
-        sc = load_scenario(args.scenario)
+        sc = _load(args.scenario)
     except ScenarioError as err:
         print(err, file=sys.stderr)
         return 1
     adapter = get_adapter(args.engine)
     try:
         job = adapter.translate(sc, args.variant)
-    except UnsupportedFeatures as exc:
-        print(f"{args.engine}: {exc}; nothing written", file=sys.stderr)
+    except (UnsupportedFeatures, ValueError) as exc:
+        print(f"demxval translate: {args.engine}: {exc}; nothing written", file=sys.stderr)
         return 2
     out = Path(args.out)
+    problem = _unwritable(out, [*job.files, "README.md"], args.force)
+    if problem:
+        print(f"demxval translate: {problem}; nothing written", file=sys.stderr)
+        return 2
     write_job(job, out)
     (out / "README.md").write_text(job_readme(sc, adapter, job))
     print(f"wrote {len(job.files)} file(s) for {args.engine} to {out}/ (see {out}/README.md to run them)")
@@ -85,6 +96,18 @@ def _schema(args) -> int:
     else:
         sys.stdout.write(text)
     return 0
+
+
+def _unwritable(out: Path, names: list[str], force: bool) -> str:
+    """Why ``names`` cannot be written into the folder ``out`` ('' if they can)."""
+    if out.exists() and not out.is_dir():
+        return f"--out {str(out)!r} is a file, not a folder"
+    clash = sorted(n for n in names if os.path.lexists(out / n))
+    if clash and not force:
+        return f"--out {str(out)!r} already holds {', '.join(clash)} (give --force to overwrite)"
+    if any((out / n).is_dir() and not (out / n).is_symlink() for n in clash):
+        return f"--out {str(out)!r} holds a folder where a file goes"
+    return ""
 
 
 def _engines(args) -> int:
@@ -108,6 +131,8 @@ def _run(args) -> int:
     from .studies.user import scenes
 
     try:
+        for arg in args.inputs:
+            _located(arg)  # the note, as validate and translate give it
         inputs = scenes(args.inputs)  # every file validated before any engine starts
     except ScenarioError as err:
         print(err, file=sys.stderr)
@@ -138,30 +163,35 @@ def _study(args, name: str, inputs, verb: str) -> int:
 
 def _matrix_options(p: argparse.ArgumentParser) -> None:
     """What report and run share: report folder, run store, engines, timeout, execution options."""
-    from .runs_cli import add_execution_options
+    from .runs_cli import add_execution_options, engine_names, positive_seconds
 
     p.add_argument("--out", default="demxval-report", help="report folder (default: ./demxval-report)")
     p.add_argument("--store", default="demxval-runs", help="run store folder (default: ./demxval-runs)")
-    p.add_argument("--engines", default=None, help="comma-separated subset of engines (or all)")
-    p.add_argument("--timeout", type=float, default=600.0, help="per-run timeout in seconds")
+    p.add_argument("--engines", type=engine_names, default=None,
+                   help="comma-separated subset of engines (default, or all: every engine)")
+    p.add_argument("--timeout", type=positive_seconds, default=600.0, help="per-run timeout in seconds (> 0)")
     add_execution_options(p)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for tests and docs)."""
+    from .adapters import ENGINES
+    from .runs_cli import engine_names
+
     p = argparse.ArgumentParser(prog="demxval", description="Cross-validate DEM engines on one scenario format.")
     sub = p.add_subparsers(dest="cmd", required=True)
     v = sub.add_parser("validate", help="check scenario files (paths, or library names: " + ", ".join(library_names()) + ")")
     v.add_argument("files", nargs="+")
-    v.add_argument("--engines", default=None, metavar="all|E1,E2",
+    v.add_argument("--engines", type=engine_names, default=None, metavar="all|E1,E2",
                    help="also say, per engine, whether it will run the scene, approximate it or refuse it, and why "
                         "(from the adapters' declared capabilities and limits; nothing is run)")
     v.set_defaults(func=_validate)
     t = sub.add_parser("translate", help="write an engine's input files for a scenario, without running them")
     t.add_argument("scenario")
-    t.add_argument("--engine", required=True)
-    t.add_argument("--out", required=True)
+    t.add_argument("--engine", required=True, choices=ENGINES)
+    t.add_argument("--out", required=True, help="folder to write into (created if needed)")
     t.add_argument("--variant", default=None, help="an adapter variant, e.g. native_damping")
+    t.add_argument("--force", action="store_true", help="overwrite files that already exist in --out")
     t.set_defaults(func=_translate)
     s = sub.add_parser("schema", help="the JSON Schema of the scenario format (for editors: taplo's #:schema)")
     s.add_argument("--out", default=None, help="write it to this file instead of standard output")

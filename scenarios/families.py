@@ -20,26 +20,47 @@ import re
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
-from .fields import field_converter, parse_path, set_path
-from .loader import ScenarioError, format_validation_error, scenario_from_dict
-from .model import Scenario
+from .fields import MAX_PATH, field_converter, parse_path, set_path
+from .errors import FieldErrors
+from .loader import INTERNAL, ScenarioError, format_validation_error, scenario_from_dict
+from .model import MAX_PARTICLES, MAX_SWEPT, MAX_TEXT, Int, Meta, Scenario
+from .show import shown
 from .transforms import PARAMETERS
-from .units import to_si
+from .units import MAX_UNIT_STRING, NUMBER, finite_number, to_si
 
 #: most members a family may have
 MAX_MEMBERS = 500
-Number = float | int
-Value = Number | str
-_QUANTITY = re.compile(r"\s*([+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d{1,3})?)\s*(.*?)\s*")
+#: most particles over all members of a family (members x particles of a member): ten library-size
+#: packings' worth, so one file cannot ask for hours of validation
+MAX_FAMILY_PARTICLES = 10 * MAX_PARTICLES
+#: most invalid members whose problems are listed (the rest are counted)
+MAX_NAMED = 20
+_QUANTITY = re.compile(rf"\s*({NUMBER})\s*(.*?)\s*")
 _LABEL = r"^[a-z][a-z0-9_]{0,19}$"
+
+
+def _value(v: object) -> float | str:
+    """A family value as given: a finite number (never a bool) or a short string (read later)."""
+    if isinstance(v, str):
+        if len(v) > MAX_UNIT_STRING:
+            raise ValueError(f"{shown(v)} is longer than {MAX_UNIT_STRING} characters")
+        return v
+    if isinstance(v, (bool, int, float)):
+        finite_number(v)
+        return v
+    raise ValueError(f"expected a number or a number with a unit ('0.2 m/s'), got {shown(v)}")
+
+
+#: a value of a family: a finite number (SI) or a string "<number> <unit>"
+Value = Annotated[float | str, BeforeValidator(_value)]
 _ANGLE_UNITS = {"deg": 1.0, "degree": 1.0, "degrees": 1.0, "rad": 180.0 / math.pi, "radian": 180.0 / math.pi,
                 "radians": 180.0 / math.pi}
 
 
 class _Spec(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, str_max_length=MAX_TEXT)
 
 
 class Range(_Spec):
@@ -47,7 +68,7 @@ class Range(_Spec):
 
     start: Value
     stop: Value
-    num: Annotated[int, Field(ge=2, le=MAX_MEMBERS)] | None = None
+    num: Annotated[Int, Field(ge=2, le=MAX_MEMBERS)] | None = None
     step: Value | None = None
     spacing: Literal["linear", "log"] = "linear"
 
@@ -63,8 +84,8 @@ class Range(_Spec):
 class Vary(_Spec):
     """One varied quantity: a field path or a named parameter, and its values or range."""
 
-    field: str | None = None
-    parameter: str | None = None
+    field: Annotated[str, Field(max_length=MAX_PATH)] | None = None
+    parameter: Annotated[str, Field(max_length=40)] | None = None
     values: Annotated[tuple[Value, ...], Field(min_length=1, max_length=MAX_MEMBERS)] | None = None
     range: Range | None = None
     label: Annotated[str, Field(pattern=_LABEL)] | None = None
@@ -77,7 +98,7 @@ class Vary(_Spec):
         if (self.values is None) == (self.range is None):
             raise ValueError("a vary table needs exactly one of values (a list) or range")
         if self.parameter is not None and self.parameter not in PARAMETERS:
-            raise ValueError(f"parameter = {self.parameter!r}: no such named parameter; known: {sorted(PARAMETERS)}")
+            raise ValueError(f"parameter = {shown(self.parameter)}: no such named parameter; known: {sorted(PARAMETERS)}")
         if self.field is not None:
             parse_path(self.field)
         return self
@@ -101,23 +122,18 @@ class Family(_Spec):
 
     name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_.-]{0,59}$")] | None = None
     mode: Literal["product", "zip"] = "product"
-    vary: Annotated[tuple[Vary, ...], Field(min_length=1, max_length=4)]
+    vary: Annotated[tuple[Vary, ...], Field(min_length=1, max_length=MAX_SWEPT)]
 
 
 # ----------------------------------------------------------------------------- values
 def split_quantity(value: Value) -> tuple[float, str]:
     """``(magnitude, unit)`` of a number (unit '') or a string ``"<number> <unit>"``."""
-    if isinstance(value, bool):
-        raise ValueError(f"{value!r} is not a number")
-    if isinstance(value, (int, float)):
-        x = float(value)
-        if not math.isfinite(x):
-            raise ValueError(f"{value!r} is not a finite number")
-        return x, ""
-    m = _QUANTITY.fullmatch(value) if isinstance(value, str) and len(value) <= 64 else None
+    if isinstance(value, (bool, int, float)):
+        return finite_number(value), ""
+    m = _QUANTITY.fullmatch(value) if isinstance(value, str) and len(value) <= MAX_UNIT_STRING else None
     if m is None:
-        raise ValueError(f"{value!r} is not a number or a number with a unit ('0.2 m/s')")
-    return float(m.group(1)), m.group(2)
+        raise ValueError(f"{shown(value)} is not a number or a number with a unit ('0.2 m/s')")
+    return finite_number(float(m.group(1)), "a family value"), m.group(2)
 
 
 def range_values(r: Range) -> list[Value]:
@@ -125,19 +141,22 @@ def range_values(r: Range) -> list[Value]:
     a, unit = split_quantity(r.start)
     b, unit_b = split_quantity(r.stop)
     if unit_b != unit:
-        raise ValueError(f"range: start {r.start!r} and stop {r.stop!r} must be in the same unit")
+        raise ValueError(f"range: start {shown(r.start)} and stop {shown(r.stop)} must be in the same unit")
     if r.num is not None:
         if r.spacing == "log":
             if not (a > 0 and b > 0):
-                raise ValueError(f"a log range needs start and stop > 0 (got {a!r}, {b!r})")
+                raise ValueError(f"a log range needs start and stop > 0 (got {shown(a)}, {shown(b)})")
             xs = np.geomspace(a, b, r.num)
         else:
             xs = np.linspace(a, b, r.num)
     else:
         h, unit_h = split_quantity(r.step)
         if unit_h != unit or h == 0.0 or (b - a) / h < 0:
-            raise ValueError(f"range: step {r.step!r} must be non-zero, in the unit of start, towards stop")
-        n = int(math.floor((b - a) / h + 1e-9)) + 1
+            raise ValueError(f"range: step {shown(r.step)} must be non-zero, in the unit of start, towards stop")
+        count = (b - a) / h  # finite: |b - a| <= 2e30 and |h| >= 1e-30
+        if count + 1 > MAX_MEMBERS:
+            raise ValueError(f"range: {count + 1:.3g} values; a family has at most {MAX_MEMBERS} members")
+        n = int(math.floor(count + 1e-9)) + 1
         if n > MAX_MEMBERS:
             raise ValueError(f"range: {n} values; a family has at most {MAX_MEMBERS} members")
         xs = a + h * np.arange(n)
@@ -154,12 +173,12 @@ def _parameter_value(v: Vary, value: Value) -> float:
     if p.unit == "deg":
         x, unit = split_quantity(value)
         if unit and unit not in _ANGLE_UNITS:
-            raise ValueError(f"{value!r} is not an angle (deg or rad)")
+            raise ValueError(f"{shown(value)} is not an angle (deg or rad)")
         return x * _ANGLE_UNITS.get(unit, 1.0)
     if p.unit == "":
         x, unit = split_quantity(value)
         if unit:
-            raise ValueError(f"{value!r}: {v.parameter} is a plain number")
+            raise ValueError(f"{shown(value)}: {v.parameter} is a plain number")
         return x
     return to_si(value, {"m/s": "velocity", "m": "length"}[p.unit])
 
@@ -171,7 +190,7 @@ def _field_value(v: Vary, value: Value) -> tuple[float, str]:
         return conv(value), conv.unit
     x, given = split_quantity(value)
     if given:
-        raise ValueError(f"{value!r}: {v.field} is a plain number (no unit)")
+        raise ValueError(f"{shown(value)}: {v.field} is a plain number (no unit)")
     return x, ""
 
 
@@ -182,15 +201,17 @@ def _fmt(x: float) -> str:
 
 # ----------------------------------------------------------------------------- expansion
 def family_of(data: dict) -> Family | None:
-    """The validated ``[family]`` table of a file's tables (None if it has none); ``ValueError`` naming the field."""
+    """The validated ``[family]`` table of a file's tables (None if it has none); :class:`FieldErrors`
+    naming the fields."""
     raw = data.get("family")
     if raw is None:
         return None
+    if not isinstance(raw, dict):
+        raise FieldErrors([f"family = {shown(raw)}: a table ([family] with [[family.vary]] tables)"])
     try:
         return Family.model_validate(raw)
     except ValidationError as err:
-        lines = [line if line.startswith("family") else f"family.{line}" for line in format_validation_error(err)]
-        raise ValueError("; ".join(lines).replace("family.(scenario)", "family")) from None
+        raise FieldErrors(format_validation_error(err, "family")) from None
 
 
 def combinations(fam: Family) -> list[tuple[Value, ...]]:
@@ -199,12 +220,22 @@ def combinations(fam: Family) -> list[tuple[Value, ...]]:
     if fam.mode == "zip":
         if len({len(x) for x in lists}) != 1:
             raise ValueError(f"family.mode = 'zip' needs vary tables of equal length (got {[len(x) for x in lists]})")
-        combos = list(zip(*lists))
-    else:
-        combos = list(itertools.product(*lists))
-    if len(combos) > MAX_MEMBERS:
-        raise ValueError(f"family: {len(combos)} members; at most {MAX_MEMBERS}")
-    return combos
+        return list(zip(*lists))
+    n = math.prod(len(x) for x in lists)  # counted before the grid is built
+    if n > MAX_MEMBERS:
+        raise ValueError(f"family.vary: {' x '.join(str(len(x)) for x in lists)} = {n} members; at most {MAX_MEMBERS}")
+    return list(itertools.product(*lists))
+
+
+def _base_name(data: dict) -> str:
+    """The name the members of an unnamed family start with: the file's ``meta.name``, checked first
+    (it reaches every member's name and every message about a member)."""
+    meta = data.get("meta")
+    name = meta.get("name", "family") if isinstance(meta, dict) else "family"
+    if not (isinstance(name, str) and re.fullmatch(Meta.model_fields["name"].metadata[0].pattern, name)):
+        raise ValueError(f"meta.name = {shown(name)}: the members of a family without family.name are named "
+                         f"<meta.name>-<label><value>, so meta.name must be a scene name (a-z, 0-9, _ . -)")
+    return name
 
 
 def member_plan(data: dict, fam: Family, values: tuple[Value, ...]) -> tuple[str, dict, list]:
@@ -215,8 +246,7 @@ def member_plan(data: dict, fam: Family, values: tuple[Value, ...]) -> tuple[str
     ValueError
         For a value that cannot be read, naming the vary table.
     """
-    base = data.get("meta", {}).get("name", "family") if isinstance(data.get("meta"), dict) else "family"
-    family_name = fam.name or str(base)
+    family_name = fam.name or _base_name(data)
     member = copy.deepcopy({k: v for k, v in data.items() if k != "family"})
     swept, transforms, parts = [], [], []
     for k, (v, value) in enumerate(zip(fam.vary, values)):
@@ -228,11 +258,14 @@ def member_plan(data: dict, fam: Family, values: tuple[Value, ...]) -> tuple[str
                 si, unit = _parameter_value(v, value), PARAMETERS[v.parameter].unit
                 transforms.append((v.parameter, si))
         except ValueError as err:
-            raise ValueError(f"family.vary[{k}] ({v.what}) value {value!r}: {err}") from None
+            raise ValueError(f"family.vary[{k}] ({v.what}) value {shown(value)}: {err}") from None
         swept.append({"name": v.what, "label": v.short, "value": si, "unit": unit})
         parts.append(f"{v.short}{_fmt(split_quantity(value)[0])}")
     name = f"{family_name}-{'-'.join(parts)}"
-    meta = dict(member.get("meta") or {})
+    meta = member.get("meta", {})
+    if not isinstance(meta, dict):
+        raise ValueError(f"meta = {shown(meta)}: a table ([meta] with name = ...)")
+    meta = dict(meta)
     meta.update(name=name, family={"name": family_name, "swept": swept})
     member["meta"] = meta
     return name, member, transforms
@@ -245,10 +278,13 @@ def apply_parameters(sc: Scenario, transforms: list[tuple[str, float]], source: 
         try:
             sc = PARAMETERS[name].apply(sc, value)
         except ValidationError as err:
-            raise ScenarioError(source, [f"{name} = {value!r} gives an invalid scene: {p}"
+            raise ScenarioError(source, [f"{name} = {shown(value)} gives an invalid scene: {p}"
                                          for p in format_validation_error(err)]) from None
         except ValueError as err:
-            raise ScenarioError(source, [f"{name} = {value!r}: {str(err).splitlines()[0]}"]) from None
+            first = (str(err).splitlines() or [""])[0]
+            raise ScenarioError(source, [f"{name} = {shown(value)}: {shown(first, 300)[1:-1]}"]) from None
+        except (ArithmeticError, RecursionError) as exc:
+            raise ScenarioError(source, [f"{name} = {shown(value)}: out of range ({type(exc).__name__})"]) from None
     return sc
 
 
@@ -256,25 +292,44 @@ def scenarios_from_dict(data: dict, source: str = "<dict>", base_dir=None) -> li
     """The scenes of a file's tables: its members if it has a ``[family]``, else the one scene.
 
     Every member is validated; the first invalid one raises :class:`ScenarioError` whose source
-    names the member (``file [member <name>]``) and whose lines name the field.
+    names the member (``file [member <name>]``) and whose lines name the field. Raises
+    :class:`ScenarioError` and nothing else (as :func:`.loader.scenario_from_dict`).
     """
     if not isinstance(data, dict) or "family" not in data:
         return [scenario_from_dict(data, source, base_dir)]
     try:
-        fam = family_of(data)
-        combos = combinations(fam)
-        plans = [member_plan(data, fam, values) for values in combos]
+        return _members(data, source, base_dir)
+    except ScenarioError:
+        raise
+    except FieldErrors as err:
+        raise ScenarioError(source, err.problems) from None
     except ValueError as err:
-        raise ScenarioError(source, [str(err)]) from None
-    out, problems = [], []
+        raise ScenarioError(source, [str(err)[:1000]]) from None  # its values are quoted by shown()
+    except RecursionError:
+        raise ScenarioError(source, ["family: the file is nested too deeply"]) from None
+    except Exception as exc:  # noqa: BLE001 - a harness bug must still not escape as a traceback
+        raise ScenarioError(source, [f"(scenario): {INTERNAL} ({type(exc).__name__}: {shown(str(exc), 120)}); "
+                                     "please report it with the scenario"]) from None
+
+
+def _members(data: dict, source: str, base_dir) -> list[Scenario]:
+    """The validated members of a family file (:func:`scenarios_from_dict`); ``ValueError`` for the table."""
+    fam = family_of(data)
+    plans = [member_plan(data, fam, values) for values in combinations(fam)]
+    out, problems, bad = [], [], 0
     for name, member, transforms in plans:
         where = f"{source} [member {name}]"
         try:
             out.append(apply_parameters(scenario_from_dict(member, where, base_dir), transforms, where))
-        except ScenarioError as err:  # every member is checked: all the bad ones are named at once
-            problems += [f"member {name}: {p}" for p in err.problems]
+        except ScenarioError as err:  # every member is checked: the bad ones are named at once
+            bad += 1
+            problems += [f"member {name}: {p}" for p in err.problems] if bad <= MAX_NAMED else []
+        if out and len(out[0].particles) * len(plans) > MAX_FAMILY_PARTICLES:
+            raise ValueError(f"family: {len(plans)} members of {len(out[0].particles)} particles; at most "
+                             f"{MAX_FAMILY_PARTICLES} particles over all members")
     if problems:
-        raise ScenarioError(source, problems)
+        more = [f"family: {bad - MAX_NAMED} more invalid member(s) not shown"] if bad > MAX_NAMED else []
+        raise ScenarioError(source, problems + more)
     names = [sc.meta.name for sc in out]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
@@ -283,17 +338,14 @@ def scenarios_from_dict(data: dict, source: str = "<dict>", base_dir=None) -> li
 
 
 def load_scenarios(path) -> list[Scenario]:
-    """The scenes of a scenario file (a family's members, or the one scene), or of a library name."""
-    from pathlib import Path
+    """The scenes of a scenario file (a family's members, or the one scene), or of a library name.
 
-    from .loader import library_names, library_path, read_scenario_tables
+    The file is read bounded, as :func:`.loader.load_scenario` reads it; :class:`ScenarioError` only.
+    """
+    from .loader import library_target, load_scenario, read_scenario_tables
 
-    p = Path(path)
-    if not p.exists() and p.suffix == "" and len(p.parts) == 1 and str(path) in library_names():
-        p = library_path(str(path))
+    p = library_target(path)
     data = read_scenario_tables(p)
     if "family" not in data:
-        from .loader import load_scenario
-
         return [load_scenario(p)]
     return scenarios_from_dict(data, str(p), p.parent)

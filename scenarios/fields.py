@@ -14,6 +14,7 @@ from typing import Any, Union
 
 from pydantic import BaseModel
 
+from .show import shown
 from .units import ToSI
 
 _SEGMENT = re.compile(r"([a-z_][a-z0-9_]*)((?:\[(?:\d+|\*)\])*)")
@@ -25,12 +26,12 @@ MAX_PATH = 200
 def parse_path(path: str) -> list[str | int]:
     """The steps of a path: names (str), indices (int) and ``"*"``; ``ValueError`` saying what is wrong."""
     if not isinstance(path, str) or not path or len(path) > MAX_PATH:
-        raise ValueError(f"a field path is a string like 'contact.damping.restitution' (got {path!r})")
+        raise ValueError(f"a field path is a string like 'contact.damping.restitution' (got {shown(path)})")
     steps: list[str | int] = []
     for part in path.split("."):
         m = _SEGMENT.fullmatch(part)
         if m is None:
-            raise ValueError(f"{path!r}: {part!r} is not a field name with optional [index] or [*]")
+            raise ValueError(f"{shown(path)}: {shown(part)} is not a field name with optional [index] or [*]")
         steps.append(m.group(1))
         steps += [int(i) if i != "*" else "*" for i in _INDEX.findall(m.group(2))]
     return steps

@@ -55,7 +55,9 @@ _BOUNDS = {"gt": "exclusiveMinimum", "ge": "minimum", "lt": "exclusiveMaximum", 
 
 
 def _bounds_to_numbers(node) -> None:
-    """Move the numeric bounds pydantic leaves beside a quantity's ``anyOf`` onto its number branch (in place)."""
+    """Move the numeric bounds pydantic leaves under its own names (``ge``, ``lt``...) beside a
+    quantity's ``anyOf`` onto its number branch, and rename them on a plain number (a strict
+    :data:`.model.Real`, whose bounds pydantic does not translate) (in place)."""
     if isinstance(node, dict):
         if "anyOf" in node and any(k in node for k in _BOUNDS):
             for branch in node["anyOf"]:
@@ -63,6 +65,10 @@ def _bounds_to_numbers(node) -> None:
                     branch.update({_BOUNDS[k]: node[k] for k in _BOUNDS if k in node})
             for k in _BOUNDS:
                 node.pop(k, None)
+        elif node.get("type") in ("number", "integer") and any(k in node for k in _BOUNDS):
+            for k in _BOUNDS:
+                if k in node:
+                    node[_BOUNDS[k]] = node.pop(k)
         for v in node.values():
             _bounds_to_numbers(v)
     elif isinstance(node, list):

@@ -147,3 +147,61 @@ def test_validate_prints_every_member(tmp_path, capsys):
     bad.write_text(path.read_text().replace('"1 m/s"', '"-1 m/s"'))
     assert main(["validate", str(bad)]) == 1
     assert "member rigid-floor-v-1: impact_speed = -1.0: allowed > 0 m/s" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- untrusted input (issue 13's rules)
+@pytest.mark.parametrize("vary, expect", [
+    ({"field": "contact.friction", "values": list(range(10**6))}, "family.vary[0].values = [0, 1, 2, 3, 4, 5, ...]: "
+                                                                  "Tuple should have at most 500 items"),
+    ({"field": "contact.friction", "values": [True]}, "family.vary[0].values[0] = True: expected a number"),
+    ({"field": "contact.friction", "values": [float("nan")]}, "family.vary[0].values[0] = nan: nan is not a finite"),
+    ({"field": "contact.friction", "values": ["1e999"]}, "'1e999': inf is not a finite number"),
+    ({"field": "contact.friction", "values": ["0.1" * 100]}, "is longer than 64 characters"),
+    ({"field": "contact.friction", "range": {"start": 0, "stop": 1, "num": True}}, "family.vary[0].range.num = True"),
+    ({"field": "contact.friction", "range": {"start": -1e300, "stop": 1e300, "step": 1e-300}},
+     "family.vary[0].range.start = -1e+300: -1e+300 is out of range"),
+    ({"field": "contact.friction", "range": {"start": 0, "stop": 1, "step": 1e-12}},
+     "range: 1e+12 values; a family has at most 500 members"),
+    ({"field": "x\n::error::", "values": [1]}, "family.vary[0]: 'x\\n::error::': 'x\\n::error::' is not a field name"),
+])
+def test_family_tables_are_read_strictly(vary, expect):
+    with pytest.raises(ScenarioError) as err:
+        scenarios_from_dict(family(vary), "fam.toml")
+    assert expect in str(err.value)
+    assert not any(line.startswith("::") for line in str(err.value).splitlines())
+
+
+def test_a_huge_grid_is_refused_before_it_is_built():
+    big = {"field": "contact.friction", "values": [0.1 * k for k in range(400)]}
+    with pytest.raises(ScenarioError) as err:
+        scenarios_from_dict(family(big, big, big, big), "fam.toml")
+    assert "family.vary: 400 x 400 x 400 x 400 = 25600000000 members; at most 500" in str(err.value)
+
+
+def test_many_bad_members_are_counted_not_all_listed():
+    with pytest.raises(ScenarioError) as err:
+        scenarios_from_dict(family({"field": "contact.friction", "values": [-1.0 - k for k in range(100)]}), "f.toml")
+    assert len(err.value.problems) == 21 and "80 more invalid member(s) not shown" in err.value.problems[-1]
+
+
+@pytest.mark.parametrize("mutate, expect", [
+    (lambda d: d.update(family=5), "family = 5: a table"),
+    (lambda d: d.update(meta=[float("inf")]), "meta = [inf]: a table"),
+    (lambda d: d["meta"].update(name="X" * 5000), "meta.name = 'XXXX"),
+])
+def test_a_family_file_that_is_not_a_scene_is_named(mutate, expect):
+    data = family({"field": "contact.friction", "values": [0.1]})
+    mutate(data)
+    with pytest.raises(ScenarioError) as err:
+        scenarios_from_dict(data, "fam.toml")
+    assert expect in str(err.value) and len(str(err.value)) < 2000
+
+
+def test_the_family_tag_is_as_strict_as_any_field():
+    data = floor()
+    data["meta"]["family"] = {"name": "x", "swept": [{"name": "a", "label": "a", "value": float("inf")},
+                                                     {"name": "a", "label": "a", "value": True, "unit": "x" * 30}]}
+    with pytest.raises(ScenarioError) as err:
+        scenarios_from_dict(data)
+    assert "meta.family.swept[0].value = inf" in str(err.value) and "meta.family.swept[1].value = True" in str(err.value)
+    assert "meta.family.swept[1].unit" in str(err.value)

@@ -26,7 +26,7 @@ def scenario_files(inputs: list[str]) -> list[Path | str]:
     for item in inputs:
         p = Path(item)
         if p.is_dir():
-            found = sorted(p.glob("*.toml"))
+            found = sorted(p.glob("*.toml")) or ([item] if item in library_names() else [])
         elif p.is_file():
             found = [p]
         elif any(c in item for c in "*?["):
