@@ -33,7 +33,7 @@ import pandas as pd
 from ..scenarios import Scenario, physics
 from ..scenarios.checks import closing_speed
 from . import mapping, staged
-from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
+from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
 from .layers import read_runner_layers, runner_outputs, runner_settings
 from .results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 
@@ -77,6 +77,22 @@ class PybulletAdapter(Adapter):
     name = "pybullet"
     env_var = "DEMXVAL_PYBULLET_PYTHON"
     install_hint = "pip install pybullet==3.2.7"
+    limits: ClassVar[tuple[Limit, ...]] = (
+        Limit("impact_velocity", "timestep.impact_velocity", "a closing speed: two bodies approaching at t = 0, "
+              "or timestep.impact_velocity", "unsupported", "the linear stiffness is matched to the Hertz contact "
+              "time at an impact velocity", lambda sc: _no_impact_velocity(sc)),
+        Limit("rolling_friction", "contact.friction", "friction > 0 with rolling resistance", "unsupported",
+              "Bullet multiplies rolling friction by the sliding friction: with friction 0 the rolling torque vanishes",
+              lambda sc: "friction 0 with rolling" if sc.contact.rolling and sc.contact.friction <= 0.0 else None),
+        Limit("linear_contact", "timestep", "any dt (a linear, implicit contact law)", "approximated",
+              "Hertz becomes a linear spring-dashpot matched to the contact time (delta_max x 0.937, F_max x 0.854 at "
+              "the matched speed) and backward Euler dissipates an elastic contact: e ~ exp(-pi omega dt / 2)",
+              lambda sc: _backward_euler(sc)),
+        Limit("plastic", "contact.damping.restitution", "0 <= e <= 1", "note",
+              "a critically damped linear dashpot (zeta = 1) whose force Bullet clamps at zero: the bead still "
+              "leaves, at e = 0.127 (measured at T_c/50, glass bead on a glass plane at 0.2 m/s)",
+              lambda sc: "e = 0" if sc.contact.damping and sc.contact.damping.restitution == 0.0 else None),
+    )
     capabilities: ClassVar[dict[str, Support]] = {
         "sphere": Support("exact", "GEOM_SPHERE rigid bodies (maximal coordinates), I = 2/5 m R^2, double precision"),
         "hertz_mindlin": Support(
@@ -86,6 +102,8 @@ class PybulletAdapter(Adapter):
             "time at the impact velocity, giving 0.937 of Hertz's delta_max and 0.854 of F_max, and "
             "backward Euler dissipates: restitution ~ exp(-pi omega dt / 2) (0.91 at dt = T_c / 50)"),
         "wall.plane": Support("exact", "static GEOM_PLANE body of mass 0 (infinite mass and radius)"),
+        "wall.rigid": Support("exact", "the wall contact's Hertz target (the linear stiffness matched to its contact "
+                                       "time) from the particle's Y* alone; the contact law stays approximated"),
         "periodic": Support("unsupported", "pybullet has no periodic boundaries"),
         "damping.tensile_allowed": Support(
             "approximated",
@@ -227,6 +245,22 @@ def impact_velocity(sc: Scenario) -> float:
     return float(v)
 
 
+def _no_impact_velocity(sc: Scenario) -> str | None:
+    return None if (sc.timestep.impact_velocity or closing_speed(sc)) > 0.0 else "no closing speed at t = 0"
+
+
+def _backward_euler(sc: Scenario) -> str | None:
+    """This scene's steps per contact and the restitution backward Euler alone gives it (None: no speed to map)."""
+    if _no_impact_velocity(sc) or sc.stages:
+        return None  # the impact_velocity limit says why; a protocol has no single contact to speak of
+    kinds, _, counts = particle_kinds(sc)
+    ck = [c for c in contact_kinds(sc, kinds, counts) if c["present"]]
+    omega_dt = max(math.sqrt(mapping.pybullet_linear_stiffness(c["m_star"], c["hertz_time"]) / c["m_star"]) * sc.dt
+                   for c in ck)
+    return (f"dt = T_c/{math.pi / omega_dt:.3g}: an elastic contact rebounds at "
+            f"e = {mapping.pybullet_numerical_restitution(omega_dt):.4f}")
+
+
 def particle_kinds(sc: Scenario) -> tuple[list[tuple[float, str]], list[int], list[int]]:
     """Distinct (radius, material) kinds, sorted; each particle's kind; how many of each."""
     kinds = sorted({(p.radius, p.material) for p in sc.particles})
@@ -249,8 +283,8 @@ def contact_kinds(sc: Scenario, kinds, counts) -> list[dict]:
             out.append(_kind(f"p{a}-p{b}", a, b, a != b or counts[a] > 1, _y_star(ma, mb),
                              physics.effective_radius(ra, rb), physics.effective_mass(mass_a, mass_b), v))
         for j, w in enumerate(sc.walls):
-            out.append(_kind(f"p{a}-w{j}", a, len(props) + j, True, _y_star(ma, sc.material(w.material)),
-                             ra, mass_a, v))
+            y_wall = physics.effective_youngs_modulus(ma.youngs_modulus, ma.poisson_ratio, *sc.wall_moduli(w))
+            out.append(_kind(f"p{a}-w{j}", a, len(props) + j, True, y_wall, ra, mass_a, v))
     return out
 
 

@@ -50,14 +50,15 @@ def scheduler_address(text: str) -> str:
 
 
 def engine_names(text: str) -> str:
-    """argparse type: a comma-separated list of known engines, at least one (``''`` is not "all")."""
+    """argparse type: a comma-separated list of known engines, at least one, or ``all`` (``''`` is
+    not "all")."""
     from .adapters import ENGINES
 
-    names = [n.strip() for n in text.split(",")]
+    names = list(ENGINES) if text.strip() == "all" else [n.strip() for n in text.split(",")]
     bad = [n for n in names if n not in ENGINES]
     if not text.strip() or bad:
         what = "no engine given" if not text.strip() else f"unknown engine(s) {', '.join(map(repr, bad))}"
-        raise argparse.ArgumentTypeError(f"{what}; known: {', '.join(ENGINES)} (omit --engines for all)")
+        raise argparse.ArgumentTypeError(f"{what}; known: {', '.join(ENGINES)} or all")
     return ",".join(dict.fromkeys(names))
 
 

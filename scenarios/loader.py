@@ -37,6 +37,9 @@ def scenario_from_dict(data: dict, source: str = "<dict>", base_dir=None) -> Sce
     """
     if not isinstance(data, dict):
         raise ScenarioError(source, [f"(scenario) = {shown(data)}: a scenario is a table of sections"])
+    if "family" in data:
+        raise ScenarioError(source, ["family: this file is a family of scenes; read it with load_scenarios() "
+                                     "(demxval run and demxval validate do)"])
     try:
         data = resolve(data, base_dir)
         return Scenario.model_validate(data)
@@ -82,19 +85,34 @@ def locate(arg: str) -> tuple[str | Path, str | None]:
     return arg, None
 
 
+def read_scenario_text(path: Path) -> str:
+    """The text of a scenario file, read bounded (:func:`.files.read_bounded`); :class:`ScenarioError`
+    for a missing, unreadable or oversized file."""
+    try:
+        return read_bounded(path, MAX_SCENARIO_BYTES, "scenario file")
+    except ValueError as err:
+        hint = f"; library scenarios: {', '.join(library_names())}" if str(err).startswith("no such file") else ""
+        raise ScenarioError(str(path), [f"{err}{hint}"]) from None
+
+
+def read_scenario_tables(path: Path) -> dict:
+    """The TOML tables of a scenario file, read bounded; :class:`ScenarioError` for a missing file or bad TOML."""
+    return _toml(read_scenario_text(path), str(path))
+
+
+def library_target(path: str | Path) -> Path:
+    """The file a scenario argument names: a library scene for a bare library name (never a file
+    of the working folder, see :func:`locate`), else the path itself."""
+    return library_path(path) if _is_bare(path) and path in library_names() else Path(path)
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Load a scenario file, or a library scene by its bare name (never a file of the working folder).
 
     Raises :class:`ScenarioError` (and nothing else) for every problem of the file or its content.
     """
-    if _is_bare(path) and path in library_names():
-        path = library_path(path)
-    path = Path(path)
-    try:
-        text = read_bounded(path, MAX_SCENARIO_BYTES, "scenario file")
-    except ValueError as err:
-        hint = f"; library scenarios: {', '.join(library_names())}" if str(err).startswith("no such file") else ""
-        raise ScenarioError(str(path), [f"{err}{hint}"]) from None
+    path = library_target(path)
+    text = read_scenario_text(path)
     data = _toml(text, str(path))
     return _load_cached(text, str(path), str(path.parent), _packing_stamp(data, path.parent))
 

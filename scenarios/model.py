@@ -14,9 +14,13 @@ import math
 from typing import Annotated, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Strict, StrictBool, Tag, field_validator, model_serializer, model_validator
+from pydantic import (
+    BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Strict, StrictBool, Tag, field_validator,
+    model_serializer, model_validator,
+)
 
 from . import physics
+from .fields import MAX_PATH
 from .units import (
     AngularVelocity, DampingCoefficient, Density, Frequency, Length, Pressure, Time, Velocity, Acceleration,
     finite_number,
@@ -27,6 +31,7 @@ FEATURES = {
     "sphere": "spherical particles",
     "hertz_mindlin": "Hertz normal + simplified Mindlin tangential contact, Coulomb limit",
     "wall.plane": "fixed rigid plane walls (R* = R, infinite mass)",
+    "wall.rigid": "a wall that does not deform: Y* from the particle alone, 1/Y* = (1 - nu^2)/Y",
     "periodic": "periodic boundaries on at least one axis",
     "damping.tensile_allowed": "viscous contact damping, normal force may turn attractive",
     "damping.tensile_clamped": "viscous contact damping, normal force clamped at zero",
@@ -69,6 +74,8 @@ MAX_ITEMS = 64
 MAX_TEXT = 2000
 #: longest provenance record (one entry of ``sources``, as JSON)
 MAX_SOURCE = 20_000
+#: most quantities one family varies (its ``[[family.vary]]`` tables)
+MAX_SWEPT = 4
 #: a count of steps: 1 .. MAX_STEPS
 Steps = Annotated[Int, Field(ge=1, le=MAX_STEPS)]
 
@@ -95,13 +102,35 @@ class Growing(Frozen):
         return data
 
 
-class Meta(Frozen):
+class Swept(Frozen):
+    """One quantity a family varies, as one member has it: ``name`` is the field path or the named
+    parameter, ``label`` its short name, ``value`` the member's value in ``unit`` (SI; degrees for angles)."""
+
+    name: Annotated[str, Field(max_length=MAX_PATH)]
+    label: Annotated[str, Field(pattern=r"^[a-z_][a-z0-9_]{0,39}$")]
+    value: Real
+    unit: Annotated[str, Field(max_length=20)] = ""
+
+
+class FamilyTag(Frozen):
+    """Which family a scene is a member of (``[family]`` of its file, see ``scenarios/families.py``)."""
+
+    name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_.-]{0,79}$")]
+    swept: Annotated[tuple[Swept, ...], Field(min_length=1, max_length=MAX_SWEPT)]
+
+
+class Meta(Growing):
     """Identity and provenance of a scenario."""
+
+    _absent_when_none: ClassVar[tuple[str, ...]] = ("family",)
 
     name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_.-]{0,79}$")]
     description: str = ""
     #: choices the scene makes where the reference is silent (see seed NOTES.md "assumed")
     assumptions: Annotated[tuple[str, ...], Field(max_length=MAX_ITEMS)] = ()
+    #: set by a family's expansion, never written by hand (absent from the dump otherwise, so a scene
+    #: of no family dumps and hashes as before families existed)
+    family: FamilyTag | None = None
 
 
 class Domain(Frozen):
@@ -141,13 +170,35 @@ class Particle(Frozen):
 
 
 class Wall(Frozen):
-    """A fixed rigid plane of infinite extent and mass; ``normal`` points into the particles."""
+    """A fixed plane of infinite extent, radius and mass; ``normal`` points into the particles.
+
+    Its elastic constants are those of ``material`` (they enter Y* with the particle's), or, with
+    ``rigid = true`` and no material, it does not deform: Y* and G* are the particle's alone
+    (:func:`physics.effective_youngs_modulus` with no second body).
+    """
 
     name: Name
     kind: Literal["plane"] = "plane"
     point: tuple[Length, Length, Length]
     normal: Vec3
-    material: Name
+    material: Name | None = None
+    rigid: StrictBool = False
+
+    @model_validator(mode="after")
+    def _material_or_rigid(self) -> "Wall":
+        if self.rigid and self.material is not None:
+            raise ValueError(f"wall {self.name!r} is rigid = true and has material = {self.material!r}: a rigid "
+                             "wall does not deform, so no material of its own enters Y*; give one or the other")
+        if not self.rigid and self.material is None:
+            raise ValueError(f"wall {self.name!r} needs a material (its elastic constants enter Y*) or rigid = true")
+        return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        """The absent choice is left out, so a wall with a material dumps (and hashes) as before rigid walls."""
+        data = handler(self)
+        data.pop("rigid" if not self.rigid else "material", None)
+        return data
 
     @field_validator("normal")
     @classmethod
@@ -183,12 +234,13 @@ class Damping(Frozen):
     """Normal and tangential viscous damping of the Hertz-Mindlin contact.
 
     ``restitution`` is the coefficient of restitution e that sets the damping ratio
-    beta = -ln e / sqrt(ln^2 e + pi^2) (see :func:`physics.beta_from_restitution`).
+    beta = -ln e / sqrt(ln^2 e + pi^2) (see :func:`physics.beta_from_restitution`); e = 0, perfectly
+    plastic, is beta = 1 (critical damping), which not every engine can do (its limits say).
     ``tensile`` says whether the damped normal force may turn attractive at the end of a
     contact ("allowed", the LIGGGHTS default and the paper's model) or is clamped at zero.
     """
 
-    restitution: Annotated[Real, Field(gt=0.0, le=1.0)]
+    restitution: Annotated[Real, Field(ge=0.0, le=1.0)]
     tensile: Literal["allowed", "clamped"] = "allowed"
 
 
@@ -553,6 +605,14 @@ class Scenario(Frozen):
         """The material called ``name``."""
         return next(m for m in self.materials if m.name == name)
 
+    def wall_moduli(self, wall: Wall) -> tuple[float | None, float | None]:
+        """Young's modulus and Poisson ratio of a wall's material; ``(None, None)`` for a rigid wall
+        (the second body of :func:`physics.effective_youngs_modulus`)."""
+        if wall.rigid:
+            return None, None
+        m = self.material(wall.material)
+        return m.youngs_modulus, m.poisson_ratio
+
     def particle_mass(self, i: int) -> float:
         """Mass of particle ``i`` [kg]."""
         p = self.particles[i]
@@ -564,6 +624,8 @@ class Scenario(Frozen):
         f = {"sphere", "hertz_mindlin"}
         if self.walls:
             f.add("wall.plane")
+        if any(w.rigid for w in self.walls):
+            f.add("wall.rigid")
         if any(self.domain.periodic):
             f.add("periodic")
         if self.contact.damping is not None:
@@ -663,6 +725,12 @@ class Scenario(Frozen):
     def content_hash(self) -> str:
         """First 16 hex digits of the SHA-256 of :meth:`canonical_json`."""
         return hashlib.sha256(self.canonical_json().encode()).hexdigest()[:16]
+
+    def series_key(self) -> str:
+        """The content hash of the scene without its timestep: the same scene at several dt shares it."""
+        data = self.model_dump(mode="json")
+        data.pop("timestep")
+        return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
 
     def with_changes(self, **sections) -> "Scenario":
         """A re-validated copy with top-level sections replaced (dicts or models)."""

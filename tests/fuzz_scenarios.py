@@ -1,5 +1,6 @@
-"""The scenario fuzzer: hypothesis feeds the loader mutated library scenes, mutated TOML text and
-arbitrary dicts, and counts what comes out. Run by tests/test_fuzz_scenarios.py in its own process
+"""The scenario fuzzer: hypothesis feeds the loader mutated library scenes and family files (their
+``[family]`` tables expanded into members), mutated TOML text and arbitrary dicts, and counts what
+comes out. Run by tests/test_fuzz_scenarios.py in its own process
 (memory-limited, time-limited); run it alone for a longer search::
 
     DEMXVAL_FUZZ_CASES=200000 python -m pytest -s tests/test_fuzz_scenarios.py   # ~10 min on 2 cores
@@ -28,7 +29,7 @@ from pathlib import Path
 from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis import strategies as st
 
-from demxval.scenarios import ScenarioError, library_path, load_scenario, scenario_from_dict, scenario_from_text
+from demxval.scenarios import ScenarioError, library_path, load_scenarios, scenario_from_text, scenarios_from_dict
 from demxval.scenarios.loader import INTERNAL
 
 #: cases of the CI run (the test's default); DEMXVAL_FUZZ_CASES overrides
@@ -46,12 +47,18 @@ FORGED = ("::", "ok ", "PASSED")
 #: with weights: the 200-bead packings cost ~30-200 ms a case, a pair ~2 ms
 SCENES = {"pair-elastic": 3, "pair-damped": 1, "pair-damped-clamped": 1, "pair-bidisperse": 2, "pair-spin": 2,
           "plane-elastic": 2, "plane-oblique": 2, "oedo-smoke-55kpa": 1, "oedo-box-smoke-55kpa": 1}
-_DICTS = {name: tomllib.loads(library_path(name).read_text()) for name in SCENES}
+#: family files mutated too (their [family] table, the member expansion, a rigid wall): 2-3 members of a
+#: one-bead scene, ~5 ms a case; not library scenes, so they live beside the tests that run them
+FAMILY_DIR = Path(__file__).parent / "scenes" / "run"
+FAMILIES = {"floor-e": 1, "oblique": 1}
+_FOLDERS = {**{name: library_path(name).parent for name in SCENES}, **{name: FAMILY_DIR for name in FAMILIES}}
+_FILES = {**{name: library_path(name) for name in SCENES}, **{name: FAMILY_DIR / f"{name}.toml" for name in FAMILIES}}
+_DICTS = {name: tomllib.loads(path.read_text()) for name, path in _FILES.items()}
 for _d in _DICTS.values():  # 20 beads instead of 200: the same code paths, a tenth of the time
     for _ps in _d.get("particle_sets", ()):
         _ps["count"] = 20
-_TEXTS = {name: library_path(name).read_text() for name in SCENES}
-_WEIGHTED = [name for name, w in SCENES.items() for _ in range(w)]
+_TEXTS = {name: path.read_text() for name, path in _FILES.items()}
+_WEIGHTED = [name for name, w in {**SCENES, **FAMILIES}.items() for _ in range(w)]
 
 #: values a mutation puts somewhere: the hostile inputs of issue 13 and their neighbours
 HOSTILE = [
@@ -108,7 +115,7 @@ def mutate(data, draw) -> None:
     op = draw(st.sampled_from(["nudge", "nudge", "nudge", "replace", "replace", "replace", "delete", "add", "rename",
                                "duplicate", "wrap"]))
     if not path:  # the root: add a section
-        data[draw(st.sampled_from(["gravity", "drag", "packing", "particle_sets", "stages", "run", "zzz"]))] = \
+        data[draw(st.sampled_from(["gravity", "drag", "packing", "particle_sets", "stages", "run", "family", "zzz"]))] = \
             draw(_VALUES)
         return
     parent, key = _parent(data, path), path[-1]
@@ -169,9 +176,9 @@ def mutated_text(draw) -> tuple[str, str]:
 
 #: the top-level fields of a scenario: each refusal is counted under the one its first problem names
 SECTIONS = ("meta", "domain", "materials", "particles", "walls", "contact", "drag", "gravity", "timestep", "run",
-            "stages", "probes", "sources", "particle_sets", "packing", "(scenario)")
+            "stages", "probes", "sources", "particle_sets", "packing", "family", "(scenario)")
 _DICT_KEYS = st.sampled_from(["meta", "domain", "materials", "particles", "walls", "contact", "drag", "gravity",
-                              "timestep", "run", "stages", "probes", "sources", "particle_sets", "packing"])
+                              "timestep", "run", "stages", "probes", "sources", "particle_sets", "packing", "family"])
 random_dict = st.dictionaries(st.one_of(_DICT_KEYS, st.text(max_size=6)), _VALUES, max_size=8)
 
 
@@ -187,6 +194,8 @@ def _alarm(signum, frame):
 def kind_of(err: ScenarioError) -> str:
     """The outcome kind of a refusal: the top-level field of its first problem."""
     first = err.problems[0] if err.problems else ""
+    if first.startswith("member "):  # a family's member: the field after its name
+        first = first.split(": ", 1)[-1]
     if first.startswith("not valid TOML"):
         return "refused: TOML"
     if first.startswith(("no such file", "cannot ", "'")):
@@ -235,7 +244,10 @@ class Tally:
         if len(text) > MAX_MESSAGE or any(line.startswith(FORGED) for line in text.splitlines()):
             self._fail("FAILED: message", shown_input, text[:500])
             return "FAILED: message"
-        return kind_of(err)
+        kind = kind_of(err)
+        if kind.endswith("(unknown section)") and os.environ.get("DEMXVAL_FUZZ_SHOW_UNKNOWN"):
+            print(err.problems[0][:300], file=sys.stderr)
+        return kind
 
     def _fail(self, kind, shown_input, detail) -> None:
         if sum(f["kind"] == kind for f in self.failures) < 5:
@@ -265,17 +277,17 @@ def search(cases: int, seed_value: int, workdir: Path) -> dict:
     @given(mutated_scene())
     def scenes(case):
         name, data = case
-        tally.run("scene", lambda: scenario_from_dict(data, name, library_path(name).parent), data)
+        tally.run("scene", lambda: scenarios_from_dict(data, name, _FOLDERS[name]), data)
 
     @seed(seed_value + 1)
     @settings(max_examples=n_text, **common)
     @given(mutated_text(), st.booleans())
     def texts(case, via_file):
         name, text = case
-        if via_file:  # the whole file path: bytes that may not be UTF-8, read bounded
+        if via_file:  # the whole file path: bytes that may not be UTF-8, read bounded, a family expanded
             path = workdir / "scene.toml"
             path.write_bytes(text.encode("utf-8", "surrogateescape"))
-            tally.run("file", lambda: load_scenario(path), text)
+            tally.run("file", lambda: load_scenarios(path), text)  # a family expands, a scene loads
         else:
             tally.run("text", lambda: scenario_from_text(text, name, workdir), text)
 
@@ -283,7 +295,7 @@ def search(cases: int, seed_value: int, workdir: Path) -> dict:
     @settings(max_examples=n_dict, **common)
     @given(random_dict)
     def dicts(data):
-        tally.run("dict", lambda: scenario_from_dict(data, "<dict>", workdir), data)
+        tally.run("dict", lambda: scenarios_from_dict(data, "<dict>", workdir), data)
 
     for run in (scenes, texts, dicts):
         run()
