@@ -11,6 +11,7 @@ import hashlib
 import itertools
 import json
 import math
+from functools import cached_property
 from typing import Annotated, Literal
 
 import numpy as np
@@ -413,21 +414,30 @@ class Scenario(Frozen):
                                              ("wall.shear", any(m.tangential_velocity))) if on)
         return frozenset(f)
 
+    # Derived values are cached on the instance (the model is frozen; cached_property values live
+    # in the instance __dict__, outside the fields, so dumps, equality and hashes ignore them): a
+    # scene of 900 beads took 4 ms per ``dt``, asked for hundreds of times while reading a run.
     def rayleigh_time(self) -> float:
         """Shortest Rayleigh time over the scene's particles [s]."""
-        return min(
-            physics.rayleigh_time(p.radius, m.density, m.youngs_modulus, m.poisson_ratio)
-            for p in self.particles
-            for m in [self.material(p.material)]
-        )
+        return self._rayleigh_time
+
+    @cached_property
+    def _rayleigh_time(self) -> float:
+        kinds = {(p.radius, p.material) for p in self.particles}
+        return min(physics.rayleigh_time(r, m.density, m.youngs_modulus, m.poisson_ratio)
+                   for r, name in kinds for m in [self.material(name)])
 
     def hertz_time(self) -> float:
         """Shortest elastic Hertz contact time among the scene's contact kinds [s]."""
+        return self._hertz_time
+
+    @cached_property
+    def _hertz_time(self) -> float:
         from .checks import hertz_time
 
         return hertz_time(self)
 
-    @property
+    @cached_property
     def dt(self) -> float:
         """The timestep in seconds, resolved from value or fraction."""
         ts = self.timestep
@@ -471,10 +481,18 @@ class Scenario(Frozen):
     # ----------------------------------------------------------------- identity
     def canonical_json(self) -> str:
         """Sorted-key compact JSON of the validated (SI) scene: the basis of its hash."""
+        return self._canonical_json
+
+    @cached_property
+    def _canonical_json(self) -> str:
         return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
 
     def content_hash(self) -> str:
         """First 16 hex digits of the SHA-256 of :meth:`canonical_json`."""
+        return self._content_hash
+
+    @cached_property
+    def _content_hash(self) -> str:
         return hashlib.sha256(self.canonical_json().encode()).hexdigest()[:16]
 
     def with_changes(self, **sections) -> "Scenario":

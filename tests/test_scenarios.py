@@ -47,6 +47,18 @@ def test_canonical_json_round_trips_to_the_same_hash():
     assert again == sc and again.content_hash() == sc.content_hash()
 
 
+def test_cached_derived_values_stay_out_of_identity_and_follow_changes():
+    """dt, the contact times and the canonical JSON are cached on the frozen scene: asking for them
+    changes neither its dump, its equality nor its hash, and a changed copy computes its own."""
+    sc = load_scenario("pair-elastic")
+    fresh = load_scenario("pair-elastic")
+    dt, blob = sc.dt, sc.canonical_json()
+    assert sc.model_dump(mode="json") == fresh.model_dump(mode="json") and sc == fresh
+    assert blob == fresh.canonical_json() and sc.content_hash() == fresh.content_hash()
+    half = sc.with_changes(timestep={"fraction": sc.timestep.fraction / 2, "of": sc.timestep.of})
+    assert half.dt == pytest.approx(dt / 2, rel=1e-12) and half.content_hash() != sc.content_hash()
+
+
 def test_hash_changes_with_any_parameter():
     sc = load_scenario("pair-elastic")
     changed = sc.with_changes(contact={"model": "hertz_mindlin", "friction": 0.3})
