@@ -14,12 +14,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .adapters import get_adapter
 from .adapters.base import RunRecord
 from .backends import Backend, Task, check_backend_args, machine_cores, make_backend
 from .cost import DEFAULT_MAX_COST, check_budget, estimate, format_estimate, run_seconds
 from .progress import MatrixProgress, Running
-from .runner import Outcome, Prepared, describe, discover, load_outcome, prepare, run_cores, validate
+from .runner import Outcome, Prepared, describe, discover, load_outcome, prepare, read_stored, run_cores
 from .scenarios import Scenario
 from .store import PROVENANCE, RunStore, read_json
 
@@ -233,7 +232,7 @@ def _outcome(p: Prepared, rs: RunStore, res: dict | None) -> Outcome:
     if folder is None:
         return out
     t0 = time.perf_counter()
-    out = validate(get_adapter(p.engine), p.scenario, out, folder)
+    out = read_stored(out, rs, folder)
     out.timings["reread"] = time.perf_counter() - t0
     return out
 

@@ -50,6 +50,16 @@ def discover(engine: str) -> EngineInfo:
     return _DISCOVERED[cache]
 
 
+def discover_all(engines) -> dict[str, EngineInfo]:
+    """:func:`discover` of several engines at once (threads: each asks its engine for its version in
+    a process of its own, YADE's taking 1 s), so a harness starts in the time of the slowest."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    engines = list(dict.fromkeys(engines))
+    with ThreadPoolExecutor(max_workers=max(1, len(engines))) as pool:
+        return dict(zip(engines, pool.map(discover, engines)))
+
+
 @dataclass
 class Outcome:
     """One cell of a run matrix: the scene, the engine, what happened and what came out."""
@@ -151,7 +161,24 @@ def load_outcome(prep: Prepared, store: RunStore, reused: bool) -> Outcome:
     record.workdir = str(folder)  # where it is now, even if the store was moved
     out = Outcome(prep.scenario, prep.engine, record, prep.variant, None, prep.approximations, prep.key, reused,
                   read_json(folder / PROVENANCE))
-    return validate(get_adapter(prep.engine), prep.scenario, out, folder)
+    return read_stored(out, store, folder)
+
+
+def read_stored(outcome: Outcome, store: RunStore, folder: Path) -> Outcome:
+    """:func:`validate` for a committed run: its results as parsed when it was committed (kept in
+    the store's derived values, :mod:`demxval.derived`), else parsed again from its folder (and kept)."""
+    from .derived import keep_results, stored_results
+
+    if outcome.record.status != "ok" or not outcome.key:
+        return validate(get_adapter(outcome.engine), outcome.scenario, outcome, folder)
+    results = stored_results(store.root, outcome.key)
+    if results is not None:
+        outcome.results = results
+        return outcome
+    outcome = validate(get_adapter(outcome.engine), outcome.scenario, outcome, folder)
+    if outcome.ok:
+        keep_results(store.root, outcome.key, outcome.results)
+    return outcome
 
 
 # ----------------------------------------------------------------------------- one engine run
@@ -210,6 +237,10 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
                              timings, context)
     write_json_atomic(partial / RECORD, record.to_json())
     write_json_atomic(partial / PROVENANCE, provenance)
+    if out.ok:  # parsed once: whoever reads this run back takes these tables (demxval.derived)
+        from .derived import keep_results
+
+        keep_results(store.root, prep.key, out.results)
     log("committed" if out.ok else "stored as failed (rerun next time)")
     store.commit(prep.identity, partial, out.ok)
     timings.update(store=time.perf_counter() - t3, total=time.perf_counter() - t_start)

@@ -69,6 +69,8 @@ def add_runs_parser(sub) -> None:
     pr.add_argument("--incomplete", action="store_true", help="runs without a completion marker "
                                                               "(interrupted or failed); never those running now")
     pr.add_argument("--older-than", default=None, metavar="AGE", help="e.g. 90m, 12h, 7d")
+    pr.add_argument("--derived", action="store_true", help="the values computed from runs (parsed results, "
+                                                           "references, figures: .derived/, rebuilt on demand)")
     pr.add_argument("--dry-run", "-n", action="store_true", help="only say what would be deleted")
     r.set_defaults(func=runs_main)
 
@@ -134,9 +136,27 @@ def _show(store: RunStore, args) -> int:
 
 def _prune(store: RunStore, args) -> int:
     older = parse_age(args.older_than) if args.older_than is not None else None
+    if args.derived:
+        _prune_derived(store, args.dry_run)
+        if not args.incomplete and older is None:
+            return 0
     doomed = store.prune(incomplete=args.incomplete, older_than=older, dry_run=args.dry_run)
     for r in doomed:
         print(f"{'would delete' if args.dry_run else 'deleted'} {r.key} {r.state:11s} {r.path}")
     print(f"{len(doomed)} run(s) {'to delete' if args.dry_run else 'deleted'} "
           f"({time.strftime('%Y-%m-%d %H:%M:%S')})", file=sys.stderr)
     return 0
+
+
+def _prune_derived(store: RunStore, dry_run: bool) -> None:
+    import shutil
+
+    from .derived import DERIVED
+
+    folder = store.root / DERIVED
+    files = [p for p in folder.rglob("*") if p.is_file()] if folder.is_dir() else []
+    size = sum(p.stat().st_size for p in files)
+    if not dry_run:
+        shutil.rmtree(folder, ignore_errors=True)
+    print(f"{'would delete' if dry_run else 'deleted'} {len(files)} derived value(s), {size / 1e6:.1f} MB, "
+          f"in {folder}", file=sys.stderr)

@@ -1,7 +1,9 @@
 """The run store: one folder per run named by its content key, atomic completion, list/show/prune.
 
-Layout: ``<root>/<engine>/<scenario name>-<key>/``. A run is written into a sibling folder
-``<name>-<key>.partial-<host>-<pid>-<ns>`` and renamed into place when it has finished; inside it
+Layout: ``<root>/<engine>/<scenario name>-<key>/`` (folders whose name starts with a dot hold no
+runs: ``.derived/`` keeps values computed from runs, :mod:`demxval.derived`; ``.logs/`` the pool
+workers' stderr). A run is written into a sibling folder ``<name>-<key>.partial-<host>-<pid>-<ns>``
+and renamed into place when it has finished; inside it
 ``complete.json`` (written last, by a temporary name and a rename) marks a run whose results are
 good. So a kill -9 at any instant leaves either a ``.partial-`` folder (never mistaken for a
 result) or a finished folder, and a folder without the marker is a finished run that failed.
@@ -179,6 +181,7 @@ class RunStore:
         if not re.fullmatch(r"[0-9a-f]{4,20}", key):
             raise StoreError(f"{key!r} is not a run key (4 to 20 hex digits, as `demxval runs list` shows)")
         hits = [p for p in self.root.glob(f"*/*-{key}*") if PARTIAL not in p.name and STALE not in p.name
+                and not p.parent.name.startswith(".")
                 and p.name.rsplit("-", 1)[-1].startswith(key)]
         if not hits:
             raise StoreError(f"no run {key} in {self.root}")
@@ -233,7 +236,7 @@ class RunStore:
         """Every run folder (finished or not), oldest first."""
         if not self.root.is_dir():
             return []
-        runs = [self._entry(p) for p in self.root.glob("*/*") if p.is_dir()]
+        runs = [self._entry(p) for p in self.root.glob("*/*") if p.is_dir() and not p.parent.name.startswith(".")]
         return sorted(runs, key=lambda r: (r.finished or _newest_mtime(r.path), r.path.name))
 
     def _entry(self, path: Path) -> StoredRun:
@@ -262,7 +265,7 @@ class RunStore:
         was (or, with ``dry_run``, would be) deleted.
         """
         if not incomplete and older_than is None:
-            raise StoreError("prune needs --incomplete and/or --older-than (nothing is pruned by default)")
+            raise StoreError("prune needs --incomplete, --older-than and/or --derived (nothing is pruned by default)")
         self.ensure_store()
         doomed = [r for r in self.entries() if r.state != "running"
                   and (not incomplete or r.state != "complete")

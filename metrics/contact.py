@@ -17,6 +17,7 @@ finite differences of the samples. These cover the measurement, not the engine.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 
@@ -509,6 +510,19 @@ def _slip_in_plane(scenario: Scenario, app: Approach, t_hat: np.ndarray) -> bool
     v_t = app.velocity - float(app.velocity @ app.normal) * app.normal
     slip = v_t - np.cross(rw, app.normal)
     return bool(np.linalg.norm(slip - (slip @ t_hat) * t_hat) <= 1e-9 * max(np.linalg.norm(slip), app.speed))
+
+
+#: the sections of a scene :func:`reference_for` reads (bodies, materials, contact law, body forces,
+#: the box for periodic images); not the timestep, run length, probes or name, which a reference
+#: does not depend on: the same pair at five timesteps has one reference
+REFERENCE_SECTIONS = ("domain", "materials", "particles", "walls", "contact", "drag", "gravity")
+
+
+def reference_scene(scenario: Scenario, rtol: float = RTOL) -> str:
+    """The physical scene :func:`reference_for` depends on, as canonical JSON (with ``rtol``): equal
+    for scenes that differ only in timestep, duration, probes or name."""
+    data = scenario.model_dump(mode="json", include=set(REFERENCE_SECTIONS))
+    return json.dumps({"scene": data, "rtol": rtol}, sort_keys=True, separators=(",", ":"))
 
 
 def reference_for(scenario: Scenario, rtol: float = RTOL) -> ContactReference:

@@ -35,7 +35,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from ..scenarios import Scenario
 from .base import Measurement
@@ -73,6 +72,8 @@ def linear_fit(x, y, confidence: float = CONFIDENCE) -> LinearFit:
     ValueError
         With fewer than 3 points, or no spread in ``x``.
     """
+    from scipy import stats  # here: importing scipy.stats takes 1 s, which a report of kept values skips
+
     x, y = np.asarray(x, float), np.asarray(y, float)
     if len(x) < 3 or np.ptp(x) == 0.0:
         raise ValueError(f"a slope with a confidence interval needs >= 3 points with distinct x; got {len(x)}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import functools
 import html
 import io
 from dataclasses import dataclass
@@ -58,14 +59,58 @@ def table(df: pd.DataFrame, verdict_col: str | None = "verdict") -> str:
     return f"<table><tr>{head}</tr>{''.join(rows)}</table>"
 
 
-def figure(fig) -> str:
-    """A matplotlib figure as an inline PNG ``<img>``; the figure is closed."""
+@dataclass(frozen=True)
+class Png:
+    """A rendered figure: PNG bytes (what :func:`cached_figure` plot functions return)."""
+
+    data: bytes
+
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend, imported when a figure is first drawn (0.8 s that
+    a report whose figures are all kept does not spend)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def png(fig) -> Png:
+    """Render a matplotlib figure to PNG and close it."""
+    plt = pyplot()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
-    return f"<img src='data:image/png;base64,{base64.b64encode(buf.getvalue()).decode()}'/>"
+    return Png(buf.getvalue())
+
+
+def figure(fig) -> str:
+    """A matplotlib figure (closed here) or a :class:`Png` as an inline PNG ``<img>``."""
+    data = (fig if isinstance(fig, Png) else png(fig)).data
+    return f"<img src='data:image/png;base64,{base64.b64encode(data).decode()}'/>"
+
+
+def cached_figure(plot):
+    """Decorate a plot function (arguments -> matplotlib figure, or None for no figure): it then
+    returns the :class:`Png`, rendered only when its arguments' data or the plotting code changed.
+
+    The PNG is kept in the run store's derived values (:mod:`demxval.derived`), keyed by the
+    function's name and the hash of its arguments' data (:func:`demxval.derived.content_key`).
+    """
+    from .. import derived
+
+    @functools.wraps(plot)
+    def wrapper(*args, **kwargs):
+        def render():
+            fig = plot(*args, **kwargs)
+            return None if fig is None else png(fig)
+
+        key = derived.content_key(f"{plot.__module__}.{plot.__qualname__}", args, kwargs)
+        return derived.current().get("figure", key, render, derived.FIGURE_CODE)
+
+    return wrapper
 
 
 def page(title: str, sections: list[Section], intro: str = "") -> str:

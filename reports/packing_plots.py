@@ -2,19 +2,23 @@
 
 from __future__ import annotations
 
-import matplotlib
+from typing import TYPE_CHECKING
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+import numpy as np
+import pandas as pd
 
-from .plots import style  # noqa: E402
+from .html import cached_figure, pyplot
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+from .plots import style
 
 
-def packing_fractions(summary: pd.DataFrame) -> plt.Figure:
+@cached_figure
+def packing_fractions(summary: pd.DataFrame) -> Figure:
     """Whole-cell and core packing fraction (mean, +- spread over seeds) and coordination against stress,
     periodic cells only (the walled boxes: :func:`box_fractions`)."""
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     panels = (("packing_fraction", "packing fraction (whole cell)"), ("packing_fraction_core", "packing fraction (core)"),
               ("coordination_nonrattler", "Z without rattlers"))
@@ -32,9 +36,11 @@ def packing_fractions(summary: pd.DataFrame) -> plt.Figure:
     return fig
 
 
-def box_fractions(summary: pd.DataFrame) -> plt.Figure | None:
+@cached_figure
+def box_fractions(summary: pd.DataFrame) -> Figure | None:
     """The walled boxes: whole-cell, slab-core and box-core packing fraction per engine (bars, +-
     spread over seeds where there are several); None if the suite made no box."""
+    plt = pyplot()
     boxes = summary[summary["size"].str.startswith("box-")]
     if boxes.empty:
         return None
@@ -59,8 +65,10 @@ def box_fractions(summary: pd.DataFrame) -> plt.Figure | None:
     return fig
 
 
-def stress_strain(curves: dict) -> plt.Figure:
+@cached_figure
+def stress_strain(curves: dict) -> Figure:
     """Mean wall stress vs axial strain and shear stress vs shear strain, per stress and engine, with fits."""
+    plt = pyplot()
     stresses = sorted({s for _, s in curves})
     fig, axes = plt.subplots(len(stresses), 2, figsize=(11, 3.2 * len(stresses)), squeeze=False)
     for row, stress in zip(axes, stresses):
@@ -82,8 +90,10 @@ def stress_strain(curves: dict) -> plt.Figure:
     return fig
 
 
-def moduli_vs_stress(mods: pd.DataFrame, refs: pd.DataFrame) -> plt.Figure:
+@cached_figure
+def moduli_vs_stress(mods: pd.DataFrame, refs: pd.DataFrame) -> Figure:
     """M, G and E against stress (log-log), per engine with uncertainties, beside the paper and Walton."""
+    plt = pyplot()
     keys = (("constrained_modulus", "M"), ("shear_modulus", "G"), ("youngs_modulus", "E"))
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
     for ax, (k, label) in zip(axes, keys):

@@ -14,6 +14,7 @@ import pandas as pd
 from ..metrics.moduli import EMT_EXPONENT, measure_moduli, paper_reference, power_law, shear_record, strain_record
 from ..metrics.packing import measure_packing
 from ..metrics.theory.emt import walton
+from .. import derived
 from . import html
 from .provenance import machine_info
 from .tolerances import MODULI_ENGINES, PACKING_FRACTION_ENGINES, PACKINGS, WALL_STRESS
@@ -62,7 +63,7 @@ def run_row(o) -> dict:
 def packing_row(o) -> dict:
     """Packing metrics of a preparation run's final packing."""
     options = {} if any(o.scenario.domain.periodic) else {"margin": BOX_CORE_DIAMETERS * 2 * max(o.scenario.radii())}
-    m = measure_packing(o.scenario, o.results, **options).values()
+    m = derived.of_run(o, "packing", lambda: measure_packing(o.scenario, o.results, **options).values(), options)
     row = {**_scene_info(o.scenario), "engine": o.engine, "run": o.key}
     row.update({k: m.get(k, math.nan) for k in PACKING_METRICS})
     wall = next((k for k in m if k.startswith("wall_stress_error_")), None)
@@ -74,7 +75,12 @@ def packing_row(o) -> dict:
 
 
 def moduli_row(o) -> tuple[dict, dict]:
-    """Moduli of a moduli run (with uncertainties), and its stress-strain records for the plots."""
+    """Moduli of a moduli run (with uncertainties), and its stress-strain records for the plots
+    (computed once per run: :mod:`demxval.derived`)."""
+    return derived.of_run(o, "moduli", lambda: _moduli_row(o))
+
+
+def _moduli_row(o) -> tuple[dict, dict]:
     row = {**_scene_info(o.scenario), "engine": o.engine, "run": o.key}
     for m in measure_moduli(o.scenario, o.results):
         row[m.name], row[f"{m.name}_uncertainty"] = m.value, m.uncertainty

@@ -10,7 +10,8 @@ import numpy as np
 import pandas as pd
 
 from ..metrics.base import relative_error
-from ..metrics.contact import compare, measure_contact, reference_for
+from .. import derived
+from ..metrics.contact import compare, measure_contact, reference_for, reference_scene
 from ..metrics.convergence import observed_order
 from . import html, plots
 from .provenance import machine_info
@@ -76,6 +77,13 @@ def _metric_rows(o, measured, reference) -> list[dict]:
     return rows
 
 
+def reference(scenario):
+    """The theory of a two-body scene (:func:`reference_for`), computed once per physical scene
+    (not per timestep) and kept in the run store's derived values (:mod:`demxval.derived`)."""
+    return derived.current().get("reference", reference_scene(scenario), lambda: reference_for(scenario),
+                                 derived.REFERENCE_CODE)
+
+
 def analyse(outcomes) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
     """Run table, metric table and the curves of each measured run (keyed by outcome index)."""
     runs, metrics, curves = [], [], {}
@@ -84,9 +92,10 @@ def analyse(outcomes) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
         row = _run_row(o)
         if o.ok:
             try:
-                measured = measure_contact(o.scenario, o.results)
+                measured = derived.of_run(o, "contact", lambda o=o: measure_contact(o.scenario, o.results))
                 key = o.scenario.content_hash()
-                refs.setdefault(key, reference_for(o.scenario))
+                if key not in refs:
+                    refs[key] = reference(o.scenario)
                 metrics += _metric_rows(o, measured, refs[key])
                 h = measured.histories
                 curves[i] = {"t": h.time - measured.contact_start, "delta": h.overlap,
@@ -108,23 +117,26 @@ def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
         if len(engines) < 2:
             continue
         ref_engine = "liggghts" if "liggghts" in engines else engines[0]
+        by_metric = {m: dict(zip(sub["engine"], sub["value"])) for m, sub in g.groupby("metric")}
         for metric in AGREEMENT_METRICS:
-            vals = g[g["metric"] == metric].set_index("engine")["value"]
+            vals = by_metric.get(metric, {})
             for e in engines:
-                if e == ref_engine or metric not in set(g["metric"]) or e not in vals:
+                if e == ref_engine or e not in vals:
                     continue
                 diff = relative_error(vals[e], vals[ref_engine])
                 rows.append(_agree_row(scene, dt, metric, e, ref_engine, diff))
         rows += _curve_agreement(outcomes, curves, scene, dt, engines, ref_engine)
     out = pd.DataFrame(rows)
     if not out.empty:
-        out["approximated"] = [_scene_flags(base, r.scenario, r.engine) for r in out.itertuples()]
+        flags = _scene_flags(base)
+        out["approximated"] = [flags.get((r.scenario, r.engine), "") for r in out.itertuples()]
     return out
 
 
-def _scene_flags(metrics: pd.DataFrame, scene: str, engine: str) -> str:
-    sel = metrics[(metrics["scenario"] == scene) & (metrics["engine"] == engine)]["approximated"]
-    return ", ".join(sorted({f for a in sel if a for f in a.split(", ")}))
+def _scene_flags(metrics: pd.DataFrame) -> dict[tuple[str, str], str]:
+    """(scene, engine) -> the features its runs approximate (one pass: a filter per row took 1 s)."""
+    return {key: ", ".join(sorted({f for a in sel if a for f in a.split(", ")}))
+            for key, sel in metrics.groupby(["scenario", "engine"])["approximated"]}
 
 
 def agreement_summary(agree: pd.DataFrame) -> pd.DataFrame:

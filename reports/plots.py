@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-import matplotlib
+from typing import TYPE_CHECKING
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+import numpy as np
+import pandas as pd
+
+from .html import cached_figure, pyplot
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 ENGINE_STYLE = {
     "liggghts": dict(color="tab:blue", marker="o"),
@@ -21,8 +24,10 @@ def style(engine: str) -> dict:
     return ENGINE_STYLE.get(engine, dict(color="k", marker="x"))
 
 
-def force_histories(scene: str, curves: dict[str, dict], theory: dict) -> plt.Figure:
+@cached_figure
+def force_histories(scene: str, curves: dict[str, dict], theory: dict) -> Figure:
     """F(t) and F(delta) of each engine beside the theory curve for one scene."""
+    plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 3.8))
     ax1.plot(theory["t"] * 1e6, theory["force"], "k-", lw=3, alpha=0.35, label="Hertz (scipy ODE)")
     ax2.plot(theory["delta"] * 1e9, theory["force"], "k-", lw=3, alpha=0.35, label="Hertz (scipy ODE)")
@@ -42,8 +47,10 @@ def force_histories(scene: str, curves: dict[str, dict], theory: dict) -> plt.Fi
     return fig
 
 
-def error_vs(metric_rows: pd.DataFrame, x: str, xlabel: str) -> plt.Figure:
+@cached_figure
+def error_vs(metric_rows: pd.DataFrame, x: str, xlabel: str) -> Figure:
     """Relative error of each metric against ``x`` (wall time or dt), log-log, per engine."""
+    plt = pyplot()
     metrics = sorted(metric_rows["metric"].unique())
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.8), squeeze=False)
     for ax, metric in zip(axes[0], metrics):
@@ -61,8 +68,10 @@ def error_vs(metric_rows: pd.DataFrame, x: str, xlabel: str) -> plt.Figure:
     return fig
 
 
-def oblique_sweep(rows: pd.DataFrame) -> plt.Figure:
+@cached_figure
+def oblique_sweep(rows: pd.DataFrame) -> Figure:
     """Tangential restitution and rebound spin against incidence angle, per engine, with theory."""
+    plt = pyplot()
     from ..metrics.theory.oblique import sphere_plane_oblique
     from ..scenarios import load_scenario
 

@@ -70,17 +70,18 @@ def run_study(name: str, out: Path, store: Path, engines: list[str] | None = Non
     ``options`` go to :func:`demxval.matrix.run_matrix` (backend, scheduler, workers,
     cores_per_run, max_cost, yes, ask, quiet, verbose).
     """
+    from .. import derived
     from ..adapters import ENGINES
     from ..matrix import run_matrix
-    from ..runner import discover
+    from ..runner import discover_all
 
     study = get_study(name)
     engines = engines or list(ENGINES)
     unknown = [e for e in engines if e not in ENGINES]
     if unknown:
         raise SystemExit(f"unknown engine(s) {unknown}; known: {', '.join(ENGINES)}")
-    for e in engines:
-        info = discover(e)
+    for e, info in discover_all(engines).items():
         print(f"{e:9s} {info.version if info.available else info.missing}", file=sys.stderr)
-    outcomes = study.run(engines, lambda cells: run_matrix(cells, store, timeout, **options), Path(store))
-    return study.write(outcomes, engines, out)
+    with derived.use(store):  # references, measurements and figures computed once, kept in the store
+        outcomes = study.run(engines, lambda cells: run_matrix(cells, store, timeout, **options), Path(store))
+        return study.write(outcomes, engines, out)

@@ -270,14 +270,8 @@ def integrate_impact(contact: HertzContact, speed: float, restitution: float = 1
     clamped = tensile == "clamped"
     phases = _solve_nd(b, acceleration * d_m / speed**2, clamped, rtol)
 
-    def force_nd(x, u):
-        f = _force_nd(x, u, b)
-        return np.maximum(f, 0.0) if clamped else f
-
-    def evaluate(times):
-        x, u = _state_nd(phases, np.atleast_1d(times / t_s))
-        return x * d_m, u * speed, force_nd(x, u) * f_s
-
+    force_nd = _ForceND(b, clamped)
+    evaluate = _Evaluate(phases, force_nd, t_s, d_m, speed, f_s)
     t_end = phases[-1][1].t_events[0][0]
     u_end = phases[-1][1].y_events[0][0][1]
     tau = np.linspace(0.0, t_end, n_points)
@@ -296,6 +290,35 @@ def integrate_impact(contact: HertzContact, speed: float, restitution: float = 1
         tension_onset=None if onset is None else float(onset * t_s),
         _eval=evaluate,
     )
+
+
+@dataclass(frozen=True)
+class _ForceND:
+    """The dimensionless force of an impact, clamped at zero if asked (a class, not a closure, so
+    that an :class:`ImpactHistory` pickles: the run store keeps references)."""
+
+    b: float
+    clamped: bool
+
+    def __call__(self, x, u):
+        f = _force_nd(x, u, self.b)
+        return np.maximum(f, 0.0) if self.clamped else f
+
+
+@dataclass(frozen=True, eq=False)
+class _Evaluate:
+    """Overlap, overlap rate and force at times [s] from the integrated phases (:meth:`ImpactHistory.at`)."""
+
+    phases: list
+    force_nd: _ForceND
+    t_s: float
+    d_m: float
+    speed: float
+    f_s: float
+
+    def __call__(self, times):
+        x, u = _state_nd(self.phases, np.atleast_1d(times / self.t_s))
+        return x * self.d_m, u * self.speed, self.force_nd(x, u) * self.f_s
 
 
 def _peaks_nd(phases, force_nd, tau, x, u) -> dict:
