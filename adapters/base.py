@@ -15,6 +15,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -208,6 +209,28 @@ def _die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
 
 
+def _wait(proc: subprocess.Popen, timeout: float) -> tuple[int, bool]:
+    """Wait for the engine (blocking: ``Popen.wait(timeout)`` polls, waking up to 50 ms after the
+    engine has exited); a timer kills its process group at ``timeout``. Returns (exit code, timed out)."""
+    fired = threading.Event()
+
+    def kill():
+        fired.set()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:  # it has just exited
+            pass
+
+    timer = threading.Timer(timeout, kill)
+    timer.daemon = True
+    timer.start()
+    try:
+        code = proc.wait()
+    finally:
+        timer.cancel()
+    return code, fired.is_set()
+
+
 def execute(job: Job, info: EngineInfo, workdir: Path, timeout: float = 600.0) -> RunRecord:
     """Write the job and run the engine in ``workdir``; never raises for engine failures.
 
@@ -227,11 +250,8 @@ def execute(job: Job, info: EngineInfo, workdir: Path, timeout: float = 600.0) -
         except OSError as exc:
             rec.status, rec.message = "failed", f"could not start {argv[0]!r}: {exc}"
             return rec
-        try:
-            rec.returncode = proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+        rec.returncode, timed_out = _wait(proc, timeout)
+        if timed_out:
             rec.status, rec.message = "timeout", f"killed after {timeout:g} s"
     rec.wall_time = time.perf_counter() - t0
     if rec.status == "ok" and rec.returncode != 0:

@@ -77,7 +77,7 @@ def run_task(scenario_json: str, engine: str, variant: str | None, store: str, t
     out = {"key": expected_key, "launched": False, "reused": False, "timings": {},
            "worker": f"{socket.gethostname()}:{os.getpid()}"}
     try:
-        sc = scenario_from_dict(json.loads(scenario_json), "<task>")
+        sc = _SCENES.get(scenario_json) or scenario_from_dict(json.loads(scenario_json), "<task>")
         prep = prepare(sc, engine, variant, stage=stage, upstream=tuple(upstream))
         if prep.early is not None:
             return {**out, "record": prep.early.to_json()}
@@ -96,6 +96,29 @@ def run_task(scenario_json: str, engine: str, variant: str | None, store: str, t
         msg = f"harness error in the worker: {type(exc).__name__}: {exc}"
         return {**out, "record": {"engine": engine, "status": "failed", "message": msg,
                                   "log_tail": traceback.format_exc(limit=8)}}
+
+
+class _SceneCache:
+    """The last scenes the harness handed to tasks, by canonical JSON: a task run in the harness's own
+    process (serial backend) takes the validated scene instead of parsing its JSON again (70 ms
+    for 900 beads); worker processes parse theirs."""
+
+    def __init__(self, size: int = 256):
+        self.size, self.lock, self.scenes = size, threading.Lock(), {}
+
+    def share(self, scenario) -> None:
+        with self.lock:
+            self.scenes[scenario.canonical_json()] = scenario
+            while len(self.scenes) > self.size:
+                self.scenes.pop(next(iter(self.scenes)))
+
+    def get(self, scenario_json: str):
+        with self.lock:
+            return self.scenes.get(scenario_json)
+
+
+_SCENES = _SceneCache()
+share_scene = _SCENES.share
 
 
 def seed_discovery(engine: str, argv, version: str) -> None:

@@ -7,8 +7,8 @@ hex digits of SHA-256 over
 
 - the kind and the caller's content key (the hash of what the value is a function of:
   :func:`content_key`), and
-- the *code fingerprint* of the packages that compute it (:func:`code_fingerprint`: every source
-  file of those packages, and the versions of numpy, scipy, pandas, matplotlib and pydantic).
+- the *code fingerprint* of what computes it (:func:`code_fingerprint`: every source file of the
+  demxval packages involved, and the versions of the libraries, e.g. pandas for a pickled table).
 
 So changing the code that computes a value, or a library it uses, changes its key: a stale value is
 never read, and nothing is invalidated by hand. ``demxval runs prune --derived`` deletes them all
@@ -30,6 +30,7 @@ import hashlib
 import json
 import os
 import pickle
+import sys
 import threading
 import time
 from importlib import import_module
@@ -42,13 +43,13 @@ import pandas as pd
 #: the folder of a store that holds derived values
 DERIVED = ".derived"
 KEY_DIGITS = 20
-#: libraries whose versions every fingerprint includes (a pickle of their objects depends on them)
-LIBRARIES = ("numpy", "scipy", "pandas", "matplotlib", "pydantic")
-#: what each kind of value is computed by (the packages of its code fingerprint)
-RESULTS_CODE = ("demxval.adapters", "demxval.scenarios")
-REFERENCE_CODE = ("demxval.metrics", "demxval.scenarios")
-MEASURE_CODE = ("demxval.metrics", "demxval.adapters", "demxval.scenarios")
-FIGURE_CODE = ("demxval.reports", "demxval.metrics", "demxval.scenarios")
+#: what each kind of value is computed by: the packages of its code fingerprint (demxval's own by
+#: their source files, libraries by their versions; a pickle of pandas objects depends on pandas)
+RESULTS_CODE = ("demxval.adapters", "demxval.scenarios", "numpy", "pandas")
+REFERENCE_CODE = ("demxval.metrics", "demxval.scenarios", "numpy", "scipy", "pydantic")
+MEASURE_CODE = ("demxval.metrics", "demxval.adapters", "demxval.scenarios", "numpy", "scipy", "pandas", "pydantic")
+FIGURE_CODE = ("demxval.reports", "demxval.metrics", "demxval.scenarios", "numpy", "scipy", "pandas",
+               "matplotlib", "pydantic")
 
 _FINGERPRINTS: dict[tuple[str, ...], str] = {}
 _MISSING = object()
@@ -56,25 +57,36 @@ _MISSING = object()
 
 # ----------------------------------------------------------------------------- keys
 def code_fingerprint(packages: tuple[str, ...]) -> str:
-    """SHA-256 (hex) over the source files (.py, .toml) of ``packages`` and the :data:`LIBRARIES`' versions.
+    """SHA-256 (hex) over the source files (.py, .toml) of the ``demxval`` packages named in
+    ``packages`` and the versions of the others (libraries).
 
     Computed once per process (the sources do not change under a running harness).
     """
     packages = tuple(sorted(packages))
     if packages not in _FINGERPRINTS:
         h = hashlib.sha256()
-        for lib in LIBRARIES:
-            try:
-                h.update(f"{lib}={version(lib)};".encode())
-            except PackageNotFoundError:
-                h.update(f"{lib}=none;".encode())
         for name in packages:
+            if name.split(".")[0] != "demxval":
+                h.update(f"{name}={_version(name)}\0".encode())
+                continue
             root = Path(next(iter(import_module(name).__path__)))
             for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml") and p.is_file()):
                 h.update(f"{name}/{path.relative_to(root).as_posix()}\0".encode())
                 h.update(path.read_bytes())
         _FINGERPRINTS[packages] = h.hexdigest()
     return _FINGERPRINTS[packages]
+
+
+def _version(library: str) -> str:
+    """A library's version: its ``__version__`` if imported (a metadata lookup takes ~7 ms), else
+    its distribution's, else "none"."""
+    module = sys.modules.get(library)
+    if getattr(module, "__version__", None):
+        return str(module.__version__)
+    try:
+        return version(library)
+    except PackageNotFoundError:
+        return "none"
 
 
 def content_key(*objects) -> str:

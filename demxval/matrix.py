@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .adapters.base import RunRecord
-from .backends import Backend, Task, check_backend_args, machine_cores, make_backend
+from .backends import Backend, Task, check_backend_args, machine_cores, make_backend, share_scene
 from .cost import DEFAULT_MAX_COST, check_budget, estimate, format_estimate, run_seconds
 from .progress import MatrixProgress, Running
 from .runner import Outcome, Prepared, describe, discover, load_outcome, prepare, read_stored, run_cores
@@ -211,6 +211,7 @@ def _label(p: Prepared) -> str:
 
 def _task(p: Prepared, rs: RunStore, timeout: float, cores_per_run: int, context: dict) -> Task:
     info = discover(p.engine)
+    share_scene(p.scenario)  # an in-process task takes the scene as it is
     return Task(p.identity.scenario_json, p.engine, p.variant, str(rs.root), timeout, p.identity.stage,
                 p.identity.upstream, run_cores(p.engine, cores_per_run), p.key, context,
                 (list(info.argv), info.version))

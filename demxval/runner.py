@@ -11,6 +11,7 @@ and ``harness.log`` (what the harness did, with times).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -124,7 +125,7 @@ def prepare(scenario: Scenario, engine: str, variant: str | None = None, *, stag
         return Prepared(scenario, engine, variant, None, approx, RunRecord(engine, "unsupported", version=info.version,
                                                                            message=msg))
     ident = RunIdentity(scenario.canonical_json(), engine, info.version, adapter.adapter_version, variant,
-                        stage, tuple(upstream))
+                        stage, tuple(upstream), scene_name=scenario.meta.name)
     return Prepared(scenario, engine, variant, ident, approx)
 
 
@@ -329,16 +330,13 @@ def _iso(t: float) -> str:
 
 def _provenance(prep, info, adapter, record, start, end, cpu, cores, timings, context) -> dict:
     """What produced this run: argv, versions, scenario hash, machine, times, exit status."""
-    from .reports.provenance import cpu_model
-
     return {
         "key": prep.key, "stage": prep.identity.stage, "upstream": list(prep.identity.upstream),
         "scenario": prep.scenario.meta.name, "scenario_hash": prep.scenario.content_hash(),
         "engine": prep.engine, "engine_version": info.version, "adapter_version": adapter.adapter_version,
         "variant": prep.variant, "engine_argv": record.argv, "harness_argv": (context or {}).get("argv", sys.argv),
         "backend": (context or {}).get("backend", "in-process"), "cores": run_cores(prep.engine, cores),
-        "machine": {"host": socket.gethostname(), "cpu": cpu_model(), "cores": os.cpu_count(),
-                    "os": platform.platform(), "python": sys.version.split()[0]},
+        "machine": dict(_machine()),
         "demxval": _demxval_version(),
         "start": _iso(start), "end": _iso(end), "start_unix": start, "end_unix": end,
         "wall_time": end - start, "engine_wall_time": record.wall_time,
@@ -350,6 +348,16 @@ def _provenance(prep, info, adapter, record, start, end, cpu, cores, timings, co
     }
 
 
+@functools.lru_cache(maxsize=1)
+def _machine() -> dict:
+    """Host, CPU, cores, OS, Python: once per process (platform.platform() reads the interpreter's binary)."""
+    from .reports.provenance import cpu_model
+
+    return {"host": socket.gethostname(), "cpu": cpu_model(), "cores": os.cpu_count(), "os": platform.platform(),
+            "python": sys.version.split()[0]}
+
+
+@functools.lru_cache(maxsize=1)
 def _demxval_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 

@@ -24,6 +24,7 @@ import shutil
 import socket
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 MARKER = "demxval-store.json"
@@ -69,24 +70,47 @@ class RunIdentity:
     variant: str | None = None
     stage: str = "run"
     upstream: tuple[str, ...] = ()
+    #: the scenario's name, if the caller knows it (else read from ``scenario_json``); not identity
+    scene_name: str = field(default="", compare=False)
+
+    def _head(self) -> dict:
+        return {"stage": self.stage, "engine": self.engine, "engine_version": self.engine_version,
+                "adapter_version": self.adapter_version, "variant": self.variant, "upstream": list(self.upstream)}
 
     def to_json(self) -> dict:
         """The identity as plain JSON (the scenario as an object, not a string)."""
-        return {"scenario": json.loads(self.scenario_json), "stage": self.stage, "engine": self.engine,
-                "engine_version": self.engine_version, "adapter_version": self.adapter_version,
-                "variant": self.variant, "upstream": list(self.upstream)}
+        return {"scenario": json.loads(self.scenario_json), **self._head()}
 
-    @property
+    def _with_scenario(self, head: dict, **dump) -> str:
+        """``json.dumps({**head, "scenario": <scenario_json as an object>}, **dump)`` without parsing the
+        scene: its canonical JSON is spliced in where its placeholder lands (so a 900-bead scene costs
+        no parse and no re-encoding, 30 ms each)."""
+        text = json.dumps({**head, "scenario": _SCENE_SLOT}, **dump)
+        return text.replace(json.dumps(_SCENE_SLOT), self.scenario_json, 1)
+
+    @cached_property
     def key(self) -> str:
-        """20 hex digits of SHA-256 over the sorted-key compact JSON of :meth:`to_json`."""
-        blob = json.dumps(self.to_json(), sort_keys=True, separators=(",", ":")).encode()
+        """20 hex digits of SHA-256 over the sorted-key compact JSON of :meth:`to_json`.
+
+        ``scenario_json`` is the scene's canonical JSON (sorted keys, compact), so splicing it in
+        gives the bytes ``json.dumps(self.to_json(), sort_keys=True, separators=(",", ":"))`` would.
+        """
+        blob = self._with_scenario(self._head(), sort_keys=True, separators=(",", ":")).encode()
         return hashlib.sha256(blob).hexdigest()[:KEY_DIGITS]
+
+    def json_text(self) -> str:
+        """The identity file's text: the key, the identity fields and the scenario (as an object)."""
+        return self._with_scenario({"key": self.key, **self._head()}, indent=1, sort_keys=True) + "\n"
 
     @property
     def name(self) -> str:
         """The scenario's name, made safe for a folder name."""
-        raw = json.loads(self.scenario_json).get("meta", {}).get("name", "run")
+        raw = self.scene_name or json.loads(self.scenario_json).get("meta", {}).get("name", "run")
         return re.sub(r"[^A-Za-z0-9_.-]", "_", raw)[:60] or "run"
+
+
+#: where the scenario goes in :meth:`RunIdentity._with_scenario` (a string no scene JSON holds)
+_SCENE_SLOT = "\u0000demxval-scenario\u0000"
 
 
 @dataclass
@@ -201,7 +225,7 @@ class RunStore:
         final.parent.mkdir(parents=True, exist_ok=True)
         partial = final.with_name(f"{final.name}{PARTIAL}{socket.gethostname()}-{os.getpid()}-{time.time_ns()}")
         partial.mkdir()
-        write_json_atomic(partial / IDENTITY, {"key": ident.key, **ident.to_json()})
+        (partial / IDENTITY).write_text(ident.json_text())  # a fresh folder: nobody reads it half-written
         return partial
 
     def commit(self, ident: RunIdentity, partial: Path, ok: bool) -> Path:

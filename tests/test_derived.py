@@ -61,15 +61,25 @@ def test_a_garbled_kept_value_is_recomputed(tmp_path):
     assert derived.Derived(tmp_path).get("k", "c", lambda: 3, derived.REFERENCE_CODE) == 2
 
 
-def test_the_code_fingerprint_follows_the_sources(tmp_path, monkeypatch):
+def test_the_code_fingerprint_follows_the_sources_and_the_library_versions(tmp_path, monkeypatch):
+    import sys
+    import types
+
     pkg = tmp_path / "fakepkg"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("X = 1\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
-    before = derived.code_fingerprint(("fakepkg",))
+    module = types.ModuleType("demxval.fakepkg")
+    module.__path__ = [str(pkg)]
+    monkeypatch.setitem(sys.modules, "demxval.fakepkg", module)
+    before = derived.code_fingerprint(("demxval.fakepkg", "numpy"))
     derived._FINGERPRINTS.clear()  # a new process after an edit
     (pkg / "__init__.py").write_text("X = 2\n")
-    assert derived.code_fingerprint(("fakepkg",)) != before
+    edited = derived.code_fingerprint(("demxval.fakepkg", "numpy"))
+    derived._FINGERPRINTS.clear()  # ... and after an upgrade
+    monkeypatch.setattr(np, "__version__", np.__version__ + ".post1")
+    upgraded = derived.code_fingerprint(("demxval.fakepkg", "numpy"))
+    derived._FINGERPRINTS.clear()
+    assert len({before, edited, upgraded}) == 3
 
 
 # ----------------------------------------------------------------------------- references

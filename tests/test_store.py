@@ -37,6 +37,22 @@ def test_key_covers_every_part_of_the_identity():
     assert ident(scenario_json=sc.canonical_json()).key == ident().key
 
 
+def test_key_is_the_hash_of_the_identity_json_and_the_identity_file_holds_it():
+    """The key splices the scene's canonical JSON into the identity instead of parsing it: the same
+    bytes as dumping the whole identity, for every library scene (and a generated 900-bead one)."""
+    import hashlib
+
+    from demxval.scenarios import library_names
+    from demxval.studies.packings import packing_scene
+
+    for sc in [*(load_scenario(n) for n in library_names()), packing_scene("ci", "55kpa", 1)]:
+        i = ident(scenario_json=sc.canonical_json(), stage="packing", upstream=("ab" * 10,), variant="v")
+        blob = json.dumps(i.to_json(), sort_keys=True, separators=(",", ":")).encode()
+        assert i.key == hashlib.sha256(blob).hexdigest()[:20]
+        assert json.loads(i.json_text()) == {"key": i.key, **i.to_json()}
+        assert i.name == sc.meta.name and ident(scene_name="x") == ident()
+
+
 def test_commit_is_atomic_and_partial_folders_never_look_complete(tmp_path):
     store, rid = RunStore(tmp_path / "s"), ident()
     store.ensure_writable()
@@ -192,3 +208,18 @@ def test_provenance_and_runs_verb(liggghts, tmp_path, capsys):
     assert main(["runs", "--store", str(store), "prune", "--older-than", "0.01s"]) == 0
     assert RunStore(store).entries() == []
     assert main(["runs", "--store", str(tmp_path / "nowhere"), "list"]) == 2
+
+
+@pytest.mark.liggghts
+def test_an_engine_over_its_timeout_is_killed_and_reported(liggghts, tmp_path):
+    """The engine is waited for without polling; a timer kills its process group at the timeout."""
+    import psutil
+
+    from demxval.studies.packings import packing_scene
+
+    out = run_scenario(packing_scene("smoke", "55kpa", 1), "liggghts", tmp_path / "store", timeout=0.3, stage="packing")
+    assert out.record.status == "timeout" and out.record.message == "killed after 0.3 s" and not out.ok
+    assert 0.3 <= out.record.wall_time
+    left = [p for p in psutil.process_iter(["cwd"]) if str(p.info.get("cwd") or "").startswith(str(tmp_path))]
+    _, alive = psutil.wait_procs(left, timeout=10)  # OpenMPI's orted notices its singleton died, and exits
+    assert not alive, alive
