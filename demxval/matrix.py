@@ -16,9 +16,10 @@ from pathlib import Path
 
 from .adapters.base import RunRecord
 from .backends import Backend, Task, check_backend_args, machine_cores, make_backend, share_scene
-from .cost import DEFAULT_MAX_COST, check_budget, estimate, format_estimate, run_seconds
+from .cost import DEFAULT_MAX_COST, CostModel, RunSpec, check_budget, estimate, format_estimate
 from .progress import MatrixProgress, Running
-from .runner import Outcome, Prepared, describe, discover, load_outcome, prepare, read_stored, run_cores
+from .runner import (Outcome, Prepared, describe, discover, load_outcome, may_end_early, prepare, read_stored,
+                     run_cores)
 from .scenarios import Scenario
 from .store import PROVENANCE, RunStore, read_json
 
@@ -39,7 +40,8 @@ class Cell:
 def run_matrix(cells: list[Cell], store: Path, timeout: float, workers: int | None = None, *,
                backend: str | Backend = "pool", scheduler: str | None = None, cores_per_run: int = 1,
                max_cost: float | None = DEFAULT_MAX_COST, yes: bool = False, ask=None,
-               quiet: bool = False, verbose: bool = False, stream=None) -> list[Outcome]:
+               quiet: bool = False, verbose: bool = False, stream=None, cost_model: CostModel | None = None
+               ) -> list[Outcome]:
     """Run every cell through a backend, reusing complete runs of the store; one outcome per cell.
 
     Parameters
@@ -61,6 +63,9 @@ def run_matrix(cells: list[Cell], store: Path, timeout: float, workers: int | No
         ``ask(question)`` returns True (see :func:`demxval.cost.check_budget`).
     quiet, verbose, stream
         Output: failures only / also reused runs and folders; where to (default stderr).
+    cost_model : CostModel, optional
+        What estimates the runs to do (default: calibrated on the store's runs,
+        :meth:`demxval.cost.CostModel.from_store`).
 
     Raises
     ------
@@ -76,8 +81,9 @@ def run_matrix(cells: list[Cell], store: Path, timeout: float, workers: int | No
     preps = [prepare(c.scenario, c.engine, c.variant, stage=c.stage, upstream=c.upstream) for c in cells]
     todo = {p.key: p for p in preps if p.early is None and not rs.is_complete(rs.folder(p.identity), p.key)}
     reused = list(dict.fromkeys(p.key for p in preps if p.early is None and p.key not in todo))
-    est = estimate([(p.engine, len(p.scenario.particles), p.scenario.n_steps, run_cores(p.engine, cores_per_run))
-                    for p in todo.values()], slots=_slots(backend, workers, cores_per_run))
+    model = cost_model or (CostModel.from_store(rs.root) if todo else CostModel())
+    est = estimate([_spec(p, cores_per_run) for p in todo.values()], slots=_slots(backend, workers, cores_per_run),
+                   model=model)
     if todo and not quiet:
         print(format_estimate(est), file=stream, flush=True)
     check_budget(est, max_cost, yes=yes, ask=ask)
@@ -90,7 +96,7 @@ def run_matrix(cells: list[Cell], store: Path, timeout: float, workers: int | No
                               reused=False, skipped=True)
     for key in reused:
         progress.finished(key, f"{key[:8]} reused", ok=True, reused=True)
-    done = _dispatch(list(todo.values()), rs, timeout, backend, scheduler, workers, cores_per_run, progress, stream)
+    done = _dispatch(list(todo.values()), rs, timeout, backend, scheduler, workers, cores_per_run, progress, model)
     outcomes = [_outcome(p, rs, done.get(p.key)) for p in preps]
     progress.close()
     return outcomes
@@ -103,7 +109,7 @@ def _slots(backend, workers, cores_per_run) -> int:
 
 
 def _dispatch(todo: list[Prepared], rs: RunStore, timeout, backend, scheduler, workers, cores_per_run,
-              progress: MatrixProgress, stream) -> dict[str, dict]:
+              progress: MatrixProgress, model: CostModel) -> dict[str, dict]:
     """Run the cells to do on the backend (built here unless given); key -> task result."""
     if not todo:
         return {}
@@ -113,7 +119,7 @@ def _dispatch(todo: list[Prepared], rs: RunStore, timeout, backend, scheduler, w
     be = make_backend(backend, scheduler=scheduler, workers=workers, cores_per_run=cores_per_run,
                       warn=lambda msg: progress.note(msg, always=True), log_dir=rs.root / ".logs") if owned else backend
     progress.note(f"running {len(todo)} run(s) on {be.describe()}")
-    dispatch = _Dispatch(todo, be, rs, timeout, cores_per_run, progress)
+    dispatch = _Dispatch(todo, be, rs, timeout, cores_per_run, progress, model)
     try:
         dispatch.run()
     except BaseException:
@@ -129,8 +135,9 @@ class _Dispatch:
     """Submits a run when its cores are free (never more than the backend's capacity) and the runs
     it starts from (upstream keys in this matrix) have finished; collects the results."""
 
-    def __init__(self, todo, be: Backend, rs: RunStore, timeout: float, cores_per_run: int, progress: MatrixProgress):
-        self.waiting, self.be, self.rs, self.timeout = list(todo), be, rs, timeout
+    def __init__(self, todo, be: Backend, rs: RunStore, timeout: float, cores_per_run: int, progress: MatrixProgress,
+                 model: CostModel):
+        self.waiting, self.be, self.rs, self.timeout, self.model = list(todo), be, rs, timeout, model
         self.cores_per_run, self.progress = cores_per_run, progress
         self.keys = {p.key for p in todo}
         self.inflight: dict = {}
@@ -138,7 +145,7 @@ class _Dispatch:
         self.results: dict[str, dict] = {}
         self.context = {"argv": list(sys.argv)}
         for p in self.waiting:
-            progress.queued(p.key, _estimate(p))
+            progress.queued(p.key, self.model.seconds(_spec(p, cores_per_run)))
 
     def run(self) -> None:
         while self.waiting or self.inflight:
@@ -177,7 +184,8 @@ class _Dispatch:
             self.inflight[self.be.submit(_task(p, self.rs, self.timeout, self.cores_per_run, self.context))] = p
             self.used += cores
             self.progress.submitted(p.key, Running(_label(p), p.engine, self.rs.folder(p.identity), p.scenario.n_steps,
-                                                   _estimate(p), time.perf_counter()))
+                                                   self.model.seconds(_spec(p, self.cores_per_run)),
+                                                   time.perf_counter()))
 
     def finish(self, p: Prepared, res: dict) -> None:
         self.results[p.key] = res
@@ -189,9 +197,10 @@ class _Dispatch:
                                wall=rec.get("wall_time", 0.0))
 
 
-def _estimate(p: Prepared) -> float:
-    """Estimated engine seconds of a run (:func:`demxval.cost.run_seconds`)."""
-    return run_seconds(p.engine, len(p.scenario.particles), p.scenario.n_steps)
+def _spec(p: Prepared, cores_per_run: int) -> RunSpec:
+    """What the cost model knows of a run before it starts (:class:`demxval.cost.RunSpec`)."""
+    return RunSpec(p.engine, len(p.scenario.particles), p.scenario.n_steps, run_cores(p.engine, cores_per_run),
+                   p.identity.stage if p.identity else "run", may_end_early(p.scenario))
 
 
 def cell_key(cell: Cell) -> str:

@@ -236,6 +236,7 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
     timings = {"translate": t1 - t0, "engine": t2 - t1, "read": t3 - t2}
     provenance = _provenance(prep, info, adapter, record, wall0, wall1, cpu if exclusive else None, cores,
                              timings, context)
+    provenance.update(_size(prep.scenario, out.results))
     write_json_atomic(partial / RECORD, record.to_json())
     write_json_atomic(partial / PROVENANCE, provenance)
     if out.ok:  # parsed once: whoever reads this run back takes these tables (demxval.derived)
@@ -246,6 +247,26 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
     store.commit(prep.identity, partial, out.ok)
     timings.update(store=time.perf_counter() - t3, total=time.perf_counter() - t_start)
     return record, out.results, provenance, timings
+
+
+def steps_run(scenario: Scenario, results: Results | None) -> int:
+    """Steps a run took: where its last stage ended (stages may end early), else the scene's steps."""
+    stages = (results.meta.get("stages") if results is not None else None) or []
+    if stages and stages[-1].get("end_step") is not None:
+        return int(stages[-1]["end_step"])
+    return scenario.n_steps
+
+
+def may_end_early(scenario: Scenario) -> bool:
+    """True for a scene with stages that end when a criterion holds (``until``): its steps are a bound."""
+    return any(st.until is not None for st in scenario.stages)
+
+
+def _size(scenario: Scenario, results: Results | None) -> dict:
+    """What the cost model calibrates on (:mod:`demxval.cost`): particles, planned and run steps."""
+    out = {"particles": len(scenario.particles), "planned_steps": scenario.n_steps,
+           "ends_early": may_end_early(scenario)}
+    return {**out, "steps_run": steps_run(scenario, results)} if results is not None else out
 
 
 def _upstream_complete(store: RunStore, key: str) -> bool:

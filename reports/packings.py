@@ -42,8 +42,9 @@ def _scene_info(sc) -> dict:
 
 
 def _steps_run(o) -> int:
-    stages = (o.results.meta.get("stages") if o.results is not None else None) or []
-    return int(stages[-1]["end_step"]) if stages and stages[-1].get("end_step") is not None else int(o.record.steps or 0)
+    from ..runner import steps_run
+
+    return steps_run(o.scenario, o.results) if o.results is not None else int(o.record.steps or 0)
 
 
 def run_row(o) -> dict:
