@@ -11,8 +11,10 @@ command -v liggghts >/dev/null || need+=(liggghts)
 command -v lmp >/dev/null || need+=(lammps)
 [ -d /usr/lib/x86_64-linux-gnu/yade-double/py ] || need+=(yade)
 command -v strace >/dev/null || need+=(strace)
+command -v chromium >/dev/null || need+=(chromium)
 echo "setup: engines from Debian's packages (apt-get): liggghts -> /usr/bin/liggghts, lammps -> /usr/bin/lmp,"
-echo "setup:   yade -> /usr/lib/x86_64-linux-gnu/yade-double (run under /usr/bin/python3), strace (a test tool)"
+echo "setup:   yade -> /usr/lib/x86_64-linux-gnu/yade-double (run under /usr/bin/python3), strace (a test tool),"
+echo "setup:   chromium -> /usr/bin/chromium (the browser test opens the report in it, driven by playwright)"
 echo "setup: demxval and its Python dependencies (pip, pyproject.toml [test,pybullet]) -> $PY"
 echo "setup:   ($("$PY" -c 'import sys; print(sys.prefix)')), editable: this checkout is the package"
 if "$PY" -c 'import os, sys, sysconfig; sys.exit(not os.path.exists(os.path.join(sysconfig.get_path("stdlib"), "EXTERNALLY-MANAGED")))'; then

@@ -1,0 +1,102 @@
+"""The default report as a reader sees it: ``demxval report`` on every engine, then the index and
+each part opened in headless Chromium (Debian's ``chromium``, driven by Playwright), every figure
+loaded, no console error, no request leaving the page, every part reached from the index's links;
+a screenshot of each first screen kept in the folder the test prints (``$DEMXVAL_ARTEFACTS``,
+default ``./test-artefacts``, then ``browser/``)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from demxval.cli import main
+
+CHROMIUM = os.environ.get("DEMXVAL_CHROMIUM", "/usr/bin/chromium")
+#: the flags of a headless run that reaches out to nothing (no updates, no sync, no QUIC probes)
+FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync"]
+#: the first screen: a laptop's browser window
+VIEWPORT = {"width": 1400, "height": 900}
+
+
+def _require_chromium() -> None:
+    if shutil.which(CHROMIUM) is None:
+        msg = f"{CHROMIUM} not found: apt-get install -y chromium (scripts/setup.sh does)"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(msg)
+        pytest.skip(msg)
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory) -> Path:
+    """The default report (the quick suite on every engine), written into a fresh folder."""
+    _require_chromium()
+    tmp = tmp_path_factory.mktemp("browser")
+    assert main(["report", "--store", str(tmp / "store"), "--out", str(tmp / "report"), "--yes"]) == 0
+    return tmp / "report"
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """A Chromium page of the first screen's size; every console message, page error and request
+    that is not the report's own file is collected."""
+    _require_chromium()
+    from playwright.sync_api import sync_playwright
+
+    with tempfile.TemporaryDirectory(prefix="demxval-chromium-") as profile, sync_playwright() as pw:
+        ctx = pw.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True, args=FLAGS,
+                                                    viewport=VIEWPORT)
+        page = ctx.new_page()
+        seen = {"console": [], "errors": [], "outside": []}
+        page.on("console", lambda m: seen["console"].append(f"{m.type}: {m.text}"))
+        page.on("pageerror", lambda e: seen["errors"].append(str(e)))
+        page.route("**/*", lambda route: (seen["outside"].append(route.request.url), route.abort())
+                   if not route.request.url.startswith(("file:", "data:")) else route.continue_())
+        yield page, seen
+        ctx.close()
+
+
+@pytest.fixture(scope="module")
+def artefacts(request) -> Path:
+    folder = Path(os.environ.get("DEMXVAL_ARTEFACTS", "test-artefacts")).resolve() / "browser"
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    capman = request.config.pluginmanager.getplugin("capturemanager")
+    with capman.global_and_fixture_disabled():
+        print(f"\nbrowser test: screenshots of each first screen in {folder}")
+    return folder
+
+
+def _open(page, seen, url: str) -> dict:
+    """Load ``url``; what a reader would see broken: console errors, page errors, requests out,
+    images not loaded."""
+    for v in seen.values():
+        v.clear()
+    page.goto(url, wait_until="load")
+    images = page.evaluate("() => [...document.images].map(i => ({src: i.src.slice(0, 40), ok: i.complete "
+                           "&& i.naturalWidth > 0}))")
+    return {"console errors": [m for m in seen["console"] if m.startswith("error")], "page errors": list(seen["errors"]),
+            "requests out": list(seen["outside"]), "images": images,
+            "title": page.title(), "h1": page.locator("h1").first.inner_text()}
+
+
+@pytest.mark.slow
+def test_the_default_report_renders_in_chromium_with_every_figure(report, browser, artefacts):
+    page, seen = browser
+    index = _open(page, seen, (report / "report.html").as_uri())
+    page.screenshot(path=str(artefacts / "index.png"))
+    links = page.eval_on_selector_all("a[href$='report.html']", "els => els.map(e => e.href)")
+    assert index["console errors"] == index["page errors"] == index["requests out"] == []
+    assert index["h1"].startswith("demxval") and len(links) == 2, (index, links)
+    for url in links:  # each part, reached as a reader would: from the index
+        part = _open(page, seen, url)
+        name = Path(url).parent.name
+        page.screenshot(path=str(artefacts / f"{name}.png"))
+        assert part["console errors"] == part["page errors"] == part["requests out"] == [], (name, part)
+        assert part["images"] and all(i["ok"] for i in part["images"]), (name, part["images"])
+        assert part["h1"].startswith("demxval:"), (name, part["h1"])
+    assert sorted(p.name for p in artefacts.iterdir()) == ["index.png", "packings-smoke.png", "pairs.png"]
