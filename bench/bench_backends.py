@@ -1,7 +1,7 @@
 """Benchmark (not a test): one matrix of small LIGGGHTS runs through the serial, local-pool and Dask
 backends, side by side, and the harness overhead per run as a fraction of engine time.
 
-    python3 bench/bench_backends.py [--workers 2] [--no-dask] [--repeat-scenes 1]
+    python3 bench/bench_backends.py [--workers 2] [--no-dask] [--repeat-scenes 1] [--matrix packings-smoke]
 
 Each backend runs the same cells into a fresh store. "Engine" is the engine process's wall time
 (``RunRecord.wall_time``: from Popen to exit, so the engine's own start-up counts as engine time);
@@ -24,10 +24,12 @@ import time
 from pathlib import Path
 
 from demxval.backends import machine_cores, make_backend
-from demxval.runner import discover
+from demxval.runner import discover, discover_all
 from demxval.scenarios import load_scenario
 from demxval.matrix import Cell, run_matrix
 from demxval.scenarios.transforms import at_fraction
+from demxval.studies import get_study
+from demxval.studies.packings import PACKING_ENGINES
 from demxval.studies.pairs import DT_FRACTIONS
 
 SCENES = ("pair-elastic", "plane-elastic", "pair-bidisperse", "pair-damped")
@@ -45,14 +47,25 @@ def cells(repeat: int = 1) -> list[Cell]:
     return out
 
 
-def run(matrix: list[Cell], store: Path, backend, workers: int) -> dict:
-    """Run the matrix once (fresh store), then again (everything reused); the figures of both."""
+def run(matrix, store: Path, backend, workers: int) -> dict:
+    """Run the matrix once (fresh store), then again (everything reused); the figures of both.
+
+    ``matrix`` is a list of cells, or a study's name (its matrices run one after the other, as
+    ``demxval report --suite`` runs them)."""
+    def run_cells(cells, be=backend, quiet_workers=workers):
+        return run_matrix(cells, store, 600, workers=quiet_workers if be != "serial" else None, backend=be,
+                          quiet=True, yes=True)
+
+    def go(be):
+        if isinstance(matrix, str):
+            return get_study(matrix).run(list(PACKING_ENGINES), lambda cells: run_cells(cells, be), store)
+        return run_cells(matrix, be)
+
     t0, t0_unix = time.perf_counter(), time.time()
-    outs = run_matrix(matrix, store, 120, workers=workers if backend != "serial" else None, backend=backend,
-                      quiet=True, yes=True)
+    outs = [o for o in go(backend) if o.record.status != "unsupported"]
     wall = time.perf_counter() - t0
     t1 = time.perf_counter()
-    again = run_matrix(matrix, store, 120, backend="serial", quiet=True)
+    again = [o for o in go("serial") if o.record.status != "unsupported"]
     rerun = time.perf_counter() - t1
     bad = [o for o in outs if not o.ok]
     if bad:
@@ -100,13 +113,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=min(2, machine_cores()))
     ap.add_argument("--no-dask", action="store_true")
     ap.add_argument("--repeat-scenes", type=int, default=1, help="more (and longer) runs: 20 x this")
+    ap.add_argument("--matrix", default="pairs", choices=("pairs", "packings-smoke"),
+                    help="20 LIGGGHTS pair runs (default), or the packings-smoke study (its packings on LIGGGHTS, "
+                         "YADE and LAMMPS, then the moduli of the shared packing)")
     args = ap.parse_args(argv)
     info = discover("liggghts")
     if not info.available:
         sys.exit(f"liggghts: {info.missing}")
-    matrix = cells(args.repeat_scenes)
-    print(f"{len(matrix)} LIGGGHTS runs ({info.version}), {machine_cores()} cores, {args.workers} workers, "
-          f"load average before {os.getloadavg()[0]:.2f}")
+    discover_all(PACKING_ENGINES)  # once per process: not part of any backend's matrix wall
+    matrix = cells(args.repeat_scenes) if args.matrix == "pairs" else args.matrix
+    what = f"{len(matrix)} LIGGGHTS runs ({info.version})" if args.matrix == "pairs" else \
+        f"the {args.matrix} study on {', '.join(PACKING_ENGINES)}"
+    print(f"{what}, {machine_cores()} cores, {args.workers} workers, load average before {os.getloadavg()[0]:.2f}")
     results: dict[str, dict] = {}
     with tempfile.TemporaryDirectory(prefix="demxval-bench-") as tmp:
         results["serial"] = rows(run(matrix, Path(tmp) / "serial", "serial", 1), 1)

@@ -220,6 +220,9 @@ class Backend:
     def close(self) -> None:
         pass
 
+    def prepare(self, runs: int) -> None:
+        """Called before ``runs`` runs are submitted (a :class:`SharedBackend` starts here)."""
+
     def abort(self, root) -> None:
         """Stop now: kill the engines this process (and its workers) started under ``root``."""
         kill_engines_under(root)
@@ -499,6 +502,55 @@ def check_backend_args(name: str = "pool", scheduler: str | None = None, workers
         raise BackendError(f"--workers {n} x --cores-per-run {cores_per_run} = {n * cores_per_run} cores, "
                            f"but this machine has {cores}: lower --workers or --cores-per-run")
     return name
+
+
+class SharedBackend(Backend):
+    """One backend for the matrices of a study, started when a matrix first has runs to do and
+    closed at the end: pool workers or a Dask LocalCluster start once, not once per matrix (1.5 s
+    for two pool workers, 5-15 s for a LocalCluster), and not at all when every run is reused.
+
+    Takes the arguments of :func:`make_backend` (checked here, before anything runs).
+    """
+
+    def __init__(self, name: str = "pool", *, scheduler: str | None = None, workers: int | None = None,
+                 cores_per_run: int = 1, warn=None, log_dir: str | os.PathLike | None = None):
+        self.kind = check_backend_args(name, scheduler, workers, cores_per_run)
+        self.args = {"scheduler": scheduler, "workers": workers, "cores_per_run": cores_per_run, "warn": warn,
+                     "log_dir": log_dir}
+        self.name, self.be = f"shared {self.kind}", None
+        n = workers or max(1, machine_cores() // cores_per_run)
+        self.slots = 1 if self.kind == "serial" else n
+        self.capacity = cores_per_run if self.kind == "serial" else (n * cores_per_run if self.kind == "pool" else None)
+
+    def prepare(self, runs: int) -> None:
+        if self.be is None:
+            workers = self.args["workers"]
+            if self.kind != "serial" and self.args["scheduler"] is None:  # no more local workers than runs
+                workers = min(self.slots, max(1, runs))
+            self.be = make_backend(self.kind, **{**self.args, "workers": workers})
+            self.slots, self.capacity = self.be.slots, self.be.capacity
+
+    def submit(self, task: Task):
+        return self.be.submit(task)
+
+    def wait(self, handles: list, timeout: float) -> list:
+        return self.be.wait(handles, timeout)
+
+    def result(self, handle) -> dict:
+        return self.be.result(handle)
+
+    def describe(self) -> str:
+        return self.be.describe() if self.be is not None else f"{self.kind} (not started)"
+
+    def abort(self, root) -> None:
+        if self.be is not None:
+            self.be.abort(root)
+        else:
+            kill_engines_under(root)
+
+    def close(self) -> None:
+        if self.be is not None:
+            self.be.close()
 
 
 def make_backend(name: str = "pool", *, scheduler: str | None = None, workers: int | None = None,

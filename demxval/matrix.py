@@ -118,6 +118,7 @@ def _dispatch(todo: list[Prepared], rs: RunStore, timeout, backend, scheduler, w
         workers = min(workers or max(1, machine_cores() // cores_per_run), len(todo))
     be = make_backend(backend, scheduler=scheduler, workers=workers, cores_per_run=cores_per_run,
                       warn=lambda msg: progress.note(msg, always=True), log_dir=rs.root / ".logs") if owned else backend
+    be.prepare(len(todo))
     progress.note(f"running {len(todo)} run(s) on {be.describe()}")
     dispatch = _Dispatch(todo, be, rs, timeout, cores_per_run, progress, model)
     try:
@@ -137,7 +138,10 @@ class _Dispatch:
 
     def __init__(self, todo, be: Backend, rs: RunStore, timeout: float, cores_per_run: int, progress: MatrixProgress,
                  model: CostModel):
-        self.waiting, self.be, self.rs, self.timeout, self.model = list(todo), be, rs, timeout, model
+        self.be, self.rs, self.timeout, self.model = be, rs, timeout, model
+        # longest first (by the estimate; upstream runs still go before what starts from them): the
+        # last runs to finish are short ones, so no slot idles behind one long run at the end
+        self.waiting = sorted(todo, key=lambda p: -model.seconds(_spec(p, cores_per_run)))
         self.cores_per_run, self.progress = cores_per_run, progress
         self.keys = {p.key for p in todo}
         self.inflight: dict = {}

@@ -277,3 +277,30 @@ def test_engine_dies_with_a_harness_killed_minus_9(tmp_path):
     while engines() and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not engines()
+
+
+# ----------------------------------------------------------------------------- a study's backend
+@pytest.mark.liggghts
+def test_a_studys_matrices_share_one_backend_started_only_when_runs_are_to_do(liggghts, tmp_path):
+    from demxval.backends import SharedBackend
+
+    store = tmp_path / "store"
+    cells = pair_cells(2)
+    with SharedBackend("pool", workers=2) as be:
+        assert be.be is None and be.slots == 2  # nothing started before a matrix has runs to do
+        first = run_matrix(cells[:2], store, 60, backend=be, quiet=True)
+        pool = be.be
+        second = run_matrix(cells[2:], store, 60, backend=be, quiet=True)
+        assert pool is not None and be.be is pool and all(o.ok for o in first + second)
+        assert {o.provenance["backend"] for o in first + second} == {"pool"}
+    with SharedBackend("pool", workers=2) as idle:  # everything reused: no worker is started
+        again = run_matrix(cells, store, 60, backend=idle, quiet=True)
+        assert all(o.reused for o in again) and idle.be is None
+
+
+@pytest.mark.liggghts
+def test_the_dispatcher_starts_the_longest_runs_first(liggghts, tmp_path):
+    cells = pair_cells(3, scenes=("pair-elastic",))  # T_c/25, /50, /100: ever more steps
+    outs = run_matrix(cells, tmp_path / "store", 60, backend="serial", quiet=True)
+    started = sorted(outs, key=lambda o: o.provenance["start_unix"])
+    assert [o.scenario.n_steps for o in started] == sorted((o.scenario.n_steps for o in outs), reverse=True)

@@ -72,6 +72,7 @@ def run_study(name: str, out: Path, store: Path, engines: list[str] | None = Non
     """
     from .. import derived
     from ..adapters import ENGINES
+    from ..backends import SharedBackend
     from ..matrix import run_matrix
     from ..runner import discover_all
 
@@ -82,6 +83,11 @@ def run_study(name: str, out: Path, store: Path, engines: list[str] | None = Non
         raise SystemExit(f"unknown engine(s) {unknown}; known: {', '.join(ENGINES)}")
     for e, info in discover_all(engines).items():
         print(f"{e:9s} {info.version if info.available else info.missing}", file=sys.stderr)
-    with derived.use(store):  # references, measurements and figures computed once, kept in the store
-        outcomes = study.run(engines, lambda cells: run_matrix(cells, store, timeout, **options), Path(store))
+    execution = {k: options.pop(k) for k in ("backend", "scheduler", "workers", "cores_per_run") if k in options}
+    name = execution.pop("backend", "pool")
+    # one backend for every matrix of the study, started when one first has runs to do; references,
+    # measurements and figures computed once and kept in the store
+    with SharedBackend(name, log_dir=Path(store) / ".logs", **execution) as backend, derived.use(store):
+        outcomes = study.run(engines, lambda cells: run_matrix(cells, store, timeout, backend=backend, **options),
+                             Path(store))
         return study.write(outcomes, engines, out)
