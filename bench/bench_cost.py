@@ -2,7 +2,7 @@
 
     python3 bench/bench_cost.py [--suite quick] [--store S] [--history H] [--engines E,..] [--workers 2]
 
-Runs a suite's matrices (as ``demxval report`` does, on the local pool; no report is written) and,
+Runs a suite's matrices (as ``demxval report`` does: one local pool for all; no report is written) and,
 for each matrix, shows side by side:
 
 - *printed*: the estimate the harness prints before the matrix starts, calibrated on the store's
@@ -21,14 +21,21 @@ import os
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 from demxval.adapters import ENGINES
+from demxval.backends import SharedBackend
 from demxval.cost import CostModel, estimate, past_runs
 from demxval.matrix import _slots, _spec, run_matrix
 from demxval.runner import discover_all, prepare
 from demxval.store import RunStore
 from demxval.studies import get_study
+from demxval.studies.packings import run_packings
+
+
+#: a quarter of the packings suite: two stresses, two seeds (each run has a sibling of another seed)
+CI_SUBSET = partial(run_packings, size="ci", tags=("55kpa", "113kpa"), seeds=(1, 2))
 
 
 class Recorder:
@@ -36,6 +43,7 @@ class Recorder:
 
     def __init__(self, store: Path, history: Path | None, workers: int):
         self.store, self.history, self.workers, self.matrices = store, history, workers, []
+        self.backend = SharedBackend("pool", workers=workers, log_dir=store / ".logs")  # as demxval report has it
 
     def model(self, exclude: str = "") -> CostModel:
         runs = past_runs(self.store) + (past_runs(self.history) if self.history else [])
@@ -48,8 +56,7 @@ class Recorder:
         model = self.model()
         printed = estimate([_spec(p, 1) for p in todo.values()], _slots("pool", self.workers, 1), model)
         t0 = time.perf_counter()
-        outs = run_matrix(cells, self.store, 3600, workers=self.workers, backend="pool", yes=True, quiet=True,
-                          cost_model=model)
+        outs = run_matrix(cells, self.store, 3600, backend=self.backend, yes=True, quiet=True, cost_model=model)
         wall = time.perf_counter() - t0
         new = [o for o in outs if o.key in todo and not o.reused and o.record.wall_time]
         self.matrices.append({"name": cells[0].scenario.meta.name if cells else "-", "todo": todo, "printed": printed,
@@ -89,7 +96,8 @@ def table(rec: Recorder) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--suite", default="quick")
+    ap.add_argument("--suite", default="quick", help="a registered suite, or ci-subset: the packings suite at ci size "
+                                                   "on 55 and 113 kPa, seeds 1 and 2 (8 of its 36 packings, ~1/4 of it)")
     ap.add_argument("--store", default=None, help="run store (default: a fresh temporary one)")
     ap.add_argument("--history", default=None, help="a store of earlier runs to calibrate on as well")
     ap.add_argument("--engines", default=",".join(ENGINES))
@@ -103,7 +111,9 @@ def main(argv=None) -> int:
         store = Path(args.store or Path(tmp) / "store").resolve()
         rec = Recorder(store, Path(args.history).resolve() if args.history else None, args.workers)
         t0 = time.perf_counter()
-        get_study(args.suite).run(engines, rec, store)
+        study = CI_SUBSET if args.suite == "ci-subset" else get_study(args.suite).run
+        with rec.backend:
+            study(engines, rec, store)
         total = time.perf_counter() - t0
         print(table(rec))
     print(f"suite wall {total:.1f} s; load average after {os.getloadavg()[0]:.2f} (1 min), "

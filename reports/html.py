@@ -11,9 +11,12 @@ from dataclasses import dataclass
 import pandas as pd
 
 STYLE = """
-body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1200px;color:#222;line-height:1.4}
-table{border-collapse:collapse;font-size:0.85em;margin:0.5em 0 1.5em}
-th,td{border:1px solid #ccc;padding:2px 6px;text-align:right}
+body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1200px;color:#222;line-height:1.4;padding:0 1em}
+.tbl{max-width:100%;overflow-x:auto;margin:0.5em 0 1.5em}
+table{border-collapse:collapse;font-size:0.85em}
+th,td{border:1px solid #ccc;padding:2px 6px;text-align:right;white-space:nowrap}
+td.l{white-space:normal;min-width:4em}
+details{margin:0.3em 0}details>summary{cursor:pointer;font-weight:600}
 th{background:#f0f0f0} td.l,th.l{text-align:left}
 .pass{background:#e3f6e3}.fail{background:#fbe0e0}.info{background:#f6f6f6}.approx{background:#fff4d6}
 .skip{background:#eeeeff} code,pre{background:#f6f6f6;padding:1px 3px} pre{padding:6px;overflow:auto}
@@ -56,7 +59,12 @@ def table(df: pd.DataFrame, verdict_col: str | None = "verdict") -> str:
             f"<td class='{'' if isinstance(v, (int, float)) else 'l'}'>{esc(fmt(v))}</td>" for v in row
         )
         rows.append(f"<tr class='{cls}'>{cells}</tr>")
-    return f"<table><tr>{head}</tr>{''.join(rows)}</table>"
+    return f"<div class='tbl'><table><tr>{head}</tr>{''.join(rows)}</table></div>"
+
+
+def details(summary: str, body: str, open_: bool = False) -> str:
+    """A folded block: ``summary`` (HTML-escaped) shown, ``body`` (HTML) on a click."""
+    return f"<details{' open' if open_ else ''}><summary>{esc(summary)}</summary>{body}</details>"
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """The default report as a reader sees it: ``demxval report`` on every engine, then the index and
 each part opened in headless Chromium (Debian's ``chromium``, driven by Playwright), every figure
-loaded, no console error, no request leaving the page, every part reached from the index's links;
+loaded, no console error, no request leaving the page, no page wider than the window (tables
+scroll inside their box), every part reached from the index's links;
 a screenshot of each first screen kept in the folder the test prints (``$DEMXVAL_ARTEFACTS``,
 default ``./test-artefacts``, then ``browser/``)."""
 
@@ -81,7 +82,8 @@ def _open(page, seen, url: str) -> dict:
                            "&& i.naturalWidth > 0}))")
     return {"console errors": [m for m in seen["console"] if m.startswith("error")], "page errors": list(seen["errors"]),
             "requests out": list(seen["outside"]), "images": images,
-            "title": page.title(), "h1": page.locator("h1").first.inner_text()}
+            "title": page.title(), "h1": page.locator("h1").first.inner_text(),
+            "width": page.evaluate("() => document.documentElement.scrollWidth")}
 
 
 @pytest.mark.slow
@@ -99,4 +101,5 @@ def test_the_default_report_renders_in_chromium_with_every_figure(report, browse
         assert part["console errors"] == part["page errors"] == part["requests out"] == [], (name, part)
         assert part["images"] and all(i["ok"] for i in part["images"]), (name, part["images"])
         assert part["h1"].startswith("demxval:"), (name, part["h1"])
+        assert part["width"] <= VIEWPORT["width"], f"{name}: the page is {part['width']} px wide (a table overflows)"
     assert sorted(p.name for p in artefacts.iterdir()) == ["index.png", "packings-smoke.png", "pairs.png"]
