@@ -213,15 +213,15 @@ class Derived:
         path = self.path(kind, key)
         if path is None:
             return
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{threading.get_ident()}-{time.time_ns()}")
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{threading.get_ident()}-{time.time_ns()}")
             with open(tmp, "wb") as f:
                 pickle.dump(value, f, protocol=pickle.HIGHEST_PROTOCOL)
             os.replace(tmp, path)
         except (OSError, pickle.PicklingError, AttributeError, TypeError):
-            with contextlib.suppress(OSError, UnboundLocalError):
-                tmp.unlink()  # a value that does not pickle stays in memory only
+            with contextlib.suppress(OSError):
+                tmp.unlink()  # a value that does not pickle (or a store not writable): in memory only
 
     def _remember(self, kind: str, key: str, value) -> None:
         if self.memory is not None:
