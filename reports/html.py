@@ -105,12 +105,16 @@ def cached_figure(plot):
     returns the :class:`Png`, rendered only when its arguments' data or the plotting code changed.
 
     The PNG is kept in the run store's derived values (:mod:`demxval.derived`), keyed by the
-    function's name and the hash of its arguments' data (:func:`demxval.derived.content_key`).
+    function's name and the hash of its arguments' data (:func:`demxval.derived.content_key`);
+    the :data:`NOT_PLOTTED` columns are dropped from table arguments first (for the key and the plot).
     """
     from .. import derived
 
     @functools.wraps(plot)
     def wrapper(*args, **kwargs):
+        args = tuple(_plotted(a) for a in args)
+        kwargs = {k: _plotted(v) for k, v in kwargs.items()}
+
         def render():
             fig = plot(*args, **kwargs)
             return None if fig is None else png(fig)
@@ -119,6 +123,17 @@ def cached_figure(plot):
         return derived.current().get("figure", key, render, derived.FIGURE_CODE)
 
     return wrapper
+
+
+#: columns of a table that no figure draws (whether a run was reused from the store differs between
+#: the report that ran it and the next one); dropped before a plot function sees its data
+NOT_PLOTTED = ("reused",)
+
+
+def _plotted(arg):
+    if isinstance(arg, pd.DataFrame):
+        return arg.drop(columns=[c for c in NOT_PLOTTED if c in arg.columns])
+    return arg
 
 
 def page(title: str, sections: list[Section], intro: str = "") -> str:

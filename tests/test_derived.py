@@ -121,11 +121,11 @@ def test_a_figure_is_rendered_once_per_data(tmp_path):
         ax.plot(df["x"], df["y"])
         return fig
 
-    df = pd.DataFrame({"x": [0.0, 1.0], "y": [1.0, 2.0]})
+    df = pd.DataFrame({"x": [0.0, 1.0], "y": [1.0, 2.0], "reused": [False, False]})
     with derived.use(tmp_path):
         first = plot(df, "a")
     with derived.use(tmp_path):
-        again = plot(df.copy(), "a")  # equal data in another report
+        again = plot(df.assign(reused=True), "a")  # equal data in the next report (its runs reused)
         changed = plot(df.assign(y=[1.0, 3.0]), "a")
     assert isinstance(first, html.Png) and first.data.startswith(b"\x89PNG")
     assert again == first and changed != first and drawn == ["a", "a"]
