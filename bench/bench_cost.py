@@ -97,7 +97,7 @@ def table(rec: Recorder) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--suite", default="quick", help="a registered suite, or ci-subset: the packings suite at ci size "
-                                                   "on 55 and 113 kPa, seeds 1 and 2 (8 of its 36 packings, ~1/4 of it)")
+                                                   "on 55 and 113 kPa, seeds 1 and 2 (12 of its 39 packing runs, and 6 of its 12 moduli runs)")
     ap.add_argument("--store", default=None, help="run store (default: a fresh temporary one)")
     ap.add_argument("--history", default=None, help="a store of earlier runs to calibrate on as well")
     ap.add_argument("--engines", default=",".join(ENGINES))
