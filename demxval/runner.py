@@ -11,6 +11,7 @@ and ``harness.log`` (what the harness did, with times).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -51,6 +52,16 @@ def discover(engine: str) -> EngineInfo:
     if cache not in _DISCOVERED:
         _DISCOVERED[cache] = adapter.discover()
     return _DISCOVERED[cache]
+
+
+def discover_all(engines) -> dict[str, EngineInfo]:
+    """:func:`discover` of several engines at once (threads: each asks its engine for its version in
+    a process of its own, YADE's taking 1 s), so a harness starts in the time of the slowest."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    engines = list(dict.fromkeys(engines))
+    with ThreadPoolExecutor(max_workers=max(1, len(engines))) as pool:
+        return dict(zip(engines, pool.map(discover, engines)))
 
 
 @dataclass
@@ -117,7 +128,7 @@ def prepare(scenario: Scenario, engine: str, variant: str | None = None, *, stag
         return Prepared(scenario, engine, variant, None, approx, RunRecord(engine, "unsupported", version=info.version,
                                                                            message=msg))
     ident = RunIdentity(scenario.canonical_json(), engine, info.version, adapter.adapter_version, variant,
-                        stage, tuple(upstream))
+                        stage, tuple(upstream), scene_name=scenario.meta.name)
     return Prepared(scenario, engine, variant, ident, approx)
 
 
@@ -160,10 +171,28 @@ def load_outcome(prep: Prepared, store: RunStore, reused: bool) -> Outcome:
     problem = verify(folder, read_json(folder / COMPLETE)) if stored_ok else None
     if problem is not None:
         record.status, record.message = "unreadable", f"stored run changed: {problem}"
-    out = validate(get_adapter(prep.engine), prep.scenario, out, folder)
+    out = read_stored(out, store, folder)
     if stored_ok and not out.ok:
         store.mark_unreadable(folder, record.message)  # never reused as ok: rerun next time
     return out
+
+
+def read_stored(outcome: Outcome, store: RunStore, folder: Path) -> Outcome:
+    """:func:`validate` for a committed run: its results as parsed when it was committed (kept in
+    the store's derived values, :mod:`demxval.derived`), else parsed again from its folder (and kept).
+    A run whose files no longer match their checksums (status already "unreadable") is not read."""
+    from .derived import keep_results, stored_results
+
+    if outcome.record.status != "ok" or not outcome.key:
+        return validate(get_adapter(outcome.engine), outcome.scenario, outcome, folder)
+    results = stored_results(store.root, outcome.key)
+    if results is not None:
+        outcome.results = results
+        return outcome
+    outcome = validate(get_adapter(outcome.engine), outcome.scenario, outcome, folder)
+    if outcome.ok:
+        keep_results(store.root, outcome.key, outcome.results)
+    return outcome
 
 
 # ----------------------------------------------------------------------------- one engine run
@@ -220,12 +249,37 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
     timings = {"translate": t1 - t0, "engine": t2 - t1, "read": t3 - t2}
     provenance = _provenance(prep, info, adapter, record, wall0, wall1, cpu if exclusive else None, cores,
                              timings, context)
+    provenance.update(_size(prep.scenario, out.results))
     write_json_atomic(partial / RECORD, record.to_json())
     write_json_atomic(partial / PROVENANCE, provenance)
+    if out.ok:  # parsed once: whoever reads this run back takes these tables (demxval.derived)
+        from .derived import keep_results
+
+        keep_results(store.root, prep.key, out.results)
     log("committed" if out.ok else "stored as failed (rerun next time)")
     store.commit(prep.identity, partial, out.ok)
     timings.update(store=time.perf_counter() - t3, total=time.perf_counter() - t_start)
     return record, out.results, provenance, timings
+
+
+def steps_run(scenario: Scenario, results: Results | None) -> int:
+    """Steps a run took: where its last stage ended (stages may end early), else the scene's steps."""
+    stages = (results.meta.get("stages") if results is not None else None) or []
+    if stages and stages[-1].get("end_step") is not None:
+        return int(stages[-1]["end_step"])
+    return scenario.n_steps
+
+
+def may_end_early(scenario: Scenario) -> bool:
+    """True for a scene with stages that end when a criterion holds (``until``): its steps are a bound."""
+    return any(st.until is not None for st in scenario.stages)
+
+
+def _size(scenario: Scenario, results: Results | None) -> dict:
+    """What the cost model calibrates on (:mod:`demxval.cost`): particles, planned and run steps."""
+    out = {"particles": len(scenario.particles), "planned_steps": scenario.n_steps,
+           "ends_early": may_end_early(scenario)}
+    return {**out, "steps_run": steps_run(scenario, results)} if results is not None else out
 
 
 def _upstream_complete(store: RunStore, key: str) -> bool:
@@ -314,16 +368,13 @@ def _iso(t: float) -> str:
 
 def _provenance(prep, info, adapter, record, start, end, cpu, cores, timings, context) -> dict:
     """What produced this run: argv, versions, scenario hash, machine, times, exit status."""
-    from .reports.provenance import cpu_model
-
     return {
         "key": prep.key, "stage": prep.identity.stage, "upstream": list(prep.identity.upstream),
         "scenario": prep.scenario.meta.name, "scenario_hash": prep.scenario.content_hash(),
         "engine": prep.engine, "engine_version": info.version, "adapter_version": adapter.adapter_version,
         "variant": prep.variant, "engine_argv": record.argv, "harness_argv": (context or {}).get("argv", sys.argv),
         "backend": (context or {}).get("backend", "in-process"), "cores": run_cores(prep.engine, cores),
-        "machine": {"host": socket.gethostname(), "cpu": cpu_model(), "cores": os.cpu_count(),
-                    "os": platform.platform(), "python": sys.version.split()[0]},
+        "machine": dict(_machine()),
         "demxval": _demxval_version(),
         "start": _iso(start), "end": _iso(end), "start_unix": start, "end_unix": end,
         "wall_time": end - start, "engine_wall_time": record.wall_time,
@@ -335,6 +386,16 @@ def _provenance(prep, info, adapter, record, start, end, cpu, cores, timings, co
     }
 
 
+@functools.lru_cache(maxsize=1)
+def _machine() -> dict:
+    """Host, CPU, cores, OS, Python: once per process (platform.platform() reads the interpreter's binary)."""
+    from .reports.provenance import cpu_model
+
+    return {"host": socket.gethostname(), "cpu": cpu_model(), "cores": os.cpu_count(), "os": platform.platform(),
+            "python": sys.version.split()[0]}
+
+
+@functools.lru_cache(maxsize=1)
 def _demxval_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 

@@ -17,6 +17,7 @@ finite differences of the samples. These cover the measurement, not the engine.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 
@@ -629,6 +630,19 @@ def _oblique_validity(reb, notes: list[str], normal: Validity, scenario: Scenari
         v = Validity(OBLIQUE_REFERENCE, OBLIQUE_HOLDS, normal.inside, "gross sliding" + (
             "" if normal.inside else f"; but the normal impulse is outside its own reference: {normal.detail}"), cond)
     return {m: v for m in OBLIQUE_METRIC_NAMES} if v is not None else {}
+
+
+#: the sections of a scene :func:`reference_for` reads (bodies, materials, contact law, body forces,
+#: the box for periodic images); not the timestep, run length, probes or name, which a reference
+#: does not depend on: the same pair at five timesteps has one reference
+REFERENCE_SECTIONS = ("domain", "materials", "particles", "walls", "contact", "drag", "gravity")
+
+
+def reference_scene(scenario: Scenario, rtol: float = RTOL) -> str:
+    """The physical scene :func:`reference_for` depends on, as canonical JSON (with ``rtol``): equal
+    for scenes that differ only in timestep, duration, probes or name."""
+    data = scenario.model_dump(mode="json", include=set(REFERENCE_SECTIONS))
+    return json.dumps({"scene": data, "rtol": rtol}, sort_keys=True, separators=(",", ":"))
 
 
 def reference_for(scenario: Scenario, rtol: float = RTOL) -> ContactReference:

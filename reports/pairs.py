@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .. import derived
 from ..metrics.base import relative_error
+from ..metrics.contact import reference_scene
 from ..metrics.convergence import observed_order
 from . import html, plots
 from .provenance import machine_info
@@ -112,13 +114,17 @@ def _metric_rows(o, ev, predicted: dict) -> list[dict]:
 
 
 def _theory(o, cache: dict):
-    """The scene's reference (or why none) and the timestep errors an exact engine makes, once per scene."""
+    """The scene's reference (or why none) and the timestep errors an exact engine makes, once per scene.
+
+    The reference depends on the physical scene only, not on its timestep: it is computed once per
+    physical scene and kept in the run store's derived values (:mod:`demxval.derived`)."""
     from ..metrics.discrete import timestep_errors
     from ..metrics.evaluation import reference_or_reason
 
     key = o.scenario.content_hash()
     if key not in cache:
-        ref, why = reference_or_reason(o.scenario)
+        ref, why = derived.current().get("reference", reference_scene(o.scenario),
+                                         lambda: reference_or_reason(o.scenario), derived.REFERENCE_CODE)
         cache[key] = (ref, why, timestep_errors(ref, o.scenario.dt) if ref is not None else {})
     return cache[key]
 
@@ -137,7 +143,7 @@ def analyse(outcomes) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
         row = _run_row(o)
         if o.ok:
             ref, why, predicted = _theory(o, cache)
-            ev = evaluate(o.scenario, o.results, ref)
+            ev = derived.of_run(o, "evaluation", lambda o=o, ref=ref: evaluate(o.scenario, o.results, ref))
             if ev.problem and ev.measured is None:
                 row["status"] = "not measured" if ev.problem.startswith("not measured") else "unmeasurable"
             row["message"] = "; ".join(filter(None, [ev.problem, why if ev.measured is not None else ""]))
@@ -163,10 +169,11 @@ def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
             continue
         where = (g["scenario"].iloc[0], g["dt"].iloc[0], g["series"].iloc[0])
         ref_engine = next((e for e in REFERENCE_ENGINES if e in engines), engines[0])
+        by_metric = {m: dict(zip(sub["engine"], sub["value"])) for m, sub in g.groupby("metric")}
         for metric in AGREEMENT_METRICS:
-            vals = g[g["metric"] == metric].set_index("engine")["value"]
+            vals = by_metric.get(metric, {})
             for e in engines:
-                if e == ref_engine or metric not in set(g["metric"]) or e not in vals or ref_engine not in vals:
+                if e == ref_engine or e not in vals or ref_engine not in vals:
                     continue
                 rows.append(_agree_row(where, metric, e, ref_engine, relative_error(vals[e], vals[ref_engine])))
         rows += _curve_agreement(outcomes, curves, scene_hash, where, engines, ref_engine)

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-import matplotlib
+from typing import TYPE_CHECKING
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+import numpy as np
+import pandas as pd
+
+from .html import cached_figure, pyplot
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 ENGINE_STYLE = {
     "liggghts": dict(color="tab:blue", marker="o"),
@@ -21,8 +24,10 @@ def style(engine: str) -> dict:
     return ENGINE_STYLE.get(engine, dict(color="k", marker="x"))
 
 
-def force_histories(scene: str, curves: dict[str, dict], theory: dict) -> plt.Figure:
+@cached_figure
+def force_histories(scene: str, curves: dict[str, dict], theory: dict) -> Figure:
     """F(t) and F(delta) of each engine beside the theory curve for one scene."""
+    plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 3.8))
     ax1.plot(theory["t"] * 1e6, theory["force"], "k-", lw=3, alpha=0.35, label="Hertz (scipy ODE)")
     ax2.plot(theory["delta"] * 1e9, theory["force"], "k-", lw=3, alpha=0.35, label="Hertz (scipy ODE)")
@@ -42,8 +47,10 @@ def force_histories(scene: str, curves: dict[str, dict], theory: dict) -> plt.Fi
     return fig
 
 
-def error_vs(metric_rows: pd.DataFrame, x: str, xlabel: str) -> plt.Figure:
+@cached_figure
+def error_vs(metric_rows: pd.DataFrame, x: str, xlabel: str) -> Figure:
     """Relative error of each metric against ``x`` (wall time or dt), log-log, per engine."""
+    plt = pyplot()
     metrics = sorted(metric_rows["metric"].unique())
     lines = dict(zip(dict.fromkeys(metric_rows["scenario"]), ["-", "--", ":", "-."] * len(metric_rows)))
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.8), squeeze=False)
@@ -67,12 +74,14 @@ FAMILY_PANELS = ("tangential_restitution", "rebound_angular_velocity", "normal_r
                  "max_normal_force", "max_overlap")
 
 
-def family_curves(rows: pd.DataFrame, family: str, xlabel: str) -> plt.Figure:
+@cached_figure
+def family_curves(rows: pd.DataFrame, family: str, xlabel: str) -> Figure:
     """Each metric of a family against its swept value: per engine, with the reference beside it.
 
     The reference is drawn where it holds (rows whose reference is finite); one line style per value
     of the family's other swept quantities (a grid). At most four panels (:data:`FAMILY_PANELS`).
     """
+    plt = pyplot()
     present = [m for m in FAMILY_PANELS if m in set(rows["metric"])][:4]
     fig, axes = plt.subplots(1, max(len(present), 1), figsize=(4.2 * max(len(present), 1), 3.6), squeeze=False)
     styles = {other: ls for other, ls in zip(dict.fromkeys(rows["swept_other"]), ("-", "--", ":", "-."))}

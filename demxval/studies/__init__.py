@@ -78,9 +78,11 @@ def run_study(name: str, out: Path, store: Path, engines: list[str] | None = Non
     :func:`demxval.matrix.run_matrix` (backend, scheduler, workers, cores_per_run, max_cost, yes,
     ask, quiet, verbose).
     """
+    from .. import derived
     from ..adapters import ENGINES
+    from ..backends import SharedBackend
     from ..matrix import run_matrix
-    from ..runner import discover
+    from ..runner import discover_all
 
     study = get_study(name)
     if study.takes_inputs != (inputs is not None):
@@ -89,10 +91,14 @@ def run_study(name: str, out: Path, store: Path, engines: list[str] | None = Non
     unknown = [e for e in engines if e not in ENGINES]
     if unknown:
         raise SystemExit(f"unknown engine(s) {unknown}; known: {', '.join(ENGINES)}")
-    for e in engines:
-        info = discover(e)
+    for e, info in discover_all(engines).items():
         print(f"{e:9s} {info.version if info.available else info.missing}", file=sys.stderr)
-    run_cells = lambda cells: run_matrix(cells, store, timeout, **options)  # noqa: E731
-    outcomes = (study.run(engines, run_cells, Path(store), inputs) if study.takes_inputs
-                else study.run(engines, run_cells, Path(store)))
-    return study.write(outcomes, engines, out)
+    execution = {k: options.pop(k) for k in ("backend", "scheduler", "workers", "cores_per_run") if k in options}
+    name = execution.pop("backend", "pool")
+    # one backend for every matrix of the study, started when one first has runs to do; references,
+    # measurements and figures computed once and kept in the store
+    with SharedBackend(name, log_dir=Path(store) / ".logs", **execution) as backend, derived.use(store):
+        run_cells = lambda cells: run_matrix(cells, store, timeout, backend=backend, **options)  # noqa: E731
+        outcomes = (study.run(engines, run_cells, Path(store), inputs) if study.takes_inputs
+                    else study.run(engines, run_cells, Path(store)))
+        return study.write(outcomes, engines, out)
