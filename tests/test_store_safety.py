@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -12,6 +13,7 @@ import pytest
 from runs_helpers import counting_engine, launches
 
 from demxval.cli import main
+from demxval.derived import DERIVED
 from demxval.runner import prepare, run_scenario
 from demxval.scenarios import load_scenario
 from demxval.store import COMPLETE, IDENTITY, MARKER, PARTIAL, RECORD, UNREADABLE, RunStore, StoreError
@@ -128,6 +130,9 @@ def test_a_run_that_fails_to_read_back_is_never_reused_as_ok(stored, monkeypatch
 
     real = LiggghtsAdapter.read_results
     monkeypatch.setattr(LiggghtsAdapter, "read_results", lambda self, s, w: (_ for _ in ()).throw(OSError("gone")))
+    # the results parsed at commit are kept in the store's derived values (demxval.derived): without
+    # them (a store from before, or after `runs prune --derived`) the run is read back from its files
+    shutil.rmtree(store.root / DERIVED, ignore_errors=True)
     back = load_outcome(prepare(sc, "liggghts"), store, reused=True)
     assert back.record.status == "unreadable" and not back.ok
     assert not (out.folder / COMPLETE).exists() and (out.folder / UNREADABLE).exists()
