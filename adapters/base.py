@@ -86,9 +86,36 @@ class RunRecord:
     steps: int = 0
     message: str = ""
     log_tail: str = ""
+    #: the engine's own time in its time-stepping loop [s] (None: not reported); the rest of
+    #: ``wall_time`` is start-up (reading, setting up, writing)
+    loop_time: float | None = None
+    #: warnings of the health checks (:mod:`demxval.metrics.health`) that do not stop a run
+    flags: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class EngineEvent:
+    """Something an engine said about its own run: a blow-up it detected, or a warning.
+
+    Attributes
+    ----------
+    kind : str
+        Short name ("lost atoms", "dangerous builds", "left the domain", "warning", ...).
+    message : str
+        What the engine said, in a sentence.
+    step : int or None
+        The first step at which it happened, when the engine's output tells.
+    blow_up : bool
+        True when the run cannot be trusted at all (atoms lost, particles out of the box).
+    """
+
+    kind: str
+    message: str
+    step: int | None = None
+    blow_up: bool = False
 
 
 class AdapterError(RuntimeError):
@@ -184,6 +211,11 @@ class Adapter:
 
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:  # pragma: no cover
         raise NotImplementedError
+
+    def log_events(self, scenario: Scenario, workdir: Path) -> list[EngineEvent]:
+        """What the engine reported about its run in its own output (default: nothing); never raises
+        for missing or garbled output (a run that wrote nothing has nothing to say)."""
+        return []
 
 
 def write_job(job: Job, workdir: Path) -> None:

@@ -139,6 +139,10 @@ class LammpsAdapter(Adapter):
                    dict(SERIAL_MPI_ENV))
 
     # ---------------------------------------------------------------- reading
+    def log_events(self, scenario: Scenario, workdir: Path) -> list:
+        """Lost atoms (with the first step a dump lost them), dangerous builds and warnings of the log."""
+        return lf.log_events(scenario, Path(workdir), self.name)
+
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:
         """Canonical tables from the probe dumps; :class:`ReadError` if any is missing or short.
 

@@ -12,7 +12,7 @@ import pandas as pd
 from ..scenarios import Scenario
 from ..scenarios.model import Domain, Probe
 from ..scenarios.packing import Packing
-from .base import ReadError
+from .base import EngineEvent, ReadError
 from .results import WALL_COLUMNS, Results
 
 # What each adapter keeps for itself: ghost velocities (LIGGGHTS `communicate single vel yes`,
@@ -339,7 +339,8 @@ def probe_results(sc: Scenario, workdir: Path, engine: str, wall_table, version:
     wall_df = sort_walls(sc, pd.concat(walls, ignore_index=True)) if walls else None
     if wall_df is None or wall_df.empty:
         wall_df = pd.DataFrame(columns=list(WALL_COLUMNS))
-    return Results(engine, table, wall_df, {"dt": float(sc.dt), "n_steps": sc.n_steps, "version": version})
+    return Results(engine, table, wall_df, {"dt": float(sc.dt), "n_steps": sc.n_steps, "version": version,
+                                            "loop_time": loop_time(workdir)})
 
 
 def logged_banner(workdir: Path, log: str, banner: re.Pattern) -> re.Match | None:
@@ -445,6 +446,82 @@ def staged_results(sc: Scenario, workdir: Path, engine: str, ends: list[dict], w
     stages = [{"name": st.name, "kind": st.kind, "start_step": e["start"], "end_step": e["end"],
                "ended_by": e["how"]} for st, e in zip(sc.stages, ends)]
     # n_steps: the steps run (an until may end a stage early), as every adapter reports it
-    meta = {"dt": float(sc.dt), "n_steps": last, "steps": last, "version": version, "stages": stages}
+    meta = {"dt": float(sc.dt), "n_steps": last, "steps": last, "version": version, "stages": stages,
+            "loop_time": loop_time(workdir)}
     return Results(engine, particles, walls, meta, packings)
 
+
+
+# ----------------------------------------------------------------------------- what the engine said
+# Both codes print the same words: "Loop time of T on P procs for N steps with M atoms" after every
+# `run` (even with `post no`), "Dangerous builds = N" in a run's statistics (a neighbour list rebuilt
+# one step after the last one: an atom moved more than half the skin in a single step), "WARNING:"
+# and "ERROR:" lines. `thermo_modify lost error` makes an atom that leaves a non-periodic boundary an
+# ERROR "Lost atoms: original A current B".
+_LOOP = re.compile(r"^Loop time of ([0-9.eE+-]+) on \d+ procs? for (\d+) steps", re.M)
+_DANGEROUS = re.compile(r"^Dangerous builds\s*=\s*(\d+)", re.M)
+_WARNING = re.compile(r"^WARNING: (.*?)(?: \([^()]*\.(?:cpp|h):\d+\))?\s*$", re.M)
+_ERROR = re.compile(r"^ERROR(?: on proc \d+)?: (.*?)(?: \([^()]*\.(?:cpp|h):\d+\))?\s*$", re.M)
+#: errors that mean the integration went wrong (a blow-up), not that the deck did
+BLOW_UP_ERRORS = ("Lost atoms", "Out of range atoms", "Non-numeric atom coords", "Too many neighbor bins",
+                  "Neighbor list overflow")
+_SNAPSHOT = re.compile(r"ITEM: TIMESTEP\n(\d+)\nITEM: NUMBER OF ATOMS\n(\d+)")
+_THERMO_ROW = re.compile(r"^\s*(\d+)\s+\d+\s+[-0-9.eE+]", re.M)
+_RUN = re.compile(r"^run (\d+)", re.M)
+
+
+def screen_text(workdir: Path) -> str:
+    """The run's screen output (``stdout.log``; '' if there is none)."""
+    try:
+        return (Path(workdir) / "stdout.log").read_text(errors="replace")
+    except OSError:
+        return ""
+
+
+def loop_time(workdir: Path) -> float | None:
+    """Sum of the engine's "Loop time of ..." over every run of the deck [s] (None if it printed none)."""
+    times = [float(t) for t, _ in _LOOP.findall(screen_text(workdir))]
+    return float(sum(times)) if times else None
+
+
+def first_short_snapshot(workdir: Path, n_atoms: int) -> int | None:
+    """The first step at which a particle dump holds fewer than ``n_atoms`` atoms (None: never)."""
+    first = None
+    for path in sorted(Path(workdir).glob("probe*.dump")):
+        try:
+            text = path.read_text(errors="replace")
+        except OSError:
+            continue
+        for step, n in _SNAPSHOT.findall(text):
+            if int(n) < n_atoms:
+                first = int(step) if first is None else min(first, int(step))
+                break
+    return first
+
+
+def _bracket(before: str) -> str:
+    """Where an error struck, from the screen output before it: after the last thermo row, within the
+    `run N` command that printed it."""
+    rows = [int(x) for x in _THERMO_ROW.findall(before)]
+    runs = [int(x) for x in _RUN.findall(before)]
+    if not rows:
+        return ""
+    return f"between step {rows[-1]} and step {rows[-1] + runs[-1]}" if runs else f"after step {rows[-1]}"
+
+
+def log_events(sc: Scenario, workdir: Path, engine: str):
+    """Blow-ups and warnings from the screen output and the dumps of a LIGGGHTS or LAMMPS run."""
+    text = screen_text(workdir)
+    events = []
+    for msg in _ERROR.findall(text):
+        if any(msg.startswith(k) for k in BLOW_UP_ERRORS):
+            step = first_short_snapshot(workdir, len(sc.particles))
+            where = f"at step {step}" if step is not None else _bracket(text[:text.find("ERROR")])
+            events.append(EngineEvent(msg.split(":")[0].lower(), f"{engine}: {msg} {where}".strip(), step, True))
+    dangerous = sum(int(n) for n in _DANGEROUS.findall(text))
+    if dangerous:
+        events.append(EngineEvent("dangerous builds", f"{engine}: {dangerous} dangerous neighbour list build(s): an "
+                                  "atom moved more than half the skin in one step (contacts may be missed)"))
+    for msg in dict.fromkeys(_WARNING.findall(text)):
+        events.append(EngineEvent("warning", f"{engine}: WARNING: {msg}"))
+    return events

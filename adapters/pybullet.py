@@ -158,6 +158,10 @@ class PybulletAdapter(Adapter):
         return Job(self.name, files, ("{engine}", RUNNER, SCENE_FILE, SETTINGS_FILE), outputs)
 
     # ---------------------------------------------------------------- reading
+    def log_events(self, scenario: Scenario, workdir: Path) -> list:
+        """The runner's verdict on a run it stopped (non-finite state, watchdog) from done.json."""
+        return staged.runner_events(Path(workdir) / DONE_FILE, self.name)
+
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:
         """Canonical tables from the probe CSV files; :class:`ReadError` unless the run completed."""
         workdir = Path(workdir)
@@ -195,7 +199,8 @@ class PybulletAdapter(Adapter):
         return {
             "version": f"pybullet {done.get('pybullet_version')} (API {done.get('pybullet_api_version')})",
             "dt": float(scenario.dt), "n_steps": scenario.n_steps, "engine_steps": done["engine_steps"],
-            "wall_time": done["wall_time"], "staggering": STAGGERING, "approximated": approximated,
+            "wall_time": done["wall_time"], "loop_time": done["wall_time"], "staggering": STAGGERING,
+            "approximated": approximated,
             "contact_kinds": settings["contact_kinds"],
             "engine_parameters": done.get("engine_parameters_read_back", {}),
         }

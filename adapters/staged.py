@@ -19,12 +19,14 @@ import numpy as np
 import pandas as pd
 
 from ..scenarios import Scenario
-from .base import ReadError
+from .base import EngineEvent, ReadError
 
 #: pandas options that read a 17-digit float back to the same double (pandas 3 does by default)
 CSV_EXACT = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
 #: the contract's decisions (servo law, motion formula, until, stage end), shipped beside each runner
 RULES = "stage_rules.py"
+#: the wall-clock budget [s] a runner's watchdog stops at (the same name as in stage_rules.py)
+BUDGET_ENV = "DEMXVAL_BUDGET_SECONDS"
 #: columns of the runners' staged wall CSV
 STAGED_WALL_RAW = ["step", "stage", "wall", "position", "fx", "fy", "fz"]
 
@@ -147,3 +149,19 @@ def _packing(sc: Scenario, st: dict, engine: str, version: str):
     return Packing(np.array(sc.domain.lo, float), np.array(sc.domain.hi, float), tuple(sc.domain.periodic),
                    [p.material for p in sc.particles], sc.radii(), arrays["position"], arrays["velocity"],
                    arrays["angular_velocity"], walls, meta)
+
+
+def runner_events(done_file: Path, engine: str) -> list[EngineEvent]:
+    """A Python runner's watchdog verdict in its done file: "blew up: ..." or "stalled: ..." (else none).
+
+    Shared by the YADE and pybullet adapters (both runners use ``stage_rules.Watchdog``).
+    """
+    try:
+        done = json.loads(Path(done_file).read_text())
+    except (OSError, ValueError):
+        return []
+    status = str(done.get("status", "ok"))
+    if status == "ok":
+        return []
+    kind = status.split(":")[0]
+    return [EngineEvent(kind, f"{engine}: {status}", done.get("step"), kind == "blew up")]

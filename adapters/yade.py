@@ -83,7 +83,12 @@ VARIANTS = {
                       "fit of Thornton et al. (2013) for a clamped dashpot (5 % more damping at e = 0.95)",
     "default_plane_geometry": "YADE's default facet geometry for planes (plane radius 2R, so R* = 2R/3), "
                               "to show what the Hertzian correction changes",
+    "float128": "the same scene on YADE's quadruple-precision build (Debian's libyade ships yade-float128: "
+                "113-bit significand, ~1e-34 round-off), a round-off reference for the double build; outputs are "
+                "written as doubles",
 }
+#: adapter variant -> the YADE build (Real type) it runs on (default: double)
+BUILDS = {"float128": "float128"}
 
 CAPABILITIES = {
     "sphere": EXACT,
@@ -379,6 +384,8 @@ class YadeAdapter(Adapter):
             raise ValueError(f"yade has no variant {variant!r}; it has: {sorted(self.variants)}")
         settings = yade_settings(scenario, "native" if variant == "native_damping" else "mapped",
                                  hertzian_walls=variant != "default_plane_geometry")
+        if variant in BUILDS:
+            settings["build"] = BUILDS[variant]
         files = {
             RUNNER: runner_text(),
             staged.RULES: staged.rules_source(),
@@ -387,6 +394,10 @@ class YadeAdapter(Adapter):
         }
         return Job(self.name, files, ("{engine}", RUNNER, "scenario.json", "settings.json"),
                    outputs=tuple(settings["output"].values()), env={"OMP_NUM_THREADS": "1"})
+
+    def log_events(self, scenario: Scenario, workdir: Path) -> list:
+        """The runner's watchdog verdict (a blow-up, or an overrun budget) from its done file."""
+        return staged.runner_events(Path(workdir) / OUTPUTS["done"], self.name)
 
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:
         """Canonical tables from the runner's CSV files; :class:`ReadError` if missing or garbled.
@@ -406,6 +417,7 @@ class YadeAdapter(Adapter):
         meta = {
             "version": done.get("yade_version", ""), "dt": float(scenario.dt), "n_steps": steps_run,
             "wall_time": done.get("wall_time_s"), "cpu_time": done.get("cpu_time_s"),
+            "loop_time": done.get("wall_time_s"), "build": done.get("build", "double"),
             "velocity_staggering": VELOCITY_STAGGERING,
             "engine_parameters": _engine_parameters(workdir),
         }

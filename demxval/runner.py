@@ -23,15 +23,19 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from .adapters import get_adapter
 from .adapters.base import EngineInfo, ReadError, RunRecord, Support, UnsupportedFeatures, execute, tail
 from .adapters.results import Results
+from .adapters.staged import BUDGET_ENV
 from .scenarios import Scenario
+from .metrics.health import check_health
+from .reports.tolerances import HEALTH_BOUNDS
 from .store import HARNESS_LOG, PROVENANCE, RECORD, RunIdentity, RunStore, StoreError, read_json, write_json_atomic
 
 _DISCOVERED: dict[tuple[str, str | None], EngineInfo] = {}
+#: a Python runner stops itself (status "stalled", with the step it reached) at this fraction of
+#: the run's timeout, before the harness kills it
+RUNNER_BUDGET = 0.9
 #: how each engine uses more than one core: MPI ranks or OpenMP threads (others: one core)
 PARALLELISM = {"liggghts": "mpi", "lammps": "mpi", "yade": "openmp"}
 #: the MPI launcher for runs on more than one core (override: $DEMXVAL_MPIRUN, e.g. "srun")
@@ -185,6 +189,7 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
         if missing:
             raise StoreError(f"upstream run(s) {', '.join(missing)} not complete in {store.root}")
         job = parallel_job(adapter.translate(prep.scenario, prep.variant), prep.engine, cores)
+        job = dataclasses.replace(job, env={**job.env, BUDGET_ENV: f"{RUNNER_BUDGET * timeout:g}"})
         if prep.identity.upstream:
             dirs = [str(store.find(k).resolve()) for k in prep.identity.upstream]
             job = dataclasses.replace(job, env={**job.env, "DEMXVAL_UPSTREAM_DIRS": json.dumps(dirs)})
@@ -210,8 +215,9 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
                              timings, context)
     write_json_atomic(partial / RECORD, record.to_json())
     write_json_atomic(partial / PROVENANCE, provenance)
-    log("committed" if out.ok else "stored as failed (rerun next time)")
-    store.commit(prep.identity, partial, out.ok)
+    final = record.status in FINAL_STATUSES
+    log("committed" if out.ok else ("committed as blown up" if final else "stored as failed (rerun next time)"))
+    store.commit(prep.identity, partial, final)
     timings.update(store=time.perf_counter() - t3, total=time.perf_counter() - t_start)
     return record, out.results, provenance, timings
 
@@ -244,9 +250,28 @@ def parallel_job(job, engine: str, cores: int):
     return dataclasses.replace(job, argv=argv, env=env)
 
 
+#: statuses whose run is kept in the store as final: its result, good or blown up, is what the
+#: engine does on this input (reruns would give the same); failed, timed-out or unreadable runs
+#: are rerun next time
+FINAL_STATUSES = ("ok", "blew up")
+
+
 def validate(adapter, scenario: Scenario, outcome: Outcome, workdir: Path) -> Outcome:
-    """Read results of a finished run; mark unreadable or blown-up output with a status."""
+    """Read a finished run's results and judge its health (:mod:`demxval.metrics.health`).
+
+    A run the engine stopped itself because it blew up (lost atoms, a runner's watchdog), or whose
+    results fail a health check, gets the status "blew up" with the reason and the first failing
+    step (its results are dropped: nothing downstream may use them); warnings go to
+    ``record.flags``; the engine's loop time to ``record.loop_time`` and ``results.meta``.
+    """
     rec = outcome.record
+    events = _events(adapter, scenario, workdir)
+    if rec.status in ("failed", "timeout"):
+        blow = next((e for e in events if e.blow_up), None)
+        if blow is not None:
+            rec.status, rec.message = "blew up", blow.message
+        elif any(e.kind == "stalled" for e in events):  # the runner's own wall-clock budget
+            rec.status, rec.message = "timeout", next(e.message for e in events if e.kind == "stalled")
     if rec.status != "ok":
         return outcome
     try:
@@ -255,13 +280,34 @@ def validate(adapter, scenario: Scenario, outcome: Outcome, workdir: Path) -> Ou
         rec.status, rec.message = "unreadable", f"{type(exc).__name__}: {exc}"
         rec.log_tail = "\n".join(filter(None, [tail(workdir / "stdout.log"), tail(workdir / "stderr.log")]))
         return outcome
-    numeric = results.particles.select_dtypes("number").to_numpy()
-    if numeric.size and not np.isfinite(numeric).all():
-        rec.status, rec.message = "blew up", "non-finite values in the particle output"
+    _timing(rec, results)
+    health = check_health(scenario, results, events, HEALTH_BOUNDS)
+    results.meta["health"] = health.to_json()
+    rec.flags = health.flags
+    if health.blew_up:
+        rec.status, rec.message = "blew up", health.first_blow_up.message
         rec.log_tail = tail(workdir / "stdout.log")
         return outcome
     outcome.results = results
     return outcome
+
+
+def _events(adapter, scenario: Scenario, workdir: Path | None) -> list:
+    """The engine's own reports on its run; an adapter bug here must not lose the run."""
+    if workdir is None or not Path(workdir).is_dir():
+        return []
+    try:
+        return list(adapter.log_events(scenario, Path(workdir)))
+    except Exception:  # noqa: BLE001 - a garbled log is no verdict
+        return []
+
+
+def _timing(rec: RunRecord, results: Results) -> None:
+    """Loop time (the engine's own) into the record, start-up (the rest of the wall time) into the meta."""
+    loop = results.meta.get("loop_time")
+    rec.loop_time = float(loop) if loop is not None else None
+    if rec.loop_time is not None and rec.wall_time:
+        results.meta["startup_time"] = max(0.0, rec.wall_time - rec.loop_time)
 
 
 _read = validate  # the earlier name

@@ -126,3 +126,53 @@ ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, OBLIQUE_SLIDING)
 PACKINGS = (WALL_STRESS, PACKING_FRACTION_ENGINES, MODULI_ENGINES)
 REGRESS = (REGRESS_DETERMINISTIC, REGRESS_PACKING, REGRESS_COORDINATION, HERTZ_PEAKS, RESTITUTION, WALL_STRESS,
            PACKING_FRACTION_ENGINES)
+
+
+# ---------------------------------------------------------------------------- health of a run
+HEALTH_ENERGY_GROWTH = Tolerance(
+    "health_energy_growth", 0.1,
+    "total energy (translational + rotational kinetic + Hertz elastic + gravity) at the end of a run "
+    "without energy input (no damping, drag or moving walls) above its start, relative: above this the "
+    "run blew up",
+    "Velocity Verlet and YADE's leapfrog are symplectic: on a contact they resolve they change the energy "
+    "by a phase error of O((dt/T_c)^2) that does not grow. Measured on the elastic pair (LIGGGHTS, YADE, "
+    "0.2 and 53 m/s): within +-0.5 % down to 5 steps per contact, +2.4 % at 3.5, -3 % at 2.6; one dt "
+    "coarser the energy is multiplied (x3.5 at 2.1 steps per contact, x13 at 1.75, x70 at 1.3): the step "
+    "carries the beads deep into the stiffening Hertz contact and the repulsion they meet is not the one "
+    "they stored. 10 % lies above every resolved contact's phase error and below the first unstable one.",
+)
+
+HEALTH_OVERLAP = Tolerance(
+    "health_overlap", 0.5,
+    "largest overlap over a run, relative to the smaller radius of the contact (a wall contact: the "
+    "particle's): above this the run blew up",
+    "A Hertz contact of overlap delta has a contact radius sqrt(R* delta): at delta = R/2 it is ~R/2 to "
+    "0.7 R, the spheres are no longer spheres and a further step carries one through the other (the "
+    "unstable YADE pair at 10 T_R reached 56 % of R in one step, then passed through). The softest "
+    "family member (E = 1e5 Pa at 0.2 m/s) peaks at 12 %: a warning, not a blow-up.",
+)
+
+HERTZ_SMALL_STRAIN = Tolerance(
+    "hertz_small_strain", 0.02,
+    "largest overlap relative to the smaller radius above which the run is flagged (a warning): Hertz's "
+    "small-strain assumption no longer holds",
+    "Hertz's theory assumes a contact radius a = sqrt(R* delta) small against R (half-space "
+    "approximation, linear elasticity): at delta = 2 % of R, a/R is 0.1-0.14, where the force of finite "
+    "spheres departs from Hertz by a few per cent (experiments and FEM on elastic spheres); beyond it the "
+    "numbers are those of the model, not of the material.",
+)
+
+NOT_AT_REST = Tolerance(
+    "not_at_rest", 0.1,
+    "kinetic / elastic energy (rotation included) of the packing at the end of a compress or relax "
+    "stage: above this the packing is flagged 'not at rest'",
+    "The library's packings end (stress within 0.5 %, mean speed below its threshold) with kinetic / "
+    "elastic 0.002-0.06, almost all of it the free spin and rattling of unloaded beads "
+    "(docs/protocols.md); a packing whose kinetic energy is a tenth of its stored elastic energy or more "
+    "is still moving as a whole (the E = 1e12 Pa packing stopped by the glass-tuned rule at 3.8-5.5).",
+)
+
+#: the bounds of the health checks, by the names metrics.health takes them
+HEALTH_BOUNDS = {"energy_growth": HEALTH_ENERGY_GROWTH.rel, "overlap": HEALTH_OVERLAP.rel,
+                 "small_strain": HERTZ_SMALL_STRAIN.rel, "at_rest": NOT_AT_REST.rel}
+HEALTH = (HEALTH_ENERGY_GROWTH, HEALTH_OVERLAP, HERTZ_SMALL_STRAIN, NOT_AT_REST)

@@ -47,11 +47,9 @@ def frames(outcomes) -> dict:
 
 
 def failing_scene():
-    """A real LIGGGHTS failure: two beads flying apart at 10 m/s leave the (closed) domain within
-    the run, and LIGGGHTS stops with "Lost atoms" (exit code 1)."""
-    sc = load_scenario("pair-elastic")
-    parts = sc.model_dump(mode="json")["particles"]
-    parts[0]["velocity"], parts[1]["velocity"] = [-10.0, 0.0, 0.0], [10.0, 0.0, 0.0]
-    return sc.with_changes(meta={"name": "pair-flying-apart"}, particles=parts,
-                           timestep={"fraction": 1 / 25, "of": "hertz", "impact_velocity": 0.2},
-                           run={"duration": 2e-4}, probes=[{"kind": "particles", "fields": ["position"], "every": 100}])
+    """A real LIGGGHTS failure that is no blow-up: LIGGGHTS refuses a restitution of 0.01 (it needs
+    0.05 < e <= 1) and stops with exit code 1 before the first step. (A blow-up, such as beads
+    leaving the box, is a final result that the store keeps: :data:`demxval.runner.FINAL_STATUSES`.)"""
+    sc = load_scenario("pair-damped")
+    return sc.with_changes(meta={"name": "pair-refused"},
+                           contact={"friction": sc.contact.friction, "damping": {"restitution": 0.01}})

@@ -34,7 +34,7 @@ import stage_rules  # beside this file in the job folder (engine_scripts/stage_r
 FIELDS = {"position": ("x", "y", "z"), "velocity": ("vx", "vy", "vz"),
           "angular_velocity": ("wx", "wy", "wz"), "force": ("fx", "fy", "fz"),
           "torque": ("tx", "ty", "tz")}
-EXIT_BLEW_UP = 3
+EXIT_BLEW_UP = stage_rules.EXIT_BLEW_UP
 
 
 def num(x):
@@ -332,11 +332,12 @@ class Scene:
         return contact_forces(points, slot, len(self.walls))
 
 
-def run_fixed(sc, rec, n_steps):
+def run_fixed(sc, rec, n_steps, watchdog):
     """A run of n_steps with fixed walls; returns (status, engine steps)."""
     engine_steps = 0
     for s in range(n_steps + 1):
         due_state, due_forces = bool(rec.due(s, "state")), bool(rec.due(s, "forces"))
+        watchdog.check(s, lambda: read_state(sc.cid, sc.ids)[0])
         x = v = w = None
         if due_state or sc.gamma is not None or s == n_steps:
             x, v, w = read_state(sc.cid, sc.ids)
@@ -380,12 +381,13 @@ class BreakingThreshold:
             pb.setPhysicsEngineParameter(contactBreakingThreshold=target, physicsClientId=self.cid)
 
 
-def run_staged(sc, rec, protocol, max_steps, threshold):
+def run_staged(sc, rec, protocol, max_steps, threshold, watchdog):
     """The staged protocol (module docstring); returns (status, engine steps, steps run)."""
     for s in range(max_steps + 1):
         x, v, w = read_state(sc.cid, sc.ids)
         if not finite(x, v, w):
             return f"blew up: non-finite state at step {s}", s, s
+        watchdog.check(s, lambda: x)
         threshold.update(protocol.index, v, w)
         drag, points = sc.step(s, x, v)
         if rec.due(s, "state"):
@@ -403,17 +405,20 @@ def run(scenario, settings):
     """Build the scene, step it, record the probes; returns the done.json record."""
     sc = Scene(scenario, settings)
     rec, t0, info = Recorder(settings, sc.dt), time.perf_counter(), {}
+    watchdog = stage_rules.Watchdog(scenario)
     try:
         if "stages" in settings:
             with open(settings["stage_output"]["walls"], "w") as wfile:
                 wfile.write("step,stage,wall,position,fx,fy,fz\n")
                 protocol = Protocol(sc.cid, scenario, settings, sc.walls, sc.masses, wfile)
                 threshold = BreakingThreshold(sc.cid, settings)
-                status, engine_steps, steps = run_staged(sc, rec, protocol, settings["n_steps"], threshold)
+                status, engine_steps, steps = run_staged(sc, rec, protocol, settings["n_steps"], threshold, watchdog)
             write_json(settings["stage_output"]["stages"], {"stages": protocol.done, "states": protocol.states})
             info = {"stages": protocol.done, "steps": steps}
         else:
-            status, engine_steps = run_fixed(sc, rec, settings["n_steps"])
+            status, engine_steps = run_fixed(sc, rec, settings["n_steps"], watchdog)
+    except stage_rules.Stopped as stop:  # a blow-up or an overrun budget: said in done.json
+        status, engine_steps, info = stop.status, stop.step, {"step": stop.step}
     finally:
         rec.close()
     wall_time = time.perf_counter() - t0
@@ -453,7 +458,7 @@ def main(argv):
     write_json(settings["done_file"], done)
     if done["status"] != "ok":
         sys.stderr.write(done["status"] + "\n")
-        return EXIT_BLEW_UP
+        return stage_rules.EXIT_STALLED if done["status"].startswith("stalled") else EXIT_BLEW_UP
     return 0
 
 

@@ -1,10 +1,71 @@
-"""The staged-protocol contract shared by demxval's Python runners (YADE, pybullet).
+"""The staged-protocol contract shared by demxval's Python runners (YADE, pybullet), and their watchdog.
 
-Copied into a staged job's folder beside the runner, which imports it: standard library only,
-no demxval. The runners own their engines' state; these functions only decide.
+Copied into a job's folder beside the runner, which imports it: standard library only, no
+demxval. The runners own their engines' state; these functions only decide.
 """
 
 import math
+import os
+import time
+
+#: the runners' watchdog looks at the particles every WATCH_EVERY steps, and at least every
+#: WATCH_SECONDS of wall-clock time (a blown-up YADE packing takes ~50 ms a step)
+WATCH_EVERY, WATCH_SECONDS = 100, 1.0
+#: wall-clock budget of a run [s], from the harness (not part of the run's identity: it changes
+#: whether a run finishes, never its numbers)
+BUDGET_ENV = "DEMXVAL_BUDGET_SECONDS"
+#: exit codes of a run the watchdog stopped
+EXIT_BLEW_UP, EXIT_STALLED = 3, 4
+#: when the runner started (it imports this module first): the budget counts its start-up too
+STARTED = time.perf_counter()
+
+
+class Stopped(Exception):
+    """The watchdog stopped the run: ``status`` ("blew up: ..." or "stalled: ...") at ``step``."""
+
+    def __init__(self, status, step):
+        super().__init__(status)
+        self.status, self.step = status, step
+
+    @property
+    def exit_code(self):
+        return EXIT_BLEW_UP if self.status.startswith("blew up") else EXIT_STALLED
+
+
+class Watchdog:
+    """Stops a run that blew up (a non-finite coordinate, or a particle centre outside the domain on
+    a non-periodic axis: it went through a wall or flew off) or that overran its wall-clock budget.
+
+    ``check(step, positions)`` is cheap to call every step: it looks only when due.
+    """
+
+    def __init__(self, scenario):
+        dom = scenario["domain"]
+        self.lo, self.hi, self.periodic = dom["lo"], dom["hi"], dom.get("periodic", [False, False, False])
+        budget = os.environ.get(BUDGET_ENV)
+        self.budget = float(budget) if budget else None
+        self.last_time = time.perf_counter()
+        self.last_step = 0
+
+    def due(self, step):
+        return step - self.last_step >= WATCH_EVERY or time.perf_counter() - self.last_time >= WATCH_SECONDS
+
+    def check(self, step, positions):
+        """Raise :class:`Stopped` if the state at ``step`` is not sane (when a check is due)."""
+        if not self.due(step):
+            return
+        now = time.perf_counter()
+        self.last_step, self.last_time = step, now
+        where = f"at step {step} (checked every {WATCH_EVERY} steps)"
+        for i, x in enumerate(positions()):
+            for k in range(3):
+                if not math.isfinite(x[k]):
+                    raise Stopped(f"blew up: non-finite position of particle {i} {where}", step)
+                if not self.periodic[k] and not self.lo[k] <= x[k] <= self.hi[k]:
+                    raise Stopped(f"blew up: particle {i} left the domain along {'xyz'[k]} ({x[k]:.6g} m outside "
+                                  f"[{self.lo[k]:g}, {self.hi[k]:g}]) {where}", step)
+        if self.budget is not None and now - STARTED > self.budget:
+            raise Stopped(f"stalled: over the wall-clock budget of {self.budget:g} s at step {step}", step)
 
 
 def clamp(v, limit):

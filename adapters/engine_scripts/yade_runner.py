@@ -34,6 +34,8 @@ import time
 import stage_rules  # beside this file in the job folder (engine_scripts/stage_rules.py)
 
 YADE_PY = "/usr/lib/x86_64-linux-gnu/yade-double/py"  # Debian's link in dist-packages dangles
+#: Debian's libyade ships the same YADE in other precisions beside yade-double (settings["build"])
+YADE_BUILDS = ("double", "longdouble", "float128", "mpfr150")
 SETTINGS_FORMAT = "demxval-yade-settings/1"
 PARTICLE_HEADER = "step,id,x,y,z,vx_half,vy_half,vz_half,wx_half,wy_half,wz_half,fx,fy,fz,tx,ty,tz"
 WALL_HEADER = "step,wall,fx,fy,fz"
@@ -54,10 +56,16 @@ def forbid_network():
     sys.addaudithook(hook)
 
 
-def import_yade():
-    """The yade module, from Debian's yade-double folder when it exists (else from sys.path)."""
-    if os.path.isdir(YADE_PY) and YADE_PY not in sys.path:
-        sys.path.insert(0, YADE_PY)
+def import_yade(build="double"):
+    """The yade module of a build (its Real type: double, long double, float128 or MPFR 150 digits),
+    from Debian's yade-<build> folder when it exists (else from sys.path)."""
+    if build not in YADE_BUILDS:
+        raise ValueError(f"settings build {build!r} is not one of {YADE_BUILDS}")
+    folder = YADE_PY.replace("yade-double", f"yade-{build}")
+    if build != "double" and not os.path.isdir(folder):
+        raise FileNotFoundError(f"YADE's {build} build is not installed ({folder}; Debian's libyade ships it)")
+    if os.path.isdir(folder) and folder not in sys.path:
+        sys.path.insert(0, folder)
     import yade
     import yade.config  # noqa: F401  (version)
     import yade.utils  # noqa: F401
@@ -239,6 +247,11 @@ class Recorder:
         self.pfile.write("\n".join(lines) + "\n")
         self.rows += self.n
 
+    def positions(self):
+        """Every particle's position now (for the watchdog)."""
+        bodies = self.O.bodies
+        return [bodies[i].state.pos for i in range(self.n)]
+
     def walls(self, step):
         for k, wid in enumerate(self.wall_ids):
             f = self.O.forces.f(wid, sync=True)
@@ -407,24 +420,26 @@ def write_json(name, info):
     """Write a JSON file atomically (the done file is the reader's sign that the run completed)."""
     tmp = plain_name(name) + ".part"
     with open(tmp, "w") as f:
-        json.dump(info, f, indent=1, sort_keys=True)
+        json.dump(info, f, indent=1, sort_keys=True, default=float)  # extended-precision Reals as doubles
     os.replace(tmp, name)
 
 
-def run_fixed(O, recorder, steps):
+def run_fixed(O, recorder, steps, watchdog):
     """A fixed-wall run of ``steps`` steps; every step's state goes to the recorder."""
     for step in range(1, steps + 1):  # O.step() runs in this thread; O.run(n, True) adds ~40 ms of polling
         O.step()
         recorder(step)
+        watchdog.check(step, recorder.positions)
     return steps
 
 
-def run_staged(O, recorder, protocol, max_steps):
+def run_staged(O, recorder, protocol, max_steps, watchdog):
     """The staged protocol; returns the number of steps run."""
     protocol(0)
     for step in range(1, max_steps + 1):
         O.step()
         recorder(step)
+        watchdog.check(step, recorder.positions)
         if not protocol(step):
             return step
     raise RuntimeError(f"the protocol did not end within {max_steps} steps")
@@ -434,7 +449,7 @@ def main(argv):
     """Build, run, record; returns the exit code."""
     forbid_network()
     scenario, settings = load_inputs(argv)
-    yade = import_yade()
+    yade = import_yade(settings.get("build", "double"))
     O = yade.Omega()
     O.reset()
     setup_cell(O, settings)
@@ -449,23 +464,29 @@ def main(argv):
         leapfrog_start(O, n, settings.get("gravity", (0.0, 0.0, 0.0)), settings["dt"])
     recorder = Recorder(O, n, wall_ids, settings)
     recorder(0)
-    info = {}
-    if "stages" in settings:
-        protocol = Protocol(O, n, wall_ids, settings, recorder)
-        steps = run_staged(O, recorder, protocol, settings["n_steps"])
-        write_json(settings["output"]["stages"], {"stages": protocol.done, "states": protocol.states})
-        info["stages"] = protocol.done
-    else:
-        steps = run_fixed(O, recorder, settings["n_steps"])
+    info, code = {"status": "ok"}, 0
+    watchdog = stage_rules.Watchdog(scenario)
+    try:
+        if "stages" in settings:
+            protocol = Protocol(O, n, wall_ids, settings, recorder)
+            steps = run_staged(O, recorder, protocol, settings["n_steps"], watchdog)
+            write_json(settings["output"]["stages"], {"stages": protocol.done, "states": protocol.states})
+            info["stages"] = protocol.done
+        else:
+            steps = run_fixed(O, recorder, settings["n_steps"], watchdog)
+    except stage_rules.Stopped as stop:  # a blow-up or an overrun budget: say so, write no results
+        info, steps, code = {"status": stop.status, "step": stop.step}, stop.step, stop.exit_code
     wall_time, cpu_time = time.perf_counter() - t0, time.process_time() - c0
     recorder.close()
     write_json(settings["output"]["done"], {
-        **info, "steps": steps, "dt": O.dt, "wall_time_s": wall_time, "cpu_time_s": cpu_time,
+        **info, "steps": steps, "dt": float(O.dt), "wall_time_s": wall_time, "cpu_time_s": cpu_time,
         "particle_rows": recorder.rows,
         "yade_version": yade.config.version, "python": sys.version.split()[0],
-        "omp_threads": os.environ.get("OMP_NUM_THREADS", ""), "particles": n,
+        "omp_threads": os.environ.get("OMP_NUM_THREADS", ""), "particles": n, "build": settings.get("build", "double"),
     })
-    return 0
+    if code:
+        sys.stderr.write(info["status"] + "\n")
+    return code
 
 
 if __name__ == "__main__":

@@ -1,0 +1,266 @@
+"""Health of a run, from the shared results whatever the engine: did it blow up, and what to flag.
+
+Checks (bounds given by the caller; the harness's are ``reports.tolerances.HEALTH_BOUNDS``, each
+stated there with its reason):
+
+non-finite values
+    any NaN or infinity in the particle or wall tables: blew up, at the first such step.
+out of bounds
+    a particle centre outside the domain on a non-periodic axis, or behind a wall's plane
+    (signed distance < 0: it went through): blew up, at the first such step.
+overlap
+    the largest particle-particle or particle-wall overlap relative to the contact's smaller
+    radius: above ``overlap`` blew up (any state); above ``small_strain`` a warning (Hertz's
+    small-strain range) in the states that are results: the recorded steps, and the ends of the
+    stages meant to be at rest and of the last one (not the snapshot of a hot approach, whose
+    collisions only have to dissipate energy, docs/protocols.md).
+energy growth
+    on a scene without energy input (no damping, no drag, no stages: walls fixed), the total
+    energy (translational + rotational kinetic, Hertz elastic ``8/15 Y* sqrt(R*) delta^2.5``, and
+    ``-m g.x`` with gravity) at the last recorded step against the first: a relative growth above
+    ``energy_growth`` is a blow-up, at the first step where the energy exceeds that bound. Checked
+    only when velocities are recorded (and angular velocities, if anything spins at t = 0).
+not at rest
+    a compress or relax stage that ends with kinetic / elastic energy above ``at_rest``: a warning.
+engine events
+    what the engine said (:class:`demxval.adapters.base.EngineEvent`): blow-ups it detected (lost
+    atoms, a runner's watchdog) and its warnings (dangerous builds, WARNING lines).
+
+States are read from the particle table (at most :data:`MAX_STATES` recorded steps, evenly spread,
+first and last included) and from the packings at every stage end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..scenarios import Scenario
+from ..scenarios.packing import Packing
+from .packing import elastic_energy, find_contacts, kinetic_energy
+
+#: most particle-table steps a check looks at (a packing probe may record thousands)
+MAX_STATES = 200
+#: stage kinds whose end must be a packing at rest
+AT_REST_KINDS = ("compress", "relax")
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One result of one check: ``severity`` "blow-up" (the run cannot be trusted) or "warning"."""
+
+    check: str
+    severity: str
+    message: str
+    step: int | None = None
+    value: float | None = None
+
+
+@dataclass(frozen=True)
+class Health:
+    """Every finding of the checks, and the checks that ran (a check without data is not run)."""
+
+    findings: tuple[Finding, ...] = ()
+    checked: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def blew_up(self) -> bool:
+        return any(f.severity == "blow-up" for f in self.findings)
+
+    @property
+    def first_blow_up(self) -> Finding | None:
+        """The blow-up finding with the earliest step (an engine's own first)."""
+        bad = [f for f in self.findings if f.severity == "blow-up"]
+        return min(bad, key=lambda f: (f.step is None, f.step or 0)) if bad else None
+
+    @property
+    def flags(self) -> list[str]:
+        """The warnings, one sentence each."""
+        return [f.message for f in self.findings if f.severity == "warning"]
+
+    def to_json(self) -> dict:
+        return {"blew_up": self.blew_up, "checked": list(self.checked),
+                "findings": [asdict(f) for f in self.findings]}
+
+
+# ============================================================================ states
+def _table_states(scenario: Scenario, results) -> list[tuple[int, Packing]]:
+    """(step, state) of up to MAX_STATES recorded steps of the particle table that has positions."""
+    df = results.particles
+    if df is None or df.empty or not {"x", "y", "z"} <= set(df.columns):
+        return []
+    steps = np.unique(df["step"].to_numpy())
+    if len(steps) > MAX_STATES:
+        steps = np.unique(steps[np.linspace(0, len(steps) - 1, MAX_STATES).round().astype(int)])
+    n = len(scenario.particles)
+    sel = df[df["step"].isin(steps)].sort_values(["step", "id"])
+    out = []
+    for step, g in sel.groupby("step", sort=True):
+        if len(g) != n:
+            continue
+        cols = lambda names: g[list(names)].to_numpy(float) if set(names) <= set(g.columns) else None  # noqa: E731
+        out.append((int(step), _state(scenario, cols(("x", "y", "z")), cols(("vx", "vy", "vz")),
+                                      cols(("wx", "wy", "wz")))))
+    return out
+
+
+def _state(scenario: Scenario, pos, vel, ang, walls: list[dict] | None = None) -> Packing:
+    """A state as a :class:`Packing` (walls where the scenario put them unless given)."""
+    n = len(scenario.particles)
+    walls = walls if walls is not None else [{"name": w.name, "point": list(w.point)} for w in scenario.walls]
+    return Packing(np.array(scenario.domain.lo, float), np.array(scenario.domain.hi, float),
+                   tuple(scenario.domain.periodic), [p.material for p in scenario.particles], scenario.radii(),
+                   pos, vel if vel is not None else np.full((n, 3), np.nan),
+                   ang if ang is not None else np.full((n, 3), np.nan), walls, {"recorded": vel is not None,
+                                                                                 "spin": ang is not None})
+
+
+def _packing_states(results) -> list[tuple[int, str, Packing]]:
+    out = []
+    for stage, pk in (results.packings or {}).items():
+        out.append((int(pk.meta.get("step", 0)), stage, pk))
+    return sorted(out, key=lambda s: s[0])
+
+
+# ============================================================================ checks
+def non_finite(results) -> list[Finding]:
+    """NaN or infinity anywhere in the particle or wall tables."""
+    for name, df in (("particle", results.particles), ("wall", results.walls)):
+        if df is None or df.empty:
+            continue
+        num = df.select_dtypes("number")
+        bad = ~np.isfinite(num.to_numpy(float)).all(axis=1)
+        if bad.any():
+            step = int(df["step"].to_numpy()[bad][0]) if "step" in df else None
+            return [Finding("non-finite", "blow-up", f"non-finite values in the {name} output from step {step}", step)]
+    return []
+
+
+def out_of_bounds(scenario: Scenario, step: int, state: Packing) -> list[Finding]:
+    """Particle centres outside the domain (non-periodic axes) or behind a wall's plane."""
+    pos = state.position
+    lo, hi = np.array(scenario.domain.lo), np.array(scenario.domain.hi)
+    for k, per in enumerate(scenario.domain.periodic):
+        out = ~per & ((pos[:, k] < lo[k]) | (pos[:, k] > hi[k]))
+        if out.any():
+            i = int(np.flatnonzero(out)[0])
+            return [Finding("left the domain", "blow-up", f"particle {i} left the domain along {'xyz'[k]} "
+                            f"({pos[i, k]:.6g} m outside [{lo[k]:g}, {hi[k]:g}]) by step {step}", step)]
+    moved = {w["name"]: w["point"] for w in state.walls if "point" in w}
+    for w in scenario.walls:
+        plane = float(moved.get(w.name, w.point)[w.axis])
+        behind = w.sign * (pos[:, w.axis] - plane) < 0.0
+        if behind.any():
+            i = int(np.flatnonzero(behind)[0])
+            return [Finding("crossed a wall", "blow-up", f"particle {i} is behind wall {w.name!r} (its centre went "
+                            f"through the plane) by step {step}", step)]
+    return []
+
+
+def largest_overlap(scenario: Scenario, state: Packing) -> float:
+    """The largest overlap of any contact relative to its smaller radius (0 without contacts)."""
+    c = find_contacts(scenario, state)
+    r = state.radius
+    rel = [c.overlap / np.minimum(r[c.i], r[c.j]), c.wall_overlap / r[c.wall_particle]]
+    rel = np.concatenate([x for x in rel if len(x)]) if any(len(x) for x in rel) else np.zeros(0)
+    return float(rel.max()) if len(rel) else 0.0
+
+
+def overlaps(scenario: Scenario, states: list[tuple[int, Packing, bool]], bounds) -> list[Finding]:
+    """Blow-up above ``bounds["overlap"]``; a warning above ``bounds["small_strain"]`` in the states that
+    are results (the third item true: recorded steps, the ends of stages meant to be at rest)."""
+    worst, at = 0.0, None
+    for step, st, result in states:
+        rel = largest_overlap(scenario, st)
+        if rel > bounds["overlap"]:
+            return [Finding("overlap", "blow-up", f"overlap {rel:.3g} of the smaller radius at step {step} (beyond "
+                            f"{bounds['overlap']:g}: one particle is going through another)", step, rel)]
+        if result and rel > worst:
+            worst, at = rel, step
+    if worst > bounds["small_strain"]:
+        return [Finding("small strain", "warning", f"overlap up to {worst:.3g} of the smaller radius (step {at}): "
+                        f"beyond Hertz's small-strain range ({bounds['small_strain']:g})", at, worst)]
+    return []
+
+
+def conservative(scenario: Scenario) -> bool:
+    """No energy input or dissipation by the scene's own terms: no damping, drag or stages."""
+    return scenario.contact.damping is None and scenario.drag is None and not scenario.stages
+
+
+def total_energy(scenario: Scenario, state: Packing) -> float:
+    """Kinetic (rotation when recorded) + Hertz elastic + gravity potential energy [J]."""
+    trans, rot = kinetic_energy(scenario, state)
+    e = trans + (rot if state.meta.get("spin") else 0.0) + elastic_energy(scenario, state, find_contacts(scenario, state))
+    if scenario.gravity is not None:
+        m = np.array([scenario.particle_mass(i) for i in range(len(scenario.particles))])
+        e -= float(np.sum(m * (state.position @ np.array(scenario.gravity.acceleration, float))))
+    return e
+
+
+def energy_growth(scenario: Scenario, states: list[tuple[int, Packing]], bound: float) -> list[Finding]:
+    """Blow-up if the energy at the end exceeds the start by more than ``bound`` (relative)."""
+    energies = [(step, total_energy(scenario, st)) for step, st in states]
+    (_, e0), (last, e1) = energies[0], energies[-1]
+    if not e0 > 0.0 or e1 <= e0 * (1.0 + bound):
+        return []
+    first = next(step for step, e in energies if e > e0 * (1.0 + bound))
+    return [Finding("energy growth", "blow-up", f"total energy grew by a factor {e1 / e0:.4g} without input "
+                    f"(beyond {1 + bound:g} from step {first})", first, e1 / e0 - 1.0)]
+
+
+def energy_checkable(scenario: Scenario, states) -> bool:
+    """Energy is checked on conservative scenes with velocities recorded (spins too, if any at t = 0)."""
+    if not conservative(scenario) or len(states) < 2 or not states[0][1].meta.get("recorded"):
+        return False
+    return states[0][1].meta.get("spin") or "initial_spin" not in scenario.features()
+
+
+def not_at_rest(scenario: Scenario, results, bound: float) -> list[Finding]:
+    """A warning per compress/relax stage whose end state has kinetic / elastic energy above ``bound``."""
+    kinds = {st.name: st.kind for st in scenario.stages}
+    out = []
+    for step, stage, pk in _packing_states(results):
+        if kinds.get(stage) not in AT_REST_KINDS:
+            continue
+        ee = elastic_energy(scenario, pk, find_contacts(scenario, pk))
+        ke = sum(kinetic_energy(scenario, pk))
+        ratio = ke / ee if ee > 0 else np.inf
+        if ratio > bound:
+            out.append(Finding("not at rest", "warning", f"not at rest: stage {stage!r} ended (step {step}) with "
+                               f"kinetic / elastic energy {ratio:.3g} (bound {bound:g})", step, float(ratio)))
+    return out
+
+
+def from_events(events) -> list[Finding]:
+    """The engine's own blow-ups and warnings."""
+    return [Finding(e.kind, "blow-up" if e.blow_up else "warning", e.message, e.step) for e in events]
+
+
+def check_health(scenario: Scenario, results, events=(), bounds: dict | None = None) -> Health:
+    """Run every check that has data (see the module docstring); ``bounds`` by name, all four needed."""
+    if bounds is None or not {"energy_growth", "overlap", "small_strain", "at_rest"} <= set(bounds):
+        raise ValueError(f"check_health needs bounds energy_growth, overlap, small_strain, at_rest; got {bounds!r}")
+    found, checked = from_events(events) + non_finite(results), ["engine events", "non-finite"]
+    if any(f.severity == "blow-up" for f in found):
+        return Health(tuple(found), tuple(checked))
+    table = _table_states(scenario, results)
+    kinds = {st.name: st.kind for st in scenario.stages}
+    last = scenario.stages[-1].name if scenario.stages else None
+    states = [(step, st, True) for step, st in table]
+    states += [(step, pk, kinds[stage] in AT_REST_KINDS or stage == last) for step, stage, pk in _packing_states(results)]
+    if states:
+        checked += ["out of bounds", "overlap"]
+        for step, st, _ in states:
+            found += out_of_bounds(scenario, step, st)
+            if found and found[-1].severity == "blow-up":
+                break
+        found += overlaps(scenario, sorted(states, key=lambda s: s[0]), bounds)
+    if energy_checkable(scenario, table):
+        checked.append("energy growth")
+        found += energy_growth(scenario, table, bounds["energy_growth"])
+    if scenario.stages:
+        checked.append("at rest")
+        found += not_at_rest(scenario, results, bounds["at_rest"])
+    return Health(tuple(found), tuple(checked))

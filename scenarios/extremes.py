@@ -1,0 +1,194 @@
+"""Stiff and extreme scenes generated from parameters: the families of the stability study, in one place.
+
+A *family* is a base scene and one parameter swept over a list of values; each value gives one
+member scene. Everything is generated here in code (the scenario format has no family mechanism
+yet); each family is a base, a parameter and a value list, so it can later be written as a
+scenario family without changing what it builds.
+
+Pair families (two spheres, or one sphere and a plane, head-on unless said otherwise; glass
+defaults: R = 0.4 mm, E = 65 GPa, nu = 0.25, rho = 2500 kg/m^3, closing speed 0.2 m/s, mu = 0.22,
+no damping):
+
+``stiffness``      Young's modulus 1e5 .. 1e12 Pa (at 1e5 Pa the overlap is ~12 % of R: far outside
+                   Hertz's small-strain range, which the health checks flag)
+``size-ratio``     R1 / R2 = 1 .. 10 (R1 = 0.4 mm)
+``density-ratio``  rho2 / rho1 = 1 .. 1000 (the partner is denser; the lighter bead sets T_R)
+``high-speed``     closing speed chosen for a peak overlap of 0.1 .. 5 % of R (5 % is ~53 m/s)
+``friction``       mu = 0 .. 1, a bead striking a plane at 45 degrees, 0.2 m/s
+
+Packing families (the library's smoke oedometric cell, oedo-smoke-55kpa, seed 1):
+
+``packing-stiffness``   E = 6.5e9 .. 1e12 Pa
+``packing-size-ratio``  large / small radius 4/3 (the library's) .. 10, equal numbers
+``packing-timestep``    the library scene itself; its members differ only in dt
+
+Every member's timestep is set by the study (:func:`at_rayleigh`); the Hertz contact time at the
+member's impact speed is what :func:`hertz_time` gives, so a timestep can be read relative to both.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+from . import physics
+from .loader import library_path, scenario_from_dict
+from .model import Scenario
+
+#: glass, the library's bead (R = 0.4 mm) and the pair scenes' closing speed
+GLASS = {"youngs_modulus": 65e9, "poisson_ratio": 0.25, "density": 2500.0}
+RADIUS = 4e-4
+SPEED = 0.2
+FRICTION = 0.22
+#: surface gap at t = 0, as a fraction of the smaller radius (the library's pairs: 2e-7 m at R = 0.4 mm)
+GAP = 5e-4
+#: a pair run lasts the approach and this many elastic contact times (a coarse dt lengthens a contact)
+CONTACT_TIMES = 3.0
+#: the packing family's base scene and the cap on its servo stage [s] (the approach always runs whole)
+PACKING_BASE = "oedo-smoke-55kpa"
+#: packing fraction the approach stage drives the beads to (docs/protocols.md: the library's 0.58)
+APPROACH_FRACTION = 0.58
+
+
+def at_rayleigh(sc: Scenario, fraction: float) -> Scenario:
+    """The scene with dt = ``fraction`` x its Rayleigh time (``stability_study`` set above 1)."""
+    if not (isinstance(fraction, (int, float)) and math.isfinite(fraction) and fraction > 0):
+        raise ValueError(f"timestep fraction of the Rayleigh time = {fraction!r}: must be a positive number")
+    ts = {"fraction": float(fraction), "of": "rayleigh", "stability_study": fraction > 1.0}
+    if sc.timestep.impact_velocity is not None:
+        ts["impact_velocity"] = sc.timestep.impact_velocity
+    return sc.with_changes(timestep=ts)
+
+
+def speed_for_overlap(overlap_fraction: float, radius: float = RADIUS, material: dict = GLASS) -> float:
+    """Closing speed of two identical beads whose elastic Hertz impact peaks at ``overlap_fraction`` R.
+
+    Inverts ``delta_max = (15 m* v^2 / (16 Y* sqrt(R*)))^(2/5)`` (:func:`physics.hertz_max_overlap`).
+    """
+    y = physics.effective_youngs_modulus(material["youngs_modulus"], material["poisson_ratio"],
+                                         material["youngs_modulus"], material["poisson_ratio"])
+    m_star = physics.sphere_mass(radius, material["density"]) / 2.0
+    delta = overlap_fraction * radius
+    return math.sqrt(delta**2.5 * 16.0 * y * math.sqrt(radius / 2.0) / (15.0 * m_star))
+
+
+# ============================================================================ pair scenes
+@dataclass(frozen=True)
+class PairSpec:
+    """A head-on pair of spheres (or a sphere and a plane at ``angle``): what a pair family varies."""
+
+    name: str
+    radius: float = RADIUS
+    size_ratio: float = 1.0
+    youngs_modulus: float = GLASS["youngs_modulus"]
+    poisson_ratio: float = GLASS["poisson_ratio"]
+    density: float = GLASS["density"]
+    density_ratio: float = 1.0
+    speed: float = SPEED
+    friction: float = FRICTION
+    #: incidence on a plane [deg from its normal]; None: two spheres head-on
+    angle: float | None = None
+
+    def materials(self) -> list[dict]:
+        base = {"youngs_modulus": self.youngs_modulus, "poisson_ratio": self.poisson_ratio}
+        mats = [{"name": "a", **base, "density": self.density}]
+        if self.density_ratio != 1.0:
+            mats.append({"name": "b", **base, "density": self.density * self.density_ratio})
+        return mats
+
+
+def _contact_time(spec: PairSpec, r2: float | None, m1: float, m2: float | None) -> float:
+    y = physics.effective_youngs_modulus(spec.youngs_modulus, spec.poisson_ratio, spec.youngs_modulus,
+                                         spec.poisson_ratio)
+    r_star, m_star = physics.effective_radius(spec.radius, r2), physics.effective_mass(m1, m2)
+    normal = spec.speed * (1.0 if spec.angle is None else math.cos(math.radians(spec.angle)))
+    return physics.hertz_contact_time(y, r_star, m_star, normal)
+
+
+def _two_spheres(spec: PairSpec) -> tuple[list[dict], list[dict], float]:
+    r1, r2 = spec.radius, spec.radius / spec.size_ratio
+    mats = spec.materials()
+    m1 = physics.sphere_mass(r1, mats[0]["density"])
+    m2 = physics.sphere_mass(r2, mats[-1]["density"])
+    gap = GAP * min(r1, r2)
+    v1, v2 = spec.speed * m2 / (m1 + m2), -spec.speed * m1 / (m1 + m2)  # centre of mass at rest
+    parts = [{"position": [-r1 - gap / 2, 0.0, 0.0], "radius": r1, "velocity": [v1, 0.0, 0.0], "material": "a"},
+             {"position": [r2 + gap / 2, 0.0, 0.0], "radius": r2, "velocity": [v2, 0.0, 0.0],
+              "material": mats[-1]["name"]}]
+    return parts, [], gap / spec.speed + CONTACT_TIMES * _contact_time(spec, r2, m1, m2)
+
+
+def _on_plane(spec: PairSpec) -> tuple[list[dict], list[dict], float]:
+    r = spec.radius
+    th = math.radians(spec.angle)
+    vn, vt = spec.speed * math.cos(th), spec.speed * math.sin(th)
+    gap = GAP * r
+    parts = [{"position": [0.0, r + gap, 0.0], "radius": r, "velocity": [vt, -vn, 0.0], "material": "a"}]
+    walls = [{"name": "floor", "point": [0.0, 0.0, 0.0], "normal": [0, 1, 0], "material": "a"}]
+    m = physics.sphere_mass(r, spec.density)
+    return parts, walls, gap / vn + CONTACT_TIMES * _contact_time(spec, None, m, None)
+
+
+def pair_scene(spec: PairSpec, fraction: float = 0.25) -> Scenario:
+    """The pair of ``spec`` at dt = ``fraction`` T_R, lasting the approach and 3 contact times."""
+    parts, walls, duration = (_two_spheres if spec.angle is None else _on_plane)(spec)
+    reach = 4.0 * spec.radius + spec.speed * duration
+    lo = [-reach, -reach, -reach] if not walls else [-reach, -spec.radius, -reach]
+    data = {
+        "meta": {"name": spec.name, "description": f"stability family member: {spec}",
+                 "assumptions": ["generated by demxval.scenarios.extremes (a stiff or extreme case)"]},
+        "domain": {"lo": lo, "hi": [reach, reach, reach]},
+        "materials": spec.materials(), "particles": parts, "walls": walls,
+        "contact": {"model": "hertz_mindlin", "friction": spec.friction},
+        "timestep": {"fraction": float(fraction), "of": "rayleigh", "stability_study": fraction > 1.0},
+        "run": {"duration": duration},
+        "probes": [{"kind": "particles", "fields": ["position", "velocity", "angular_velocity", "force"], "every": 1}],
+    }
+    return scenario_from_dict(data, f"extremes.pair_scene({spec.name})")
+
+
+# ============================================================================ packing scenes
+def _approach_duration(data: dict) -> float:
+    """Time the approach stage needs to bring the top wall to APPROACH_FRACTION (docs/protocols.md)."""
+    ps = data["particle_sets"][0]
+    counts = [ps["count"] * f for f in ps["fractions"]]
+    solid = sum(n * 4.0 / 3.0 * math.pi * r**3 for n, r in zip(counts, ps["radii"]))
+    lo, hi = data["domain"]["lo"], data["domain"]["hi"]
+    area = (hi[0] - lo[0]) * (hi[2] - lo[2])
+    top = next(w for w in data["walls"] if w["name"] == "top")["point"][1]
+    speed = data["stages"][0]["walls"]["top"]["motion"]["velocity"]
+    return (top - solid / (area * APPROACH_FRACTION)) / speed
+
+
+def _particle_set(source: dict) -> dict:
+    """The ``[[particle_sets]]`` entry that generated a scene's particles (from its ``sources``)."""
+    keep = ("material", "count", "seed", "radii", "fractions", "fraction_of", "region", "velocity", "max_attempts")
+    return {k: source[k] for k in keep if source.get(k) is not None}
+
+
+def packing_member(name: str, *, youngs_modulus: float | None = None, size_ratio: float | None = None,
+                   seed: int = 1, compress_cap: float | None = None, base: str = PACKING_BASE) -> Scenario:
+    """The library's smoke cell with E and/or the large/small radius ratio changed (equal numbers).
+
+    The approach lasts what brings the top wall to the library's packing fraction 0.58 for the
+    member's bead volume; ``compress_cap`` [s] shortens the servo stage (a stability run needs the
+    collisions, not a packing at rest).
+    """
+    from .loader import load_scenario
+
+    data = load_scenario(library_path(base)).model_dump(mode="json")
+    ps = _particle_set(data.pop("sources")[0])
+    data.pop("particles")
+    data["meta"]["name"] = name
+    ps["seed"] = int(seed)
+    if youngs_modulus is not None:
+        data["materials"][0]["youngs_modulus"] = float(youngs_modulus)
+    if size_ratio is not None:
+        big = max(ps["radii"])
+        ps["radii"] = [big / float(size_ratio), big]
+    data["particle_sets"] = [ps]
+    data["stages"][0]["duration"] = _approach_duration(data)
+    if compress_cap is not None:
+        data["stages"][1]["duration"] = min(data["stages"][1]["duration"], float(compress_cap))
+    return scenario_from_dict(data, f"extremes.packing_member({name})")
