@@ -12,3 +12,43 @@ def observed_order(dts: np.ndarray, errors: np.ndarray, floor: float = 1e-12) ->
         return float("nan")
     slope, _ = np.polyfit(np.log(dts[keep]), np.log(np.abs(errors[keep])), 1)
     return float(slope)
+
+
+def cost_to_reach(cost: np.ndarray, errors: np.ndarray, level: float) -> tuple[float, str]:
+    """The cost at which ``|error|`` falls to ``level``, along a series ordered from the coarsest
+    discretisation to the finest (not by cost: a timing can be noisy, the refinement is not).
+
+    Between the two points that bracket ``level`` (the first one at or below it, and the one
+    before), log|error| is interpolated linearly in log(cost), i.e. a local power law.
+
+    Returns
+    -------
+    (cost, how) : (float, str)
+        ``how`` is "interpolated", "at most" (the cheapest point is already below: its cost, an
+        upper bound) or "not reached" (cost nan; no point of the series gets there).
+    """
+    c, e = np.asarray(cost, float), np.abs(np.asarray(errors, float))
+    keep = np.isfinite(c) & np.isfinite(e) & (c > 0)
+    c, e = c[keep], e[keep]
+    below = np.flatnonzero(e <= level)
+    if not len(below):
+        return float("nan"), "not reached"
+    k = int(below[0])
+    if k == 0:
+        return float(c[0]), "at most"
+    if e[k] <= 0.0:
+        return float(c[k]), "at most"
+    t = (np.log(e[k - 1]) - np.log(level)) / (np.log(e[k - 1]) - np.log(e[k]))
+    return float(np.exp(np.log(c[k - 1]) + t * (np.log(c[k]) - np.log(c[k - 1])))), "interpolated"
+
+
+def richardson(coarse: float, fine: float, order: float, ratio: float = 2.0) -> tuple[float, float]:
+    """Richardson extrapolation of two results at steps h and h / ``ratio`` with error ~ h^``order``.
+
+    Returns the extrapolated value ``fine + (fine - coarse) / (ratio^order - 1)`` and the error
+    estimate of ``fine``, ``|fine - coarse| / (ratio^order - 1)``.
+    """
+    if not order > 0:
+        raise ValueError(f"Richardson extrapolation needs a positive order, got {order!r}")
+    k = ratio**order - 1.0
+    return fine + (fine - coarse) / k, abs(fine - coarse) / k

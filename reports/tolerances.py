@@ -130,16 +130,17 @@ REGRESS = (REGRESS_DETERMINISTIC, REGRESS_PACKING, REGRESS_COORDINATION, HERTZ_P
 
 # ---------------------------------------------------------------------------- health of a run
 HEALTH_ENERGY_GROWTH = Tolerance(
-    "health_energy_growth", 0.1,
+    "health_energy_growth", 0.25,
     "total energy (translational + rotational kinetic + Hertz elastic + gravity) at the end of a run "
     "without energy input (no damping, drag or moving walls) above its start, relative: above this the "
     "run blew up",
     "Velocity Verlet and YADE's leapfrog are symplectic: on a contact they resolve they change the energy "
-    "by a phase error of O((dt/T_c)^2) that does not grow. Measured on the elastic pair (LIGGGHTS, YADE, "
-    "0.2 and 53 m/s): within +-0.5 % down to 5 steps per contact, +2.4 % at 3.5, -3 % at 2.6; one dt "
-    "coarser the energy is multiplied (x3.5 at 2.1 steps per contact, x13 at 1.75, x70 at 1.3): the step "
-    "carries the beads deep into the stiffening Hertz contact and the repulsion they meet is not the one "
-    "they stored. 10 % lies above every resolved contact's phase error and below the first unstable one.",
+    "by a phase error that does not grow. Measured on elastic pairs (LIGGGHTS; YADE gives the same bits), "
+    "25 timesteps from 5 down to 1.3 steps per contact on four members (glass at 0.2 m/s, at 0.1 % and 5 % "
+    "peak overlap, E = 1e12 Pa): between -10 % and +14 % from 5 down to 2.5 steps per contact; below, the "
+    "step carries the beads into the stiffening Hertz contact and the energy is multiplied (x1.6-2 from "
+    "2.0-2.4 steps per contact, x5-70 below 1.6; the linear limit at the peak stiffness is 2 steps). 25 % "
+    "is above every resolved contact's phase error and below that growth.",
 )
 
 HEALTH_OVERLAP = Tolerance(

@@ -192,3 +192,127 @@ def packing_member(name: str, *, youngs_modulus: float | None = None, size_ratio
     if compress_cap is not None:
         data["stages"][1]["duration"] = min(data["stages"][1]["duration"], float(compress_cap))
     return scenario_from_dict(data, f"extremes.packing_member({name})")
+
+
+# ============================================================================ families
+@dataclass(frozen=True)
+class Family:
+    """A base scene and one parameter swept over ``values``: each value is a member scene.
+
+    Attributes
+    ----------
+    name : str
+        The family's name (``stiffness``, ``packing-size-ratio``, ...).
+    kind : str
+        "pair" or "packing".
+    parameter, unit : str
+        What the values are (for tables and plot axes).
+    values : tuple of float
+        The members' parameter values, in order.
+    build : callable
+        ``build(value, name)`` -> the member scene (at dt = 0.25 T_R; the study sets dt).
+    log_axis : bool
+        Whether the parameter is plotted on a log axis.
+    """
+
+    name: str
+    kind: str
+    parameter: str
+    unit: str
+    values: tuple[float, ...]
+    build: Callable[[float, str], Scenario] = field(repr=False)
+    log_axis: bool = True
+
+    def member_name(self, value: float) -> str:
+        """A scene name for the member: ``<family>-<value>`` (3 significant digits)."""
+        return f"{self.name}-{value:.3g}".replace("+", "")
+
+    def members(self) -> list[tuple[float, Scenario]]:
+        """(value, scene) of every member; ``ValueError`` for a family without members."""
+        if not self.values:
+            raise ValueError(f"family {self.name!r} has no members: give at least one value of {self.parameter}")
+        return [(float(v), self.build(float(v), self.member_name(float(v)))) for v in self.values]
+
+    def with_values(self, values) -> "Family":
+        """The same family over other values (checked when the members are built)."""
+        return Family(self.name, self.kind, self.parameter, self.unit, tuple(values), self.build, self.log_axis)
+
+
+def _pair_family(name, parameter, unit, values, field_name, log_axis=True, **fixed) -> Family:
+    def build(v, member):
+        return pair_scene(PairSpec(member, **fixed, **{field_name: v}))
+
+    return Family(name, "pair", parameter, unit, tuple(values), build, log_axis)
+
+
+def _overlap_member(v: float, member: str) -> Scenario:
+    return pair_scene(PairSpec(member, speed=speed_for_overlap(v)))
+
+
+#: compress stage cap of the packing families' runs [s]: long enough for the gas to meet the servo
+#: (the collisions that blow up come in the approach and the first ms), short enough for bisection
+PACKING_CAP = 1e-3
+
+FAMILIES = {
+    "stiffness": _pair_family("stiffness", "Young's modulus", "Pa", (1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12),
+                              "youngs_modulus"),
+    "size-ratio": _pair_family("size-ratio", "radius ratio R1/R2", "1", (1.0, 2.0, 5.0, 10.0), "size_ratio"),
+    "density-ratio": _pair_family("density-ratio", "density ratio rho2/rho1", "1", (1.0, 10.0, 100.0, 1000.0),
+                                  "density_ratio"),
+    "high-speed": Family("high-speed", "pair", "peak overlap / R (elastic Hertz)", "1",
+                         (0.001, 0.005, 0.01, 0.02, 0.05), _overlap_member),
+    "friction": _pair_family("friction", "friction coefficient", "1", (0.0, 0.25, 0.5, 0.75, 1.0), "friction",
+                             log_axis=False, angle=45.0),
+    "packing-stiffness": Family("packing-stiffness", "packing", "Young's modulus", "Pa", (6.5e9, 6.5e10, 1e12),
+                                lambda v, m: packing_member(m, youngs_modulus=v, compress_cap=PACKING_CAP)),
+    "packing-size-ratio": Family("packing-size-ratio", "packing", "radius ratio large/small", "1",
+                                 (4.0 / 3.0, 3.0, 10.0),
+                                 lambda v, m: packing_member(m, size_ratio=v, compress_cap=PACKING_CAP)),
+}
+
+
+def get_family(name: str, values=None) -> Family:
+    """A family by name (over ``values`` if given); ``ValueError`` naming the known ones."""
+    if name not in FAMILIES:
+        raise ValueError(f"unknown family {name!r}; known: {', '.join(FAMILIES)}")
+    fam = FAMILIES[name]
+    return fam if values is None else fam.with_values(values)
+
+
+def impact_speed(sc: Scenario) -> float:
+    """The speed a scene's contacts are made at: the initial closing speed, or, in a packing, twice the
+    approach wall's speed (beads swept by the wall meet at up to ~2 v_a, docs/protocols.md)."""
+    from .checks import closing_speed
+
+    v = sc.timestep.impact_velocity or closing_speed(sc)
+    if v > 0:
+        return float(v)
+    walls = [abs(c.motion.velocity) for st in sc.stages for c in st.walls.values() if c.motion is not None]
+    if not walls:
+        raise ValueError(f"{sc.meta.name}: nothing approaches at t = 0 and no wall moves: no impact speed")
+    return 2.0 * max(walls)
+
+
+def hertz_time(sc: Scenario) -> float:
+    """Shortest elastic Hertz contact time of the scene's contact kinds at :func:`impact_speed` [s]."""
+    from .checks import hertz_time as contact_time
+
+    ts = sc.timestep.model_dump(mode="json") | {"impact_velocity": impact_speed(sc)}
+    return contact_time(sc.with_changes(timestep=ts))
+
+
+def dt_fractions(lo: float, hi: float, n: int) -> tuple[float, ...]:
+    """``n`` timesteps from ``lo`` to ``hi`` (fractions of T_R), evenly spaced in log; ``ValueError``
+    for an empty or negative range."""
+    check_range("dt range", lo, hi)
+    if not (isinstance(n, int) and n >= 2):
+        raise ValueError(f"dt series: {n!r} points; at least 2 are needed")
+    return tuple(float(lo * (hi / lo) ** (k / (n - 1))) for k in range(n))
+
+
+def check_range(what: str, lo: float, hi: float) -> None:
+    """``ValueError`` unless 0 < lo < hi (finite), naming ``what`` and the values."""
+    ok = all(isinstance(x, (int, float)) and math.isfinite(x) for x in (lo, hi)) and 0 < lo < hi
+    if not ok:
+        raise ValueError(f"{what} = [{lo!r}, {hi!r}] (x T_Rayleigh): needs 0 < low < high "
+                         f"(an empty or negative range has no timestep in it)")

@@ -126,7 +126,7 @@ def test_health_needs_its_bounds():
 
 
 def test_the_harness_bounds_are_the_stated_tolerances():
-    assert HEALTH_BOUNDS == {"energy_growth": 0.1, "overlap": 0.5, "small_strain": 0.02, "at_rest": 0.1}
+    assert HEALTH_BOUNDS == {"energy_growth": 0.25, "overlap": 0.5, "small_strain": 0.02, "at_rest": 0.1}
 
 
 def _stage_rules():

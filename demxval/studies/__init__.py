@@ -5,7 +5,8 @@ line of ``demxval.adapters.REGISTRY``). The execution layer (``demxval.matrix``,
 backends) knows no study; a study knows the execution layer only through the ``run_cells``
 callable it is given, which runs a list of :class:`demxval.matrix.Cell` with the options of the
 command line and returns one outcome per cell (a study may run several matrices, each built from
-the last one's outcomes: packings, then the moduli of a shared packing).
+the last one's outcomes: packings, then the moduli of a shared packing); ``run_cells(cells,
+timeout=s)`` gives those runs another per-run timeout than the command line's (a study's budget).
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ REGISTRY = {
     "packings": "demxval.studies.packings:PACKINGS",
     "packings-smoke": "demxval.studies.packings:SMOKE",
     "packings-paper": "demxval.studies.packings:PAPER",
+    "stability": "demxval.studies.stability:STUDY",
+    "stability-smoke": "demxval.studies.stability:SMOKE_STUDY",
 }
 #: `demxval report` without --suite: the first look
 DEFAULT = "quick"
@@ -82,5 +85,10 @@ def run_study(name: str, out: Path, store: Path, engines: list[str] | None = Non
     for e in engines:
         info = discover(e)
         print(f"{e:9s} {info.version if info.available else info.missing}", file=sys.stderr)
-    outcomes = study.run(engines, lambda cells: run_matrix(cells, store, timeout, **options), Path(store))
+    default_timeout = timeout
+
+    def run_cells(cells, timeout: float | None = None):
+        return run_matrix(cells, store, timeout or default_timeout, **options)
+
+    outcomes = study.run(engines, run_cells, Path(store))
     return study.write(outcomes, engines, out)
