@@ -7,6 +7,7 @@ import html
 import io
 from dataclasses import dataclass
 
+import numpy as np
 import pandas as pd
 
 STYLE = """
@@ -74,3 +75,15 @@ def page(title: str, sections: list[Section], intro: str = "") -> str:
     body = "".join(f"<h2 id='s{i}'>{esc(s.title)}</h2>{s.body}" for i, s in enumerate(sections))
     return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{esc(title)}</title>"
             f"<style>{STYLE}</style></head><body><h1>{esc(title)}</h1>{intro}<ul>{toc}</ul>{body}</body></html>")
+
+
+def json_default(x):
+    """``json.dumps(default=...)`` for the values of report tables: numpy scalars as Python ones,
+    non-finite floats as null, anything else as its text."""
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return None if not np.isfinite(x) else float(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return str(x)

@@ -205,18 +205,8 @@ def write_stability_report(result: dict, engines: list[str], out: Path) -> Path:
     payload = {"machine": machine, "engines": engines, "repetitions": reps,
                "health_bounds": [{"name": b.name, "bound": b.rel, "applies": b.applies, "why": b.why} for b in HEALTH],
                **{k: v.to_dict("records") for k, v in t.items()}}
-    (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
+    (out / "results.json").write_text(json.dumps(payload, indent=1, default=html.json_default))
     return out / "report.html"
-
-
-def _json_default(x):
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, (np.floating, float)):
-        return None if not np.isfinite(x) else float(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return str(x)
 
 
 def _intro(t) -> str:
