@@ -97,35 +97,73 @@ MODULI_ENGINES = Tolerance(
 
 REGRESS_DETERMINISTIC = Tolerance(
     "regress_deterministic", 1e-9,
-    "a single-contact metric against the committed baseline, same engine version",
+    "a single-contact metric against the committed baseline, same engine version, on a machine whose runs "
+    "do not reproduce the baseline's bit for bit",
     "A single contact is not chaotic: the same engine build on the same input reproduces its "
     "trajectory to round-off (~1e-15) on any x86-64 machine. 1e-9 leaves room for libm and "
     "summation-order differences between CPUs and still catches any change of a parameter, a "
     "mapping or a reader (a restitution changed by 1e-6 moves the rebound speed by ~1e-6).",
 )
 
-REGRESS_PACKING = Tolerance(
-    "regress_packing", 1.5e-2,
-    "a packing fraction or wall gap against the committed baseline, same engine version",
-    "On the machine that made the baseline a packing run is reproduced bit for bit; on another CPU "
-    "the trajectories part after a few collisions (libm rounding) and the result is another sample "
-    "of the same ensemble, so the bound must cover the seed-to-seed spread: the packing fraction's "
-    "standard deviation over seeds is 0.002 (0.4 %) at smoke and ci size, three of them 1.2 %.",
+REGRESS_BIT = Tolerance(
+    "regress_bit", 1e-12,
+    "any metric against the committed baseline on an engine whose pair runs reproduce the baseline's bit "
+    "for bit (the baseline's machine, or one with the same floating point)",
+    "Same build, same input, same floating point: the engine writes the same bits, and the metrics of "
+    "identical outputs differ at most by the summation order of the metric code (~1e-15 with another "
+    "numpy). Any change of a parameter, a mapping or the engine moves a packing by far more: one bit "
+    "anywhere in a chaotic packing run becomes a new sample (phi moves by ~the seed spread, 0.002-0.005). "
+    "Measured on the build machine: every metric of regress-smoke equal to the baseline's (difference 0).",
 )
+
+#: seeds of the ensemble tier: a packing that does not reproduce bit for bit is another sample, so
+#: the mean over these seeds is compared with the baseline's mean over the same seeds
+ENSEMBLE_SEEDS = (1, 2, 3, 4)
+#: seed-to-seed standard deviations of the capped regress packing (oedo-smoke-55kpa, stages capped
+#: at 2 ms), measured over seeds 1-8 on the build machine, largest over LIGGGHTS, LAMMPS and YADE
+#: (phi: 0.0022, 0.0031, 0.0047; core: 0.0047, 0.0047, 0.0056; Z: 0.12, 0.19, 0.14; wall gap /
+#: gap: 0.36 %, 0.51 %, 0.79 %; wall stress / target: 12 % on LIGGGHTS, where one seed in 8 ends its
+#: capped servo stage at 36 kPa, 1.4 % on LAMMPS, 0.2 % on YADE)
+ENSEMBLE_SPREAD = {"packing_fraction": 0.0047, "packing_fraction_core": 0.0056, "coordination": 0.19 / 4,
+                   "coordination_nonrattler": 0.09 / 4, "wall_gap": 0.0079, "wall_stress": 0.12}
+#: three standard errors of a difference of two means of len(ENSEMBLE_SEEDS) independent samples
+ENSEMBLE_FACTOR = 3.0 * (2.0 / len(ENSEMBLE_SEEDS)) ** 0.5
+
+
+def _ensemble(metric: str, what: str, absolute: bool = False) -> Tolerance:
+    sd = ENSEMBLE_SPREAD[metric]
+    return Tolerance(
+        f"regress_ensemble_{metric}", ENSEMBLE_FACTOR * sd,
+        f"{what}: mean over seeds {ENSEMBLE_SEEDS[0]}-{ENSEMBLE_SEEDS[-1]} against the baseline's mean over the "
+        "same seeds, on an engine whose runs do not reproduce the baseline bit for bit",
+        f"On another CPU a packing run is another sample of the ensemble; the difference of two means of "
+        f"{len(ENSEMBLE_SEEDS)} samples has a standard deviation sqrt(2/{len(ENSEMBLE_SEEDS)}) times the seed "
+        f"spread ({sd:g}, measured: ENSEMBLE_SPREAD); three of those. A smaller change is below what "
+        f"{len(ENSEMBLE_SEEDS)} seeds can see.", absolute=absolute)
+
+
+REGRESS_ENSEMBLE = {
+    "packing_fraction": _ensemble("packing_fraction", "packing fraction, absolute", True),
+    "packing_fraction_core": _ensemble("packing_fraction_core", "core packing fraction, absolute", True),
+    "coordination": _ensemble("coordination", "coordination, relative to d + 1 = 4"),
+    "coordination_nonrattler": _ensemble("coordination_nonrattler", "coordination without rattlers, relative to 4"),
+    "wall_gap": _ensemble("wall_gap", "wall gap, relative"),
+    "wall_stress": _ensemble("wall_stress", "wall stress, relative to the servo target"),
+}
 
 REGRESS_COORDINATION = Tolerance(
     "regress_coordination", 1e-1,
-    "a coordination number against the committed baseline, relative to d + 1 = 4 (not to itself, "
-    "which is ~0 in a loose packing)",
-    "As for the packing fraction, the bound covers another sample of the ensemble: the coordination's "
-    "standard deviation over seeds is up to 0.15 at smoke size, three of them 0.45 ~ 0.1 x 4.",
+    "a coordination number against the committed baseline on another engine version, relative to d + 1 = 4 "
+    "(not to itself, which is ~0 in a loose packing)",
+    "Another version makes another sample of the ensemble: the coordination's standard deviation over "
+    "seeds is up to 0.19 at smoke size, three of them ~0.1 x 4 for one sample, less for a mean.",
 )
 
 #: the pair report's tolerances, the packings report's, the regression check's
 ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, OBLIQUE_SLIDING)
 PACKINGS = (WALL_STRESS, PACKING_FRACTION_ENGINES, MODULI_ENGINES)
-REGRESS = (REGRESS_DETERMINISTIC, REGRESS_PACKING, REGRESS_COORDINATION, HERTZ_PEAKS, RESTITUTION, WALL_STRESS,
-           PACKING_FRACTION_ENGINES)
+REGRESS = (REGRESS_BIT, REGRESS_DETERMINISTIC, *REGRESS_ENSEMBLE.values(), REGRESS_COORDINATION, HERTZ_PEAKS,
+           RESTITUTION, WALL_STRESS, PACKING_FRACTION_ENGINES)
 
 
 # ---------------------------------------------------------------------------- health of a run

@@ -7,22 +7,29 @@ at ``STAGE_CAP`` (2 ms, ~25k steps): a regression check needs a deterministic sc
 the staged protocol (walls moving and servoed, stage ends, packings written and read), not a
 converged packing, and the full protocol costs minutes per engine (``packings-smoke`` runs it).
 
-Two tiers of tolerance (``reports/tolerances.py``), chosen per engine:
+The pair runs go first and decide, per engine, how its packing can be compared (tiers and
+tolerances in ``reports/tolerances.py``; the table says which tier each row used, and the header
+why):
 
-tight (the engine's version is the baseline's)
-    a same-build regression check: single-contact metrics to ``REGRESS_DETERMINISTIC`` (1e-9),
-    packing metrics to ``REGRESS_PACKING`` and ``REGRESS_COORDINATION`` (three standard deviations
-    over seeds: another CPU makes another sample of the ensemble), wall stress to ``WALL_STRESS``;
+bit (the engine's pair metrics equal the baseline's bit for bit: the baseline's machine, or one
+with the same floating point)
+    the run reproduces: every metric, pairs and the seed-1 packing, to ``REGRESS_BIT`` (1e-12).
+    Any change of a packing parameter shows (friction 0.22 -> 0.30 moves phi by 0.005);
+deterministic (same engine version, pair metrics not identical: another machine's round-off)
+    single-contact metrics to ``REGRESS_DETERMINISTIC`` (1e-9: a contact is not chaotic);
+ensemble (same engine version, not bit-reproducible)
+    the packing is another sample of the ensemble: it runs over ``ENSEMBLE_SEEDS`` (1-4) and the
+    mean of each metric over the seeds is compared with the baseline's mean, to three standard
+    errors of a difference of means (``REGRESS_ENSEMBLE``, from the measured seed spread);
 loose (another engine version)
     what we would call agreement with theory or between engines: Hertz peaks to ``HERTZ_PEAKS``,
-    restitution to ``RESTITUTION``, packing fractions to ``PACKING_FRACTION_ENGINES`` (absolute),
-    the rest as in the tight tier.
+    restitution to ``RESTITUTION``, mean packing fractions to ``PACKING_FRACTION_ENGINES``.
 
 Every metric of every run is compared before the verdict; a baseline metric that is missing now
 (the run failed, or the engine lost a feature) is a failure, an engine not installed here is
 skipped (under ``CI=true``: a failure, as in the tests), a metric new since the baseline is
-listed as new. ``--update`` rewrites the baseline
-(metric values, engine versions, machine) from a run with no failure.
+listed as new, an engine left out with ``--engines`` is skipped. ``--update`` rewrites the baseline
+(metric values of every seed, engine versions, machine) from a run with no failure.
 
 By default every run is done afresh in a temporary store (an engine regression must not hide
 behind a stored result); ``--store DIR`` reuses the complete runs of DIR. The environment
@@ -35,14 +42,16 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..reports.tolerances import (
-    HERTZ_PEAKS, PACKING_FRACTION_ENGINES, REGRESS_COORDINATION, REGRESS_DETERMINISTIC, REGRESS_PACKING, RESTITUTION,
-    WALL_STRESS, Tolerance,
+    ENSEMBLE_SEEDS, HERTZ_PEAKS, PACKING_FRACTION_ENGINES, REGRESS_BIT, REGRESS_COORDINATION, REGRESS_DETERMINISTIC,
+    REGRESS_ENSEMBLE, RESTITUTION, WALL_STRESS, Tolerance,
 )
 
 FORMAT = "demxval-regress/1"
@@ -62,17 +71,22 @@ STAGE_CAP = 2e-3
 #: relative to the servo's target
 COORDINATION_SCALE = 4.0
 
-#: metric -> (tight, loose) tolerance
-TIERS: dict[str, tuple[Tolerance, Tolerance]] = {
-    **{m: (REGRESS_DETERMINISTIC, HERTZ_PEAKS) for m in PAIR_METRICS[:3]},
-    "normal_restitution": (REGRESS_DETERMINISTIC, RESTITUTION),
-    "packing_fraction": (REGRESS_PACKING, PACKING_FRACTION_ENGINES),
-    "packing_fraction_core": (REGRESS_PACKING, PACKING_FRACTION_ENGINES),
-    "coordination": (REGRESS_COORDINATION, REGRESS_COORDINATION),
-    "coordination_nonrattler": (REGRESS_COORDINATION, REGRESS_COORDINATION),
-    "wall_gap": (REGRESS_PACKING, REGRESS_PACKING),
-    "wall_stress": (WALL_STRESS, WALL_STRESS),
+#: tier -> metric -> tolerance (module docstring)
+TIERS: dict[str, dict[str, Tolerance]] = {
+    "bit": {},  # every metric: REGRESS_BIT
+    "deterministic": {m: REGRESS_DETERMINISTIC for m in PAIR_METRICS},
+    "ensemble": dict(REGRESS_ENSEMBLE),
+    "loose": {**{m: HERTZ_PEAKS for m in PAIR_METRICS[:3]}, "normal_restitution": RESTITUTION,
+              "packing_fraction": PACKING_FRACTION_ENGINES, "packing_fraction_core": PACKING_FRACTION_ENGINES,
+              "coordination": REGRESS_COORDINATION, "coordination_nonrattler": REGRESS_COORDINATION,
+              "wall_gap": REGRESS_ENSEMBLE["wall_gap"], "wall_stress": REGRESS_ENSEMBLE["wall_stress"]},
 }
+_SEED = re.compile(r"-s(\d+)(-cap[0-9.]+ms)$")
+
+
+def tolerance(tier: str, metric: str) -> Tolerance:
+    """The tolerance a metric is judged by in a tier."""
+    return REGRESS_BIT if tier == "bit" else TIERS[tier].get(metric, REGRESS_DETERMINISTIC)
 
 
 # ============================================================================ the suite
@@ -86,17 +100,24 @@ def scenario_path(name: str) -> Path:
     return library_path(name)
 
 
-def smoke_cells(engines: list[str]) -> list:
-    """The cells of ``regress-smoke``."""
+def pair_cells(engines: list[str]) -> list:
+    """The pair cells of ``regress-smoke`` (run first: they decide the tiers)."""
     from ..matrix import Cell
     from ..scenarios import load_scenario
     from ..scenarios.transforms import at_fraction
+
+    return [Cell(at_fraction(load_scenario(scenario_path(n)), PAIR_FRACTION), e) for n in PAIR_SCENES for e in engines]
+
+
+def packing_cells(engines: list[str], seeds: dict[str, tuple[int, ...]]) -> list:
+    """The capped smoke packing of ``regress-smoke`` on each packing engine, over its ``seeds[engine]``."""
+    from ..matrix import Cell
     from .packings import packing_scene
 
-    cells = [Cell(at_fraction(load_scenario(scenario_path(n)), PAIR_FRACTION), e) for n in PAIR_SCENES for e in engines]
-    size, tag, seed = PACKING
-    sc = capped(packing_scene(size, tag, seed, scenario_path(f"oedo-{size}-{tag}")), STAGE_CAP)
-    return cells + [Cell(sc, e, stage="packing") for e in engines if e in PACKING_ENGINES]
+    size, tag, _ = PACKING
+    path = scenario_path(f"oedo-{size}-{tag}")
+    scenes = {k: capped(packing_scene(size, tag, k, path), STAGE_CAP) for k in sorted({k for v in seeds.values() for k in v})}
+    return [Cell(scenes[k], e, stage="packing") for e in engines if e in PACKING_ENGINES for k in seeds.get(e, ())]
 
 
 def capped(sc, cap: float):
@@ -106,12 +127,8 @@ def capped(sc, cap: float):
     return sc.with_changes(stages=stages, meta=meta)
 
 
-def regress_smoke(engines, run, store) -> list:
-    """Run the regress-smoke cells (``run`` as in a study's ``run_cells``)."""
-    return run(smoke_cells(engines))
-
-
-REGRESS_SUITES = {"regress-smoke": regress_smoke}
+#: suite -> (pair cells of engines, packing cells of engines and their seeds)
+REGRESS_SUITES = {"regress-smoke": (pair_cells, packing_cells)}
 ALIASES = {"smoke": "regress-smoke"}
 
 
@@ -158,38 +175,130 @@ def collect(outcomes) -> tuple[list[dict], dict[tuple[str, str], str], dict[str,
 
 
 # ============================================================================ comparison
-def compare(baseline: dict, rows: list[dict], status: dict, versions: dict) -> list[dict]:
-    """One verdict row per metric of the baseline or of this run (see the module docstring)."""
-    now = {(r["scenario"], r["engine"], r["metric"]): r for r in rows}
-    then = {(r["scenario"], r["engine"], r["metric"]): r for r in baseline.get("metrics", [])}
+@dataclass(frozen=True)
+class Reproducibility:
+    """Whether an engine's runs here reproduce the baseline's bit for bit, and the measured basis."""
+
+    engine: str
+    bit: bool
+    same_version: bool
+    basis: str
+
+    def tier(self, packing: bool) -> str:
+        if self.bit:
+            return "bit"
+        if not self.same_version:
+            return "loose"
+        return "ensemble" if packing else "deterministic"
+
+
+def reproducibility(baseline: dict, rows: list[dict], versions: dict, engines=None) -> dict[str, Reproducibility]:
+    """Per engine: do its pair metrics (run first) equal the baseline's bit for bit?"""
     base_versions = baseline.get("engines", {})
+    then = {_key(r): r["value"] for r in baseline.get("metrics", []) if r["scenario"] in PAIR_SCENES}
+    now = {_key(r): r["value"] for r in rows if r["scenario"] in PAIR_SCENES}
+    out = {}
+    for e in sorted(set(engines or ()) | {k[1] for k in then} | {k[1] for k in now}):
+        same = versions.get(e) == base_versions.get(e)
+        keys = [k for k in then if k[1] == e]
+        if not same:
+            basis = f"{e} {versions.get(e, '?')}, baseline {base_versions.get(e, '?')}"
+        elif not keys or any(k not in now for k in keys):
+            basis = "no pair runs to compare with the baseline's"
+        else:
+            worst = max(_rel(now[k], then[k]) for k in keys)
+            bit = all(now[k] == then[k] or (_undefined(now[k]) and _undefined(then[k])) for k in keys)
+            basis = (f"its {len(keys)} pair metrics equal the baseline's bit for bit" if bit else
+                     f"its pair metrics differ from the baseline's by up to {worst:.1e} (relative): another "
+                     "machine's round-off, so a packing is another sample")
+            out[e] = Reproducibility(e, bit, True, basis)
+            continue
+        out[e] = Reproducibility(e, False, same, basis)
+    return out
+
+
+def _key(r: dict) -> tuple[str, str, str]:
+    return r["scenario"], r["engine"], r["metric"]
+
+
+def _rel(a, b) -> float:
+    if _undefined(a) or _undefined(b):
+        return 0.0 if _undefined(a) and _undefined(b) else math.inf
+    return abs(a - b) / abs(b) if b else abs(a)
+
+
+def seed_means(rows: list[dict], engines: set[str], seeds=ENSEMBLE_SEEDS) -> list[dict]:
+    """Rows of ``engines``' packings over ``seeds`` replaced by one row per metric: the mean over the seeds
+    (``seeds`` lists those present); every other row kept."""
+    keep, groups = [], {}
+    for r in rows:
+        m = _SEED.search(r["scenario"])
+        if r["engine"] not in engines or m is None:
+            keep.append(r)
+        elif int(m.group(1)) in seeds:
+            base = _SEED.sub(r"\2", r["scenario"]) + f" (mean of seeds {seeds[0]}-{seeds[-1]})"
+            groups.setdefault((base, r["engine"], r["metric"]), []).append((int(m.group(1)), r))
+    for (base, engine, metric), items in groups.items():
+        vals = [r["value"] for _, r in items]
+        mean = math.nan if any(_undefined(v) for v in vals) else sum(vals) / len(vals)
+        keep.append({**items[0][1], "scenario": base, "value": mean, "seeds": sorted(k for k, _ in items)})
+    return keep
+
+
+def _bit_rows(rows: list[dict], engines: set[str]) -> list[dict]:
+    """Only the seed-1 packing of ``engines`` (a bit-reproducible engine runs no other seed)."""
+    return [r for r in rows if r["engine"] not in engines or not (m := _SEED.search(r["scenario"])) or m.group(1) == "1"]
+
+
+def compare(baseline: dict, rows: list[dict], status: dict, versions: dict,
+            repro: dict[str, Reproducibility] | None = None, engines=None) -> list[dict]:
+    """One verdict row per metric of the baseline or of this run (see the module docstring).
+
+    ``repro`` (default: from the pair rows) gives each engine's tier; ``engines``, if given, are
+    the engines asked for (the baseline's other engines are skipped).
+    """
+    repro = repro if repro is not None else reproducibility(baseline, rows, versions)
+    bit = {e for e, r in repro.items() if r.bit}
+    pooled = {e for e, r in repro.items() if not r.bit}
+    now = {_key(r): r for r in seed_means(_bit_rows(rows, bit), pooled)}
+    then = {_key(r): r for r in seed_means(_bit_rows(baseline.get("metrics", []), bit), pooled)}
     out = []
     for key in sorted(set(now) | set(then)):
         scene, engine, metric = key
-        b, v = then.get(key), now.get(key)
-        same = versions.get(engine) == base_versions.get(engine)
-        tight, loose = TIERS.get(metric, (REGRESS_DETERMINISTIC, REGRESS_DETERMINISTIC))
-        tol = tight if same else loose
-        row = {"scenario": scene, "engine": engine, "metric": metric, "tier": "tight" if same else "loose",
-               "baseline": b["value"] if b and b["value"] is not None else math.nan, "value": v["value"] if v else math.nan,
-               "difference": math.nan, "tolerance": tol.rel, "tolerance_name": tol.name, "verdict": "", "note": ""}
-        if b is None:
-            row.update(verdict="new", note="not in the baseline")
-        elif v is None:
-            st = status.get((scene, engine), "not run")
-            missing_ok = st == "not installed" and os.environ.get("CI", "").lower() != "true"
-            row.update(verdict="skipped" if missing_ok else "FAIL", note=f"no value now: {st}")
-        elif _undefined(b["value"]) or _undefined(v["value"]):
-            both = _undefined(b["value"]) and _undefined(v["value"])
-            row.update(verdict="pass" if both else "FAIL", note="undefined in both" if both else "undefined in one")
-        else:
-            row["difference"] = _difference(v["value"], b["value"], tol, b.get("scale"))
-            row["verdict"] = "pass" if tol.holds(row["difference"]) else "FAIL"
-        if not same and b is not None:
-            row["note"] = (row["note"] + "; " if row["note"] else "") + \
-                f"{engine} {versions.get(engine, '?')} vs baseline {base_versions.get(engine, '?')}"
-        out.append(row)
+        rp = repro.get(engine) or Reproducibility(engine, False, versions.get(engine) ==
+                                                  baseline.get("engines", {}).get(engine), "not compared")
+        row = _verdict(then.get(key), now.get(key), rp, scene, metric, status, engines)
+        out.append({"scenario": scene, "engine": engine, "metric": metric, **row})
     return out
+
+
+def _verdict(b, v, rp: Reproducibility, scene: str, metric: str, status: dict, engines) -> dict:
+    """The comparison of one metric: tier, values, difference, tolerance, verdict, note."""
+    tier = rp.tier(packing=_SEED.search(scene) is not None or "(mean of seeds" in scene)
+    tol = tolerance(tier, metric)
+    row = {"tier": tier, "baseline": b["value"] if b and b["value"] is not None else math.nan,
+           "value": v["value"] if v else math.nan, "difference": math.nan, "tolerance": tol.rel,
+           "tolerance_name": tol.name, "verdict": "", "note": ""}
+    if engines is not None and rp.engine not in engines:
+        return row | {"verdict": "skipped", "note": "engine not asked for"}
+    if b is None:
+        return row | {"verdict": "new", "note": "not in the baseline"}
+    if v is None:
+        base = _SEED.sub(r"\2", scene.split(" (mean")[0])
+        st = status.get((scene, rp.engine)) or next((x for (s_, e), x in status.items()
+                                                     if e == rp.engine and _SEED.sub(r"\2", s_) == base), "not run")
+        missing_ok = st == "not installed" and os.environ.get("CI", "").lower() != "true"
+        return row | {"verdict": "skipped" if missing_ok else "FAIL", "note": f"no value now: {st}"}
+    if b.get("seeds") is not None and b.get("seeds") != v.get("seeds"):
+        return row | {"verdict": "FAIL", "note": f"seeds {v.get('seeds')} now, {b.get('seeds')} in the baseline"}
+    if _undefined(b["value"]) or _undefined(v["value"]):
+        both = _undefined(b["value"]) and _undefined(v["value"])
+        return row | {"verdict": "pass" if both else "FAIL", "note": "undefined in both" if both else "undefined in one"}
+    row["difference"] = _difference(v["value"], b["value"], tol, b.get("scale"))
+    row["verdict"] = "pass" if tol.holds(row["difference"]) else "FAIL"
+    if tier == "loose":
+        row["note"] = rp.basis
+    return row
 
 
 def _undefined(x) -> bool:
@@ -253,14 +362,21 @@ def read_baseline(path: Path) -> dict:
 
 
 # ============================================================================ the verb
-def run_regress(suite: str, engines, store: Path, timeout: float, **options) -> tuple[list[dict], dict, dict]:
-    """Run a regress suite; returns its metric rows, run statuses and engine versions."""
+def run_regress(suite: str, engines, store: Path, timeout: float, baseline: dict | None = None,
+                **options) -> tuple[list[dict], dict, dict, dict]:
+    """Run a regress suite: the pairs, then each engine's packing over the seeds its tier needs (seed 1
+    where the pairs reproduce ``baseline`` bit for bit, ``ENSEMBLE_SEEDS`` elsewhere and without a
+    baseline); returns its metric rows, run statuses, engine versions and reproducibility."""
     from ..adapters import ENGINES
     from ..matrix import run_matrix
 
     engines = list(engines or ENGINES)
-    outcomes = REGRESS_SUITES[suite](engines, lambda cells: run_matrix(cells, store, timeout, **options), store)
-    return collect(outcomes)
+    pairs, packings = REGRESS_SUITES[suite]
+    rows, status, versions = collect(run_matrix(pairs(engines), store, timeout, **options))
+    repro = reproducibility(baseline, rows, versions, engines) if baseline is not None else {}
+    seeds = {e: (1,) if e in repro and repro[e].bit else ENSEMBLE_SEEDS for e in engines}
+    more = collect(run_matrix(packings(engines, seeds), store, timeout, **options))
+    return rows + more[0], {**status, **more[1]}, {**versions, **more[2]}, repro
 
 
 def regress_main(args) -> int:
@@ -272,6 +388,7 @@ def regress_main(args) -> int:
         print(f"unknown regress suite {args.suite!r}; known: {', '.join([*REGRESS_SUITES, *ALIASES])}", file=sys.stderr)
         return 2
     baseline_path = Path(args.baseline)
+    baseline = None
     if not args.update:
         try:
             baseline = read_baseline(baseline_path)
@@ -281,20 +398,31 @@ def regress_main(args) -> int:
     engines = args.engines.split(",") if args.engines else None
     with tempfile.TemporaryDirectory(prefix="demxval-regress-") as tmp:
         try:
-            rows, status, versions = run_regress(suite, engines, Path(args.store or tmp), args.timeout,
-                                                 **execution_options(args))
+            rows, status, versions, repro = run_regress(suite, engines, Path(args.store or tmp), args.timeout,
+                                                        baseline, **execution_options(args))
         except SETUP_ERRORS as err:
             print(f"demxval regress: {err}", file=sys.stderr)
             return 2
     bad = {k: s for k, s in status.items() if s not in ("ok", "not installed", "unsupported")}
     if args.update:
         return _update(baseline_path, suite, rows, versions, bad)
-    table = compare(baseline, rows, status, versions)
+    table = compare(baseline, rows, status, versions, repro, engines)
+    print(format_tiers(repro))
     print(format_table(table))
     failed = sum(r["verdict"] == "FAIL" for r in table)
     print(f"regression check against {baseline_path}: {'FAILED' if failed else 'passed'}"
           f"{f' ({failed} metric(s))' if failed else ''}")
     return 1 if failed else 0
+
+
+def format_tiers(repro: dict[str, Reproducibility]) -> str:
+    """One line per engine: the tier its packing is compared in, and the measured basis."""
+    lines = ["tiers (from the pair runs, which go first):"]
+    for e, r in sorted(repro.items()):
+        tier = r.tier(packing=True)
+        seeds = "seed 1" if r.bit else f"mean of seeds {ENSEMBLE_SEEDS[0]}-{ENSEMBLE_SEEDS[-1]}"
+        lines.append(f"  {e:9s} {tier:8s} packing: {seeds}; {r.basis}")
+    return "\n".join(lines)
 
 
 def _update(path: Path, suite: str, rows, versions, bad) -> int:
