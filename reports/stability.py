@@ -175,19 +175,30 @@ def analyse(result: dict) -> dict[str, pd.DataFrame]:
                        ignore_index=True)
     pairs = pair_work(result["pairs"])
     finest = against_finest(staged)
+    runs = run_table(result)
     return {"maps": map_table(result["searches"]), "points": map_points(result["searches"]),
             "precision": precision_table(result["precision"]), "pairs": pairs, "staged": finest,
-            "cost": cost_table(pairs, finest), "failed": _failed(result)}
+            "cost": cost_table(pairs, finest), "runs": runs, "failed": _failed(runs)}
 
 
-def _failed(result: dict) -> pd.DataFrame:
+def run_table(result: dict) -> pd.DataFrame:
+    """Every run of the study: part, scene, engine, variant, status, loop and wall time, run key."""
     rows = []
-    for part in ("precision", "pairs", "packings", "moduli"):
+    for part in ("maps", "precision", "pairs", "packings", "moduli"):
         for o in result[part]:
-            if not o.ok:
-                rows.append({"part": part, "scenario": o.scenario.meta.name, "engine": o.engine,
-                             "variant": o.variant or "", "status": o.record.status, "message": o.record.message})
+            rows.append({"part": part, "scenario": o.scenario.meta.name, "engine": o.engine, "variant": o.variant or "",
+                         "dt": o.scenario.dt, "status": o.record.status, "message": o.record.message,
+                         "flags": "; ".join(o.record.flags), "loop_time": o.record.loop_time,
+                         "wall_time": o.record.wall_time, "run": o.key, "reused": o.reused})
     return pd.DataFrame(rows)
+
+
+def _failed(runs: pd.DataFrame) -> pd.DataFrame:
+    """The runs outside the stability searches that did not complete (a blow-up there is no result)."""
+    if runs.empty:
+        return runs
+    return runs[(runs["part"] != "maps") & (runs["status"] != "ok")][["part", "scenario", "engine", "variant",
+                                                                      "status", "message"]]
 
 
 def write_stability_report(result: dict, engines: list[str], out: Path) -> Path:
