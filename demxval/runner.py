@@ -35,7 +35,7 @@ from .store import HARNESS_LOG, PROVENANCE, RECORD, RunIdentity, RunStore, Store
 _DISCOVERED: dict[tuple[str, str | None], EngineInfo] = {}
 #: a Python runner stops itself (status "stalled", with the step it reached) at this fraction of
 #: the run's timeout, before the harness kills it
-RUNNER_BUDGET = 0.9
+RUNNER_BUDGET = 0.8
 #: how each engine uses more than one core: MPI ranks or OpenMP threads (others: one core)
 PARALLELISM = {"liggghts": "mpi", "lammps": "mpi", "yade": "openmp"}
 #: the MPI launcher for runs on more than one core (override: $DEMXVAL_MPIRUN, e.g. "srun")

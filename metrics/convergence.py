@@ -52,3 +52,45 @@ def richardson(coarse: float, fine: float, order: float, ratio: float = 2.0) -> 
         raise ValueError(f"Richardson extrapolation needs a positive order, got {order!r}")
     k = ratio**order - 1.0
     return fine + (fine - coarse) / k, abs(fine - coarse) / k
+
+
+def dt_convergence(dts, values, tolerance: float, ratio: float = 2.0) -> list[dict]:
+    """Is a metric converged in the timestep, at each dt of a series of halvings?
+
+    At dt, with the result at dt / ``ratio`` in the series: the change
+    ``|m(dt) - m(dt/ratio)| / |m(dt/ratio)|`` within ``tolerance`` ("dt/2"). At the finest dt, from
+    the two coarser ones: the observed order ``p = log(|m(4dt) - m(2dt)| / |m(2dt) - m(dt)|) / log(ratio)``
+    and Richardson's estimate of m(dt)'s own error, ``|m(dt) - m(2dt)| / (ratio^p - 1)``, within
+    ``tolerance`` ("richardson"); without three points, or with no positive order, it is unknown.
+
+    Returns
+    -------
+    list of dict
+        Per dt (in the given order): ``dt``, ``converged`` (True, False or None: unknown),
+        ``error_estimate`` (relative), ``how``.
+    """
+    dts, values = np.asarray(dts, float), np.asarray(values, float)
+    by = {float(d): float(v) for d, v in zip(dts, values)}
+    out = []
+    for d in dts:
+        d = float(d)
+        finer = next((by[k] for k in by if np.isclose(k, d / ratio, rtol=1e-6)), None)
+        if finer is not None:
+            est = abs(by[d] - finer) / abs(finer) if finer else float("nan")
+            out.append({"dt": d, "converged": bool(est <= tolerance), "error_estimate": est, "how": "dt/2"})
+            continue
+        c1 = next((by[k] for k in by if np.isclose(k, d * ratio, rtol=1e-6)), None)
+        c2 = next((by[k] for k in by if np.isclose(k, d * ratio**2, rtol=1e-6)), None)
+        if c1 is None or c2 is None or by[d] - c1 == 0.0 or c2 - c1 == 0.0:
+            out.append({"dt": d, "converged": None, "error_estimate": float("nan"), "how": "unknown"})
+            continue
+        p = float(np.log(abs(c2 - c1) / abs(c1 - by[d])) / np.log(ratio))
+        if not p > 0:
+            out.append({"dt": d, "converged": False, "error_estimate": float("nan"),
+                        "how": f"richardson: no convergence (observed order {p:.2f})"})
+            continue
+        _, err = richardson(c1, by[d], p, ratio)
+        est = err / abs(by[d]) if by[d] else float("nan")
+        out.append({"dt": d, "converged": bool(est <= tolerance), "error_estimate": est,
+                    "how": f"richardson (observed order {p:.2f})"})
+    return out

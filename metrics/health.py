@@ -90,19 +90,19 @@ def _table_states(scenario: Scenario, results) -> list[tuple[int, Packing]]:
     df = results.particles
     if df is None or df.empty or not {"x", "y", "z"} <= set(df.columns):
         return []
-    steps = np.unique(df["step"].to_numpy())
+    n = len(scenario.particles)
+    counts = df.groupby("step", sort=True).size()
+    steps = counts.index.to_numpy()[counts.to_numpy() == n]  # steps that hold every particle
     if len(steps) > MAX_STATES:
         steps = np.unique(steps[np.linspace(0, len(steps) - 1, MAX_STATES).round().astype(int)])
-    n = len(scenario.particles)
     sel = df[df["step"].isin(steps)].sort_values(["step", "id"])
-    out = []
-    for step, g in sel.groupby("step", sort=True):
-        if len(g) != n:
-            continue
-        cols = lambda names: g[list(names)].to_numpy(float) if set(names) <= set(g.columns) else None  # noqa: E731
-        out.append((int(step), _state(scenario, cols(("x", "y", "z")), cols(("vx", "vy", "vz")),
-                                      cols(("wx", "wy", "wz")))))
-    return out
+
+    def block(names):
+        return sel[list(names)].to_numpy(float).reshape(len(steps), n, 3) if set(names) <= set(sel.columns) else None
+
+    pos, vel, ang = block(("x", "y", "z")), block(("vx", "vy", "vz")), block(("wx", "wy", "wz"))
+    return [(int(step), _state(scenario, pos[k], None if vel is None else vel[k], None if ang is None else ang[k]))
+            for k, step in enumerate(steps)]
 
 
 def _state(scenario: Scenario, pos, vel, ang, walls: list[dict] | None = None) -> Packing:
@@ -201,11 +201,10 @@ def total_energy(scenario: Scenario, state: Packing) -> float:
 
 def energy_growth(scenario: Scenario, states: list[tuple[int, Packing]], bound: float) -> list[Finding]:
     """Blow-up if the energy at the end exceeds the start by more than ``bound`` (relative)."""
-    energies = [(step, total_energy(scenario, st)) for step, st in states]
-    (_, e0), (last, e1) = energies[0], energies[-1]
+    e0, e1 = total_energy(scenario, states[0][1]), total_energy(scenario, states[-1][1])
     if not e0 > 0.0 or e1 <= e0 * (1.0 + bound):
         return []
-    first = next(step for step, e in energies if e > e0 * (1.0 + bound))
+    first = next(step for step, st in states if total_energy(scenario, st) > e0 * (1.0 + bound))
     return [Finding("energy growth", "blow-up", f"total energy grew by a factor {e1 / e0:.4g} without input "
                     f"(beyond {1 + bound:g} from step {first})", first, e1 / e0 - 1.0)]
 

@@ -18,6 +18,8 @@ from .tolerances import HEALTH
 
 #: error levels of the cost table (relative)
 LEVELS = (1e-2, 1e-3)
+#: a packing series cannot resolve an error level below this many standard errors of its seed means
+NOISE_SE = 2.0
 #: Hertz metrics of the pair work precision (restitution against 1: the pair is elastic)
 PAIR_METRICS = ("contact_duration", "max_overlap", "max_normal_force", "normal_restitution")
 PACKING_METRICS = ("packing_fraction", "coordination")
@@ -157,10 +159,13 @@ def cost_table(pairs: pd.DataFrame, staged: pd.DataFrame) -> pd.DataFrame:
         series += [(k, e, m, g.sort_values("fraction", ascending=False))
                    for (k, e, m), g in coarse.groupby(["kind", "engine", "metric"])]
     for kind, engine, metric, g in series:
+        noise = NOISE_SE * float(np.nanmedian(g["error_sem"])) if "error_sem" in g else 0.0
         for level in LEVELS:
             cost, how = cost_to_reach(g["loop_time"].to_numpy(float), g["error"].to_numpy(float), level)
+            if level <= noise:
+                cost, how = math.nan, f"below the seed noise ({NOISE_SE:g} standard errors = {noise:.1e})"
             rows.append({"kind": kind, "metric": metric, "level": level, "engine": engine, "loop_time": cost,
-                         "how": how, "best_error": float(np.nanmin(np.abs(g["error"])))})
+                         "how": how, "best_error": float(np.nanmin(np.abs(g["error"]))), "noise": noise})
     df = pd.DataFrame(rows)
     if df.empty:
         return df

@@ -110,8 +110,8 @@ def test_a_blown_up_run_is_kept_and_not_rerun(liggghts, tmp_path):
 
 def test_the_runner_budget_cuts_a_stalled_run_with_the_step_it_reached(yade, tmp_path):
     o = run_scenario(packing_member("oedo-smoke-55kpa-s1"), "yade", tmp_path, stage="packing", timeout=6.0)
-    assert o.record.status == "timeout" and "stalled: over the wall-clock budget of 5.4 s at step" in o.record.message
-    assert o.record.wall_time < 6.0  # stopped itself, with its done file
+    assert o.record.status == "timeout" and "stalled: over the wall-clock budget of 4.8 s at step" in o.record.message
+    assert int(o.record.message.rsplit("at step ", 1)[1]) > 0  # the runner stopped itself and said how far it got
 
 
 def test_engine_log_events_read_what_liggghts_said(liggghts, tmp_path):

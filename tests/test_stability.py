@@ -172,3 +172,18 @@ def test_the_stability_smoke_study_brackets_every_engine_and_reruns_nothing(ligg
 
     study.run(["liggghts", "lammps", "yade", "pybullet"], spy, tmp_path / "store")
     assert seen and all(o.reused for o in seen if o.record.status not in ("unsupported", "not installed"))
+
+
+def test_dt_convergence_by_halving_and_by_richardson():
+    from demxval.metrics.convergence import dt_convergence
+
+    dts = [0.4, 0.2, 0.1, 0.05]
+    vals = [1.0 + 0.5 * d**2 for d in dts]  # second order
+    rows = {r["dt"]: r for r in dt_convergence(dts, vals, tolerance=5e-3)}
+    assert rows[0.4]["converged"] is False and rows[0.4]["how"] == "dt/2"  # 0.06 / 1.02
+    assert rows[0.1]["converged"] is True  # 0.00375 / 1.00125
+    fine = rows[0.05]
+    assert fine["how"].startswith("richardson (observed order 2.00") and fine["converged"] is True
+    assert fine["error_estimate"] == pytest.approx(0.5 * 0.05**2 / 1.00125, rel=1e-9)
+    lone = dt_convergence([0.1], [1.0], 1e-3)[0]
+    assert lone["converged"] is None and lone["how"] == "unknown"
