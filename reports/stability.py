@@ -220,9 +220,15 @@ def write_stability_report(result: dict, engines: list[str], out: Path) -> Path:
     t["maps"].to_csv(out / "results.csv", index=False, float_format="%.17g")
     payload = {"machine": machine, "engines": engines, "repetitions": reps,
                "health_bounds": [{"name": b.name, "bound": b.rel, "applies": b.applies, "why": b.why} for b in HEALTH],
-               **{k: v.to_dict("records") for k, v in t.items()}}
+               **{k: _records(v) for k, v in t.items()}}
     (out / "results.json").write_text(json.dumps(payload, indent=1, default=html.json_default))
     return out / "report.html"
+
+
+def _records(df: pd.DataFrame) -> list[dict]:
+    """A table's rows with every missing or non-finite number as None (valid JSON: no NaN)."""
+    return [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
+            for row in df.to_dict("records")]
 
 
 def _intro(t) -> str:
