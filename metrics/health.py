@@ -21,7 +21,10 @@ energy growth
     ``energy_growth`` is a blow-up, at the first step where the energy exceeds that bound. Checked
     only when velocities are recorded (and angular velocities, if anything spins at t = 0).
 not at rest
-    a compress or relax stage that ends with kinetic / elastic energy above ``at_rest``: a warning.
+    a compress or relax stage that ends with the beads' kinetic energy (translation and rotation)
+    above ``at_rest`` of the elastic energy, or the load-bearing beads' translational kinetic
+    energy (rattlers removed as in ``metrics/packing.py``) above ``network_at_rest`` of it: a warning
+    that gives both.
 engine events
     what the engine said (:class:`demxval.adapters.base.EngineEvent`): blow-ups it detected (lost
     atoms, a runner's watchdog) and its warnings (dangerous builds, WARNING lines).
@@ -38,12 +41,14 @@ import numpy as np
 
 from ..scenarios import Scenario
 from ..scenarios.packing import Packing
-from .packing import elastic_energy, find_contacts, kinetic_energy
+from .packing import elastic_energy, find_contacts, kinetic_energy, min_contacts_for, rattlers
 
 #: most particle-table steps a check looks at (a packing probe may record thousands)
 MAX_STATES = 200
 #: stage kinds whose end must be a packing at rest
 AT_REST_KINDS = ("compress", "relax")
+#: the bounds check_health takes, by name
+BOUNDS = ("energy_growth", "overlap", "small_strain", "at_rest", "network_at_rest")
 
 
 @dataclass(frozen=True)
@@ -216,19 +221,33 @@ def energy_checkable(scenario: Scenario, states) -> bool:
     return states[0][1].meta.get("spin") or "initial_spin" not in scenario.features()
 
 
-def not_at_rest(scenario: Scenario, results, bound: float) -> list[Finding]:
-    """A warning per compress/relax stage whose end state has kinetic / elastic energy above ``bound``."""
+def rest_energies(scenario: Scenario, packing: Packing) -> dict[str, float]:
+    """Kinetic energies of a packing over its elastic energy: all beads (translation + rotation), and the
+    translation of the load-bearing beads (rattlers removed as in the packing metrics)."""
+    c = find_contacts(scenario, packing)
+    ee = elastic_energy(scenario, packing, c)
+    trans, rot = kinetic_energy(scenario, packing)
+    load = ~rattlers(c, min_contacts_for(scenario))
+    m = np.array([scenario.particle_mass(i) for i in range(len(packing.radius))])
+    network = 0.5 * float(np.sum((m * np.einsum("ij,ij->i", packing.velocity, packing.velocity))[load]))
+    ratio = (lambda x: x / ee if ee > 0 else np.inf)  # noqa: E731
+    return {"all": ratio(trans + rot), "translation": ratio(trans), "network": ratio(network)}
+
+
+def not_at_rest(scenario: Scenario, results, bound: float, network_bound: float) -> list[Finding]:
+    """A warning per compress/relax stage that ends with the beads' kinetic energy above ``bound`` of the
+    elastic energy, or the load-bearing beads' translation above ``network_bound``."""
     kinds = {st.name: st.kind for st in scenario.stages}
     out = []
     for step, stage, pk in _packing_states(results):
         if kinds.get(stage) not in AT_REST_KINDS:
             continue
-        ee = elastic_energy(scenario, pk, find_contacts(scenario, pk))
-        ke = sum(kinetic_energy(scenario, pk))
-        ratio = ke / ee if ee > 0 else np.inf
-        if ratio > bound:
+        e = rest_energies(scenario, pk)
+        if e["all"] > bound or e["network"] > network_bound:
             out.append(Finding("not at rest", "warning", f"not at rest: stage {stage!r} ended (step {step}) with "
-                               f"kinetic / elastic energy {ratio:.3g} (bound {bound:g})", step, float(ratio)))
+                               f"kinetic / elastic energy {e['all']:.3g} (bound {bound:g}; translation "
+                               f"{e['translation']:.3g}, load-bearing beads' translation {e['network']:.2g}, bound "
+                               f"{network_bound:g})", step, float(e["all"])))
     return out
 
 
@@ -239,8 +258,8 @@ def from_events(events) -> list[Finding]:
 
 def check_health(scenario: Scenario, results, events=(), bounds: dict | None = None) -> Health:
     """Run every check that has data (see the module docstring); ``bounds`` by name, all four needed."""
-    if bounds is None or not {"energy_growth", "overlap", "small_strain", "at_rest"} <= set(bounds):
-        raise ValueError(f"check_health needs bounds energy_growth, overlap, small_strain, at_rest; got {bounds!r}")
+    if bounds is None or not set(BOUNDS) <= set(bounds):
+        raise ValueError(f"check_health needs bounds {', '.join(BOUNDS)}; got {bounds!r}")
     found, checked = from_events(events) + non_finite(results), ["engine events", "non-finite"]
     if any(f.severity == "blow-up" for f in found):
         return Health(tuple(found), tuple(checked))
@@ -261,5 +280,5 @@ def check_health(scenario: Scenario, results, events=(), bounds: dict | None = N
         found += energy_growth(scenario, table, bounds["energy_growth"])
     if scenario.stages:
         checked.append("at rest")
-        found += not_at_rest(scenario, results, bounds["at_rest"])
+        found += not_at_rest(scenario, results, bounds["at_rest"], bounds["network_at_rest"])
     return Health(tuple(found), tuple(checked))

@@ -202,16 +202,28 @@ HERTZ_SMALL_STRAIN = Tolerance(
 )
 
 NOT_AT_REST = Tolerance(
-    "not_at_rest", 0.1,
-    "kinetic / elastic energy (rotation included) of the packing at the end of a compress or relax "
-    "stage: above this the packing is flagged 'not at rest'",
-    "The library's packings end (stress within 0.5 %, mean speed below its threshold) with kinetic / "
-    "elastic 0.002-0.06, almost all of it the free spin and rattling of unloaded beads "
-    "(docs/protocols.md); a packing whose kinetic energy is a tenth of its stored elastic energy or more "
-    "is still moving as a whole (the E = 1e12 Pa packing stopped by the glass-tuned rule at 3.8-5.5).",
+    "not_at_rest", 1.0,
+    "kinetic energy of all beads (translation and rotation) over the elastic energy of the contacts at the "
+    "end of a compress or relax stage: above this the packing is flagged 'not at rest'",
+    "Measured at the end of 48 glass smoke packings at 55 kPa (LIGGGHTS, LAMMPS, YADE; seeds 1-3, 0.125-0.5 "
+    "T_R): translation 0.002-0.003 of the elastic energy, rotation up to 0.33 (a few free-spinning rattlers: "
+    "no rolling resistance in these scenes). A packing holding more motion than deformation is not at rest, "
+    "whichever beads carry it: the E = 1e12 Pa smoke packing, stopped by the glass-tuned rule (an absolute "
+    "mean speed, while the elastic energy falls as E^(-2/3)), ends at 6.7 on LIGGGHTS (one spinning rattler; "
+    "0.07 on LAMMPS).",
+)
+
+NETWORK_AT_REST = Tolerance(
+    "network_at_rest", 1e-3,
+    "translational kinetic energy of the load-bearing beads (rattlers removed) over the elastic energy at "
+    "the end of a compress or relax stage: above this the packing is flagged 'not at rest'",
+    "The library's stop rule is tuned so that the load-bearing beads' translational energy falls to 2-7e-5 of "
+    "the elastic energy at every stress (docs/protocols.md); measured at the end of the 48 glass packings above: "
+    "1e-4-2e-4; of the E = 1e12 Pa packing: 3-5e-5. 1e-3 is five times the largest: the network itself moving.",
 )
 
 #: the bounds of the health checks, by the names metrics.health takes them
 HEALTH_BOUNDS = {"energy_growth": HEALTH_ENERGY_GROWTH.rel, "overlap": HEALTH_OVERLAP.rel,
-                 "small_strain": HERTZ_SMALL_STRAIN.rel, "at_rest": NOT_AT_REST.rel}
-HEALTH = (HEALTH_ENERGY_GROWTH, HEALTH_OVERLAP, HERTZ_SMALL_STRAIN, NOT_AT_REST)
+                 "small_strain": HERTZ_SMALL_STRAIN.rel, "at_rest": NOT_AT_REST.rel,
+                 "network_at_rest": NETWORK_AT_REST.rel}
+HEALTH = (HEALTH_ENERGY_GROWTH, HEALTH_OVERLAP, HERTZ_SMALL_STRAIN, NOT_AT_REST, NETWORK_AT_REST)

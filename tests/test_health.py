@@ -121,12 +121,13 @@ def test_engine_log_events_read_what_liggghts_said(liggghts, tmp_path):
 
 
 def test_health_needs_its_bounds():
-    with pytest.raises(ValueError, match="needs bounds energy_growth, overlap, small_strain, at_rest"):
+    with pytest.raises(ValueError, match="needs bounds energy_growth, overlap, small_strain, at_rest, network_at_rest"):
         check_health(issue_impact(0.25), None, (), {"overlap": 0.5})
 
 
 def test_the_harness_bounds_are_the_stated_tolerances():
-    assert HEALTH_BOUNDS == {"energy_growth": 0.25, "overlap": 0.5, "small_strain": 0.02, "at_rest": 0.1}
+    assert HEALTH_BOUNDS == {"energy_growth": 0.25, "overlap": 0.5, "small_strain": 0.02, "at_rest": 1.0,
+                             "network_at_rest": 1e-3}
 
 
 def _stage_rules():
