@@ -5,8 +5,10 @@ line of ``demxval.adapters.REGISTRY``). The execution layer (``demxval.matrix``,
 backends) knows no study; a study knows the execution layer only through the ``run_cells``
 callable it is given, which runs a list of :class:`demxval.matrix.Cell` with the options of the
 command line and returns one outcome per cell (a study may run several matrices, each built from
-the last one's outcomes: packings, then the moduli of a shared packing). A study that takes inputs
-(``user``: the scenario files of ``demxval run``) is given them as a fourth argument.
+the last one's outcomes: packings, then the moduli of a shared packing); ``run_cells(cells,
+timeout=s)`` gives those runs another per-run timeout than the command line's (a study's budget).
+A study that takes inputs (``user``: the scenario files of ``demxval run``) is given them as a
+fourth argument.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ REGISTRY = {
     "packings-smoke": "demxval.studies.packings:SMOKE",
     "packings-paper": "demxval.studies.packings:PAPER",
     "user": "demxval.studies.user:STUDY",
+    "stability": "demxval.studies.stability:STUDY",
+    "stability-smoke": "demxval.studies.stability:SMOKE_STUDY",
 }
 #: `demxval report` without --suite: the first look
 DEFAULT = "quick"
@@ -98,7 +102,10 @@ def run_study(name: str, out: Path, store: Path, engines: list[str] | None = Non
     # one backend for every matrix of the study, started when one first has runs to do; references,
     # measurements and figures computed once and kept in the store
     with SharedBackend(name, log_dir=Path(store) / ".logs", **execution) as backend, derived.use(store):
-        run_cells = lambda cells: run_matrix(cells, store, timeout, backend=backend, **options)  # noqa: E731
+        def run_cells(cells, timeout: float | None = None):
+            return run_matrix(cells, store, timeout or default_timeout, backend=backend, **options)
+
+        default_timeout = timeout
         outcomes = (study.run(engines, run_cells, Path(store), inputs) if study.takes_inputs
                     else study.run(engines, run_cells, Path(store)))
         return study.write(outcomes, engines, out)
