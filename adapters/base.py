@@ -15,10 +15,11 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import ClassVar, Literal
+from typing import Callable, ClassVar, Literal
 
 from ..scenarios import Scenario
 from .results import Results
@@ -38,6 +39,76 @@ class Support:
 
 
 EXACT = Support("exact")
+
+
+@dataclass(frozen=True)
+class Limit:
+    """A bound an engine puts on a scene's values, declared once beside its capabilities.
+
+    Features say *what* an engine can do; limits say for *which values*: LIGGGHTS' restitution
+    range, LAMMPS' reach of `damping tsuji`, the moduli at which a deck switches LIGGGHTS'
+    stiffness checks. :meth:`Adapter.check` applies them (so translation and the run matrix give
+    the same "unsupported: why"), ``demxval validate --engines`` prints them for a scene, and
+    ``demxval engines --markdown`` tabulates them (docs/capabilities.md).
+
+    Attributes
+    ----------
+    name : str
+        Short identifier (``restitution``, ``stiffness_switches``...).
+    field : str
+        The scenario field it bounds, as in docs/scenario-format.md.
+    allowed : str
+        What the engine takes, with the numbers (``0.05 < e <= 1``).
+    level : {"unsupported", "approximated", "note"}
+        What happens outside: the engine refuses, runs an approximation, or it runs as asked and the
+        note says how (a switch the deck emits, what the engine gives at e = 0).
+    reason : str
+        Why, and what the engine gives there.
+    outside : callable
+        ``outside(scenario) -> str | None``: the scene's offending values in words, None inside.
+    """
+
+    name: str
+    field: str
+    allowed: str
+    level: Literal["unsupported", "approximated", "note"]
+    reason: str
+    outside: Callable[[Scenario], str | None]
+
+    def applies(self, scenario: Scenario) -> str | None:
+        """The offending values of ``scenario`` (None when it is inside the limit)."""
+        return self.outside(scenario)
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """What an engine will do with one scene, feature by feature and limit by limit (nothing started)."""
+
+    engine: str
+    features: dict[str, Support]
+    #: limit -> the scene's values outside it (only the limits the scene reaches)
+    limits: dict[str, tuple[Limit, str]]
+
+    @property
+    def unsupported(self) -> list[str]:
+        """Features it lacks and limits it refuses, each with why: the "unsupported: ..." message."""
+        bad = [f for f, s in self.features.items() if s.level == "unsupported"]
+        return bad + [f"{lim.field} ({values}: {lim.reason})" for lim, values in self.limits.values()
+                      if lim.level == "unsupported"]
+
+    @property
+    def approximated(self) -> dict[str, Support]:
+        """Approximated features and limits (a limit as ``limit.<name>``), to flag beside the numbers."""
+        out = {f: s for f, s in self.features.items() if s.level == "approximated"}
+        out.update({f"limit.{name}": Support("approximated", f"{values}: {lim.reason}")
+                    for name, (lim, values) in self.limits.items() if lim.level == "approximated"})
+        return out
+
+    @property
+    def notes(self) -> dict[str, str]:
+        """Notes of the limits the scene reaches that the engine runs as asked (what it does there)."""
+        return {f"limit.{name}": f"{values}: {lim.reason}" for name, (lim, values) in self.limits.items()
+                if lim.level == "note"}
 
 
 @dataclass(frozen=True)
@@ -86,9 +157,36 @@ class RunRecord:
     steps: int = 0
     message: str = ""
     log_tail: str = ""
+    #: the engine's own time in its time-stepping loop [s] (None: not reported); the rest of
+    #: ``wall_time`` is start-up (reading, setting up, writing)
+    loop_time: float | None = None
+    #: warnings of the health checks (:mod:`demxval.metrics.health`) that do not stop a run
+    flags: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class EngineEvent:
+    """Something an engine said about its own run: a blow-up it detected, or a warning.
+
+    Attributes
+    ----------
+    kind : str
+        Short name ("lost atoms", "dangerous builds", "left the domain", "warning", ...).
+    message : str
+        What the engine said, in a sentence.
+    step : int or None
+        The first step at which it happened, when the engine's output tells.
+    blow_up : bool
+        True when the run cannot be trusted at all (atoms lost, particles out of the box).
+    """
+
+    kind: str
+    message: str
+    step: int | None = None
+    blow_up: bool = False
 
 
 class AdapterError(RuntimeError):
@@ -121,6 +219,8 @@ class Adapter:
     name: ClassVar[str]
     #: feature -> support; a feature not listed is unsupported
     capabilities: ClassVar[dict[str, Support]]
+    #: bounds on the scene's values (see :class:`Limit`), checked with the features
+    limits: ClassVar[tuple[Limit, ...]] = ()
     #: environment variable that overrides discovery with a command (split on spaces)
     env_var: ClassVar[str]
     install_hint: ClassVar[str]
@@ -134,17 +234,27 @@ class Adapter:
         """Support level of one feature."""
         return self.capabilities.get(feature, Support("unsupported", "not implemented"))
 
-    def check(self, scenario: Scenario) -> dict[str, Support]:
-        """Raise :class:`UnsupportedFeatures` if the scene needs a missing feature.
+    def assess(self, scenario: Scenario) -> Assessment:
+        """Every feature the scene uses with its support, and every limit it reaches (never raises)."""
+        features = {f: self.support(f) for f in sorted(scenario.features())}
+        reached = {}
+        for lim in self.limits:
+            values = lim.applies(scenario)
+            if values:
+                reached[lim.name] = (lim, values)
+        return Assessment(self.name, features, reached)
 
-        Returns the approximated features the scene uses (feature -> support), to be flagged
-        beside every number they affect.
+    def check(self, scenario: Scenario) -> dict[str, Support]:
+        """Raise :class:`UnsupportedFeatures` if the scene needs a missing feature or is outside a
+        limit the engine refuses (:attr:`limits`).
+
+        Returns the approximated features and limits the scene reaches (name -> support), to be
+        flagged beside every number they affect.
         """
-        levels = {f: self.support(f) for f in sorted(scenario.features())}
-        bad = [f for f, s in levels.items() if s.level == "unsupported"]
-        if bad:
-            raise UnsupportedFeatures(self.name, bad)
-        return {f: s for f, s in levels.items() if s.level == "approximated"}
+        found = self.assess(scenario)
+        if found.unsupported:
+            raise UnsupportedFeatures(self.name, found.unsupported)
+        return found.approximated
 
     # ---- discovery
     def discover(self) -> EngineInfo:
@@ -185,6 +295,11 @@ class Adapter:
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:  # pragma: no cover
         raise NotImplementedError
 
+    def log_events(self, scenario: Scenario, workdir: Path) -> list[EngineEvent]:
+        """What the engine reported about its run in its own output (default: nothing); never raises
+        for missing or garbled output (a run that wrote nothing has nothing to say)."""
+        return []
+
 
 def write_job(job: Job, workdir: Path) -> None:
     """Write a job's files into ``workdir`` (created if needed)."""
@@ -208,6 +323,28 @@ def _die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
 
 
+def _wait(proc: subprocess.Popen, timeout: float) -> tuple[int, bool]:
+    """Wait for the engine (blocking: ``Popen.wait(timeout)`` polls, waking up to 50 ms after the
+    engine has exited); a timer kills its process group at ``timeout``. Returns (exit code, timed out)."""
+    fired = threading.Event()
+
+    def kill():
+        fired.set()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:  # it has just exited
+            pass
+
+    timer = threading.Timer(timeout, kill)
+    timer.daemon = True
+    timer.start()
+    try:
+        code = proc.wait()
+    finally:
+        timer.cancel()
+    return code, fired.is_set()
+
+
 def execute(job: Job, info: EngineInfo, workdir: Path, timeout: float = 600.0) -> RunRecord:
     """Write the job and run the engine in ``workdir``; never raises for engine failures.
 
@@ -227,11 +364,8 @@ def execute(job: Job, info: EngineInfo, workdir: Path, timeout: float = 600.0) -
         except OSError as exc:
             rec.status, rec.message = "failed", f"could not start {argv[0]!r}: {exc}"
             return rec
-        try:
-            rec.returncode = proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+        rec.returncode, timed_out = _wait(proc, timeout)
+        if timed_out:
             rec.status, rec.message = "timeout", f"killed after {timeout:g} s"
     rec.wall_time = time.perf_counter() - t0
     if rec.status == "ok" and rec.returncode != 0:

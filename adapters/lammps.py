@@ -16,7 +16,7 @@ from ..scenarios.model import Material, Wall
 from . import lammps_family as lf
 from . import mapping
 from .mpi import mpi_env
-from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
+from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
 from .layers import cell_plan
 from .results import WALL_COLUMNS, Results
 
@@ -59,6 +59,7 @@ class LammpsAdapter(Adapter):
         "wall.plane": Support("exact", "fix wall/gran granular xplane/yplane/zplane: R* = R, infinite "
                                        "mass; explicit hertz 4/3 Y* (this version's wall hertz/material "
                                        "uses Y* = E / (2 (1 - nu)))"),
+        "wall.rigid": Support("exact", "the wall fix's explicit 4/3 Y* and 8 G* from the particle's material alone"),
         "periodic": EXACT,
         "damping.tensile_allowed": Support("approximated", _DAMPED_SLIP),
         "damping.tensile_clamped": Support("approximated", _DAMPED_SLIP + "; clamped by limit_damping"),
@@ -94,6 +95,13 @@ class LammpsAdapter(Adapter):
                                          "pass; a one-atom dump of the sums at 17 digits every `every` steps; " +
                                          "per step at 900 beads sampled every 20 steps: +0.78 % for 2 layers, +2.9 % for 54 slabs (callgrind; bench/bench_layers.py)"),
     }
+    limits: ClassVar[tuple[Limit, ...]] = (
+        Limit("restitution", "contact.damping.restitution", f"e >= {mapping.lammps_tsuji_min_restitution():.4f}",
+              "unsupported", "damping tsuji turns its input d into alpha(d) <= alpha(0) = 1.2728, the damping of "
+              f"e = {mapping.lammps_tsuji_min_restitution():.4f} (alpha = sqrt(5) beta(e)): no input damps more, and "
+              "this LAMMPS has no other damping of LIGGGHTS' form; e = 0 (perfectly plastic) is out",
+              lambda sc: _beyond_tsuji(sc)),
+    )
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LAMMPS' own restitution input: damping tsuji fed the scene's e itself "
                           "(rebound 0.965 for e = 0.95), tangential factor as mapped",
@@ -151,6 +159,10 @@ class LammpsAdapter(Adapter):
                    mpi_env())
 
     # ---------------------------------------------------------------- reading
+    def log_events(self, scenario: Scenario, workdir: Path) -> list:
+        """Lost atoms (with the first step a dump lost them), dangerous builds and warnings of the log."""
+        return lf.log_events(scenario, Path(workdir), self.name)
+
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:
         """Canonical tables from the probe dumps; :class:`ReadError` if any is missing or short.
 
@@ -160,6 +172,11 @@ class LammpsAdapter(Adapter):
         if scenario.stages:
             return read_staged(scenario, workdir)
         return lf.probe_results(scenario, workdir, self.name, wall_table, _logged_version(workdir))
+
+
+def _beyond_tsuji(sc: Scenario) -> str | None:
+    d = sc.contact.damping
+    return f"e = {d.restitution:g}" if d is not None and d.restitution < mapping.lammps_tsuji_min_restitution() else None
 
 
 def missing_styles(help_text: str) -> list[str]:
@@ -191,15 +208,17 @@ def _damping(sc: Scenario, native: bool) -> tuple[float | None, str]:
     return d, " limit_damping" if damping.tensile == "clamped" else ""
 
 
-def contact_words(sc: Scenario, a: Material, b: Material, explicit: bool, native: bool = False) -> str:
+def contact_words(sc: Scenario, a: Material, b: Material | None, explicit: bool, native: bool = False) -> str:
     """Model keywords of one contact kind (a pair_coeff's or a wall fix's).
 
     ``explicit=False`` and ``a == b``: ``hertz/material E d nu ... mindlin NULL`` (LAMMPS computes
-    Y* and G*); otherwise ``hertz 4/3 Y* d ... mindlin 8 G*`` from our effective moduli. Undamped:
-    d = 0 with the default viscoelastic model (no damping at all) and tangential factor 0.
+    Y* and G*); otherwise ``hertz 4/3 Y* d ... mindlin 8 G*`` from our effective moduli (``b=None``:
+    a rigid wall, Y* and G* of ``a`` alone). Undamped: d = 0 with the default viscoelastic model
+    (no damping at all) and tangential factor 0.
     """
-    y_star = physics.effective_youngs_modulus(a.youngs_modulus, a.poisson_ratio, b.youngs_modulus, b.poisson_ratio)
-    g_star = physics.effective_shear_modulus(a.youngs_modulus, a.poisson_ratio, b.youngs_modulus, b.poisson_ratio)
+    other = () if b is None else (b.youngs_modulus, b.poisson_ratio)
+    y_star = physics.effective_youngs_modulus(a.youngs_modulus, a.poisson_ratio, *other)
+    g_star = physics.effective_shear_modulus(a.youngs_modulus, a.poisson_ratio, *other)
     d, limit = _damping(sc, native)
     x = 0.0 if d is None else mapping.lammps_tangential_damping_factor(y_star, g_star)
     d_word = lf.num(0.0 if d is None else d)
@@ -331,9 +350,14 @@ def wall_lines(sc: Scenario, native: bool = False) -> list[str]:
     for j, w in enumerate(sc.walls):
         for fix_id, t in wall_fix_ids(sc, j):
             group = "all" if len(used) == 1 else f"type{t}"
-            words = contact_words(sc, mats[t], sc.material(w.material), True, native)
+            words = contact_words(sc, mats[t], _wall_material(sc, w), True, native)
             lines.append(f"fix {fix_id} {group} wall/gran granular {words} {_plane(w)}{store}")
     return lines
+
+
+def _wall_material(sc: Scenario, w: Wall) -> Material | None:
+    """A wall's material, ``None`` for a rigid wall (its stiffness is then the particle's alone)."""
+    return None if w.rigid else sc.material(w.material)
 
 
 def wall_attributes(sc: Scenario) -> list[str]:
@@ -505,7 +529,7 @@ def staged_wall_lines(sc: Scenario, native: bool = False) -> list[str]:
             lines.append(f"region w{j} plane {point} {normal} side in units box move {move}")
         for fix_id, t in wall_fix_ids(sc, j):
             group = "all" if len(used) == 1 else f"type{t}"
-            words = contact_words(sc, mats[t], sc.material(w.material), True, native)
+            words = contact_words(sc, mats[t], _wall_material(sc, w), True, native)
             where = f"wall/gran/region granular {words} region w{j}" if axes else f"wall/gran granular {words} {_plane(w)}"
             lines.append(f"fix {fix_id} {group} {where} contacts")
         cols = " ".join(f"f_{fid}[{c}]" for fid, _ in wall_fix_ids(sc, j) for c in (2, 3, 4))

@@ -16,7 +16,7 @@ from ..scenarios import Scenario
 from . import lammps_family as lf
 from . import mapping
 from .mpi import mpi_env
-from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
+from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support
 from .layers import cell_plan
 from .results import WALL_COLUMNS, Results
 
@@ -24,6 +24,8 @@ DECK = "in.liggghts"
 LOG = "log.liggghts"
 #: LIGGGHTS refuses Young's moduli outside [5e6, 1e9] Pa in SI unless told the particles are so
 HARD_ABOVE, SOFT_BELOW = 1e9, 5e6
+#: LIGGGHTS refuses coefficientRestitution <= this ("0.05 < coefficientRestitution <= 1 required")
+RESTITUTION_ABOVE = 0.05
 _VERSION = re.compile(r"LIGGGHTS \(Version (LIGGGHTS-\S+ [0-9][\w.]*)")
 #: how a wall that a stage moves is driven (see "staged protocols" below)
 _MOVING = ("a mesh plane spanning the cross-section (bit for bit the forces of a primitive plane, except on a "
@@ -41,6 +43,9 @@ class LiggghtsAdapter(Adapter):
         "sphere": EXACT,
         "hertz_mindlin": EXACT,
         "wall.plane": Support("exact", "fix wall/gran primitive: R* = R, infinite mass"),
+        "wall.rigid": Support("exact", "the wall's atom type gets the stand-in material of mapping.rigid_wall_stand_in "
+                                       "(Y_w = 2^60 Y/(1 - nu^2), nu_w = 0), whose compliance is below half an ulp "
+                                       "of the particle's: Y* and G* are the particle's alone to the last bit"),
         "periodic": EXACT,
         "damping.tensile_allowed": EXACT,
         "damping.tensile_clamped": Support("exact", "limitForce on"),
@@ -73,6 +78,19 @@ class LiggghtsAdapter(Adapter):
                                          "sums at 17 digits every `every` steps; " +
                                          "per step at 900 beads sampled every 20 steps: +0.75 % for 2 layers, +3.7 % for 54 slabs (callgrind; bench/bench_layers.py)"),
     }
+    limits: ClassVar[tuple[Limit, ...]] = (
+        Limit("restitution", "contact.damping.restitution", f"{RESTITUTION_ABOVE:g} < e <= 1", "unsupported",
+              "LIGGGHTS stops at its first run: '0.05 < coefficientRestitution <= 1 required' (global_properties.cpp); "
+              "e = 0 (perfectly plastic) is out", lambda sc: _low_restitution(sc)),
+        Limit("stiffness_switches", "materials.youngs_modulus", f"{SOFT_BELOW:g} Pa <= Y <= {HARD_ABOVE:g} Pa without "
+              "a switch", "note", "LIGGGHTS refuses moduli outside [5e6, 1e9] Pa in SI units unless told: the deck "
+              "says hard_particles yes above 1e9 Pa, soft_particles yes below 5e6 Pa (a rigid wall's stand-in "
+              "material is above); the contact law is the same", lambda sc: _switched_moduli(sc)),
+        Limit("moving_walls", "stages.walls", "at most two moving walls, facing each other along one axis",
+              "unsupported", "LIGGGHTS has one mesh wall fix, whose store_force sums all meshes per particle: two "
+              "moving walls are told apart by the side of their midplane a particle is on",
+              lambda sc: moving_walls_problem(sc)),
+    )
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LIGGGHTS' own coefficientRestitution input: the same number as the "
                           "harness mapping (LIGGGHTS defines the reference damping model), so the "
@@ -104,7 +122,7 @@ class LiggghtsAdapter(Adapter):
         if variant is not None and variant not in self.variants:
             raise ValueError(f"liggghts has no variant {variant!r}; it has: {sorted(self.variants)}")
         plan = cell_plan(scenario)
-        files = {lf.DATA_FILE: lf.data_file(scenario, None if plan is None else plan.cell)}
+        files = {lf.DATA_FILE: lf.data_file(scenario, None if plan is None else plan.cell, len(atom_types(scenario)))}
         if scenario.stages:
             deck = "\n".join(staged_deck_lines(scenario)) + "\n"
             files.update({mesh_file(j): stl_text(scenario, scenario.walls[j]) for j in moving_walls(scenario)})
@@ -120,6 +138,10 @@ class LiggghtsAdapter(Adapter):
                    mpi_env())
 
     # ---------------------------------------------------------------- reading
+    def log_events(self, scenario: Scenario, workdir: Path) -> list:
+        """Lost atoms (with the first step a dump lost them), dangerous builds and warnings of the log."""
+        return lf.log_events(scenario, Path(workdir), self.name)
+
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:
         """Canonical tables from the probe dumps; :class:`ReadError` if any is missing or short."""
         workdir = Path(workdir)
@@ -179,10 +201,36 @@ def _per_pair(n: int, value: float) -> str:
     return f"peratomtypepair {n} " + " ".join([lf.num(value)] * (n * n))
 
 
+#: the key of :func:`atom_types` for the stand-in material of rigid walls (not a material name)
+RIGID = "(rigid)"
+
+
+def atom_types(sc: Scenario) -> dict[str, int]:
+    """Atom type of each material, and of the rigid walls' stand-in (:data:`RIGID`) after them if any."""
+    types = lf.material_types(sc)
+    return {**types, RIGID: len(types) + 1} if any(w.rigid for w in sc.walls) else types
+
+
+def type_moduli(sc: Scenario) -> list[tuple[float, float]]:
+    """(Y, nu) of each atom type: the materials, then :func:`mapping.rigid_wall_stand_in` for rigid walls."""
+    moduli = [(m.youngs_modulus, m.poisson_ratio) for m in sc.materials]
+    if RIGID in atom_types(sc):
+        used = {p.material for p in sc.particles}
+        moduli.append(mapping.rigid_wall_stand_in([(m.youngs_modulus, m.poisson_ratio) for m in sc.materials
+                                                   if m.name in used]))
+    return moduli
+
+
+def wall_type(sc: Scenario, w) -> int:
+    """Atom type a wall's fix gives its contacts: its material's, or the rigid stand-in's."""
+    return atom_types(sc)[RIGID if w.rigid else w.material]
+
+
 def material_lines(sc: Scenario) -> list[str]:
     """Stiffness range switches and the ``fix property/global`` material tables."""
-    n = len(sc.materials)
-    moduli = [m.youngs_modulus for m in sc.materials]
+    table = type_moduli(sc)
+    n = len(table)
+    moduli = [y for y, _ in table]
     damping = sc.contact.damping
     lines = []
     if max(moduli) > HARD_ABOVE:
@@ -191,8 +239,7 @@ def material_lines(sc: Scenario) -> list[str]:
         lines.append("soft_particles yes")
     lines += [
         "fix m_youngs all property/global youngsModulus peratomtype " + " ".join(lf.num(y) for y in moduli),
-        "fix m_poisson all property/global poissonsRatio peratomtype "
-        + " ".join(lf.num(m.poisson_ratio) for m in sc.materials),
+        "fix m_poisson all property/global poissonsRatio peratomtype " + " ".join(lf.num(nu) for _, nu in table),
         "fix m_restitution all property/global coefficientRestitution "
         + _per_pair(n, mapping.liggghts_restitution(damping.restitution if damping else None)),
         "fix m_friction all property/global coefficientFriction " + _per_pair(n, sc.contact.friction),
@@ -224,10 +271,9 @@ def pair_lines(sc: Scenario) -> list[str]:
 
 def wall_lines(sc: Scenario) -> list[str]:
     """One primitive plane per wall (fix ids ``wall0``, ``wall1``...: no scenario name in the deck)."""
-    types = lf.material_types(sc)
     store = " store_force yes" if any(p.kind == "walls" for p in sc.probes) else ""
     return [
-        f"fix wall{j} all wall/gran {_models(sc)} primitive type {types[w.material]} "
+        f"fix wall{j} all wall/gran {_models(sc)} primitive type {wall_type(sc, w)} "
         f"{'xyz'[w.axis]}plane {lf.num(w.offset)}{store}{_limit_force(sc)}"
         for j, w in enumerate(sc.walls)
     ]
@@ -296,8 +342,8 @@ def moving_walls(sc: Scenario) -> list[int]:
             (st.walls[w.name].servo is not None or st.walls[w.name].motion is not None) for st in sc.stages)]
 
 
-def check_moving_walls(sc: Scenario) -> None:
-    """Raise :class:`AdapterError` unless the moving walls can have separate forces.
+def moving_walls_problem(sc: Scenario) -> str | None:
+    """The moving walls LIGGGHTS cannot tell apart, in words (None if it can).
 
     LIGGGHTS allows one mesh wall fix, whose `store_force` sums all meshes per particle: two
     meshes are told apart by which side of their midplane a particle is, so they must be normal to
@@ -306,9 +352,30 @@ def check_moving_walls(sc: Scenario) -> None:
     moving = moving_walls(sc)
     if len(moving) > 2 or len({sc.walls[j].axis for j in moving}) > 1 or (
             len(moving) == 2 and sc.walls[moving[0]].sign == sc.walls[moving[1]].sign):
-        names = [sc.walls[j].name for j in moving]
-        raise AdapterError(f"liggghts: walls {names} move in some stage; LIGGGHTS has one mesh wall fix, so at most "
-                           "two moving walls facing each other along one axis are supported")
+        return f"walls {[sc.walls[j].name for j in moving]} move in some stage"
+    return None
+
+
+def check_moving_walls(sc: Scenario) -> None:
+    """Raise :class:`AdapterError` unless the moving walls can have separate forces (:func:`moving_walls_problem`)."""
+    problem = moving_walls_problem(sc)
+    if problem:
+        raise AdapterError(f"liggghts: {problem}; LIGGGHTS has one mesh wall fix, so at most two moving walls facing "
+                           "each other along one axis are supported")
+
+
+def _low_restitution(sc: Scenario) -> str | None:
+    d = sc.contact.damping
+    return f"e = {d.restitution:g}" if d is not None and not d.restitution > RESTITUTION_ABOVE else None
+
+
+def _switched_moduli(sc: Scenario) -> str | None:
+    """Which switch the deck emits for this scene's moduli (None: neither)."""
+    moduli = [y for y, _ in type_moduli(sc)]
+    parts = [f"{word} yes for Y = {y:.4g} Pa" for word, y, on in (
+        ("hard_particles", max(moduli), max(moduli) > HARD_ABOVE), ("soft_particles", min(moduli), min(moduli) < SOFT_BELOW))
+        if on]
+    return "; ".join(parts) or None
 
 
 def stl_text(sc: Scenario, w) -> str:
@@ -355,15 +422,15 @@ def _mask(sc: Scenario, j: int) -> str:
 
 def _wall_fix_lines(sc: Scenario) -> list[str]:
     """A primitive plane per fixed wall, a mesh per moving wall, and the one wall fix of the meshes."""
-    types, moving = lf.material_types(sc), moving_walls(sc)
+    moving = moving_walls(sc)
     lines = []
     for j, w in enumerate(sc.walls):
         if j in moving:
             point = " ".join(lf.num(x) for x in w.point)
-            lines.append(f"fix mesh{j} all mesh/surface/stress file {mesh_file(j)} type {types[w.material]} "
+            lines.append(f"fix mesh{j} all mesh/surface/stress file {mesh_file(j)} type {wall_type(sc, w)} "
                          f"reference_point {point}")
         else:
-            lines.append(f"fix wall{j} all wall/gran {_models(sc)} primitive type {types[w.material]} "
+            lines.append(f"fix wall{j} all wall/gran {_models(sc)} primitive type {wall_type(sc, w)} "
                          f"{'xyz'[w.axis]}plane {lf.num(w.offset)} store_force yes{_limit_force(sc)}")
     if moving:
         meshes = " ".join(f"mesh{j}" for j in moving)

@@ -55,6 +55,30 @@ def chirp_expression(start: float, stop: float, duration: float, tau: str, veloc
     return f"{num(c)}/({num(f0)}+{num(k)}*{tau})*{wave}" if velocity_amplitude is not None else f"{num(c)}*{wave}"
 
 
+# ----------------------------------------------------------------------------- rigid walls
+# A `rigid = true` wall adds no compliance to Y* and G* (physics.effective_youngs_modulus with no
+# second body). LAMMPS and pybullet are given the effective stiffness itself; LIGGGHTS and YADE
+# compute Y* and G* from two materials, so a rigid wall gets a stand-in material whose compliance
+# is below half an ulp of every particle's: adding it changes no bit of the sums.
+
+#: the stand-in's compliance is at most this fraction of the stiffest particle material's
+RIGID_COMPLIANCE_FRACTION = 2.0**-60
+
+
+def rigid_wall_stand_in(particle_moduli: list[tuple[float, float]]) -> tuple[float, float]:
+    """Young's modulus and Poisson ratio of the material standing for a rigid wall: ``(Y_w, 0)``.
+
+    ``Y_w = 2^60 max_i Y_i / (1 - nu_i^2)`` over the particle materials ``(Y_i, nu_i)``, so the
+    wall's compliance ``1 / Y_w`` is at most ``2^-60`` of every particle's ``(1 - nu_i^2) / Y_i``
+    (and its shear compliance ``4 / Y_w`` at most ``2^-58`` of ``2 (2 - nu)(1 + nu) / Y``): below half
+    an ulp (2^-53), so ``(1 - nu^2)/Y + 1/Y_w`` rounds to ``(1 - nu^2)/Y`` and the engine's Y*, G*
+    are the rigid wall's to the last bit (YADE's form ``Y_a Y_b / ((1 - nu_a^2) Y_b + ...)`` to
+    1-2 ulp). 8e28 Pa for glass (65 GPa, nu = 0.25).
+    """
+    stiffest = max(y / (1.0 - nu**2) for y, nu in particle_moduli)
+    return stiffest / RIGID_COMPLIANCE_FRACTION, 0.0
+
+
 # ----------------------------------------------------------------------------- LIGGGHTS
 # (LIGGGHTS section)
 # LIGGGHTS' `pair_style gran model hertz tangential history` is the reference model of the study
@@ -78,7 +102,7 @@ def liggghts_restitution(e: float | None) -> float:
     """
     if e is None:
         return LIGGGHTS_ELASTIC_RESTITUTION
-    physics.beta_from_restitution(e)  # validates 0 < e <= 1
+    physics.beta_from_restitution(e)  # validates 0 <= e <= 1 (the adapter's limits refuse e <= 0.05)
     return float(e)
 
 
@@ -437,6 +461,16 @@ def lammps_tsuji_target_alpha(e: float) -> float:
     return math.sqrt(5.0) * physics.beta_from_restitution(e)
 
 
+def lammps_tsuji_min_restitution() -> float:
+    """The smallest restitution ``damping tsuji`` can reproduce: 0.1136.
+
+    alpha falls monotonically from its largest value alpha(0) = 1.2728, and the damping of
+    restitution e needs ``alpha = sqrt(5) beta(e)`` (:func:`lammps_tsuji_target_alpha`), so the
+    reach is ``e = restitution_from_beta(alpha(0) / sqrt(5))``.
+    """
+    return physics.restitution_from_beta(lammps_tsuji_alpha(0.0) / math.sqrt(5.0))
+
+
 def lammps_tsuji_restitution(e: float) -> float:
     """The restitution input for ``damping tsuji`` whose damping equals LIGGGHTS' at restitution e.
 
@@ -459,8 +493,8 @@ def lammps_tsuji_restitution(e: float) -> float:
     target = lammps_tsuji_target_alpha(e)
     top = brentq(lammps_tsuji_alpha, 0.9, 1.01, xtol=1e-16)  # alpha(top) = 0
     if target > lammps_tsuji_alpha(0.0):
-        lowest = physics.restitution_from_beta(lammps_tsuji_alpha(0.0) / math.sqrt(5.0))
-        raise ValueError(f"restitution {e!r} is beyond LAMMPS tsuji damping (it reaches e >= {lowest:.4f})")
+        raise ValueError(f"restitution {e!r} is beyond LAMMPS tsuji damping (it reaches e >= "
+                         f"{lammps_tsuji_min_restitution():.4f})")
     return float(brentq(lambda d: lammps_tsuji_alpha(d) - target, 0.0, top, xtol=1e-17))
 
 

@@ -3,16 +3,21 @@
 from __future__ import annotations
 
 import base64
+import functools
 import html
 import io
 from dataclasses import dataclass
 
+import numpy as np
 import pandas as pd
 
 STYLE = """
-body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1200px;color:#222;line-height:1.4}
-table{border-collapse:collapse;font-size:0.85em;margin:0.5em 0 1.5em}
-th,td{border:1px solid #ccc;padding:2px 6px;text-align:right}
+body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1200px;color:#222;line-height:1.4;padding:0 1em}
+.tbl{max-width:100%;overflow-x:auto;margin:0.5em 0 1.5em}
+table{border-collapse:collapse;font-size:0.85em}
+th,td{border:1px solid #ccc;padding:2px 6px;text-align:right;white-space:nowrap}
+td.l{white-space:normal;min-width:4em}
+details{margin:0.3em 0}details>summary{cursor:pointer;font-weight:600}
 th{background:#f0f0f0} td.l,th.l{text-align:left}
 .pass{background:#e3f6e3}.fail{background:#fbe0e0}.info{background:#f6f6f6}.approx{background:#fff4d6}
 .skip{background:#eeeeff} code,pre{background:#f6f6f6;padding:1px 3px} pre{padding:6px;overflow:auto}
@@ -55,17 +60,81 @@ def table(df: pd.DataFrame, verdict_col: str | None = "verdict") -> str:
             f"<td class='{'' if isinstance(v, (int, float)) else 'l'}'>{esc(fmt(v))}</td>" for v in row
         )
         rows.append(f"<tr class='{cls}'>{cells}</tr>")
-    return f"<table><tr>{head}</tr>{''.join(rows)}</table>"
+    return f"<div class='tbl'><table><tr>{head}</tr>{''.join(rows)}</table></div>"
 
 
-def figure(fig) -> str:
-    """A matplotlib figure as an inline PNG ``<img>``; the figure is closed."""
+def details(summary: str, body: str, open_: bool = False) -> str:
+    """A folded block: ``summary`` (HTML-escaped) shown, ``body`` (HTML) on a click."""
+    return f"<details{' open' if open_ else ''}><summary>{esc(summary)}</summary>{body}</details>"
+
+
+@dataclass(frozen=True)
+class Png:
+    """A rendered figure: PNG bytes (what :func:`cached_figure` plot functions return)."""
+
+    data: bytes
+
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend, imported when a figure is first drawn (0.8 s that
+    a report whose figures are all kept does not spend)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def png(fig) -> Png:
+    """Render a matplotlib figure to PNG and close it."""
+    plt = pyplot()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
-    return f"<img src='data:image/png;base64,{base64.b64encode(buf.getvalue()).decode()}'/>"
+    return Png(buf.getvalue())
+
+
+def figure(fig) -> str:
+    """A matplotlib figure (closed here) or a :class:`Png` as an inline PNG ``<img>``."""
+    data = (fig if isinstance(fig, Png) else png(fig)).data
+    return f"<img src='data:image/png;base64,{base64.b64encode(data).decode()}'/>"
+
+
+def cached_figure(plot):
+    """Decorate a plot function (arguments -> matplotlib figure, or None for no figure): it then
+    returns the :class:`Png`, rendered only when its arguments' data or the plotting code changed.
+
+    The PNG is kept in the run store's derived values (:mod:`demxval.derived`), keyed by the
+    function's name and the hash of its arguments' data (:func:`demxval.derived.content_key`);
+    the :data:`NOT_PLOTTED` columns are dropped from table arguments first (for the key and the plot).
+    """
+    from .. import derived
+
+    @functools.wraps(plot)
+    def wrapper(*args, **kwargs):
+        args = tuple(_plotted(a) for a in args)
+        kwargs = {k: _plotted(v) for k, v in kwargs.items()}
+
+        def render():
+            fig = plot(*args, **kwargs)
+            return None if fig is None else png(fig)
+
+        key = derived.content_key(f"{plot.__module__}.{plot.__qualname__}", args, kwargs)
+        return derived.current().get("figure", key, render, derived.FIGURE_CODE)
+
+    return wrapper
+
+
+#: columns of a table that no figure draws (whether a run was reused from the store differs between
+#: the report that ran it and the next one); dropped before a plot function sees its data
+NOT_PLOTTED = ("reused",)
+
+
+def _plotted(arg):
+    if isinstance(arg, pd.DataFrame):
+        return arg.drop(columns=[c for c in NOT_PLOTTED if c in arg.columns])
+    return arg
 
 
 def page(title: str, sections: list[Section], intro: str = "") -> str:
@@ -74,3 +143,15 @@ def page(title: str, sections: list[Section], intro: str = "") -> str:
     body = "".join(f"<h2 id='s{i}'>{esc(s.title)}</h2>{s.body}" for i, s in enumerate(sections))
     return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{esc(title)}</title>"
             f"<style>{STYLE}</style></head><body><h1>{esc(title)}</h1>{intro}<ul>{toc}</ul>{body}</body></html>")
+
+
+def json_default(x):
+    """``json.dumps(default=...)`` for the values of report tables: numpy scalars as Python ones,
+    non-finite floats as null, anything else as its text."""
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return None if not np.isfinite(x) else float(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return str(x)

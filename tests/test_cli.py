@@ -70,3 +70,11 @@ def test_translate_an_unknown_variant_is_a_clear_error(tmp_path, capsys):
     assert main(["translate", "pair-elastic", "--engine", "liggghts", "--out", str(tmp_path / "o"),
                  "--variant", "nope"]) == 2
     assert "has no variant 'nope'" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_engines_all_is_every_engine_and_validate_checks_engines_alike(capsys):
+    from demxval.cli import build_parser
+
+    assert build_parser().parse_args(["run", "x.toml", "--engines", "all"]).engines == "liggghts,yade,lammps,pybullet"
+    assert "unknown engine(s) 'ligghts'" in usage_error(["validate", "pair-elastic", "--engines", "ligghts"], capsys)
+    assert "--timeout" in usage_error(["run", "x.toml", "--timeout", "nan"], capsys)

@@ -5,7 +5,10 @@ line of ``demxval.adapters.REGISTRY``). The execution layer (``demxval.matrix``,
 backends) knows no study; a study knows the execution layer only through the ``run_cells``
 callable it is given, which runs a list of :class:`demxval.matrix.Cell` with the options of the
 command line and returns one outcome per cell (a study may run several matrices, each built from
-the last one's outcomes: packings, then the moduli of a shared packing).
+the last one's outcomes: packings, then the moduli of a shared packing); ``run_cells(cells,
+timeout=s)`` gives those runs another per-run timeout than the command line's (a study's budget).
+A study that takes inputs (``user``: the scenario files of ``demxval run``) is given them as a
+fourth argument.
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ REGISTRY = {
     "packings": "demxval.studies.packings:PACKINGS",
     "packings-smoke": "demxval.studies.packings:SMOKE",
     "packings-paper": "demxval.studies.packings:PAPER",
+    "user": "demxval.studies.user:STUDY",
+    "stability": "demxval.studies.stability:STUDY",
+    "stability-smoke": "demxval.studies.stability:SMOKE_STUDY",
     "resonance": "demxval.studies.resonance:RESONANCE",
     "resonance-quick": "demxval.studies.resonance:RESONANCE_QUICK",
     "resonance-ci": "demxval.studies.resonance:RESONANCE_CI",
@@ -40,17 +46,21 @@ class Study:
     ----------
     name : str
     run : callable
-        ``run(engines, run_cells, store) -> outcomes``; ``run_cells(cells)`` executes a matrix.
+        ``run(engines, run_cells, store) -> outcomes``; ``run_cells(cells)`` executes a matrix
+        (``run(engines, run_cells, store, inputs)`` for a study that takes inputs).
     write : callable
         ``write(outcomes, engines, out) -> Path`` of the report's HTML.
     description : str
         One line for ``--help`` and the index.
+    takes_inputs : bool
+        The study runs what it is given (scenario files, scenes), not a fixed matrix.
     """
 
     name: str
     run: Callable
     write: Callable
     description: str = ""
+    takes_inputs: bool = False
 
 
 def study_names() -> list[str]:
@@ -68,23 +78,38 @@ def get_study(name: str) -> Study:
 
 
 def run_study(name: str, out: Path, store: Path, engines: list[str] | None = None, timeout: float = 600.0,
-              **options) -> Path:
+              inputs: list | None = None, **options) -> Path:
     """Run a registered study and write its report into ``out``; returns the HTML path.
 
-    ``options`` go to :func:`demxval.matrix.run_matrix` (backend, scheduler, workers,
-    cores_per_run, max_cost, yes, ask, quiet, verbose).
+    ``inputs`` go to a study that takes them (``user``: scenario files, folders, globs or
+    :class:`~demxval.scenarios.Scenario` objects); ``options`` go to
+    :func:`demxval.matrix.run_matrix` (backend, scheduler, workers, cores_per_run, max_cost, yes,
+    ask, quiet, verbose).
     """
+    from .. import derived
     from ..adapters import ENGINES
+    from ..backends import SharedBackend
     from ..matrix import run_matrix
-    from ..runner import discover
+    from ..runner import discover_all
 
     study = get_study(name)
+    if study.takes_inputs != (inputs is not None):
+        raise ValueError(f"the study {name!r} {'needs inputs (demxval run FILE ...)' if study.takes_inputs else 'takes no inputs'}")
     engines = engines or list(ENGINES)
     unknown = [e for e in engines if e not in ENGINES]
     if unknown:
         raise SystemExit(f"unknown engine(s) {unknown}; known: {', '.join(ENGINES)}")
-    for e in engines:
-        info = discover(e)
+    for e, info in discover_all(engines).items():
         print(f"{e:9s} {info.version if info.available else info.missing}", file=sys.stderr)
-    outcomes = study.run(engines, lambda cells: run_matrix(cells, store, timeout, **options), Path(store))
-    return study.write(outcomes, engines, out)
+    execution = {k: options.pop(k) for k in ("backend", "scheduler", "workers", "cores_per_run") if k in options}
+    name = execution.pop("backend", "pool")
+    # one backend for every matrix of the study, started when one first has runs to do; references,
+    # measurements and figures computed once and kept in the store
+    with SharedBackend(name, log_dir=Path(store) / ".logs", **execution) as backend, derived.use(store):
+        def run_cells(cells, timeout: float | None = None):
+            return run_matrix(cells, store, timeout or default_timeout, backend=backend, **options)
+
+        default_timeout = timeout
+        outcomes = (study.run(engines, run_cells, Path(store), inputs) if study.takes_inputs
+                    else study.run(engines, run_cells, Path(store)))
+        return study.write(outcomes, engines, out)
