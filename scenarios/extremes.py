@@ -55,7 +55,7 @@ def at_rayleigh(sc: Scenario, fraction: float) -> Scenario:
     """The scene with dt = ``fraction`` x its Rayleigh time (``stability_study`` set above 1)."""
     if not (isinstance(fraction, (int, float)) and math.isfinite(fraction) and fraction > 0):
         raise ValueError(f"timestep fraction of the Rayleigh time = {fraction!r}: must be a positive number")
-    ts = {"fraction": float(fraction), "of": "rayleigh", "stability_study": fraction > 1.0}
+    ts = {"fraction": float(fraction), "of": "rayleigh", "stability_study": bool(fraction > 1.0)}
     if sc.timestep.impact_velocity is not None:
         ts["impact_velocity"] = sc.timestep.impact_velocity
     return sc.with_changes(timestep=ts)
@@ -141,7 +141,7 @@ def pair_scene(spec: PairSpec, fraction: float = 0.25) -> Scenario:
         "domain": {"lo": lo, "hi": [reach, reach, reach]},
         "materials": spec.materials(), "particles": parts, "walls": walls,
         "contact": {"model": "hertz_mindlin", "friction": spec.friction},
-        "timestep": {"fraction": float(fraction), "of": "rayleigh", "stability_study": fraction > 1.0},
+        "timestep": {"fraction": float(fraction), "of": "rayleigh", "stability_study": bool(fraction > 1.0)},
         "run": {"duration": duration},
         "probes": [{"kind": "particles", "fields": ["position", "velocity", "angular_velocity", "force"], "every": 1}],
     }

@@ -280,7 +280,7 @@ def pair_work_cells(plan: WorkPlan, engines: list[str]) -> list[Cell]:
     base = load_scenario(PAIR_SCENE)
     cells = []
     for n in plan.pair_steps:
-        ts = {"fraction": 1.0 / n, "of": "hertz", "stability_study": base.hertz_time() / n > base.rayleigh_time()}
+        ts = {"fraction": 1.0 / n, "of": "hertz", "stability_study": bool(base.hertz_time() / n > base.rayleigh_time())}
         sc = base.with_changes(timestep=ts)
         for r in range(plan.repetitions):
             rep = sc if r == 0 else sc.with_changes(meta=sc.meta.model_dump(mode="json") | {
