@@ -112,6 +112,9 @@ def _match(peaks, named: dict) -> dict:
     return out
 
 
+PEAK_COLUMNS = ["role", "tag", "engine", "mode", "frequency_Hz", "frequency_sd_Hz", "Q", "Q_sd", "height", "note"]
+
+
 def _peak_table(bb: dict, packer: str) -> pd.DataFrame:
     rows, refs = [], reference_modes(bb, packer)
     for (role, tag, engine), (o, b) in bb.items():
@@ -126,7 +129,7 @@ def _peak_table(bb: dict, packer: str) -> pd.DataFrame:
                          "frequency_sd_Hz": p.frequency.uncertainty if p else math.nan,
                          "Q": p.quality.value if p else math.nan, "Q_sd": p.quality.uncertainty if p else math.nan,
                          "height": p.height.value if p else math.nan, "note": note})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=PEAK_COLUMNS)
 
 
 def _stepped(probed, errors: list) -> pd.DataFrame:

@@ -50,10 +50,10 @@ def response(a: dict, engines: list[str], first: str) -> plt.Figure:
                 fh, hh = half[1].transfer.frequency, np.abs(half[1].transfer.h1)
                 mh = (fh >= b.band[0]) & (fh <= b.band[1])
                 ax.semilogy(fh[mh] / 1e3, hh[mh], ":", color="k", lw=0.8, label="broadband (dt/2)")
-            if b.modes is not None:
-                for name, p in zip(b.modes.names, b.modes.peaks):
-                    ax.axvline(p.frequency.value / 1e3, color=c, alpha=0.3, lw=3)
-                    ax.text(p.frequency.value / 1e3, ax.get_ylim()[1] * 0.5, name, rotation=90, fontsize=7, va="top")
+            named = a["peaks"][(a["peaks"].role == "broadband") & (a["peaks"].tag == first) & (a["peaks"].engine == engine)]
+            for _, p in named[np.isfinite(named.frequency_Hz)].iterrows():  # one packing, one name per mode
+                ax.axvline(p.frequency_Hz / 1e3, color=c, alpha=0.3, lw=3)
+                ax.text(p.frequency_Hz / 1e3, ax.get_ylim()[1] * 0.5, p["mode"], rotation=90, fontsize=7, va="top")
         if not st.empty:
             for kind, mk in (("stepped", "o"), ("continuous", "s")):
                 g = st[(st.engine == engine) & (st.kind == kind) & (st.tag == first)]
