@@ -253,7 +253,7 @@ class ResonancePlan:
     stepped_modes: tuple[str, ...] = ("lambda/4", "3 lambda/4", "5 lambda/4")
     stepped_periods: tuple[int, int] = (24, 12)
     continuous_on: tuple[str, ...] = ("liggghts",)
-    linearity: tuple[float, ...] = (10.0, 100.0)
+    linearity: tuple[float, ...] = (0.3, 3.0, 10.0)
     softening: tuple[float, ...] = ()
     softening_points: int = 7
     mode_periods: int = 40
@@ -424,8 +424,9 @@ def _run_roles(run_cells, roles: list[tuple[str, str, Cell]]) -> list:
 #: 900-bead column stayed linear up to ~1.5e-4 m/s), sampled every 20 steps (~25 samples per period
 #: at 60 kHz). 47.7k probing steps at dt = T_R / 4: 405 x fewer than the paper's full stepped sweep.
 CHIRP = Broadband(start=3e3, stop=60e3, duration=3e-3, ringdown=0.8e-3, velocity_amplitude=1e-4, sample_every=20)
-#: the paper's drive strains from 4.13e-6 to 4.95e-3, for the softening curve
-PAPER_STRAINS = (4.13e-6, 3e-5, 2e-4, 1e-3, 4.95e-3)
+#: the softening curve's drive strains: the chirp's own at 3 lambda/4 (~6e-8 for a 12 mm column at
+#: ~20 kHz, linear), then the paper's range from 4.13e-6 to 4.95e-3
+PAPER_STRAINS = (6e-8, 4.13e-6, 3e-5, 2e-4, 1e-3, 4.95e-3)
 
 FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS)
 QUICK = ResonancePlan("smoke", ("55kpa",), CHIRP, restress=False, stepped=None, continuous_on=(), linearity=(),
