@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections import Counter
 from pathlib import Path
 
 from .scenarios import ScenarioError, library_names, load_scenario, locate
@@ -93,7 +94,7 @@ def _report(args) -> int:
 
     engines = args.engines.split(",") if args.engines else None
     try:
-        path = run_study(args.suite, Path(args.out), Path(args.store), engines=engines, timeout=args.timeout,
+        done = run_study(args.suite, Path(args.out), Path(args.store), engines=engines, timeout=args.timeout,
                          **execution_options(args))
     except SETUP_ERRORS as err:
         print(f"demxval report: {err}", file=sys.stderr)
@@ -102,8 +103,25 @@ def _report(args) -> int:
         print(f"\ndemxval report: interrupted; finished runs are kept in {args.store} and reused next time",
               file=sys.stderr)
         return 130
-    print(f"report written: {path}")
-    return 0
+    print(f"report written: {done.path}")
+    return _failed_runs(done)
+
+
+#: exit status of `demxval report` when a run failed (the report is still written)
+RUNS_FAILED = 1
+
+
+def _failed_runs(done) -> int:
+    """0, or :data:`RUNS_FAILED` after a line on stderr counting the failed runs by status."""
+    failures = done.failures
+    if not failures:
+        return 0
+    by_status = Counter(o.record.status for o in failures)
+    runs = len({o.key or id(o) for o in done.outcomes})
+    print(f"demxval report: {len(failures)} of {runs} run(s) failed ("
+          + ", ".join(f"{n} {s}" for s, n in sorted(by_status.items()))
+          + f"); the report lists them with their log tails: {done.path}", file=sys.stderr)
+    return RUNS_FAILED
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -75,8 +75,8 @@ def run_matrix(cells: list[Cell], store: Path, timeout: float, workers: int | No
     if not isinstance(backend, Backend):
         check_backend_args(backend, scheduler, workers, cores_per_run)
     preps = [prepare(c.scenario, c.engine, c.variant, stage=c.stage, upstream=c.upstream) for c in cells]
-    todo = {p.key: p for p in preps if p.early is None and not rs.is_complete(rs.folder(p.identity), p.key)}
-    reused = list(dict.fromkeys(p.key for p in preps if p.early is None and p.key not in todo))
+    reused, unreadable = _read_back(preps, rs)
+    todo = {p.key: p for p in preps if p.early is None and p.key not in reused}
     est = estimate([(p.engine, len(p.scenario.particles), p.scenario.n_steps, run_cores(p.engine, cores_per_run))
                     for p in todo.values()], slots=_slots(backend, workers, cores_per_run))
     if todo and not quiet:
@@ -89,12 +89,32 @@ def run_matrix(cells: list[Cell], store: Path, timeout: float, workers: int | No
         if p.early is not None:
             progress.finished(str(id(p)), describe(Outcome(p.scenario, p.engine, p.early, p.variant)), ok=False,
                               reused=False, skipped=True)
-    for key in reused:
-        progress.finished(key, f"{key[:8]} reused", ok=True, reused=True)
+    for key, out in reused.items():
+        progress.finished(key, f"{_label(out)} reused {key[:8]}", ok=True, reused=True)
+    for p, out in unreadable:
+        progress.note(f"{_label(p)} stored run did not read back ({out.record.status}: {out.record.message}); "
+                      "marked and run again", always=True)
     done = _dispatch(list(todo.values()), rs, timeout, backend, scheduler, workers, cores_per_run, progress, stream)
-    outcomes = [_outcome(p, rs, done.get(p.key)) for p in preps]
+    outcomes = [_outcome(p, rs, {**reused, **done}) for p in preps]
     progress.close()
     return outcomes
+
+
+def _read_back(preps: list[Prepared], rs: RunStore) -> tuple[dict[str, Outcome], list[tuple[Prepared, Outcome]]]:
+    """Read back every run the store holds complete: key -> outcome of those that read back ok (reused),
+    and the (cell, outcome) of those that did not, which :func:`demxval.runner.load_outcome` has
+    marked unreadable in the store, so they are run again like any run not in the store."""
+    reused: dict[str, Outcome] = {}
+    failed: dict[str, tuple[Prepared, Outcome]] = {}
+    for p in preps:
+        if p.early is not None or p.key in reused or p.key in failed or not rs.is_complete(rs.folder(p.identity), p.key):
+            continue
+        out = load_outcome(p, rs, reused=True)
+        if out.ok:
+            reused[p.key] = out
+        else:
+            failed[p.key] = (p, out)
+    return reused, list(failed.values())
 
 
 def _slots(backend, workers, cores_per_run) -> int:
@@ -104,8 +124,8 @@ def _slots(backend, workers, cores_per_run) -> int:
 
 
 def _dispatch(todo: list[Prepared], rs: RunStore, timeout, backend, scheduler, workers, cores_per_run,
-              progress: MatrixProgress, stream) -> dict[str, dict]:
-    """Run the cells to do on the backend (built here unless given); key -> task result."""
+              progress: MatrixProgress, stream) -> dict[str, Outcome]:
+    """Run the cells to do on the backend (built here unless given); key -> outcome, read back."""
     if not todo:
         return {}
     owned = not isinstance(backend, Backend)
@@ -123,12 +143,13 @@ def _dispatch(todo: list[Prepared], rs: RunStore, timeout, backend, scheduler, w
     finally:
         if owned:
             be.close()
-    return dispatch.results
+    return dispatch.outcomes
 
 
 class _Dispatch:
     """Submits a run when its cores are free (never more than the backend's capacity) and the runs
-    it starts from (upstream keys in this matrix) have finished; collects the results."""
+    it starts from (upstream keys in this matrix) have finished; reads each run back from the store
+    as it finishes, and counts it by what the read-back found."""
 
     def __init__(self, todo, be: Backend, rs: RunStore, timeout: float, cores_per_run: int, progress: MatrixProgress):
         self.waiting, self.be, self.rs, self.timeout = list(todo), be, rs, timeout
@@ -136,7 +157,7 @@ class _Dispatch:
         self.keys = {p.key for p in todo}
         self.inflight: dict = {}
         self.used = 0
-        self.results: dict[str, dict] = {}
+        self.outcomes: dict[str, Outcome] = {}
         self.context = {"argv": list(sys.argv)}
         for p in self.waiting:
             progress.queued(p.key, _estimate(p))
@@ -153,8 +174,8 @@ class _Dispatch:
     def upstream_state(self, p: Prepared) -> str:
         """"ready", "wait" (an upstream run of this matrix is not finished) or "failed"."""
         for k in p.identity.upstream:
-            if k in self.results:
-                if self.results[k].get("record", {}).get("status") != "ok":
+            if k in self.outcomes:
+                if not self.outcomes[k].ok:
                     return "failed"
             elif k in self.keys:
                 return "wait"
@@ -181,13 +202,11 @@ class _Dispatch:
                                                    _estimate(p), time.perf_counter()))
 
     def finish(self, p: Prepared, res: dict) -> None:
-        self.results[p.key] = res
-        rec = res.get("record", {})
-        line = f"{_label(p)} {rec.get('status', '?')}"
-        line += f" ({rec.get('message')})" if rec.get("message") and rec.get("status") != "ok" else ""
-        line += f" {rec.get('wall_time', 0.0):.2f} s" + (f" -> {rec.get('workdir')}" if self.progress.verbose else "")
-        self.progress.finished(p.key, line, ok=rec.get("status") == "ok", reused=bool(res.get("reused")),
-                               wall=rec.get("wall_time", 0.0))
+        out = self.outcomes[p.key] = _read_run(p, self.rs, res)
+        rec = out.record
+        line = f"{_label(p)} {rec.status}" + (f" ({rec.message})" if rec.message and rec.status != "ok" else "")
+        line += f" {rec.wall_time:.2f} s" + (f" -> {rec.workdir}" if self.progress.verbose else "")
+        self.progress.finished(p.key, line, ok=out.ok, reused=out.reused, wall=rec.wall_time)
 
 
 def _estimate(p: Prepared) -> float:
@@ -205,7 +224,7 @@ def _cores(p: Prepared, cores_per_run: int) -> int:
     return run_cores(p.engine, cores_per_run)
 
 
-def _label(p: Prepared) -> str:
+def _label(p: Prepared | Outcome) -> str:
     name = p.scenario.meta.name + (f"[{p.variant}]" if p.variant else "")
     return f"{p.engine:9s} {name:28s} dt={p.scenario.dt:.3e}"
 
@@ -217,12 +236,16 @@ def _task(p: Prepared, rs: RunStore, timeout: float, cores_per_run: int, context
                 (list(info.argv), info.version))
 
 
-def _outcome(p: Prepared, rs: RunStore, res: dict | None) -> Outcome:
-    """The outcome of one cell: its early status, or its record (and results re-read from the store)."""
+def _outcome(p: Prepared, rs: RunStore, read: dict[str, Outcome]) -> Outcome:
+    """The outcome of one cell: its early status, or its run as read back (``read``: key -> outcome)."""
     if p.early is not None:
         return Outcome(p.scenario, p.engine, p.early, p.variant)
-    if res is None:  # complete before this matrix (or a duplicate cell): read back from the store
-        return load_outcome(p, rs, reused=True)
+    return read.get(p.key) or load_outcome(p, rs, reused=True)
+
+
+def _read_run(p: Prepared, rs: RunStore, res: dict) -> Outcome:
+    """The outcome of a run the backend finished: its record, and its results re-read from the store
+    (a run that does not read back is marked unreadable there, as :func:`load_outcome` does)."""
     fields = {f.name for f in dataclasses.fields(RunRecord)}
     data = res.get("record") or {}
     record = RunRecord(**{"engine": p.engine, "status": "failed", **{k: v for k, v in data.items() if k in fields}})
@@ -232,8 +255,10 @@ def _outcome(p: Prepared, rs: RunStore, res: dict | None) -> Outcome:
                   dict(res.get("timings") or {}))
     if folder is None:
         return out
-    t0 = time.perf_counter()
+    t0, stored_ok = time.perf_counter(), record.status == "ok"
     out = validate(get_adapter(p.engine), p.scenario, out, folder)
     out.timings["reread"] = time.perf_counter() - t0
+    if stored_ok and not out.ok:
+        rs.mark_unreadable(folder, out.record.message)
     return out
 

@@ -35,6 +35,10 @@ from .store import (
 )
 
 _DISCOVERED: dict[tuple[str, str | None], EngineInfo] = {}
+#: statuses of a run that was attempted here and gave no usable result: a failure (``demxval report``
+#: exits 1). "not installed" and "unsupported" are not: no engine was started, the scene or the
+#: machine rules the run out beforehand, and the report lists it as not run here.
+FAILED_STATUSES = frozenset({"failed", "timeout", "unreadable", "blew up"})
 #: how each engine uses more than one core: MPI ranks or OpenMP threads (others: one core)
 PARALLELISM = {"liggghts": "mpi", "lammps": "mpi", "yade": "openmp"}
 #: the MPI launcher for runs on more than one core (override: $DEMXVAL_MPIRUN, e.g. "srun")
@@ -73,6 +77,11 @@ class Outcome:
     @property
     def ok(self) -> bool:
         return self.record.status == "ok" and self.results is not None
+
+    @property
+    def failed(self) -> bool:
+        """True for a run that was attempted and failed (its status is in :data:`FAILED_STATUSES`)."""
+        return self.record.status in FAILED_STATUSES
 
     @property
     def folder(self) -> Path | None:

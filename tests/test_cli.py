@@ -70,3 +70,52 @@ def test_translate_an_unknown_variant_is_a_clear_error(tmp_path, capsys):
     assert main(["translate", "pair-elastic", "--engine", "liggghts", "--out", str(tmp_path / "o"),
                  "--variant", "nope"]) == 2
     assert "has no variant 'nope'" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+# ----------------------------------------------------------------------------- report's exit status
+def _study(name, scenes):
+    """A study of real LIGGGHTS runs of ``scenes`` (callables making a scene), reported as pairs."""
+    from demxval.matrix import Cell
+    from demxval.studies import Study
+    from demxval.studies.pairs import write
+
+    return Study(name, lambda engines, run_cells, store: run_cells([Cell(s(), "liggghts") for s in scenes]), write)
+
+
+@pytest.mark.liggghts
+@pytest.mark.parametrize("case", ["one run fails", "every run times out", "every run ok"])
+def test_report_exits_1_when_a_run_failed_and_still_writes_the_report(liggghts, tmp_path, monkeypatch, capsys,
+                                                                       case):
+    """`demxval report` exits 1 (RUNS_FAILED) when any run failed, timed out, did not read back or blew up,
+    and writes the report all the same; 0 when every run was ok (issue 13, item 11)."""
+    import json
+    import sys
+
+    from runs_helpers import failing_scene
+
+    import demxval.studies as studies
+    from demxval.cli import RUNS_FAILED
+    from demxval.scenarios import load_scenario
+    from demxval.scenarios.transforms import at_fraction
+
+    good = lambda: at_fraction(load_scenario("pair-elastic"), 1 / 25)  # noqa: E731
+    scenes = {"one run fails": [good, failing_scene], "every run times out": [good, good],
+              "every run ok": [good]}[case]
+    module = sys.modules[__name__]
+    monkeypatch.setattr(module, "STUDY_UNDER_TEST", _study("under-test", scenes), raising=False)
+    monkeypatch.setitem(studies.REGISTRY, "under-test", f"{__name__}:STUDY_UNDER_TEST")
+    timeout = "0.001" if case == "every run times out" else "60"
+    code = main(["report", "--suite", "under-test", "--engines", "liggghts", "--out", str(tmp_path / "out"),
+                 "--store", str(tmp_path / "store"), "--timeout", timeout, "--backend", "serial"])
+    err = capsys.readouterr().err
+    runs = json.loads((tmp_path / "out" / "results.json").read_text())["runs"]
+    assert (tmp_path / "out" / "report.html").is_file()
+    if case == "every run ok":
+        assert code == 0 and [r["status"] for r in runs] == ["ok"] and "failed (" not in err
+    elif case == "one run fails":
+        assert code == RUNS_FAILED == 1
+        assert sorted(r["status"] for r in runs) == ["failed", "ok"]
+        assert "demxval report: 1 of 2 run(s) failed (1 failed)" in err
+    else:
+        assert code == RUNS_FAILED and {r["status"] for r in runs} == {"timeout"}
+        assert "demxval report: 1 of 1 run(s) failed (1 timeout)" in err  # the two cells are one run

@@ -157,3 +157,48 @@ def test_an_empty_partial_left_by_a_kill_is_the_stores_own(tmp_path):
     assert [r.state for r in store.entries()] == ["interrupted"]
     store.prune(incomplete=True)
     assert not empty.exists()
+
+
+# ----------------------------------------------------------------------------- a matrix reads back before it counts
+@pytest.mark.liggghts
+@pytest.mark.parametrize("reader", ["fails once", "always fails"])
+def test_a_matrix_counts_a_reused_run_only_once_it_has_read_back(liggghts, tmp_path, monkeypatch, reader):
+    """The issue's "72 ok (72 reused)" beside a results.json saying unreadable: a stored run that does
+    not read back is reported as such and run again (the store's rule), and the counts say what the
+    read-back found."""
+    import io
+
+    from runs_helpers import pair_cells
+
+    from demxval.adapters.liggghts import LiggghtsAdapter
+    from demxval.matrix import run_matrix
+
+    counter = counting_engine(tmp_path, liggghts.argv, monkeypatch)
+    cells, store = pair_cells(2, scenes=("pair-elastic",)), tmp_path / "store"
+    first = run_matrix(cells, store, 60, backend="serial", quiet=True)
+    assert all(o.ok for o in first) and launches(counter) == 2
+    bad = first[0].folder
+    real, calls = LiggghtsAdapter.read_results, []
+
+    def read(self, sc, workdir):
+        if workdir == bad and (reader == "always fails" or not calls):
+            calls.append(workdir)
+            raise OSError("probe0.dump: simulated unreadable record")
+        return real(self, sc, workdir)
+
+    monkeypatch.setattr(LiggghtsAdapter, "read_results", read)
+    log = io.StringIO()
+    again = run_matrix(cells, store, 60, backend="serial", stream=log)
+    text = log.getvalue()
+    assert "stored run did not read back (unreadable: OSError: probe0.dump: simulated" in text
+    assert launches(counter) == 3  # the unreadable run, and only it, ran again
+    assert again[1].ok and again[1].reused
+    summary = text.strip().splitlines()[-1]
+    if reader == "fails once":
+        assert again[0].ok and not again[0].reused
+        assert summary.startswith("2/2 runs: 2 ok (1 reused from the store, 1 new), 0 failed"), summary
+        assert store and RunStore(store).is_complete(bad, first[0].key)
+    else:
+        assert again[0].record.status == "unreadable" and not again[0].ok
+        assert summary.startswith("2/2 runs: 1 ok (1 reused from the store, 0 new), 1 failed"), summary
+        assert [r.state for r in RunStore(store).entries() if r.path == bad] == ["failed"]

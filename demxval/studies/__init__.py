@@ -63,12 +63,31 @@ def get_study(name: str) -> Study:
     return getattr(import_module(module), attr)
 
 
+@dataclass(frozen=True)
+class StudyReport:
+    """What :func:`run_study` did: the report's HTML and every outcome of every matrix the study ran."""
+
+    path: Path
+    outcomes: tuple = ()
+
+    @property
+    def failures(self) -> list:
+        """Outcomes of runs that were attempted and failed (``Outcome.failed``), one per run key."""
+        seen, out = set(), []
+        for o in self.outcomes:
+            if o.failed and (o.key or id(o)) not in seen:
+                seen.add(o.key or id(o))
+                out.append(o)
+        return out
+
+
 def run_study(name: str, out: Path, store: Path, engines: list[str] | None = None, timeout: float = 600.0,
-              **options) -> Path:
-    """Run a registered study and write its report into ``out``; returns the HTML path.
+              **options) -> StudyReport:
+    """Run a registered study and write its report into ``out``.
 
     ``options`` go to :func:`demxval.matrix.run_matrix` (backend, scheduler, workers,
-    cores_per_run, max_cost, yes, ask, quiet, verbose).
+    cores_per_run, max_cost, yes, ask, quiet, verbose). The report is written whatever the runs
+    did; :attr:`StudyReport.failures` says which failed.
     """
     from ..adapters import ENGINES
     from ..matrix import run_matrix
@@ -82,5 +101,12 @@ def run_study(name: str, out: Path, store: Path, engines: list[str] | None = Non
     for e in engines:
         info = discover(e)
         print(f"{e:9s} {info.version if info.available else info.missing}", file=sys.stderr)
-    outcomes = study.run(engines, lambda cells: run_matrix(cells, store, timeout, **options), Path(store))
-    return study.write(outcomes, engines, out)
+    seen: list = []
+
+    def run_cells(cells):
+        outcomes = run_matrix(cells, store, timeout, **options)
+        seen.extend(outcomes)
+        return outcomes
+
+    outcomes = study.run(engines, run_cells, Path(store))
+    return StudyReport(study.write(outcomes, engines, out), tuple(seen))
