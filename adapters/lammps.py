@@ -218,7 +218,7 @@ def deck_lines(sc: Scenario, native: bool = False) -> list[str]:
 
 def pair_lines(sc: Scenario, native: bool = False) -> list[str]:
     """``pair_style granular`` and one ``pair_coeff i j`` per pair of types (i <= j): no mixing."""
-    mats = sc.materials
+    mats = lf.typed_materials(sc)
     lines = ["pair_style granular"]
     for i in range(len(mats)):
         for j in range(i, len(mats)):
@@ -254,7 +254,7 @@ def wall_lines(sc: Scenario, native: bool = False) -> list[str]:
     """
     if not sc.walls:
         return []
-    mats = {k + 1: m for k, m in enumerate(sc.materials)}
+    mats = dict(enumerate(lf.typed_materials(sc), start=1))
     used = particle_types(sc)
     lines = [f"group type{t} type {t}" for t in used] if len(used) > 1 else []
     store = " contacts" if any(p.kind == "walls" for p in sc.probes) else ""
@@ -421,7 +421,7 @@ def staged_wall_lines(sc: Scenario, native: bool = False) -> list[str]:
     `fix wall/gran/region` with the same explicit 4/3 Y* / 8 G* contact words. ``c_fw<j>`` sums,
     over the particles, the x y z force of each of the wall's fixes (3 columns per fix).
     """
-    mats = {k + 1: m for k, m in enumerate(sc.materials)}
+    mats = dict(enumerate(lf.typed_materials(sc), start=1))
     used = particle_types(sc)
     lines = [f"group type{t} type {t}" for t in used] if len(used) > 1 else []
     for j, w in enumerate(sc.walls):

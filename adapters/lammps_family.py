@@ -51,9 +51,18 @@ def num(x: float) -> str:
 
 
 # ----------------------------------------------------------------------------- deck pieces
+def typed_materials(sc: Scenario) -> list:
+    """The scene's materials in atom-type order (type k + 1 is item k): those a particle or a wall uses,
+    in the scenario's order, then the unused ones. LIGGGHTS stops a run whose smallest used type is
+    not 1 ("Atom types must start from 1 for granular simulations", properties.cpp): a scene may
+    list a material nothing is made of first."""
+    used = {p.material for p in sc.particles} | {w.material for w in sc.walls}
+    return [m for m in sc.materials if m.name in used] + [m for m in sc.materials if m.name not in used]
+
+
 def material_types(sc: Scenario) -> dict[str, int]:
-    """Material name -> atom type (1-based, in the scenario's order; walls use them too)."""
-    return {m.name: k + 1 for k, m in enumerate(sc.materials)}
+    """Material name -> atom type (1-based, in :func:`typed_materials` order; walls use them too)."""
+    return {m.name: k + 1 for k, m in enumerate(typed_materials(sc))}
 
 
 def boundary_line(domain: Domain) -> str:

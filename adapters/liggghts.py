@@ -139,8 +139,9 @@ def _per_pair(n: int, value: float) -> str:
 
 def material_lines(sc: Scenario) -> list[str]:
     """Stiffness range switches and the ``fix property/global`` material tables."""
-    n = len(sc.materials)
-    moduli = [m.youngs_modulus for m in sc.materials]
+    mats = lf.typed_materials(sc)
+    n = len(mats)
+    moduli = [m.youngs_modulus for m in mats]
     damping = sc.contact.damping
     lines = []
     if max(moduli) > HARD_ABOVE:
@@ -150,7 +151,7 @@ def material_lines(sc: Scenario) -> list[str]:
     lines += [
         "fix m_youngs all property/global youngsModulus peratomtype " + " ".join(lf.num(y) for y in moduli),
         "fix m_poisson all property/global poissonsRatio peratomtype "
-        + " ".join(lf.num(m.poisson_ratio) for m in sc.materials),
+        + " ".join(lf.num(m.poisson_ratio) for m in mats),
         "fix m_restitution all property/global coefficientRestitution "
         + _per_pair(n, mapping.liggghts_restitution(damping.restitution if damping else None)),
         "fix m_friction all property/global coefficientFriction " + _per_pair(n, sc.contact.friction),

@@ -4,20 +4,17 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 
 import numpy as np
 import pytest
 from demxval.adapters import get_adapter, mapping, staged
 from demxval.adapters.base import UnsupportedFeatures, execute
 from demxval.adapters.pybullet import SETTINGS_FILE, STAGE_OUTPUT
-from demxval.scenarios import library_path, load_scenario, scenario_from_dict
+from demxval.scenarios import load_scenario, scenario_from_dict
 from demxval.reports.tolerances import WALL_STRESS
 from demxval.scenarios.packing import read_packing, write_packing
+from demxval.studies.packings import BOX, small_box
 
-BOX = "oedo-box-smoke-55kpa"
-#: mean packing fraction at the end of the box scenes' approach (their header comment)
-APPROACH_FRACTION = 0.49
 #: A servo step recomputed from the recorded force: the same doubles through the same formula,
 #: apart from the wall position's rounding (a few ulps of ~1e-3 m, 1e-18 m, against steps of 1e-8 m).
 ROUND_OFF = 1e-9
@@ -198,23 +195,6 @@ def test_a_packed_bead_may_press_into_a_side_wall_on_the_domain_face():
         scenario_from_dict(data, "test")
     data["sources"] = [{"kind": "packing"}]
     assert scenario_from_dict(data, "test").particles[i].position[0] < data["particles"][i]["radius"]
-
-
-def small_box(count: int = 40, top: float = 6e-3):
-    """The library's walled box with ``count`` beads under a top wall at ``top`` [m]: the same walls,
-    contact, timestep and stages, the approach shortened to end at the library's mean packing
-    fraction (APPROACH_FRACTION). 40 beads make a column two to three beads high: ~1.3e5 steps,
-    ~1 min on pybullet, where the library's 200 beads take 8-17 min (docs/protocols.md)."""
-    lib = load_scenario(BOX)
-    data = tomllib.loads(library_path(BOX).read_text())
-    data["particle_sets"][0]["count"] = count
-    data["domain"]["hi"][1] = top + 1e-3
-    next(w for w in data["walls"] if w["name"] == "top")["point"][1] = top
-    solids = count * np.mean(4 / 3 * math.pi * lib.radii() ** 3)  # the same mix of radii
-    end = solids / (lib.cross_section(lib.wall("top")) * APPROACH_FRACTION)
-    data["stages"][0]["duration"] = (top - end) / lib.stages[0].walls["top"].motion.velocity
-    data["meta"]["name"] = f"{BOX}-{count}"
-    return scenario_from_dict(data, f"{BOX} with {count} beads", library_path(BOX).parent)
 
 
 @pytest.mark.pybullet

@@ -56,6 +56,8 @@ from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
+import numpy as np
+
 from ..matrix import Cell
 from ..metrics.theory.emt import walton
 from ..scenarios import Scenario, library_path, scenario_from_dict
@@ -95,6 +97,30 @@ def packing_scene(size: str, tag: str, seed: int, path: Path | None = None) -> S
         ps["seed"] = int(seed)
     data["meta"]["name"] = f"{data['meta']['name']}-s{seed}"
     return scenario_from_dict(data, str(path), path.parent)
+
+
+#: mean packing fraction at the end of the walled boxes' approach (their header comment)
+BOX_APPROACH_FRACTION = 0.49
+BOX = "oedo-box-smoke-55kpa"
+
+
+def small_box(count: int = 40, top: float = 6e-3, seed: int = 1) -> Scenario:
+    """The library's walled box with ``count`` beads (generated from ``seed``) under a top wall at
+    ``top`` [m]: the same walls, contact, timestep and stages, the approach shortened to end at the
+    library's mean packing fraction (:data:`BOX_APPROACH_FRACTION`). 40 beads make a column two to
+    three beads high: ~1.3e5 steps, ~1 min on pybullet, where the library's 200 beads take 8-17 min
+    (docs/protocols.md). Named ``oedo-box-smoke-55kpa-<count>`` (``-s<seed>`` for another seed)."""
+    lib = library_path(BOX)
+    data = tomllib.loads(lib.read_text())
+    data["particle_sets"][0].update(count=int(count), seed=int(seed))
+    data["domain"]["hi"][1] = top + 1e-3
+    next(w for w in data["walls"] if w["name"] == "top")["point"][1] = top
+    full = scenario_from_dict(tomllib.loads(lib.read_text()), str(lib), lib.parent)
+    solids = count * float(np.mean(4 / 3 * math.pi * full.radii() ** 3))  # the same mix of radii
+    end = solids / (full.cross_section(full.wall("top")) * BOX_APPROACH_FRACTION)
+    data["stages"][0]["duration"] = (top - end) / full.stages[0].walls["top"].motion.velocity
+    data["meta"]["name"] = f"{BOX}-{count}" + (f"-s{seed}" if seed != 1 else "")
+    return scenario_from_dict(data, f"{BOX} with {count} beads", lib.parent)
 
 
 def servo_of(scenario: Scenario):
