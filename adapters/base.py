@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import ClassVar, Literal
 
 from ..scenarios import Scenario
+from .mpi import private_session
 from .results import Results
 
 Level = Literal["exact", "approximated", "unsupported"]
@@ -218,12 +219,13 @@ def execute(job: Job, info: EngineInfo, workdir: Path, timeout: float = 600.0) -
     write_job(job, workdir)
     argv = [a for part in job.argv for a in (info.argv if part == "{engine}" else (part,))]
     rec = RunRecord(job.engine, "ok", str(workdir), argv, info.version)
-    env = {**os.environ, **job.env}
     t0 = time.perf_counter()
-    with open(workdir / "stdout.log", "wb") as out, open(workdir / "stderr.log", "wb") as err:
+    with open(workdir / "stdout.log", "wb") as out, open(workdir / "stderr.log", "wb") as err, \
+            private_session(job.env) as job_env:
         try:
             proc = subprocess.Popen(argv, cwd=workdir, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                    env=env, start_new_session=True, preexec_fn=_die_with_parent)
+                                    env={**os.environ, **job_env}, start_new_session=True,
+                                    preexec_fn=_die_with_parent)
         except OSError as exc:
             rec.status, rec.message = "failed", f"could not start {argv[0]!r}: {exc}"
             return rec

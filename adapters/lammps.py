@@ -15,7 +15,7 @@ from ..scenarios import Scenario, physics
 from ..scenarios.model import Material, Wall
 from . import lammps_family as lf
 from . import mapping
-from .mpi import mpi_env
+from .mpi import SESSION_BASE, mpi_env
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
 from .results import WALL_COLUMNS, Results
 
@@ -99,7 +99,8 @@ class LammpsAdapter(Adapter):
         """
         with tempfile.TemporaryDirectory(prefix="demxval-lammps-") as scratch:
             proc = subprocess.run([*argv, "-log", "none", "-h"], cwd=scratch, capture_output=True, text=True,
-                                  timeout=60, stdin=subprocess.DEVNULL, env={**os.environ, **mpi_env()})
+                                  timeout=60, stdin=subprocess.DEVNULL,
+                                  env={**os.environ, **mpi_env(), SESSION_BASE: scratch})
         text = proc.stdout + proc.stderr
         match = _HELP_BANNER.search(text)
         if not match:

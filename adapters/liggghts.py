@@ -15,7 +15,7 @@ import pandas as pd
 from ..scenarios import Scenario
 from . import lammps_family as lf
 from . import mapping
-from .mpi import mpi_env
+from .mpi import SESSION_BASE, mpi_env
 from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
 from .results import WALL_COLUMNS, Results
 
@@ -74,7 +74,8 @@ class LiggghtsAdapter(Adapter):
         """Version from the banner of ``liggghts -h`` (run in a scratch folder, no log file)."""
         with tempfile.TemporaryDirectory(prefix="demxval-liggghts-") as scratch:
             proc = subprocess.run([*argv, "-log", "none", "-h"], cwd=scratch, capture_output=True, text=True,
-                                  timeout=60, stdin=subprocess.DEVNULL, env={**os.environ, **mpi_env()})
+                                  timeout=60, stdin=subprocess.DEVNULL,
+                                  env={**os.environ, **mpi_env(), SESSION_BASE: scratch})
         match = _VERSION.search(proc.stdout + proc.stderr)
         if not match:
             raise AdapterError(f"no 'LIGGGHTS (Version ...)' banner from {' '.join(argv)} -h "

@@ -176,3 +176,24 @@ def test_a_run_on_several_ranks_listens_on_loopback_only(lammps, tag, tmp_path):
     assert out.ok, out.record.message
     assert all(cmd == "mpirun" for _pid, cmd, _a, _p in s.exposed)  # the engine ranks themselves do not listen
     check(s)
+
+
+def test_every_openmpi_start_keeps_its_session_in_a_folder_of_its_own(lammps, tmp_path):
+    """Isolated singletons share /tmp/ompi.<host>.<uid>/jf.0/1 and race on it (one start in ~360 failed
+    MPI_Init with six at once): each run gets a private session base, removed when it ends."""
+    import glob
+    import tempfile
+
+    from demxval.adapters.mpi import SESSION_BASE, mpi_env, private_session
+    from demxval.runner import run_scenario
+    from demxval.scenarios import load_scenario
+
+    with private_session(mpi_env()) as env:
+        base = env[SESSION_BASE]
+        assert os.path.isdir(base) and base.startswith(tempfile.gettempdir())
+    assert not os.path.exists(base)
+    with private_session({"OMP_NUM_THREADS": "1"}) as other:
+        assert SESSION_BASE not in other  # not an OpenMPI start: nothing added
+    before = set(glob.glob(os.path.join(tempfile.gettempdir(), "demxval-ompi-*")))
+    assert run_scenario(load_scenario("pair-elastic"), "lammps", tmp_path / "store").ok
+    assert set(glob.glob(os.path.join(tempfile.gettempdir(), "demxval-ompi-*"))) <= before
