@@ -152,3 +152,70 @@ PACKINGS = (WALL_STRESS, PACKING_FRACTION_ENGINES, MODULI_ENGINES)
 RESONANCE = (TIMESTEP_PEAK, LINEARITY_FREQUENCY)
 REGRESS = (REGRESS_DETERMINISTIC, REGRESS_PACKING, REGRESS_COORDINATION, HERTZ_PEAKS, RESTITUTION, WALL_STRESS,
            PACKING_FRACTION_ENGINES)
+
+# ----------------------------------------------------------------------------- invariance checks
+TRANSLATED_CONTACT = Tolerance(
+    "invariance_translation_contact", 1e-8,
+    "every single-contact metric of a scene against the same scene translated (scenarios.transforms.SHIFT, "
+    "coordinates up to L = 5.3 cm); relative, angles absolute in rad; force histories relative to the peak",
+    "Translation changes nothing but the round-off of the positions: a coordinate of magnitude L is "
+    "held to u L (u = 2^-53, 5.9e-18 m at L = 5.3 cm) where the scene's own are held to 4e-20 m, and "
+    "every metric is a difference of positions on the scale of the peak overlap delta_max (or a "
+    "velocity change driven by it). A single elastic contact does not amplify errors, so after N steps "
+    "they are at most N u L / delta_max: 9e-9 for the study's scenes (N <= 204 steps, delta_max >= "
+    "1.3e-7 m: plane-oblique at 65 deg, T_c/100); 1e-8. Output is read at 17 digits (1e-17 L).",
+)
+
+REORDERED_CONTACT = Tolerance(
+    "invariance_reordered_contact", 1e-10,
+    "every single-contact metric of a scene against the same scene with its particles permuted, its "
+    "materials relabelled or its axes turned; relative, angles absolute in rad",
+    "The same numbers go through the same operations, in another order at most: a pair has one "
+    "contact, so no force sum changes order; what may are the three-term sums of dot products and "
+    "norms (components in another order after turning the axes), a rounding of u |x| per step on the "
+    "scene's own coordinates |x| <= 4e-4 m: N u |x| / delta_max <= 7e-11 (N <= 204, delta_max >= "
+    "1.3e-7 m); 1e-10. Bit-identical results are what an engine that treats axes, particles and types "
+    "alike gives.",
+)
+
+INVARIANCE_FRACTION = Tolerance(
+    "invariance_packing_fraction", 1.7e-2,
+    "packing fraction of the periodic smoke cell against its twin (any check), absolute",
+    "A packing parts from its twin after a few collisions: the twin's round-off differs (translation, "
+    "turned axes), or the order of its force sums does (permutation, on an engine that sums in particle "
+    "order), and the granular gas of the approach amplifies the difference to whole diameters by the "
+    "end of it (the report's divergence table). So the two are two samples of one ensemble: "
+    "per-particle comparison means nothing, and what is compared is ensemble metrics of the final "
+    "packing. Two samples differ with standard deviation sqrt(2) sigma; sigma, the seed-to-seed spread "
+    "of the packing fraction (seeds 1-6, bench/packing_spread.py --scene smoke), is 0.0025 (LIGGGHTS), "
+    "0.0036 (LAMMPS), 0.0054 (YADE), pooled 0.0040 (six samples each: the engines' spreads agree within "
+    "their ~30 % uncertainty), so 3 sqrt(2) sigma = 0.017: a pair of samples exceeds it with probability "
+    "0.3 % if normal. A larger difference is another packing: the check fails.",
+    absolute=True,
+)
+
+INVARIANCE_COORDINATION = Tolerance(
+    "invariance_coordination", 0.50,
+    "coordination number Z of the periodic smoke cell against its twin (any check), absolute",
+    "As for the packing fraction, the twin is another sample of the ensemble: Z's seed-to-seed spread "
+    "(seeds 1-6, bench/packing_spread.py --scene smoke) is 0.094 (LIGGGHTS), 0.132 (LAMMPS), 0.122 "
+    "(YADE), pooled 0.117; 3 sqrt(2) x 0.117 = 0.50.",
+    absolute=True,
+)
+
+INVARIANCE_BOX_FRACTION = Tolerance(
+    "invariance_box_packing_fraction", 4.0e-2,
+    "packing fraction of the 40-bead walled box against its twin (any check), absolute",
+    "As for the periodic cell (invariance_packing_fraction), but 40 beads two to three deep scatter "
+    "much more: the seed-to-seed spread (seeds 1-8, bench/packing_spread.py --scene box-40) is 0.0081 "
+    "(LIGGGHTS), 0.0111 (LAMMPS), 0.0087 (YADE), pooled 0.0094, so 3 sqrt(2) sigma = 0.040 (pybullet's "
+    "spread not measured: 3-10 min a run here; its twins are judged by the others'). This catches a "
+    "gross asymmetry (a wall or the servo on the wrong side, a lost axis), not a subtle one. The box's "
+    "coordination is shown, not judged: its spread (0.3-0.67, pooled 0.49) is a third of its value "
+    "(Z ~ 1.7), so no bound on it says anything.",
+    absolute=True,
+)
+
+#: the invariance report's tolerances
+INVARIANCE = (TRANSLATED_CONTACT, REORDERED_CONTACT, INVARIANCE_FRACTION, INVARIANCE_COORDINATION,
+              INVARIANCE_BOX_FRACTION, WALL_STRESS)

@@ -23,6 +23,8 @@ REGISTRY = {
     "packings": "demxval.studies.packings:PACKINGS",
     "packings-smoke": "demxval.studies.packings:SMOKE",
     "packings-paper": "demxval.studies.packings:PAPER",
+    "invariance": "demxval.studies.invariance:STUDY",
+    "invariance-smoke": "demxval.studies.invariance:SMOKE",
 }
 #: `demxval report` without --suite: the first look
 DEFAULT = "quick"

@@ -1,5 +1,5 @@
-"""The default study, the first look: pairs, then packings-smoke, each reported in its sub-folder,
-``report.html`` their index."""
+"""The default study, the first look: pairs, packings-smoke, then invariance-smoke (whose base runs are
+the first two parts' own), each reported in its sub-folder, ``report.html`` their index."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 from . import Study, get_study
 
 #: the parts of the first look, each a study of its own
-QUICK_PARTS = ("pairs", "packings-smoke")
+QUICK_PARTS = ("pairs", "packings-smoke", "invariance-smoke")
 
 
 def run(engines: list[str], run_cells, store: Path) -> list[tuple[str, list]]:
@@ -24,4 +24,4 @@ def write(parts, engines: list[str], out: Path) -> Path:
                         for part, outcomes in parts], out)
 
 
-STUDY = Study("quick", run, write, "the first look: pairs + packings-smoke")
+STUDY = Study("quick", run, write, "the first look: pairs + packings-smoke + invariance-smoke")
