@@ -20,6 +20,7 @@ import time
 
 
 def start(engine: str, private: bool) -> subprocess.Popen:
+    """``engine -log none -h`` with the harness's MPI environment (and a session base of its own)."""
     from demxval.adapters.mpi import SESSION_BASE, mpi_env
 
     env = {**os.environ, **mpi_env()}
@@ -33,6 +34,7 @@ def start(engine: str, private: bool) -> subprocess.Popen:
 
 
 def failures(engine: str, rounds: int, at_once: int, private: bool) -> int:
+    """Starts that failed MPI_Init on a mkdir, over ``rounds`` of ``at_once`` concurrent starts."""
     import shutil
 
     failed = 0

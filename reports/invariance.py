@@ -86,6 +86,7 @@ def contact_rows(t) -> list[dict]:
 
 # ============================================================================ packings
 def packing_values(o) -> dict:
+    """The packings report's metrics of a preparation run's final packing, and the steps it took."""
     row = packing_row(o)
     stages = o.results.meta.get("stages") or []
     row["steps"] = int(stages[-1]["end_step"]) if stages and stages[-1].get("end_step") is not None else math.nan
