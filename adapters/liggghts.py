@@ -82,6 +82,9 @@ class LiggghtsAdapter(Adapter):
         Limit("restitution", "contact.damping.restitution", f"{RESTITUTION_ABOVE:g} < e <= 1", "unsupported",
               "LIGGGHTS stops at its first run: '0.05 < coefficientRestitution <= 1 required' (global_properties.cpp); "
               "e = 0 (perfectly plastic) is out", lambda sc: _low_restitution(sc)),
+        Limit("poisson_ratio", "materials.poisson_ratio", "0 <= nu < 0.5", "unsupported",
+              "LIGGGHTS stops at its first run: '0 <= poissonsRatio <= 0.5 required' (global_properties.cpp); "
+              "an auxetic (negative nu) material is out", lambda sc: _negative_poisson(sc)),
         Limit("stiffness_switches", "materials.youngs_modulus", f"{SOFT_BELOW:g} Pa <= Y <= {HARD_ABOVE:g} Pa without "
               "a switch", "note", "LIGGGHTS refuses moduli outside [5e6, 1e9] Pa in SI units unless told: the deck "
               "says hard_particles yes above 1e9 Pa, soft_particles yes below 5e6 Pa (a rigid wall's stand-in "
@@ -367,6 +370,11 @@ def check_moving_walls(sc: Scenario) -> None:
 def _low_restitution(sc: Scenario) -> str | None:
     d = sc.contact.damping
     return f"e = {d.restitution:g}" if d is not None and not d.restitution > RESTITUTION_ABOVE else None
+
+
+def _negative_poisson(sc: Scenario) -> str | None:
+    bad = [f"{m.name}: nu = {m.poisson_ratio:g}" for m in sc.materials if m.poisson_ratio < 0]
+    return "; ".join(bad) or None
 
 
 def _switched_moduli(sc: Scenario) -> str | None:

@@ -114,6 +114,29 @@ def test_liggghts_own_bound_is_the_declared_one(liggghts, tmp_path):
     assert above.status == "ok"
 
 
+def auxetic(nu: float):
+    """The rigid-floor scene with Poisson's ratio nu for its beads."""
+    sc = floor(None)
+    return sc.with_changes(materials=[m.model_dump() | {"poisson_ratio": nu} for m in sc.materials])
+
+
+def test_liggghts_refuses_an_auxetic_material_before_translation():
+    with pytest.raises(UnsupportedFeatures) as err:
+        get_adapter("liggghts").translate(auxetic(-0.2))
+    assert "materials.poisson_ratio" in str(err.value) and "nu = -0.2" in str(err.value)
+    get_adapter("liggghts").translate(auxetic(0.0))
+    for engine in ("yade", "lammps", "pybullet"):
+        get_adapter(engine).translate(auxetic(-0.2))
+
+
+@pytest.mark.liggghts
+def test_liggghts_own_poisson_bound_is_the_declared_one(liggghts, tmp_path):
+    adapter = get_adapter("liggghts")
+    below = execute(adapter.write_inputs(auxetic(-1e-6)), liggghts, tmp_path / "below", timeout=120)
+    assert below.status == "failed" and "0 <= poissonsRatio <= 0.5 required" in below.log_tail
+    assert execute(adapter.write_inputs(auxetic(0.0)), liggghts, tmp_path / "at", timeout=120).status == "ok"
+
+
 @pytest.mark.lammps
 @pytest.mark.liggghts
 def test_lammps_runs_at_its_reach_as_liggghts_does(lammps, liggghts, tmp_path):
