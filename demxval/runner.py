@@ -155,7 +155,7 @@ def run_scenario(scenario: Scenario, engine: str, store: Path | RunStore, *, var
         return Outcome(scenario, engine, prep.early, variant)
     if store.is_complete(store.folder(prep.identity), prep.key):
         out = load_outcome(prep, store, reused=True)
-        if out.ok:
+        if out.record.status in FINAL_STATUSES:  # ok, or a kept blow-up (a result too)
             return out  # else: marked unreadable by load_outcome, and run again now
     store.ensure_writable()
     record, results, provenance, timings = execute_run(prep, store, timeout=timeout, cores=cores)
