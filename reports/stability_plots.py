@@ -6,9 +6,11 @@ import numpy as np
 import pandas as pd
 
 from . import html
-from .plots import plt, style
+from .html import cached_figure, pyplot
+from .plots import style
 
 
+@cached_figure
 def stability_map(maps: pd.DataFrame, family: str):
     """Critical dt / T_R (geometric middle of the bracket, the bracket as error bar) over the family's
     parameter, one line per engine; open brackets drawn as arrows from their closed end."""
@@ -16,6 +18,7 @@ def stability_map(maps: pd.DataFrame, family: str):
 
     fam = get_family(family)
     rows = maps[maps["family"] == family]
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     for k, (engine, g) in enumerate(rows.groupby("engine")):
         st = style(engine.split("[")[0])
@@ -40,9 +43,11 @@ def stability_map(maps: pd.DataFrame, family: str):
     return fig
 
 
+@cached_figure
 def work_precision(rows: pd.DataFrame, title: str):
     """|error| against the engine's loop time, log-log, one line per engine (and metric) through the
     timesteps in order (so that timing noise shows as a step back in time, not as a reordered curve)."""
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     order = "steps_per_contact" if "steps_per_contact" in rows else "fraction"
     ascending = order == "steps_per_contact"
