@@ -113,18 +113,24 @@ def _metric_rows(o, ev, predicted: dict) -> list[dict]:
     return rows
 
 
-def _theory(o, cache: dict):
-    """The scene's reference (or why none) and the timestep errors an exact engine makes, once per scene.
+def reference(scenario):
+    """The scene's reference and why there is none (one of them is None).
 
     The reference depends on the physical scene only, not on its timestep: it is computed once per
     physical scene and kept in the run store's derived values (:mod:`demxval.derived`)."""
-    from ..metrics.discrete import timestep_errors
     from ..metrics.evaluation import reference_or_reason
+
+    return derived.current().get("reference", reference_scene(scenario), lambda: reference_or_reason(scenario),
+                                 derived.REFERENCE_CODE)
+
+
+def _theory(o, cache: dict):
+    """The scene's reference (or why none) and the timestep errors an exact engine makes, once per scene."""
+    from ..metrics.discrete import timestep_errors
 
     key = o.scenario.content_hash()
     if key not in cache:
-        ref, why = derived.current().get("reference", reference_scene(o.scenario),
-                                         lambda: reference_or_reason(o.scenario), derived.REFERENCE_CODE)
+        ref, why = reference(o.scenario)
         cache[key] = (ref, why, timestep_errors(ref, o.scenario.dt) if ref is not None else {})
     return cache[key]
 

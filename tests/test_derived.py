@@ -98,9 +98,10 @@ def test_a_kept_reference_is_the_computed_one(tmp_path):
 
     sc = load_scenario("plane-oblique")
     with derived.use(tmp_path):
-        kept = reference(sc)
+        kept, why = reference(sc)
+        assert kept is not None and not why
     with derived.use(tmp_path) as d:  # another report: read from the store
-        again = reference(at_fraction(sc, 1 / 50))
+        again, _ = reference(at_fraction(sc, 1 / 50))
         assert d.stats == {"memory": 0, "stored": 1, "computed": 0}
     fresh = reference_for(sc)
     assert again.measurements == fresh.measurements == kept.measurements
@@ -144,6 +145,8 @@ def test_a_runs_parsed_results_are_kept_at_commit_and_read_back_instead_of_parsi
         fresh = get_adapter(o.engine).read_results(o.scenario, o.folder)
         stored = derived.stored_results(store, o.key)
         pd.testing.assert_frame_equal(stored.particles, fresh.particles)
+        # what the harness adds when it reads a run (demxval.runner.validate), judged once at commit
+        assert stored.meta.pop("health")["blew_up"] is False and stored.meta.pop("startup_time") >= 0
         assert stored.meta == fresh.meta
         assert str(tmp_path).encode() not in pickle.dumps(stored)  # no folder in it: a store can move
     for path in kept:
