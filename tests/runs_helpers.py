@@ -21,12 +21,14 @@ def pair_cells(n_per_scene: int = 3, scenes=("pair-elastic", "plane-elastic"), e
 
 def counting_engine(tmp: Path, real_argv: tuple[str, ...], monkeypatch) -> Path:
     """Point $DEMXVAL_LIGGGHTS at a wrapper that appends a line to a counter file for every engine
-    run (``-in`` given; not for version probes) and then execs the real LIGGGHTS. Returns the
+    run (``-in`` given; not for version probes) and then execs the real LIGGGHTS (starved of memory
+    for the :func:`failing_scene`). Returns the
     counter file; :func:`launches` reads it."""
     counter = tmp / "launches.txt"
     script = tmp / "liggghts-counting"
     script.write_text("#!/bin/sh\n"
                       'case " $* " in *" -in "*) echo "$$ $PWD" >> "$DEMXVAL_TEST_COUNTER";; esac\n'
+                      f'case "$PWD" in *{STARVED}*) ulimit -v 60000;; esac\n'
                       f'exec {" ".join(real_argv)} "$@"\n')
     script.chmod(script.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
     monkeypatch.setenv("DEMXVAL_LIGGGHTS", str(script))
@@ -46,10 +48,15 @@ def frames(outcomes) -> dict:
     return {o.key: o.results.particles for o in outcomes}
 
 
+#: the scene name whose runs :func:`counting_engine` starves of memory
+STARVED = "pair-starved"
+
+
 def failing_scene():
-    """A real LIGGGHTS failure that is no blow-up: LIGGGHTS refuses a restitution of 0.01 (it needs
-    0.05 < e <= 1) and stops with exit code 1 before the first step. (A blow-up, such as beads
-    leaving the box, is a final result that the store keeps: :data:`demxval.runner.FINAL_STATUSES`.)"""
-    sc = load_scenario("pair-damped")
-    return sc.with_changes(meta={"name": "pair-refused"},
-                           contact={"friction": sc.contact.friction, "damping": {"restitution": 0.01}})
+    """A scene LIGGGHTS accepts but whose run really crashes: :func:`counting_engine` starts LIGGGHTS
+    for it under a 60 MB address-space limit (``ulimit -v``), so MPI's start-up aborts and LIGGGHTS
+    exits with code 1 before its first step, as on a machine out of memory. No input check can
+    foresee that (an input LIGGGHTS refuses is refused before any run: the adapters' ``limits``);
+    a blow-up, such as beads leaving the box, is a final result that the store keeps instead
+    (:data:`demxval.runner.FINAL_STATUSES`)."""
+    return at_fraction(load_scenario("pair-damped"), 1 / 50).with_changes(meta={"name": STARVED})

@@ -137,16 +137,15 @@ def test_library_scenes_are_always_loaded_from_the_library(tmp_path, monkeypatch
     assert load_scenario(tmp_path / "pair-elastic").contact.friction == 0.9  # a path is a path
 
 
-def test_cost_and_regress_take_library_scenes(tmp_path, monkeypatch):
-    """They (and the suites) name scenes by bare name: a same-named local file or folder changes nothing."""
-    from demxval.cost import bench_scene
+def test_regress_takes_library_scenes(tmp_path, monkeypatch):
+    """They name scenes by bare name: a same-named local file or folder changes nothing."""
     from demxval.studies.regress import scenario_path
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "pair-elastic").write_text("not a scenario")
     (tmp_path / "oedo-smoke-55kpa").mkdir()
-    assert bench_scene(4, 100).meta.name.startswith("pair-elastic") or bench_scene(4, 100).particles
     assert scenario_path("oedo-smoke-55kpa") == library_path("oedo-smoke-55kpa")
+    assert scenario_path("pair-elastic") == library_path("pair-elastic")
 
 
 def test_validate_and_translate_say_when_a_bare_name_is_a_local_file(tmp_path):
