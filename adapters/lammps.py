@@ -16,7 +16,8 @@ from ..scenarios.model import Material, Wall
 from . import lammps_family as lf
 from . import mapping
 from .mpi import SESSION_BASE, mpi_env
-from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
+from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
+from .layers import cell_plan
 from .results import WALL_COLUMNS, Results
 
 DECK = "in.lammps"
@@ -58,6 +59,7 @@ class LammpsAdapter(Adapter):
         "wall.plane": Support("exact", "fix wall/gran granular xplane/yplane/zplane: R* = R, infinite "
                                        "mass; explicit hertz 4/3 Y* (this version's wall hertz/material "
                                        "uses Y* = E / (2 (1 - nu)))"),
+        "wall.rigid": Support("exact", "the wall fix's explicit 4/3 Y* and 8 G* from the particle's material alone"),
         "periodic": EXACT,
         "damping.tensile_allowed": Support("approximated", _DAMPED_SLIP),
         "damping.tensile_clamped": Support("approximated", _DAMPED_SLIP + "; clamped by limit_damping"),
@@ -82,7 +84,24 @@ class LammpsAdapter(Adapter):
         "stage.until": Support("exact", "runs of check_every steps from the stage start, each followed by "
                                         "if/jump on the conditions (fix halt would check multiples of N from "
                                         "step 0, not from the stage start)"),
+        "stage.drag": Support("exact", "a fix viscous per distinct gamma on its own group, created before the only "
+                                       "init; each stage moves the particles to its gamma's group (group clear / "
+                                       "union): bit for bit fix viscous, at no cost beyond it (callgrind)"),
+        "wall.chirp": Support("exact", "region plane moved by d = the chirp formula of the step "
+                                       "(mapping.chirp_expression); contacts see LAMMPS' backward-difference "
+                                       "wall velocity, as for wall.oscillation"),
+        "probe.layers": Support("exact", "chunks from an atomfile of each particle's cell (adapters/layers.py), "
+                                         "assigned once; compute reduce/chunk sums the coordinate per cell in one "
+                                         "pass; a one-atom dump of the sums at 17 digits every `every` steps; " +
+                                         "per step at 900 beads sampled every 20 steps: +0.78 % for 2 layers, +2.9 % for 54 slabs (callgrind; bench/bench_layers.py)"),
     }
+    limits: ClassVar[tuple[Limit, ...]] = (
+        Limit("restitution", "contact.damping.restitution", f"e >= {mapping.lammps_tsuji_min_restitution():.4f}",
+              "unsupported", "damping tsuji turns its input d into alpha(d) <= alpha(0) = 1.2728, the damping of "
+              f"e = {mapping.lammps_tsuji_min_restitution():.4f} (alpha = sqrt(5) beta(e)): no input damps more, and "
+              "this LAMMPS has no other damping of LIGGGHTS' form; e = 0 (perfectly plastic) is out",
+              lambda sc: _beyond_tsuji(sc)),
+    )
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LAMMPS' own restitution input: damping tsuji fed the scene's e itself "
                           "(rebound 0.965 for e = 0.95), tangential factor as mapped",
@@ -126,18 +145,25 @@ class LammpsAdapter(Adapter):
             raise ValueError(f"lammps has no variant {variant!r}; it has: {sorted(self.variants)}")
         self.check(scenario)
         native = variant == "native_damping"
+        plan = cell_plan(scenario)
+        extra = {} if plan is None else {CELLS_FILE: cells_file(plan)}
         if scenario.stages:
             deck = "\n".join(staged_deck_lines(scenario, native)) + "\n"
             outputs = (lf.STAGES_FILE, *(lf.stage_dump(k) for k in range(len(scenario.stages))),
                        *(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind == "particles"))
         else:
             deck = "\n".join(deck_lines(scenario, native=native)) + "\n"
-            outputs = tuple(lf.probe_file(k) for k in range(len(scenario.probes)))
-        return Job(self.name, {DECK: deck, lf.DATA_FILE: lf.data_file(scenario)},
+            outputs = tuple(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind != "layers")
+        outputs += lf.layer_outputs(scenario)
+        return Job(self.name, {DECK: deck, lf.DATA_FILE: lf.data_file(scenario), **extra},
                    ("{engine}", "-in", DECK, "-log", LOG, "-echo", "screen", "-nocite"), outputs,
                    mpi_env())
 
     # ---------------------------------------------------------------- reading
+    def log_events(self, scenario: Scenario, workdir: Path) -> list:
+        """Lost atoms (with the first step a dump lost them), dangerous builds and warnings of the log."""
+        return lf.log_events(scenario, Path(workdir), self.name)
+
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:
         """Canonical tables from the probe dumps; :class:`ReadError` if any is missing or short.
 
@@ -147,6 +173,11 @@ class LammpsAdapter(Adapter):
         if scenario.stages:
             return read_staged(scenario, workdir)
         return lf.probe_results(scenario, workdir, self.name, wall_table, _logged_version(workdir))
+
+
+def _beyond_tsuji(sc: Scenario) -> str | None:
+    d = sc.contact.damping
+    return f"e = {d.restitution:g}" if d is not None and d.restitution < mapping.lammps_tsuji_min_restitution() else None
 
 
 def missing_styles(help_text: str) -> list[str]:
@@ -178,15 +209,17 @@ def _damping(sc: Scenario, native: bool) -> tuple[float | None, str]:
     return d, " limit_damping" if damping.tensile == "clamped" else ""
 
 
-def contact_words(sc: Scenario, a: Material, b: Material, explicit: bool, native: bool = False) -> str:
+def contact_words(sc: Scenario, a: Material, b: Material | None, explicit: bool, native: bool = False) -> str:
     """Model keywords of one contact kind (a pair_coeff's or a wall fix's).
 
     ``explicit=False`` and ``a == b``: ``hertz/material E d nu ... mindlin NULL`` (LAMMPS computes
-    Y* and G*); otherwise ``hertz 4/3 Y* d ... mindlin 8 G*`` from our effective moduli. Undamped:
-    d = 0 with the default viscoelastic model (no damping at all) and tangential factor 0.
+    Y* and G*); otherwise ``hertz 4/3 Y* d ... mindlin 8 G*`` from our effective moduli (``b=None``:
+    a rigid wall, Y* and G* of ``a`` alone). Undamped: d = 0 with the default viscoelastic model
+    (no damping at all) and tangential factor 0.
     """
-    y_star = physics.effective_youngs_modulus(a.youngs_modulus, a.poisson_ratio, b.youngs_modulus, b.poisson_ratio)
-    g_star = physics.effective_shear_modulus(a.youngs_modulus, a.poisson_ratio, b.youngs_modulus, b.poisson_ratio)
+    other = () if b is None else (b.youngs_modulus, b.poisson_ratio)
+    y_star = physics.effective_youngs_modulus(a.youngs_modulus, a.poisson_ratio, *other)
+    g_star = physics.effective_shear_modulus(a.youngs_modulus, a.poisson_ratio, *other)
     d, limit = _damping(sc, native)
     x = 0.0 if d is None else mapping.lammps_tangential_damping_factor(y_star, g_star)
     d_word = lf.num(0.0 if d is None else d)
@@ -213,8 +246,64 @@ def deck_lines(sc: Scenario, native: bool = False) -> list[str]:
         *lf.body_force_lines(sc),
         *lf.integrate_lines(sc),
         *lf.output_lines(sc, wall_attributes(sc), "format line"),
+        *layer_sum_lines(cell_plan(sc)),
+        *lf.layer_lines(sc, cell_plan(sc), "format line"),
         *lf.run_lines(sc),
     ]
+
+
+# ----------------------------------------------------------------------------- layers probes
+#: per particle its cell number (adapters/layers.py), an atomfile read by `variable ... atomfile`
+CELLS_FILE = "layers.cells"
+
+
+def cells_file(plan) -> str:
+    """The atomfile of the cells: a count line, then ``id cell`` per atom (0: in no cell)."""
+    return f"{plan.cell.size}\n" + "".join(f"{i + 1} {int(c)}\n" for i, c in enumerate(plan.cell))
+
+
+def layer_sum_lines(plan) -> list[str]:
+    """LAMMPS' cell sums: chunks from the cells atomfile, assigned once (``ids once``, cell 0 discarded),
+    and `compute reduce/chunk` summing the axis coordinate per chunk in one pass into ``c_dx_lsum``.
+    The data file stays as it is (no molecule ID, no other atom style)."""
+    if plan is None:
+        return []
+    return [f"variable dx_cell atomfile {CELLS_FILE}",
+            "compute dx_lch all chunk/atom v_dx_cell nchunk once ids once compress no discard yes",
+            f"compute dx_lx all property/atom {'xyz'[plan.axis]}",
+            f"compute {lf.LAYER_SUMS} all reduce/chunk dx_lch sum c_dx_lx"]
+
+
+def staged_drag_lines(sc: Scenario) -> list[str]:
+    """Per-stage drag (feature stage.drag): a `fix viscous` per distinct gamma, each on its own group,
+    created before the only init; stage 0's group holds every particle, the others none, and each
+    stage that changes gamma moves the particles to its group (:func:`_stage_drag_lines`): bit for bit
+    fix viscous in every stage, one masked loop per fix per step. (An atom-style `fix addforce`, the
+    other way that needs no new fix, costs 29 % of every step at 900 beads: callgrind.)"""
+    if "stage.drag" not in sc.features():
+        return []
+    gammas = lf.stage_gammas(sc)
+    lines = []
+    for j, g in enumerate(_drag_values(gammas)):
+        lines += [f"group dx_drag{j} {'union all' if g == gammas[0] else 'empty'}", f"fix drag{j} dx_drag{j} viscous {lf.num(g)}"]
+    return lines
+
+
+def _drag_values(gammas: list[float]) -> list[float]:
+    """The distinct non-zero drag coefficients of the stages, in order of first use."""
+    return list(dict.fromkeys(g for g in gammas if g))
+
+
+def _stage_drag_lines(sc: Scenario, k: int) -> list[str]:
+    """Stage k's drag: every particle into the group of its gamma (none for 0), if it differs from the previous stage's."""
+    if "stage.drag" not in sc.features():
+        return []
+    gammas = lf.stage_gammas(sc)
+    if k == 0 or gammas[k] == gammas[k - 1]:
+        return []
+    values = _drag_values(gammas)
+    return [f"group dx_drag{j} clear" for j in range(len(values))] + (
+        [f"group dx_drag{values.index(gammas[k])} union all"] if gammas[k] else [])
 
 
 def pair_lines(sc: Scenario, native: bool = False) -> list[str]:
@@ -262,9 +351,14 @@ def wall_lines(sc: Scenario, native: bool = False) -> list[str]:
     for j, w in enumerate(sc.walls):
         for fix_id, t in wall_fix_ids(sc, j):
             group = "all" if len(used) == 1 else f"type{t}"
-            words = contact_words(sc, mats[t], sc.material(w.material), True, native)
+            words = contact_words(sc, mats[t], _wall_material(sc, w), True, native)
             lines.append(f"fix {fix_id} {group} wall/gran granular {words} {_plane(w)}{store}")
     return lines
+
+
+def _wall_material(sc: Scenario, w: Wall) -> Material | None:
+    """A wall's material, ``None`` for a rigid wall (its stiffness is then the particle's alone)."""
+    return None if w.rigid else sc.material(w.material)
 
 
 def wall_attributes(sc: Scenario) -> list[str]:
@@ -318,7 +412,7 @@ def moved_axes(sc: Scenario, j: int) -> list[int]:
         if ctl is None:
             continue
         m = ctl.motion
-        if ctl.servo is not None or (m is not None and (m.velocity or m.amplitude)):
+        if ctl.servo is not None or (m is not None and (m.velocity or m.oscillates)):
             axes.add(w.axis)
         if m is not None:
             axes.update(a for a in range(3) if a != w.axis and m.tangential_velocity[a])
@@ -381,8 +475,9 @@ def _displacement(sc: Scenario, k: int, j: int, a: int, current: bool) -> str:
         return f"{base}+f_s{k}_int[{2 * m + (2 if current else 1)}]"
     if ctl is not None and ctl.motion is not None:
         mo = ctl.motion
-        if a == w.axis and (mo.velocity or mo.amplitude):
-            return f"{base}+" + mapping.lammps_motion_expression(mo.velocity, mo.amplitude, mo.frequency, tau)
+        if a == w.axis and (mo.velocity or mo.oscillates):
+            chirp = None if mo.chirp is None else mapping.chirp_arguments(mo.chirp, stage.duration)
+            return f"{base}+" + mapping.lammps_motion_expression(mo.velocity, mo.amplitude, mo.frequency, tau, chirp)
         if a != w.axis and mo.tangential_velocity[a]:
             return f"{base}+{lf.num(mo.tangential_velocity[a])}*{tau}"
     return base
@@ -435,7 +530,7 @@ def staged_wall_lines(sc: Scenario, native: bool = False) -> list[str]:
             lines.append(f"region w{j} plane {point} {normal} side in units box move {move}")
         for fix_id, t in wall_fix_ids(sc, j):
             group = "all" if len(used) == 1 else f"type{t}"
-            words = contact_words(sc, mats[t], sc.material(w.material), True, native)
+            words = contact_words(sc, mats[t], _wall_material(sc, w), True, native)
             where = f"wall/gran/region granular {words} region w{j}" if axes else f"wall/gran granular {words} {_plane(w)}"
             lines.append(f"fix {fix_id} {group} {where} contacts")
         cols = " ".join(f"f_{fid}[{c}]" for fid, _ in wall_fix_ids(sc, j) for c in (2, 3, 4))
@@ -526,6 +621,7 @@ def _stage_setup_lines(sc: Scenario, k: int) -> list[str]:
         lines += [f"variable s{k}_n{m} equal f_s{k}_int[{2 * m + 1}]+{lf.num(sc.dt)}*{_servo_velocity(sc, k, j)}",
                   f"variable s{k}_o{m} equal f_s{k}_int[{2 * m + 1}]"]
     lines += [f"variable r{j}d atom {_displacement(sc, k, j, sc.walls[j].axis, True)}" for j in _normal_moving(sc)]
+    lines += _stage_drag_lines(sc, k)
     r = lf.record_every(sc, stage)
     lines.append(f"variable rnext equal v_s{k}_t0+{r}*(floor((step-v_s{k}_t0)/{r})+1)")
     if stage.until is not None:
@@ -579,11 +675,14 @@ def staged_deck_lines(sc: Scenario, native: bool = False) -> list[str]:
         *pair_lines(sc, native),
         *staged_wall_lines(sc, native),
         *lf.body_force_lines(sc),
+        *staged_drag_lines(sc),
         *lf.integrate_lines(sc),
         *servo_integrator_lines(sc),
         *monitor_lines(sc),
         *record_lines(sc),
         *lf.particle_output_lines(sc, "format line"),
+        *layer_sum_lines(cell_plan(sc)),
+        *lf.layer_lines(sc, cell_plan(sc), "format line"),
         "run 0 post no",
         f'print "start $(step) {_record(sc, None)}" file {lf.STAGES_FILE} screen no',
         *[ln for k in range(len(sc.stages)) for ln in stage_lines(sc, k)],
@@ -627,8 +726,8 @@ def _wall_rows(sc: Scenario, step: int, record: list[float], stage: str) -> list
 
 def _dump_records(sc: Scenario, path: Path) -> list[tuple[int, list[float]]]:
     """The records dump: (step, record) with d = 0 filled in for walls that never move."""
-    if not path.exists():
-        return []  # no stage lasted a record interval
+    if not path.exists() or path.stat().st_size == 0:
+        return []  # no stage lasted a record interval (the dump file is opened, never written)
     steps, cols, data = lf.read_dump(path, "lammps")
     moving = _normal_moving(sc)
     out = []

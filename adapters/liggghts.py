@@ -16,13 +16,16 @@ from ..scenarios import Scenario
 from . import lammps_family as lf
 from . import mapping
 from .mpi import SESSION_BASE, mpi_env
-from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
+from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support
+from .layers import cell_plan
 from .results import WALL_COLUMNS, Results
 
 DECK = "in.liggghts"
 LOG = "log.liggghts"
 #: LIGGGHTS refuses Young's moduli outside [5e6, 1e9] Pa in SI unless told the particles are so
 HARD_ABOVE, SOFT_BELOW = 1e9, 5e6
+#: LIGGGHTS refuses coefficientRestitution <= this ("0.05 < coefficientRestitution <= 1 required")
+RESTITUTION_ABOVE = 0.05
 _VERSION = re.compile(r"LIGGGHTS \(Version (LIGGGHTS-\S+ [0-9][\w.]*)")
 #: how a wall that a stage moves is driven (see "staged protocols" below)
 _MOVING = ("a mesh plane spanning the cross-section (bit for bit the forces of a primitive plane, except on a "
@@ -40,6 +43,9 @@ class LiggghtsAdapter(Adapter):
         "sphere": EXACT,
         "hertz_mindlin": EXACT,
         "wall.plane": Support("exact", "fix wall/gran primitive: R* = R, infinite mass"),
+        "wall.rigid": Support("exact", "the wall's atom type gets the stand-in material of mapping.rigid_wall_stand_in "
+                                       "(Y_w = 2^60 Y/(1 - nu^2), nu_w = 0), whose compliance is below half an ulp "
+                                       "of the particle's: Y* and G* are the particle's alone to the last bit"),
         "periodic": EXACT,
         "damping.tensile_allowed": EXACT,
         "damping.tensile_clamped": Support("exact", "limitForce on"),
@@ -59,7 +65,35 @@ class LiggghtsAdapter(Adapter):
         "wall.shear": Support("exact", _MOVING + "the mesh translates in its plane (periodic images follow): "
                                        "the same forces as fix wall/gran ... shear"),
         "stage.until": Support("exact", "loop of `run check_every` + `if` on an inlined condition + `jump`"),
+        "stage.drag": Support("exact", "a telescoping sum of fix viscous: a fix of each change of gamma on a group "
+                                       "that takes every particle when its stage starts (groups only grow in "
+                                       "LIGGGHTS, no fix is created between stages): bit for bit fix viscous "
+                                       "until the first change, within an ulp of the force after it; no cost "
+                                       "beyond fix viscous (callgrind)"),
+        "wall.chirp": Support("exact", _MOVING + "per-step velocity [d(t_n+1) - d(t_n)] / dt of the chirp "
+                                       "formula (mapping.chirp_expression), so the wall sits on d(t) at every step"),
+        "probe.layers": Support("exact", "each particle's cell (adapters/layers.py) as its molecule ID (atom_style "
+                                         "hybrid sphere molecular: the same forces, bit for bit), summed per "
+                                         "molecule by compute atom/molecule in one pass; a one-atom dump of the "
+                                         "sums at 17 digits every `every` steps; " +
+                                         "per step at 900 beads sampled every 20 steps: +0.75 % for 2 layers, +3.7 % for 54 slabs (callgrind; bench/bench_layers.py)"),
     }
+    limits: ClassVar[tuple[Limit, ...]] = (
+        Limit("restitution", "contact.damping.restitution", f"{RESTITUTION_ABOVE:g} < e <= 1", "unsupported",
+              "LIGGGHTS stops at its first run: '0.05 < coefficientRestitution <= 1 required' (global_properties.cpp); "
+              "e = 0 (perfectly plastic) is out", lambda sc: _low_restitution(sc)),
+        Limit("poisson_ratio", "materials.poisson_ratio", "0 <= nu < 0.5", "unsupported",
+              "LIGGGHTS stops at its first run: '0 <= poissonsRatio <= 0.5 required' (global_properties.cpp); "
+              "an auxetic (negative nu) material is out", lambda sc: _negative_poisson(sc)),
+        Limit("stiffness_switches", "materials.youngs_modulus", f"{SOFT_BELOW:g} Pa <= Y <= {HARD_ABOVE:g} Pa without "
+              "a switch", "note", "LIGGGHTS refuses moduli outside [5e6, 1e9] Pa in SI units unless told: the deck "
+              "says hard_particles yes above 1e9 Pa, soft_particles yes below 5e6 Pa (a rigid wall's stand-in "
+              "material is above); the contact law is the same", lambda sc: _switched_moduli(sc)),
+        Limit("moving_walls", "stages.walls", "at most two moving walls, facing each other along one axis",
+              "unsupported", "LIGGGHTS has one mesh wall fix, whose store_force sums all meshes per particle: two "
+              "moving walls are told apart by the side of their midplane a particle is on",
+              lambda sc: moving_walls_problem(sc)),
+    )
     variants: ClassVar[dict[str, str]] = {
         "native_damping": "LIGGGHTS' own coefficientRestitution input: the same number as the "
                           "harness mapping (LIGGGHTS defines the reference damping model), so the "
@@ -91,7 +125,8 @@ class LiggghtsAdapter(Adapter):
         """
         if variant is not None and variant not in self.variants:
             raise ValueError(f"liggghts has no variant {variant!r}; it has: {sorted(self.variants)}")
-        files = {lf.DATA_FILE: lf.data_file(scenario)}
+        plan = cell_plan(scenario)
+        files = {lf.DATA_FILE: lf.data_file(scenario, None if plan is None else plan.cell, len(atom_types(scenario)))}
         if scenario.stages:
             deck = "\n".join(staged_deck_lines(scenario)) + "\n"
             files.update({mesh_file(j): stl_text(scenario, scenario.walls[j]) for j in moving_walls(scenario)})
@@ -100,12 +135,17 @@ class LiggghtsAdapter(Adapter):
                        *(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind == "particles"))
         else:
             deck = "\n".join(deck_lines(scenario)) + "\n"
-            outputs = tuple(lf.probe_file(k) for k in range(len(scenario.probes)))
+            outputs = tuple(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind != "layers")
+        outputs += lf.layer_outputs(scenario)
         return Job(self.name, {DECK: deck, **files},
                    ("{engine}", "-in", DECK, "-log", LOG, "-echo", "screen", "-nocite"), outputs,
                    mpi_env())
 
     # ---------------------------------------------------------------- reading
+    def log_events(self, scenario: Scenario, workdir: Path) -> list:
+        """Lost atoms (with the first step a dump lost them), dangerous builds and warnings of the log."""
+        return lf.log_events(scenario, Path(workdir), self.name)
+
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:
         """Canonical tables from the probe dumps; :class:`ReadError` if any is missing or short."""
         workdir = Path(workdir)
@@ -117,9 +157,10 @@ class LiggghtsAdapter(Adapter):
 # ----------------------------------------------------------------------------- deck sections
 def deck_lines(sc: Scenario) -> list[str]:
     """The whole deck, section by section; every command is for something the scene has."""
+    plan = cell_plan(sc)
     return [
         lf.title_line(sc),
-        *lf.header_lines(sc),
+        *lf.header_lines(sc, atom_style(plan)),
         "communicate single vel yes",
         *lf.read_data_lines(),
         *lf.neighbor_lines(sc),
@@ -129,8 +170,34 @@ def deck_lines(sc: Scenario) -> list[str]:
         *lf.body_force_lines(sc),
         *lf.integrate_lines(sc),
         *lf.output_lines(sc, wall_attributes(sc), "format"),
+        *layer_sum_lines(sc, plan),
+        *lf.layer_lines(sc, plan, "format"),
         *lf.run_lines(sc),
     ]
+
+
+# ----------------------------------------------------------------------------- layers probes
+def atom_style(plan) -> str:
+    """``sphere``, or with layers probes ``hybrid sphere molecular``: the molecule ID carries the cell."""
+    return "sphere" if plan is None else "hybrid sphere molecular"
+
+
+def layer_sum_lines(sc: Scenario, plan) -> list[str]:
+    """LIGGGHTS' cell sums (adapters/layers.py): each particle's cell is its molecule ID, read from the
+    data file (0: in no cell); `compute atom/molecule` sums the axis coordinate per molecule in one
+    pass over the particles, molecules 1..C in order (every one is occupied), into ``c_dx_lsum``.
+
+    LIGGGHTS 3.8 has no chunks, and its groups (at most 32) cannot hold 60 slabs; the molecular
+    sub-style changes no force (bit-identical runs). All of it costs +0.75 % per step for 2 layers and
+    +3.7 % for 54 slabs sampled every 20 steps at 900 beads (callgrind; bench/bench_layers.py), the
+    hybrid atoms' communication included.
+    """
+    if plan is None:
+        return []
+    a = "xyz"[plan.axis]
+    return [f"group dx_lay molecule <> 1 {plan.n_cells}",
+            f"compute dx_lx dx_lay property/atom {a}",
+            f"compute {lf.LAYER_SUMS} dx_lay atom/molecule c_dx_lx"]
 
 
 def _per_pair(n: int, value: float) -> str:
@@ -138,11 +205,36 @@ def _per_pair(n: int, value: float) -> str:
     return f"peratomtypepair {n} " + " ".join([lf.num(value)] * (n * n))
 
 
+#: the key of :func:`atom_types` for the stand-in material of rigid walls (not a material name)
+RIGID = "(rigid)"
+
+
+def atom_types(sc: Scenario) -> dict[str, int]:
+    """Atom type of each material, and of the rigid walls' stand-in (:data:`RIGID`) after them if any."""
+    types = lf.material_types(sc)
+    return {**types, RIGID: len(types) + 1} if any(w.rigid for w in sc.walls) else types
+
+
+def type_moduli(sc: Scenario) -> list[tuple[float, float]]:
+    """(Y, nu) of each atom type: the materials (in :func:`lf.typed_materials` order), then :func:`mapping.rigid_wall_stand_in` for rigid walls."""
+    moduli = [(m.youngs_modulus, m.poisson_ratio) for m in lf.typed_materials(sc)]
+    if RIGID in atom_types(sc):
+        used = {p.material for p in sc.particles}
+        moduli.append(mapping.rigid_wall_stand_in([(m.youngs_modulus, m.poisson_ratio) for m in sc.materials
+                                                   if m.name in used]))
+    return moduli
+
+
+def wall_type(sc: Scenario, w) -> int:
+    """Atom type a wall's fix gives its contacts: its material's, or the rigid stand-in's."""
+    return atom_types(sc)[RIGID if w.rigid else w.material]
+
+
 def material_lines(sc: Scenario) -> list[str]:
     """Stiffness range switches and the ``fix property/global`` material tables."""
-    mats = lf.typed_materials(sc)
-    n = len(mats)
-    moduli = [m.youngs_modulus for m in mats]
+    table = type_moduli(sc)
+    n = len(table)
+    moduli = [y for y, _ in table]
     damping = sc.contact.damping
     lines = []
     if max(moduli) > HARD_ABOVE:
@@ -151,8 +243,7 @@ def material_lines(sc: Scenario) -> list[str]:
         lines.append("soft_particles yes")
     lines += [
         "fix m_youngs all property/global youngsModulus peratomtype " + " ".join(lf.num(y) for y in moduli),
-        "fix m_poisson all property/global poissonsRatio peratomtype "
-        + " ".join(lf.num(m.poisson_ratio) for m in mats),
+        "fix m_poisson all property/global poissonsRatio peratomtype " + " ".join(lf.num(nu) for _, nu in table),
         "fix m_restitution all property/global coefficientRestitution "
         + _per_pair(n, mapping.liggghts_restitution(damping.restitution if damping else None)),
         "fix m_friction all property/global coefficientFriction " + _per_pair(n, sc.contact.friction),
@@ -184,10 +275,9 @@ def pair_lines(sc: Scenario) -> list[str]:
 
 def wall_lines(sc: Scenario) -> list[str]:
     """One primitive plane per wall (fix ids ``wall0``, ``wall1``...: no scenario name in the deck)."""
-    types = lf.material_types(sc)
     store = " store_force yes" if any(p.kind == "walls" for p in sc.probes) else ""
     return [
-        f"fix wall{j} all wall/gran {_models(sc)} primitive type {types[w.material]} "
+        f"fix wall{j} all wall/gran {_models(sc)} primitive type {wall_type(sc, w)} "
         f"{'xyz'[w.axis]}plane {lf.num(w.offset)}{store}{_limit_force(sc)}"
         for j, w in enumerate(sc.walls)
     ]
@@ -256,8 +346,8 @@ def moving_walls(sc: Scenario) -> list[int]:
             (st.walls[w.name].servo is not None or st.walls[w.name].motion is not None) for st in sc.stages)]
 
 
-def check_moving_walls(sc: Scenario) -> None:
-    """Raise :class:`AdapterError` unless the moving walls can have separate forces.
+def moving_walls_problem(sc: Scenario) -> str | None:
+    """The moving walls LIGGGHTS cannot tell apart, in words (None if it can).
 
     LIGGGHTS allows one mesh wall fix, whose `store_force` sums all meshes per particle: two
     meshes are told apart by which side of their midplane a particle is, so they must be normal to
@@ -266,9 +356,35 @@ def check_moving_walls(sc: Scenario) -> None:
     moving = moving_walls(sc)
     if len(moving) > 2 or len({sc.walls[j].axis for j in moving}) > 1 or (
             len(moving) == 2 and sc.walls[moving[0]].sign == sc.walls[moving[1]].sign):
-        names = [sc.walls[j].name for j in moving]
-        raise AdapterError(f"liggghts: walls {names} move in some stage; LIGGGHTS has one mesh wall fix, so at most "
-                           "two moving walls facing each other along one axis are supported")
+        return f"walls {[sc.walls[j].name for j in moving]} move in some stage"
+    return None
+
+
+def check_moving_walls(sc: Scenario) -> None:
+    """Raise :class:`AdapterError` unless the moving walls can have separate forces (:func:`moving_walls_problem`)."""
+    problem = moving_walls_problem(sc)
+    if problem:
+        raise AdapterError(f"liggghts: {problem}; LIGGGHTS has one mesh wall fix, so at most two moving walls facing "
+                           "each other along one axis are supported")
+
+
+def _low_restitution(sc: Scenario) -> str | None:
+    d = sc.contact.damping
+    return f"e = {d.restitution:g}" if d is not None and not d.restitution > RESTITUTION_ABOVE else None
+
+
+def _negative_poisson(sc: Scenario) -> str | None:
+    bad = [f"{m.name}: nu = {m.poisson_ratio:g}" for m in sc.materials if m.poisson_ratio < 0]
+    return "; ".join(bad) or None
+
+
+def _switched_moduli(sc: Scenario) -> str | None:
+    """Which switch the deck emits for this scene's moduli (None: neither)."""
+    moduli = [y for y, _ in type_moduli(sc)]
+    parts = [f"{word} yes for Y = {y:.4g} Pa" for word, y, on in (
+        ("hard_particles", max(moduli), max(moduli) > HARD_ABOVE), ("soft_particles", min(moduli), min(moduli) < SOFT_BELOW))
+        if on]
+    return "; ".join(parts) or None
 
 
 def stl_text(sc: Scenario, w) -> str:
@@ -315,15 +431,15 @@ def _mask(sc: Scenario, j: int) -> str:
 
 def _wall_fix_lines(sc: Scenario) -> list[str]:
     """A primitive plane per fixed wall, a mesh per moving wall, and the one wall fix of the meshes."""
-    types, moving = lf.material_types(sc), moving_walls(sc)
+    moving = moving_walls(sc)
     lines = []
     for j, w in enumerate(sc.walls):
         if j in moving:
             point = " ".join(lf.num(x) for x in w.point)
-            lines.append(f"fix mesh{j} all mesh/surface/stress file {mesh_file(j)} type {types[w.material]} "
+            lines.append(f"fix mesh{j} all mesh/surface/stress file {mesh_file(j)} type {wall_type(sc, w)} "
                          f"reference_point {point}")
         else:
-            lines.append(f"fix wall{j} all wall/gran {_models(sc)} primitive type {types[w.material]} "
+            lines.append(f"fix wall{j} all wall/gran {_models(sc)} primitive type {wall_type(sc, w)} "
                          f"{'xyz'[w.axis]}plane {lf.num(w.offset)} store_force yes{_limit_force(sc)}")
     if moving:
         meshes = " ".join(f"mesh{j}" for j in moving)
@@ -458,10 +574,33 @@ def _velocity(sc: Scenario, stage, j: int) -> list[str]:
         normal = mapping.liggghts_servo_velocity_expression(_stress(sc, j), s.stress, s.k, s.max_velocity)
     elif ctl.motion is not None:
         m = ctl.motion
-        normal = mapping.liggghts_motion_velocity_expression(m.velocity, m.amplitude, m.frequency, sc.dt, "v_dx_s0")
+        chirp = None if m.chirp is None else mapping.chirp_arguments(m.chirp, stage.duration)
+        normal = mapping.liggghts_motion_velocity_expression(m.velocity, m.amplitude, m.frequency, sc.dt, "v_dx_s0",
+                                                             chirp)
         out = [lf.num(v) for v in m.tangential_velocity]
     out[w.axis] = normal if w.sign > 0 or normal == "0.0" else f"(-{normal})"
     return out
+
+
+def staged_drag_lines(sc: Scenario) -> list[str]:
+    """Per-stage drag (feature stage.drag) as a telescoping sum of `fix viscous`: stage 0's gamma on all
+    particles, and for each later stage whose gamma changes a fix of the difference (negative when it
+    falls) on a group that starts empty and takes every particle when that stage starts (LIGGGHTS'
+    groups only grow, and no fix may be created after the set-up). In stage k the fixes add up to
+    -gamma_k v: bit for bit fix viscous until the first change, within an ulp of the force after it.
+    An atom-style `fix addforce` would be exact but costs 14 % of every step at 900 beads (callgrind)."""
+    if "stage.drag" not in sc.features():
+        return []
+    gammas = lf.stage_gammas(sc)
+    lines = [f"fix drag all viscous {lf.num(gammas[0])}"] if gammas[0] else []
+    for k in _drag_changes(gammas):
+        lines += [f"group dx_drag{k} id 0", f"fix drag{k} dx_drag{k} viscous {lf.num(gammas[k] - gammas[k - 1])}"]
+    return lines
+
+
+def _drag_changes(gammas: list[float]) -> list[int]:
+    """The stages after the first whose drag differs from the stage before."""
+    return [k for k in range(1, len(gammas)) if gammas[k] != gammas[k - 1]]
 
 
 def _end_line(k: int, how: str) -> str:
@@ -492,6 +631,8 @@ def stage_lines(sc: Scenario, k: int) -> list[str]:
              "variable dx_s0 equal ${dx_step}",
              f"variable dx_next equal v_dx_s0+{r}*(floor((step-v_dx_s0)/{r})+1)"]
     lines.append(f"variable dx_k equal {k}")
+    if "stage.drag" in sc.features() and k in _drag_changes(lf.stage_gammas(sc)):
+        lines.append(f"group dx_drag{k} union all")
     if stage.until is not None:
         lines.append(f"variable dx_done equal {until_expression(sc, stage)}")
     fmt = _format(len(lf.STATE_ATTRIBUTES))
@@ -501,10 +642,16 @@ def stage_lines(sc: Scenario, k: int) -> list[str]:
 
 
 def staged_deck_lines(sc: Scenario) -> list[str]:
-    """The deck of a staged scene: the pair decks' set-up, the walls, `run 0`, then stage after stage."""
+    """The deck of a staged scene: the pair decks' set-up, the walls, `run 0`, then stage after stage.
+
+    The layer variables come before every variable that a stage redefines (LIGGGHTS moves a
+    redefined variable to the end of its list, and computes and dumps keep the index they found at
+    the one set-up).
+    """
+    plan = cell_plan(sc)
     return [
         lf.title_line(sc),
-        *lf.header_lines(sc),
+        *lf.header_lines(sc, atom_style(plan)),
         "communicate single vel yes",
         *lf.read_data_lines(),
         *lf.neighbor_lines(sc),
@@ -512,7 +659,10 @@ def staged_deck_lines(sc: Scenario) -> list[str]:
         *pair_lines(sc),
         *staged_wall_lines(sc),
         *lf.body_force_lines(sc),
+        *staged_drag_lines(sc),
         *lf.integrate_lines(sc),
+        *layer_sum_lines(sc, plan),
+        *lf.layer_lines(sc, plan, "format"),
         *monitor_lines(sc),
         *lf.particle_output_lines(sc, "format"),
         "run 0 post no",
@@ -535,9 +685,9 @@ def read_stage_log(sc: Scenario, path: Path) -> list[dict]:
 
 def _records(sc: Scenario, path: Path, single: bool) -> tuple[np.ndarray, np.ndarray]:
     """Steps and record rows (columns of :func:`record_attributes` after ``id``) of a record dump."""
-    if single or path.exists():
+    if single or (path.exists() and path.stat().st_size > 0):
         steps, cols, data = lf.read_dump(path, "liggghts")
-    else:  # no stage was as long as its record interval
+    else:  # no stage was as long as its record interval (the dump file is opened, never written)
         return np.zeros(0, np.int64), np.zeros((0, len(record_attributes(sc)) - 1))
     if cols != record_attributes(sc) or data.shape[1] != 1 or (single and steps.size != 1):
         raise ReadError(f"{path}: not a wall record of this scene (columns {cols}, {data.shape[1]} atoms)")

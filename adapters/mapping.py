@@ -13,6 +13,72 @@ import math
 from ..scenarios import physics
 from .lammps_family import num
 
+# ----------------------------------------------------------------------------- wall drives (decks)
+# The chirp of a `motion.chirp` as a formula of LIGGGHTS' and LAMMPS' equal-style variables (the same
+# syntax in both): the one place the decks get it from. The Python runners evaluate the same
+# formula, with the same constants in the same order, in engine_scripts/stage_rules.py
+# (chirp_constants, motion_offset); tests/test_resonance_inputs.py keeps the two equal.
+
+def chirp_arguments(chirp, duration: float) -> dict:
+    """A scenario chirp (``Motion.chirp``) over a stage of ``duration`` T as the plain keyword
+    arguments of :func:`chirp_expression` (but ``tau``), which are also the Python runners' settings."""
+    return {"start": chirp.start, "stop": chirp.stop, "duration": float(duration),
+            "velocity_amplitude": chirp.velocity_amplitude, "amplitude": chirp.amplitude}
+
+
+def chirp_constants(start: float, stop: float, duration: float, velocity_amplitude: float | None,
+                    amplitude: float | None) -> tuple[float, float, float, float, float]:
+    """``(c, f0, k, w0, q)`` of ``d(t) = c / (f0 + k t) * sin(w0 t + q t^2)`` (constant velocity
+    amplitude V0: ``c = V0 / (2 pi)``) or ``d(t) = c sin(w0 t + q t^2)`` (constant amplitude A: ``c =
+    A``, ``k = 0`` unused): ``k = (f1 - f0) / T``, ``w0 = 2 pi f0``, ``q = pi k``.
+
+    The chirp ``d(t) = a(t) sin(phi(t))``, ``phi(t) = 2 pi (f0 t + (f1 - f0) t^2 / (2 T))`` (phase of
+    the instantaneous frequency ``f(t) = f0 + (f1 - f0) t / T``), ``a(t) = V0 / (2 pi f(t))`` or A,
+    written with constants computed once (``stage_rules.chirp_constants`` computes the same ones).
+    """
+    k = (float(stop) - float(start)) / float(duration)
+    w0, q = 2.0 * math.pi * float(start), math.pi * k
+    c = float(velocity_amplitude) / (2.0 * math.pi) if velocity_amplitude is not None else float(amplitude)
+    return c, float(start), k, w0, q
+
+
+def chirp_expression(start: float, stop: float, duration: float, tau: str, velocity_amplitude: float | None = None,
+                     amplitude: float | None = None) -> str:
+    """Deck formula of a chirp's displacement along the wall normal at stage time ``tau`` (a formula) [m].
+
+    ``c/(f0+k*tau)*sin(w0*tau+q*tau*tau)`` (constant velocity amplitude) or ``c*sin(w0*tau+q*tau*tau)``
+    (constant displacement amplitude), constants from :func:`chirp_constants`; ``duration`` T is the
+    stage's. Evaluated left to right, as Python evaluates ``stage_rules.motion_offset``.
+    """
+    c, f0, k, w0, q = chirp_constants(start, stop, duration, velocity_amplitude, amplitude)
+    wave = f"sin({num(w0)}*{tau}+{num(q)}*{tau}*{tau})"
+    return f"{num(c)}/({num(f0)}+{num(k)}*{tau})*{wave}" if velocity_amplitude is not None else f"{num(c)}*{wave}"
+
+
+# ----------------------------------------------------------------------------- rigid walls
+# A `rigid = true` wall adds no compliance to Y* and G* (physics.effective_youngs_modulus with no
+# second body). LAMMPS and pybullet are given the effective stiffness itself; LIGGGHTS and YADE
+# compute Y* and G* from two materials, so a rigid wall gets a stand-in material whose compliance
+# is below half an ulp of every particle's: adding it changes no bit of the sums.
+
+#: the stand-in's compliance is at most this fraction of the stiffest particle material's
+RIGID_COMPLIANCE_FRACTION = 2.0**-60
+
+
+def rigid_wall_stand_in(particle_moduli: list[tuple[float, float]]) -> tuple[float, float]:
+    """Young's modulus and Poisson ratio of the material standing for a rigid wall: ``(Y_w, 0)``.
+
+    ``Y_w = 2^60 max_i Y_i / (1 - nu_i^2)`` over the particle materials ``(Y_i, nu_i)``, so the
+    wall's compliance ``1 / Y_w`` is at most ``2^-60`` of every particle's ``(1 - nu_i^2) / Y_i``
+    (and its shear compliance ``4 / Y_w`` at most ``2^-58`` of ``2 (2 - nu)(1 + nu) / Y``): below half
+    an ulp (2^-53), so ``(1 - nu^2)/Y + 1/Y_w`` rounds to ``(1 - nu^2)/Y`` and the engine's Y*, G*
+    are the rigid wall's to the last bit (YADE's form ``Y_a Y_b / ((1 - nu_a^2) Y_b + ...)`` to
+    1-2 ulp). 8e28 Pa for glass (65 GPa, nu = 0.25).
+    """
+    stiffest = max(y / (1.0 - nu**2) for y, nu in particle_moduli)
+    return stiffest / RIGID_COMPLIANCE_FRACTION, 0.0
+
+
 # ----------------------------------------------------------------------------- LIGGGHTS
 # (LIGGGHTS section)
 # LIGGGHTS' `pair_style gran model hertz tangential history` is the reference model of the study
@@ -36,7 +102,7 @@ def liggghts_restitution(e: float | None) -> float:
     """
     if e is None:
         return LIGGGHTS_ELASTIC_RESTITUTION
-    physics.beta_from_restitution(e)  # validates 0 < e <= 1
+    physics.beta_from_restitution(e)  # validates 0 <= e <= 1 (the adapter's limits refuse e <= 0.05)
     return float(e)
 
 
@@ -90,20 +156,24 @@ def liggghts_servo_velocity_expression(stress: str, target: float, gain: float, 
 
 
 def liggghts_motion_velocity_expression(velocity: float, amplitude: float, frequency: float | None,
-                                        dt: float, start: str) -> str:
+                                        dt: float, start: str, chirp: dict | None = None) -> str:
     """Normal wall velocity that makes a `linear/variable` mesh follow ``d(t)`` step by step.
 
-    ``d(t) = velocity t + amplitude sin(2 pi frequency t)`` from the stage start. The mesh moves
-    by ``v dt`` in step n + 1 (where `step` reads n + 1), so ``v = [d(m dt) - d((m - 1) dt)] / dt``
+    ``d(t) = velocity t + amplitude sin(2 pi frequency t)`` from the stage start, or ``velocity t``
+    plus a chirp (``chirp``: the keyword arguments of :func:`chirp_expression` but ``tau``). The mesh
+    moves by ``v dt`` in step n + 1 (where `step` reads n + 1), so ``v = [d(m dt) - d((m - 1) dt)] / dt``
     with ``m = step - start``: ``velocity + amplitude (sin(w m) - sin(w (m - 1))) / dt``,
-    ``w = 2 pi frequency dt``, and the wall sits on ``d`` at every step (up to round-off).
-    ``start`` is the formula of the stage's first step.
+    ``w = 2 pi frequency dt`` (a chirp: ``(chirp(m dt) - chirp((m - 1) dt)) / dt``), and the wall sits
+    on ``d`` at every step (up to round-off). ``start`` is the formula of the stage's first step.
     """
     v = num(velocity)
+    m = f"(step-{start})"
+    if chirp is not None:
+        now, before = (chirp_expression(tau=f"({n}*{num(dt)})", **chirp) for n in (m, f"({m}-1)"))
+        return f"({v}+({now}-{before})/{num(dt)})"
     if not amplitude:
         return v
     w = num(2.0 * math.pi * float(frequency) * float(dt))
-    m = f"(step-{start})"
     return f"({v}+{num(float(amplitude) / float(dt))}*(sin({w}*{m})-sin({w}*({m}-1))))"
 
 # ----------------------------------------------------------------------------- YADE
@@ -391,6 +461,16 @@ def lammps_tsuji_target_alpha(e: float) -> float:
     return math.sqrt(5.0) * physics.beta_from_restitution(e)
 
 
+def lammps_tsuji_min_restitution() -> float:
+    """The smallest restitution ``damping tsuji`` can reproduce: 0.1136.
+
+    alpha falls monotonically from its largest value alpha(0) = 1.2728, and the damping of
+    restitution e needs ``alpha = sqrt(5) beta(e)`` (:func:`lammps_tsuji_target_alpha`), so the
+    reach is ``e = restitution_from_beta(alpha(0) / sqrt(5))``.
+    """
+    return physics.restitution_from_beta(lammps_tsuji_alpha(0.0) / math.sqrt(5.0))
+
+
 def lammps_tsuji_restitution(e: float) -> float:
     """The restitution input for ``damping tsuji`` whose damping equals LIGGGHTS' at restitution e.
 
@@ -413,8 +493,8 @@ def lammps_tsuji_restitution(e: float) -> float:
     target = lammps_tsuji_target_alpha(e)
     top = brentq(lammps_tsuji_alpha, 0.9, 1.01, xtol=1e-16)  # alpha(top) = 0
     if target > lammps_tsuji_alpha(0.0):
-        lowest = physics.restitution_from_beta(lammps_tsuji_alpha(0.0) / math.sqrt(5.0))
-        raise ValueError(f"restitution {e!r} is beyond LAMMPS tsuji damping (it reaches e >= {lowest:.4f})")
+        raise ValueError(f"restitution {e!r} is beyond LAMMPS tsuji damping (it reaches e >= "
+                         f"{lammps_tsuji_min_restitution():.4f})")
     return float(brentq(lambda d: lammps_tsuji_alpha(d) - target, 0.0, top, xtol=1e-17))
 
 
@@ -469,14 +549,19 @@ def lammps_servo_velocity_expression(stress: str, target: float, gain: float, ma
     return lammps_clamp_expression(f"({num(gain)}*({num(target)}-{stress}))", max_velocity)
 
 
-def lammps_motion_expression(velocity: float, amplitude: float, frequency: float | None, tau: str) -> str:
+def lammps_motion_expression(velocity: float, amplitude: float, frequency: float | None, tau: str,
+                             chirp: dict | None = None) -> str:
     """Normal displacement of a prescribed motion at stage time ``tau`` (a formula) [m].
 
-    ``d(tau) = velocity tau + amplitude sin(2 pi frequency tau)``; terms that are zero are left out.
+    ``d(tau) = velocity tau + amplitude sin(2 pi frequency tau)``, or ``velocity tau`` plus a chirp
+    (``chirp``: the keyword arguments of :func:`chirp_expression` but ``tau``); terms that are zero
+    are left out.
     """
     terms = [f"{num(velocity)}*{tau}"] if velocity else []
     if amplitude:
         terms.append(f"{num(amplitude)}*sin({num(2.0 * math.pi * float(frequency))}*{tau})")
+    if chirp is not None:
+        terms.append(chirp_expression(tau=tau, **chirp))
     return "+".join(terms) or "0.0"
 
 

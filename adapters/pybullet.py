@@ -33,7 +33,8 @@ import pandas as pd
 from ..scenarios import Scenario, physics
 from ..scenarios.checks import closing_speed
 from . import mapping, staged
-from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support, UnsupportedFeatures
+from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
+from .layers import read_runner_layers, runner_outputs, runner_settings
 from .results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 
 RUNNER = "pybullet_runner.py"
@@ -76,6 +77,22 @@ class PybulletAdapter(Adapter):
     name = "pybullet"
     env_var = "DEMXVAL_PYBULLET_PYTHON"
     install_hint = "pip install pybullet==3.2.7"
+    limits: ClassVar[tuple[Limit, ...]] = (
+        Limit("impact_velocity", "timestep.impact_velocity", "a closing speed: two bodies approaching at t = 0, "
+              "or timestep.impact_velocity", "unsupported", "the linear stiffness is matched to the Hertz contact "
+              "time at an impact velocity", lambda sc: _no_impact_velocity(sc)),
+        Limit("rolling_friction", "contact.friction", "friction > 0 with rolling resistance", "unsupported",
+              "Bullet multiplies rolling friction by the sliding friction: with friction 0 the rolling torque vanishes",
+              lambda sc: "friction 0 with rolling" if sc.contact.rolling and sc.contact.friction <= 0.0 else None),
+        Limit("linear_contact", "timestep", "any dt (a linear, implicit contact law)", "approximated",
+              "Hertz becomes a linear spring-dashpot matched to the contact time (delta_max x 0.937, F_max x 0.854 at "
+              "the matched speed) and backward Euler dissipates an elastic contact: e ~ exp(-pi omega dt / 2)",
+              lambda sc: _backward_euler(sc)),
+        Limit("plastic", "contact.damping.restitution", "0 <= e <= 1", "note",
+              "a critically damped linear dashpot (zeta = 1) whose force Bullet clamps at zero: the bead still "
+              "leaves, at e = 0.127 (measured at T_c/50, glass bead on a glass plane at 0.2 m/s)",
+              lambda sc: "e = 0" if sc.contact.damping and sc.contact.damping.restitution == 0.0 else None),
+    )
     capabilities: ClassVar[dict[str, Support]] = {
         "sphere": Support("exact", "GEOM_SPHERE rigid bodies (maximal coordinates), I = 2/5 m R^2, double precision"),
         "hertz_mindlin": Support(
@@ -85,6 +102,8 @@ class PybulletAdapter(Adapter):
             "time at the impact velocity, giving 0.937 of Hertz's delta_max and 0.854 of F_max, and "
             "backward Euler dissipates: restitution ~ exp(-pi omega dt / 2) (0.91 at dt = T_c / 50)"),
         "wall.plane": Support("exact", "static GEOM_PLANE body of mass 0 (infinite mass and radius)"),
+        "wall.rigid": Support("exact", "the wall contact's Hertz target (the linear stiffness matched to its contact "
+                                       "time) from the particle's Y* alone; the contact law stays approximated"),
         "periodic": Support("unsupported", "pybullet has no periodic boundaries"),
         "damping.tensile_allowed": Support(
             "approximated",
@@ -126,6 +145,15 @@ class PybulletAdapter(Adapter):
                            "of the beads"),
         "stage.until": Support("exact", "checked every check_every steps of the stage, with the state and "
                                         "wall forces of that step"),
+        "stage.drag": Support("exact", "applyExternalForce -gamma_k v(n) with the drag of the stage the step's "
+                                       "row belongs to (the force of the step from a stage's end belongs to that "
+                                       "stage, as in every engine's staggering)"),
+        "wall.chirp": Support("exact", "the chirp formula (stage_rules.motion_offset) from the stage start, set as the "
+                                       "plane's position every step (contacts see no wall velocity, as for "
+                                       "wall.motion)"),
+        "probe.layers": Support("exact", "the runner sums each cell's centre coordinates (adapters/layers.py ids) "
+                                         "from the positions it reads anyway, at the sample steps only, 17 digits; " +
+                                         "per step at 900 beads sampled every 20 steps: +0.004 % for 2 layers, +0.015 % for 54 slabs (of the loop's CPU time; bench/bench_layers.py)"),
     }
 
     # ---------------------------------------------------------------- discovery
@@ -154,10 +182,14 @@ class PybulletAdapter(Adapter):
             SETTINGS_FILE: json.dumps(settings, indent=1, sort_keys=True) + "\n",
         }
         outputs = tuple(p["file"] for p in settings["probes"]) + tuple(settings.get("stage_output", {}).values())
-        outputs += (DONE_FILE,)
+        outputs += runner_outputs(scenario) + (DONE_FILE,)
         return Job(self.name, files, ("{engine}", RUNNER, SCENE_FILE, SETTINGS_FILE), outputs)
 
     # ---------------------------------------------------------------- reading
+    def log_events(self, scenario: Scenario, workdir: Path) -> list:
+        """The runner's verdict on a run it stopped (non-finite state, watchdog) from done.json."""
+        return staged.runner_events(Path(workdir) / DONE_FILE, self.name)
+
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:
         """Canonical tables from the probe CSV files; :class:`ReadError` unless the run completed."""
         workdir = Path(workdir)
@@ -179,23 +211,25 @@ class PybulletAdapter(Adapter):
                 walls.append(wall_table(scenario, probe, path))
         table = merge_particle_tables(particles) if particles else pd.DataFrame(columns=["step", "time", "id"])
         meta = self._meta(scenario, done, settings)
+        layers = read_runner_layers(scenario, workdir, self.name, n_steps)
         if scenario.stages:
             path = workdir / STAGE_OUTPUT["walls"]
             wall_df = staged.staged_walls_table(scenario, _read_csv(path, staged.STAGED_WALL_RAW), path,
                                                 done["stages"])
             meta.update(stages=done["stages"], n_steps=n_steps)
             packings = staged.packings(scenario, workdir / STAGE_OUTPUT["stages"], self.name, meta["version"])
-            return Results(self.name, table, wall_df, meta, packings)
+            return Results(self.name, table, wall_df, meta, packings, layers)
         wall_df = (pd.concat(walls, ignore_index=True).drop_duplicates(["step", "wall"])
                    if walls else pd.DataFrame(columns=list(WALL_COLUMNS)))
-        return Results(self.name, table, wall_df, meta)
+        return Results(self.name, table, wall_df, meta, layers=layers)
 
     def _meta(self, scenario: Scenario, done: dict, settings: dict) -> dict:
         approximated = {f: s.reason for f, s in self.check(scenario).items()}
         return {
             "version": f"pybullet {done.get('pybullet_version')} (API {done.get('pybullet_api_version')})",
             "dt": float(scenario.dt), "n_steps": scenario.n_steps, "engine_steps": done["engine_steps"],
-            "wall_time": done["wall_time"], "staggering": STAGGERING, "approximated": approximated,
+            "wall_time": done["wall_time"], "loop_time": done["wall_time"], "staggering": STAGGERING,
+            "approximated": approximated,
             "contact_kinds": settings["contact_kinds"],
             "engine_parameters": done.get("engine_parameters_read_back", {}),
         }
@@ -214,6 +248,22 @@ def impact_velocity(sc: Scenario) -> float:
         raise AdapterError("pybullet's linear contact is matched to the Hertz contact at an impact velocity, "
                            "and no two bodies approach at t = 0: set timestep.impact_velocity")
     return float(v)
+
+
+def _no_impact_velocity(sc: Scenario) -> str | None:
+    return None if (sc.timestep.impact_velocity or closing_speed(sc)) > 0.0 else "no closing speed at t = 0"
+
+
+def _backward_euler(sc: Scenario) -> str | None:
+    """This scene's steps per contact and the restitution backward Euler alone gives it (None: no speed to map)."""
+    if _no_impact_velocity(sc) or sc.stages:
+        return None  # the impact_velocity limit says why; a protocol has no single contact to speak of
+    kinds, _, counts = particle_kinds(sc)
+    ck = [c for c in contact_kinds(sc, kinds, counts) if c["present"]]
+    omega_dt = max(math.sqrt(mapping.pybullet_linear_stiffness(c["m_star"], c["hertz_time"]) / c["m_star"]) * sc.dt
+                   for c in ck)
+    return (f"dt = T_c/{math.pi / omega_dt:.3g}: an elastic contact rebounds at "
+            f"e = {mapping.pybullet_numerical_restitution(omega_dt):.4f}")
 
 
 def particle_kinds(sc: Scenario) -> tuple[list[tuple[float, str]], list[int], list[int]]:
@@ -238,8 +288,8 @@ def contact_kinds(sc: Scenario, kinds, counts) -> list[dict]:
             out.append(_kind(f"p{a}-p{b}", a, b, a != b or counts[a] > 1, _y_star(ma, mb),
                              physics.effective_radius(ra, rb), physics.effective_mass(mass_a, mass_b), v))
         for j, w in enumerate(sc.walls):
-            out.append(_kind(f"p{a}-w{j}", a, len(props) + j, True, _y_star(ma, sc.material(w.material)),
-                             ra, mass_a, v))
+            y_wall = physics.effective_youngs_modulus(ma.youngs_modulus, ma.poisson_ratio, *sc.wall_moduli(w))
+            out.append(_kind(f"p{a}-w{j}", a, len(props) + j, True, y_wall, ra, mass_a, v))
     return out
 
 
@@ -330,7 +380,8 @@ def _wall_speed(stage) -> float:
             speeds.append(c.servo.max_velocity)
         if c.motion is not None:
             m = c.motion
-            speeds.append(math.hypot(abs(m.velocity) + 2.0 * math.pi * m.amplitude * (m.frequency or 0.0),
+            chirp = 0.0 if m.chirp is None else m.chirp.velocity_amplitude or 2.0 * math.pi * m.chirp.stop * m.chirp.amplitude
+            speeds.append(math.hypot(abs(m.velocity) + 2.0 * math.pi * m.amplitude * (m.frequency or 0.0) + chirp,
                                      *m.tangential_velocity))
     return max(speeds)
 
@@ -372,15 +423,17 @@ def build_settings(sc: Scenario) -> dict:
         "probes": [{"kind": p.kind, "fields": list(p.fields), "every": p.every, "file": f"probe{k}.csv"}
                    for k, p in enumerate(recorded_probes(sc))],
         "contact_kinds": ck,
+        **runner_settings(sc),
         **({"stages": staged.stages_settings(sc), "stage_output": STAGE_OUTPUT,
             "breaking_threshold": breaking_threshold(sc)} if sc.stages else {}),
     }
 
 
 def recorded_probes(sc: Scenario) -> list:
-    """The probes the runner records itself: all, but for a staged scene, whose protocol records its
-    walls per stage (as YADE's), only the particle probes."""
-    return [p for p in sc.probes if not (sc.stages and p.kind == "walls")]
+    """The particle and walls probes the runner records row by row: all, but for a staged scene, whose
+    protocol records its walls per stage (as YADE's), only the particle probes (layers probes: the
+    runner's ``layers`` settings)."""
+    return [p for p in sc.probes if p.kind != "layers" and not (sc.stages and p.kind == "walls")]
 
 
 def _wall_entry(sc: Scenario, wall, dynamics: dict) -> dict:

@@ -19,12 +19,15 @@ import numpy as np
 import pandas as pd
 
 from ..scenarios import Scenario
-from .base import ReadError
+from . import mapping
+from .base import EngineEvent, ReadError
 
 #: pandas options that read a 17-digit float back to the same double (pandas 3 does by default)
 CSV_EXACT = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
 #: the contract's decisions (servo law, motion formula, until, stage end), shipped beside each runner
 RULES = "stage_rules.py"
+#: the wall-clock budget [s] a runner's watchdog stops at (the same name as in stage_rules.py)
+BUDGET_ENV = "DEMXVAL_BUDGET_SECONDS"
 #: columns of the runners' staged wall CSV
 STAGED_WALL_RAW = ["step", "stage", "wall", "position", "fx", "fy", "fz"]
 
@@ -50,8 +53,9 @@ def rules_source() -> str:
     return (resources.files("demxval.adapters") / "engine_scripts" / RULES).read_text()
 
 
-def control(sc: Scenario, name: str, ctl) -> dict:
-    """One wall's control in a stage as data: servo (gain resolved), motion, or neither (held)."""
+def control(sc: Scenario, name: str, ctl, stage) -> dict:
+    """One wall's control in a stage as data: servo (gain resolved), motion (a chirp with the stage's
+    duration), or neither (held)."""
     k = [w.name for w in sc.walls].index(name)
     if ctl.servo is not None:
         s = ctl.servo
@@ -61,6 +65,8 @@ def control(sc: Scenario, name: str, ctl) -> dict:
         motion = {"velocity": m.velocity, "tangential_velocity": list(m.tangential_velocity)}
         if m.amplitude > 0.0:
             motion.update(amplitude=m.amplitude, frequency=m.frequency)
+        if m.chirp is not None:
+            motion["chirp"] = mapping.chirp_arguments(m.chirp, stage.duration)
         return {"wall": k, "motion": motion}
     return {"wall": k}
 
@@ -71,13 +77,16 @@ def record_every(sc: Scenario, st) -> int:
 
 
 def stages_settings(sc: Scenario) -> list[dict]:
-    """The protocol as data: per stage its most steps, record interval, wall controls, until."""
-    stages = []
+    """The protocol as data: per stage its most steps, record interval, wall controls, until, and in a
+    scene with stage drag the drag coefficient acting in it (``drag``, 0.0: none)."""
+    stages, drag = [], "stage.drag" in sc.features()
     for st in sc.stages:
         entry = {"name": st.name, "kind": st.kind, "steps": sc.stage_steps(st), "record_every": record_every(sc, st),
-                 "walls": [control(sc, name, ctl) for name, ctl in sorted(st.walls.items())]}
+                 "walls": [control(sc, name, ctl, st) for name, ctl in sorted(st.walls.items())]}
         if st.until is not None:
             entry["until"] = st.until.model_dump(exclude_none=True)
+        if drag:
+            entry["drag"] = sc.stage_drag(st) or 0.0
         stages.append(entry)
     return stages
 
@@ -147,3 +156,19 @@ def _packing(sc: Scenario, st: dict, engine: str, version: str):
     return Packing(np.array(sc.domain.lo, float), np.array(sc.domain.hi, float), tuple(sc.domain.periodic),
                    [p.material for p in sc.particles], sc.radii(), arrays["position"], arrays["velocity"],
                    arrays["angular_velocity"], walls, meta)
+
+
+def runner_events(done_file: Path, engine: str) -> list[EngineEvent]:
+    """A Python runner's watchdog verdict in its done file: "blew up: ..." or "stalled: ..." (else none).
+
+    Shared by the YADE and pybullet adapters (both runners use ``stage_rules.Watchdog``).
+    """
+    try:
+        done = json.loads(Path(done_file).read_text())
+    except (OSError, ValueError):
+        return []
+    status = str(done.get("status", "ok"))
+    if status == "ok":
+        return []
+    kind = status.split(":")[0]
+    return [EngineEvent(kind, f"{engine}: {status}", done.get("step"), kind == "blew up")]

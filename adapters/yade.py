@@ -51,7 +51,8 @@ import pandas as pd
 
 from ..scenarios import Scenario
 from . import mapping, staged
-from .base import EXACT, Adapter, AdapterError, Job, ReadError, Support
+from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support
+from .layers import read_runner_layers, runner_outputs, runner_settings
 from .results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 
 #: where Debian's yade-double package keeps the python module
@@ -83,7 +84,26 @@ VARIANTS = {
                       "fit of Thornton et al. (2013) for a clamped dashpot (5 % more damping at e = 0.95)",
     "default_plane_geometry": "YADE's default facet geometry for planes (plane radius 2R, so R* = 2R/3), "
                               "to show what the Hertzian correction changes",
+    "float128": "the same scene on YADE's quadruple-precision build (Debian's libyade ships yade-float128: "
+                "113-bit significand, ~1e-34 round-off), a round-off reference for the double build; outputs are "
+                "written as doubles",
 }
+#: adapter variant -> the YADE build (Real type) it runs on (default: double)
+BUILDS = {"float128": "float128"}
+
+LIMITS = (
+    Limit("periodic_walls", "walls (in a periodic domain)", "one particle material; each wall softer than "
+          "Y*(wall box) = sqrt(2) Y*(plane) allows; no rigid wall", "unsupported",
+          "in a periodic cell a plane is a box, whose Mindlin contact has R* = R/2; its own material "
+          "(mapping.yade_box_wall_material) restores R* = R by a compliance (1 - nu'^2)/E' = 1/(sqrt(2) Y*) - "
+          "(1 - nu_p^2)/E_p, which must be positive and is per particle material: a rigid wall (or one much stiffer "
+          "than the particles) would need a negative one", lambda sc: _periodic_wall_problem(sc)),
+    Limit("plastic", "contact.damping.restitution", "0 <= e <= 1", "note",
+          "beta = 1 (critical damping), betan = sqrt(5/6); YADE clamps the damped normal force at zero, so the "
+          "bead still leaves: the clamped Hertz model gives e = 0.1353 (measured 0.1292 at T_c/50, glass on glass "
+          "at 0.2 m/s); exact for tensile = 'clamped', the approximation of damping.tensile_allowed otherwise",
+          lambda sc: _plastic(sc)),
+)
 
 CAPABILITIES = {
     "sphere": EXACT,
@@ -93,6 +113,9 @@ CAPABILITIES = {
     "wall.plane": Support(
         "exact", "one large facet, Ig2_Facet_Sphere_ScGeom(hertzian=True): R* = R (1 - 1e-8), k_n 5e-9 below "
                  "Hertz; not utils.wall, whose R* = R/2"),
+    "wall.rigid": Support(
+        "exact", "a facet of the stand-in material of mapping.rigid_wall_stand_in (compliance below half an ulp "
+                 "of the particle's): Y* and G* the particle's alone to 1-2 ulp"),
     "damping.tensile_clamped": Support(
         "exact", "betan = sqrt(5/6) beta(e); YADE clamps the damped normal force at 0"),
     "damping.tensile_allowed": Support(
@@ -126,6 +149,13 @@ CAPABILITIES = {
         "exact", "the wall box translates in its plane; its state.vel enters the contacts' relative velocity"),
     "stage.until": Support(
         "exact", "checked every check_every steps of the stage; mean speed from full-step velocities"),
+    "stage.drag": Support("exact", "LinearDragEngine per radius, nu = gamma / (6 pi r) set at each stage's start "
+                                   "(off in stages without drag)"),
+    "wall.chirp": Support("exact", "the chirp formula (stage_rules.motion_offset) from the stage start, position "
+                                   "set every step (secant velocity), as for wall.oscillation"),
+    "probe.layers": Support("exact", "the runner sums each cell's centre coordinates (adapters/layers.py ids) in "
+                                     "Python at the sample steps only, written at 17 digits; " +
+                                     "per step at 900 beads sampled every 20 steps: +0.65 % for 2 layers, +3.3 % for 54 slabs (of the loop's CPU time; bench/bench_layers.py)"),
 }
 
 
@@ -142,10 +172,11 @@ def _record(sc: Scenario) -> dict:
 
 
 def _outputs(sc: Scenario) -> dict:
+    layers = {f"layers{k}": name for k, name in enumerate(runner_outputs(sc))}
     if sc.stages:  # a protocol always records its walls and its stages' end states
-        return {k: OUTPUTS[k] for k in ("particles", "done", "walls", "stages")}
+        return {**{k: OUTPUTS[k] for k in ("particles", "done", "walls", "stages")}, **layers}
     keys = ["particles", "done"] + (["walls"] if any(p.kind == "walls" for p in sc.probes) else [])
-    return {k: OUTPUTS[k] for k in keys}
+    return {**{k: OUTPUTS[k] for k in keys}, **layers}
 
 
 def _damping(sc: Scenario, damping_input: str) -> dict:
@@ -164,10 +195,46 @@ def _walls(sc: Scenario, hertzian: bool) -> dict:
     if any(sc.domain.periodic):
         return _box_walls(sc)
     walls = [{"axis": w.axis, "position": w.offset, "material": w.material,
-              "vertices": mapping.yade_plane_facet(w.axis, sc.domain.lo, sc.domain.hi)} for w in sc.walls]
+              "vertices": mapping.yade_plane_facet(w.axis, sc.domain.lo, sc.domain.hi), **_rigid(sc, w)}
+             for w in sc.walls]
     if sc.stages:
         walls = [dict(e, sign=w.sign, area=sc.cross_section(w)) for e, w in zip(walls, sc.walls)]
     return {"walls": walls, "wall_geometry": {"hertzian": hertzian}}
+
+
+def _plastic(sc: Scenario) -> str | None:
+    d = sc.contact.damping
+    return "e = 0" if d is not None and d.restitution == 0.0 else None
+
+
+def _periodic_wall_problem(sc: Scenario) -> str | None:
+    """Why the walls of a periodic scene cannot be YADE box walls (None if they can, or the scene is open)."""
+    if not (sc.walls and any(sc.domain.periodic)):
+        return None
+    rigid = [w.name for w in sc.walls if w.rigid]
+    if rigid:
+        return f"rigid wall(s) {rigid} in a periodic domain"
+    materials = sorted({p.material for p in sc.particles})
+    if len(materials) != 1:
+        return f"walls in a periodic domain with particles of {len(materials)} materials {materials}"
+    mp = sc.material(materials[0])
+    for w in sc.walls:
+        mw = sc.material(w.material)
+        try:
+            mapping.yade_box_wall_material(mp.youngs_modulus, mp.poisson_ratio, mw.youngs_modulus, mw.poisson_ratio)
+        except ValueError:
+            return f"wall {w.name!r} of E = {mw.youngs_modulus:.4g} Pa against particles of E = {mp.youngs_modulus:.4g} Pa"
+    return None
+
+
+def _rigid(sc: Scenario, w) -> dict:
+    """A rigid facet's own material: the stand-in of :func:`mapping.rigid_wall_stand_in` ({} otherwise)."""
+    if not w.rigid:
+        return {}
+    used = {p.material for p in sc.particles}
+    young, poisson = mapping.rigid_wall_stand_in([(m.youngs_modulus, m.poisson_ratio) for m in sc.materials
+                                                  if m.name in used])
+    return {"wall_material": {"young": young, "poisson": poisson, "density": 1.0}}
 
 
 def _box_walls(sc: Scenario) -> dict:
@@ -180,6 +247,8 @@ def _box_walls(sc: Scenario) -> dict:
     thickness = max(p.radius for p in sc.particles)
     walls = []
     for w in sc.walls:
+        if w.rigid:  # refused before translation (the adapter's limits): no box material can do it
+            raise ValueError("yade: a rigid wall in a periodic cell has no Hertzian box-wall material")
         mw = sc.material(w.material)
         young, poisson = mapping.yade_box_wall_material(mp.youngs_modulus, mp.poisson_ratio,
                                                         mw.youngs_modulus, mw.poisson_ratio)
@@ -199,15 +268,26 @@ def _cell(sc: Scenario) -> dict:
 
 
 def _stages(sc: Scenario) -> dict:
-    """The protocol as data (:func:`staged.stages_settings`), leapfrog started from F(0)."""
-    return {"stages": staged.stages_settings(sc), "leapfrog_start": "forces"} if sc.stages else {}
+    """The protocol as data (:func:`staged.stages_settings`), leapfrog started from F(0); with stage
+    drag, per stage ``drag_nu``: the LinearDragEngine nu of each radius group (0: the engine is off)."""
+    if not sc.stages:
+        return {}
+    stages = staged.stages_settings(sc)
+    if "stage.drag" in sc.features():
+        radii = sorted({p.radius for p in sc.particles})
+        for st in stages:
+            st["drag_nu"] = [mapping.yade_drag_nu(st["drag"], r) for r in radii]
+    return {"stages": stages, "leapfrog_start": "forces"}
 
 
 def _drag(sc: Scenario) -> dict:
-    if sc.drag is None:
+    """LinearDragEngine per radius group: the scene's drag, or with stage drag the first stage's."""
+    gamma = (sc.stage_drag(sc.stages[0]) or 0.0) if "stage.drag" in sc.features() else \
+        sc.drag.coefficient if sc.drag is not None else None
+    if gamma is None:
         return {}
     radii = sorted({p.radius for p in sc.particles})
-    groups = [{"nu": mapping.yade_drag_nu(sc.drag.coefficient, r),
+    groups = [{"nu": mapping.yade_drag_nu(gamma, r),
                "ids": [i for i, p in enumerate(sc.particles) if p.radius == r]} for r in radii]
     return {"drag": groups}
 
@@ -245,7 +325,7 @@ def yade_settings(sc: Scenario, damping_input: str = "mapped", hertzian_walls: b
         "collider": {"verlet_dist": _verlet_dist(sc)}, "record": _record(sc), "output": _outputs(sc),
     }
     for part in (_damping(sc, damping_input), _walls(sc, hertzian_walls), _drag(sc), _start(sc), _cell(sc),
-                 _stages(sc)):
+                 _stages(sc), runner_settings(sc)):
         s.update(part)
     if sc.gravity is not None:
         s["gravity"] = list(sc.gravity.acceleration)
@@ -353,6 +433,7 @@ class YadeAdapter(Adapter):
 
     name = "yade"
     capabilities = CAPABILITIES
+    limits = LIMITS
     env_var = "DEMXVAL_YADE_PYTHON"
     install_hint = "apt-get install -y yade"
     adapter_version = "1"
@@ -379,6 +460,8 @@ class YadeAdapter(Adapter):
             raise ValueError(f"yade has no variant {variant!r}; it has: {sorted(self.variants)}")
         settings = yade_settings(scenario, "native" if variant == "native_damping" else "mapped",
                                  hertzian_walls=variant != "default_plane_geometry")
+        if variant in BUILDS:
+            settings["build"] = BUILDS[variant]
         files = {
             RUNNER: runner_text(),
             staged.RULES: staged.rules_source(),
@@ -387,6 +470,10 @@ class YadeAdapter(Adapter):
         }
         return Job(self.name, files, ("{engine}", RUNNER, "scenario.json", "settings.json"),
                    outputs=tuple(settings["output"].values()), env={"OMP_NUM_THREADS": "1"})
+
+    def log_events(self, scenario: Scenario, workdir: Path) -> list:
+        """The runner's watchdog verdict (a blow-up, or an overrun budget) from its done file."""
+        return staged.runner_events(Path(workdir) / OUTPUTS["done"], self.name)
 
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:
         """Canonical tables from the runner's CSV files; :class:`ReadError` if missing or garbled.
@@ -406,17 +493,19 @@ class YadeAdapter(Adapter):
         meta = {
             "version": done.get("yade_version", ""), "dt": float(scenario.dt), "n_steps": steps_run,
             "wall_time": done.get("wall_time_s"), "cpu_time": done.get("cpu_time_s"),
+            "loop_time": done.get("wall_time_s"), "build": done.get("build", "double"),
             "velocity_staggering": VELOCITY_STAGGERING,
             "engine_parameters": _engine_parameters(workdir),
         }
         particles = _particles(scenario, raw, n_steps=steps_run)
+        layers = read_runner_layers(scenario, workdir, self.name, steps_run)
         if scenario.stages:
             meta["stages"] = done["stages"]
             path = workdir / OUTPUTS["walls"]
             walls = staged.staged_walls_table(scenario, _read_csv(path, staged.STAGED_WALL_RAW), path, done["stages"])
             packings = staged.packings(scenario, workdir / OUTPUTS["stages"], self.name, meta["version"])
-            return Results(self.name, particles, walls, meta=meta, packings=packings)
+            return Results(self.name, particles, walls, meta=meta, packings=packings, layers=layers)
         walls = _walls_table(scenario, workdir) if any(p.kind == "walls" for p in scenario.probes) else None
         if walls is None:
-            return Results(self.name, particles, meta=meta)
-        return Results(self.name, particles, walls, meta=meta)
+            return Results(self.name, particles, meta=meta, layers=layers)
+        return Results(self.name, particles, walls, meta=meta, layers=layers)

@@ -11,6 +11,7 @@ and ``harness.log`` (what the harness did, with times).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -29,7 +30,10 @@ from .adapters import get_adapter
 from .adapters.base import EngineInfo, ReadError, RunRecord, Support, UnsupportedFeatures, execute, tail
 from .adapters.mpi import SINGLETON, mpi_env
 from .adapters.results import Results
+from .adapters.staged import BUDGET_ENV
 from .scenarios import Scenario
+from .metrics.health import check_health
+from .reports.tolerances import HEALTH_BOUNDS
 from .store import (
     COMPLETE, HARNESS_LOG, PROVENANCE, RECORD, RunIdentity, RunStore, StoreError, read_json, verify, write_json_atomic,
 )
@@ -39,6 +43,9 @@ _DISCOVERED: dict[tuple[str, str | None], EngineInfo] = {}
 #: exits 1). "not installed" and "unsupported" are not: no engine was started, the scene or the
 #: machine rules the run out beforehand, and the report lists it as not run here.
 FAILED_STATUSES = frozenset({"failed", "timeout", "unreadable", "blew up"})
+#: a Python runner stops itself (status "stalled", with the step it reached) at this fraction of
+#: the run's timeout, before the harness kills it
+RUNNER_BUDGET = 0.8
 #: how each engine uses more than one core: MPI ranks or OpenMP threads (others: one core)
 PARALLELISM = {"liggghts": "mpi", "lammps": "mpi", "yade": "openmp"}
 #: the MPI launcher for runs on more than one core (override: $DEMXVAL_MPIRUN, e.g. "srun")
@@ -55,6 +62,16 @@ def discover(engine: str) -> EngineInfo:
     if cache not in _DISCOVERED:
         _DISCOVERED[cache] = adapter.discover()
     return _DISCOVERED[cache]
+
+
+def discover_all(engines) -> dict[str, EngineInfo]:
+    """:func:`discover` of several engines at once (threads: each asks its engine for its version in
+    a process of its own, YADE's taking 1 s), so a harness starts in the time of the slowest."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    engines = list(dict.fromkeys(engines))
+    with ThreadPoolExecutor(max_workers=max(1, len(engines))) as pool:
+        return dict(zip(engines, pool.map(discover, engines)))
 
 
 @dataclass
@@ -126,7 +143,7 @@ def prepare(scenario: Scenario, engine: str, variant: str | None = None, *, stag
         return Prepared(scenario, engine, variant, None, approx, RunRecord(engine, "unsupported", version=info.version,
                                                                            message=msg))
     ident = RunIdentity(scenario.canonical_json(), engine, info.version, adapter.adapter_version, variant,
-                        stage, tuple(upstream))
+                        stage, tuple(upstream), scene_name=scenario.meta.name)
     return Prepared(scenario, engine, variant, ident, approx)
 
 
@@ -147,7 +164,7 @@ def run_scenario(scenario: Scenario, engine: str, store: Path | RunStore, *, var
         return Outcome(scenario, engine, prep.early, variant)
     if store.is_complete(store.folder(prep.identity), prep.key):
         out = load_outcome(prep, store, reused=True)
-        if out.ok:
+        if out.record.status in FINAL_STATUSES:  # ok, or a kept blow-up (a result too)
             return out  # else: marked unreadable by load_outcome, and run again now
     store.ensure_writable()
     record, results, provenance, timings = execute_run(prep, store, timeout=timeout, cores=cores)
@@ -169,10 +186,28 @@ def load_outcome(prep: Prepared, store: RunStore, reused: bool) -> Outcome:
     problem = verify(folder, read_json(folder / COMPLETE)) if stored_ok else None
     if problem is not None:
         record.status, record.message = "unreadable", f"stored run changed: {problem}"
-    out = validate(get_adapter(prep.engine), prep.scenario, out, folder)
+    out = read_stored(out, store, folder)
     if stored_ok and not out.ok:
         store.mark_unreadable(folder, record.message)  # never reused as ok: rerun next time
     return out
+
+
+def read_stored(outcome: Outcome, store: RunStore, folder: Path) -> Outcome:
+    """:func:`validate` for a committed run: its results as parsed when it was committed (kept in
+    the store's derived values, :mod:`demxval.derived`), else parsed again from its folder (and kept).
+    A run whose files no longer match their checksums (status already "unreadable") is not read."""
+    from .derived import keep_results, stored_results
+
+    if outcome.record.status != "ok" or not outcome.key:
+        return validate(get_adapter(outcome.engine), outcome.scenario, outcome, folder)
+    results = stored_results(store.root, outcome.key)
+    if results is not None:
+        outcome.results = results
+        return outcome
+    outcome = validate(get_adapter(outcome.engine), outcome.scenario, outcome, folder)
+    if outcome.ok:
+        keep_results(store.root, outcome.key, outcome.results)
+    return outcome
 
 
 # ----------------------------------------------------------------------------- one engine run
@@ -206,6 +241,7 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
         if missing:
             raise StoreError(f"upstream run(s) {', '.join(missing)} not complete in {store.root}")
         job = parallel_job(adapter.translate(prep.scenario, prep.variant), prep.engine, cores)
+        job = dataclasses.replace(job, env={**job.env, BUDGET_ENV: f"{RUNNER_BUDGET * timeout:g}"})
         if prep.identity.upstream:
             dirs = [str(store.find(k).resolve()) for k in prep.identity.upstream]
             job = dataclasses.replace(job, env={**job.env, "DEMXVAL_UPSTREAM_DIRS": json.dumps(dirs)})
@@ -229,12 +265,38 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
     timings = {"translate": t1 - t0, "engine": t2 - t1, "read": t3 - t2}
     provenance = _provenance(prep, info, adapter, record, wall0, wall1, cpu if exclusive else None, cores,
                              timings, context)
+    provenance.update(_size(prep.scenario, out.results))
     write_json_atomic(partial / RECORD, record.to_json())
     write_json_atomic(partial / PROVENANCE, provenance)
-    log("committed" if out.ok else "stored as failed (rerun next time)")
-    store.commit(prep.identity, partial, out.ok)
+    final = record.status in FINAL_STATUSES
+    if out.ok:  # parsed once: whoever reads this run back takes these tables (demxval.derived)
+        from .derived import keep_results
+
+        keep_results(store.root, prep.key, out.results)
+    log("committed" if out.ok else ("committed as blown up" if final else "stored as failed (rerun next time)"))
+    store.commit(prep.identity, partial, final)
     timings.update(store=time.perf_counter() - t3, total=time.perf_counter() - t_start)
     return record, out.results, provenance, timings
+
+
+def steps_run(scenario: Scenario, results: Results | None) -> int:
+    """Steps a run took: where its last stage ended (stages may end early), else the scene's steps."""
+    stages = (results.meta.get("stages") if results is not None else None) or []
+    if stages and stages[-1].get("end_step") is not None:
+        return int(stages[-1]["end_step"])
+    return scenario.n_steps
+
+
+def may_end_early(scenario: Scenario) -> bool:
+    """True for a scene with stages that end when a criterion holds (``until``): its steps are a bound."""
+    return any(st.until is not None for st in scenario.stages)
+
+
+def _size(scenario: Scenario, results: Results | None) -> dict:
+    """What the cost model calibrates on (:mod:`demxval.cost`): particles, planned and run steps."""
+    out = {"particles": len(scenario.particles), "planned_steps": scenario.n_steps,
+           "ends_early": may_end_early(scenario)}
+    return {**out, "steps_run": steps_run(scenario, results)} if results is not None else out
 
 
 def _upstream_complete(store: RunStore, key: str) -> bool:
@@ -267,9 +329,28 @@ def parallel_job(job, engine: str, cores: int):
     return dataclasses.replace(job, argv=argv, env=env)
 
 
+#: statuses whose run is kept in the store as final: its result, good or blown up, is what the
+#: engine does on this input (reruns would give the same); failed, timed-out or unreadable runs
+#: are rerun next time
+FINAL_STATUSES = ("ok", "blew up")
+
+
 def validate(adapter, scenario: Scenario, outcome: Outcome, workdir: Path) -> Outcome:
-    """Read results of a finished run; mark unreadable or blown-up output with a status."""
+    """Read a finished run's results and judge its health (:mod:`demxval.metrics.health`).
+
+    A run the engine stopped itself because it blew up (lost atoms, a runner's watchdog), or whose
+    results fail a health check, gets the status "blew up" with the reason and the first failing
+    step (its results are dropped: nothing downstream may use them); warnings go to
+    ``record.flags``; the engine's loop time to ``record.loop_time`` and ``results.meta``.
+    """
     rec = outcome.record
+    events = _events(adapter, scenario, workdir)
+    if rec.status in ("failed", "timeout"):
+        blow = next((e for e in events if e.blow_up), None)
+        if blow is not None:
+            rec.status, rec.message = "blew up", blow.message
+        elif any(e.kind == "stalled" for e in events):  # the runner's own wall-clock budget
+            rec.status, rec.message = "timeout", next(e.message for e in events if e.kind == "stalled")
     if rec.status != "ok":
         return outcome
     try:
@@ -278,13 +359,39 @@ def validate(adapter, scenario: Scenario, outcome: Outcome, workdir: Path) -> Ou
         rec.status, rec.message = "unreadable", f"{type(exc).__name__}: {exc}"
         rec.log_tail = "\n".join(filter(None, [tail(workdir / "stdout.log"), tail(workdir / "stderr.log")]))
         return outcome
-    numeric = results.particles.select_dtypes("number").to_numpy()
-    if numeric.size and not np.isfinite(numeric).all():
-        rec.status, rec.message = "blew up", "non-finite values in the particle output"
+    layers = [ls.position for ls in results.layers if ls.position.size and not np.isfinite(ls.position).all()]
+    if layers:
+        rec.status, rec.message = "blew up", "non-finite values in the layers output"
+        rec.log_tail = tail(workdir / "stdout.log")
+        return outcome
+    _timing(rec, results)
+    health = check_health(scenario, results, events, HEALTH_BOUNDS)
+    results.meta["health"] = health.to_json()
+    rec.flags = health.flags
+    if health.blew_up:
+        rec.status, rec.message = "blew up", health.first_blow_up.message
         rec.log_tail = tail(workdir / "stdout.log")
         return outcome
     outcome.results = results
     return outcome
+
+
+def _events(adapter, scenario: Scenario, workdir: Path | None) -> list:
+    """The engine's own reports on its run; an adapter bug here must not lose the run."""
+    if workdir is None or not Path(workdir).is_dir():
+        return []
+    try:
+        return list(adapter.log_events(scenario, Path(workdir)))
+    except Exception:  # noqa: BLE001 - a garbled log is no verdict
+        return []
+
+
+def _timing(rec: RunRecord, results: Results) -> None:
+    """Loop time (the engine's own) into the record, start-up (the rest of the wall time) into the meta."""
+    loop = results.meta.get("loop_time")
+    rec.loop_time = float(loop) if loop is not None else None
+    if rec.loop_time is not None and rec.wall_time:
+        results.meta["startup_time"] = max(0.0, rec.wall_time - rec.loop_time)
 
 
 _read = validate  # the earlier name
@@ -321,16 +428,13 @@ def _iso(t: float) -> str:
 
 def _provenance(prep, info, adapter, record, start, end, cpu, cores, timings, context) -> dict:
     """What produced this run: argv, versions, scenario hash, machine, times, exit status."""
-    from .reports.provenance import cpu_model
-
     return {
         "key": prep.key, "stage": prep.identity.stage, "upstream": list(prep.identity.upstream),
         "scenario": prep.scenario.meta.name, "scenario_hash": prep.scenario.content_hash(),
         "engine": prep.engine, "engine_version": info.version, "adapter_version": adapter.adapter_version,
         "variant": prep.variant, "engine_argv": record.argv, "harness_argv": (context or {}).get("argv", sys.argv),
         "backend": (context or {}).get("backend", "in-process"), "cores": run_cores(prep.engine, cores),
-        "machine": {"host": socket.gethostname(), "cpu": cpu_model(), "cores": os.cpu_count(),
-                    "os": platform.platform(), "python": sys.version.split()[0]},
+        "machine": dict(_machine()),
         "demxval": _demxval_version(),
         "start": _iso(start), "end": _iso(end), "start_unix": start, "end_unix": end,
         "wall_time": end - start, "engine_wall_time": record.wall_time,
@@ -342,6 +446,16 @@ def _provenance(prep, info, adapter, record, start, end, cpu, cores, timings, co
     }
 
 
+@functools.lru_cache(maxsize=1)
+def _machine() -> dict:
+    """Host, CPU, cores, OS, Python: once per process (platform.platform() reads the interpreter's binary)."""
+    from .reports.provenance import cpu_model
+
+    return {"host": socket.gethostname(), "cpu": cpu_model(), "cores": os.cpu_count(), "os": platform.platform(),
+            "python": sys.version.split()[0]}
+
+
+@functools.lru_cache(maxsize=1)
 def _demxval_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 

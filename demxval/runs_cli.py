@@ -50,14 +50,15 @@ def scheduler_address(text: str) -> str:
 
 
 def engine_names(text: str) -> str:
-    """argparse type: a comma-separated list of known engines, at least one (``''`` is not "all")."""
+    """argparse type: a comma-separated list of known engines, at least one, or ``all`` (``''`` is
+    not "all")."""
     from .adapters import ENGINES
 
-    names = [n.strip() for n in text.split(",")]
+    names = list(ENGINES) if text.strip() == "all" else [n.strip() for n in text.split(",")]
     bad = [n for n in names if n not in ENGINES]
     if not text.strip() or bad:
         what = "no engine given" if not text.strip() else f"unknown engine(s) {', '.join(map(repr, bad))}"
-        raise argparse.ArgumentTypeError(f"{what}; known: {', '.join(ENGINES)} (omit --engines for all)")
+        raise argparse.ArgumentTypeError(f"{what}; known: {', '.join(ENGINES)} or all")
     return ",".join(dict.fromkeys(names))
 
 
@@ -104,6 +105,8 @@ def add_runs_parser(sub) -> None:
     pr.add_argument("--incomplete", action="store_true", help="runs without a completion marker "
                                                               "(interrupted or failed); never those running now")
     pr.add_argument("--older-than", default=None, metavar="AGE", help="e.g. 90m, 12h, 7d")
+    pr.add_argument("--derived", action="store_true", help="the values computed from runs (parsed results, "
+                                                           "references, figures: .derived/, rebuilt on demand)")
     pr.add_argument("--dry-run", "-n", action="store_true", help="only say what would be deleted")
     r.set_defaults(func=runs_main)
 
@@ -169,9 +172,27 @@ def _show(store: RunStore, args) -> int:
 
 def _prune(store: RunStore, args) -> int:
     older = parse_age(args.older_than) if args.older_than is not None else None
+    if args.derived:
+        _prune_derived(store, args.dry_run)
+        if not args.incomplete and older is None:
+            return 0
     doomed = store.prune(incomplete=args.incomplete, older_than=older, dry_run=args.dry_run)
     for r in doomed:
         print(f"{'would delete' if args.dry_run else 'deleted'} {r.key} {r.state:11s} {r.path}")
     print(f"{len(doomed)} run(s) {'to delete' if args.dry_run else 'deleted'} "
           f"({time.strftime('%Y-%m-%d %H:%M:%S')})", file=sys.stderr)
     return 0
+
+
+def _prune_derived(store: RunStore, dry_run: bool) -> None:
+    import shutil
+
+    from .derived import DERIVED
+
+    folder = store.root / DERIVED
+    files = [p for p in folder.rglob("*") if p.is_file()] if folder.is_dir() else []
+    size = sum(p.stat().st_size for p in files)
+    if not dry_run:
+        shutil.rmtree(folder, ignore_errors=True)
+    print(f"{'would delete' if dry_run else 'deleted'} {len(files)} derived value(s), {size / 1e6:.1f} MB, "
+          f"in {folder}", file=sys.stderr)

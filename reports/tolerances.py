@@ -39,11 +39,14 @@ HERTZ_PEAKS = Tolerance(
 
 RESTITUTION = Tolerance(
     "restitution", 5e-3,
-    "measured restitution against the requested one, at dt <= T_c/40",
+    "measured restitution against the damped Hertz model's (the requested e when the tensile force is "
+    "allowed; above it when clamped), at dt <= T_c/40 and where an exact second-order engine is within it",
     "The harness maps e to each engine's damping so that the damped Hertz equation gives e; "
-    "the measured value differs by the integrator error (second order, ~1e-4 at 40 steps) and by "
-    "whether the damped force may turn attractive (a few 1e-4 at e = 0.95). 0.5 % is the "
-    "precision at which a user would call two engines' dissipation the same.",
+    "the measured value differs by the integrator error (second order near e = 1, ~1e-4 at 40 steps; "
+    "first order at low e, where a dt that misses this tolerance is reported too coarse, with the dt that "
+    "does not) and by whether the damped force may turn attractive (a few 1e-4 at e = 0.95, +0.12 at "
+    "e = 0.2: the clamped model is its own reference). 0.5 % is the precision at which a user would call "
+    "two engines' dissipation the same.",
     max_dt_fraction=1 / 40,
 )
 
@@ -97,28 +100,66 @@ MODULI_ENGINES = Tolerance(
 
 REGRESS_DETERMINISTIC = Tolerance(
     "regress_deterministic", 1e-9,
-    "a single-contact metric against the committed baseline, same engine version",
+    "a single-contact metric against the committed baseline, same engine version, on a machine whose runs "
+    "do not reproduce the baseline's bit for bit",
     "A single contact is not chaotic: the same engine build on the same input reproduces its "
     "trajectory to round-off (~1e-15) on any x86-64 machine. 1e-9 leaves room for libm and "
     "summation-order differences between CPUs and still catches any change of a parameter, a "
     "mapping or a reader (a restitution changed by 1e-6 moves the rebound speed by ~1e-6).",
 )
 
-REGRESS_PACKING = Tolerance(
-    "regress_packing", 1.5e-2,
-    "a packing fraction or wall gap against the committed baseline, same engine version",
-    "On the machine that made the baseline a packing run is reproduced bit for bit; on another CPU "
-    "the trajectories part after a few collisions (libm rounding) and the result is another sample "
-    "of the same ensemble, so the bound must cover the seed-to-seed spread: the packing fraction's "
-    "standard deviation over seeds is 0.002 (0.4 %) at smoke and ci size, three of them 1.2 %.",
+REGRESS_BIT = Tolerance(
+    "regress_bit", 1e-12,
+    "any metric against the committed baseline on an engine whose pair runs reproduce the baseline's bit "
+    "for bit (the baseline's machine, or one with the same floating point)",
+    "Same build, same input, same floating point: the engine writes the same bits, and the metrics of "
+    "identical outputs differ at most by the summation order of the metric code (~1e-15 with another "
+    "numpy). Any change of a parameter, a mapping or the engine moves a packing by far more: one bit "
+    "anywhere in a chaotic packing run becomes a new sample (phi moves by ~the seed spread, 0.002-0.005). "
+    "Measured on the build machine: every metric of regress-smoke equal to the baseline's (difference 0).",
 )
+
+#: seeds of the ensemble tier: a packing that does not reproduce bit for bit is another sample, so
+#: the mean over these seeds is compared with the baseline's mean over the same seeds
+ENSEMBLE_SEEDS = (1, 2, 3, 4)
+#: seed-to-seed standard deviations of the capped regress packing (oedo-smoke-55kpa, stages capped
+#: at 2 ms), measured over seeds 1-8 on the build machine, largest over LIGGGHTS, LAMMPS and YADE
+#: (phi: 0.0022, 0.0031, 0.0047; core: 0.0047, 0.0047, 0.0056; Z: 0.12, 0.19, 0.14; wall gap /
+#: gap: 0.36 %, 0.51 %, 0.79 %; wall stress / target: 12 % on LIGGGHTS, where one seed in 8 ends its
+#: capped servo stage at 36 kPa, 1.4 % on LAMMPS, 0.2 % on YADE)
+ENSEMBLE_SPREAD = {"packing_fraction": 0.0047, "packing_fraction_core": 0.0056, "coordination": 0.19 / 4,
+                   "coordination_nonrattler": 0.09 / 4, "wall_gap": 0.0079, "wall_stress": 0.12}
+#: three standard errors of a difference of two means of len(ENSEMBLE_SEEDS) independent samples
+ENSEMBLE_FACTOR = 3.0 * (2.0 / len(ENSEMBLE_SEEDS)) ** 0.5
+
+
+def _ensemble(metric: str, what: str, absolute: bool = False) -> Tolerance:
+    sd = ENSEMBLE_SPREAD[metric]
+    return Tolerance(
+        f"regress_ensemble_{metric}", ENSEMBLE_FACTOR * sd,
+        f"{what}: mean over seeds {ENSEMBLE_SEEDS[0]}-{ENSEMBLE_SEEDS[-1]} against the baseline's mean over the "
+        "same seeds, on an engine whose runs do not reproduce the baseline bit for bit",
+        f"On another CPU a packing run is another sample of the ensemble; the difference of two means of "
+        f"{len(ENSEMBLE_SEEDS)} samples has a standard deviation sqrt(2/{len(ENSEMBLE_SEEDS)}) times the seed "
+        f"spread ({sd:g}, measured: ENSEMBLE_SPREAD); three of those. A smaller change is below what "
+        f"{len(ENSEMBLE_SEEDS)} seeds can see.", absolute=absolute)
+
+
+REGRESS_ENSEMBLE = {
+    "packing_fraction": _ensemble("packing_fraction", "packing fraction, absolute", True),
+    "packing_fraction_core": _ensemble("packing_fraction_core", "core packing fraction, absolute", True),
+    "coordination": _ensemble("coordination", "coordination, relative to d + 1 = 4"),
+    "coordination_nonrattler": _ensemble("coordination_nonrattler", "coordination without rattlers, relative to 4"),
+    "wall_gap": _ensemble("wall_gap", "wall gap, relative"),
+    "wall_stress": _ensemble("wall_stress", "wall stress, relative to the servo target"),
+}
 
 REGRESS_COORDINATION = Tolerance(
     "regress_coordination", 1e-1,
-    "a coordination number against the committed baseline, relative to d + 1 = 4 (not to itself, "
-    "which is ~0 in a loose packing)",
-    "As for the packing fraction, the bound covers another sample of the ensemble: the coordination's "
-    "standard deviation over seeds is up to 0.15 at smoke size, three of them 0.45 ~ 0.1 x 4.",
+    "a coordination number against the committed baseline on another engine version, relative to d + 1 = 4 "
+    "(not to itself, which is ~0 in a loose packing)",
+    "Another version makes another sample of the ensemble: the coordination's standard deviation over "
+    "seeds is up to 0.19 at smoke size, three of them ~0.1 x 4 for one sample, less for a mean.",
 )
 
 TIMESTEP_PEAK = Tolerance(
@@ -150,8 +191,71 @@ LINEARITY_FREQUENCY = Tolerance(
 ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, OBLIQUE_SLIDING)
 PACKINGS = (WALL_STRESS, PACKING_FRACTION_ENGINES, MODULI_ENGINES)
 RESONANCE = (TIMESTEP_PEAK, LINEARITY_FREQUENCY)
-REGRESS = (REGRESS_DETERMINISTIC, REGRESS_PACKING, REGRESS_COORDINATION, HERTZ_PEAKS, RESTITUTION, WALL_STRESS,
-           PACKING_FRACTION_ENGINES)
+REGRESS = (REGRESS_BIT, REGRESS_DETERMINISTIC, *REGRESS_ENSEMBLE.values(), REGRESS_COORDINATION, HERTZ_PEAKS,
+           RESTITUTION, WALL_STRESS, PACKING_FRACTION_ENGINES)
+
+
+# ---------------------------------------------------------------------------- health of a run
+HEALTH_ENERGY_GROWTH = Tolerance(
+    "health_energy_growth", 0.25,
+    "total energy (translational + rotational kinetic + Hertz elastic + gravity) at the end of a run "
+    "without energy input (no damping, drag or moving walls) above its start, relative: above this the "
+    "run blew up",
+    "Velocity Verlet and YADE's leapfrog are symplectic: on a contact they resolve they change the energy "
+    "by a phase error that does not grow. Measured on elastic pairs (LIGGGHTS; YADE gives the same bits), "
+    "25 timesteps from 5 down to 1.3 steps per contact on four members (glass at 0.2 m/s, at 0.1 % and 5 % "
+    "peak overlap, E = 1e12 Pa): between -10 % and +14 % from 5 down to 2.5 steps per contact; below, the "
+    "step carries the beads into the stiffening Hertz contact and the energy is multiplied (x1.6-2 from "
+    "2.0-2.4 steps per contact, x5-70 below 1.6; the linear limit at the peak stiffness is 2 steps). 25 % "
+    "is above every resolved contact's phase error and below that growth.",
+)
+
+HEALTH_OVERLAP = Tolerance(
+    "health_overlap", 0.5,
+    "largest overlap over a run, relative to the smaller radius of the contact (a wall contact: the "
+    "particle's): above this the run blew up",
+    "A Hertz contact of overlap delta has a contact radius sqrt(R* delta): at delta = R/2 it is ~R/2 to "
+    "0.7 R, the spheres are no longer spheres and a further step carries one through the other (the "
+    "unstable YADE pair at 10 T_R reached 56 % of R in one step, then passed through). The softest "
+    "family member (E = 1e5 Pa at 0.2 m/s) peaks at 12 %: a warning, not a blow-up.",
+)
+
+HERTZ_SMALL_STRAIN = Tolerance(
+    "hertz_small_strain", 0.02,
+    "largest overlap relative to the smaller radius above which the run is flagged (a warning): Hertz's "
+    "small-strain assumption no longer holds",
+    "Hertz's theory assumes a contact radius a = sqrt(R* delta) small against R (half-space "
+    "approximation, linear elasticity): at delta = 2 % of R, a/R is 0.1-0.14, where the force of finite "
+    "spheres departs from Hertz by a few per cent (experiments and FEM on elastic spheres); beyond it the "
+    "numbers are those of the model, not of the material.",
+)
+
+NOT_AT_REST = Tolerance(
+    "not_at_rest", 1.0,
+    "kinetic energy of all beads (translation and rotation) over the elastic energy of the contacts at the "
+    "end of a compress or relax stage: above this the packing is flagged 'not at rest'",
+    "Measured at the end of 48 glass smoke packings at 55 kPa (LIGGGHTS, LAMMPS, YADE; seeds 1-3, 0.125-0.5 "
+    "T_R): translation 0.002-0.003 of the elastic energy, rotation up to 0.33 (a few free-spinning rattlers: "
+    "no rolling resistance in these scenes). A packing holding more motion than deformation is not at rest, "
+    "whichever beads carry it: the E = 1e12 Pa smoke packing, stopped by the glass-tuned rule (an absolute "
+    "mean speed, while the elastic energy falls as E^(-2/3)), ends at 6.7 on LIGGGHTS (one spinning rattler; "
+    "0.07 on LAMMPS).",
+)
+
+NETWORK_AT_REST = Tolerance(
+    "network_at_rest", 1e-3,
+    "translational kinetic energy of the load-bearing beads (rattlers removed) over the elastic energy at "
+    "the end of a compress or relax stage: above this the packing is flagged 'not at rest'",
+    "The library's stop rule is tuned so that the load-bearing beads' translational energy falls to 2-7e-5 of "
+    "the elastic energy at every stress (docs/protocols.md); measured at the end of the 48 glass packings above: "
+    "1e-4-2e-4; of the E = 1e12 Pa packing: 3-5e-5. 1e-3 is five times the largest: the network itself moving.",
+)
+
+#: the bounds of the health checks, by the names metrics.health takes them
+HEALTH_BOUNDS = {"energy_growth": HEALTH_ENERGY_GROWTH.rel, "overlap": HEALTH_OVERLAP.rel,
+                 "small_strain": HERTZ_SMALL_STRAIN.rel, "at_rest": NOT_AT_REST.rel,
+                 "network_at_rest": NETWORK_AT_REST.rel}
+HEALTH = (HEALTH_ENERGY_GROWTH, HEALTH_OVERLAP, HERTZ_SMALL_STRAIN, NOT_AT_REST, NETWORK_AT_REST)
 
 # ----------------------------------------------------------------------------- invariance checks
 TRANSLATED_CONTACT = Tolerance(

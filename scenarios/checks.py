@@ -28,6 +28,7 @@ def check_scenario(sc: "Scenario") -> None:
     _check_timestep(sc)
     _check_stages(sc)
     _check_counts(sc)
+    _check_probes(sc)
 
 
 def _check_names(sc: "Scenario") -> None:
@@ -40,7 +41,7 @@ def _check_names(sc: "Scenario") -> None:
             raise ValueError(f"particles[{i}].material = {p.material!r}: no such material; defined: {names}")
     wall_names = [w.name for w in sc.walls]
     for i, w in enumerate(sc.walls):
-        if w.material not in names:
+        if w.material is not None and w.material not in names:
             raise ValueError(f"walls[{i}].material = {w.material!r}: no such material; defined: {names}")
         if wall_names.count(w.name) > 1:
             raise ValueError(f"walls[{i}].name = {w.name!r} is used by more than one wall")
@@ -174,10 +175,7 @@ def hertz_time(sc: "Scenario") -> float:
             times.append(physics.hertz_contact_time(
                 y, physics.effective_radius(ra, rb), physics.effective_mass(m_a, m_b), v))
         for w in sc.walls:
-            mat_w = sc.material(w.material)
-            y = physics.effective_youngs_modulus(
-                mat_a.youngs_modulus, mat_a.poisson_ratio, mat_w.youngs_modulus, mat_w.poisson_ratio
-            )
+            y = physics.effective_youngs_modulus(mat_a.youngs_modulus, mat_a.poisson_ratio, *sc.wall_moduli(w))
             times.append(physics.hertz_contact_time(y, ra, m_a, v))
     return min(times)
 
@@ -241,3 +239,28 @@ def _check_stages(sc: "Scenario") -> None:
                 raise ValueError(
                     f"stages[{i}].walls.{wname}.motion.tangential_velocity = {list(ctl.motion.tangential_velocity)} "
                     f"has a component along the wall normal ({'xyz'[w.axis]}); use motion.velocity for that")
+            if ctl.motion is not None and ctl.motion.oscillates:
+                _check_drive_gap(sc, f"stages[{i}].walls.{wname}.motion", w, ctl.motion.largest_amplitude)
+
+
+def _check_drive_gap(sc: "Scenario", where: str, w, amplitude: float) -> None:
+    """An oscillation must stay below the gap between the driven wall and the wall it faces (at step 0)."""
+    gaps = [(w.sign * (o.offset - w.offset), o.name) for o in sc.walls
+            if o.axis == w.axis and o.sign == -w.sign and w.sign * (o.offset - w.offset) > 0.0]
+    if gaps and amplitude >= min(gaps)[0]:
+        gap, name = min(gaps)
+        raise ValueError(f"{where}: largest displacement amplitude {amplitude!r} m is not below the gap {gap!r} m "
+                         f"between wall {w.name!r} and wall {name!r} that it faces (it would close it)")
+
+
+def _check_probes(sc: "Scenario") -> None:
+    from .layers import check_probe
+
+    axes = []
+    for k, probe in enumerate(sc.probes):
+        if probe.kind == "layers":
+            check_probe(sc, k, probe)
+            axes.append(probe.axis)
+            if axes[0] != probe.axis:
+                raise ValueError(f"probes[{k}].axis = {probe.axis!r}: every layers probe of a scene is along one "
+                                 f"axis (the engines sum one partition of the particles), here {axes[0]!r}")

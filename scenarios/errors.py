@@ -42,8 +42,8 @@ def field_path(loc: tuple, prefix: str = "") -> str:
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif part == "[key]" or INTERNAL_LOC.fullmatch(str(part)):
-            continue  # pydantic's internal validator names
+        elif part == "[key]" or INTERNAL_LOC.fullmatch(str(part)) or str(part).startswith("probe:"):
+            continue  # pydantic's internal validator names, the probe union's tags (model.AnyProbe)
         else:
             out += key(part) if out else key(part).removeprefix(".")
     return out or "(scenario)"

@@ -11,12 +11,17 @@ import hashlib
 import itertools
 import json
 import math
-from typing import Annotated, Literal
+from functools import cached_property
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, StrictBool, field_validator, model_validator
+from pydantic import (
+    BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Strict, StrictBool, Tag, field_validator,
+    model_serializer, model_validator,
+)
 
 from . import physics
+from .fields import MAX_PATH
 from .units import (
     AngularVelocity, DampingCoefficient, Density, Frequency, Length, Pressure, Time, Velocity, Acceleration,
     finite_number,
@@ -27,6 +32,7 @@ FEATURES = {
     "sphere": "spherical particles",
     "hertz_mindlin": "Hertz normal + simplified Mindlin tangential contact, Coulomb limit",
     "wall.plane": "fixed rigid plane walls (R* = R, infinite mass)",
+    "wall.rigid": "a wall that does not deform: Y* from the particle alone, 1/Y* = (1 - nu^2)/Y",
     "periodic": "periodic boundaries on at least one axis",
     "damping.tensile_allowed": "viscous contact damping, normal force may turn attractive",
     "damping.tensile_clamped": "viscous contact damping, normal force clamped at zero",
@@ -42,6 +48,9 @@ FEATURES = {
     "wall.oscillation": "a wall displaced sinusoidally along its normal",
     "wall.shear": "a wall translating in its own plane (simple shear)",
     "stage.until": "a stage that ends early when the packing is at rest / at the target stress",
+    "stage.drag": "a stage with its own global viscous drag F = -gamma u (instead of the scene's)",
+    "wall.chirp": "a wall displaced along its normal by a linear chirp (constant velocity or displacement amplitude)",
+    "probe.layers": "mean positions of groups of particles (chosen at step 0) along an axis, sampled in the engine",
 }
 
 Name = Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,39}$")]
@@ -66,6 +75,8 @@ MAX_ITEMS = 64
 MAX_TEXT = 2000
 #: longest provenance record (one entry of ``sources``, as JSON)
 MAX_SOURCE = 20_000
+#: most quantities one family varies (its ``[[family.vary]]`` tables)
+MAX_SWEPT = 4
 #: a count of steps: 1 .. MAX_STEPS
 Steps = Annotated[Int, Field(ge=1, le=MAX_STEPS)]
 
@@ -76,13 +87,51 @@ class Frozen(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, str_max_length=MAX_TEXT)
 
 
-class Meta(Frozen):
+class Growing(Frozen):
+    """A model that gained optional fields after scenes were hashed: each field of
+    ``_absent_when_none`` is left out of its dumps while it is None, so that a scene which does not
+    use it keeps its canonical JSON, content hash and run keys (optional parts are absent, not null)."""
+
+    _absent_when_none: ClassVar[tuple[str, ...]] = ()
+
+    @model_serializer(mode="wrap")
+    def _drop_absent(self, handler):
+        data = handler(self)
+        for key in self._absent_when_none:
+            if data.get(key, 0) is None:
+                del data[key]
+        return data
+
+
+class Swept(Frozen):
+    """One quantity a family varies, as one member has it: ``name`` is the field path or the named
+    parameter, ``label`` its short name, ``value`` the member's value in ``unit`` (SI; degrees for angles)."""
+
+    name: Annotated[str, Field(max_length=MAX_PATH)]
+    label: Annotated[str, Field(pattern=r"^[a-z_][a-z0-9_]{0,39}$")]
+    value: Real
+    unit: Annotated[str, Field(max_length=20)] = ""
+
+
+class FamilyTag(Frozen):
+    """Which family a scene is a member of (``[family]`` of its file, see ``scenarios/families.py``)."""
+
+    name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_.-]{0,79}$")]
+    swept: Annotated[tuple[Swept, ...], Field(min_length=1, max_length=MAX_SWEPT)]
+
+
+class Meta(Growing):
     """Identity and provenance of a scenario."""
+
+    _absent_when_none: ClassVar[tuple[str, ...]] = ("family",)
 
     name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_.-]{0,79}$")]
     description: str = ""
     #: choices the scene makes where the reference is silent (see seed NOTES.md "assumed")
     assumptions: Annotated[tuple[str, ...], Field(max_length=MAX_ITEMS)] = ()
+    #: set by a family's expansion, never written by hand (absent from the dump otherwise, so a scene
+    #: of no family dumps and hashes as before families existed)
+    family: FamilyTag | None = None
 
 
 class Domain(Frozen):
@@ -122,13 +171,35 @@ class Particle(Frozen):
 
 
 class Wall(Frozen):
-    """A fixed rigid plane of infinite extent and mass; ``normal`` points into the particles."""
+    """A fixed plane of infinite extent, radius and mass; ``normal`` points into the particles.
+
+    Its elastic constants are those of ``material`` (they enter Y* with the particle's), or, with
+    ``rigid = true`` and no material, it does not deform: Y* and G* are the particle's alone
+    (:func:`physics.effective_youngs_modulus` with no second body).
+    """
 
     name: Name
     kind: Literal["plane"] = "plane"
     point: tuple[Length, Length, Length]
     normal: Vec3
-    material: Name
+    material: Name | None = None
+    rigid: StrictBool = False
+
+    @model_validator(mode="after")
+    def _material_or_rigid(self) -> "Wall":
+        if self.rigid and self.material is not None:
+            raise ValueError(f"wall {self.name!r} is rigid = true and has material = {self.material!r}: a rigid "
+                             "wall does not deform, so no material of its own enters Y*; give one or the other")
+        if not self.rigid and self.material is None:
+            raise ValueError(f"wall {self.name!r} needs a material (its elastic constants enter Y*) or rigid = true")
+        return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        """The absent choice is left out, so a wall with a material dumps (and hashes) as before rigid walls."""
+        data = handler(self)
+        data.pop("rigid" if not self.rigid else "material", None)
+        return data
 
     @field_validator("normal")
     @classmethod
@@ -164,12 +235,13 @@ class Damping(Frozen):
     """Normal and tangential viscous damping of the Hertz-Mindlin contact.
 
     ``restitution`` is the coefficient of restitution e that sets the damping ratio
-    beta = -ln e / sqrt(ln^2 e + pi^2) (see :func:`physics.beta_from_restitution`).
+    beta = -ln e / sqrt(ln^2 e + pi^2) (see :func:`physics.beta_from_restitution`); e = 0, perfectly
+    plastic, is beta = 1 (critical damping), which not every engine can do (its limits say).
     ``tensile`` says whether the damped normal force may turn attractive at the end of a
     contact ("allowed", the LIGGGHTS default and the paper's model) or is clamped at zero.
     """
 
-    restitution: Annotated[Real, Field(gt=0.0, le=1.0)]
+    restitution: Annotated[Real, Field(ge=0.0, le=1.0)]
     tensile: Literal["allowed", "clamped"] = "allowed"
 
 
@@ -250,21 +322,70 @@ class Servo(Frozen):
         return self.gain if self.gain is not None else self.max_velocity / self.stress
 
 
-class Motion(Frozen):
+class Chirp(Frozen):
+    """A linear chirp along a wall's normal over the stage time t in [0, T], T the stage's duration:
+    ``d(t) = a(t) sin(phi(t))``, ``phi(t) = 2 pi (f0 t + (f1 - f0) t^2 / (2 T))``, whose frequency
+    ``f(t) = f0 + (f1 - f0) t / T`` rises from ``start`` (f0) to ``stop`` (f1); ``a(t) =
+    velocity_amplitude / (2 pi f(t))`` (a constant velocity amplitude V0: a fixed displacement strains
+    a column by omega A / c, so it would starve the low frequencies of strain and swamp the high
+    ones) or the constant displacement ``amplitude`` A. The formula: ``adapters/mapping.py``
+    (:func:`chirp_expression`, decks) and ``stage_rules.motion_offset`` (Python runners).
+    """
+
+    start: Annotated[Frequency, Field(gt=0.0)]
+    stop: Annotated[Frequency, Field(gt=0.0)]
+    velocity_amplitude: Annotated[Velocity, Field(gt=0.0)] | None = None
+    amplitude: Annotated[Length, Field(gt=0.0)] | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Chirp":
+        if (self.velocity_amplitude is None) == (self.amplitude is None):
+            raise ValueError("chirp needs exactly one of velocity_amplitude [m/s] (constant wall-velocity "
+                             "amplitude) or amplitude [m] (constant displacement amplitude)")
+        if not self.stop > self.start:
+            raise ValueError(f"stop = {self.stop!r} Hz is not above start = {self.start!r} Hz; "
+                             "a chirp sweeps from start up to stop")
+        return self
+
+    @property
+    def largest_amplitude(self) -> float:
+        """Largest displacement amplitude [m]: A, or V0 / (2 pi f0) at the lowest frequency."""
+        if self.amplitude is not None:
+            return self.amplitude
+        return self.velocity_amplitude / (2.0 * math.pi * self.start)
+
+
+class Motion(Growing):
     """Prescribed wall motion from the start of the stage: along the normal (positive: into the
-    particles) ``velocity * t + amplitude * sin(2 pi frequency t)``, and in the plane of the wall
-    at ``tangential_velocity`` (a vector with no component along the normal)."""
+    particles) ``velocity * t + amplitude * sin(2 pi frequency t)`` or ``velocity * t`` plus a
+    :class:`Chirp`, and in the plane of the wall at ``tangential_velocity`` (a vector with no
+    component along the normal)."""
+
+    _absent_when_none: ClassVar[tuple[str, ...]] = ("chirp",)
 
     velocity: Velocity = 0.0
     amplitude: Annotated[Length, Field(ge=0.0)] = 0.0
     frequency: Annotated[Frequency, Field(gt=0.0)] | None = None
     tangential_velocity: tuple[Velocity, Velocity, Velocity] = (0.0, 0.0, 0.0)
+    chirp: Chirp | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> "Motion":
         if (self.amplitude > 0.0) != (self.frequency is not None):
             raise ValueError("motion: amplitude and frequency go together (a sinusoid needs both)")
+        if self.chirp is not None and self.amplitude > 0.0:
+            raise ValueError("motion: a chirp replaces the sinusoid; give either chirp or amplitude and frequency")
         return self
+
+    @property
+    def oscillates(self) -> bool:
+        """A sinusoid or a chirp along the normal."""
+        return self.amplitude > 0.0 or self.chirp is not None
+
+    @property
+    def largest_amplitude(self) -> float:
+        """Largest displacement amplitude of the oscillation along the normal [m] (0 without one)."""
+        return self.chirp.largest_amplitude if self.chirp is not None else self.amplitude
 
 
 class WallControl(Frozen):
@@ -303,15 +424,19 @@ class Until(Frozen):
 STAGE_KINDS = ("settle", "compress", "relax", "strain", "shear", "drive")
 
 
-class Stage(Frozen):
+class Stage(Growing):
     """One step of a protocol. Walls not named in ``walls`` stay where they are.
 
     ``kind`` says what the stage is for and is checked against its wall controls: compress needs a
     servo, strain a normal motion, shear a tangential motion, drive an oscillation; relax and settle
     take anything. The stage lasts ``duration`` unless ``until`` ends it earlier; its end state is
     written as a neutral packing file. ``record_every``: wall forces and positions are recorded
-    every so many steps (default: 100 records over the stage).
+    every so many steps (default: 100 records over the stage). ``drag``: the global viscous drag
+    F = -gamma u on every particle during this stage, instead of the scene's ``[drag]`` (absent: the
+    scene's, or none).
     """
+
+    _absent_when_none: ClassVar[tuple[str, ...]] = ("drag",)
 
     name: Name
     kind: str
@@ -319,6 +444,7 @@ class Stage(Frozen):
     walls: Annotated[dict[Name, WallControl], Field(max_length=MAX_ITEMS)] = {}
     until: Until | None = None
     record_every: Steps | None = None
+    drag: Annotated[DampingCoefficient, Field(gt=0.0)] | None = None
 
     @field_validator("kind")
     @classmethod
@@ -334,7 +460,7 @@ class Stage(Frozen):
             "compress": (any(c.servo for c in ctl), "a servo wall"),
             "strain": (any(c.motion and c.motion.velocity != 0.0 for c in ctl), "a wall moving along its normal"),
             "shear": (any(c.motion and any(c.motion.tangential_velocity) for c in ctl), "a wall moving in its plane"),
-            "drive": (any(c.motion and c.motion.amplitude > 0.0 for c in ctl), "an oscillating wall"),
+            "drive": (any(c.motion and c.motion.oscillates for c in ctl), "an oscillating wall (sinusoid or chirp)"),
         }.get(self.kind, (True, ""))
         if not need[0]:
             raise ValueError(f"stage {self.name!r} of kind {self.kind!r} needs {need[1]}")
@@ -345,12 +471,22 @@ PARTICLE_FIELDS = ("position", "velocity", "angular_velocity", "force", "torque"
 WALL_FIELDS = ("force",)
 
 
+PROBE_KINDS = ("particles", "walls", "layers")
+
+
 class Probe(Frozen):
     """What to record and how often (every ``every`` steps, step 0 included)."""
 
-    kind: Literal["particles", "walls"]
+    kind: str
     fields: Annotated[tuple[str, ...], Field(max_length=len(PARTICLE_FIELDS))]
     every: Steps = 1
+
+    @field_validator("kind")
+    @classmethod
+    def _known_kind(cls, v: str) -> str:
+        if v not in PROBE_KINDS[:2]:  # "layers" is a LayersProbe (see Scenario.probes)
+            raise ValueError(f"unknown probe kind; allowed: {list(PROBE_KINDS)}")
+        return v
 
     @model_validator(mode="after")
     def _known_fields(self) -> "Probe":
@@ -361,6 +497,70 @@ class Probe(Frozen):
                 f"probe of kind {self.kind!r} has fields {list(self.fields)}; allowed: {list(allowed)}"
             )
         return self
+
+
+class Layer(Frozen):
+    """One layer: the particles whose centre at step 0 lies in (center - half_width, center + half_width].
+
+    ``center`` [m] is measured from the sample's bottom wall (the wall facing +axis), or
+    ``center_fraction`` of the sample height (bottom wall to top wall at step 0); ``half_width`` [m]
+    or ``half_width_fraction`` of that height. Each pair: exactly one.
+    """
+
+    center: Length | None = None
+    center_fraction: Real | None = None
+    half_width: Annotated[Length, Field(gt=0.0)] | None = None
+    half_width_fraction: Annotated[Real, Field(gt=0.0)] | None = None
+
+    @model_validator(mode="after")
+    def _one_of_each(self) -> "Layer":
+        for a, b, unit in (("center", "center_fraction", "m"), ("half_width", "half_width_fraction", "m")):
+            if (getattr(self, a) is None) == (getattr(self, b) is None):
+                raise ValueError(f"a layer needs exactly one of {a} [{unit}, from the bottom wall] or {b} "
+                                 "(of the sample height)")
+        return self
+
+
+class Slabs(Frozen):
+    """Consecutive layers of ``width`` [m] tiling the sample from its bottom wall to its top wall (the
+    last one ends at the top wall); slabs that hold no particle centre are left out."""
+
+    width: Annotated[Length, Field(gt=0.0)]
+
+
+class LayersProbe(Frozen):
+    """Mean position along ``axis`` of each of several groups of particles, chosen by their centre
+    at step 0 (:class:`Layer` list, or :class:`Slabs`), sampled inside the engine every ``every``
+    steps (step 0 included). The axis must be bounded by two walls normal to it (not periodic).
+    Membership: :mod:`demxval.scenarios.layers`; results: ``Results.layers``.
+    """
+
+    kind: Literal["layers"]
+    axis: Literal["x", "y", "z"]
+    every: Steps = 1
+    layers: Annotated[tuple[Layer, ...], Field(min_length=1, max_length=MAX_ITEMS)] | None = None
+    slabs: Slabs | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "LayersProbe":
+        if (self.layers is None) == (self.slabs is None):
+            raise ValueError("a layers probe needs exactly one of layers = [{...}, ...] or slabs = {width = ...}")
+        return self
+
+    @property
+    def axis_index(self) -> int:
+        """0, 1, 2 for x, y, z."""
+        return AXES.index(self.axis)
+
+
+def _probe_tag(v) -> str:
+    kind = v.get("kind") if isinstance(v, dict) else getattr(v, "kind", None)
+    return "probe:layers" if kind == "layers" else "probe:record"
+
+
+#: a probe of any kind: particles or walls (:class:`Probe`), or layers (:class:`LayersProbe`)
+AnyProbe = Annotated[Annotated[Probe, Tag("probe:record")] | Annotated[LayersProbe, Tag("probe:layers")],
+                     Discriminator(_probe_tag)]
 
 
 class Scenario(Frozen):
@@ -377,7 +577,7 @@ class Scenario(Frozen):
     timestep: Timestep
     run: Run | None = None
     stages: Annotated[tuple[Stage, ...], Field(max_length=MAX_ITEMS)] = ()
-    probes: Annotated[tuple[Probe, ...], Field(min_length=1, max_length=MAX_ITEMS)]
+    probes: Annotated[tuple[AnyProbe, ...], Field(min_length=1, max_length=MAX_ITEMS)]
     #: how generated or loaded particles came to be (particle sets, packing files): provenance only
     sources: Annotated[tuple[dict, ...], Field(max_length=MAX_ITEMS)] = ()
 
@@ -406,6 +606,14 @@ class Scenario(Frozen):
         """The material called ``name``."""
         return next(m for m in self.materials if m.name == name)
 
+    def wall_moduli(self, wall: Wall) -> tuple[float | None, float | None]:
+        """Young's modulus and Poisson ratio of a wall's material; ``(None, None)`` for a rigid wall
+        (the second body of :func:`physics.effective_youngs_modulus`)."""
+        if wall.rigid:
+            return None, None
+        m = self.material(wall.material)
+        return m.youngs_modulus, m.poisson_ratio
+
     def particle_mass(self, i: int) -> float:
         """Mass of particle ``i`` [kg]."""
         p = self.particles[i]
@@ -417,6 +625,8 @@ class Scenario(Frozen):
         f = {"sphere", "hertz_mindlin"}
         if self.walls:
             f.add("wall.plane")
+        if any(w.rigid for w in self.walls):
+            f.add("wall.rigid")
         if any(self.domain.periodic):
             f.add("periodic")
         if self.contact.damping is not None:
@@ -431,37 +641,46 @@ class Scenario(Frozen):
             f.add("polydisperse")
         if any(p.angular_velocity != (0.0, 0.0, 0.0) for p in self.particles):
             f.add("initial_spin")
-        if any(pr.kind == "walls" for pr in self.probes):
-            f.add("probe.walls")
+        f.update(k for k, on in (("probe.walls", any(pr.kind == "walls" for pr in self.probes)),
+                                 ("probe.layers", any(pr.kind == "layers" for pr in self.probes))) if on)
         if self.stages:
             f.add("stages")
         for st in self.stages:
-            if st.until is not None:
-                f.add("stage.until")
+            f.update(k for k, on in (("stage.until", st.until is not None), ("stage.drag", st.drag is not None)) if on)
             for c in st.walls.values():
                 if c.servo is not None:
                     f.add("wall.servo")
                 if c.motion is not None:
                     m = c.motion
                     f.update(k for k, on in (("wall.motion", m.velocity != 0.0), ("wall.oscillation", m.amplitude > 0.0),
+                                             ("wall.chirp", m.chirp is not None),
                                              ("wall.shear", any(m.tangential_velocity))) if on)
         return frozenset(f)
 
+    # Derived values are cached on the instance (the model is frozen; cached_property values live
+    # in the instance __dict__, outside the fields, so dumps, equality and hashes ignore them): a
+    # scene of 900 beads took 4 ms per ``dt``, asked for hundreds of times while reading a run.
     def rayleigh_time(self) -> float:
         """Shortest Rayleigh time over the scene's particles [s]."""
-        return min(
-            physics.rayleigh_time(p.radius, m.density, m.youngs_modulus, m.poisson_ratio)
-            for p in self.particles
-            for m in [self.material(p.material)]
-        )
+        return self._rayleigh_time
+
+    @cached_property
+    def _rayleigh_time(self) -> float:
+        kinds = {(p.radius, p.material) for p in self.particles}
+        return min(physics.rayleigh_time(r, m.density, m.youngs_modulus, m.poisson_ratio)
+                   for r, name in kinds for m in [self.material(name)])
 
     def hertz_time(self) -> float:
         """Shortest elastic Hertz contact time among the scene's contact kinds [s]."""
+        return self._hertz_time
+
+    @cached_property
+    def _hertz_time(self) -> float:
         from .checks import hertz_time
 
         return hertz_time(self)
 
-    @property
+    @cached_property
     def dt(self) -> float:
         """The timestep in seconds, resolved from value or fraction."""
         ts = self.timestep
@@ -485,6 +704,12 @@ class Scenario(Frozen):
         """Most timesteps a stage can take."""
         return self.steps_for(stage.duration)
 
+    def stage_drag(self, stage: "Stage") -> float | None:
+        """The drag coefficient gamma acting during a stage [kg/s]: its own, else the scene's (None: no drag)."""
+        if stage.drag is not None:
+            return stage.drag
+        return self.drag.coefficient if self.drag is not None else None
+
     def cross_section(self, wall: "Wall") -> float:
         """Area of the box normal to a wall's axis [m^2] (the area its stress is over)."""
         ext = [h - l for h, l in zip(self.domain.hi, self.domain.lo)]
@@ -505,11 +730,25 @@ class Scenario(Frozen):
     # ----------------------------------------------------------------- identity
     def canonical_json(self) -> str:
         """Sorted-key compact JSON of the validated (SI) scene: the basis of its hash."""
+        return self._canonical_json
+
+    @cached_property
+    def _canonical_json(self) -> str:
         return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
 
     def content_hash(self) -> str:
         """First 16 hex digits of the SHA-256 of :meth:`canonical_json`."""
+        return self._content_hash
+
+    @cached_property
+    def _content_hash(self) -> str:
         return hashlib.sha256(self.canonical_json().encode()).hexdigest()[:16]
+
+    def series_key(self) -> str:
+        """The content hash of the scene without its timestep: the same scene at several dt shares it."""
+        data = self.model_dump(mode="json")
+        data.pop("timestep")
+        return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
 
     def with_changes(self, **sections) -> "Scenario":
         """A re-validated copy with top-level sections replaced (dicts or models)."""

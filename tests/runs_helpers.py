@@ -21,12 +21,14 @@ def pair_cells(n_per_scene: int = 3, scenes=("pair-elastic", "plane-elastic"), e
 
 def counting_engine(tmp: Path, real_argv: tuple[str, ...], monkeypatch) -> Path:
     """Point $DEMXVAL_LIGGGHTS at a wrapper that appends a line to a counter file for every engine
-    run (``-in`` given; not for version probes) and then execs the real LIGGGHTS. Returns the
+    run (``-in`` given; not for version probes) and then execs the real LIGGGHTS (starved of memory
+    for the :func:`failing_scene`). Returns the
     counter file; :func:`launches` reads it."""
     counter = tmp / "launches.txt"
     script = tmp / "liggghts-counting"
     script.write_text("#!/bin/sh\n"
                       'case " $* " in *" -in "*) echo "$$ $PWD" >> "$DEMXVAL_TEST_COUNTER";; esac\n'
+                      f'case "$PWD" in *{STARVED}*) ulimit -v 60000;; esac\n'
                       f'exec {" ".join(real_argv)} "$@"\n')
     script.chmod(script.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
     monkeypatch.setenv("DEMXVAL_LIGGGHTS", str(script))
@@ -46,12 +48,15 @@ def frames(outcomes) -> dict:
     return {o.key: o.results.particles for o in outcomes}
 
 
+#: the scene name whose runs :func:`counting_engine` starves of memory
+STARVED = "pair-starved"
+
+
 def failing_scene():
-    """A real LIGGGHTS failure: two beads flying apart at 10 m/s leave the (closed) domain within
-    the run, and LIGGGHTS stops with "Lost atoms" (exit code 1)."""
-    sc = load_scenario("pair-elastic")
-    parts = sc.model_dump(mode="json")["particles"]
-    parts[0]["velocity"], parts[1]["velocity"] = [-10.0, 0.0, 0.0], [10.0, 0.0, 0.0]
-    return sc.with_changes(meta={"name": "pair-flying-apart"}, particles=parts,
-                           timestep={"fraction": 1 / 25, "of": "hertz", "impact_velocity": 0.2},
-                           run={"duration": 2e-4}, probes=[{"kind": "particles", "fields": ["position"], "every": 100}])
+    """A scene LIGGGHTS accepts but whose run really crashes: :func:`counting_engine` starts LIGGGHTS
+    for it under a 60 MB address-space limit (``ulimit -v``), so MPI's start-up aborts and LIGGGHTS
+    exits with code 1 before its first step, as on a machine out of memory. No input check can
+    foresee that (an input LIGGGHTS refuses is refused before any run: the adapters' ``limits``);
+    a blow-up, such as beads leaving the box, is a final result that the store keeps instead
+    (:data:`demxval.runner.FINAL_STATUSES`)."""
+    return at_fraction(load_scenario("pair-damped"), 1 / 50).with_changes(meta={"name": STARVED})

@@ -91,7 +91,7 @@ def test_report_exits_1_when_a_run_failed_and_still_writes_the_report(liggghts, 
     import json
     import sys
 
-    from runs_helpers import failing_scene
+    from runs_helpers import counting_engine, failing_scene
 
     import demxval.studies as studies
     from demxval.cli import RUNS_FAILED
@@ -101,6 +101,7 @@ def test_report_exits_1_when_a_run_failed_and_still_writes_the_report(liggghts, 
     good = lambda: at_fraction(load_scenario("pair-elastic"), 1 / 25)  # noqa: E731
     scenes = {"one run fails": [good, failing_scene], "every run times out": [good, good],
               "every run ok": [good]}[case]
+    counting_engine(tmp_path, liggghts.argv, monkeypatch)  # runs the failing scene starved of memory
     module = sys.modules[__name__]
     monkeypatch.setattr(module, "STUDY_UNDER_TEST", _study("under-test", scenes), raising=False)
     monkeypatch.setitem(studies.REGISTRY, "under-test", f"{__name__}:STUDY_UNDER_TEST")
@@ -119,3 +120,9 @@ def test_report_exits_1_when_a_run_failed_and_still_writes_the_report(liggghts, 
     else:
         assert code == RUNS_FAILED and {r["status"] for r in runs} == {"timeout"}
         assert "demxval report: 1 of 1 run(s) failed (1 timeout)" in err  # the two cells are one run
+def test_engines_all_is_every_engine_and_validate_checks_engines_alike(capsys):
+    from demxval.cli import build_parser
+
+    assert build_parser().parse_args(["run", "x.toml", "--engines", "all"]).engines == "liggghts,yade,lammps,pybullet"
+    assert "unknown engine(s) 'ligghts'" in usage_error(["validate", "pair-elastic", "--engines", "ligghts"], capsys)
+    assert "--timeout" in usage_error(["run", "x.toml", "--timeout", "nan"], capsys)

@@ -34,7 +34,7 @@ import stage_rules  # beside this file in the job folder (engine_scripts/stage_r
 FIELDS = {"position": ("x", "y", "z"), "velocity": ("vx", "vy", "vz"),
           "angular_velocity": ("wx", "wy", "wz"), "force": ("fx", "fy", "fz"),
           "torque": ("tx", "ty", "tz")}
-EXIT_BLEW_UP = 3
+EXIT_BLEW_UP = stage_rules.EXIT_BLEW_UP
 
 
 def num(x):
@@ -148,10 +148,13 @@ def apply_drag(cid, ids, gamma, vel, pos):
 
 
 class Recorder:
-    """Writes the probes' CSV files row by row (step, time, id or wall, then the fields)."""
+    """Writes the probes' CSV files row by row (step, time, id or wall, then the fields), and the layer
+    sums (stage_rules.LayerFiles) of the positions it is given."""
 
     def __init__(self, settings, dt):
         self.dt, self.probes, self.files = dt, settings["probes"], []
+        self.layers = stage_rules.LayerFiles(settings["layers"], lambda name: open(name, "w")) \
+            if "layers" in settings else None
         for pr in self.probes:
             fh = open(pr["file"], "w")
             if pr["kind"] == "particles":
@@ -184,9 +187,19 @@ class Recorder:
                 for j, f in enumerate(values["wall_force"]):
                     fh.write(head + f"{j},0.0," + ",".join(num(c) for c in f) + "\n")
 
+    def layers_due(self, s):
+        return self.layers is not None and self.layers.due(s)
+
+    def write_layers(self, s, x):
+        """The layer sums of step s from the particles' positions x(s)."""
+        if self.layers is not None:
+            self.layers.write(s, lambda i: x[i])
+
     def close(self):
         for fh in self.files:
             fh.close()
+        if self.layers is not None:
+            self.layers.close()
 
 
 def finite(*arrays):
@@ -263,6 +276,14 @@ class Protocol:
         self.index += 1
         self.start = step
 
+    def drag(self, scene_gamma):
+        """The drag coefficient of the step about to be taken (None: no drag): the current stage's own
+        (settings "drag", stage.drag; 0.0: none), else the scene's."""
+        stage = self.stages[self.index]
+        if "drag" not in stage:
+            return scene_gamma
+        return stage["drag"] or None
+
     def begin(self):
         """Start the current stage: where its walls start, which it controls."""
         stage = self.stages[self.index]
@@ -312,6 +333,7 @@ class Scene:
         self.masses = [settings["particle_kinds"][k]["mass"] for k in settings["particle_kind"]]
         self.gravity = scenario["gravity"]["acceleration"] if scenario.get("gravity") else [0.0, 0.0, 0.0]
         self.gamma = scenario["drag"]["coefficient"] if scenario.get("drag") else None
+        self.scene_gamma = self.gamma
         self.dt = settings["dt"]
 
     def step(self, s, x, v):
@@ -332,16 +354,18 @@ class Scene:
         return contact_forces(points, slot, len(self.walls))
 
 
-def run_fixed(sc, rec, n_steps):
+def run_fixed(sc, rec, n_steps, watchdog):
     """A run of n_steps with fixed walls; returns (status, engine steps)."""
     engine_steps = 0
     for s in range(n_steps + 1):
         due_state, due_forces = bool(rec.due(s, "state")), bool(rec.due(s, "forces"))
+        watchdog.check(s, lambda: read_state(sc.cid, sc.ids)[0])
         x = v = w = None
-        if due_state or sc.gamma is not None or s == n_steps:
+        if due_state or sc.gamma is not None or s == n_steps or rec.layers_due(s):
             x, v, w = read_state(sc.cid, sc.ids)
             if not finite(x, v, w):
                 return f"blew up: non-finite state at step {s}", engine_steps
+            rec.write_layers(s, x)
         if s == n_steps and not due_forces:
             if due_state:
                 rec.write(s, {"position": x, "velocity": v, "angular_velocity": w})
@@ -380,13 +404,16 @@ class BreakingThreshold:
             pb.setPhysicsEngineParameter(contactBreakingThreshold=target, physicsClientId=self.cid)
 
 
-def run_staged(sc, rec, protocol, max_steps, threshold):
+def run_staged(sc, rec, protocol, max_steps, threshold, watchdog):
     """The staged protocol (module docstring); returns (status, engine steps, steps run)."""
     for s in range(max_steps + 1):
         x, v, w = read_state(sc.cid, sc.ids)
         if not finite(x, v, w):
             return f"blew up: non-finite state at step {s}", s, s
+        watchdog.check(s, lambda: x)
         threshold.update(protocol.index, v, w)
+        rec.write_layers(s, x)
+        sc.gamma = protocol.drag(sc.scene_gamma)
         drag, points = sc.step(s, x, v)
         if rec.due(s, "state"):
             values = {"position": x, "velocity": v, "angular_velocity": w}
@@ -402,21 +429,26 @@ def run_staged(sc, rec, protocol, max_steps, threshold):
 def run(scenario, settings):
     """Build the scene, step it, record the probes; returns the done.json record."""
     sc = Scene(scenario, settings)
-    rec, t0, info = Recorder(settings, sc.dt), time.perf_counter(), {}
+    rec, t0, c0, info = Recorder(settings, sc.dt), time.perf_counter(), time.process_time(), {}
+    watchdog = stage_rules.Watchdog(scenario)
     try:
         if "stages" in settings:
             with open(settings["stage_output"]["walls"], "w") as wfile:
                 wfile.write("step,stage,wall,position,fx,fy,fz\n")
                 protocol = Protocol(sc.cid, scenario, settings, sc.walls, sc.masses, wfile)
                 threshold = BreakingThreshold(sc.cid, settings)
-                status, engine_steps, steps = run_staged(sc, rec, protocol, settings["n_steps"], threshold)
+                status, engine_steps, steps = run_staged(sc, rec, protocol, settings["n_steps"], threshold, watchdog)
             write_json(settings["stage_output"]["stages"], {"stages": protocol.done, "states": protocol.states})
             info = {"stages": protocol.done, "steps": steps}
         else:
-            status, engine_steps = run_fixed(sc, rec, settings["n_steps"])
+            status, engine_steps = run_fixed(sc, rec, settings["n_steps"], watchdog)
+    except stage_rules.Stopped as stop:  # a blow-up or an overrun budget: said in done.json
+        status, engine_steps, info = stop.status, stop.step, {"step": stop.step}
     finally:
         rec.close()
-    wall_time = time.perf_counter() - t0
+    wall_time, info["cpu_time"] = time.perf_counter() - t0, time.process_time() - c0
+    if rec.layers is not None:
+        info["layer_cpu_time"] = rec.layers.seconds
     params = pb.getPhysicsEngineParameters(physicsClientId=sc.cid)
     pb.disconnect(physicsClientId=sc.cid)
     return {"status": status, "scene_steps": settings["n_steps"], "engine_steps": engine_steps,
@@ -453,7 +485,7 @@ def main(argv):
     write_json(settings["done_file"], done)
     if done["status"] != "ok":
         sys.stderr.write(done["status"] + "\n")
-        return EXIT_BLEW_UP
+        return stage_rules.EXIT_STALLED if done["status"].startswith("stalled") else EXIT_BLEW_UP
     return 0
 
 

@@ -34,6 +34,8 @@ import time
 import stage_rules  # beside this file in the job folder (engine_scripts/stage_rules.py)
 
 YADE_PY = "/usr/lib/x86_64-linux-gnu/yade-double/py"  # Debian's link in dist-packages dangles
+#: Debian's libyade ships the same YADE in other precisions beside yade-double (settings["build"])
+YADE_BUILDS = ("double", "longdouble", "float128", "mpfr150")
 SETTINGS_FORMAT = "demxval-yade-settings/1"
 PARTICLE_HEADER = "step,id,x,y,z,vx_half,vy_half,vz_half,wx_half,wy_half,wz_half,fx,fy,fz,tx,ty,tz"
 WALL_HEADER = "step,wall,fx,fy,fz"
@@ -54,10 +56,16 @@ def forbid_network():
     sys.addaudithook(hook)
 
 
-def import_yade():
-    """The yade module, from Debian's yade-double folder when it exists (else from sys.path)."""
-    if os.path.isdir(YADE_PY) and YADE_PY not in sys.path:
-        sys.path.insert(0, YADE_PY)
+def import_yade(build="double"):
+    """The yade module of a build (its Real type: double, long double, float128 or MPFR 150 digits),
+    from Debian's yade-<build> folder when it exists (else from sys.path)."""
+    if build not in YADE_BUILDS:
+        raise ValueError(f"settings build {build!r} is not one of {YADE_BUILDS}")
+    folder = YADE_PY.replace("yade-double", f"yade-{build}")
+    if build != "double" and not os.path.isdir(folder):
+        raise FileNotFoundError(f"YADE's {build} build is not installed ({folder}; Debian's libyade ships it)")
+    if os.path.isdir(folder) and folder not in sys.path:
+        sys.path.insert(0, folder)
     import yade
     import yade.config  # noqa: F401  (version)
     import yade.utils  # noqa: F401
@@ -126,7 +134,8 @@ def add_walls(yade, O, settings, materials):
 
     A facet's vertices have a zero coordinate along the plane's axis, so that its centre is
     exactly on the axis origin; the body is then moved to the plane's position exactly. A box
-    gets its own material (settings' ``wall_material``: the stiffness correction).
+    gets its own material (settings' ``wall_material``: the stiffness correction), and so does a
+    rigid facet (the stand-in material of a wall that does not deform).
     """
     ids = []
     for w in settings.get("walls", []):
@@ -138,7 +147,13 @@ def add_walls(yade, O, settings, materials):
                                   material=mat)
         else:
             vertices = [tuple(v) for v in w["vertices"]]
-            body = yade.utils.facet(vertices, fixed=True, material=materials[w["material"]])
+            if "wall_material" in w:  # a rigid wall's stand-in material
+                wm = w["wall_material"]
+                mat = O.materials.append(yade.FrictMat(young=wm["young"], poisson=wm["poisson"],
+                                                       density=wm["density"], frictionAngle=settings["friction_angle"]))
+            else:
+                mat = materials[w["material"]]
+            body = yade.utils.facet(vertices, fixed=True, material=mat)
             pos = body.state.pos
             pos[w["axis"]] = w["position"]
             body.state.pos = pos
@@ -205,11 +220,16 @@ def leapfrog_start(O, n, g, dt):
 
 # ----------------------------------------------------------------------------- recording
 class Recorder:
-    """Writes particle rows (probes) and wall rows (probes, or a staged protocol's records)."""
+    """Writes particle rows (probes), wall rows (probes, or a staged protocol's records) and layer sums."""
 
     def __init__(self, O, n_particles, wall_ids, settings):
         out = settings["output"]
         self.O, self.n, self.wall_ids = O, n_particles, wall_ids
+        self.layers = None
+        if "layers" in settings:  # states kept once: a layer sample reads n positions, nothing else
+            states = [O.bodies[i].state for i in range(n_particles)]
+            self.layers = (stage_rules.LayerFiles(settings["layers"], lambda name: open(plain_name(name), "w")),
+                           lambda i: states[i].pos)
         self.g = settings.get("gravity", (0.0, 0.0, 0.0))
         self.every = settings["record"]["particles"]
         self.wall_every = settings["record"].get("walls", [])
@@ -226,6 +246,8 @@ class Recorder:
             self.particles(step)
         if self.wall_every and any(step % e == 0 for e in self.wall_every):
             self.walls(step)
+        if self.layers is not None:
+            self.layers[0].write(step, self.layers[1])
 
     def particles(self, step):
         forces, bodies, g = self.O.forces, self.O.bodies, self.g
@@ -238,6 +260,11 @@ class Recorder:
             lines.append(f"{step},{i}," + ",".join(repr(float(v)) for v in vals))
         self.pfile.write("\n".join(lines) + "\n")
         self.rows += self.n
+
+    def positions(self):
+        """Every particle's position now (for the watchdog)."""
+        bodies = self.O.bodies
+        return [bodies[i].state.pos for i in range(self.n)]
 
     def walls(self, step):
         for k, wid in enumerate(self.wall_ids):
@@ -253,6 +280,8 @@ class Recorder:
         self.pfile.close()
         if self.wfile:
             self.wfile.close()
+        if self.layers is not None:
+            self.layers[0].close()
 
 
 # ----------------------------------------------------------------------------- staged protocol
@@ -268,6 +297,7 @@ class Protocol:
 
     def __init__(self, O, n, wall_ids, settings, recorder):
         self.O, self.n, self.wall_ids, self.rec = O, n, wall_ids, recorder
+        self.drags = [e for e in O.engines if type(e).__name__ == "LinearDragEngine"]
         self.walls, self.stages, self.dt = settings["walls"], settings["stages"], settings["dt"]
         self.g = settings.get("gravity", (0.0, 0.0, 0.0))
         self.cell = settings.get("cell")
@@ -353,6 +383,8 @@ class Protocol:
         from yade.minieigenHP import Vector3
 
         self.start_pos = [tuple(self.O.bodies[w].state.pos) for w in self.wall_ids]
+        for engine, nu in zip(self.drags, stage.get("drag_nu", ())):  # the stage's own drag (stage.drag)
+            engine.nu, engine.dead = nu, nu == 0.0
         ctl = {c["wall"]: c for c in stage["walls"]}
         self.active = []
         for k, wid in enumerate(self.wall_ids):
@@ -407,24 +439,26 @@ def write_json(name, info):
     """Write a JSON file atomically (the done file is the reader's sign that the run completed)."""
     tmp = plain_name(name) + ".part"
     with open(tmp, "w") as f:
-        json.dump(info, f, indent=1, sort_keys=True)
+        json.dump(info, f, indent=1, sort_keys=True, default=float)  # extended-precision Reals as doubles
     os.replace(tmp, name)
 
 
-def run_fixed(O, recorder, steps):
+def run_fixed(O, recorder, steps, watchdog):
     """A fixed-wall run of ``steps`` steps; every step's state goes to the recorder."""
     for step in range(1, steps + 1):  # O.step() runs in this thread; O.run(n, True) adds ~40 ms of polling
         O.step()
         recorder(step)
+        watchdog.check(step, recorder.positions)
     return steps
 
 
-def run_staged(O, recorder, protocol, max_steps):
+def run_staged(O, recorder, protocol, max_steps, watchdog):
     """The staged protocol; returns the number of steps run."""
     protocol(0)
     for step in range(1, max_steps + 1):
         O.step()
         recorder(step)
+        watchdog.check(step, recorder.positions)
         if not protocol(step):
             return step
     raise RuntimeError(f"the protocol did not end within {max_steps} steps")
@@ -434,7 +468,7 @@ def main(argv):
     """Build, run, record; returns the exit code."""
     forbid_network()
     scenario, settings = load_inputs(argv)
-    yade = import_yade()
+    yade = import_yade(settings.get("build", "double"))
     O = yade.Omega()
     O.reset()
     setup_cell(O, settings)
@@ -449,23 +483,30 @@ def main(argv):
         leapfrog_start(O, n, settings.get("gravity", (0.0, 0.0, 0.0)), settings["dt"])
     recorder = Recorder(O, n, wall_ids, settings)
     recorder(0)
-    info = {}
-    if "stages" in settings:
-        protocol = Protocol(O, n, wall_ids, settings, recorder)
-        steps = run_staged(O, recorder, protocol, settings["n_steps"])
-        write_json(settings["output"]["stages"], {"stages": protocol.done, "states": protocol.states})
-        info["stages"] = protocol.done
-    else:
-        steps = run_fixed(O, recorder, settings["n_steps"])
+    info, code = {"status": "ok"}, 0
+    watchdog = stage_rules.Watchdog(scenario)
+    try:
+        if "stages" in settings:
+            protocol = Protocol(O, n, wall_ids, settings, recorder)
+            steps = run_staged(O, recorder, protocol, settings["n_steps"], watchdog)
+            write_json(settings["output"]["stages"], {"stages": protocol.done, "states": protocol.states})
+            info["stages"] = protocol.done
+        else:
+            steps = run_fixed(O, recorder, settings["n_steps"], watchdog)
+    except stage_rules.Stopped as stop:  # a blow-up or an overrun budget: say so, write no results
+        info, steps, code = {"status": stop.status, "step": stop.step}, stop.step, stop.exit_code
     wall_time, cpu_time = time.perf_counter() - t0, time.process_time() - c0
     recorder.close()
     write_json(settings["output"]["done"], {
-        **info, "steps": steps, "dt": O.dt, "wall_time_s": wall_time, "cpu_time_s": cpu_time,
+        **info, "steps": steps, "dt": float(O.dt), "wall_time_s": wall_time, "cpu_time_s": cpu_time,
         "particle_rows": recorder.rows,
         "yade_version": yade.config.version, "python": sys.version.split()[0],
-        "omp_threads": os.environ.get("OMP_NUM_THREADS", ""), "particles": n,
+        "omp_threads": os.environ.get("OMP_NUM_THREADS", ""), "particles": n, "build": settings.get("build", "double"),
+        **({"layer_cpu_time_s": recorder.layers[0].seconds} if recorder.layers is not None else {}),
     })
-    return 0
+    if code:
+        sys.stderr.write(info["status"] + "\n")
+    return code
 
 
 if __name__ == "__main__":
