@@ -130,15 +130,16 @@ def test_pair_scenes_are_invariant_on_every_engine(engine, request, tmp_path):
 
 
 @pytest.mark.liggghts
-def test_a_check_that_fails_names_the_check_and_the_metric(liggghts, tmp_path):
+def test_a_check_that_fails_names_the_check_and_the_metric(liggghts, tmp_path, monkeypatch):
     """The negative control: a damped pair offered as the elastic pair's translated twin, and a twin
-    whose run fails (beads that leave the domain), both real LIGGGHTS runs; the report names the
-    check, the metric, and the failed run."""
-    from runs_helpers import failing_scene
+    whose run fails (LIGGGHTS started out of memory: runs_helpers.failing_scene), both real LIGGGHTS
+    runs; the report names the check, the metric, and the failed run."""
+    from runs_helpers import counting_engine, failing_scene
 
     from demxval.reports.invariance import write_invariance_report
     from demxval.runner import run_scenario
 
+    counting_engine(tmp_path, liggghts.argv, monkeypatch)
     store = tmp_path / "store"
     base = run_scenario(at_fraction(load_scenario("pair-elastic"), 1 / 50), "liggghts", store)
     damped = run_scenario(at_fraction(load_scenario("pair-damped"), 1 / 50), "liggghts", store)

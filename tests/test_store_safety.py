@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from runs_helpers import counting_engine, launches
@@ -185,13 +186,15 @@ def test_a_matrix_counts_a_reused_run_only_once_it_has_read_back(liggghts, tmp_p
     bad = first[0].folder
     real, calls = LiggghtsAdapter.read_results, []
 
-    def read(self, sc, workdir):
-        if workdir == bad and (reader == "always fails" or not calls):
+    def read(self, sc, workdir):  # "always": also where the new attempt ran (a partial folder of that run)
+        mine = workdir == bad or (reader == "always fails" and Path(workdir).name.startswith(bad.name))
+        if mine and (reader == "always fails" or not calls):
             calls.append(workdir)
             raise OSError("probe0.dump: simulated unreadable record")
         return real(self, sc, workdir)
 
     monkeypatch.setattr(LiggghtsAdapter, "read_results", read)
+    shutil.rmtree(store / DERIVED)  # else the results parsed at commit are taken, not the files read
     log = io.StringIO()
     again = run_matrix(cells, store, 60, backend="serial", stream=log)
     text = log.getvalue()
