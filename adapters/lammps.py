@@ -15,7 +15,7 @@ from ..scenarios import Scenario, physics
 from ..scenarios.model import Material, Wall
 from . import lammps_family as lf
 from . import mapping
-from .mpi import mpi_env
+from .mpi import SESSION_BASE, mpi_env
 from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
 from .layers import cell_plan
 from .results import WALL_COLUMNS, Results
@@ -118,7 +118,8 @@ class LammpsAdapter(Adapter):
         """
         with tempfile.TemporaryDirectory(prefix="demxval-lammps-") as scratch:
             proc = subprocess.run([*argv, "-log", "none", "-h"], cwd=scratch, capture_output=True, text=True,
-                                  timeout=60, stdin=subprocess.DEVNULL, env={**os.environ, **mpi_env()})
+                                  timeout=60, stdin=subprocess.DEVNULL,
+                                  env={**os.environ, **mpi_env(), SESSION_BASE: scratch})
         text = proc.stdout + proc.stderr
         match = _HELP_BANNER.search(text)
         if not match:
@@ -307,7 +308,7 @@ def _stage_drag_lines(sc: Scenario, k: int) -> list[str]:
 
 def pair_lines(sc: Scenario, native: bool = False) -> list[str]:
     """``pair_style granular`` and one ``pair_coeff i j`` per pair of types (i <= j): no mixing."""
-    mats = sc.materials
+    mats = lf.typed_materials(sc)
     lines = ["pair_style granular"]
     for i in range(len(mats)):
         for j in range(i, len(mats)):
@@ -343,7 +344,7 @@ def wall_lines(sc: Scenario, native: bool = False) -> list[str]:
     """
     if not sc.walls:
         return []
-    mats = {k + 1: m for k, m in enumerate(sc.materials)}
+    mats = dict(enumerate(lf.typed_materials(sc), start=1))
     used = particle_types(sc)
     lines = [f"group type{t} type {t}" for t in used] if len(used) > 1 else []
     store = " contacts" if any(p.kind == "walls" for p in sc.probes) else ""
@@ -516,7 +517,7 @@ def staged_wall_lines(sc: Scenario, native: bool = False) -> list[str]:
     `fix wall/gran/region` with the same explicit 4/3 Y* / 8 G* contact words. ``c_fw<j>`` sums,
     over the particles, the x y z force of each of the wall's fixes (3 columns per fix).
     """
-    mats = {k + 1: m for k, m in enumerate(sc.materials)}
+    mats = dict(enumerate(lf.typed_materials(sc), start=1))
     used = particle_types(sc)
     lines = [f"group type{t} type {t}" for t in used] if len(used) > 1 else []
     for j, w in enumerate(sc.walls):

@@ -15,7 +15,7 @@ import pandas as pd
 from ..scenarios import Scenario
 from . import lammps_family as lf
 from . import mapping
-from .mpi import mpi_env
+from .mpi import SESSION_BASE, mpi_env
 from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support
 from .layers import cell_plan
 from .results import WALL_COLUMNS, Results
@@ -82,6 +82,9 @@ class LiggghtsAdapter(Adapter):
         Limit("restitution", "contact.damping.restitution", f"{RESTITUTION_ABOVE:g} < e <= 1", "unsupported",
               "LIGGGHTS stops at its first run: '0.05 < coefficientRestitution <= 1 required' (global_properties.cpp); "
               "e = 0 (perfectly plastic) is out", lambda sc: _low_restitution(sc)),
+        Limit("poisson_ratio", "materials.poisson_ratio", "0 <= nu < 0.5", "unsupported",
+              "LIGGGHTS stops at its first run: '0 <= poissonsRatio <= 0.5 required' (global_properties.cpp); "
+              "an auxetic (negative nu) material is out", lambda sc: _negative_poisson(sc)),
         Limit("stiffness_switches", "materials.youngs_modulus", f"{SOFT_BELOW:g} Pa <= Y <= {HARD_ABOVE:g} Pa without "
               "a switch", "note", "LIGGGHTS refuses moduli outside [5e6, 1e9] Pa in SI units unless told: the deck "
               "says hard_particles yes above 1e9 Pa, soft_particles yes below 5e6 Pa (a rigid wall's stand-in "
@@ -105,7 +108,8 @@ class LiggghtsAdapter(Adapter):
         """Version from the banner of ``liggghts -h`` (run in a scratch folder, no log file)."""
         with tempfile.TemporaryDirectory(prefix="demxval-liggghts-") as scratch:
             proc = subprocess.run([*argv, "-log", "none", "-h"], cwd=scratch, capture_output=True, text=True,
-                                  timeout=60, stdin=subprocess.DEVNULL, env={**os.environ, **mpi_env()})
+                                  timeout=60, stdin=subprocess.DEVNULL,
+                                  env={**os.environ, **mpi_env(), SESSION_BASE: scratch})
         match = _VERSION.search(proc.stdout + proc.stderr)
         if not match:
             raise AdapterError(f"no 'LIGGGHTS (Version ...)' banner from {' '.join(argv)} -h "
@@ -212,8 +216,8 @@ def atom_types(sc: Scenario) -> dict[str, int]:
 
 
 def type_moduli(sc: Scenario) -> list[tuple[float, float]]:
-    """(Y, nu) of each atom type: the materials, then :func:`mapping.rigid_wall_stand_in` for rigid walls."""
-    moduli = [(m.youngs_modulus, m.poisson_ratio) for m in sc.materials]
+    """(Y, nu) of each atom type: the materials (in :func:`lf.typed_materials` order), then :func:`mapping.rigid_wall_stand_in` for rigid walls."""
+    moduli = [(m.youngs_modulus, m.poisson_ratio) for m in lf.typed_materials(sc)]
     if RIGID in atom_types(sc):
         used = {p.material for p in sc.particles}
         moduli.append(mapping.rigid_wall_stand_in([(m.youngs_modulus, m.poisson_ratio) for m in sc.materials
@@ -367,6 +371,11 @@ def check_moving_walls(sc: Scenario) -> None:
 def _low_restitution(sc: Scenario) -> str | None:
     d = sc.contact.damping
     return f"e = {d.restitution:g}" if d is not None and not d.restitution > RESTITUTION_ABOVE else None
+
+
+def _negative_poisson(sc: Scenario) -> str | None:
+    bad = [f"{m.name}: nu = {m.poisson_ratio:g}" for m in sc.materials if m.poisson_ratio < 0]
+    return "; ".join(bad) or None
 
 
 def _switched_moduli(sc: Scenario) -> str | None:

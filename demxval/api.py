@@ -97,5 +97,5 @@ def run(*inputs, engines: list[str] | None = None, out: str | Path = "demxval-re
     from .studies import run_study
 
     scenes = load(*inputs)
-    html = run_study("user", Path(out), Path(store), engines=engines, timeout=timeout, inputs=scenes, **options)
-    return read_report(html)
+    done = run_study("user", Path(out), Path(store), engines=engines, timeout=timeout, inputs=scenes, **options)
+    return read_report(done.path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections import Counter
 from pathlib import Path
 
 from .scenarios import ScenarioError, library_names, load_scenario, load_scenarios, locate
@@ -142,13 +143,14 @@ def _run(args) -> int:
 
 
 def _study(args, name: str, inputs, verb: str) -> int:
-    """Run a registered study with the command line's execution options; the report's path, or why not."""
+    """Run a registered study with the command line's execution options; the exit status (0: every run
+    gave its result; 1: some failed, the report written all the same; 2: set-up error; 130: interrupted)."""
     from .runs_cli import SETUP_ERRORS, execution_options
     from .studies import run_study
 
     engines = _engine_list(args.engines) or None
     try:
-        path = run_study(name, Path(args.out), Path(args.store), engines=engines, timeout=args.timeout,
+        done = run_study(name, Path(args.out), Path(args.store), engines=engines, timeout=args.timeout,
                          inputs=inputs, **execution_options(args))
     except SETUP_ERRORS as err:
         print(f"demxval {verb}: {err}", file=sys.stderr)
@@ -157,8 +159,25 @@ def _study(args, name: str, inputs, verb: str) -> int:
         print(f"\ndemxval {verb}: interrupted; finished runs are kept in {args.store} and reused next time",
               file=sys.stderr)
         return 130
-    print(f"report written: {path}")
-    return 0
+    print(f"report written: {done.path}")
+    return _failed_runs(done, verb)
+
+
+#: exit status of `demxval report` and `demxval run` when a run failed (the report is still written)
+RUNS_FAILED = 1
+
+
+def _failed_runs(done, verb: str = "report") -> int:
+    """0, or :data:`RUNS_FAILED` after a line on stderr counting the failed runs by status."""
+    failures = done.failures
+    if not failures:
+        return 0
+    by_status = Counter(o.record.status for o in failures)
+    runs = len({o.key or id(o) for o, _ in done.outcomes})
+    print(f"demxval {verb}: {len(failures)} of {runs} run(s) failed ("
+          + ", ".join(f"{n} {s}" for s, n in sorted(by_status.items()))
+          + f"); the report lists them with their log tails: {done.path}", file=sys.stderr)
+    return RUNS_FAILED
 
 
 def _matrix_options(p: argparse.ArgumentParser) -> None:

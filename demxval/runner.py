@@ -39,6 +39,10 @@ from .store import (
 )
 
 _DISCOVERED: dict[tuple[str, str | None], EngineInfo] = {}
+#: statuses of a run that was attempted here and gave no usable result: a failure (``demxval report``
+#: exits 1). "not installed" and "unsupported" are not: no engine was started, the scene or the
+#: machine rules the run out beforehand, and the report lists it as not run here.
+FAILED_STATUSES = frozenset({"failed", "timeout", "unreadable", "blew up"})
 #: a Python runner stops itself (status "stalled", with the step it reached) at this fraction of
 #: the run's timeout, before the harness kills it
 RUNNER_BUDGET = 0.8
@@ -90,6 +94,11 @@ class Outcome:
     @property
     def ok(self) -> bool:
         return self.record.status == "ok" and self.results is not None
+
+    @property
+    def failed(self) -> bool:
+        """True for a run that was attempted and failed (its status is in :data:`FAILED_STATUSES`)."""
+        return self.record.status in FAILED_STATUSES
 
     @property
     def folder(self) -> Path | None:
@@ -155,7 +164,7 @@ def run_scenario(scenario: Scenario, engine: str, store: Path | RunStore, *, var
         return Outcome(scenario, engine, prep.early, variant)
     if store.is_complete(store.folder(prep.identity), prep.key):
         out = load_outcome(prep, store, reused=True)
-        if out.ok:
+        if out.record.status in FINAL_STATUSES:  # ok, or a kept blow-up (a result too)
             return out  # else: marked unreadable by load_outcome, and run again now
     store.ensure_writable()
     record, results, provenance, timings = execute_run(prep, store, timeout=timeout, cores=cores)

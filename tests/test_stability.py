@@ -147,7 +147,9 @@ def test_yade_float128_agrees_with_double_to_the_round_off_of_a_stiff_overlap(ya
 def test_the_stability_smoke_study_brackets_every_engine_and_reruns_nothing(liggghts, lammps, yade, pybullet,
                                                                             tmp_path, capsys):
     args = dict(out=tmp_path / "report", store=tmp_path / "store", quiet=True)
-    run_study("stability-smoke", **args)
+    done = run_study("stability-smoke", **args)
+    # the maps' probes beyond the critical timestep blow up by design: a result, not a failed run
+    assert any(o.record.status == "blew up" for o, _ in done.outcomes) and not done.failures
     data = json.loads((tmp_path / "report" / "results.json").read_text())
     maps = {(r["family"], r["engine"]): r for r in data["maps"]}
     for engine in ("liggghts", "lammps", "yade", "pybullet"):  # a stable and an unstable run on each
@@ -163,7 +165,7 @@ def test_the_stability_smoke_study_brackets_every_engine_and_reruns_nothing(ligg
     study = get_study("stability-smoke")
     seen = []
 
-    def spy(cells, timeout=None):
+    def spy(cells, timeout=None, expected=()):
         from demxval.matrix import run_matrix
 
         outs = run_matrix(cells, tmp_path / "store", timeout or 600, quiet=True)

@@ -6,7 +6,9 @@ backends) knows no study; a study knows the execution layer only through the ``r
 callable it is given, which runs a list of :class:`demxval.matrix.Cell` with the options of the
 command line and returns one outcome per cell (a study may run several matrices, each built from
 the last one's outcomes: packings, then the moduli of a shared packing); ``run_cells(cells,
-timeout=s)`` gives those runs another per-run timeout than the command line's (a study's budget).
+timeout=s)`` gives those runs another per-run timeout than the command line's (a study's budget),
+``run_cells(cells, expected=("blew up",))`` says a status is the result looked for, not a failure
+(a stability map's probes beyond the critical timestep).
 A study that takes inputs (``user``: the scenario files of ``demxval run``) is given them as a
 fourth argument.
 """
@@ -26,6 +28,8 @@ REGISTRY = {
     "packings": "demxval.studies.packings:PACKINGS",
     "packings-smoke": "demxval.studies.packings:SMOKE",
     "packings-paper": "demxval.studies.packings:PAPER",
+    "invariance": "demxval.studies.invariance:STUDY",
+    "invariance-smoke": "demxval.studies.invariance:SMOKE",
     "user": "demxval.studies.user:STUDY",
     "stability": "demxval.studies.stability:STUDY",
     "stability-smoke": "demxval.studies.stability:SMOKE_STUDY",
@@ -77,14 +81,37 @@ def get_study(name: str) -> Study:
     return getattr(import_module(module), attr)
 
 
+@dataclass(frozen=True)
+class StudyReport:
+    """What :func:`run_study` did: the report's HTML and every outcome of every matrix the study ran."""
+
+    path: Path
+    #: (outcome, statuses the study expected of it) of every run: a study that probes a limit
+    #: (stability maps) passes ``run_cells(cells, expected=("blew up",))``, since a blow-up is
+    #: the result it looks for there
+    outcomes: tuple = ()
+
+    @property
+    def failures(self) -> list:
+        """Outcomes of runs that were attempted and failed (``Outcome.failed``) where the study did
+        not expect that status, one per run key."""
+        seen, out = set(), []
+        for o, expected in self.outcomes:
+            if o.failed and o.record.status not in expected and (o.key or id(o)) not in seen:
+                seen.add(o.key or id(o))
+                out.append(o)
+        return out
+
+
 def run_study(name: str, out: Path, store: Path, engines: list[str] | None = None, timeout: float = 600.0,
-              inputs: list | None = None, **options) -> Path:
-    """Run a registered study and write its report into ``out``; returns the HTML path.
+              inputs: list | None = None, **options) -> StudyReport:
+    """Run a registered study and write its report into ``out``.
 
     ``inputs`` go to a study that takes them (``user``: scenario files, folders, globs or
     :class:`~demxval.scenarios.Scenario` objects); ``options`` go to
     :func:`demxval.matrix.run_matrix` (backend, scheduler, workers, cores_per_run, max_cost, yes,
-    ask, quiet, verbose).
+    ask, quiet, verbose). The report is written whatever the runs did; :attr:`StudyReport.failures`
+    says which failed.
     """
     from .. import derived
     from ..adapters import ENGINES
@@ -103,13 +130,16 @@ def run_study(name: str, out: Path, store: Path, engines: list[str] | None = Non
         print(f"{e:9s} {info.version if info.available else info.missing}", file=sys.stderr)
     execution = {k: options.pop(k) for k in ("backend", "scheduler", "workers", "cores_per_run") if k in options}
     name = execution.pop("backend", "pool")
+    seen: list = []
     # one backend for every matrix of the study, started when one first has runs to do; references,
     # measurements and figures computed once and kept in the store
     with SharedBackend(name, log_dir=Path(store) / ".logs", **execution) as backend, derived.use(store):
-        def run_cells(cells, timeout: float | None = None):
-            return run_matrix(cells, store, timeout or default_timeout, backend=backend, **options)
+        def run_cells(cells, timeout: float | None = None, expected: tuple[str, ...] = ()):
+            outcomes = run_matrix(cells, store, timeout or default_timeout, backend=backend, **options)
+            seen.extend((o, expected) for o in outcomes)
+            return outcomes
 
         default_timeout = timeout
         outcomes = (study.run(engines, run_cells, Path(store), inputs) if study.takes_inputs
                     else study.run(engines, run_cells, Path(store)))
-        return study.write(outcomes, engines, out)
+        return StudyReport(study.write(outcomes, engines, out), tuple(seen))

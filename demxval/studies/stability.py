@@ -231,7 +231,7 @@ def run_maps(plan: MapPlan, engines: list[str], run_cells) -> tuple[list[Search]
                 s.record(f, status=f"over the step budget ({sc.n_steps} > {plan.max_steps} steps)")
                 continue
             cells.append((s, f, Cell(sc, s.engine, s.variant, stage="packing" if s.kind == "packing" else "run")))
-        outs = run_cells([c for *_, c in cells], timeout=plan.budget) if cells else []
+        outs = run_cells([c for *_, c in cells], timeout=plan.budget, expected=("blew up",)) if cells else []
         for (s, f, _), o in zip(cells, outs):
             s.record(f, o)
         outcomes += outs
