@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from demxval.cli import main
+from demxval.studies.quick import QUICK_PARTS
 
 CHROMIUM = os.environ.get("DEMXVAL_CHROMIUM", "/usr/bin/chromium")
 #: the flags of a headless run that reaches out to nothing (no updates, no sync, no QUIC probes)
@@ -93,7 +94,7 @@ def test_the_default_report_renders_in_chromium_with_every_figure(report, browse
     page.screenshot(path=str(artefacts / "index.png"))
     links = page.eval_on_selector_all("a[href$='report.html']", "els => els.map(e => e.href)")
     assert index["console errors"] == index["page errors"] == index["requests out"] == []
-    assert index["h1"].startswith("demxval") and len(links) == 2, (index, links)
+    assert index["h1"].startswith("demxval") and len(links) == len(QUICK_PARTS), (index, links)
     for url in links:  # each part, reached as a reader would: from the index
         part = _open(page, seen, url)
         name = Path(url).parent.name
@@ -102,4 +103,4 @@ def test_the_default_report_renders_in_chromium_with_every_figure(report, browse
         assert part["images"] and all(i["ok"] for i in part["images"]), (name, part["images"])
         assert part["h1"].startswith("demxval:"), (name, part["h1"])
         assert part["width"] <= VIEWPORT["width"], f"{name}: the page is {part['width']} px wide (a table overflows)"
-    assert sorted(p.name for p in artefacts.iterdir()) == ["index.png", "packings-smoke.png", "pairs.png"]
+    assert sorted(p.name for p in artefacts.iterdir()) == sorted(["index.png", *(f"{p}.png" for p in QUICK_PARTS)])
