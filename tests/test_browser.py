@@ -87,6 +87,10 @@ def _open(page, seen, url: str) -> dict:
             "width": page.evaluate("() => document.documentElement.scrollWidth")}
 
 
+#: parts of the default report that are tables only (the invariance checks: a verdict per twin)
+TABLES_ONLY = {"invariance-smoke"}
+
+
 @pytest.mark.slow
 def test_the_default_report_renders_in_chromium_with_every_figure(report, browser, artefacts):
     page, seen = browser
@@ -100,7 +104,8 @@ def test_the_default_report_renders_in_chromium_with_every_figure(report, browse
         name = Path(url).parent.name
         page.screenshot(path=str(artefacts / f"{name}.png"))
         assert part["console errors"] == part["page errors"] == part["requests out"] == [], (name, part)
-        assert part["images"] and all(i["ok"] for i in part["images"]), (name, part["images"])
+        assert all(i["ok"] for i in part["images"]), (name, part["images"])
+        assert part["images"] or name in TABLES_ONLY, f"{name}: no figure"
         assert part["h1"].startswith("demxval:"), (name, part["h1"])
         assert part["width"] <= VIEWPORT["width"], f"{name}: the page is {part['width']} px wide (a table overflows)"
     assert sorted(p.name for p in artefacts.iterdir()) == sorted(["index.png", *(f"{p}.png" for p in QUICK_PARTS)])
