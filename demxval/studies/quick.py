@@ -1,6 +1,7 @@
-"""The default study, the first look: pairs, packings-smoke, stability-smoke, then invariance-smoke
-(whose base runs are the first two parts' own), each reported in its sub-folder, ``report.html``
-their index."""
+"""The default study, the first look: pairs, packings-smoke, stability-smoke, invariance-smoke (whose
+base runs are the first two parts' own), then resonance-quick (the smoke packing's broadband response,
+from the packings-smoke part's own packing), each reported in its sub-folder, ``report.html`` their
+index."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 from . import Study, get_study
 
 #: the parts of the first look, each a study of its own
-QUICK_PARTS = ("pairs", "packings-smoke", "stability-smoke", "invariance-smoke")
+QUICK_PARTS = ("pairs", "packings-smoke", "stability-smoke", "invariance-smoke", "resonance-quick")
 
 
 def run(engines: list[str], run_cells, store: Path) -> list[tuple[str, list]]:
@@ -25,4 +26,4 @@ def write(parts, engines: list[str], out: Path) -> Path:
                         for part, outcomes in parts], out)
 
 
-STUDY = Study("quick", run, write, "the first look: pairs + packings-smoke + stability-smoke + invariance-smoke")
+STUDY = Study("quick", run, write, "the first look: pairs + packings-smoke + stability-smoke + invariance-smoke + resonance-quick")
