@@ -22,6 +22,9 @@ th{background:#f0f0f0} td.l,th.l{text-align:left}
 .pass{background:#e3f6e3}.fail{background:#fbe0e0}.info{background:#f6f6f6}.approx{background:#fff4d6}
 .skip{background:#eeeeff} code,pre{background:#f6f6f6;padding:1px 3px} pre{padding:6px;overflow:auto}
 img{max-width:100%} h2{border-bottom:1px solid #ddd;margin-top:2em}
+details.sec>summary>h2{display:inline-block;margin:1em 0 0.3em} details.sec{margin-top:1em}
+.first{border:1px solid #ccc;padding:0.3em 1em;background:#fcfcfc} ul.fails{font-size:0.9em;margin:0.3em 0}
+ul.fails li{margin:0.1em 0} .pair{display:flex;flex-wrap:wrap;gap:0.5em}.pair img{max-width:49%}
 """
 
 VERDICT_CLASS = {"pass": "pass", "FAIL": "fail", "info": "info", "approximated": "approx",
@@ -34,6 +37,8 @@ class Section:
 
     title: str
     body: str
+    #: shown folded (a ``<details>`` whose summary is the title): the details below the first screen
+    folded: bool = False
 
 
 def esc(text: object) -> str:
@@ -50,8 +55,14 @@ def fmt(value: object) -> str:
     return "" if value is None else str(value)
 
 
-def table(df: pd.DataFrame, verdict_col: str | None = "verdict") -> str:
-    """A DataFrame as an HTML table; rows are coloured by their verdict column."""
+def table(df: pd.DataFrame, verdict_col: str | None = "verdict", units: dict[str, str] | None = None) -> str:
+    """A DataFrame as an HTML table, scrolling inside its box; rows are coloured by their verdict column.
+
+    Each column named in ``units`` or in :data:`units.COLUMN_UNITS` is shown at its reading prefix
+    with the unit in its header (:func:`units.with_units`)."""
+    from .units import COLUMN_UNITS, with_units
+
+    df = with_units(df, {**COLUMN_UNITS, **(units or {})})
     head = "".join(f"<th class='l'>{esc(c)}</th>" for c in df.columns)
     rows = []
     for _, row in df.iterrows():
@@ -66,6 +77,18 @@ def table(df: pd.DataFrame, verdict_col: str | None = "verdict") -> str:
 def details(summary: str, body: str, open_: bool = False) -> str:
     """A folded block: ``summary`` (HTML-escaped) shown, ``body`` (HTML) on a click."""
     return f"<details{' open' if open_ else ''}><summary>{esc(summary)}</summary>{body}</details>"
+
+
+def grouped(df: pd.DataFrame, by: str, verdict_col: str | None = "verdict", **kw) -> str:
+    """One folded table per value of ``by`` (a scene), its summary the value and its verdict counts."""
+    if df.empty:
+        return ""
+    parts = []
+    for key, g in df.groupby(by, sort=False):
+        n = g[verdict_col].value_counts() if verdict_col and verdict_col in g else pd.Series(dtype=int)
+        label = f"{key}: {len(g)} rows" + "".join(f", {c} {v}" for v, c in n.items())
+        parts.append(details(label, table(g, verdict_col, **kw)))
+    return "".join(parts)
 
 
 @dataclass(frozen=True)
@@ -137,12 +160,20 @@ def _plotted(arg):
     return arg
 
 
+def _section(i: int, s: Section) -> str:
+    if s.folded:
+        return f"<details class='sec' id='s{i}'><summary><h2>{esc(s.title)}</h2></summary>{s.body}</details>"
+    return f"<h2 id='s{i}'>{esc(s.title)}</h2>{s.body}"
+
+
 def page(title: str, sections: list[Section], intro: str = "") -> str:
-    """The whole HTML document."""
+    """The whole HTML document: the title, ``intro`` (the first screen: :func:`summary.first_screen`),
+    the contents folded, then the sections (folded ones as ``<details>``)."""
     toc = "".join(f"<li><a href='#s{i}'>{esc(s.title)}</a></li>" for i, s in enumerate(sections))
-    body = "".join(f"<h2 id='s{i}'>{esc(s.title)}</h2>{s.body}" for i, s in enumerate(sections))
+    body = "".join(_section(i, s) for i, s in enumerate(sections))
     return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{esc(title)}</title>"
-            f"<style>{STYLE}</style></head><body><h1>{esc(title)}</h1>{intro}<ul>{toc}</ul>{body}</body></html>")
+            f"<style>{STYLE}</style></head><body><h1>{esc(title)}</h1>{intro}"
+            f"{details(f'Contents ({len(sections)} sections)', f'<ul>{toc}</ul>')}{body}</body></html>")
 
 
 def json_default(x):

@@ -12,10 +12,10 @@ import pandas as pd
 from .. import derived
 from ..metrics.base import relative_error
 from ..metrics.contact import reference_scene
-from ..metrics.convergence import observed_order
+from ..metrics.convergence import dt_convergence, observed_order
 from . import html, plots
 from .provenance import machine_info
-from .tolerances import ALL, CROSS_ENGINE, HERTZ_PEAKS, OBLIQUE_SLIDING, RESTITUTION, Tolerance
+from .tolerances import ALL, CONVERGED_IN_DT, CROSS_ENGINE, HERTZ_PEAKS, OBLIQUE_SLIDING, RESTITUTION, Tolerance
 
 #: metrics judged against theory, and the tolerance each is judged by
 JUDGED = {
@@ -164,11 +164,15 @@ def analyse(outcomes) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
 
 
 def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
-    """Exact engines against each other: same scene (content hash), so same dt, each metric and the force history."""
+    """Exact engines against each other: same scene (content hash), so same dt, each metric and the force history.
+
+    An agreement counts only where both engines' metric is converged in dt (:func:`dt_status`): otherwise
+    the verdict is "agree, not converged" (engines that integrate the same equation agree at any dt)."""
     rows = []
     if metrics.empty:
         return pd.DataFrame(rows)
     base = metrics[metrics["variant"] == ""]
+    status = dt_status(base)
     for scene_hash, g in base.groupby("scene"):
         engines = sorted(g["engine"].unique())
         if len(engines) < 2:
@@ -187,7 +191,44 @@ def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
     if not out.empty:
         flags = _scene_flags(base)
         out["approximated"] = [flags.get((r.series, r.engine), "") for r in out.itertuples()]
+        out = _with_convergence(out, status)
     return out
+
+
+def dt_status(metrics: pd.DataFrame) -> dict:
+    """(series, engine, metric, dt) -> :func:`~demxval.metrics.convergence.dt_convergence`'s row for the
+    harness-mapping runs of each timestep series, judged by :data:`~.tolerances.CONVERGED_IN_DT`."""
+    out = {}
+    for (series, engine, metric), g in metrics.groupby(["series", "engine", "metric"]):
+        tol = CONVERGED_IN_DT.get(metric)
+        g = g[np.isfinite(g["value"].astype(float))].drop_duplicates("dt")
+        if tol is None or g.empty:
+            continue
+        for r in dt_convergence(g["dt"].to_numpy(), g["value"].to_numpy(float), tol.rel):
+            out[(series, engine, metric, r["dt"])] = r
+    return out
+
+
+def _converged(status: dict, r, engine: str) -> dict:
+    metric = "max_normal_force" if r.quantity.startswith("force history") else r.quantity
+    return status.get((r.series, engine, metric, float(r.dt)),
+                      {"converged": None, "error_estimate": math.nan, "how": "unknown (no other dt of this scene)"})
+
+
+def _with_convergence(agree: pd.DataFrame, status: dict) -> pd.DataFrame:
+    """Each agreement row with whether both engines are converged in dt, how it was told, and the verdict
+    "agree, not converged" where either is not (or it cannot be told)."""
+    conv, est, how, verdicts = [], [], [], []
+    for r in agree.itertuples():
+        both = [_converged(status, r, e) for e in (r.engine, r.against)]
+        ok = all(b["converged"] is True for b in both)
+        conv.append(ok)
+        est.append(max((b["error_estimate"] for b in both), key=lambda x: -1 if not math.isfinite(x) else x))
+        how.append("; ".join(f"{e}: {b['how']}" + (f" {b['error_estimate']:.2g}" if math.isfinite(b["error_estimate"])
+                                                    else "") for e, b in zip((r.engine, r.against), both)))
+        verdicts.append("agree, not converged" if r.verdict == "agree" and not ok else r.verdict)
+    tol = [CONVERGED_IN_DT[q].rel for q in agree["quantity"]]
+    return agree.assign(verdict=verdicts, converged=conv, dt_error_estimate=est, dt_tolerance=tol, converged_how=how)
 
 
 def _scene_flags(metrics: pd.DataFrame) -> dict:
@@ -203,7 +244,7 @@ def agreement_summary(agree: pd.DataFrame) -> pd.DataFrame:
     agree = agree.assign(abs_difference=agree["rel_difference"].abs())
     idx = agree.groupby(["series", "quantity", "engine"])["abs_difference"].idxmax()
     out = agree.loc[idx, ["scenario", "quantity", "engine", "against", "dt", "rel_difference",
-                          "tolerance", "verdict", "approximated"]]
+                          "tolerance", "verdict", "dt_error_estimate", "dt_tolerance", "converged_how", "approximated"]]
     return out.rename(columns={"dt": "at dt", "rel_difference": "largest rel. difference"})
 
 

@@ -188,6 +188,16 @@ LINEARITY_FREQUENCY = Tolerance(
 )
 
 #: the pair report's tolerances, the packings report's, the regression check's
+#: the tolerance within which an engine's metric must be converged in dt (its change from dt to dt/2, or at
+#: the finest dt of a series its Richardson error estimate from the observed order) for the engines'
+#: agreement on it to count: the metric's own tolerance against theory. Engines that integrate the same
+#: equation with the same scheme agree to round-off at any dt, also at 1.7 steps per contact where all of
+#: them lose a quarter of the energy of an elastic impact; what makes their number physics is that it
+#: would not move, by more than what the report calls a miss against theory, were dt halved. The force
+#: history is judged by its peak (max_normal_force).
+CONVERGED_IN_DT = {"contact_duration": HERTZ_PEAKS, "max_overlap": HERTZ_PEAKS, "max_normal_force": HERTZ_PEAKS,
+                   "normal_restitution": RESTITUTION, "force history (max over steps)": HERTZ_PEAKS}
+
 ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, OBLIQUE_SLIDING)
 PACKINGS = (WALL_STRESS, PACKING_FRACTION_ENGINES, MODULI_ENGINES)
 RESONANCE = (TIMESTEP_PEAK, LINEARITY_FREQUENCY)

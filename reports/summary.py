@@ -1,0 +1,129 @@
+"""The first screen of every report: per engine its pass / FAIL counts, and one line per failing group
+naming the metric, the size of the miss and the reason.
+
+A report (or a new one) calls :func:`first_screen` with one row per judged result::
+
+    rows = pd.DataFrame([{"engine": "yade", "group": "pair-elastic", "metric": "max_overlap",
+                          "verdict": "FAIL", "miss": 3e-3, "tolerance": 1e-3,
+                          "reason": reason_for("FAIL", approximated="", variant="")}, ...])
+    intro = summary.first_screen(rows, note="<p>what the verdicts mean</p>")
+
+Columns (:data:`COLUMNS`): ``engine`` (who the verdict counts for; '' for none), ``group`` (the scene or
+family a reader thinks in), ``metric``, ``verdict`` (any text: :data:`PASSING` and :data:`FAILING` are
+counted as such, the rest as "not judged" with its verdict), ``miss`` (the number judged against the
+tolerance: a relative error or difference, or an absolute one where the tolerance is absolute; nan if
+none), ``tolerance`` (nan if none) and ``reason`` (why a row is not a plain pass: :func:`reason_for`).
+The same rows are written to results.json under :data:`KEY`; the index reads them from there.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+
+from . import html
+
+COLUMNS = ("engine", "group", "metric", "verdict", "miss", "tolerance", "reason")
+#: the key of results.json that holds the rows (the index counts from it, and only from it where present)
+KEY = "summary"
+PASSING = frozenset({"pass", "agree", "stable", "ok"})
+FAILING = frozenset({"FAIL", "disagree", "blew up", "failed", "timeout", "error", "unstable"})
+
+
+def reason_for(verdict: str, approximated: str = "", variant: str = "", why: str = "") -> str:
+    """Why a row is not a plain pass, in the words of the first screen (most specific first).
+
+    An adapter variant (an engine's native inputs, run beside the harness's mapping) and an approximated
+    feature explain a miss before anything else; then a reference outside its domain, a timestep too
+    coarse for the tolerance, a result not converged in dt, an engine disagreement; else ``why``.
+    """
+    if variant:
+        return f"adapter variant {variant} (the engine's own inputs, beside the harness's mapping)"
+    if approximated:
+        return f"approximated feature: {approximated}"
+    if verdict == "no reference":
+        return "reference outside its domain" + (f": {why}" if why else "")
+    if verdict == "too coarse":
+        return "timestep too coarse for the tolerance"
+    if "not converged" in verdict:
+        return "not converged in dt" + (f": {why}" if why else "")
+    if verdict == "disagree":
+        return "engine disagreement" + (f": {why}" if why else "")
+    return why
+
+
+def rows_frame(rows) -> pd.DataFrame:
+    """Rows (a DataFrame or a list of dicts) with every column of :data:`COLUMNS` (missing ones empty / nan)."""
+    df = pd.DataFrame(rows).copy()
+    for c in COLUMNS:
+        if c not in df:
+            df[c] = math.nan if c in ("miss", "tolerance") else ""
+    df[["engine", "group", "metric", "verdict", "reason"]] = (
+        df[["engine", "group", "metric", "verdict", "reason"]].fillna("").astype(str))
+    return df[list(COLUMNS)]
+
+
+def _kind(verdict: str) -> str:
+    return "pass" if verdict in PASSING else "FAIL" if verdict in FAILING else "not judged"
+
+
+def counts(rows) -> pd.DataFrame:
+    """Per engine: pass, FAIL, the rest by verdict, and where its FAILs come from (reasons counted)."""
+    df = rows_frame(rows)
+    out = []
+    for engine, g in df.groupby("engine", sort=True):
+        kinds = g["verdict"].map(_kind)
+        other = g.loc[kinds == "not judged", "verdict"].value_counts()
+        fails = g[kinds == "FAIL"]
+        sources = fails["reason"].map(lambda r: r.split(":")[0].split(" (")[0] or "unexplained").value_counts()
+        out.append({"engine": engine or "(all)", "pass": int((kinds == "pass").sum()),
+                    "FAIL": int((kinds == "FAIL").sum()),
+                    "not judged": ", ".join(f"{n} {v}" for v, n in other.items()),
+                    "FAILs come from": ", ".join(f"{n} {s}" for s, n in sources.items())})
+    return pd.DataFrame(out, columns=["engine", "pass", "FAIL", "not judged", "FAILs come from"])
+
+
+def failing_lines(rows) -> pd.DataFrame:
+    """One row per (engine, group) with a FAIL: its largest miss (metric, miss, tolerance), how many
+    rows fail there, and the reason of the largest miss."""
+    df = rows_frame(rows)
+    fails = df[df["verdict"].map(_kind) == "FAIL"].copy()
+    if fails.empty:
+        return pd.DataFrame(columns=["engine", "group", "metric", "miss", "tolerance", "failing", "reason"])
+    fails["size"] = fails["miss"].abs().fillna(-1.0)
+    out = []
+    for (engine, group), g in fails.groupby(["engine", "group"], sort=True):
+        worst = g.loc[g["size"].idxmax()]
+        out.append({"engine": engine, "group": group, "metric": worst["metric"], "miss": worst["miss"],
+                    "tolerance": worst["tolerance"], "failing": len(g), "reason": worst["reason"]})
+    return pd.DataFrame(out)
+
+
+def _num(x) -> str:
+    return "" if not isinstance(x, (int, float)) or not math.isfinite(x) else f"{x:.2g}"
+
+
+def _line(r) -> str:
+    miss = f" off by {_num(r.miss)}" if _num(r.miss) else ""
+    tol = f" (tolerance {_num(r.tolerance)})" if _num(r.tolerance) else ""
+    more = f", {r.failing} failing rows" if r.failing > 1 else ""
+    why = f" &mdash; {html.esc(r.reason)}" if r.reason else " &mdash; unexplained"
+    return (f"<li><b>{html.esc(r.engine or '(all)')}</b> &middot; {html.esc(r.group)}: "
+            f"<code>{html.esc(r.metric)}</code>{miss}{tol}{more}{why}</li>")
+
+
+def first_screen(rows, note: str = "") -> str:
+    """The HTML of the first screen: the per-engine counts, one line per failing group, then ``note``
+    (HTML: what the verdicts mean). Empty rows give a line saying nothing was judged."""
+    df = rows_frame(rows) if len(rows) else rows_frame([])
+    if df.empty:
+        return "<div class='first'><p>Nothing was judged: no engine produced results.</p>" + note + "</div>"
+    lines = failing_lines(df)
+    body = html.table(counts(df), None)
+    if lines.empty:
+        body += "<p>No failing group.</p>"
+    else:
+        body += ("<p>Failing groups (one line each: the largest miss, the tolerance, why):</p><ul class='fails'>"
+                 + "".join(_line(r) for r in lines.itertuples()) + "</ul>")
+    return f"<div class='first'>{body}{note}</div>"
