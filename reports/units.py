@@ -51,3 +51,23 @@ def fmt_si(value: float, unit: str, digits: int = 4) -> str:
         return ""
     factor, shown = prefix_for([value], unit)
     return f"{value / factor:.{digits}g} {'' if shown == '1' else shown}".rstrip()
+
+
+_PA = ("stress", "wall_stress", "mean_stress", "axial_stress_contacts", "mean_stress_contacts", "constrained_modulus",
+       "shear_modulus", "youngs_modulus", "constrained_modulus_uncertainty", "shear_modulus_uncertainty",
+       "youngs_modulus_uncertainty", "youngs")
+_S = ("dt", "at dt", "wall_time", "loop_time", "startup_time", "wall_time_total", "loop_time_min", "loop_time_max",
+      "loop_time_double", "loop_time_float128", "engine_time")
+_ONE = ("steps_per_contact", "rel_error", "tolerance", "predicted_error", "rel_difference", "largest rel. difference",
+        "dt_error_estimate", "dt_tolerance", "error_at_finest_dt", "finest_steps_per_contact", "observed_order",
+        "packing_fraction", "packing_fraction_core", "packing_fraction_core_box", "coordination",
+        "coordination_nonrattler", "rattler_fraction", "load_bearing_contacts_per_particle", "lateral_stress_ratio",
+        "kinetic_elastic_ratio", "unbalanced_force_ratio", "wall_stress_error", "worst_wall_stress_error",
+        "max_kinetic_elastic_ratio", "poisson_ratio", "phi", "z_load", "z_nonrattler", "harness_overhead",
+        "harness_overhead_median", "exponent", "ci_low", "ci_high", "emt_exponent", "dt_rayleigh", "fraction",
+        "standard_error", "difference", "error", "error_sem", "poisson_ratio_uncertainty")
+#: the unit of every column name the reports use (html.table heads each with its unit, at its reading
+#: prefix); a summary column ``<name>_mean`` / ``<name>_std`` takes ``<name>``'s unit
+COLUMN_UNITS = {**{c: "Pa" for c in _PA}, **{c: "s" for c in _S}, **{c: "1" for c in _ONE},
+                "particle_steps_per_s": "particle-steps/s", "particle_steps_per_s_median": "particle-steps/s"}
+COLUMN_UNITS.update({f"{c}_{s}": u for c, u in list(COLUMN_UNITS.items()) for s in ("mean", "std")})
