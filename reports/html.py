@@ -28,7 +28,8 @@ ul.fails li{margin:0.1em 0} .pair{display:flex;flex-wrap:wrap;gap:0.5em}.pair im
 """
 
 VERDICT_CLASS = {"pass": "pass", "FAIL": "fail", "info": "info", "approximated": "approx",
-                 "not run": "skip", "disagree": "fail", "agree": "pass"}
+                 "not run": "skip", "disagree": "fail", "agree": "pass", "agree, not converged": "approx",
+                 "too coarse": "info", "no reference": "info", "blew up": "fail", "stable": "pass"}
 
 
 @dataclass
@@ -173,7 +174,8 @@ def page(title: str, sections: list[Section], intro: str = "") -> str:
     body = "".join(_section(i, s) for i, s in enumerate(sections))
     return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{esc(title)}</title>"
             f"<style>{STYLE}</style></head><body><h1>{esc(title)}</h1>{intro}"
-            f"{details(f'Contents ({len(sections)} sections)', f'<ul>{toc}</ul>')}{body}</body></html>")
+            f"{details(f'Contents ({len(sections)} sections)', f'<ul>{toc}</ul>') if sections else ''}{body}"
+            "</body></html>")
 
 
 def json_default(x):

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import html
+from . import html, summary
 
 
 def _rows(results_json: Path) -> list[dict]:
@@ -19,14 +19,23 @@ def _rows(results_json: Path) -> list[dict]:
     return [row for rows in data.values() if isinstance(rows, list) for row in rows if isinstance(row, dict)]
 
 
+def first_screen_rows(results_json: Path) -> pd.DataFrame:
+    """A part's first-screen rows (:mod:`.summary`): those it wrote (``summary.KEY``), or for a report that
+    wrote none, one per value of a ``verdict`` or ``*_verdict`` column of every table (engine, verdict)."""
+    data = json.loads(Path(results_json).read_text())
+    if summary.KEY in data:
+        return summary.rows_frame(data[summary.KEY])
+    rows = [{"engine": str(row.get("engine") or ""), "verdict": str(v), "metric": k}
+            for row in _rows(results_json) for k, v in row.items()
+            if (k == "verdict" or k.endswith("_verdict")) and v is not None]
+    return summary.rows_frame(rows)
+
+
 def verdict_counts(results_json: Path) -> dict[str, Counter]:
-    """Per engine (a row's ``engine``, '' if it has none), its verdicts: the values of the ``verdict``
-    and ``*_verdict`` columns of every table."""
+    """Per engine (a row's ``engine``, '' if it has none), its verdicts (:func:`first_screen_rows`)."""
     counts: dict[str, Counter] = {}
-    for row in _rows(results_json):
-        found = [str(v) for k, v in row.items() if (k == "verdict" or k.endswith("_verdict")) and v is not None]
-        if found:
-            counts.setdefault(str(row.get("engine") or ""), Counter()).update(found)
+    for r in first_screen_rows(results_json).itertuples():
+        counts.setdefault(r.engine, Counter()).update([r.verdict])
     return counts
 
 
@@ -56,18 +65,17 @@ def write_index(parts: list[tuple[str, Path]], out: Path) -> Path:
         results = Path(report).with_name("results.json")
         rel = os.path.relpath(report, out)
         links.append(f"<li><a href='{html.esc(rel)}'>{html.esc(name)}</a></li>")
-        runs, verdicts = run_counts(results), verdict_counts(results)
-        for engine in sorted(set(runs) | set(verdicts)):
+        runs, verdicts = run_counts(results), summary.counts(first_screen_rows(results)).set_index("engine")
+        for engine in sorted(set(runs) | {"" if e == "(all)" else e for e in verdicts.index}):
+            v = verdicts.loc[engine or "(all)"] if (engine or "(all)") in verdicts.index else None
             rows.append({"part": name, "engine": engine or "(all)", "runs": _text(runs.get(engine, Counter())),
-                         "verdicts": _text(verdicts.get(engine, Counter())), "report": rel})
-    links = "".join(links)
-    intro = ("<p>The default suite, a first look: each part below is a suite of its own with its report "
-             "(tables, plots, tolerances and why). Verdicts are counted per engine. <i>FAIL</i> and "
-             "<i>disagree</i> rows come from an engine that approximates a feature the scene uses (flagged "
-             "as such in the part's report) or from an adapter variant (an engine's native inputs or default "
-             "geometry, run beside the harness's mapping to show what the mapping is worth): a "
-             f"disagreement between engines is a result.</p><ul>{links}</ul>")
-    page = html.page("demxval: verification report", [html.Section("Parts", html.table(pd.DataFrame(rows), None))],
-                     intro)
+                         **{k: (v[k] if v is not None else "") for k in verdicts.columns}, "report": rel})
+    intro = ("<p>The default suite, a first look: per part and engine its runs, its verdicts (pass, FAIL, the "
+             "rest not judged) and where its FAILs come from: an engine that approximates a feature the scene "
+             "uses, an adapter variant (an engine's native inputs or default geometry, run beside the harness's "
+             "mapping to show what the mapping is worth), an engine disagreement (a result). Each part's own "
+             "first screen names every failing group with its metric, miss and reason.</p>"
+             + html.table(pd.DataFrame(rows), None) + f"<p>The parts:</p><ul>{''.join(links)}</ul>")
+    page = html.page("demxval: verification report", [], intro)
     (out / "report.html").write_text(page)
     return out / "report.html"

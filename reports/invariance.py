@@ -11,6 +11,7 @@ import pandas as pd
 
 from ..metrics.contact import measure_contact
 from . import html
+from . import summary as first
 from .packings import _engine_versions, _json_default, packing_row
 from .provenance import machine_info
 from .tolerances import INVARIANCE, WALL_STRESS, Tolerance
@@ -223,11 +224,23 @@ def write_invariance_report(twins, engines: list[str], out: Path) -> Path:
                                      "why": x.why} for x in INVARIANCE])
     t["checks_defined"] = _checks_defined()
     machine, versions = machine_info(), _engine_versions([o for x in twins for o in (x.base, x.twin) if o], engines)
-    (out / "report.html").write_text(html.page("demxval: invariance checks", _sections(t, versions, machine), _intro(t)))
+    rows = summary_rows(t)
+    (out / "report.html").write_text(html.page("demxval: invariance checks", _sections(t, versions, machine),
+                                               first.first_screen(rows, _intro(t))))
     t["checks"].to_csv(out / "results.csv", index=False, float_format="%.17g")
-    payload = {"machine": machine, "engines": versions, **{k: v.to_dict("records") for k, v in t.items()}}
+    payload = {"machine": machine, "engines": versions, **{k: v.to_dict("records") for k, v in t.items()},
+               first.KEY: rows.to_dict("records")}
     (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
     return out / "report.html"
+
+
+def summary_rows(t) -> pd.DataFrame:
+    """The first screen's rows (:mod:`.summary`): each metric of each check against its twin, per scene, and
+    the runs that did not end "ok"."""
+    checks = first.from_table(t["checks"], "scenario", lambda r: f"{r['check']}: {r['metric']}", "difference",
+                              "tolerance", reason=lambda r: f"not invariant under {r['check']} (the twin differs in "
+                              "nothing physical)" if r["verdict"] == "FAIL" else "")
+    return first.rows_frame([checks, first.from_runs(t["runs"])])
 
 
 def _checks_defined() -> pd.DataFrame:
@@ -240,19 +253,13 @@ def _intro(t) -> str:
     checks = t["checks"]
     if checks.empty:
         return "<p>No check could be judged.</p>"
-    counts = checks["verdict"].value_counts().to_dict()
-    fails = checks[checks["verdict"] == "FAIL"]
-    named = "".join(f"<li>{html.esc(r.engine)} {html.esc(r.check)}: {html.esc(r.scenario)} {html.esc(r.metric)}</li>"
-                    for r in fails.itertuples())
-    return (f"<p>Every scene is run beside twins that differ in nothing physical: translated, its particles "
-            f"permuted, its materials relabelled, its axes turned. Verdicts: "
-            f"{html.esc(', '.join(f'{v} {k}' for k, v in sorted(counts.items())))}. A failed check is an engine "
-            "(or a mapping) that is not invariant: a finding, named below with its metric.</p>"
-            + (f"<p>Failed checks:</p><ul>{named}</ul>" if named else ""))
+    return ("<p>Every scene is run beside twins that differ in nothing physical: translated, its particles "
+            "permuted, its materials relabelled, its axes turned. A failed check is an engine (or a mapping) that "
+            "is not invariant: a finding, named above with its metric. Details below, folded.</p>")
 
 
 def _sections(t, versions, machine):
-    S = html.Section
+    S = lambda title, text: html.Section(title, text, True)  # noqa: E731  (every section folded)
     checks = t["checks"]
     sec = [S("Summary per engine and check", html.table(t["summary"], "result") if not t["summary"].empty
              else "<p>Nothing judged.</p>"),
@@ -265,7 +272,7 @@ def _sections(t, versions, machine):
                             ("packing", "Packings: ensemble metrics against the twin's")):
             part = checks[checks["kind"] == kind]
             if not part.empty:
-                sec.append(S(title, html.table(part.drop(columns=["kind"]))))
+                sec.append(S(title + " (per scene)", html.grouped(part.drop(columns=["kind"]), "scenario")))
     if not t["divergence"].empty:
         sec.append(S("Packings: where the twin's particles are (mapped back), per stage end",
                      "<p>Distance of each particle from its base-run counterpart, in mean diameters. Identical "

@@ -15,7 +15,8 @@ from ..metrics.moduli import EMT_EXPONENT, measure_moduli, paper_reference, powe
 from ..metrics.packing import measure_packing
 from ..metrics.theory.emt import walton
 from .. import derived
-from . import html
+from . import html, summary
+from .units import fmt_si
 from .provenance import machine_info
 from .tolerances import MODULI_ENGINES, PACKING_FRACTION_ENGINES, PACKINGS, WALL_STRESS
 
@@ -231,26 +232,45 @@ def write_packing_report(outcomes, engines: list[str], out: Path) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     a = analyse(outcomes)
-    summary = packing_summary(a["packings"])
-    tables = {"runs": a["runs"], "packings": a["packings"], "packing_summary": summary,
-              "engine_differences": engine_differences(summary), "moduli": a["moduli"],
+    per_stress = packing_summary(a["packings"])
+    tables = {"runs": a["runs"], "packings": a["packings"], "packing_summary": per_stress,
+              "engine_differences": engine_differences(per_stress), "moduli": a["moduli"],
               "moduli_agreement": moduli_agreement(a["moduli"]), "references": references(a["moduli"], outcomes),
               "power_laws": power_laws(a["moduli"]), "cost": cost_table(a["runs"]),
               "tolerances": pd.DataFrame([{"name": t.name, "bound": t.rel, "absolute": t.absolute,
                                            "applies to": t.applies, "why": t.why} for t in PACKINGS])}
     machine = machine_info()
     versions = _engine_versions(outcomes, engines)
-    figs = {"phi": packing_fractions(summary) if not summary.empty else None,
-            "box": box_fractions(summary) if not summary.empty else None,
+    figs = {"phi": packing_fractions(per_stress) if not per_stress.empty else None,
+            "box": box_fractions(per_stress) if not per_stress.empty else None,
             "curves": stress_strain(a["curves"]) if a["curves"] else None,
             "moduli": moduli_vs_stress(a["moduli"], tables["references"]) if not a["moduli"].empty else None}
+    first = summary_rows(tables)
     (out / "report.html").write_text(html.page("demxval: oedometric packings and moduli",
-                                               _sections(tables, figs, versions, machine), _intro(tables)))
+                                               _sections(tables, figs, versions, machine),
+                                               summary.first_screen(first, _intro(tables))))
     _long(tables).to_csv(out / "results.csv", index=False, float_format="%.17g")
     payload = {"machine": machine, "engines": versions,
-               **{k: v.to_dict("records") for k, v in tables.items()}}
+               **{k: v.to_dict("records") for k, v in tables.items()}, summary.KEY: first.to_dict("records")}
     (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
     return out / "report.html"
+
+
+def summary_rows(t) -> pd.DataFrame:
+    """The first screen's rows (:mod:`.summary`): each packing's wall stress against its target, the engines'
+    packing fractions and moduli against each other, the power laws, the runs that did not end "ok"."""
+    packs, runs = t["packings"], t["runs"]
+    if not packs.empty:  # a packing's approximated features are its run's
+        packs = packs.assign(approximated=packs["run"].map(dict(zip(runs["run"], runs["approximated"]))).fillna(""))
+    where = lambda r: f"{r['size']} at {fmt_si(r['stress'], 'Pa')}"  # noqa: E731
+    return summary.rows_frame([
+        summary.from_table(packs, "scenario", "wall_stress", "wall_stress_error", WALL_STRESS.rel,
+                           verdict="wall_stress_verdict"),
+        summary.from_table(t["engine_differences"], where, summary.versus, "difference", "tolerance"),
+        summary.from_table(t["moduli_agreement"], where, summary.versus, "rel_difference", "tolerance"),
+        summary.from_table(t["power_laws"], lambda r: f"{r['size']} power law", "modulus",
+                           reason=lambda r: summary.text(r, "note")),
+        summary.from_runs(runs)])
 
 
 def _long(tables) -> pd.DataFrame:
@@ -284,14 +304,14 @@ def _intro(tables) -> str:
         return "<p>No runs.</p>"
     counts = runs["status"].value_counts().to_dict()
     parts = ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
-    return (f"<p>Runs: {html.esc(parts)}. Packing fractions are judged between engines (means over seeds, "
+    return (f"<p>Runs: {html.esc(parts)}. Details below, folded. Packing fractions are judged between engines (means over seeds, "
             f"bound {PACKING_FRACTION_ENGINES.rel:g}); the wall stress against its target ({WALL_STRESS.rel:.0%}); "
             "moduli of one shared packing per stress, engine against engine, are shown beside the paper's and "
             "effective medium theory's (references, not tolerances).</p>")
 
 
 def _sections(t, figs, versions, machine):
-    S = html.Section
+    S = lambda title, text: html.Section(title, text, True)  # noqa: E731  (every section folded)
     cols = lambda df, c: df[[x for x in c if x in df]]  # noqa: E731
     sec = [S("Engines and machine", html.table(pd.DataFrame(versions), None)
              + html.table(pd.DataFrame([machine]), None))]

@@ -13,7 +13,7 @@ from .. import derived
 from ..metrics.base import relative_error
 from ..metrics.contact import reference_scene
 from ..metrics.convergence import dt_convergence, observed_order
-from . import html, plots
+from . import html, plots, summary, units
 from .provenance import machine_info
 from .tolerances import ALL, CONVERGED_IN_DT, CROSS_ENGINE, HERTZ_PEAKS, OBLIQUE_SLIDING, RESTITUTION, Tolerance
 
@@ -56,7 +56,9 @@ def _run_row(o) -> dict:
     return {
         "scenario": o.scenario.meta.name, "engine": o.engine, "variant": o.variant or "",
         "dt": o.scenario.dt, "steps_per_contact": _steps_per_contact(o), "steps": o.scenario.n_steps,
-        "wall_time": rec.wall_time, "status": rec.status, "message": rec.message,
+        "wall_time": rec.wall_time, "loop_time": rec.loop_time,
+        "startup_time": rec.wall_time - rec.loop_time if rec.wall_time and rec.loop_time is not None else math.nan,
+        "status": rec.status, "message": rec.message,
         "approximated": ", ".join(sorted(o.approximations)),  # reasons: the capability table
         "run": o.key, "workdir": rec.workdir, "reused": o.reused,
         # what the report groups by, from the scene itself: the same scene, the same scene at other dt, a family
@@ -332,8 +334,8 @@ def _force_plots(outcomes, runs, curves, refs) -> str:
         ref = refs.get(first.content_hash())
         theory = ({"t": ref.history.t, "delta": ref.history.delta, "force": ref.history.force} if ref is not None
                   else {"t": np.array([0.0, 1e-30]), "delta": np.full(2, np.nan), "force": np.full(2, np.nan)})
-        out.append(html.figure(plots.force_histories(first.meta.name, {e: curves[i] for e, i in finest.items()},
-                                                     theory)))
+        order = sorted(finest, key=lambda e: (REFERENCE_ENGINES + (e,)).index(e))
+        out.append(html.figure(plots.force_histories(first.meta.name, {e: curves[finest[e]] for e in order}, theory)))
     return "".join(out) or "<p>No engine produced a force history.</p>"
 
 
@@ -347,9 +349,10 @@ def _families(metrics: pd.DataFrame) -> str:
         label = g["swept_label"].iloc[0]
         parts.append(f"<h3>{html.esc(name)}: against {html.esc(label)}</h3>"
                      + html.figure(plots.family_curves(g, name, label))
-                     + html.table(g.sort_values(["metric", "engine", "swept"])[
-                         ["scenario", "engine", "swept", "swept_other", "metric", "value", "reference", "rel_error",
-                          "verdict", "why"]].rename(columns={"swept": label})))
+                     + html.details(f"{name}: every member", html.table(_readable(g.sort_values(
+                         ["metric", "engine", "swept"])[["scenario", "engine", "swept", "swept_other", "metric", "value",
+                                                        "reference", "rel_error", "verdict", "why", "unit"]]).drop(
+                         columns="unit").rename(columns={"swept": label}))))
     return "".join(parts)
 
 
@@ -388,16 +391,28 @@ def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dic
     tables = {"runs": runs, "metrics": metrics, "agree": agree, "conv": conv, "native": native,
               "engines": engine_rows, "caps": caps, "limits": limits, "tols": tols, "refs": refs}
     sections = _sections(outcomes, tables, machine, extra)
-    (out / "report.html").write_text(html.page(title, sections, _intro(metrics)))
+    first = summary_rows(metrics, agree, runs)
+    (out / "report.html").write_text(html.page(title, sections, summary.first_screen(first, _intro(metrics))))
     metrics.to_csv(out / "results.csv", index=False, float_format="%.17g")
     payload = {"machine": machine, "engines": engine_rows.to_dict("records"),
                "tolerances": tols.to_dict("records"), "references": refs.to_dict("records"),
                "runs": runs.to_dict("records"), "metrics": metrics.to_dict("records"),
                "agreement": agree.to_dict("records"), "convergence": conv.to_dict("records"),
                "native_restitution": native.to_dict("records"), "capabilities": caps.to_dict("records"),
-               "limits": limits.to_dict("records")}
+               "limits": limits.to_dict("records"), summary.KEY: first.to_dict("records")}
     (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
     return out / "report.html"
+
+
+def summary_rows(metrics: pd.DataFrame, agree: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
+    """The first screen's rows (:mod:`.summary`): each metric against theory, each agreement between engines,
+    each run that did not end "ok"; grouped by family (its members are one curve) or scene."""
+    theory = summary.from_table(metrics, lambda r: r["family"] or r["scenario"], "metric", "rel_error", "tolerance")
+    engines = summary.from_table(
+        agree, "scenario", summary.versus, "rel_difference", "tolerance",
+        reason=lambda r: summary.reason_for(r["verdict"], r["approximated"], "",
+                                            r["converged_how"] if "not converged" in r["verdict"] else ""))
+    return summary.rows_frame([theory, engines, summary.from_runs(runs)])
 
 
 def _json_default(x):
@@ -430,9 +445,10 @@ def _variant_section(metrics: pd.DataFrame, native: pd.DataFrame) -> str:
         if variant == "native_damping":
             continue
         mapped = metrics[(metrics["scene"] == scene) & (metrics["variant"] == "") & metrics["engine"].isin(g["engine"])]
-        both = pd.concat([mapped, g])[["scenario", "engine", "variant", "metric", "value", "reference", "rel_error", "verdict"]]
+        both = pd.concat([mapped, g])[["scenario", "engine", "variant", "metric", "value", "reference", "rel_error",
+                                       "verdict", "unit"]].sort_values(["engine", "metric", "variant"])
         parts.append(f"<p>{html.esc(g['scenario'].iloc[0])}: the harness's mapping against the variant "
-                     f"<code>{html.esc(variant)}</code>:</p>" + html.table(both.sort_values(["engine", "metric", "variant"])))
+                     f"<code>{html.esc(variant)}</code>:</p>" + html.table(_readable(both).drop(columns="unit")))
     return "".join(parts)
 
 
@@ -448,14 +464,14 @@ def _series(metrics: pd.DataFrame) -> pd.DataFrame:
 def _intro(metrics: pd.DataFrame) -> str:
     if metrics.empty:
         return "<p>No engine produced results.</p>"
-    counts = metrics["verdict"].value_counts().to_dict()
-    parts = ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
-    return (f"<p>Metric verdicts: {html.esc(parts)}. <i>info</i> rows are coarser than the timestep a "
+    return ("<p><i>info</i> rows are coarser than the timestep a "
             "tolerance applies at (convergence study) or not judged; <i>no reference</i> rows are outside the "
             "domain of every reference the harness has (the row says why, and no error is computed against a "
             "number that does not hold); <i>too coarse</i> rows are at a timestep where even an exact "
             "second-order engine misses the tolerance (the row says which dt does not); <i>approximated</i> "
-            "rows come from an engine that approximates a feature the scene uses.</p>")
+            "rows come from an engine that approximates a feature the scene uses; <i>agree, not converged</i>: "
+            "engines agree at a timestep where their result still moves beyond the metric's tolerance from dt to "
+            "dt/2 (or cannot be shown not to): not counted as agreement. Details below, folded.</p>")
 
 
 def _problems(outcomes, runs: pd.DataFrame) -> str:
@@ -469,47 +485,89 @@ def _problems(outcomes, runs: pd.DataFrame) -> str:
     return html.table(bad[["scenario", "engine", "variant", "dt", "status", "message"]], None) + tails
 
 
+#: the columns of a metric table, in reading order (value and reference carry their unit in the cell)
+METRIC_COLS = ["scenario", "engine", "variant", "steps_per_contact", "metric", "value", "reference", "rel_error",
+               "tolerance", "verdict", "why", "loop_time", "approximated", "run"]
+VALUE_HEAD = "{} [unit of the metric]"
+
+
+def _readable(df: pd.DataFrame) -> pd.DataFrame:
+    """Metric rows for reading: value and reference at their reading prefix with the metric's unit in the cell."""
+    out = df.copy()
+    for col in ("value", "reference"):
+        if col in out:
+            out[col] = [units.fmt_si(v, u) for v, u in zip(out[col], df["unit"])]
+    return out.rename(columns={c: VALUE_HEAD.format(c) for c in ("value", "reference")})
+
+
+def _by_scene(df: pd.DataFrame, cols: list[str], verdict_col: str | None = "verdict") -> str:
+    """A metric table folded per scene (family members under their family)."""
+    group = df["family"].where(df["family"] != "", df["scenario"]) if "family" in df else df["scenario"]
+    shown = _readable(df[[c for c in cols if c in df] + ["unit"]]).drop(columns="unit").assign(scene=group.values)
+    return html.grouped(shown, "scene", verdict_col)
+
+
+def _timing(series: pd.DataFrame, runs: pd.DataFrame, conv: pd.DataFrame) -> str:
+    """Error against the engine's own loop time (start-up apart; the stability report's work-precision
+    plot, one per scene) and against dt, the start-up per engine and the observed orders."""
+    from .stability_plots import work_precision
+
+    figs = "".join(html.figure(work_precision(g.assign(error=g["rel_error"]), f"{name}: error against Hertz"))
+                   for name, g in series.groupby("scenario", sort=False))
+    ok = runs[runs["status"] == "ok"]
+    startup = ok.groupby("engine")[["startup_time", "loop_time", "wall_time"]].median().reset_index()
+    note = ("<p>Cost is the engine's own loop time (LIGGGHTS and LAMMPS print it; YADE and pybullet time their "
+            "loop); start-up (process, imports, reading the deck) is apart, median per engine over its pair runs:</p>")
+    return (figs + html.figure(plots.error_vs(series, "dt", "timestep [s]")) + note + html.table(startup, None)
+            + html.table(conv, None))
+
+
+def _theory_sections(outcomes, t: dict, extra) -> list:
+    S = html.Section
+    metrics = t["metrics"]
+    plain = (metrics["variant"] == "") & ~metrics["metric"].isin(OBLIQUE_METRICS)
+    judged = metrics[plain & metrics["verdict"].isin(["pass", "FAIL", "too coarse"])]
+    sec = [S("Metrics against theory (judged rows, per scene)", _by_scene(judged, METRIC_COLS), True)]
+    unref = metrics[metrics["verdict"] == "no reference"]
+    if not unref.empty:
+        sec.append(S("Metrics without a reference, and why",
+                     _by_scene(unref, ["scenario", "engine", "metric", "value", "why"], None), True))
+    families = _families(metrics)
+    if families:
+        sec.append(S("Families (the metric against the varied quantity)", families, True))
+    sec.append(S("Force histories against theory, and their residuals",
+                 _force_plots(outcomes, t["runs"], extra["curves"], extra["references"]), True))
+    obl = metrics[metrics["metric"].isin(OBLIQUE_METRICS)]
+    if not obl.empty:
+        sec.append(S("Oblique and spinning impacts against rigid-body theory", _by_scene(obl, METRIC_COLS + ["regime"]),
+                     True))
+    series = _series(metrics)
+    if not series.empty:
+        sec.append(S("Error against the engine's run time", _timing(series, t["runs"], t["conv"]), True))
+    return sec
+
+
 def _sections(outcomes, t: dict, machine, extra):
     S = html.Section
     metrics = t["metrics"]
-    sec = [S("Engines and machine", html.table(t["engines"], None) + html.table(pd.DataFrame([machine]), None))]
+    sec = [S("Engines and machine", html.table(t["engines"], None) + html.table(pd.DataFrame([machine]), None), True)]
     if not metrics.empty:
-        cols = ["scenario", "engine", "variant", "steps_per_contact", "metric", "value", "reference",
-                "rel_error", "tolerance", "verdict", "why", "wall_time", "approximated", "run"]
-        plain = (metrics["variant"] == "") & ~metrics["metric"].isin(OBLIQUE_METRICS)
-        judged = metrics[plain & metrics["verdict"].isin(["pass", "FAIL", "too coarse"])]
-        sec.append(S("Metrics against theory (judged rows)", html.table(judged[cols])))
-        unref = metrics[metrics["verdict"] == "no reference"]
-        if not unref.empty:
-            sec.append(S("Metrics without a reference, and why", html.table(
-                unref[["scenario", "engine", "metric", "value", "why"]], None)))
-        families = _families(metrics)
-        if families:
-            sec.append(S("Families (the metric against the varied quantity)", families))
-        sec.append(S("Force histories against theory", _force_plots(outcomes, t["runs"], extra["curves"],
-                                                                    extra["references"])))
-        obl = metrics[metrics["metric"].isin(OBLIQUE_METRICS)]
-        if not obl.empty:
-            sec.append(S("Oblique and spinning impacts against rigid-body theory", html.table(obl[cols + ["regime"]])))
-        series = _series(metrics)
-        if not series.empty:
-            sec.append(S("Error against run time",
-                         html.figure(plots.error_vs(series, "wall_time", "wall time [s]"))
-                         + html.figure(plots.error_vs(series, "dt", "timestep [s]")) + html.table(t["conv"], None)))
+        sec += _theory_sections(outcomes, t, extra)
     if not t["native"].empty or (not metrics.empty and (metrics["variant"] != "").any()):
-        sec.append(S("What the harness's mappings are worth", _variant_section(metrics, t["native"])))
+        sec.append(S("What the harness's mappings are worth", _variant_section(metrics, t["native"]), True))
     if not t["agree"].empty:
-        sec.append(S("Agreement between engines (same scene, same dt; largest difference over the timesteps)",
-                     html.table(agreement_summary(t["agree"]))))
+        sec.append(S("Agreement between engines (same scene, same dt; largest difference over the timesteps; counted "
+                     "only where both are converged in dt)", html.table(agreement_summary(t["agree"])), True))
     problems = _problems(outcomes, t["runs"])
     if problems:
-        sec.append(S("Runs that did not complete, or could not be measured in full", problems))
+        sec.append(S("Runs that did not complete, or could not be measured in full", problems, True))
     if not t["refs"].empty:
-        sec.append(S("References and where they hold", html.table(t["refs"], None)))
-    sec.append(S("Capabilities (engine x feature)", html.table(t["caps"], None)))
-    sec.append(S("Engine limits", html.table(t["limits"], None)))
-    sec.append(S("Tolerances and why", html.table(t["tols"], None)))
+        sec.append(S("References and where they hold", html.table(t["refs"], None), True))
+    sec.append(S("Capabilities (engine x feature)", html.table(t["caps"], None), True))
+    sec.append(S("Engine limits", html.table(t["limits"], None), True))
+    sec.append(S("Tolerances and why", html.table(t["tols"], None), True))
     if not metrics.empty:
-        sec.append(S("All metric rows", html.table(metrics[["scenario", "engine", "variant", "steps_per_contact", "metric",
-                                                            "value", "reference", "rel_error", "verdict", "wall_time", "run"]])))
+        sec.append(S("All metric rows (per scene)", _by_scene(metrics, ["scenario", "engine", "variant",
+                     "steps_per_contact", "metric", "value", "reference", "rel_error", "verdict", "loop_time", "run"]),
+                     True))
     return sec

@@ -12,7 +12,7 @@ import pandas as pd
 
 from ..metrics.contact import compare, measure_contact, reference_for
 from ..metrics.convergence import cost_to_reach, observed_order
-from . import html
+from . import html, summary
 from .provenance import machine_info
 from .tolerances import HEALTH
 
@@ -216,13 +216,25 @@ def write_stability_report(result: dict, engines: list[str], out: Path) -> Path:
     machine = machine_info()
     reps = result["plan"].work.repetitions
     sections = _sections(t, result, machine, reps, sp)
-    (out / "report.html").write_text(html.page("demxval: stability and the cost of accuracy", sections, _intro(t)))
+    rows = summary_rows(t)
+    (out / "report.html").write_text(html.page("demxval: stability and the cost of accuracy", sections,
+                                               summary.first_screen(rows, _intro(t))))
     t["maps"].to_csv(out / "results.csv", index=False, float_format="%.17g")
     payload = {"machine": machine, "engines": engines, "repetitions": reps,
                "health_bounds": [{"name": b.name, "bound": b.rel, "applies": b.applies, "why": b.why} for b in HEALTH],
-               **{k: _records(v) for k, v in t.items()}}
+               **{k: _records(v) for k, v in t.items()}, summary.KEY: _records(rows)}
     (out / "results.json").write_text(json.dumps(payload, indent=1, default=html.json_default))
     return out / "report.html"
+
+
+def summary_rows(t) -> pd.DataFrame:
+    """The first screen's rows (:mod:`.summary`): each stability search (bracketed, or its bracket open, and
+    why), and each run outside the searches that did not complete (a blow-up inside a search is its result)."""
+    maps = summary.from_table(
+        t["maps"], "family", lambda r: f"critical dt at {r['value']:g}",
+        verdict=lambda r: "bracketed" if isinstance(r["critical"], float) and math.isfinite(r["critical"])
+        else "open bracket", reason=lambda r: summary.text(r, "note"))
+    return summary.rows_frame([maps, summary.from_runs(t["failed"])])
 
 
 def _records(df: pd.DataFrame) -> list[dict]:
@@ -242,7 +254,7 @@ def _intro(t) -> str:
 
 
 def _sections(t, result, machine, reps, sp) -> list:
-    S = html.Section
+    S = lambda title, text: html.Section(title, text, True)  # noqa: E731  (every section folded)
     plan = result["plan"]
     maps_cols = ["family", "value", "engine", "stable_max", "unstable_min", "stable_max_hertz", "unstable_min_hertz",
                  "t_hertz_over_t_rayleigh", "runs", "blew_up_by", "note"]

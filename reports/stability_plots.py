@@ -7,7 +7,7 @@ import pandas as pd
 
 from . import html
 from .html import cached_figure, pyplot
-from .plots import style
+from .plots import legend, line_styles, style
 
 
 @cached_figure
@@ -30,7 +30,7 @@ def stability_map(maps: pd.DataFrame, family: str):
         # engines that agree would hide each other: each is drawn a little to the side
         x = g["value"].to_numpy(float) * 1.04**k if fam.log_axis else g["value"].to_numpy(float) + 0.01 * k
         ax.errorbar(x, mid, yerr=[mid - lo, hi - mid], fmt="-", color=st["color"], marker=st["marker"],
-                    mfc=mfc, capsize=3, label=engine)
+                    mfc=mfc, capsize=3, label=engine)  # an engine[variant] is its own entry (open markers)
         above = ~np.isfinite(hi) & np.isfinite(lo)
         ax.plot(x[above], lo[above], "^", color=st["color"], mfc="none", ms=9)
     ax.set(xlabel=f"{fam.parameter} [{fam.unit}]", ylabel="critical dt / T_Rayleigh", title=f"family {family}",
@@ -51,17 +51,17 @@ def work_precision(rows: pd.DataFrame, title: str):
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     order = "steps_per_contact" if "steps_per_contact" in rows else "fraction"
     ascending = order == "steps_per_contact"
+    styles = line_styles(rows["metric"])
     for (engine, metric), g in rows.groupby(["engine", "metric"]):
         g = g[np.abs(g["error"]) > 0].sort_values(order, ascending=ascending)
         st = style(engine)
-        ls = "-" if metric in ("packing_fraction", "constrained_modulus") or "hertz" in metric else "--"
-        ax.loglog(g["loop_time"], np.abs(g["error"]), ls, color=st["color"], marker=st["marker"], ms=4,
-                  label=f"{engine} {metric}")
+        ax.loglog(g["loop_time"], np.abs(g["error"]), ls=styles[metric], color=st["color"], marker=st["marker"], ms=4)
     for level in (1e-2, 1e-3):
         ax.axhline(level, color="grey", lw=0.8, ls=":")
-    ax.set(xlabel="engine loop time [s]", ylabel="|relative error|", title=title)
+    ax.set(xlabel="engine loop time [s] (start-up apart)", ylabel="|relative error|", title=title)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=6)
+    legend(ax, sorted(rows["engine"].unique()), styles, "colour: engine, line: metric",
+           loc="center left", bbox_to_anchor=(1.0, 0.5))
     fig.tight_layout()
     return fig
 

@@ -26,8 +26,10 @@ from . import html
 
 COLUMNS = ("engine", "group", "metric", "verdict", "miss", "tolerance", "reason")
 #: the key of results.json that holds the rows (the index counts from it, and only from it where present)
-KEY = "summary"
-PASSING = frozenset({"pass", "agree", "stable", "ok"})
+KEY = "first_screen"
+#: failing-group lines shown per engine on the first screen (largest misses first); the rest folded
+SHOWN_PER_ENGINE = 3
+PASSING = frozenset({"pass", "agree", "stable", "ok", "bracketed"})
 FAILING = frozenset({"FAIL", "disagree", "blew up", "failed", "timeout", "error", "unstable"})
 
 
@@ -54,14 +56,57 @@ def reason_for(verdict: str, approximated: str = "", variant: str = "", why: str
 
 
 def rows_frame(rows) -> pd.DataFrame:
-    """Rows (a DataFrame or a list of dicts) with every column of :data:`COLUMNS` (missing ones empty / nan)."""
-    df = pd.DataFrame(rows).copy()
+    """Rows (a DataFrame, a list of dicts or a list of DataFrames: concatenated) with every column of :data:`COLUMNS` (missing ones empty / nan)."""
+    df = pd.concat(rows, ignore_index=True) if isinstance(rows, (list, tuple)) and rows and all(
+        isinstance(r, pd.DataFrame) for r in rows) else pd.DataFrame(rows).copy()
     for c in COLUMNS:
         if c not in df:
             df[c] = math.nan if c in ("miss", "tolerance") else ""
+    df[["miss", "tolerance"]] = df[["miss", "tolerance"]].apply(pd.to_numeric, errors="coerce")
     df[["engine", "group", "metric", "verdict", "reason"]] = (
         df[["engine", "group", "metric", "verdict", "reason"]].fillna("").astype(str))
     return df[list(COLUMNS)]
+
+
+def text(row: dict, key: str) -> str:
+    """A row's text field, '' where it is missing or not text (a NaN of a table that lacks it)."""
+    v = row.get(key)
+    return v if isinstance(v, str) else ""
+
+
+def from_table(df: pd.DataFrame, group, metric, miss=None, tolerance=None, verdict="verdict", reason=None,
+                engine="engine") -> pd.DataFrame:
+    """First-screen rows from a report table, one per row of ``df``.
+
+    Each argument is a column of ``df`` (a string that names one), a function of the row (a dict) or a
+    constant (any other value); ``None`` leaves the column empty. ``reason`` defaults to
+    :func:`reason_for` of the row's verdict, ``approximated``, ``variant`` and ``why`` columns.
+    """
+    def value(spec, row):
+        if callable(spec):
+            return spec(row)
+        return row[spec] if isinstance(spec, str) and spec in row else spec
+
+    rows = []
+    for row in df.to_dict("records") if not df.empty else []:
+        v = str(value(verdict, row))
+        why = value(reason, row) if reason is not None else reason_for(
+            v, text(row, "approximated"), text(row, "variant"), text(row, "why"))
+        rows.append({"engine": value(engine, row), "group": value(group, row), "metric": value(metric, row),
+                     "verdict": v, "miss": value(miss, row), "tolerance": value(tolerance, row), "reason": why})
+    return rows_frame(rows)
+
+
+def versus(row: dict) -> str:
+    """The metric of an engine-against-engine row: ``<quantity> vs <against>``."""
+    return f"{row['quantity']} vs {row['against']}"
+
+
+def from_runs(runs: pd.DataFrame) -> pd.DataFrame:
+    """First-screen rows of the runs that did not end "ok": the run's status as its verdict, its message
+    as the reason (a blow-up or failure counts as FAIL, an unsupported scene as not judged)."""
+    bad = runs[runs["status"] != "ok"] if not runs.empty and "status" in runs else pd.DataFrame()
+    return from_table(bad, "scenario", "run", verdict="status", reason=lambda r: text(r, "message"))
 
 
 def _kind(verdict: str) -> str:
@@ -91,13 +136,16 @@ def failing_lines(rows) -> pd.DataFrame:
     fails = df[df["verdict"].map(_kind) == "FAIL"].copy()
     if fails.empty:
         return pd.DataFrame(columns=["engine", "group", "metric", "miss", "tolerance", "failing", "reason"])
-    fails["size"] = fails["miss"].abs().fillna(-1.0)
+    # the size of a miss in tolerances (the miss itself where there is no tolerance)
+    fails["size"] = (fails["miss"].abs() / fails["tolerance"].where(fails["tolerance"] > 0, 1.0)).fillna(-1.0)
     out = []
     for (engine, group), g in fails.groupby(["engine", "group"], sort=True):
         worst = g.loc[g["size"].idxmax()]
         out.append({"engine": engine, "group": group, "metric": worst["metric"], "miss": worst["miss"],
-                    "tolerance": worst["tolerance"], "failing": len(g), "reason": worst["reason"]})
-    return pd.DataFrame(out)
+                    "tolerance": worst["tolerance"], "failing": len(g), "reason": worst["reason"],
+                    "size": worst["size"]})
+    out = pd.DataFrame(out).sort_values(["engine", "size"], ascending=[True, False], kind="stable")
+    return out.drop(columns="size").reset_index(drop=True)
 
 
 def _num(x) -> str:
@@ -113,6 +161,18 @@ def _line(r) -> str:
             f"<code>{html.esc(r.metric)}</code>{miss}{tol}{more}{why}</li>")
 
 
+def _lines(lines: pd.DataFrame) -> str:
+    """Per engine its first :data:`SHOWN_PER_ENGINE` lines (largest misses), the others folded below them."""
+    out = []
+    for engine, g in lines.groupby("engine", sort=True):
+        items = [_line(r) for r in g.itertuples()]
+        out.append("<ul class='fails'>" + "".join(items[:SHOWN_PER_ENGINE]) + "</ul>")
+        if len(items) > SHOWN_PER_ENGINE:
+            out.append(html.details(f"{len(items) - SHOWN_PER_ENGINE} more failing groups of {engine or '(all)'}",
+                                    "<ul class='fails'>" + "".join(items[SHOWN_PER_ENGINE:]) + "</ul>"))
+    return "".join(out)
+
+
 def first_screen(rows, note: str = "") -> str:
     """The HTML of the first screen: the per-engine counts, one line per failing group, then ``note``
     (HTML: what the verdicts mean). Empty rows give a line saying nothing was judged."""
@@ -124,6 +184,5 @@ def first_screen(rows, note: str = "") -> str:
     if lines.empty:
         body += "<p>No failing group.</p>"
     else:
-        body += ("<p>Failing groups (one line each: the largest miss, the tolerance, why):</p><ul class='fails'>"
-                 + "".join(_line(r) for r in lines.itertuples()) + "</ul>")
+        body += "<p>Failing groups (one line each: the largest miss, the tolerance, why):</p>" + _lines(lines)
     return f"<div class='first'>{body}{note}</div>"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from demxval.cli import DEFAULT_SUITE, build_parser
+from demxval.reports import summary
 from demxval.reports.index import verdict_counts, write_index
 from demxval.studies import study_names
 from demxval.studies.quick import QUICK_PARTS
@@ -35,6 +36,19 @@ def test_index_counts_every_verdict_column_and_links_each_part(tmp_path):
     assert verdict_counts(pairs[1].with_name("results.json")) == {"yade": {"pass": 2}, "pybullet": {"FAIL": 1}}
     page = write_index([pairs, packs], tmp_path / "out").read_text()
     assert "href='../pairs/report.html'" in page and "href='../packings/report.html'" in page
-    assert "<td class='l'>yade</td><td class='l'>1 failed, 1 ok</td><td class='l'>2 pass</td>" in page
-    assert "<td class='l'>pybullet</td><td class='l'></td><td class='l'>1 FAIL</td>" in page
-    assert "<td class='l'>(all)</td><td class='l'></td><td class='l'>1 info</td>" in page
+    assert "<td class='l'>yade</td><td class='l'>1 failed, 1 ok</td><td class=''>2</td><td class=''>0</td>" in page
+    assert "<td class='l'>pybullet</td><td class='l'></td><td class=''>0</td><td class=''>1</td>" in page
+    assert "<td class='l'>(all)</td><td class='l'></td><td class=''>0</td><td class=''>0</td><td class='l'>1 info</td>" \
+        in page and "FAILs come from" in page
+
+
+def test_the_index_counts_a_part_from_its_first_screen_rows_and_says_where_fails_come_from(tmp_path):
+    rows = [{"engine": "lammps", "group": "pair-damped", "metric": "normal_restitution", "verdict": "FAIL",
+             "miss": 0.016, "tolerance": 5e-3, "reason": summary.reason_for("FAIL", variant="native_damping")},
+            {"engine": "lammps", "group": "pair-damped", "metric": "max_overlap", "verdict": "pass"}]
+    part = _part(tmp_path, "pairs", {"runs": [{"engine": "lammps", "status": "ok"}], summary.KEY: rows,
+                                     "metrics": [{"engine": "lammps", "verdict": "pass"}] * 5})
+    assert verdict_counts(part[1].with_name("results.json")) == {"lammps": {"pass": 1, "FAIL": 1}}
+    page = write_index([part], tmp_path / "out").read_text()
+    assert "<td class=''>1</td><td class=''>1</td><td class='l'></td><td class='l'>1 adapter variant native_damping</td>" \
+        in page
