@@ -213,8 +213,10 @@ def dt_status(metrics: pd.DataFrame) -> dict:
 
 def _converged(status: dict, r, engine: str) -> dict:
     metric = "max_normal_force" if r.quantity.startswith("force history") else r.quantity
-    return status.get((r.series, engine, metric, float(r.dt)),
-                      {"converged": None, "error_estimate": math.nan, "how": "unknown (no other dt of this scene)"})
+    found = status.get((r.series, engine, metric, float(r.dt)), {"converged": None, "error_estimate": math.nan})
+    if found["converged"] is None:  # one dt, or the finest of two: nothing to tell convergence by
+        return {**found, "how": "unknown (no run at dt/2, nor two coarser ones)"}
+    return found
 
 
 def _with_convergence(agree: pd.DataFrame, status: dict) -> pd.DataFrame:

@@ -65,7 +65,8 @@ _ONE = ("steps_per_contact", "rel_error", "tolerance", "predicted_error", "rel_d
         "kinetic_elastic_ratio", "unbalanced_force_ratio", "wall_stress_error", "worst_wall_stress_error",
         "max_kinetic_elastic_ratio", "poisson_ratio", "phi", "z_load", "z_nonrattler", "harness_overhead",
         "harness_overhead_median", "exponent", "ci_low", "ci_high", "emt_exponent", "dt_rayleigh", "fraction",
-        "standard_error", "difference", "error", "error_sem", "poisson_ratio_uncertainty")
+        "standard_error", "difference", "error", "error_sem", "poisson_ratio_uncertainty", "requested", "mapped",
+        "native input", "mapped error", "native error", "error_spread", "best_error", "level")
 #: the unit of every column name the reports use (html.table heads each with its unit, at its reading
 #: prefix); a summary column ``<name>_mean`` / ``<name>_std`` takes ``<name>``'s unit
 COLUMN_UNITS = {**{c: "Pa" for c in _PA}, **{c: "s" for c in _S}, **{c: "1" for c in _ONE},

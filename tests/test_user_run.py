@@ -76,7 +76,9 @@ def test_run_a_folder_of_user_scenes_on_every_engine(liggghts, lammps, yade, pyb
     assert set(slide["verdict"]) == {"pass"}
     agree = pd.DataFrame(data["agreement"])
     pair = agree[(agree["scenario"] == "glass-steel-pair") & agree["engine"].isin(["lammps", "yade"])]
-    assert len(pair) and set(pair["verdict"]) == {"agree"}
+    # the engines agree to round-off, but a scene run at one dt cannot show it is converged: not counted
+    assert len(pair) and (pair["rel_difference"].abs() <= 1e-6).all()
+    assert set(pair["verdict"]) == {"agree, not converged"} and pair["converged_how"].str.contains("unknown").all()
     html = (out / "report.html").read_text()
     assert "floor-e: against e" in html and "glass-oblique: against angle [deg]" in html
     assert len(pd.read_csv(out / "results.csv")) == len(metrics)
