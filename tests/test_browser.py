@@ -88,12 +88,14 @@ def _open(page, seen, url: str) -> dict:
 
 @pytest.mark.slow
 def test_the_default_report_renders_in_chromium_with_every_figure(report, browser, artefacts):
+    """Index and every part: nothing broken, nothing wider than the window, the first screen decides."""
     page, seen = browser
     index = _open(page, seen, (report / "report.html").as_uri())
     page.screenshot(path=str(artefacts / "index.png"))
     links = page.eval_on_selector_all("a[href$='report.html']", "els => els.map(e => e.href)")
     assert index["console errors"] == index["page errors"] == index["requests out"] == []
-    assert index["h1"].startswith("demxval") and len(links) == 2, (index, links)
+    assert index["h1"].startswith("demxval") and len(links) == 4, (index, links)
+    assert "FAILs come from" in page.locator("table").first.inner_text()  # the index says where FAILs come from
     for url in links:  # each part, reached as a reader would: from the index
         part = _open(page, seen, url)
         name = Path(url).parent.name
@@ -102,4 +104,15 @@ def test_the_default_report_renders_in_chromium_with_every_figure(report, browse
         assert part["images"] and all(i["ok"] for i in part["images"]), (name, part["images"])
         assert part["h1"].startswith("demxval:"), (name, part["h1"])
         assert part["width"] <= VIEWPORT["width"], f"{name}: the page is {part['width']} px wide (a table overflows)"
-    assert sorted(p.name for p in artefacts.iterdir()) == ["index.png", "packings-smoke.png", "pairs.png"]
+        _first_screen_decides(page, name)
+    assert sorted(p.name for p in artefacts.iterdir()) == ["index.png", "invariance-smoke.png", "packings-smoke.png",
+                                                           "pairs.png", "stability-smoke.png"]
+
+
+def _first_screen_decides(page, name: str) -> None:
+    """The per-engine counts start on the first screen, and every section below it is folded."""
+    first = page.locator("div.first").first
+    box = first.bounding_box()
+    assert box and box["y"] < VIEWPORT["height"] / 4, (name, box)
+    assert "FAILs come from" in first.inner_text(), name
+    assert page.evaluate("() => [...document.querySelectorAll('h2')].every(h => h.closest('details.sec'))"), name

@@ -58,6 +58,15 @@ def test_reasons_most_specific_first_and_empty_input():
     assert "No failing group" in first_screen(frame)
 
 
+def test_an_engine_with_many_failing_groups_shows_its_largest_misses_and_folds_the_rest():
+    rows = [{"engine": "pybullet", "group": f"scene-{i}", "metric": "max_overlap", "verdict": "FAIL", "miss": 0.01 * i,
+             "tolerance": 1e-3, "reason": "approximated feature: hertz"} for i in range(1, 6)]
+    page = first_screen(rows)
+    shown, folded = page.split("<details>")
+    assert shown.count("<li>") == summary.SHOWN_PER_ENGINE and "scene-5" in shown and "scene-1" not in shown
+    assert "2 more failing groups of pybullet" in folded and "scene-1" in folded
+
+
 def _at(steps_per_contact: float):
     sc = load_scenario("pair-elastic")
     return sc.with_changes(timestep={"fraction": 1.0 / steps_per_contact, "of": "hertz", "stability_study": True})
