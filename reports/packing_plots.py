@@ -11,7 +11,7 @@ from .html import cached_figure, pyplot
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
-from .plots import style
+from .plots import legend, line_styles, style
 
 
 @cached_figure
@@ -23,15 +23,16 @@ def packing_fractions(summary: pd.DataFrame) -> Figure:
     panels = (("packing_fraction", "packing fraction (whole cell)"), ("packing_fraction_core", "packing fraction (core)"),
               ("coordination_nonrattler", "Z without rattlers"))
     periodic = summary[~summary["size"].str.startswith("box-")]
+    sizes = line_styles(periodic["size"])
     for ax, (k, label) in zip(axes, panels):
         for (engine, size), g in periodic.groupby(["engine", "size"]):
             g = g.sort_values("stress")
             st = style(engine)
             ax.errorbar(g["stress"] / 1e3, g[f"{k}_mean"], yerr=g[f"{k}_std"].fillna(0.0), color=st["color"],
-                        marker=st["marker"], capsize=3, label=f"{engine} ({size})")
+                        marker=st["marker"], capsize=3, ls=sizes[size])
         ax.set(xscale="log", xlabel="stress [kPa]", ylabel=label)
         ax.grid(alpha=0.3, which="both")
-    axes[0].legend(fontsize=8)
+    legend(axes[0], sorted(periodic["engine"].unique()), sizes, "colour: engine, line: size")
     fig.tight_layout()
     return fig
 

@@ -106,7 +106,7 @@ def _residuals(ax_ref, ax_eng, curves: dict, theory: dict, t_c: float) -> None:
 
 @cached_figure
 def error_vs(metric_rows: pd.DataFrame, x: str, xlabel: str) -> Figure:
-    """Relative error of each metric against ``x`` (wall time or dt), log-log, per engine."""
+    """Relative error of each metric against ``x`` (the timestep), log-log: colour = engine, line = scene."""
     plt = pyplot()
     metrics = sorted(metric_rows["metric"].unique())
     lines = line_styles(metric_rows["scenario"])

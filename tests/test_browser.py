@@ -20,6 +20,8 @@ CHROMIUM = os.environ.get("DEMXVAL_CHROMIUM", "/usr/bin/chromium")
 #: the flags of a headless run that reaches out to nothing (no updates, no sync, no QUIC probes)
 FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
          "--disable-component-update", "--disable-sync"]
+#: the parts that draw figures (the invariance checks are tables only)
+FIGURED = ("pairs", "packings-smoke", "stability-smoke")
 #: the first screen: a laptop's browser window
 VIEWPORT = {"width": 1400, "height": 900}
 
@@ -101,7 +103,8 @@ def test_the_default_report_renders_in_chromium_with_every_figure(report, browse
         name = Path(url).parent.name
         page.screenshot(path=str(artefacts / f"{name}.png"))
         assert part["console errors"] == part["page errors"] == part["requests out"] == [], (name, part)
-        assert part["images"] and all(i["ok"] for i in part["images"]), (name, part["images"])
+        assert all(i["ok"] for i in part["images"]), (name, part["images"])
+        assert part["images"] or name not in FIGURED, f"{name}: no figure"
         assert part["h1"].startswith("demxval:"), (name, part["h1"])
         assert part["width"] <= VIEWPORT["width"], f"{name}: the page is {part['width']} px wide (a table overflows)"
         _first_screen_decides(page, name)
