@@ -155,7 +155,7 @@ def test_a_check_that_fails_names_the_check_and_the_metric(liggghts, tmp_path, m
     row = a["summary"].set_index("check").loc["translation"]
     assert row["result"] == "FAIL" and "pair-elastic: normal_restitution" in row["failed"]
     page = write_invariance_report(twins, ["liggghts"], tmp_path / "out").read_text()
-    line = next(x for x in page.split("<li>") if "not invariant under translation" in x)  # the first screen's
-    assert "Failed checks" in page and "<b>liggghts</b> &middot; pair-elastic: <code>translation: " in line
+    line = next(x for x in page.split("<li>") if x.startswith("<b>liggghts</b> &middot; pair-elastic:"))
+    assert "Failed checks" in page and "<code>translation: " in line and "not invariant under translation" in line
     data = json.loads((tmp_path / "out" / "results.json").read_text())
     assert {"checks", "summary", "runs", "tolerances"} <= set(data)
