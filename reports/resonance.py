@@ -19,7 +19,7 @@ from ..metrics.convergence import check_verdict
 from ..metrics.peaks import curve_shift, find_resonances
 from ..metrics.probe import broadband, mode_profile, sample_height, stage_steps, stepped_points
 from ..metrics.resonance import FREQUENCY_EXPONENT, STRAIN_EXPONENT, linearity_threshold, scaling_exponent
-from . import html
+from . import html, summary
 from .provenance import machine_info
 from .tolerances import BROADBAND_STEPPED, LINEARITY_FREQUENCY, RESONANCE, RESONANCE_ENGINES, TIMESTEP_PEAK
 
@@ -456,12 +456,54 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     ratio = broadband_ratio(probed)
     figs = plots.figures(a, probed, tables, first)
     sections = _sections(tables, figs, ratio, probed, packer)
-    (out / "report.html").write_text(html.page("demxval: resonance spectroscopy", sections, _intro(tables, ratio, probed)))
-    payload = {"machine": machine_info(), "broadband_ratio": ratio,
+    first_rows = first_screen_rows(tables)
+    intro = summary.first_screen(first_rows, _intro(tables, ratio, probed))
+    (out / "report.html").write_text(html.page("demxval: resonance spectroscopy", sections, intro))
+    payload = {"machine": machine_info(), "broadband_ratio": ratio, summary.KEY: first_rows.to_dict("records"),
                **{k: v.drop(columns=[c for c in ("response",) if c in v]).to_dict("records") for k, v in tables.items()}}
     (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json))
     _long(tables).to_csv(out / "results.csv", index=False, float_format="%.17g")
     return out / "report.html"
+
+
+#: the study's verdicts in the first screen's words (:data:`demxval.reports.summary.PASSING` / ``FAILING``)
+FIRST_SCREEN_VERDICT = {"converged": "pass", "not converged": "FAIL", "contains Hertz": "pass", "misses Hertz": "FAIL"}
+
+
+def _reason(r: dict) -> str:
+    v = str(r.get("verdict", ""))
+    if v == "not converged":
+        return "not converged in dt: the peak moves from dt to dt/2 by more than the tolerance"
+    if v == "misses Hertz":
+        return (f"the exponent's 95 % interval [{r.get('ci_low', math.nan):.3f}, {r.get('ci_high', math.nan):.3f}] "
+                f"does not hold {r.get('hertz', math.nan):.4g} ({r.get('way', '')})")
+    if v.startswith("disagree"):
+        return "engine disagreement on the same packing" if "against" in r else "broadband and stepped sine disagree"
+    return summary.reason_for(v, why=summary.text(r, "note"))
+
+
+def first_screen_rows(t: dict) -> pd.DataFrame:
+    """The first screen's rows (:mod:`demxval.reports.summary`): peaks at dt against dt/2, engines on the
+    same packing, broadband against stepped sine, the sigma exponents, and the runs that did not end ok."""
+    verdict = lambda r: FIRST_SCREEN_VERDICT.get(str(r.get("verdict")), str(r.get("verdict")))  # noqa: E731
+    tag = lambda r: f"{r.get('tag', '')} {r.get('mode', '')}".strip()  # noqa: E731
+    parts = []
+    if not t["timestep_convergence"].empty:
+        parts.append(summary.from_table(t["timestep_convergence"], tag, "peak at dt vs dt/2", "dt_vs_dt2", "tolerance",
+                                        verdict=verdict, reason=_reason))
+    if not t["engine_agreement"].empty:
+        parts.append(summary.from_table(t["engine_agreement"], tag, lambda r: f"peak vs {r['against']}",
+                                        "relative_difference", "tolerance", verdict=verdict, reason=_reason))
+    if not t["broadband_vs_stepped"].empty:
+        parts.append(summary.from_table(t["broadband_vs_stepped"], lambda r: f"{r['mode']} ({r['stepped']})",
+                                        "broadband vs stepped", "relative_difference", "tolerance",
+                                        verdict=verdict, reason=_reason))
+    if not t["scaling"].empty:
+        parts.append(summary.from_table(t["scaling"], "way", lambda r: f"{r['quantity']} exponent",
+                                        lambda r: r.get("exponent", math.nan) - r.get("hertz", math.nan),
+                                        verdict=verdict, reason=_reason))
+    parts.append(summary.from_runs(t["runs"]))
+    return summary.rows_frame(parts)
 
 
 def _json(v):
@@ -500,7 +542,11 @@ def _intro(tables: dict, ratio: dict, probed) -> str:
 
 
 def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> list:
-    S, t = html.Section, html.table
+    t = html.table
+
+    def S(title: str, body: str) -> html.Section:  # noqa: N802 - every section folded below the first screen
+        return html.Section(title, body, folded=True)
+
     out = [S("Fig. 2: response against frequency", figs.get("fig2", "") + "<p>Broadband |H1| (lines) and stepped-sine "
              "points (markers, +-1 sigma) of the first stress's packing, per engine.</p>"),
            S("Peaks per engine (broadband)", t(tables["peaks"], None)),

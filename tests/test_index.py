@@ -14,7 +14,11 @@ from demxval.studies.quick import QUICK_PARTS
 def test_default_suite_is_the_quick_look_with_packings():
     assert build_parser().parse_args(["report"]).suite == DEFAULT_SUITE == "quick"
     assert set(QUICK_PARTS) <= set(study_names()) and "packings-smoke" in QUICK_PARTS and "pairs" in QUICK_PARTS
-    assert QUICK_PARTS[-1] == "invariance-smoke"  # last: its base runs are the pairs' and the smoke packing's
+    order = {p: i for i, p in enumerate(QUICK_PARTS)}
+    # after the parts whose runs they reuse: invariance the pairs' and the smoke packing's, resonance-quick
+    # the smoke packing and its moduli
+    assert order["pairs"] < order["invariance-smoke"] and order["packings-smoke"] < order["invariance-smoke"]
+    assert order["packings-smoke"] < order["resonance-quick"]
 
 
 def _part(tmp_path, name, payload):
