@@ -307,7 +307,7 @@ def _exponent_row(engine, way, quantity, n, fit) -> dict:
     law = fit.law
     return {"engine": engine, "way": way, "quantity": quantity, "points": n, "exponent": law.exponent,
             "ci_low": law.interval[0], "ci_high": law.interval[1], "hertz": fit.expected,
-            "verdict": "contains Hertz" if fit.contains else "misses Hertz"}
+            "verdict": "contains Hertz" if fit.contains_expected else "misses Hertz"}
 
 
 def _local_strain(a: dict, row, probed) -> float:

@@ -6,6 +6,7 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from demxval.scenarios import ScenarioError
@@ -100,3 +101,18 @@ def test_resonance_ci_study_end_to_end(tmp_path, liggghts, lammps, yade):
     assert ll and all(r["verdict"] == "agree" for r in ll), ll
     assert data["stepped_peaks"] and data["broadband_ratio"]["ratio_probe"] > 400
     assert (out / "report.html").read_text().count("<img") >= 1
+
+
+def test_an_exponent_row_says_whether_its_interval_holds_hertz():
+    """The scaling table's row of a fit over four stresses (the full study's; the ci variant has two)."""
+    from demxval.metrics.resonance import FREQUENCY_EXPONENT, scaling_exponent
+    from demxval.reports.resonance import _exponent_row
+
+    sigma = np.array([10e3, 22e3, 55e3, 113e3])
+    noise = np.array([1.0, -1.0, 1.0, -1.0]) * 2e-3
+    hertz = _exponent_row("liggghts", "independent packings", "f(3 lambda/4)", 4,
+                          scaling_exponent(sigma, 2e4 * (sigma / 1e4) ** (1 / 6) * (1 + noise), FREQUENCY_EXPONENT))
+    steeper = _exponent_row("liggghts", "independent packings", "f(3 lambda/4)", 4,
+                            scaling_exponent(sigma, 2e4 * (sigma / 1e4) ** 0.25 * (1 + noise), FREQUENCY_EXPONENT))
+    assert hertz["verdict"] == "contains Hertz" and hertz["ci_low"] < 1 / 6 < hertz["ci_high"]
+    assert steeper["verdict"] == "misses Hertz" and steeper["ci_low"] > 1 / 6
