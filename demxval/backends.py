@@ -529,14 +529,20 @@ class SharedBackend(Backend):
                      "log_dir": log_dir}
         self.name, self.be = f"shared {self.kind}", None
         n = workers or max(1, machine_cores() // cores_per_run)
-        self.slots = 1 if self.kind == "serial" else n
+        self.slots = self.most = 1 if self.kind == "serial" else n
         self.capacity = cores_per_run if self.kind == "serial" else (n * cores_per_run if self.kind == "pool" else None)
 
     def prepare(self, runs: int) -> None:
+        """Start the backend for a matrix of ``runs`` runs to do: local workers no more than the runs
+        (or than the slots asked for); a backend started smaller by an earlier matrix is restarted
+        with more workers when this matrix has more runs (between matrices nothing is in flight),
+        so one single-run matrix first does not leave the whole study on one worker."""
+        local = self.kind != "serial" and self.args["scheduler"] is None
+        workers = min(self.most, max(1, runs)) if local else self.args["workers"]
+        if self.be is not None and local and self.be.slots < workers:
+            self.be.close()
+            self.be = None
         if self.be is None:
-            workers = self.args["workers"]
-            if self.kind != "serial" and self.args["scheduler"] is None:  # no more local workers than runs
-                workers = min(self.slots, max(1, runs))
             self.be = make_backend(self.kind, **{**self.args, "workers": workers})
             self.slots, self.capacity = self.be.slots, self.be.capacity
 

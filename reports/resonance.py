@@ -17,7 +17,7 @@ import pandas as pd
 
 from ..metrics.convergence import check_verdict
 from ..metrics.peaks import curve_shift, find_resonances
-from ..metrics.probe import broadband, mode_profile, sample_height, stage_steps, stepped_points
+from ..metrics.probe import broadband, chirp_drive, mode_profile, sample_height, stage_steps, stepped_points
 from ..metrics.resonance import FREQUENCY_EXPONENT, STRAIN_EXPONENT, linearity_threshold, scaling_exponent
 from . import html, summary
 from .provenance import machine_info
@@ -311,14 +311,14 @@ def _exponent_row(engine, way, quantity, n, fit) -> dict:
 
 
 def _local_strain(a: dict, row, probed) -> float:
-    """The chirp's local strain at the peak: |H| there times the drive strain the chirp had there."""
+    """The chirp's local strain at the peak: |H| there times the drive strain the run's own chirp had
+    there (a linearity run drives at a multiple of the plan's amplitude)."""
     o, _ = a["broadband"].get((row.role, row.tag, row.engine), (None, None))
     if o is None:
         return math.nan
-    bb = probed.plan.broadband
-    eps_drive = bb.velocity_amplitude / (2 * math.pi * row.frequency_Hz * sample_height(o.scenario)) \
-        if bb.velocity_amplitude else (bb.amplitude or bb.drive_strain * sample_height(o.scenario)) / sample_height(o.scenario)
-    return row.height * eps_drive
+    c, height = chirp_drive(o.scenario, o.results)[0].chirp, sample_height(o.scenario)
+    amplitude = c.velocity_amplitude / (2 * math.pi * row.frequency_Hz) if c.velocity_amplitude else c.amplitude
+    return row.height * amplitude / height
 
 
 def linearity(a: dict, probed) -> pd.DataFrame:

@@ -293,6 +293,11 @@ def test_a_studys_matrices_share_one_backend_started_only_when_runs_are_to_do(li
         second = run_matrix(cells[2:], store, 60, backend=be, quiet=True)
         assert pool is not None and be.be is pool and all(o.ok for o in first + second)
         assert {o.provenance["backend"] for o in first + second} == {"pool"}
+    with SharedBackend("pool", workers=2) as grows:  # a one-run matrix first does not hold the study on one worker
+        run_matrix(pair_cells(1, scenes=("plane-elastic",)), tmp_path / "store2", 60, backend=grows, quiet=True)
+        assert grows.be.slots == 1
+        run_matrix(pair_cells(3, scenes=("pair-damped",)), tmp_path / "store2", 60, backend=grows, quiet=True)
+        assert grows.be.slots == 2
     with SharedBackend("pool", workers=2) as idle:  # everything reused: no worker is started
         again = run_matrix(cells, store, 60, backend=idle, quiet=True)
         assert all(o.reused for o in again) and idle.be is None

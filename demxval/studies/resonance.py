@@ -253,7 +253,7 @@ class ResonancePlan:
     stepped_modes: tuple[str, ...] = ("lambda/4", "3 lambda/4", "5 lambda/4")
     stepped_periods: tuple[int, int] = (24, 12)
     continuous_on: tuple[str, ...] = ("liggghts",)
-    linearity: tuple[float, ...] = (0.3, 3.0, 10.0)
+    linearity: tuple[float, ...] = (0.1, 0.3, 3.0, 10.0)
     softening: tuple[float, ...] = ()
     softening_points: int = 7
     mode_periods: int = 40
