@@ -21,7 +21,7 @@ from ..metrics.probe import broadband, chirp_drive, mode_profile, sample_height,
 from ..metrics.resonance import FREQUENCY_EXPONENT, STRAIN_EXPONENT, linearity_threshold, scaling_exponent
 from . import html, summary
 from .provenance import machine_info
-from .tolerances import BROADBAND_STEPPED, LINEARITY_FREQUENCY, RESONANCE, RESONANCE_ENGINES, TIMESTEP_PEAK
+from .tolerances import BROADBAND_STEPPED, LINEARITY_FREQUENCY, MODE_FIT, RESONANCE, RESONANCE_ENGINES, TIMESTEP_PEAK
 
 MODES = ("lambda/4", "3 lambda/4", "5 lambda/4")
 #: the band around a peak [relative] in which two curves are compared (curve_shift)
@@ -405,8 +405,16 @@ def mode_table(a: dict) -> pd.DataFrame:
         rows.append({"engine": engine, "frequency_Hz": prof.frequency, "pairs": len(prof.x_mid), "named": ident.mode,
                      "r2": ident.r2[ident.mode], "runner_up": ident.runner_up, "margin": ident.margin,
                      **{f"r2 {k}": v for k, v in ident.r2.items()},
-                     "verdict": "3 lambda/4 named" if ident.mode == "3 lambda/4" else f"named {ident.mode}"})
+                     "verdict": _mode_verdict(ident)})
     return pd.DataFrame(rows)
+
+
+def _mode_verdict(ident) -> str:
+    """The mode named by its profile, or only the best of three where the fit is weak (:data:`MODE_FIT`)."""
+    r2 = ident.r2[ident.mode]
+    if not r2 >= MODE_FIT.rel:
+        return f"weak fit: {ident.mode} best (R2 {r2:.2f} < {MODE_FIT.rel:g})"
+    return f"{ident.mode} named"
 
 
 def cost_table(a: dict, probed) -> pd.DataFrame:

@@ -94,7 +94,8 @@ def scaling(a: dict, probed) -> plt.Figure:
         s = np.array(sorted(STRESSES.values()))
         ref = peaks[(peaks["mode"] == "3 lambda/4") & (peaks.role == "broadband")].frequency_Hz.median()
         if math.isfinite(ref):
-            ax1.plot(s / 1e3, ref * (s / s[0]) ** FREQUENCY_EXPONENT, "k:", label="sigma^(1/6)")
+            mid = math.sqrt(s[0] * s[-1])  # through the median peak at the middle stress, in kHz as the data
+            ax1.plot(s / 1e3, ref / 1e3 * (s / mid) ** FREQUENCY_EXPONENT, "k:", label="sigma^(1/6)")
     ax1.set(xscale="log", yscale="log", xlabel="sigma [kPa]", ylabel="f(3 lambda/4) [kHz]", title="Fig. 3 (top)")
     ax2.set(xscale="log", xlabel="sigma [kPa]", ylabel="f / (sigma/Y)^(1/6) [MHz]",
             title="Hertzian collapse: flat if f ~ sigma^(1/6)")

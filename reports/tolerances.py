@@ -223,7 +223,17 @@ CONVERGED_IN_DT = {"contact_duration": HERTZ_PEAKS, "max_overlap": HERTZ_PEAKS, 
 
 ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, OBLIQUE_SLIDING)
 PACKINGS = (WALL_STRESS, PACKING_FRACTION_ENGINES, MODULI_ENGINES)
-RESONANCE = (TIMESTEP_PEAK, LINEARITY_FREQUENCY, RESONANCE_ENGINES, BROADBAND_STEPPED)
+MODE_FIT = Tolerance(
+    "mode_fit_r2", 0.5,
+    "R^2 of the best ideal profile (lambda/4, 3 lambda/4, 5 lambda/4) fitted to the slabs' strain "
+    "amplitudes (metrics.modes.identify_mode): the mode is named only at or above it",
+    "R^2 is the share of the slab-to-slab variance of the strain amplitude that the ideal column "
+    "profile explains. Below one half, most of the profile is not the mode (slabs thinner than a bead "
+    "sample one or two beads each, rattlers, drive nonlinearity): the best of three profiles wins by "
+    "a margin that says nothing, so the report says which profile fits best and that the fit is weak, "
+    "instead of naming the mode.",
+)
+RESONANCE = (TIMESTEP_PEAK, LINEARITY_FREQUENCY, RESONANCE_ENGINES, BROADBAND_STEPPED, MODE_FIT)
 REGRESS = (REGRESS_BIT, REGRESS_DETERMINISTIC, *REGRESS_ENSEMBLE.values(), REGRESS_COORDINATION, HERTZ_PEAKS,
            RESTITUTION, WALL_STRESS, PACKING_FRACTION_ENGINES)
 

@@ -116,3 +116,15 @@ def test_an_exponent_row_says_whether_its_interval_holds_hertz():
                             scaling_exponent(sigma, 2e4 * (sigma / 1e4) ** 0.25 * (1 + noise), FREQUENCY_EXPONENT))
     assert hertz["verdict"] == "contains Hertz" and hertz["ci_low"] < 1 / 6 < hertz["ci_high"]
     assert steeper["verdict"] == "misses Hertz" and steeper["ci_low"] > 1 / 6
+
+
+def test_a_mode_is_named_only_where_its_profile_fits():
+    from types import SimpleNamespace
+
+    from demxval.reports.resonance import _mode_verdict
+    from demxval.reports.tolerances import MODE_FIT
+
+    fit = lambda r2: SimpleNamespace(mode="3 lambda/4", r2={"3 lambda/4": r2})  # noqa: E731
+    assert _mode_verdict(fit(0.9)) == "3 lambda/4 named"
+    assert _mode_verdict(fit(0.05)).startswith("weak fit: 3 lambda/4 best (R2 0.05")
+    assert _mode_verdict(fit(float("nan"))).startswith("weak fit") and 0 < MODE_FIT.rel < 1
