@@ -137,7 +137,7 @@ def _stepped(probed, errors: list) -> pd.DataFrame:
     rows = []
     for role, tag, o in probed.probes:
         kind, param = _kind(role)
-        if kind not in ("stepped", "continuous", "softening") or not o.ok:
+        if kind not in ("stepped", "continuous", "softening", "stepped-linear") or not o.ok:
             continue
         periods = probed.plan.stepped_periods[1] if probed.plan else 0
         try:
@@ -253,18 +253,21 @@ def broadband_vs_stepped(a: dict, sp: pd.DataFrame, first: str) -> pd.DataFrame:
     rows, peaks = [], a["peaks"]
     if sp.empty:
         return pd.DataFrame()
-    for _, s in sp[sp.kind.isin(["stepped", "continuous"])].iterrows():
+    for _, s in sp[sp.kind.isin(["stepped", "continuous", "stepped-linear"])].iterrows():
+        # a linear window (stepped-linear:k) against the broadband run at the same multiple k of the chirp
+        mode, role = ("3 lambda/4", f"linearity:{s.param}") if s.kind == "stepped-linear" else (s.param, "broadband")
+        label = f"stepped x{s.param}" if s.kind == "stepped-linear" else s.kind
         if s.get("status") != "ok":
-            rows.append({"engine": s.engine, "mode": s.param, "stepped": s.kind, "verdict": "not measured",
+            rows.append({"engine": s.engine, "mode": mode, "stepped": label, "verdict": "not measured",
                          "note": f"stepped-sine peak fit: {s.get('status')} {s.get('note', '')}".strip()})
             continue
-        b = peaks[(peaks.role == "broadband") & (peaks.tag == first) & (peaks.engine == s.engine) & (peaks["mode"] == s.param)]
+        b = peaks[(peaks.role == role) & (peaks.tag == first) & (peaks.engine == s.engine) & (peaks["mode"] == mode)]
         if b.empty or not math.isfinite(b.frequency_Hz.iloc[0]) or not math.isfinite(s.frequency_Hz):
             continue
         fb, ub = b.frequency_Hz.iloc[0], b.frequency_sd_Hz.iloc[0]
         d = (fb - s.frequency_Hz) / s.frequency_Hz
         u = math.hypot(ub, s.frequency_sd_Hz) / s.frequency_Hz
-        rows.append({"engine": s.engine, "mode": s.param, "stepped": s.kind, "stepped_Hz": s.frequency_Hz,
+        rows.append({"engine": s.engine, "mode": mode, "stepped": label, "stepped_Hz": s.frequency_Hz,
                      "stepped_sd_Hz": s.frequency_sd_Hz, "broadband_Hz": fb, "broadband_sd_Hz": ub,
                      "relative_difference": d, "sd": u, "tolerance": BROADBAND_STEPPED.rel,
                      "verdict": _verdict(d, u, BROADBAND_STEPPED.rel)})

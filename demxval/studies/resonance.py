@@ -254,6 +254,9 @@ class ResonancePlan:
     stepped_periods: tuple[int, int] = (24, 12)
     continuous_on: tuple[str, ...] = ("liggghts",)
     linearity: tuple[float, ...] = (0.1, 0.3, 3.0, 10.0)
+    #: a second stepped window around 3 lambda/4 at this multiple of the chirp's amplitude, compared
+    #: with the linearity run at the same multiple (both linear where the chirp itself is not); None: none
+    linear_stepped: float | None = None
     softening: tuple[float, ...] = ()
     softening_points: int = 7
     mode_periods: int = 40
@@ -357,6 +360,11 @@ def second_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: P
                                      _name(plan, first, f"ct-{label}"), plan.protocol)
                 out.append((f"continuous:{name}", first, Cell(sc, e, stage="probe", upstream=upstream)))
     f3 = peaks.get("3 lambda/4")
+    if f3 is not None and plan.stepped is not None and plan.linear_stepped:
+        k = plan.linear_stepped
+        for sc in sweep_scenes(prep, pk, window_sweep(plan, f3, amp["3 lambda/4"] * k), _name(plan, first, f"stl{k:g}"),
+                               plan.protocol):
+            out += [(f"stepped-linear:{k:g}", first, Cell(sc, e, stage="probe", upstream=upstream)) for e in engines]
     if f3 is not None and plan.mode_periods > 0:
         sc = mode_scene(prep, pk, f3, amp["3 lambda/4"], plan.mode_periods, _name(plan, first, "mode"),
                         protocol=plan.protocol)
@@ -428,7 +436,7 @@ CHIRP = Broadband(start=3e3, stop=60e3, duration=3e-3, ringdown=0.8e-3, velocity
 #: ~20 kHz, linear), then the paper's range from 4.13e-6 to 4.95e-3
 PAPER_STRAINS = (6e-8, 4.13e-6, 3e-5, 2e-4, 1e-3, 4.95e-3)
 
-FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS)
+FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS, linear_stepped=0.3)
 QUICK = ResonancePlan("smoke", ("55kpa",), CHIRP, restress=False, stepped=None, continuous_on=(), linearity=(),
                       mode_periods=0)
 CI = ResonancePlan("smoke", ("10kpa", "55kpa"), CHIRP, halve_dt="first", moduli=False, stepped=(0.06, 5), stepped_periods=(12, 6),
