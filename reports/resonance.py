@@ -139,7 +139,9 @@ def _stepped(probed, errors: list) -> pd.DataFrame:
         kind, param = _kind(role)
         if kind not in ("stepped", "continuous", "softening", "stepped-linear") or not o.ok:
             continue
-        periods = probed.plan.stepped_periods[1] if probed.plan else 0
+        plan = probed.plan
+        own = kind != "softening" and plan is not None and plan.window_periods is not None
+        periods = (plan.window_periods[1] if own else plan.stepped_periods[1]) if plan else 0
         try:
             points = stepped_points(o.scenario, o.results, periods)
         except ValueError as exc:

@@ -34,6 +34,7 @@ REGISTRY = {
     "stability": "demxval.studies.stability:STUDY",
     "stability-smoke": "demxval.studies.stability:SMOKE_STUDY",
     "resonance": "demxval.studies.resonance:RESONANCE",
+    "resonance-broadband": "demxval.studies.resonance:RESONANCE_BROADBAND",
     "resonance-quick": "demxval.studies.resonance:RESONANCE_QUICK",
     "resonance-ci": "demxval.studies.resonance:RESONANCE_CI",
     "resonance-paper": "demxval.studies.resonance:RESONANCE_PAPER",

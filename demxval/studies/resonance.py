@@ -252,6 +252,10 @@ class ResonancePlan:
     #: which named modes get a stepped window (all of them by default)
     stepped_modes: tuple[str, ...] = ("lambda/4", "3 lambda/4", "5 lambda/4")
     stepped_periods: tuple[int, int] = (24, 12)
+    #: (periods, discarded) of the stepped windows around the peaks, if not ``stepped_periods`` (which
+    #: the softening runs and the mode profile keep): a linear peak of quality Q rings up in
+    #: Q / (pi f), 1.6 ms for Q = 100 at 20 kHz, longer than 24 periods (1.2 ms)
+    window_periods: tuple[int, int] | None = None
     continuous_on: tuple[str, ...] = ("liggghts",)
     linearity: tuple[float, ...] = (0.1, 0.3, 3.0, 10.0)
     #: a second stepped window around 3 lambda/4 at this multiple of the chirp's amplitude, compared
@@ -331,7 +335,7 @@ def window_sweep(plan: ResonancePlan, f0: float, amplitude: float, mode: str = "
     window, points = plan.stepped
     lo, hi = f0 * (1.0 - window), f0 * (1.0 + window)
     step = (hi - lo) / max(1, points - 1)
-    periods, discard = plan.stepped_periods
+    periods, discard = plan.window_periods or plan.stepped_periods
     return Sweep(start=lo, stop=hi * (1 + 1e-9), step=step, periods=periods, discard=discard, amplitude=amplitude,
                  mode=mode)
 
@@ -436,7 +440,13 @@ CHIRP = Broadband(start=3e3, stop=60e3, duration=3e-3, ringdown=0.8e-3, velocity
 #: ~20 kHz, linear), then the paper's range from 4.13e-6 to 4.95e-3
 PAPER_STRAINS = (6e-8, 4.13e-6, 3e-5, 2e-4, 1e-3, 4.95e-3)
 
-FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS, linear_stepped=0.3)
+#: the stepped windows as the paper's sweep (100 periods, the last 60 analysed), +-4 % in 9 points (~200 Hz
+#: apart at 20 kHz: the width f / Q of the linear 3 lambda/4 peak, Q ~ 100 at 10 kPa)
+FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS, linear_stepped=0.3, stepped=(0.04, 9),
+                     window_periods=(100, 60))
+#: the full study's broadband part alone (every packing, dt/2, re-servoed, linearity): Fig. 3 and the
+#: peak tables on every engine without the stepped sines, softening and mode profile
+BROADBAND = ResonancePlan("ci", tuple(STRESSES), CHIRP, stepped=None, continuous_on=(), mode_periods=0)
 QUICK = ResonancePlan("smoke", ("55kpa",), CHIRP, restress=False, stepped=None, continuous_on=(), linearity=(),
                       mode_periods=0)
 CI = ResonancePlan("smoke", ("10kpa", "55kpa"), CHIRP, halve_dt="first", moduli=False, stepped=(0.06, 5), stepped_periods=(12, 6),
@@ -457,6 +467,7 @@ def _study(name: str, plan: ResonancePlan, what: str) -> Study:
 
 
 RESONANCE = _study("resonance", FULL, "ci-size resonance spectroscopy: Fig. 2-4 of the paper on every engine")
+RESONANCE_BROADBAND = _study("resonance-broadband", BROADBAND, "ci size, four stresses: the broadband part of resonance")
 RESONANCE_QUICK = _study("resonance-quick", QUICK, "one smoke packing's broadband response on every engine (dt, dt/2)")
 RESONANCE_CI = _study("resonance-ci", CI, "smoke size, two stresses, broadband and a few stepped frequencies")
 RESONANCE_PAPER = _study("resonance-paper", PAPER, "one paper-size packing (4100 beads, 10 kPa), one broadband run")
