@@ -440,10 +440,12 @@ CHIRP = Broadband(start=3e3, stop=60e3, duration=3e-3, ringdown=0.8e-3, velocity
 #: ~20 kHz, linear), then the paper's range from 4.13e-6 to 4.95e-3
 PAPER_STRAINS = (6e-8, 4.13e-6, 3e-5, 2e-4, 1e-3, 4.95e-3)
 
-#: the stepped windows as the paper's sweep (100 periods, the last 60 analysed), +-4 % in 9 points (~200 Hz
-#: apart at 20 kHz: the width f / Q of the linear 3 lambda/4 peak, Q ~ 100 at 10 kPa)
-FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS, linear_stepped=0.3, stepped=(0.04, 9),
-                     window_periods=(100, 60))
+#: the stepped windows: +-12 % in 9 points, 24 periods (12 analysed). Measured against the paper's 100
+#: periods (60 analysed) over +-4 % (window_periods=(100, 60), stepped=(0.04, 9)): on LIGGGHTS and LAMMPS at
+#: 10 kPa the 3 lambda/4 response then peaks at or below the window's lower edge (18.7-18.8 kHz, 4 % under
+#: the broadband peak) at 1x and at 0.3x the chirp's amplitude: the longer a sine drives the packing, the
+#: lower its peak (docs/resonance.md), so the shorter windows are kept
+FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS, linear_stepped=0.3)
 #: the full study's broadband part alone (every packing, dt/2, re-servoed, linearity): Fig. 3 and the
 #: peak tables on every engine without the stepped sines, softening and mode profile
 BROADBAND = ResonancePlan("ci", tuple(STRESSES), CHIRP, stepped=None, continuous_on=(), mode_periods=0)
