@@ -248,7 +248,7 @@ def check_impact(sc, res, record_property):
               "delta_max_vs_hertz": overlap.max() / kind["hertz_delta_max"] - 1,
               "duration_vs_target": duration / kind["hertz_time"] - 1, "wall_time": res.meta["wall_time"]}
     for key, value in report.items():
-        record_property(key, value)
+        record_property(key, float(value))  # a plain float: pytest-xdist sends properties between processes
     print(sc.meta.name, {k: round(float(v), 5) for k, v in report.items()})
     return report
 
