@@ -8,10 +8,10 @@ from .base import Adapter, EngineInfo, Job, RunRecord, Support
 
 #: engine name -> "module:Class"; imported lazily so a broken adapter cannot break the others
 REGISTRY = {
-    "liggghts": "demxval.adapters.liggghts:LiggghtsAdapter",
-    "yade": "demxval.adapters.yade:YadeAdapter",
-    "lammps": "demxval.adapters.lammps:LammpsAdapter",
-    "pybullet": "demxval.adapters.pybullet:PybulletAdapter",
+    "liggghts": "demxval.adapters.liggghts.adapter:LiggghtsAdapter",
+    "yade": "demxval.adapters.yade.adapter:YadeAdapter",
+    "lammps": "demxval.adapters.lammps.adapter:LammpsAdapter",
+    "pybullet": "demxval.adapters.pybullet.adapter:PybulletAdapter",
 }
 ENGINES = tuple(REGISTRY)
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import re
 from pathlib import Path
 
@@ -15,6 +14,7 @@ from ..scenarios.packing import Packing
 from . import layers as layer_files
 from .base import EngineEvent, ReadError
 from .results import WALL_COLUMNS, Results
+from .text import num
 
 # What each adapter keeps for itself: ghost velocities (LIGGGHTS `communicate single vel yes`,
 # LAMMPS `comm_modify vel yes`), the contact model and material tables, walls and their forces,
@@ -41,14 +41,6 @@ CANONICAL = {
 }
 #: printf format of every float written by a dump: 17 significant digits round-trip a double
 FULL_PRECISION = "%.17g"
-
-
-def num(x: float) -> str:
-    """A float for a deck or data file: the shortest string that round-trips (``repr``)."""
-    x = float(x)
-    if not math.isfinite(x):
-        raise ValueError(f"refusing to write the non-finite number {x!r} into a deck")
-    return repr(x)
 
 
 # ----------------------------------------------------------------------------- deck pieces

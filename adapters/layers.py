@@ -20,6 +20,7 @@ from ..scenarios import Scenario
 from ..scenarios.layers import resolve
 from .base import ReadError
 from .results import LayerSeries
+from .text import read_csv
 
 #: the layer means at step 0 against the harness's means of the initial centres, relative to the size of
 #: the coordinates: both are sums of the same doubles in other orders (1e-16); a particle in the wrong layer
@@ -157,7 +158,6 @@ def runner_outputs(sc: Scenario) -> tuple[str, ...]:
 
 def read_runner_layers(sc: Scenario, workdir: Path, engine: str, last_step: int) -> tuple[LayerSeries, ...]:
     """The :class:`LayerSeries` of a Python runner's layer CSVs (``step,c<cell>,...``)."""
-    from .staged import read_csv
 
     plan = cell_plan(sc)
     if plan is None:

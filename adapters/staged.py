@@ -19,33 +19,16 @@ import numpy as np
 import pandas as pd
 
 from ..scenarios import Scenario
-from . import mapping
+from ..scenarios.packing import Packing
 from .base import EngineEvent, ReadError
+from .mapping import chirp_arguments
 
-#: pandas options that read a 17-digit float back to the same double (pandas 3 does by default)
-CSV_EXACT = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
 #: the contract's decisions (servo law, motion formula, until, stage end), shipped beside each runner
 RULES = "stage_rules.py"
 #: the wall-clock budget [s] a runner's watchdog stops at (the same name as in stage_rules.py)
 BUDGET_ENV = "DEMXVAL_BUDGET_SECONDS"
 #: columns of the runners' staged wall CSV
 STAGED_WALL_RAW = ["step", "stage", "wall", "position", "fx", "fy", "fz"]
-
-
-def read_csv(path: Path, columns: list[str], *, engine: str, finite: bool = False) -> pd.DataFrame:
-    """A runner's CSV output, exactly: :class:`ReadError` if it is missing, garbled, has other
-    columns than ``columns`` or (``finite``) a non-finite number (the run blew up)."""
-    try:
-        df = pd.read_csv(path, **CSV_EXACT)
-    except FileNotFoundError:
-        raise ReadError(f"{engine} wrote no {path.name} in {path.parent} (see stderr.log)") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise ReadError(f"{path} is not a readable CSV ({exc})") from None
-    if list(df.columns) != columns:
-        raise ReadError(f"{path}: columns {list(df.columns)}, expected {columns}")
-    if finite and not np.isfinite(df.drop(columns=[c for c in ("wall", "stage") if c in df]).to_numpy(float)).all():
-        raise ReadError(f"{path}: non-finite values (did the run blow up?)")
-    return df
 
 
 def rules_source() -> str:
@@ -66,7 +49,7 @@ def control(sc: Scenario, name: str, ctl, stage) -> dict:
         if m.amplitude > 0.0:
             motion.update(amplitude=m.amplitude, frequency=m.frequency)
         if m.chirp is not None:
-            motion["chirp"] = mapping.chirp_arguments(m.chirp, stage.duration)
+            motion["chirp"] = chirp_arguments(m.chirp, stage.duration)
         return {"wall": k, "motion": motion}
     return {"wall": k}
 
@@ -143,8 +126,6 @@ def packings(sc: Scenario, path: Path, engine: str, version: str) -> dict:
 
 def _packing(sc: Scenario, st: dict, engine: str, version: str):
     """One stage's end state as a :class:`Packing` (``ValueError`` if its arrays do not fit the scene)."""
-    from ..scenarios.packing import Packing
-
     n = len(sc.particles)
     arrays = {k: np.array(st[k], dtype=float) for k in ("position", "velocity", "angular_velocity")}
     if any(a.shape != (n, 3) for a in arrays.values()) or len(st["walls"]) != len(sc.walls):

@@ -12,11 +12,12 @@ from conftest import GOLDEN_SCENES
 from engine_helpers import (check_bad_binary, check_engine_error, check_hertz_convergence, check_missing_binary,
                             check_truncated_output, run)
 
-from demxval.adapters import get_adapter, mapping
+from demxval.adapters import get_adapter
+from demxval.adapters.lammps import mapping as lammps_mapping
 from demxval.adapters import lammps_family as lf
 from demxval.adapters.base import ReadError, UnsupportedFeatures
 from demxval.adapters.mpi import mpi_env
-from demxval.adapters.lammps import missing_styles
+from demxval.adapters.lammps.adapter import missing_styles
 from demxval.metrics.contact import compare, hertz_contact, histories, measure_contact, reference_for
 from demxval.scenarios import library_names, load_scenario, physics
 from demxval.reports.tolerances import CROSS_ENGINE, HERTZ_PEAKS, RESTITUTION
@@ -153,8 +154,8 @@ def test_no_scenario_strings_in_deck(adapter):
 
 def test_damping_words(adapter):
     sc = load_scenario("pair-damped")
-    d = mapping.lammps_tsuji_restitution(0.9501)
-    x = mapping.lammps_tangential_damping_factor(physics.effective_youngs_modulus(65e9, 0.25, 65e9, 0.25),
+    d = lammps_mapping.lammps_tsuji_restitution(0.9501)
+    x = lammps_mapping.lammps_tangential_damping_factor(physics.effective_youngs_modulus(65e9, 0.25, 65e9, 0.25),
                                                  physics.effective_shear_modulus(65e9, 0.25, 65e9, 0.25))
     expect = f"pair_coeff 1 1 hertz/material 65000000000.0 {d!r} 0.25 damping tsuji tangential mindlin NULL {x!r} 0.22"
     assert line(deck(adapter, sc), "pair_coeff") == expect  # tensile allowed: no limit_damping
@@ -204,21 +205,21 @@ def test_walls_per_particle_type():
 
 def test_tsuji_mapping():
     for e in (0.2, 0.5, 0.9, 0.9501, 0.99, 0.9999):
-        d = mapping.lammps_tsuji_restitution(e)
-        alpha = mapping.lammps_tsuji_alpha(d)
+        d = lammps_mapping.lammps_tsuji_restitution(e)
+        alpha = lammps_mapping.lammps_tsuji_alpha(d)
         assert abs(alpha / (math.sqrt(5.0) * physics.beta_from_restitution(e)) - 1.0) < 1e-10
-    assert abs(mapping.lammps_tsuji_restitution(0.9501) - 0.929335) < 1e-6
-    assert 1.0 < mapping.lammps_tsuji_restitution(0.9999) < 1.00066  # LAMMPS takes d > 1 as is
-    assert mapping.lammps_tsuji_alpha(1.0) == pytest.approx(3e-4, abs=1e-12)  # d = 1 still damps
+    assert abs(lammps_mapping.lammps_tsuji_restitution(0.9501) - 0.929335) < 1e-6
+    assert 1.0 < lammps_mapping.lammps_tsuji_restitution(0.9999) < 1.00066  # LAMMPS takes d > 1 as is
+    assert lammps_mapping.lammps_tsuji_alpha(1.0) == pytest.approx(3e-4, abs=1e-12)  # d = 1 still damps
     for bad in (1.0, 0.05, 1.5, 0.0):
         with pytest.raises(ValueError):
-            mapping.lammps_tsuji_restitution(bad)
+            lammps_mapping.lammps_tsuji_restitution(bad)
 
 
 def test_tangential_damping_factor():
     y = physics.effective_youngs_modulus(65e9, 0.25, 65e9, 0.25)
     g = physics.effective_shear_modulus(65e9, 0.25, 65e9, 0.25)
-    x = mapping.lammps_tangential_damping_factor(y, g)
+    x = lammps_mapping.lammps_tangential_damping_factor(y, g)
     assert x == pytest.approx(2.0 * math.sqrt(0.75 / 3.5), rel=1e-15) and round(x, 5) == 0.92582
     assert x == pytest.approx(math.sqrt(8 * g / (2 * y)), rel=1e-15)  # sqrt(S_t / S_n)
 
@@ -362,7 +363,7 @@ def test_damped_restitution(adapter, lammps, tmp_path):
     e = sc.contact.damping.restitution
     mapped = rebound(run(adapter, lammps, sc, tmp_path / "mapped")[0])
     native = rebound(run(adapter, lammps, sc, tmp_path / "native", "native_damping")[0])
-    predicted = physics.restitution_from_beta(mapping.lammps_tsuji_alpha(e) / math.sqrt(5.0))
+    predicted = physics.restitution_from_beta(lammps_mapping.lammps_tsuji_alpha(e) / math.sqrt(5.0))
     print(f"restitution for e = {e}: mapped {mapped:.6f}, native {native:.6f} (fit predicts {predicted:.6f})")
     assert abs(mapped / e - 1.0) < RESTITUTION_TOL
     assert abs(native / predicted - 1.0) < RESTITUTION_TOL and native > e + 0.01

@@ -10,7 +10,8 @@ import pytest
 
 from conftest import require_engine
 from engine_helpers import from_packing, run
-from demxval.adapters import get_adapter, mapping
+from demxval.adapters import get_adapter
+from demxval.adapters.lammps import mapping as lammps_mapping
 from demxval.adapters.base import ReadError
 from demxval.adapters.lammps_family import STAGES_FILE, record_every
 from demxval.scenarios import load_scenario, physics
@@ -79,7 +80,7 @@ def test_capabilities_are_declared_with_reasons(adapter):
 @pytest.mark.parametrize("x", [-3.0, -0.1, -0.05, -1e-300, 0.0, 1e-12, 0.0999, 0.1, 0.25])
 def test_clamp_expression_is_an_exact_clamp(x):
     """The formula's operators (abs, comparisons as 0/1) read the same in Python."""
-    expr = mapping.lammps_clamp_expression("(X)", 0.1).replace("X", repr(x))
+    expr = lammps_mapping.lammps_clamp_expression("(X)", 0.1).replace("X", repr(x))
     assert eval(expr) == min(max(x, -0.1), 0.1)
 
 

@@ -10,7 +10,8 @@ import pytest
 from engine_helpers import (check_bad_binary, check_engine_error, check_hertz_convergence, check_missing_binary,
                             check_truncated_output, run)
 
-from demxval.adapters import get_adapter, mapping
+from demxval.adapters import get_adapter
+from demxval.adapters.liggghts import mapping as liggghts_mapping
 from demxval.adapters import lammps_family as lf
 from demxval.adapters.base import ReadError
 from demxval.scenarios import library_names, load_scenario, physics
@@ -127,11 +128,11 @@ def test_native_damping_variant_is_the_same_job(adapter):
 
 
 def test_restitution_mapping():
-    assert mapping.liggghts_restitution(None) == 1.0
-    assert physics.beta_from_restitution(mapping.liggghts_restitution(None)) == 0.0
-    assert mapping.liggghts_restitution(0.9501) == 0.9501
+    assert liggghts_mapping.liggghts_restitution(None) == 1.0
+    assert physics.beta_from_restitution(liggghts_mapping.liggghts_restitution(None)) == 0.0
+    assert liggghts_mapping.liggghts_restitution(0.9501) == 0.9501
     with pytest.raises(ValueError):
-        mapping.liggghts_restitution(1.5)
+        liggghts_mapping.liggghts_restitution(1.5)
 
 
 def test_data_file_round_trips_every_number():

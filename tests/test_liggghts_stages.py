@@ -11,7 +11,7 @@ from conftest import GOLDEN_SCENES, require_engine
 from engine_helpers import run
 from demxval.adapters import get_adapter
 from demxval.adapters import lammps_family as lf
-from demxval.adapters import liggghts as lg
+from demxval.adapters.liggghts import mapping as liggghts_mapping
 from demxval.scenarios import library_names, load_scenario, scenario_from_dict
 from demxval.scenarios.loader import library_path
 from demxval.scenarios.packing import read_packing, write_packing
@@ -116,7 +116,7 @@ def test_pair_decks_have_no_stage_commands(adapter):
 
 def test_servo_clamp_is_exact():
     """The clamp formula picks x itself inside the limits (no round-off), the limit outside."""
-    text = lg.mapping.liggghts_clamp_expression("(x)", 0.1)
+    text = liggghts_mapping.liggghts_clamp_expression("(x)", 0.1)
     for x in (0.1 / 3, -0.0999, 0.25, -7.0, 0.1, -0.1):
         got = eval(text.replace("x", repr(x)).replace("&&", " and "))  # same operators in Python
         assert got == min(max(x, -0.1), 0.1)

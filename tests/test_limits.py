@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from demxval.adapters import ENGINES, get_adapter, mapping
+from demxval.adapters import ENGINES, get_adapter
+from demxval.adapters.lammps import mapping as lammps_mapping
 from demxval.adapters.base import UnsupportedFeatures, execute
 from demxval.cli import main
 from demxval.metrics.contact import measure_contact
@@ -63,8 +64,8 @@ def test_restitution_limits_refuse_before_translation_and_in_the_matrix_alike(e,
 def test_liggghts_bound_and_lammps_reach_have_their_numbers():
     assert get_adapter("liggghts").limits[0].allowed == "0.05 < e <= 1"
     assert get_adapter("lammps").limits[0].allowed == "e >= 0.1136"
-    lowest = mapping.lammps_tsuji_min_restitution()
-    assert mapping.lammps_tsuji_alpha(0.0) == pytest.approx(mapping.lammps_tsuji_target_alpha(lowest), rel=1e-12)
+    lowest = lammps_mapping.lammps_tsuji_min_restitution()
+    assert lammps_mapping.lammps_tsuji_alpha(0.0) == pytest.approx(lammps_mapping.lammps_tsuji_target_alpha(lowest), rel=1e-12)
     text = DOC.read_text()
     assert "0.05 < e <= 1" in text and "e >= 0.1136" in text and "1e+09 Pa" in text and "5e+06 Pa" in text
 

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from conftest import GOLDEN_SCENES
 
-from demxval.adapters import get_adapter, mapping, staged
+from demxval.adapters import get_adapter, staged
+from demxval.adapters.pybullet import mapping as pybullet_mapping
 from demxval.adapters.base import EngineInfo, ReadError, UnsupportedFeatures, execute
-from demxval.adapters.pybullet import RUNNER, SETTINGS_FILE, runner_source
+from demxval.adapters.pybullet.adapter import RUNNER, SETTINGS_FILE, runner_source
 from demxval.scenarios import library_names, load_scenario
 
 GOLDEN = Path(__file__).parent / "golden" / "pybullet"
@@ -146,30 +147,30 @@ def test_fit_matches_every_contact_kind_that_occurs(adapter, name):
 
 def test_mapping_formulas():
     m, t_c, v = 3.3e-7, 3.4e-6, 0.2
-    k = mapping.pybullet_linear_stiffness(m, t_c)
+    k = pybullet_mapping.pybullet_linear_stiffness(m, t_c)
     assert math.isclose(math.pi * math.sqrt(m / k), t_c, rel_tol=1e-14)
-    d_ratio, f_ratio = mapping.pybullet_hertz_peak_ratios()
+    d_ratio, f_ratio = pybullet_mapping.pybullet_hertz_peak_ratios()
     assert round(d_ratio, 3) == 0.937 and round(f_ratio, 3) == 0.854
-    delta, force = mapping.pybullet_linear_peaks(k, m, v)
+    delta, force = pybullet_mapping.pybullet_linear_peaks(k, m, v)
     assert math.isclose(0.5 * k * delta**2, 0.5 * m * v**2, rel_tol=1e-14) and math.isclose(force, k * delta)
-    zeta = mapping.pybullet_damping_ratio(0.9501)
+    zeta = pybullet_mapping.pybullet_damping_ratio(0.9501)
     assert math.isclose(math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)), 0.9501, rel_tol=1e-14)
-    c = mapping.pybullet_contact_damping(k, m, zeta)
+    c = pybullet_mapping.pybullet_contact_damping(k, m, zeta)
     assert math.isclose(c / (2 * math.sqrt(k * m)), zeta)
     for wh in (1e-3, 1e-2):  # small steps: e -> exp(-pi omega dt / 2), duration -> pi / omega
-        assert math.isclose(mapping.pybullet_numerical_restitution(wh), math.exp(-math.pi * wh / 2), rel_tol=wh)
-        assert math.isclose(mapping.pybullet_numerical_duration(1.0, wh), math.pi, rel_tol=wh**2)
-    assert mapping.pybullet_body_rolling(0.1, 0.25) == pytest.approx(0.2)
+        assert math.isclose(pybullet_mapping.pybullet_numerical_restitution(wh), math.exp(-math.pi * wh / 2), rel_tol=wh)
+        assert math.isclose(pybullet_mapping.pybullet_numerical_duration(1.0, wh), math.pi, rel_tol=wh**2)
+    assert pybullet_mapping.pybullet_body_rolling(0.1, 0.25) == pytest.approx(0.2)
     with pytest.raises(ValueError):
-        mapping.pybullet_body_rolling(0.1, 0.0)
+        pybullet_mapping.pybullet_body_rolling(0.1, 0.0)
 
 
 def test_per_body_fit_is_exact_where_the_scene_allows():
     # one sphere kind (body 0) on one plane (body 1): the phantom 0-0 row fixes the split
-    values = mapping.pybullet_per_body_values(2, [(0, 0), (0, 1)], [2.0, 3.0], [1e-6, 1.0])
+    values = pybullet_mapping.pybullet_per_body_values(2, [(0, 0), (0, 1)], [2.0, 3.0], [1e-6, 1.0])
     assert values[0] + values[1] == pytest.approx(3.0, rel=1e-12)
     assert values[0] == pytest.approx(1.0, rel=1e-6)
-    assert mapping.pybullet_per_body_values(3, [(0, 1)], [0.0], [1.0]) == [0.0, 0.0, 0.0]
+    assert pybullet_mapping.pybullet_per_body_values(3, [(0, 1)], [0.0], [1.0]) == [0.0, 0.0, 0.0]
 
 
 # ----------------------------------------------------------------------------- discovery, reading

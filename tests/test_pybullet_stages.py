@@ -7,9 +7,10 @@ import math
 
 import numpy as np
 import pytest
-from demxval.adapters import get_adapter, mapping, staged
+from demxval.adapters import get_adapter, staged
+from demxval.adapters.pybullet import mapping as pybullet_mapping
 from demxval.adapters.base import UnsupportedFeatures, execute
-from demxval.adapters.pybullet import SETTINGS_FILE, STAGE_OUTPUT
+from demxval.adapters.pybullet.adapter import SETTINGS_FILE, STAGE_OUTPUT
 from demxval.scenarios import load_scenario, scenario_from_dict
 from demxval.reports.tolerances import WALL_STRESS
 from demxval.scenarios.packing import read_packing, write_packing
@@ -83,9 +84,9 @@ def test_staged_settings_carry_the_contract():
 
 def test_breaking_threshold_formula():
     r, dt = 3e-4, 8e-8
-    assert mapping.pybullet_contact_breaking_threshold(4e-4) == 8e-4
-    assert mapping.pybullet_breaking_per_speed(r, dt) == pytest.approx(2 * dt / (math.sqrt(3) * r), rel=1e-15)
-    fast = mapping.pybullet_contact_breaking_threshold(4e-4, r, 20.0, dt)
+    assert pybullet_mapping.pybullet_contact_breaking_threshold(4e-4) == 8e-4
+    assert pybullet_mapping.pybullet_breaking_per_speed(r, dt) == pytest.approx(2 * dt / (math.sqrt(3) * r), rel=1e-15)
+    fast = pybullet_mapping.pybullet_contact_breaking_threshold(4e-4, r, 20.0, dt)
     assert fast == pytest.approx(20.0 * 2 * dt / (math.sqrt(3) * r), rel=1e-15) and fast > 8e-4
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from demxval.adapters import get_adapter, mapping
+from demxval.adapters.lammps import mapping as lammps_mapping
 from demxval.metrics.contact import compare, measure_contact, reference_for
 from demxval.reports.tolerances import CROSS_ENGINE, HERTZ_PEAKS
 from demxval.scenarios import ScenarioError, load_scenario, physics, scenario_from_dict
@@ -88,8 +89,8 @@ def test_lammps_deck_gives_rigid_walls_the_particles_stiffness():
     deck = get_adapter("lammps").translate(sc).files["in.lammps"]
     y_star = physics.effective_youngs_modulus(*STEEL)
     g_star = physics.effective_shear_modulus(*STEEL)
-    assert f"hertz {mapping.lammps_hertz_stiffness(y_star)!r} 0.0" in deck
-    assert f"mindlin {mapping.lammps_mindlin_stiffness(g_star)!r}" in deck
+    assert f"hertz {lammps_mapping.lammps_hertz_stiffness(y_star)!r} 0.0" in deck
+    assert f"mindlin {lammps_mapping.lammps_mindlin_stiffness(g_star)!r}" in deck
 
 
 def test_yade_and_pybullet_settings_of_a_rigid_wall():

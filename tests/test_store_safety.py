@@ -126,7 +126,7 @@ def test_a_changed_stored_run_is_seen_and_rerun(stored, how, capsys):
 @pytest.mark.liggghts
 def test_a_run_that_fails_to_read_back_is_never_reused_as_ok(stored, monkeypatch):
     sc, store, out, counter = stored
-    from demxval.adapters.liggghts import LiggghtsAdapter
+    from demxval.adapters.liggghts.adapter import LiggghtsAdapter
     from demxval.runner import load_outcome
 
     real = LiggghtsAdapter.read_results
@@ -176,7 +176,7 @@ def test_a_matrix_counts_a_reused_run_only_once_it_has_read_back(liggghts, tmp_p
 
     from runs_helpers import pair_cells
 
-    from demxval.adapters.liggghts import LiggghtsAdapter
+    from demxval.adapters.liggghts.adapter import LiggghtsAdapter
     from demxval.matrix import run_matrix
 
     counter = counting_engine(tmp_path, liggghts.argv, monkeypatch)

@@ -11,8 +11,9 @@ import tomllib
 
 import pytest
 
-from demxval.adapters import mapping
-from demxval.adapters.lammps_family import num
+from demxval.adapters.lammps import mapping as lammps_mapping
+from demxval.adapters.liggghts import mapping as liggghts_mapping
+from demxval.adapters.text import num
 from demxval.scenarios import ScenarioError, library_path, scenario_from_dict
 from demxval.scenarios.units import to_si
 
@@ -123,15 +124,15 @@ def test_gravity_inf_is_refused():
 
 
 @pytest.mark.parametrize("make", [
-    lambda: mapping.liggghts_servo_velocity_expression("s", float("nan"), 1e-5, 0.1),
-    lambda: mapping.liggghts_servo_velocity_expression("s", 55e3, float("inf"), 0.1),
-    lambda: mapping.liggghts_wall_stress_expression("f", 1.0, float("inf")),
-    lambda: mapping.liggghts_motion_velocity_expression(float("nan"), 0.0, None, 1e-7, "0"),
-    lambda: mapping.liggghts_clamp_expression("x", float("inf")),
-    lambda: mapping.lammps_servo_velocity_expression("s", float("nan"), 1e-5, 0.1),
-    lambda: mapping.lammps_wall_stress_expression("f", -1.0, float("nan")),
-    lambda: mapping.lammps_motion_expression(float("inf"), 0.0, None, "t"),
-    lambda: mapping.lammps_motion_expression(0.0, 1e-5, float("inf"), "t"),
+    lambda: liggghts_mapping.liggghts_servo_velocity_expression("s", float("nan"), 1e-5, 0.1),
+    lambda: liggghts_mapping.liggghts_servo_velocity_expression("s", 55e3, float("inf"), 0.1),
+    lambda: liggghts_mapping.liggghts_wall_stress_expression("f", 1.0, float("inf")),
+    lambda: liggghts_mapping.liggghts_motion_velocity_expression(float("nan"), 0.0, None, 1e-7, "0"),
+    lambda: liggghts_mapping.liggghts_clamp_expression("x", float("inf")),
+    lambda: lammps_mapping.lammps_servo_velocity_expression("s", float("nan"), 1e-5, 0.1),
+    lambda: lammps_mapping.lammps_wall_stress_expression("f", -1.0, float("nan")),
+    lambda: lammps_mapping.lammps_motion_expression(float("inf"), 0.0, None, "t"),
+    lambda: lammps_mapping.lammps_motion_expression(0.0, 1e-5, float("inf"), "t"),
 ])
 def test_staged_wall_formulas_go_through_the_finite_formatter(make):
     with pytest.raises(ValueError, match="non-finite"):

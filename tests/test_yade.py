@@ -17,16 +17,17 @@ import pandas as pd
 import pytest
 from conftest import GOLDEN_SCENES
 
-from demxval.adapters import mapping, staged
+from demxval.adapters import staged
+from demxval.adapters.yade import mapping as yade_mapping
 from demxval.adapters.base import EngineInfo, ReadError, UnsupportedFeatures, execute
-from demxval.adapters.staged import CSV_EXACT
-from demxval.adapters.yade import OUTPUTS, RUNNER, YadeAdapter, runner_text, yade_settings
+from demxval.adapters.text import CSV_EXACT
+from demxval.adapters.yade.adapter import OUTPUTS, RUNNER, YadeAdapter, runner_text, yade_settings
 from demxval.metrics.contact import measure_contact
 from demxval.scenarios import library_names, load_scenario, physics, scenario_from_dict
 from demxval.reports.tolerances import HERTZ_PEAKS, RESTITUTION
 
 GOLDEN = Path(__file__).parent / "golden" / "yade"
-RUNNER_PATH = Path(__file__).parents[1] / "adapters" / "engine_scripts" / RUNNER
+RUNNER_PATH = Path(__file__).parents[1] / "adapters" / "yade" / RUNNER
 REGEN = os.environ.get("DEMXVAL_REGEN_GOLDEN") == "1"
 #: closed-form Hertz at dt = T_c/50 (leapfrog; measured 2-3e-4 here)
 HERTZ_RTOL = HERTZ_PEAKS.rel
@@ -171,22 +172,22 @@ def test_tensile_allowed_is_flagged_approximated(adapter):
 # ----------------------------------------------------------------------------- mappings
 def test_mapping_formulas():
     e = 0.9501
-    assert mapping.yade_betan(e) == pytest.approx(0.014872032855259636, rel=1e-12)
-    assert mapping.yade_betas(e) == mapping.yade_betan(e)
-    assert mapping.yade_betan(1.0) == 0.0
-    assert mapping.yade_friction_angle(0.22) == math.atan(0.22)
-    assert mapping.yade_drag_nu(1e-7, 4e-4) * 6 * math.pi * 4e-4 == pytest.approx(1e-7, rel=1e-15)
-    r_wall = mapping.yade_plane_effective_radius(4e-4, hertzian=False, shape="wall")
+    assert yade_mapping.yade_betan(e) == pytest.approx(0.014872032855259636, rel=1e-12)
+    assert yade_mapping.yade_betas(e) == yade_mapping.yade_betan(e)
+    assert yade_mapping.yade_betan(1.0) == 0.0
+    assert yade_mapping.yade_friction_angle(0.22) == math.atan(0.22)
+    assert yade_mapping.yade_drag_nu(1e-7, 4e-4) * 6 * math.pi * 4e-4 == pytest.approx(1e-7, rel=1e-15)
+    r_wall = yade_mapping.yade_plane_effective_radius(4e-4, hertzian=False, shape="wall")
     assert r_wall == pytest.approx(2e-4, rel=1e-15)
-    assert mapping.yade_plane_effective_radius(4e-4, hertzian=False) == pytest.approx(8e-4 / 3, rel=1e-15)
-    assert mapping.yade_plane_effective_radius(4e-4) == pytest.approx(4e-4 * (1 - 1e-8), rel=1e-15)
-    v_half = mapping.yade_initial_half_step_velocity(0.1, -9.81, 1e-7)
-    assert mapping.yade_full_step_velocity(v_half, -9.81, 1.0, 1e-7) == pytest.approx(0.1, rel=1e-15)
+    assert yade_mapping.yade_plane_effective_radius(4e-4, hertzian=False) == pytest.approx(8e-4 / 3, rel=1e-15)
+    assert yade_mapping.yade_plane_effective_radius(4e-4) == pytest.approx(4e-4 * (1 - 1e-8), rel=1e-15)
+    v_half = yade_mapping.yade_initial_half_step_velocity(0.1, -9.81, 1e-7)
+    assert yade_mapping.yade_full_step_velocity(v_half, -9.81, 1.0, 1e-7) == pytest.approx(0.1, rel=1e-15)
 
 
 def test_plane_facet_covers_the_domain():
     sc = load_scenario("plane-elastic")
-    verts = np.array(mapping.yade_plane_facet(1, sc.domain.lo, sc.domain.hi))
+    verts = np.array(yade_mapping.yade_plane_facet(1, sc.domain.lo, sc.domain.hi))
     assert np.all(verts[:, 1] == 0.0)
     centre = verts.mean(axis=0)  # equilateral: incentre = centroid
     side = np.linalg.norm(verts[1] - verts[0])

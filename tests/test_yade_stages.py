@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from conftest import require_engine
 from engine_helpers import from_packing, run
-from demxval.adapters import get_adapter, mapping
+from demxval.adapters import get_adapter
+from demxval.adapters.yade import mapping as yade_mapping
 from demxval.adapters.base import ReadError
-from demxval.adapters.yade import OUTPUTS, YadeAdapter, yade_settings
+from demxval.adapters.yade.adapter import OUTPUTS, YadeAdapter, yade_settings
 from demxval.scenarios import load_scenario, scenario_from_dict
 from demxval.scenarios.packing import read_packing, write_packing
 from demxval.reports.tolerances import WALL_STRESS
@@ -145,13 +146,13 @@ def test_box_wall_material_restores_hertz():
         return 1 / ((2 - n1) * 2 * (1 + n1) / e1 + (2 - n2) * 2 * (1 + n2) / e2)
 
     for wall in ((65e9, 0.25), (30e9, 0.3), (65e9, 0.1)):
-        e, nu = mapping.yade_box_wall_material(65e9, 0.25, *wall)
+        e, nu = yade_mapping.yade_box_wall_material(65e9, 0.25, *wall)
         assert y_star(65e9, 0.25, e, nu) == pytest.approx(math.sqrt(2) * y_star(65e9, 0.25, *wall), rel=1e-13)
         assert g_star(65e9, 0.25, e, nu) == pytest.approx(math.sqrt(2) * g_star(65e9, 0.25, *wall), rel=1e-13)
-    e, nu = mapping.yade_box_wall_material(65e9, 0.25, 65e9, 0.25)
+    e, nu = yade_mapping.yade_box_wall_material(65e9, 0.25, 65e9, 0.25)
     assert nu == pytest.approx(0.25, rel=1e-14) and e == pytest.approx(65e9 / (math.sqrt(2) - 1), rel=1e-14)
     with pytest.raises(ValueError, match="too stiff"):
-        mapping.yade_box_wall_material(65e9, 0.25, 210e9, 0.3)
+        yade_mapping.yade_box_wall_material(65e9, 0.25, 210e9, 0.3)
 
 
 def test_periodic_walls_need_one_particle_material():

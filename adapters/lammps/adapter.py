@@ -11,14 +11,16 @@ from typing import ClassVar
 
 import pandas as pd
 
-from ..scenarios import Scenario, physics
-from ..scenarios.model import Material, Wall
-from . import lammps_family as lf
+from ...scenarios import Scenario, physics
+from ...scenarios.model import Material, Wall
+from .. import lammps_family as lf
+from ..mapping import chirp_arguments
 from . import mapping
-from .mpi import SESSION_BASE, mpi_env
-from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
-from .layers import cell_plan
-from .results import WALL_COLUMNS, Results
+from ..mpi import SESSION_BASE, mpi_env
+from ..base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
+from ..layers import cell_plan
+from ..results import WALL_COLUMNS, Results
+from ..text import num
 
 DECK = "in.lammps"
 LOG = "log.lammps"
@@ -222,14 +224,14 @@ def contact_words(sc: Scenario, a: Material, b: Material | None, explicit: bool,
     g_star = physics.effective_shear_modulus(a.youngs_modulus, a.poisson_ratio, *other)
     d, limit = _damping(sc, native)
     x = 0.0 if d is None else mapping.lammps_tangential_damping_factor(y_star, g_star)
-    d_word = lf.num(0.0 if d is None else d)
+    d_word = num(0.0 if d is None else d)
     if a == b and not explicit:
-        normal, k_t = f"hertz/material {lf.num(a.youngs_modulus)} {d_word} {lf.num(a.poisson_ratio)}", "NULL"
+        normal, k_t = f"hertz/material {num(a.youngs_modulus)} {d_word} {num(a.poisson_ratio)}", "NULL"
     else:
-        normal = f"hertz {lf.num(mapping.lammps_hertz_stiffness(y_star))} {d_word}"
-        k_t = lf.num(mapping.lammps_mindlin_stiffness(g_star))
+        normal = f"hertz {num(mapping.lammps_hertz_stiffness(y_star))} {d_word}"
+        k_t = num(mapping.lammps_mindlin_stiffness(g_star))
     damping = "" if d is None else " damping tsuji"
-    return f"{normal}{damping} tangential mindlin {k_t} {lf.num(x)} {lf.num(sc.contact.friction)}{limit}"
+    return f"{normal}{damping} tangential mindlin {k_t} {num(x)} {num(sc.contact.friction)}{limit}"
 
 
 # ----------------------------------------------------------------------------- deck sections
@@ -285,7 +287,7 @@ def staged_drag_lines(sc: Scenario) -> list[str]:
     gammas = lf.stage_gammas(sc)
     lines = []
     for j, g in enumerate(_drag_values(gammas)):
-        lines += [f"group dx_drag{j} {'union all' if g == gammas[0] else 'empty'}", f"fix drag{j} dx_drag{j} viscous {lf.num(g)}"]
+        lines += [f"group dx_drag{j} {'union all' if g == gammas[0] else 'empty'}", f"fix drag{j} dx_drag{j} viscous {num(g)}"]
     return lines
 
 
@@ -332,7 +334,7 @@ def wall_fix_ids(sc: Scenario, j: int) -> list[tuple[str, int]]:
 
 def _plane(w: Wall) -> str:
     """``xplane lo NULL`` (particles above, normal +x) or ``xplane NULL hi`` (normal -x)."""
-    pos = lf.num(w.offset)
+    pos = num(w.offset)
     return f"{'xyz'[w.axis]}plane {pos} NULL" if w.sign > 0 else f"{'xyz'[w.axis]}plane NULL {pos}"
 
 
@@ -469,17 +471,17 @@ def _displacement(sc: Scenario, k: int, j: int, a: int, current: bool) -> str:
     stage, w = sc.stages[k], sc.walls[j]
     ctl = stage.walls.get(w.name)
     base = _base(j, a, k)
-    tau = f"((step-v_s{k}_t0)*{lf.num(sc.dt)})"
+    tau = f"((step-v_s{k}_t0)*{num(sc.dt)})"
     if ctl is not None and ctl.servo is not None and a == w.axis:
         m = _servo_walls(sc, stage).index(j)
         return f"{base}+f_s{k}_int[{2 * m + (2 if current else 1)}]"
     if ctl is not None and ctl.motion is not None:
         mo = ctl.motion
         if a == w.axis and (mo.velocity or mo.oscillates):
-            chirp = None if mo.chirp is None else mapping.chirp_arguments(mo.chirp, stage.duration)
+            chirp = None if mo.chirp is None else chirp_arguments(mo.chirp, stage.duration)
             return f"{base}+" + mapping.lammps_motion_expression(mo.velocity, mo.amplitude, mo.frequency, tau, chirp)
         if a != w.axis and mo.tangential_velocity[a]:
-            return f"{base}+{lf.num(mo.tangential_velocity[a])}*{tau}"
+            return f"{base}+{num(mo.tangential_velocity[a])}*{tau}"
     return base
 
 
@@ -489,7 +491,7 @@ def _start_value(sc: Scenario, k: int, j: int, a: int) -> str:
     was taken before the stage began)."""
     now = "0.0" if k == 0 else _displacement(sc, k - 1, j, a, True)
     if a == sc.walls[j].axis and j in _servo_walls(sc, sc.stages[k]):
-        now = f"{now}+{lf.num(sc.dt)}*{_servo_velocity(sc, k, j)}"
+        now = f"{now}+{num(sc.dt)}*{_servo_velocity(sc, k, j)}"
     return "0.0" if now == "0.0" else f"$({now}{_G17})"
 
 
@@ -525,8 +527,8 @@ def staged_wall_lines(sc: Scenario, native: bool = False) -> list[str]:
         if axes:
             lines += [f"variable w{j}{'xyz'[a]} equal 0.0" for a in axes]
             move = " ".join(f"v_w{j}{'xyz'[a]}" if a in axes else "NULL" for a in range(3))
-            point = " ".join(lf.num(c) for c in w.point)
-            normal = " ".join(lf.num(c) for c in w.normal)
+            point = " ".join(num(c) for c in w.point)
+            normal = " ".join(num(c) for c in w.normal)
             lines.append(f"region w{j} plane {point} {normal} side in units box move {move}")
         for fix_id, t in wall_fix_ids(sc, j):
             group = "all" if len(used) == 1 else f"type{t}"
@@ -591,16 +593,16 @@ def until_expression(sc: Scenario, stage) -> str:
     """The stage's `until` as one LAMMPS condition (1 when ALL its conditions hold)."""
     u, conds = stage.until, []
     if u.mean_speed is not None:
-        conds.append(f"(sqrt(2*c_ke/mass(all))<{lf.num(u.mean_speed)})")
+        conds.append(f"(sqrt(2*c_ke/mass(all))<{num(u.mean_speed)})")
     if u.stress_error is not None:
         for j in _servo_walls(sc, stage):
             s = stage.walls[sc.walls[j].name].servo.stress
-            conds.append(f"(abs({_stress(sc, j)}-{lf.num(s)})<{lf.num(u.stress_error)}*{lf.num(s)})")
+            conds.append(f"(abs({_stress(sc, j)}-{num(s)})<{num(u.stress_error)}*{num(s)})")
     if u.min_stress is not None:
         for j, w in enumerate(sc.walls):
             c = stage.walls.get(w.name)
             if c is not None and (c.servo is not None or c.motion is not None):
-                conds.append(f"({_stress(sc, j)}>={lf.num(u.min_stress)})")
+                conds.append(f"({_stress(sc, j)}>={num(u.min_stress)})")
     return "&&".join(conds) or "1"
 
 
@@ -618,7 +620,7 @@ def _stage_setup_lines(sc: Scenario, k: int) -> list[str]:
         lines.append(f"variable w{j}{'xyz'[a]} equal " +
                      (mapping.lammps_region_offset_expression(d, w.sign) if a == w.axis else d))
     for m, j in enumerate(_servo_walls(sc, stage)):
-        lines += [f"variable s{k}_n{m} equal f_s{k}_int[{2 * m + 1}]+{lf.num(sc.dt)}*{_servo_velocity(sc, k, j)}",
+        lines += [f"variable s{k}_n{m} equal f_s{k}_int[{2 * m + 1}]+{num(sc.dt)}*{_servo_velocity(sc, k, j)}",
                   f"variable s{k}_o{m} equal f_s{k}_int[{2 * m + 1}]"]
     lines += [f"variable r{j}d atom {_displacement(sc, k, j, sc.walls[j].axis, True)}" for j in _normal_moving(sc)]
     lines += _stage_drag_lines(sc, k)

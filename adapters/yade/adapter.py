@@ -4,7 +4,7 @@ The adapter never starts ``/usr/bin/yade``: that launcher always opens a TCP Pyt
 XML-RPC server on 0.0.0.0. The engine command is a Python interpreter that can import the yade
 module (``$DEMXVAL_YADE_PYTHON``, default ``/usr/bin/python3``); run that way YADE opens no
 socket (tests/test_yade.py checks it under strace). The job's files are the runner
-(``engine_scripts/yade_runner.py``, the same for every scene), ``scenario.json`` (the scene's
+(``yade_runner.py`` beside this module, the same for every scene), ``scenario.json`` (the scene's
 canonical JSON) and ``settings.json`` (the YADE parameters mapped here, see
 :func:`yade_settings`); no user string ever becomes code.
 
@@ -49,11 +49,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..scenarios import Scenario
-from . import mapping, staged
-from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support
-from .layers import read_runner_layers, runner_outputs, runner_settings
-from .results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
+from ...scenarios import Scenario
+from .. import staged
+from ..mapping import rigid_wall_stand_in
+from . import mapping
+from ..base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support
+from ..layers import read_runner_layers, runner_outputs, runner_settings
+from ..results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
+from ..text import read_csv
 
 #: where Debian's yade-double package keeps the python module
 YADE_PY = "/usr/lib/x86_64-linux-gnu/yade-double/py"
@@ -161,7 +164,7 @@ CAPABILITIES = {
 
 def runner_text() -> str:
     """The fixed runner script, as shipped in the package."""
-    return (resources.files("demxval.adapters") / "engine_scripts" / RUNNER).read_text()
+    return (resources.files(__package__) / RUNNER).read_text()
 
 
 # ------------------------------------------------------------------------------- settings
@@ -228,11 +231,11 @@ def _periodic_wall_problem(sc: Scenario) -> str | None:
 
 
 def _rigid(sc: Scenario, w) -> dict:
-    """A rigid facet's own material: the stand-in of :func:`mapping.rigid_wall_stand_in` ({} otherwise)."""
+    """A rigid facet's own material: the stand-in of :func:`rigid_wall_stand_in` ({} otherwise)."""
     if not w.rigid:
         return {}
     used = {p.material for p in sc.particles}
-    young, poisson = mapping.rigid_wall_stand_in([(m.youngs_modulus, m.poisson_ratio) for m in sc.materials
+    young, poisson = rigid_wall_stand_in([(m.youngs_modulus, m.poisson_ratio) for m in sc.materials
                                                   if m.name in used])
     return {"wall_material": {"young": young, "poisson": poisson, "density": 1.0}}
 
@@ -351,7 +354,7 @@ def _read_done(sc: Scenario, workdir: Path) -> dict:
 
 
 def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
-    return staged.read_csv(path, columns, engine="yade")
+    return read_csv(path, columns, engine="yade")
 
 
 def _recorded_steps(sc: Scenario, kind: str, fields: tuple[str, ...] | None = None,

@@ -12,13 +12,15 @@ from typing import ClassVar
 import numpy as np
 import pandas as pd
 
-from ..scenarios import Scenario
-from . import lammps_family as lf
+from ...scenarios import Scenario
+from .. import lammps_family as lf
+from ..mapping import chirp_arguments, rigid_wall_stand_in
 from . import mapping
-from .mpi import SESSION_BASE, mpi_env
-from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support
-from .layers import cell_plan
-from .results import WALL_COLUMNS, Results
+from ..mpi import SESSION_BASE, mpi_env
+from ..base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support
+from ..layers import cell_plan
+from ..results import WALL_COLUMNS, Results
+from ..text import num
 
 DECK = "in.liggghts"
 LOG = "log.liggghts"
@@ -202,7 +204,7 @@ def layer_sum_lines(sc: Scenario, plan) -> list[str]:
 
 def _per_pair(n: int, value: float) -> str:
     """A ``peratomtypepair`` matrix with one value for every pair of the n types."""
-    return f"peratomtypepair {n} " + " ".join([lf.num(value)] * (n * n))
+    return f"peratomtypepair {n} " + " ".join([num(value)] * (n * n))
 
 
 #: the key of :func:`atom_types` for the stand-in material of rigid walls (not a material name)
@@ -216,11 +218,11 @@ def atom_types(sc: Scenario) -> dict[str, int]:
 
 
 def type_moduli(sc: Scenario) -> list[tuple[float, float]]:
-    """(Y, nu) of each atom type: the materials (in :func:`lf.typed_materials` order), then :func:`mapping.rigid_wall_stand_in` for rigid walls."""
+    """(Y, nu) of each atom type: the materials (in :func:`lf.typed_materials` order), then :func:`~demxval.adapters.mapping.rigid_wall_stand_in` for rigid walls."""
     moduli = [(m.youngs_modulus, m.poisson_ratio) for m in lf.typed_materials(sc)]
     if RIGID in atom_types(sc):
         used = {p.material for p in sc.particles}
-        moduli.append(mapping.rigid_wall_stand_in([(m.youngs_modulus, m.poisson_ratio) for m in sc.materials
+        moduli.append(rigid_wall_stand_in([(m.youngs_modulus, m.poisson_ratio) for m in sc.materials
                                                    if m.name in used]))
     return moduli
 
@@ -242,8 +244,8 @@ def material_lines(sc: Scenario) -> list[str]:
     if min(moduli) < SOFT_BELOW:
         lines.append("soft_particles yes")
     lines += [
-        "fix m_youngs all property/global youngsModulus peratomtype " + " ".join(lf.num(y) for y in moduli),
-        "fix m_poisson all property/global poissonsRatio peratomtype " + " ".join(lf.num(nu) for _, nu in table),
+        "fix m_youngs all property/global youngsModulus peratomtype " + " ".join(num(y) for y in moduli),
+        "fix m_poisson all property/global poissonsRatio peratomtype " + " ".join(num(nu) for _, nu in table),
         "fix m_restitution all property/global coefficientRestitution "
         + _per_pair(n, mapping.liggghts_restitution(damping.restitution if damping else None)),
         "fix m_friction all property/global coefficientFriction " + _per_pair(n, sc.contact.friction),
@@ -278,7 +280,7 @@ def wall_lines(sc: Scenario) -> list[str]:
     store = " store_force yes" if any(p.kind == "walls" for p in sc.probes) else ""
     return [
         f"fix wall{j} all wall/gran {_models(sc)} primitive type {wall_type(sc, w)} "
-        f"{'xyz'[w.axis]}plane {lf.num(w.offset)}{store}{_limit_force(sc)}"
+        f"{'xyz'[w.axis]}plane {num(w.offset)}{store}{_limit_force(sc)}"
         for j, w in enumerate(sc.walls)
     ]
 
@@ -398,10 +400,10 @@ def stl_text(sc: Scenario, w) -> str:
     def vertex(ub: float, uc: float) -> str:
         p = [0.0, 0.0, 0.0]
         p[a], p[b], p[c] = w.offset, ub, uc
-        return "vertex " + " ".join(lf.num(x) for x in p)
+        return "vertex " + " ".join(num(x) for x in p)
 
     corners = [(lo[b], lo[c]), (hi[b], lo[c]), (hi[b], hi[c]), (lo[b], hi[c])]
-    normal = " ".join(lf.num(x) for x in w.normal)
+    normal = " ".join(num(x) for x in w.normal)
     lines = ["solid wall"]
     for tri in ((0, 1, 2), (0, 2, 3)):
         lines += [f"facet normal {normal}", "outer loop", *(vertex(*corners[i]) for i in tri), "endloop", "endfacet"]
@@ -435,12 +437,12 @@ def _wall_fix_lines(sc: Scenario) -> list[str]:
     lines = []
     for j, w in enumerate(sc.walls):
         if j in moving:
-            point = " ".join(lf.num(x) for x in w.point)
+            point = " ".join(num(x) for x in w.point)
             lines.append(f"fix mesh{j} all mesh/surface/stress file {mesh_file(j)} type {wall_type(sc, w)} "
                          f"reference_point {point}")
         else:
             lines.append(f"fix wall{j} all wall/gran {_models(sc)} primitive type {wall_type(sc, w)} "
-                         f"{'xyz'[w.axis]}plane {lf.num(w.offset)} store_force yes{_limit_force(sc)}")
+                         f"{'xyz'[w.axis]}plane {num(w.offset)} store_force yes{_limit_force(sc)}")
     if moving:
         meshes = " ".join(f"mesh{j}" for j in moving)
         lines.append(f"fix walls all wall/gran {_models(sc)} mesh n_meshes {len(moving)} meshes {meshes} "
@@ -548,16 +550,16 @@ def until_expression(sc: Scenario, stage) -> str:
     """The stage's `until` as one LIGGGHTS condition (1 when ALL its conditions hold)."""
     u, conds = stage.until, []
     if u.mean_speed is not None:
-        conds.append(f"(sqrt(2*c_dx_ke/mass(all))<{lf.num(u.mean_speed)})")
+        conds.append(f"(sqrt(2*c_dx_ke/mass(all))<{num(u.mean_speed)})")
     for j, w in enumerate(sc.walls):
         ctl = stage.walls.get(w.name)
         if ctl is None:
             continue
         if u.stress_error is not None and ctl.servo is not None:
             s = ctl.servo.stress
-            conds.append(f"(abs({_stress(sc, j)}-{lf.num(s)})/{lf.num(s)}<{lf.num(u.stress_error)})")
+            conds.append(f"(abs({_stress(sc, j)}-{num(s)})/{num(s)}<{num(u.stress_error)})")
         if u.min_stress is not None and (ctl.servo is not None or ctl.motion is not None):
-            conds.append(f"({_stress(sc, j)}>={lf.num(u.min_stress)})")
+            conds.append(f"({_stress(sc, j)}>={num(u.min_stress)})")
     return "&&".join(conds) or "1"
 
 
@@ -574,10 +576,10 @@ def _velocity(sc: Scenario, stage, j: int) -> list[str]:
         normal = mapping.liggghts_servo_velocity_expression(_stress(sc, j), s.stress, s.k, s.max_velocity)
     elif ctl.motion is not None:
         m = ctl.motion
-        chirp = None if m.chirp is None else mapping.chirp_arguments(m.chirp, stage.duration)
+        chirp = None if m.chirp is None else chirp_arguments(m.chirp, stage.duration)
         normal = mapping.liggghts_motion_velocity_expression(m.velocity, m.amplitude, m.frequency, sc.dt, "v_dx_s0",
                                                              chirp)
-        out = [lf.num(v) for v in m.tangential_velocity]
+        out = [num(v) for v in m.tangential_velocity]
     out[w.axis] = normal if w.sign > 0 or normal == "0.0" else f"(-{normal})"
     return out
 
@@ -592,9 +594,9 @@ def staged_drag_lines(sc: Scenario) -> list[str]:
     if "stage.drag" not in sc.features():
         return []
     gammas = lf.stage_gammas(sc)
-    lines = [f"fix drag all viscous {lf.num(gammas[0])}"] if gammas[0] else []
+    lines = [f"fix drag all viscous {num(gammas[0])}"] if gammas[0] else []
     for k in _drag_changes(gammas):
-        lines += [f"group dx_drag{k} id 0", f"fix drag{k} dx_drag{k} viscous {lf.num(gammas[k] - gammas[k - 1])}"]
+        lines += [f"group dx_drag{k} id 0", f"fix drag{k} dx_drag{k} viscous {num(gammas[k] - gammas[k - 1])}"]
     return lines
 
 

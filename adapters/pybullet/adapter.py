@@ -1,6 +1,6 @@
 """pybullet adapter: Bullet's soft-constraint contacts as an approximated, linear and implicit DEM.
 
-The run is a fixed script (``engine_scripts/pybullet_runner.py``) started in its own Python
+The run is a fixed script (``pybullet_runner.py`` beside this module) started in its own Python
 process, so a crash in Bullet cannot take the harness down. It reads the scene as data
 (``scenario.json``, the canonical JSON) and the engine parameters this module maps
 (``settings.json``); no user string ever reaches code. Every formula is in the pybullet section
@@ -30,12 +30,14 @@ from typing import ClassVar
 import numpy as np
 import pandas as pd
 
-from ..scenarios import Scenario, physics
-from ..scenarios.checks import closing_speed
-from . import mapping, staged
-from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
-from .layers import read_runner_layers, runner_outputs, runner_settings
-from .results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
+from ...scenarios import Scenario, physics
+from ...scenarios.checks import closing_speed
+from .. import staged
+from . import mapping
+from ..base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
+from ..layers import read_runner_layers, runner_outputs, runner_settings
+from ..results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
+from ..text import read_csv
 
 RUNNER = "pybullet_runner.py"
 SCENE_FILE, SETTINGS_FILE, DONE_FILE = "scenario.json", "settings.json", "done.json"
@@ -238,7 +240,7 @@ class PybulletAdapter(Adapter):
 # ----------------------------------------------------------------------------- settings
 def runner_source() -> str:
     """Text of the fixed runner script shipped with the package."""
-    return (resources.files("demxval.adapters") / "engine_scripts" / RUNNER).read_text()
+    return (resources.files(__package__) / RUNNER).read_text()
 
 
 def impact_velocity(sc: Scenario) -> float:
@@ -349,7 +351,7 @@ def _predictions(sc: Scenario, ck: list[dict]) -> None:
 
 
 def engine_parameters(sc: Scenario) -> dict:
-    """``setPhysicsEngineParameter`` keywords, each chosen (see the pybullet section of mapping.py).
+    """``setPhysicsEngineParameter`` keywords, each chosen (see :mod:`.mapping`).
 
     contactSlop 0 (the default 1e-5 m exceeds the overlaps, ~2e-7 m, and would hide the force);
     numSubSteps 0 and fixedTimeStep dt (one Bullet step per scene step, so impulse / dt is the
@@ -453,7 +455,7 @@ def _read_json(path: Path, why: str) -> dict:
 
 
 def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
-    return staged.read_csv(path, columns, engine="pybullet", finite=True)
+    return read_csv(path, columns, engine="pybullet", finite=True)
 
 
 def _check_steps(sc: Scenario, steps: np.ndarray, every: int, per_step: int, path: Path,
