@@ -43,6 +43,21 @@ EXACT = Support("exact")
 
 
 @dataclass(frozen=True)
+class EngineCost:
+    """How fast one engine runs on one core (the figures :mod:`demxval.cost` falls back to)."""
+
+    startup: float  # [s] from launch to the first step, plus reading the output of a tiny run
+    rate: float  # particle-steps per second at packing sizes (see :func:`demxval.cost.fit_figures`)
+    source: str = ""
+
+
+#: the cost of an engine that ships no figure: slow on purpose, so that an estimate errs on the safe side
+UNKNOWN_COST = EngineCost(1.0, 1.0e5, "no figure for this engine (a deliberately slow guess)")
+#: the plot style of an engine that declares none
+DEFAULT_PLOT_STYLE = dict(color="k", marker="x")
+
+
+@dataclass(frozen=True)
 class Limit:
     """A bound an engine puts on a scene's values, declared once beside its capabilities.
 
@@ -215,7 +230,13 @@ def tail(path: Path, lines: int = 30) -> str:
 
 
 class Adapter:
-    """Base class: subclasses fill the class attributes and the four hooks."""
+    """Base class: subclasses fill the class attributes and the four hooks.
+
+    Everything the harness knows of an engine is here (docs/adding-an-engine.md): what it can do
+    (:attr:`capabilities`, :attr:`limits`), how to find and install it (:attr:`env_var`,
+    :attr:`install_hint`), how it uses more than one core (:attr:`parallelism`), what it costs
+    (:attr:`cost`) and how the reports draw it (:attr:`plot_style`).
+    """
 
     name: ClassVar[str]
     #: feature -> support; a feature not listed is unsupported
@@ -224,7 +245,14 @@ class Adapter:
     limits: ClassVar[tuple[Limit, ...]] = ()
     #: environment variable that overrides discovery with a command (split on spaces)
     env_var: ClassVar[str]
+    #: how to install the engine, in the "not installed" message of discovery (and so of a skipped test)
     install_hint: ClassVar[str]
+    #: how a run uses more than one core: "mpi" (ranks under mpirun), "openmp" (threads) or None (one core)
+    parallelism: ClassVar[str | None] = None
+    #: startup and rate on one core, measured (:mod:`demxval.cost` calibrates on the store's runs first)
+    cost: ClassVar[EngineCost] = UNKNOWN_COST
+    #: matplotlib keywords that draw this engine in every plot of every report (colour, marker)
+    plot_style: ClassVar[dict] = DEFAULT_PLOT_STYLE
     #: bump when a translation changes the numbers an engine produces
     adapter_version: ClassVar[str] = "1"
     #: named alternative translations (e.g. "native_damping": the engine's own restitution input)
@@ -284,13 +312,13 @@ class Adapter:
         ``variant`` names one of :attr:`variants`; ``None`` is the harness's own mapping.
         """
         self.check(scenario)
-        if variant is None:
-            return self.write_inputs(scenario)
-        if variant not in self.variants:
+        if variant is not None and variant not in self.variants:
             raise ValueError(f"{self.name} has no variant {variant!r}; it has: {sorted(self.variants) or 'none'}")
         return self.write_inputs(scenario, variant=variant)
 
-    def write_inputs(self, scenario: Scenario) -> Job:  # pragma: no cover - abstract
+    def write_inputs(self, scenario: Scenario, variant: str | None = None) -> Job:  # pragma: no cover - abstract
+        """The job of ``scenario`` (pure: writes nothing), in ``variant`` (one of :attr:`variants`,
+        already checked; None: the harness's own mapping)."""
         raise NotImplementedError
 
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:  # pragma: no cover

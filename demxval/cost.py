@@ -11,7 +11,7 @@ A run is estimated as ``startup + particles x steps / rate`` per engine, where
   median fraction of their steps that similar runs of the same stage really took (1, an upper
   bound, without any),
 
-each falling back to the figures shipped in :data:`RATES` (measured on this project's machine)
+each falling back to the figures each adapter ships (its ``cost``: measured on this project's machine)
 where the store has no such runs. The store's runs are read from their ``provenance.json``
 (engine, cores, particles, planned and run steps, engine wall time): :meth:`CostModel.from_store`.
 """
@@ -23,29 +23,32 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-
-@dataclass(frozen=True)
-class EngineCost:
-    """How fast one engine runs on one core."""
-
-    startup: float  # [s] from launch to the first step, plus reading the output of a tiny run
-    rate: float  # particle-steps per second at packing sizes (see :func:`fit_figures`)
-    source: str = ""
+from .adapters import ENGINES, get_adapter
+from .adapters.base import UNKNOWN_COST, EngineCost
 
 
-#: Measured 2026-12-17 on the 2-core build machine (Intel Xeon, Debian 12, the Debian engine builds,
-#: one core per run) with ``python3 -m demxval.cost --from-store S`` (:func:`fit_figures`) on the
-#: store of a quick suite and a ci packings suite, at load average ~1-2 (other engineers' tests):
-#: startup is the median wall time of the pair runs, the rate the median over the 900-bead packing
-#: and moduli runs of particles x steps run / (wall - startup).
-RATES: dict[str, EngineCost] = {
-    "liggghts": EngineCost(0.17, 1.4e7, "shipped"),
-    "lammps": EngineCost(0.22, 2.2e7, "shipped"),
-    "yade": EngineCost(1.2, 3.1e6, "shipped"),
-    "pybullet": EngineCost(0.17, 4.6e4, "shipped"),
-}
+def shipped_figures() -> dict[str, EngineCost]:
+    """Each registered engine's shipped startup and rate (its adapter's
+    :attr:`~demxval.adapters.base.Adapter.cost`); an engine whose adapter cannot be imported has none
+    (it gets :data:`UNKNOWN`).
+
+    The figures were measured 2026-12-17 on the 2-core build machine (Intel Xeon, Debian 12, the
+    Debian engine builds, one core per run) with ``python3 -m demxval.cost --from-store S``
+    (:func:`fit_figures`) on the store of a quick suite and a ci packings suite, at load average
+    ~1-2 (other engineers' tests): startup is the median wall time of the pair runs, the rate the
+    median over the 900-bead packing and moduli runs of particles x steps run / (wall - startup).
+    """
+    out = {}
+    for engine in ENGINES:
+        try:
+            out[engine] = get_adapter(engine).cost
+        except ImportError:
+            continue
+    return out
+
+
 #: for an engine with no figure: slow on purpose, so that an estimate errs on the safe side
-UNKNOWN = EngineCost(1.0, 1.0e5, "no figure for this engine (a deliberately slow guess)")
+UNKNOWN = UNKNOWN_COST
 #: default --max-cost: an estimated wall time above this asks first (or is refused off a terminal)
 DEFAULT_MAX_COST = 3600.0
 #: a run of at most this many particle-steps is startup-dominated (the pair impacts: < 2e3)
@@ -105,7 +108,7 @@ class CostModel:
     """Per-engine startup and rate, calibrated on past runs (see the module docstring)."""
 
     history: list[PastRun] = field(default_factory=list)
-    shipped: dict[str, EngineCost] = field(default_factory=lambda: dict(RATES))
+    shipped: dict[str, EngineCost] = field(default_factory=shipped_figures)
 
     @classmethod
     def from_store(cls, root: str | Path) -> "CostModel":
@@ -271,7 +274,7 @@ def ask_terminal(question: str) -> bool:
 
 # ----------------------------------------------------------------------------- the shipped figures
 def fit_figures(root: str | Path, particles: int = 900) -> dict[str, EngineCost]:
-    """Startup and rate per engine from a store's runs, as :data:`RATES` ships them: the startup of
+    """Startup and rate per engine from a store's runs, as the adapters' ``cost`` ships them: the startup of
     its small runs, the rate of its runs of a size similar to ``particles`` (the ci packings)."""
     model = CostModel.from_store(root)
     out = {}
@@ -285,5 +288,5 @@ def fit_figures(root: str | Path, particles: int = 900) -> dict[str, EngineCost]
 
 if __name__ == "__main__":  # python3 -m demxval.cost --from-store STORE
     if len(sys.argv) != 3 or sys.argv[1] != "--from-store":
-        sys.exit("usage: python3 -m demxval.cost --from-store STORE  (fits RATES on a store's runs)")
+        sys.exit("usage: python3 -m demxval.cost --from-store STORE  (fits the adapters' shipped cost figures on a store's runs)")
     fit_figures(sys.argv[2])

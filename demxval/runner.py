@@ -46,8 +46,6 @@ FAILED_STATUSES = frozenset({"failed", "timeout", "unreadable", "blew up"})
 #: a Python runner stops itself (status "stalled", with the step it reached) at this fraction of
 #: the run's timeout, before the harness kills it
 RUNNER_BUDGET = 0.8
-#: how each engine uses more than one core: MPI ranks or OpenMP threads (others: one core)
-PARALLELISM = {"liggghts": "mpi", "lammps": "mpi", "yade": "openmp"}
 #: the MPI launcher for runs on more than one core (override: $DEMXVAL_MPIRUN, e.g. "srun")
 MPIRUN = "mpirun"
 
@@ -306,9 +304,15 @@ def _upstream_complete(store: RunStore, key: str) -> bool:
         return False
 
 
+def parallelism(engine: str) -> str | None:
+    """How ``engine`` uses more than one core (its adapter's :attr:`~demxval.adapters.base.Adapter.parallelism`:
+    "mpi", "openmp" or None for one core)."""
+    return get_adapter(engine).parallelism
+
+
 def run_cores(engine: str, requested: int) -> int:
     """Cores a run of ``engine`` can use when given ``requested`` (1 for engines without parallelism)."""
-    return max(1, int(requested)) if engine in PARALLELISM else 1
+    return max(1, int(requested)) if parallelism(engine) else 1
 
 
 def parallel_job(job, engine: str, cores: int):
@@ -320,7 +324,7 @@ def parallel_job(job, engine: str, cores: int):
     cores = run_cores(engine, cores)
     env = {**job.env, "OMP_NUM_THREADS": str(cores)}
     argv = job.argv
-    if PARALLELISM.get(engine) == "mpi":
+    if parallelism(engine) == "mpi":
         env.update(mpi_env(cores))  # adapters/mpi.py: the one place the MPI environment is set
         if cores > 1:
             for k in SINGLETON:

@@ -7,22 +7,20 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
+from ..adapters import get_adapter
+from ..adapters.base import DEFAULT_PLOT_STYLE
 from .html import cached_figure, pyplot
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-ENGINE_STYLE = {
-    "liggghts": dict(color="tab:blue", marker="o"),
-    "yade": dict(color="tab:orange", marker="s"),
-    "lammps": dict(color="tab:green", marker="^"),
-    "pybullet": dict(color="tab:red", marker="D"),
-}
-
-
 def style(engine: str) -> dict:
-    """Colour and marker of an engine (the same in every plot of every report)."""
-    return ENGINE_STYLE.get(engine, dict(color="k", marker="x"))
+    """Colour and marker of an engine (the same in every plot of every report): its adapter's
+    :attr:`~demxval.adapters.base.Adapter.plot_style` (black crosses for an engine without one)."""
+    try:
+        return dict(get_adapter(engine).plot_style)
+    except (ValueError, ImportError):  # not registered, or its adapter cannot be imported here
+        return dict(DEFAULT_PLOT_STYLE)
 
 
 #: line styles for a second grouping (scene, metric, swept value) once the colour names the engine

@@ -38,24 +38,19 @@ def require_engine(name: str):
     return info
 
 
-@pytest.fixture
-def liggghts():
-    return require_engine("liggghts")
+def _engine_fixture(name: str):
+    """A fixture named after the engine: its discovery result, or a skip (a failure under CI)."""
+    @pytest.fixture(name=name)
+    def fixture():
+        return require_engine(name)
+
+    fixture.__doc__ = f"{name}'s discovery result; skips (fails under CI=true) when it is missing."
+    return fixture
 
 
-@pytest.fixture
-def yade():
-    return require_engine("yade")
-
-
-@pytest.fixture
-def lammps():
-    return require_engine("lammps")
-
-
-@pytest.fixture
-def pybullet():
-    return require_engine("pybullet")
+# one fixture per registered engine (``def test_x(lammps): ...``), so a new adapter gets its own
+for _name in ENGINES:
+    globals()[f"_{_name}_fixture"] = _engine_fixture(_name)
 
 
 def pytest_report_header(config):

@@ -19,7 +19,8 @@ from runs_helpers import counting_engine, frames, launches, pair_cells
 from demxval import backends
 from demxval.backends import BackendError, check_backend_args, machine_cores, make_backend
 from demxval.cli import main
-from demxval.cost import RATES, CostRefused, check_budget, estimate, format_estimate
+from demxval.adapters import get_adapter
+from demxval.cost import CostRefused, check_budget, estimate, format_estimate
 from demxval.progress import MatrixProgress, Running, current_step, last_step_in
 from demxval.store import COMPLETE, PARTIAL, RunStore
 from demxval.matrix import run_matrix
@@ -165,8 +166,8 @@ def test_cost_estimate_from_particles_steps_and_rates():
     est = estimate([("liggghts", 2, 1000, 1)] * 4 + [("yade", 4096, 5000, 1)], slots=2)
     lig, yade = est.per_engine["liggghts"], est.per_engine["yade"]
     assert lig["runs"] == 4 and lig["steps"] == 4000 and lig["particle_steps"] == 8000
-    assert lig["seconds"] == pytest.approx(4 * (RATES["liggghts"].startup + 2000 / RATES["liggghts"].rate))
-    assert yade["seconds"] == pytest.approx(RATES["yade"].startup + 4096 * 5000 / RATES["yade"].rate)
+    assert lig["seconds"] == pytest.approx(4 * (get_adapter("liggghts").cost.startup + 2000 / get_adapter("liggghts").cost.rate))
+    assert yade["seconds"] == pytest.approx(get_adapter("yade").cost.startup + 4096 * 5000 / get_adapter("yade").cost.rate)
     assert est.wall_seconds == pytest.approx(max(yade["seconds"], (lig["seconds"] + yade["seconds"]) / 2))
     text = format_estimate(est)
     assert "liggghts" in text and "particle-steps" in text and "estimated wall time" in text

@@ -6,7 +6,8 @@ from __future__ import annotations
 import pytest
 from runs_helpers import pair_cells
 
-from demxval.cost import RATES, CostModel, PastRun, RunSpec, estimate, format_estimate, past_runs
+from demxval.adapters import get_adapter
+from demxval.cost import CostModel, PastRun, RunSpec, estimate, format_estimate, past_runs
 from demxval.matrix import run_matrix
 
 
@@ -21,8 +22,8 @@ def packing(wall: float, steps_run: int, particles: int = 900, stage: str = "pac
 def test_without_history_the_shipped_figures_and_an_upper_bound_on_steps():
     model = CostModel()
     c = model.cost(RunSpec("lammps", 900, 400_000, ends_early=True))
-    assert c.startup == RATES["lammps"].startup and c.rate == RATES["lammps"].rate and c.steps == 400_000
-    assert c.seconds == pytest.approx(RATES["lammps"].startup + 900 * 400_000 / RATES["lammps"].rate)
+    assert c.startup == get_adapter("lammps").cost.startup and c.rate == get_adapter("lammps").cost.rate and c.steps == 400_000
+    assert c.seconds == pytest.approx(get_adapter("lammps").cost.startup + 900 * 400_000 / get_adapter("lammps").cost.rate)
     assert "steps at most (stages may end early)" in c.sources
 
 
@@ -41,14 +42,14 @@ def test_calibrated_on_past_runs_of_a_similar_size():
     assert model.rate("liggghts", 900, stage="sweep")[0] == pytest.approx(900 * 80_000 / 10.0)  # no such: all 3
     # another engine, or another size, has no such runs: shipped figures (the steps fraction is the scene's)
     other = model.cost(RunSpec("lammps", 800, 400_000, stage="packing", ends_early=True))
-    assert other.rate == RATES["lammps"].rate and other.steps == pytest.approx(400_000 * 0.175)
-    assert model.cost(RunSpec("liggghts", 20_000, 1000)).rate == RATES["liggghts"].rate
+    assert other.rate == get_adapter("lammps").cost.rate and other.steps == pytest.approx(400_000 * 0.175)
+    assert model.cost(RunSpec("liggghts", 20_000, 1000)).rate == get_adapter("liggghts").cost.rate
 
 
 def test_the_estimate_table_says_where_its_figures_come_from():
     model = CostModel([pair(0.3), pair(0.4), pair(0.5)])
     est = estimate([RunSpec("liggghts", 2, 500)] * 4 + [RunSpec("yade", 200, 1000)], slots=2, model=model)
-    assert est.per_engine["liggghts"]["seconds"] == pytest.approx(4 * (0.4 + 1000 / RATES["liggghts"].rate))
+    assert est.per_engine["liggghts"]["seconds"] == pytest.approx(4 * (0.4 + 1000 / get_adapter("liggghts").cost.rate))
     text = format_estimate(est)
     assert "startup of 3 small runs" in text and "shipped startup" in text and "shipped rate" in text
 

@@ -17,7 +17,7 @@ from .. import lammps_family as lf
 from ..mapping import chirp_arguments
 from . import mapping
 from ..mpi import SESSION_BASE, mpi_env
-from ..base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
+from ..base import EXACT, Adapter, AdapterError, EngineCost, Job, Limit, ReadError, Support, UnsupportedFeatures
 from ..layers import cell_plan
 from ..results import WALL_COLUMNS, Results
 from ..text import num
@@ -52,6 +52,11 @@ class LammpsAdapter(Adapter):
     name = "lammps"
     env_var = "DEMXVAL_LAMMPS"
     install_hint = "apt-get install -y lammps"
+    parallelism: ClassVar[str | None] = "mpi"  # MPI ranks under mpirun
+    #: measured 2026-12-17 on the 2-core build machine (one core per run; ``python3 -m demxval.cost
+    #: --from-store S`` on a quick suite's and a ci packings suite's store, demxval/cost.py says how)
+    cost: ClassVar[EngineCost] = EngineCost(0.22, 2.2e7, "shipped")
+    plot_style: ClassVar[dict] = dict(color="tab:green", marker="^")
     capabilities: ClassVar[dict[str, Support]] = {
         "sphere": EXACT,
         "hertz_mindlin": Support("exact", "pair_style granular hertz/material, tangential mindlin; a spin's "

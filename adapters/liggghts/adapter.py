@@ -17,7 +17,7 @@ from .. import lammps_family as lf
 from ..mapping import chirp_arguments, rigid_wall_stand_in
 from . import mapping
 from ..mpi import SESSION_BASE, mpi_env
-from ..base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support
+from ..base import EXACT, Adapter, AdapterError, EngineCost, Job, Limit, ReadError, Support
 from ..layers import cell_plan
 from ..results import WALL_COLUMNS, Results
 from ..text import num
@@ -41,6 +41,11 @@ class LiggghtsAdapter(Adapter):
     name = "liggghts"
     env_var = "DEMXVAL_LIGGGHTS"
     install_hint = "apt-get install -y liggghts"
+    parallelism: ClassVar[str | None] = "mpi"  # MPI ranks under mpirun
+    #: measured 2026-12-17 on the 2-core build machine (one core per run; ``python3 -m demxval.cost
+    #: --from-store S`` on a quick suite's and a ci packings suite's store, demxval/cost.py says how)
+    cost: ClassVar[EngineCost] = EngineCost(0.17, 1.4e7, "shipped")
+    plot_style: ClassVar[dict] = dict(color="tab:blue", marker="o")
     capabilities: ClassVar[dict[str, Support]] = {
         "sphere": EXACT,
         "hertz_mindlin": EXACT,

@@ -34,7 +34,7 @@ from ...scenarios import Scenario, physics
 from ...scenarios.checks import closing_speed
 from .. import staged
 from . import mapping
-from ..base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
+from ..base import EXACT, Adapter, AdapterError, EngineCost, Job, Limit, ReadError, Support, UnsupportedFeatures
 from ..layers import read_runner_layers, runner_outputs, runner_settings
 from ..results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 from ..text import read_csv
@@ -79,6 +79,11 @@ class PybulletAdapter(Adapter):
     name = "pybullet"
     env_var = "DEMXVAL_PYBULLET_PYTHON"
     install_hint = "pip install pybullet==3.2.7"
+    parallelism: ClassVar[str | None] = None  # one core
+    #: measured 2026-12-17 on the 2-core build machine (one core per run; ``python3 -m demxval.cost
+    #: --from-store S`` on a quick suite's and a ci packings suite's store, demxval/cost.py says how)
+    cost: ClassVar[EngineCost] = EngineCost(0.17, 4.6e4, "shipped")
+    plot_style: ClassVar[dict] = dict(color="tab:red", marker="D")
     limits: ClassVar[tuple[Limit, ...]] = (
         Limit("impact_velocity", "timestep.impact_velocity", "a closing speed: two bodies approaching at t = 0, "
               "or timestep.impact_velocity", "unsupported", "the linear stiffness is matched to the Hertz contact "
@@ -173,8 +178,9 @@ class PybulletAdapter(Adapter):
         return f"pybullet {match.group(1)} (API {match.group(2)})"
 
     # ---------------------------------------------------------------- translation
-    def write_inputs(self, scenario: Scenario) -> Job:
-        """The runner, the canonical scene and the mapped settings; pure, nothing is written."""
+    def write_inputs(self, scenario: Scenario, variant: str | None = None) -> Job:
+        """The runner, the canonical scene and the mapped settings; pure, nothing is written (no
+        variants: :meth:`translate` refuses any ``variant`` but None before this)."""
         self.check(scenario)  # never build a job for a scene with unsupported features
         settings = build_settings(scenario)
         files = {

@@ -45,6 +45,7 @@ import subprocess
 import tempfile
 from importlib import resources
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -53,7 +54,7 @@ from ...scenarios import Scenario
 from .. import staged
 from ..mapping import rigid_wall_stand_in
 from . import mapping
-from ..base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support
+from ..base import EXACT, Adapter, AdapterError, EngineCost, Job, Limit, ReadError, Support
 from ..layers import read_runner_layers, runner_outputs, runner_settings
 from ..results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 from ..text import read_csv
@@ -439,6 +440,11 @@ class YadeAdapter(Adapter):
     limits = LIMITS
     env_var = "DEMXVAL_YADE_PYTHON"
     install_hint = "apt-get install -y yade"
+    parallelism: ClassVar[str | None] = "openmp"  # OpenMP threads
+    #: measured 2026-12-17 on the 2-core build machine (one core per run; ``python3 -m demxval.cost
+    #: --from-store S`` on a quick suite's and a ci packings suite's store, demxval/cost.py says how)
+    cost: ClassVar[EngineCost] = EngineCost(1.2, 3.1e6, "shipped")
+    plot_style: ClassVar[dict] = dict(color="tab:orange", marker="s")
     adapter_version = "1"
     variants = VARIANTS
 
