@@ -1,10 +1,14 @@
-"""Engine adapters: one module per engine, all behind :class:`base.Adapter`."""
+"""Engine adapters: one folder per engine (``adapters/<engine>/``), all behind :class:`base.Adapter`.
+
+:data:`REGISTRY` is the one place that names the engines; everything else asks an adapter what it
+supports (:func:`supporting`) or how to treat it (its class attributes). docs/adding-an-engine.md.
+"""
 
 from __future__ import annotations
 
 from importlib import import_module
 
-from .base import Adapter, EngineInfo, Job, RunRecord, Support
+from .base import Adapter, EngineCost, EngineInfo, Job, RunRecord, Support
 
 #: engine name -> "module:Class"; imported lazily so a broken adapter cannot break the others
 REGISTRY = {
@@ -14,6 +18,13 @@ REGISTRY = {
     "pybullet": "demxval.adapters.pybullet.adapter:PybulletAdapter",
 }
 ENGINES = tuple(REGISTRY)
+#: the order in which a study picks one engine to stand for the others (the packer whose packing
+#: every engine loads, the reference of the pairs and packings reports): LIGGGHTS first, whose
+#: `hertz tangential history` is the study's reference contact model (seed NOTES.md), then LAMMPS,
+#: the faster per step of the other two; an engine not listed comes after these, in registry order
+PREFERENCE = ("liggghts", "lammps", "yade")
+#: the study's reference engine
+REFERENCE = PREFERENCE[0]
 
 
 def get_adapter(name: str) -> Adapter:
@@ -26,4 +37,27 @@ def get_adapter(name: str) -> Adapter:
     return getattr(import_module(module), cls)()
 
 
-__all__ = ["Adapter", "EngineInfo", "Job", "RunRecord", "Support", "get_adapter", "ENGINES", "REGISTRY"]
+def supporting(feature: str, engines=None, exact: bool = False) -> list[str]:
+    """The engines of ``engines`` (default: every registered one), in their order, whose adapter
+    supports ``feature`` (``exact``: exactly, not approximated); an unknown engine, or one whose
+    adapter cannot be imported, supports nothing."""
+    out = []
+    for name in ENGINES if engines is None else engines:
+        try:
+            level = get_adapter(name).support(feature).level
+        except (ValueError, ImportError):
+            continue
+        if level == "exact" or (level == "approximated" and not exact):
+            out.append(name)
+    return out
+
+
+def by_preference(engines) -> list[str]:
+    """``engines`` in :data:`PREFERENCE` order (the ones it does not list after, in their own order)."""
+    engines = list(engines)
+    rank = {e: i for i, e in enumerate(PREFERENCE)}
+    return sorted(engines, key=lambda e: rank.get(e, len(PREFERENCE)))
+
+
+__all__ = ["Adapter", "EngineCost", "EngineInfo", "Job", "RunRecord", "Support", "get_adapter", "supporting",
+           "by_preference", "ENGINES", "REGISTRY", "PREFERENCE", "REFERENCE"]

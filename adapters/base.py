@@ -263,6 +263,10 @@ class Adapter:
         """Support level of one feature."""
         return self.capabilities.get(feature, Support("unsupported", "not implemented"))
 
+    def supports(self, feature: str) -> bool:
+        """True when the engine runs ``feature``, exactly or approximated."""
+        return self.support(feature).level != "unsupported"
+
     def assess(self, scenario: Scenario) -> Assessment:
         """Every feature the scene uses with its support, and every limit it reaches (never raises)."""
         features = {f: self.support(f) for f in sorted(scenario.features())}

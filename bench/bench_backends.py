@@ -29,7 +29,7 @@ from demxval.scenarios import load_scenario
 from demxval.matrix import Cell, run_matrix
 from demxval.scenarios.transforms import at_fraction
 from demxval.studies import get_study
-from demxval.studies.packings import PACKING_ENGINES
+from demxval.studies.packings import packing_engines
 from demxval.studies.pairs import DT_FRACTIONS
 
 SCENES = ("pair-elastic", "plane-elastic", "pair-bidisperse", "pair-damped")
@@ -58,7 +58,7 @@ def run(matrix, store: Path, backend, workers: int) -> dict:
 
     def go(be):
         if isinstance(matrix, str):
-            return get_study(matrix).run(list(PACKING_ENGINES), lambda cells: run_cells(cells, be), store)
+            return get_study(matrix).run(packing_engines(), lambda cells: run_cells(cells, be), store)
         return run_cells(matrix, be)
 
     t0, t0_unix = time.perf_counter(), time.time()
@@ -120,10 +120,10 @@ def main(argv: list[str] | None = None) -> int:
     info = discover("liggghts")
     if not info.available:
         sys.exit(f"liggghts: {info.missing}")
-    discover_all(PACKING_ENGINES)  # once per process: not part of any backend's matrix wall
+    discover_all(packing_engines())  # once per process: not part of any backend's matrix wall
     matrix = cells(args.repeat_scenes) if args.matrix == "pairs" else args.matrix
     what = f"{len(matrix)} LIGGGHTS runs ({info.version})" if args.matrix == "pairs" else \
-        f"the {args.matrix} study on {', '.join(PACKING_ENGINES)}"
+        f"the {args.matrix} study on {', '.join(packing_engines())}"
     print(f"{what}, {machine_cores()} cores, {args.workers} workers, load average before {os.getloadavg()[0]:.2f}")
     results: dict[str, dict] = {}
     with tempfile.TemporaryDirectory(prefix="demxval-bench-") as tmp:

@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from demxval.studies.packings import PACKING_ENGINES, STRESSES, packing_scene
+from demxval.studies.packings import STRESSES, packing_engines, packing_scene
 from demxval.runner import discover
 from demxval.matrix import Cell, run_matrix
 
@@ -67,7 +67,7 @@ def main(argv=None) -> int:
     p.add_argument("--size", default="ci", choices=("smoke", "ci", "paper"))
     p.add_argument("--stress", default="55kpa", choices=tuple(STRESSES))
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--engines", default=",".join(PACKING_ENGINES))
+    p.add_argument("--engines", default=",".join(packing_engines()))
     p.add_argument("--store", default=None, help="run store (default: a fresh temporary one, so nothing is reused)")
     p.add_argument("--timeout", type=float, default=3600.0)
     args = p.parse_args(argv)

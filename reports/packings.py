@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..adapters import REFERENCE
 from ..metrics.moduli import EMT_EXPONENT, measure_moduli, paper_reference, power_law, shear_record, strain_record
 from ..metrics.packing import measure_packing
 from ..metrics.theory.emt import walton
@@ -145,7 +146,7 @@ def _against_reference(table: pd.DataFrame, reference: str, quantities: tuple[st
                 yield {"size": size, "stress": stress, "quantity": k, "engine": e, "against": ref}, g, e, ref, k
 
 
-def engine_differences(summary: pd.DataFrame, reference: str = "liggghts") -> pd.DataFrame:
+def engine_differences(summary: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFrame:
     """Each engine's mean packing fractions minus the reference engine's, judged against 0.01."""
     rows = []
     quantities = ("packing_fraction", "packing_fraction_core", "packing_fraction_core_box")
@@ -161,7 +162,7 @@ def engine_differences(summary: pd.DataFrame, reference: str = "liggghts") -> pd
     return pd.DataFrame(rows)
 
 
-def moduli_agreement(mods: pd.DataFrame, reference: str = "liggghts") -> pd.DataFrame:
+def moduli_agreement(mods: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFrame:
     """M and G of each engine against the reference engine's on the same shared packing."""
     rows = []
     for row, g, e, ref, k in _against_reference(mods, reference, ("constrained_modulus", "shear_modulus")):

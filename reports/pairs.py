@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from .. import derived
+from ..adapters import by_preference, supporting
 from ..metrics.base import relative_error
 from ..metrics.contact import reference_scene
 from ..metrics.convergence import dt_convergence, observed_order
@@ -30,9 +31,13 @@ JUDGED = {
 }
 OBLIQUE_METRICS = {k for k, v in JUDGED.items() if v is OBLIQUE_SLIDING or k == "rebound_angle"}
 AGREEMENT_METRICS = ("contact_duration", "max_overlap", "max_normal_force", "normal_restitution")
-#: the engine others are compared with, the first of these that ran the scene: the study's own engine,
-#: then the other exact ones (an engine that approximates the contact law is never the yardstick if another ran)
-REFERENCE_ENGINES = ("liggghts", "lammps", "yade")
+
+
+def reference_engines(engines) -> list[str]:
+    """The engines of ``engines`` others may be compared with, best first: those whose Hertz-Mindlin
+    contact is exact, the study's own engine first (:data:`demxval.adapters.PREFERENCE`); an engine
+    that approximates the contact law is never the yardstick if another ran."""
+    return by_preference(supporting("hertz_mindlin", engines, exact=True))
 
 
 def _steps_per_contact(o) -> float:
@@ -180,7 +185,7 @@ def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
         if len(engines) < 2:
             continue
         where = (g["scenario"].iloc[0], g["dt"].iloc[0], g["series"].iloc[0])
-        ref_engine = next((e for e in REFERENCE_ENGINES if e in engines), engines[0])
+        ref_engine = next(iter(reference_engines(engines)), engines[0])
         by_metric = {m: dict(zip(sub["engine"], sub["value"])) for m, sub in g.groupby("metric")}
         for metric in AGREEMENT_METRICS:
             vals = by_metric.get(metric, {})
@@ -336,7 +341,8 @@ def _force_plots(outcomes, runs, curves, refs) -> str:
         ref = refs.get(first.content_hash())
         theory = ({"t": ref.history.t, "delta": ref.history.delta, "force": ref.history.force} if ref is not None
                   else {"t": np.array([0.0, 1e-30]), "delta": np.full(2, np.nan), "force": np.full(2, np.nan)})
-        order = sorted(finest, key=lambda e: (REFERENCE_ENGINES + (e,)).index(e))
+        refs = reference_engines(finest)
+        order = refs + [e for e in finest if e not in refs]
         out.append(html.figure(plots.force_histories(first.meta.name, {e: curves[finest[e]] for e in order}, theory)))
     return "".join(out) or "<p>No engine produced a force history.</p>"
 

@@ -58,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..adapters import by_preference, supporting
 from ..matrix import Cell
 from ..metrics.theory.emt import walton
 from ..scenarios import Scenario, library_path, scenario_from_dict
@@ -67,9 +68,19 @@ from . import Study
 #: the library's stresses, tag -> Pa
 STRESSES = {"10kpa": 10e3, "22kpa": 22e3, "55kpa": 55e3, "113kpa": 113e3}
 SEEDS = (1, 2, 3)
-PACKING_ENGINES = ("liggghts", "yade", "lammps")
-#: who makes the shared packing (the fastest engine), then who else may
-SHARED_PACKERS = ("liggghts", "lammps", "yade")
+
+
+def packing_engines(engines=None) -> list[str]:
+    """The engines (of ``engines``, default all) that run the periodic packings: their adapters
+    support ``periodic`` (the others' periodic cells would come back "unsupported")."""
+    return supporting("periodic", engines)
+
+
+def shared_packers() -> list[str]:
+    """Who makes the shared packing, then who else may: the periodic engines in
+    :data:`~demxval.adapters.PREFERENCE` order (the reference engine first)."""
+    return by_preference(packing_engines())
+
 #: the preparation stage whose end state the moduli runs load
 PREP_STAGE = "compress"
 PACKINGS_DIR = "packings"
@@ -264,7 +275,7 @@ def shared_outcomes(outcomes, seed: int = SEEDS[0]) -> dict[str, object]:
     """Per periodic preparation scene (seed ``seed``), the outcome whose packing every engine will
     load (the moduli's shear stage moves the wall along a periodic axis: walled boxes have none)."""
     chosen = {}
-    for packer in SHARED_PACKERS:
+    for packer in shared_packers():
         for o in outcomes:
             base = re.sub(r"-s\d+$", "", o.scenario.meta.name)
             if o.engine == packer and o.ok and o.scenario.meta.name.endswith(f"-s{seed}") \

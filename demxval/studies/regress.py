@@ -60,7 +60,6 @@ DEFAULT_BASELINE = Path(__file__).resolve().parents[2] / "tests" / "baselines" /
 PAIR_SCENES = ("pair-elastic", "pair-damped")
 PAIR_FRACTION = 1 / 50
 PACKING = ("smoke", "55kpa", 1)
-PACKING_ENGINES = ("liggghts", "lammps", "yade")
 PAIR_METRICS = ("contact_duration", "max_overlap", "max_normal_force", "normal_restitution")
 PACKING_METRICS = ("packing_fraction", "packing_fraction_core", "coordination", "coordination_nonrattler",
                    "wall_gap")
@@ -110,14 +109,15 @@ def pair_cells(engines: list[str]) -> list:
 
 
 def packing_cells(engines: list[str], seeds: dict[str, tuple[int, ...]]) -> list:
-    """The capped smoke packing of ``regress-smoke`` on each packing engine, over its ``seeds[engine]``."""
+    """The capped smoke packing of ``regress-smoke`` on each packing engine (:func:`.packings.packing_engines`:
+    the periodic ones), over its ``seeds[engine]``."""
     from ..matrix import Cell
-    from .packings import packing_scene
+    from .packings import packing_engines, packing_scene
 
     size, tag, _ = PACKING
     path = scenario_path(f"oedo-{size}-{tag}")
     scenes = {k: capped(packing_scene(size, tag, k, path), STAGE_CAP) for k in sorted({k for v in seeds.values() for k in v})}
-    return [Cell(scenes[k], e, stage="packing") for e in engines if e in PACKING_ENGINES for k in seeds.get(e, ())]
+    return [Cell(scenes[k], e, stage="packing") for e in packing_engines(engines) for k in seeds.get(e, ())]
 
 
 def capped(sc, cap: float):

@@ -3,7 +3,7 @@
 What runs (``demxval report --suite resonance``; smaller variants below):
 
 1. **Packings** at each stress, made once by the shared packer (LIGGGHTS if asked for, else the
-   next of :data:`demxval.studies.packings.SHARED_PACKERS`), exactly the packings study's cells
+   next of :func:`demxval.studies.packings.shared_packers`), exactly the packings study's cells
    (so a store that ran ``packings`` reuses them), and the **moduli** of those packings on every
    engine (the P-wave modulus M predicts f(lambda/4) = sqrt(M / rho_bulk) / (4 l_y)).
 2. **Probe scenes** built from a packing file (:func:`probe_scene`): the packing loaded at rest,
@@ -36,15 +36,14 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..adapters import REFERENCE
 from ..matrix import Cell
 from ..scenarios import Scenario, scenario_from_dict
 from ..scenarios.probing import Broadband, Sweep, check_probe, sample_height
 from ..scenarios.packing import read_packing
 from . import Study
-from .packings import SHARED_PACKERS, STRESSES, moduli_cells, packing_file, preparation_cells, servo_of
+from .packings import STRESSES, moduli_cells, packing_file, preparation_cells, servo_of, shared_packers
 
-#: engines the study probes (pybullet has no periodic boundaries: its cells come back "unsupported")
-RESONANCE_ENGINES = ("liggghts", "lammps", "yade", "pybullet")
 DRIVE_WALL, SERVO_WALL = "top", "bottom"
 
 
@@ -224,7 +223,7 @@ def at_timestep_fraction(sc: Scenario, factor: float) -> Scenario:
     return sc.with_changes(timestep=ts, probes=probes, stages=stages, meta=meta)
 
 
-__all__ = ["ProbeProtocol", "probe_scene", "sweep_scenes", "broadband_scene", "mode_scene", "RESONANCE_ENGINES"]
+__all__ = ["ProbeProtocol", "probe_scene", "sweep_scenes", "broadband_scene", "mode_scene"]
 
 
 # ============================================================================ the plan of a study
@@ -256,7 +255,8 @@ class ResonancePlan:
     #: the softening runs and the mode profile keep): a linear peak of quality Q rings up in
     #: Q / (pi f), 1.6 ms for Q = 100 at 20 kHz, longer than 24 periods (1.2 ms)
     window_periods: tuple[int, int] | None = None
-    continuous_on: tuple[str, ...] = ("liggghts",)
+    #: engines that also run the continuous sweep (by default the reference engine alone)
+    continuous_on: tuple[str, ...] = (REFERENCE,)
     linearity: tuple[float, ...] = (0.1, 0.3, 3.0, 10.0)
     #: a second stepped window around 3 lambda/4 at this multiple of the chirp's amplitude, compared
     #: with the linearity run at the same multiple (both linear where the chirp itself is not); None: none
@@ -287,8 +287,10 @@ class Probed:
 
 
 def shared_packer(engines: list[str]) -> str:
-    """The engine that makes the packings every engine probes: the first of SHARED_PACKERS asked for."""
-    return next((e for e in SHARED_PACKERS if e in engines), SHARED_PACKERS[0])
+    """The engine that makes the packings every engine probes: the first of
+    :func:`~demxval.studies.packings.shared_packers` asked for."""
+    packers = shared_packers()
+    return next((e for e in packers if e in engines), packers[0])
 
 
 def _name(plan: ResonancePlan, tag: str, what: str) -> str:

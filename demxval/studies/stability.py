@@ -33,17 +33,20 @@ from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
+from ..adapters import REFERENCE, get_adapter
 from ..matrix import Cell
 from ..scenarios import load_scenario
 from ..scenarios.extremes import at_rayleigh, check_range, get_family, hertz_time
 from . import Study
+from .packings import packing_engines
 
 #: steps per elastic Hertz contact of the pair work-precision series
 PAIR_STEPS = (4, 8, 16, 32, 64, 128, 256)
 #: timesteps of the packing and moduli work-precision series [T_R] (the library's is 0.25)
 PACKING_FRACTIONS = (0.5, 0.3536, 0.25, 0.1768, 0.125)
 PAIR_SCENE = "pair-elastic"
-PACKING_ENGINES = ("liggghts", "lammps", "yade")
+#: the adapter variant of the double against extended precision comparison (YADE's quadruple-precision build)
+PRECISION_VARIANT = "float128"
 
 
 @dataclass(frozen=True)
@@ -203,17 +206,19 @@ def searches(plan: MapPlan, engines: list[str]) -> list[Search]:
     """One search per member and engine (packings on the DEM engines that run periodic cells), and
     the float128 searches of ``plan.precision``."""
     out = []
+    periodic = packing_engines(engines)
     for name in plan.families:
         fam = get_family(name, plan.values.get(name))
         for value, sc in fam.members():
             for e in engines:
-                if fam.kind == "packing" and e not in PACKING_ENGINES:
+                if fam.kind == "packing" and e not in periodic:
                     continue
                 out.append(Search(name, value, e, None, sc, fam.kind))
     for name, value in plan.precision:
-        if "yade" in engines and name in plan.families:
-            sc = dict(get_family(name, [value]).members())[float(value)]
-            out.append(Search(name, float(value), "yade", "float128", sc, get_family(name).kind))
+        for e in precision_engines(engines):
+            if name in plan.families:
+                sc = dict(get_family(name, [value]).members())[float(value)]
+                out.append(Search(name, float(value), e, PRECISION_VARIANT, sc, get_family(name).kind))
     return out
 
 
@@ -238,16 +243,22 @@ def run_maps(plan: MapPlan, engines: list[str], run_cells) -> tuple[list[Search]
 
 
 # ============================================================================ precision
+def precision_engines(engines: list[str]) -> list[str]:
+    """The engines of ``engines`` with an extended-precision build (the adapter variant
+    :data:`PRECISION_VARIANT`: YADE's float128)."""
+    return [e for e in engines if PRECISION_VARIANT in get_adapter(e).variants]
+
+
 def precision_cells(plan: MapPlan, engines: list[str], fractions=(0.05, 0.25, 1.0)) -> list[Cell]:
-    """The members of ``plan.precision`` on YADE's double and float128 builds at ``fractions``."""
-    if "yade" not in engines:
-        return []
+    """The members of ``plan.precision`` on the double and extended-precision builds (YADE's double
+    and float128) at ``fractions``."""
     cells = []
-    for name, value in plan.precision:
-        if name not in plan.families:
-            continue
-        sc = dict(get_family(name, [value]).members())[float(value)]
-        cells += [Cell(at_rayleigh(sc, f), "yade", v) for f in fractions for v in (None, "float128")]
+    for e in precision_engines(engines):
+        for name, value in plan.precision:
+            if name not in plan.families:
+                continue
+            sc = dict(get_family(name, [value]).members())[float(value)]
+            cells += [Cell(at_rayleigh(sc, f), e, v) for f in fractions for v in (None, PRECISION_VARIANT)]
     return cells
 
 
@@ -260,8 +271,14 @@ class WorkPlan:
     repetitions: int = 3
     packing_fractions: tuple[float, ...] = PACKING_FRACTIONS
     seeds: tuple[int, ...] = (1,)
-    packing_engines: tuple[str, ...] = PACKING_ENGINES
+    #: engines of the packing and moduli series (None: every engine that runs periodic packings)
+    packing_engines: tuple[str, ...] | None = None
     moduli: bool = True
+
+    def packers(self, engines: list[str]) -> list[str]:
+        """The engines of ``engines`` that run the packing and moduli series."""
+        periodic = packing_engines(engines)
+        return periodic if self.packing_engines is None else [e for e in engines if e in self.packing_engines]
 
     def __post_init__(self):
         if not self.pair_steps or any(not (isinstance(n, int) and n >= 1) for n in self.pair_steps):
@@ -297,7 +314,7 @@ def packing_work_cells(plan: WorkPlan, engines: list[str]) -> list[Cell]:
     for seed in plan.seeds:
         base = packing_scene("smoke", "55kpa", seed)
         cells += [Cell(at_rayleigh(base, f), e, stage="packing") for f in plan.packing_fractions
-                  for e in engines if e in plan.packing_engines]
+                  for e in plan.packers(engines)]
     return cells
 
 
@@ -313,7 +330,7 @@ def moduli_work_cells(plan: WorkPlan, engines: list[str], packings: list, store:
         path = packing_file(o, store)
         for f in plan.packing_fractions:
             sc = moduli_scene(at_rayleigh(o.scenario, f), path)
-            cells += [Cell(sc, e, stage="moduli", upstream=(o.key,)) for e in engines if e in plan.packing_engines]
+            cells += [Cell(sc, e, stage="moduli", upstream=(o.key,)) for e in plan.packers(engines)]
     return cells
 
 
@@ -355,7 +372,7 @@ SMOKE = StabilityStudy(
     MapPlan(("high-speed", "packing-stiffness"), values={"high-speed": (0.05,), "packing-stiffness": (6.5e10,)},
             refinements=1, precision=()),
     WorkPlan(pair_steps=(4, 16, 64), repetitions=1, packing_fractions=(0.5, 0.25, 0.125),
-             packing_engines=("liggghts",), moduli=False))
+             packing_engines=(REFERENCE,), moduli=False))
 
 STUDY = Study("stability", partial(run, FULL), write,
               "stability maps of the stiff and extreme families, double vs float128, work precision")
