@@ -27,7 +27,7 @@ from demxval.scenarios import library_names, load_scenario, physics, scenario_fr
 from demxval.reports.tolerances import HERTZ_PEAKS, RESTITUTION
 
 GOLDEN = Path(__file__).parent / "golden" / "yade"
-RUNNER_PATH = Path(__file__).parents[1] / "adapters" / "yade" / RUNNER
+RUNNER_PATH = Path(__file__).parents[1] / "adapters" / "yade" / "engine_scripts" / RUNNER
 REGEN = os.environ.get("DEMXVAL_REGEN_GOLDEN") == "1"
 #: closed-form Hertz at dt = T_c/50 (leapfrog; measured 2-3e-4 here)
 HERTZ_RTOL = HERTZ_PEAKS.rel

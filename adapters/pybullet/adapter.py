@@ -1,6 +1,6 @@
 """pybullet adapter: Bullet's soft-constraint contacts as an approximated, linear and implicit DEM.
 
-The run is a fixed script (``pybullet_runner.py`` beside this module) started in its own Python
+The run is a fixed script (``engine_scripts/pybullet_runner.py`` beside this module) started in its own Python
 process, so a crash in Bullet cannot take the harness down. It reads the scene as data
 (``scenario.json``, the canonical JSON) and the engine parameters this module maps
 (``settings.json``); no user string ever reaches code. Every formula is in the pybullet section
@@ -246,7 +246,7 @@ class PybulletAdapter(Adapter):
 # ----------------------------------------------------------------------------- settings
 def runner_source() -> str:
     """Text of the fixed runner script shipped with the package."""
-    return (resources.files(__package__) / RUNNER).read_text()
+    return (resources.files(__package__) / "engine_scripts" / RUNNER).read_text()
 
 
 def impact_velocity(sc: Scenario) -> float:

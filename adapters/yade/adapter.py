@@ -4,7 +4,7 @@ The adapter never starts ``/usr/bin/yade``: that launcher always opens a TCP Pyt
 XML-RPC server on 0.0.0.0. The engine command is a Python interpreter that can import the yade
 module (``$DEMXVAL_YADE_PYTHON``, default ``/usr/bin/python3``); run that way YADE opens no
 socket (tests/test_yade.py checks it under strace). The job's files are the runner
-(``yade_runner.py`` beside this module, the same for every scene), ``scenario.json`` (the scene's
+(``engine_scripts/yade_runner.py`` beside this module, the same for every scene), ``scenario.json`` (the scene's
 canonical JSON) and ``settings.json`` (the YADE parameters mapped here, see
 :func:`yade_settings`); no user string ever becomes code.
 
@@ -165,7 +165,7 @@ CAPABILITIES = {
 
 def runner_text() -> str:
     """The fixed runner script, as shipped in the package."""
-    return (resources.files(__package__) / RUNNER).read_text()
+    return (resources.files(__package__) / "engine_scripts" / RUNNER).read_text()
 
 
 # ------------------------------------------------------------------------------- settings
