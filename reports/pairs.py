@@ -341,8 +341,8 @@ def _force_plots(outcomes, runs, curves, refs) -> str:
         ref = refs.get(first.content_hash())
         theory = ({"t": ref.history.t, "delta": ref.history.delta, "force": ref.history.force} if ref is not None
                   else {"t": np.array([0.0, 1e-30]), "delta": np.full(2, np.nan), "force": np.full(2, np.nan)})
-        refs = reference_engines(finest)
-        order = refs + [e for e in finest if e not in refs]
+        yardsticks = reference_engines(finest)
+        order = yardsticks + [e for e in finest if e not in yardsticks]
         out.append(html.figure(plots.force_histories(first.meta.name, {e: curves[finest[e]] for e in order}, theory)))
     return "".join(out) or "<p>No engine produced a force history.</p>"
 

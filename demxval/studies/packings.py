@@ -4,7 +4,7 @@
 for (pybullet shows as unsupported: periodic scenes), and the walled-box variant of the cell
 (``oedo-box-smoke-55kpa``: rigid side walls, which pybullet runs too; smoke size, seed 1, since
 pybullet takes 8-17 min for it and cannot do the ci box in useful time, docs/protocols.md); then,
-per stress, the periodic packing LIGGGHTS made from seed 1 (the fastest engine; another engine's if
+per stress, the periodic packing LIGGGHTS made from seed 1 (the reference engine, first of :func:`shared_packers`; another engine's if
 LIGGGHTS has none) is loaded by every engine and probed for its moduli. ``packings-smoke``: the
 periodic cell at smoke size, 55 kPa, one seed (part of the default report, hence no box).
 ``packings-paper``: the paper's size (4100 beads, 1 cm cross-section) at the two stresses the paper
