@@ -20,9 +20,12 @@ GOLDEN = Path(__file__).parent / "golden" / "pybullet"
 REGEN = os.environ.get("DEMXVAL_REGEN_GOLDEN") == "1"
 
 # Tolerances, each stated once.
-#: golden settings against freshly mapped ones: closed-form formulas plus a small NNLS fit whose
-#: last bits may move with the BLAS build; any real mapping change is >= 1e-6.
-GOLDEN_RTOL = 1e-12
+#: golden settings against freshly mapped ones: closed-form formulas plus a small least-squares fit
+#: (mapping.pybullet_per_body_values) whose round-off is cond(A) eps: the phantom weight (1e-6)
+#: makes cond(A) up to 6.8e5 in the library's scenes, so 1.5e-10 relative, and the fit moves by
+#: 3e-12 .. 6e-12 between numpy/BLAS builds (measured: numpy 2.4.6 against the files' build). 1e-8
+#: is ~70x that bound and 100x below the smallest real mapping change (>= 1e-6).
+GOLDEN_RTOL = 1e-8
 #: engine force against m dv/dt, relative to F_max: the same impulse seen twice, apart only by the
 #: rounding of a velocity difference (|v| eps / |dv| ~ 1e-13; measured 7e-15).
 ROUNDOFF_TOL = 1e-9
