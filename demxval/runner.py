@@ -306,8 +306,11 @@ def _upstream_complete(store: RunStore, key: str) -> bool:
 
 def parallelism(engine: str) -> str | None:
     """How ``engine`` uses more than one core (its adapter's :attr:`~demxval.adapters.base.Adapter.parallelism`:
-    "mpi", "openmp" or None for one core)."""
-    return get_adapter(engine).parallelism
+    "mpi", "openmp" or None for one core; None for an engine whose adapter is unknown or unimportable)."""
+    try:
+        return get_adapter(engine).parallelism
+    except (ValueError, ImportError):
+        return None
 
 
 def run_cores(engine: str, requested: int) -> int:
