@@ -239,7 +239,8 @@ def test_bad_interpreter_run_is_failed_not_an_exception(adapter, tmp_path):
 
 def test_runner_refuses_python_sockets(tmp_path):
     """The runner's audit hook makes a Python-level network socket raise (subprocess: hooks stay)."""
-    code = (f"import runpy, sys; sys.path.insert(0, {str(RUNNER_PATH.parent)!r}); "  # stage_rules beside it
+    rules = RUNNER_PATH.parents[2] / "engine_scripts"  # stage_rules.py, copied beside the runner in a job
+    code = (f"import runpy, sys; sys.path.insert(0, {str(rules)!r}); "
             f"m = runpy.run_path({str(RUNNER_PATH)!r}); m['forbid_network'](); "
             "import socket; socket.socket(socket.AF_INET, socket.SOCK_STREAM)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
