@@ -576,6 +576,7 @@ class NormalModes:
     imbalance: dict
     assembly_seconds: float
     solve_seconds: float
+    f_max: float = math.nan
     vectors: np.ndarray = field(repr=False, default=None)
     free: np.ndarray = field(repr=False, default=None)
     network: Network = field(repr=False, default=None)
@@ -658,7 +659,27 @@ def _solve(K: sp.csc_matrix, m: np.ndarray, f_max: float, dense_limit: int, batc
     return lam[keep], v[:, keep]
 
 
-def normal_modes(packing, model: ContactModel, f_max: float = 60e3, servo: str = "free", n_layers: int | None = None,
+#: the automatic ``f_max``: this many times the static estimate of f(5 lambda/4) (:func:`column_estimate`),
+#: room for a 5 lambda/4 that the servo's impedance and the packing's disorder move up by up to 30 %
+AUTO_FMAX = 1.3
+
+
+def column_estimate(net: Network) -> float:
+    """``f(lambda/4)`` [Hz] of the ideal column with the network's static axial stiffness.
+
+    With both walls held, the force on the drive wall per unit drive displacement is
+    ``k_s = K_dd + K_df u_s`` (``K_ff u_s = -K_fd``); a uniform column has ``k_s = M A / L`` and
+    mass ``m = rho A L``, so ``c / L = sqrt(k_s / m)`` and ``f(lambda/4) = c / (4 L) = sqrt(k_s / m) / 4``.
+    """
+    bead = (6 * net.bearing[:, None] + np.arange(6)).ravel()
+    kff = net.K[bead][:, bead].tocsc()
+    kfd = net.K[bead][:, [net.drive_dof]].toarray()
+    us = -_static(kff, net.M[bead], kfd, 1e4).ravel()
+    ks = float(net.K[net.drive_dof, net.drive_dof] + kfd.ravel() @ us)
+    return math.sqrt(max(ks, 0.0) / float(net.M[bead][AXIS::6].sum())) / 4.0
+
+
+def normal_modes(packing, model: ContactModel, f_max: float | None = None, servo: str = "free", n_layers: int | None = None,
                  edges=None, geometric: bool = False, dense_limit: int = 1500, batch: int = 200,
                  check_rest: bool = True, net: Network | None = None,
                  min_beads: int = MIN_LAYER_BEADS) -> NormalModes:
@@ -670,8 +691,9 @@ def normal_modes(packing, model: ContactModel, f_max: float = 60e3, servo: str =
         At rest (else :class:`NotAtRestError`), walls ``model.drive`` and ``model.servo_wall`` normal to y.
     model : ContactModel
         :func:`contact_model` of the scene.
-    f_max : float
-        Highest frequency solved for [Hz].
+    f_max : float, optional
+        Highest frequency solved for [Hz]; default :data:`AUTO_FMAX` x 5 x :func:`column_estimate`
+        (the modes up to a little above 5 lambda/4, no more: the cost grows as f_max^3).
     servo : {"free", "fixed"}
         The servo wall's undamped limit (module docstring); the dashpot is :func:`predicted_h1`'s.
     n_layers, edges, min_beads
@@ -688,9 +710,10 @@ def normal_modes(packing, model: ContactModel, f_max: float = 60e3, servo: str =
     """
     if servo not in ("free", "fixed"):
         raise NetworkError(f"servo = {servo!r}: allowed 'free' or 'fixed' (the dashpot is predicted_h1's)")
-    if not f_max > 0:
+    if f_max is not None and not f_max > 0:
         raise NetworkError(f"f_max = {f_max!r}: must be > 0 Hz")
     net = net or network(packing, model, geometric, check_rest)
+    f_max = f_max or AUTO_FMAX * 5 * column_estimate(net)
     edges = layer_edges(packing, model, net.bearing, n_layers, edges, min_beads)
     t0 = time.perf_counter()
     free, K, m = _reduced(net, servo)
@@ -725,7 +748,7 @@ def normal_modes(packing, model: ContactModel, f_max: float = 60e3, servo: str =
     shapes = shapes * (sign / scale)[:, None]
     return NormalModes(freq, shapes, edges, axial_part, eff, macs, axial, servo, K.shape[0], int(zero.sum()),
                        net.rattlers, len(net.bearing), net.geometric_ratio, net.imbalance, net.assembly_seconds, solve,
-                       v, free, net)
+                       f_max, v, free, net)
 
 
 def _static_drive(net: Network, free: np.ndarray, K: sp.csc_matrix, f_ref: float) -> np.ndarray:
@@ -776,20 +799,29 @@ class PredictedH1:
 
 def predicted_h1(packing, model: ContactModel, frequencies, servo: str = "dashpot", n_layers: int | None = None,
                  edges=None, f_max: float | None = None, geometric: bool = False, dense_limit: int = 1500,
-                 batch: int = 200, net: Network | None = None, min_beads: int = MIN_LAYER_BEADS) -> PredictedH1:
+                 batch: int = 200, net: Network | None = None, min_beads: int = MIN_LAYER_BEADS,
+                 coupled_damping: bool = False, modes: "NormalModes | None" = None) -> PredictedH1:
     """H1 of each layer's axial displacement (and of the drive wall's force) against the drive's.
 
     Component-mode synthesis (Craig-Bampton; derivation): write the beads' dofs
     ``u = Phi eta + psi_w u_w + psi_d u_d`` with ``Phi`` the mass-normalised modes with both walls
-    held (up to ``f_max``, default 2.5 x the highest requested frequency) and ``psi_w``, ``psi_d``
+    held (up to ``f_max``, default 1.5 x the highest requested frequency) and ``psi_w``, ``psi_d``
     the static responses to a unit displacement of the servo plate and of the drive wall
     (``K_ff psi = -K_f.``). With ``T`` that basis over (beads, plate, drive), the reduced
     ``K_r = T^T K T``, ``M_r = T^T M T``, ``C_r = T^T C T + c_w e_w e_w^T`` (the servo's dashpot
     ``c_w = A/g`` on the plate; ``servo="free"``: no dashpot; ``"fixed"``: plate held) are exact
-    for the static part and for every retained mode; the truncated modes lie above ``f_max``. At
-    each ``omega``, with ``u_d = 1`` prescribed, ``(K_r - omega^2 M_r + i omega C_r)_aa a =
-    -(K_r - omega^2 M_r + i omega C_r)_ad`` for ``a = (eta, u_w)``; a layer's displacement is
-    ``L T (a, 1)``, the drive wall's force ``-(row d of the dynamic matrix) . (a, 1)`` (reaction).
+    for the static part and for every retained mode; the truncated modes lie above ``f_max``.
+    ``K_r``'s modal block is ``diag(omega_n^2)`` and ``M_r``'s the identity (``Phi`` is
+    ``K_ff``-orthogonal to the ``psi``, so ``K_r`` couples the modes to nothing), so at each
+    ``omega``, with ``u_d = 1`` prescribed and ``D = K_r - omega^2 M_r + i omega C_r``, the unknowns
+    ``a = (eta, u_w)`` solve ``D_aa a = -D_ad``. ``coupled_damping=False`` (the default, classical
+    modal superposition) keeps only the diagonal of ``Phi^T C Phi`` (modal damping ratios
+    ``zeta_n = (Phi^T C Phi)_nn / (2 omega_n)``; the off-diagonal terms are second order in the
+    light contact damping, beta = 0.016): ``D_aa`` is then diagonal plus one bordered row and column
+    (the plate), solved in O(modes) per frequency by its Schur complement. A layer's displacement is
+    ``L T (a, 1)``, the drive wall's force ``-(row d of D) . (a, 1)`` (the reaction on the wall).
+    ``modes``: a :func:`normal_modes` result with ``servo="fixed"`` (both walls held: exactly
+    ``Phi``) to reuse instead of solving again; its network and range are then used.
     """
     t0 = time.perf_counter()
     if servo not in ("free", "fixed", "dashpot"):
@@ -797,52 +829,66 @@ def predicted_h1(packing, model: ContactModel, frequencies, servo: str = "dashpo
     freqs = np.asarray(frequencies, float)
     if freqs.ndim != 1 or not len(freqs) or np.any(~np.isfinite(freqs)) or np.any(freqs < 0):
         raise NetworkError("frequencies must be a non-empty list of finite frequencies >= 0 Hz")
-    net = net or network(packing, model, geometric)
+    if modes is not None and modes.servo != "fixed":
+        raise NetworkError(f"modes has servo = {modes.servo!r}: the basis must be the modes with both walls held "
+                           "(normal_modes(..., servo='fixed'))")
+    net = modes.network if modes is not None else (net or network(packing, model, geometric))
     edges = layer_edges(packing, model, net.bearing, n_layers, edges, min_beads)
-    f_max = f_max or 2.5 * float(freqs.max())
     bead = (6 * net.bearing[:, None] + np.arange(6)).ravel()
-    K = net.K
-    kff = K[bead][:, bead].tocsc()
-    lam, phi = _solve(kff, net.M[bead], f_max, dense_limit, batch)
-    nz = lam > (2 * math.pi * 1e-4 * f_max) ** 2
-    lam, phi = lam[nz], phi[:, nz]
-    bdofs = [net.servo_dof, net.drive_dof]
-    kfb = K[bead][:, bdofs].toarray()
-    psi = -_static(kff, net.M[bead], kfb, f_max)
-    # T over (bead dofs, w, d) -> (eta, w, d)
-    nm = phi.shape[1]
-    T_beads = np.hstack([phi, psi])                                 # (nf, nm + 2)
+    kff = net.K[bead][:, bead].tocsc()
     m = net.M[bead]
+    if modes is not None:
+        f_max, phi = modes.f_max, modes.vectors
+    else:
+        f_max = f_max or 1.5 * float(freqs.max())
+        lam, phi = _solve(kff, m, f_max, dense_limit, batch)
+        phi = phi[:, lam > (2 * math.pi * 1e-4 * f_max) ** 2]
+    bdofs = [net.servo_dof, net.drive_dof]
+    psi = -_static(kff, m, net.K[bead][:, bdofs].toarray(), f_max)
+    nm = phi.shape[1]
+    tb = np.hstack([phi, psi])                                         # beads' part of T: (nf, nm + 2)
     dofs = np.concatenate([bead, bdofs])
+    T = np.vstack([tb, np.hstack([np.zeros((2, nm)), np.eye(2)])])
 
     def reduce(A):
         a = A[dofs][:, dofs]
-        T = sp.vstack([sp.csr_matrix(T_beads), sp.hstack([sp.csr_matrix((2, nm)), sp.identity(2)])]).tocsr()
-        return (T.T @ (a @ T)).toarray() if sp.issparse(a) else T.T @ a @ T
+        return T.T @ (a @ T)
 
-    Kr = reduce(K)
-    Mr = T_beads.T @ (m[:, None] * T_beads)
-    Cr = reduce(net.C)
+    Kr, Cr = reduce(net.K), reduce(net.C)
+    Mr = tb.T @ (m[:, None] * tb)
     dash = model.servo_dashpot if servo == "dashpot" else 0.0
     Cr[nm, nm] += dash
-    Lop = layer_operator(packing, net.bearing, edges, bead)
-    LT = Lop @ T_beads
-    a_idx = list(range(nm)) + ([] if servo == "fixed" else [nm])
+    LT = layer_operator(packing, net.bearing, edges, bead) @ tb
+    w = 2 * math.pi * freqs
+    # D = Kr - w^2 Mr + i w Cr, per frequency; the modal block's K and M are diag(lam) and I
+    if not coupled_damping:
+        cm = np.diag(Cr)[:nm].copy()
+        Cr[:nm, :nm] = np.diag(cm)
     d = nm + 1
-    layers = np.empty((len(freqs), Lop.shape[0]), complex)
-    force = np.empty(len(freqs), complex)
-    plate = np.zeros(len(freqs), complex)
-    for k, f in enumerate(freqs):
-        w = 2 * math.pi * f
-        D = Kr - w**2 * Mr + 1j * w * Cr
-        q = np.zeros(nm + 2, complex)
-        q[d] = 1.0
-        q[a_idx] = np.linalg.solve(D[np.ix_(a_idx, a_idx)], -D[a_idx, d])
-        layers[k] = LT @ q
-        force[k] = -(D[d] @ q)
-        plate[k] = q[nm]
+    q = np.zeros((len(freqs), nm + 2), complex)
+    q[:, d] = 1.0
+    for k, wk in enumerate(w):
+        D = Kr - wk**2 * Mr + 1j * wk * Cr
+        a = list(range(nm)) + ([] if servo == "fixed" else [nm])
+        if coupled_damping:
+            q[k, a] = np.linalg.solve(D[np.ix_(a, a)], -D[a, d])
+        else:
+            q[k, a] = _bordered_solve(np.diag(D)[:nm], D[:nm, nm], D[nm, :nm], D[nm, nm], -D[:nm, d], -D[nm, d],
+                                      servo == "fixed")
+    layers = q @ LT.T
+    Dd = [(Kr[d] - wk**2 * Mr[d] + 1j * wk * Cr[d]) for wk in w]
+    force = -np.einsum("kj,kj->k", np.array(Dd), q)
     beta = physics.beta_from_restitution(model.restitution) if model.restitution is not None else 0.0
-    return PredictedH1(freqs, layers, force, plate, edges, nm, dash, beta, time.perf_counter() - t0)
+    return PredictedH1(freqs, layers, force, q[:, nm], edges, nm, dash, beta, time.perf_counter() - t0)
+
+
+def _bordered_solve(diag, col, row, corner, rhs, rhs_w, fixed: bool) -> np.ndarray:
+    """Solve ``[[diag(g), c], [r^T, s]] (x, y) = (b, b_w)`` by the Schur complement (only ``x`` if ``fixed``)."""
+    if fixed:
+        return rhs / diag
+    gi_b, gi_c = rhs / diag, col / diag
+    y = (rhs_w - row @ gi_b) / (corner - row @ gi_c)
+    return np.concatenate([gi_b - gi_c * y, [y]])
 
 
 def h1_peaks(frequency: np.ndarray, h: np.ndarray) -> np.ndarray:

@@ -179,7 +179,8 @@ def test_predicted_h1_matches_direct_solve():
     net = nw.network(pk, m, check_rest=False)
     top = pk.walls[1]["point"][1]
     f = np.array([1e3, 2e4, 5.3e4, 9e4])
-    h = nw.predicted_h1(pk, m, f, servo="dashpot", edges=[0, top / 2, top], f_max=1e8, net=net, min_beads=1)
+    h = nw.predicted_h1(pk, m, f, servo="dashpot", edges=[0, top / 2, top], f_max=1e8, net=net, min_beads=1,
+                        coupled_damping=True)
     bead = (6 * net.bearing[:, None] + np.arange(6)).ravel()
     a = np.concatenate([bead, [net.servo_dof]])
     K, C = net.K.toarray(), net.C.toarray()
@@ -192,6 +193,20 @@ def test_predicted_h1_matches_direct_solve():
         u = np.linalg.solve(D[np.ix_(a, a)], -D[a, net.drive_dof])
         np.testing.assert_allclose(h.layers[k], L @ u[:-1], rtol=1e-7, atol=1e-12)
         assert h.servo[k] == pytest.approx(u[-1], rel=1e-7)
+
+
+def test_modal_damping_is_exact_without_contact_damping():
+    """With the dashpot as the only damping (no contact damping, no drag) the diagonal modal damping
+    path is exact: the dashpot sits on the plate dof, which the reduction keeps."""
+    pk = chain(5, 1e-7)
+    m = model(servo_gain=2e-5, area=1.6e-5)
+    net = nw.network(pk, m, check_rest=False)
+    top = pk.walls[1]["point"][1]
+    f = np.array([1e3, 2e4, 5.3e4, 9e4])
+    kw = dict(servo="dashpot", edges=[0, top / 2, top], f_max=1e8, net=net, min_beads=1)
+    full, diag = nw.predicted_h1(pk, m, f, coupled_damping=True, **kw), nw.predicted_h1(pk, m, f, **kw)
+    np.testing.assert_allclose(diag.layers, full.layers, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(diag.drive_force, full.drive_force, rtol=1e-9)
 
 
 # ============================================================================ bad input
