@@ -77,6 +77,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..scenarios import physics
@@ -489,7 +490,7 @@ def _attached(c: Contacts, nb: int, keep: np.ndarray, drive: int, servo: int, mo
     nw = len(c.wall_names)
     node_j = np.where(c.j >= 0, c.j, nb + (-1 - c.j))
     g = sp.coo_matrix((np.ones(len(c)), (c.i, node_j)), shape=(nb + nw, nb + nw))
-    _, lab = sp.csgraph.connected_components(g, directed=False)
+    _, lab = connected_components(g, directed=False)
     if lab[nb + drive] != lab[nb + servo]:
         raise DisconnectedError(f"the contact network does not join wall {model.drive!r} to wall {model.servo_wall!r} "
                                 f"({int(keep.sum())} load-bearing beads): no load path between the walls")
@@ -578,6 +579,7 @@ class NormalModes:
     solve_seconds: float
     f_max: float = math.nan
     vectors: np.ndarray = field(repr=False, default=None)
+    zero_vectors: np.ndarray = field(repr=False, default=None)
     free: np.ndarray = field(repr=False, default=None)
     network: Network = field(repr=False, default=None)
 
@@ -641,22 +643,53 @@ def _solve(K: sp.csc_matrix, m: np.ndarray, f_max: float, dense_limit: int, batc
         lam, v = scipy.linalg.eigh(a, subset_by_value=(-np.inf, w_max), driver="evr")
         return lam, v * s[:, None]
     Msp = sp.diags(m).tocsc()
-    lams, vecs, sigma = [], [], -0.01 * w_max
+    lams, vecs, sigma, top, retries = [], [], -0.01 * w_max, -np.inf, 0
+    tol = 1e-10 * w_max  # eigenvalues closer than this to the last window's top count as found there
     while True:
         k = min(batch, n - 2)
         lam, v = spla.eigsh(K, k=k, M=Msp, sigma=sigma, which="LM")
         order = np.argsort(lam)
         lam, v = lam[order], v[:, order]
-        new = lam > (lams[-1][-1] * (1 + 1e-9) if lams else -np.inf)
+        if np.isfinite(top) and lam[0] > top + tol:
+            # the window does not reach down to what the last one kept: modes in between would be
+            # missed; centre it lower and solve again
+            retries += 1
+            if retries > 20:
+                raise NetworkError(f"the shift-invert windows do not join above {top:.4g} (rad/s)^2")
+            sigma = 0.5 * (sigma + top)
+            continue
+        last = lam[-1] >= w_max or k < batch
+        # the window's upper edge may hold only part of a degenerate cluster: keep its lower 90 %
+        # (all of it in the last window), and let the next window, centred above, take the rest
+        safe = len(lam) if last else _cluster_cut(lam, int(0.9 * len(lam)), tol)
+        if safe == 0:  # one degenerate cluster fills the window (a lattice's zero modes): widen it
+            if batch >= n - 2:
+                raise NetworkError(f"a degenerate cluster of more than {batch} modes fills every window")
+            batch = min(2 * batch, n - 2)
+            continue
+        above = lam > top + tol if np.isfinite(top) else np.ones(len(lam), bool)
+        if not above.any():
+            break  # nothing above what is found: the spectrum is exhausted
+        new = above & (np.arange(len(lam)) < safe)
+        if not new.any():
+            new = above
         lams.append(lam[new]), vecs.append(v[:, new])
-        if lam[-1] >= w_max or k < batch:
+        if last:
             break
-        sigma = lam[-1] * 1.02  # the next window centred just above this one's top (overlap removed above)
+        top = float(lam[new].max())
+        sigma = top + 0.3 * (lam[-1] - lam[0])
     lam, v = np.concatenate(lams), np.hstack(vecs)
-    lam, idx = np.unique(lam, return_index=True)
-    v = v[:, idx]
     keep = lam <= w_max
     return lam[keep], v[:, keep]
+
+
+def _cluster_cut(lam: np.ndarray, at: int, tol: float) -> int:
+    """The largest ``k <= at`` with a gap between ``lam[k-1]`` and ``lam[k]`` (a degenerate cluster is
+    never split between windows); 0 if there is none."""
+    k = at
+    while k > 0 and lam[k] - lam[k - 1] <= max(tol, 1e-8 * abs(lam[k])):
+        k -= 1
+    return k
 
 
 #: the automatic ``f_max``: this many times the static estimate of f(5 lambda/4) (:func:`column_estimate`),
@@ -720,7 +753,7 @@ def normal_modes(packing, model: ContactModel, f_max: float | None = None, servo
     lam, v = _solve(K, m, f_max, dense_limit, batch)
     solve = time.perf_counter() - t0
     zero = lam < (2 * math.pi * 1e-4 * f_max) ** 2
-    lam, v = lam[~zero], v[:, ~zero]
+    lam, v, z = lam[~zero], v[:, ~zero], v[:, zero]
     freq = np.sqrt(lam) / (2 * math.pi)
     ax = m[:, None] * v**2
     axial_part = ax[AXIS::6].sum(axis=0) / ax.sum(axis=0)
@@ -748,7 +781,7 @@ def normal_modes(packing, model: ContactModel, f_max: float | None = None, servo
     shapes = shapes * (sign / scale)[:, None]
     return NormalModes(freq, shapes, edges, axial_part, eff, macs, axial, servo, K.shape[0], int(zero.sum()),
                        net.rattlers, len(net.bearing), net.geometric_ratio, net.imbalance, net.assembly_seconds, solve,
-                       f_max, v, free, net)
+                       f_max, v, z, free, net)
 
 
 def _static_drive(net: Network, free: np.ndarray, K: sp.csc_matrix, f_ref: float) -> np.ndarray:
@@ -762,10 +795,12 @@ def _static(K: sp.spmatrix, m: np.ndarray, rhs: np.ndarray, f_ref: float) -> np.
     """``K^-1 rhs`` where ``K`` has zero modes (free spins): solved as ``(K + eps M) x = rhs``.
 
     A zero mode ``z`` strains no contact, so no wall contact either: ``z^T rhs = 0`` and it takes no
-    part in the answer; ``eps = (2 pi 1e-6 f_ref)^2`` leaves the rest within ``eps / omega_1^2``
-    (~1e-12 relative) of the exact static response.
+    part in the exact answer; ``eps = (2 pi 1e-4 f_ref)^2`` leaves the rest within
+    ``eps / omega_1^2`` (~1e-7 relative) of the exact static response, but multiplies the round-off
+    of ``z^T rhs`` by ``1 / (eps m)``: callers that need the static shape itself project the zero
+    modes out (:func:`predicted_h1`); ``Gamma_n`` and the wall's stiffness are blind to them.
     """
-    eps = (2 * math.pi * 1e-6 * max(f_ref, 1.0)) ** 2
+    eps = (2 * math.pi * 1e-4 * max(f_ref, 1.0)) ** 2
     lu = spla.splu((K + sp.diags(eps * m)).tocsc())
     return lu.solve(np.asarray(rhs, float))
 
@@ -838,13 +873,17 @@ def predicted_h1(packing, model: ContactModel, frequencies, servo: str = "dashpo
     kff = net.K[bead][:, bead].tocsc()
     m = net.M[bead]
     if modes is not None:
-        f_max, phi = modes.f_max, modes.vectors
+        f_max, phi, zero = modes.f_max, modes.vectors, modes.zero_vectors
     else:
         f_max = f_max or 1.5 * float(freqs.max())
         lam, phi = _solve(kff, m, f_max, dense_limit, batch)
-        phi = phi[:, lam > (2 * math.pi * 1e-4 * f_max) ** 2]
+        nz = lam > (2 * math.pi * 1e-4 * f_max) ** 2
+        phi, zero = phi[:, nz], phi[:, ~nz]
     bdofs = [net.servo_dof, net.drive_dof]
     psi = -_static(kff, m, net.K[bead][:, bdofs].toarray(), f_max)
+    # the zero modes (free spins) carry no load but (K + eps M)^-1 amplifies round-off along them by
+    # 1/eps: project them out (M-orthogonally; the modes are M-orthonormal)
+    psi -= zero @ (zero.T @ (m[:, None] * psi))
     nm = phi.shape[1]
     tb = np.hstack([phi, psi])                                         # beads' part of T: (nf, nm + 2)
     dofs = np.concatenate([bead, bdofs])

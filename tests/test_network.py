@@ -245,3 +245,30 @@ def test_unknown_servo_and_wall_are_refused():
         nw.normal_modes(pk, model(), servo="springy", check_rest=False)
     with pytest.raises(nw.NetworkError, match="no wall 'lid'"):
         nw.network(pk, model(drive="lid"), check_rest=False)
+
+
+@pytest.mark.parametrize("dense_limit", [0, 100000])
+def test_h1_quasi_static_limit_moves_the_column_rigidly(dense_limit):
+    """With the servo plate free, a slow drive carries the whole column along: every layer's H1 -> 1
+    (to (f / f_1)^2), on both solver paths; the lattice's free spins must not leak into the static
+    modes (they did once: a 1/eps amplification of round-off along the zero modes)."""
+    pk = chain(12, 1e-7)
+    m = model()
+    net = nw.network(pk, m, check_rest=False)
+    fixed = nw.normal_modes(pk, m, servo="fixed", n_layers=3, net=net, f_max=1e6, dense_limit=dense_limit,
+                            batch=30, min_beads=1)
+    assert fixed.zero_modes > 0  # spins about the chain's axis, rolling mechanisms across it
+    h = nw.predicted_h1(pk, m, [1.0], servo="free", n_layers=3, modes=fixed, min_beads=1)
+    np.testing.assert_allclose(h.layers[0], 1.0, rtol=1e-6)
+
+
+def test_shift_invert_windows_find_what_dense_finds():
+    """The windowed shift-invert path (large packings) returns the dense path's non-zero modes, degenerate
+    pairs (a straight chain's x and z bending) and a zero-mode cluster larger than a window included."""
+    pk = chain(12, 1e-7)
+    m = model()
+    net = nw.network(pk, m, check_rest=False)
+    kw = dict(servo="fixed", n_layers=1, net=net, f_max=1e6, min_beads=1)
+    dense, windows = nw.normal_modes(pk, m, **kw), nw.normal_modes(pk, m, dense_limit=0, batch=30, **kw)
+    assert len(dense.frequencies) == len(windows.frequencies) == 72 - dense.zero_modes
+    np.testing.assert_allclose(windows.frequencies, dense.frequencies, rtol=1e-9)
