@@ -114,43 +114,68 @@ def richardson(coarse: float, fine: float, order: float, ratio: float = 2.0) -> 
     return fine + (fine - coarse) / k, abs(fine - coarse) / k
 
 
+#: how close (relative) two timesteps must be to count as the same dt of a series: far above the
+#: round-off of a dt computed as a fraction of a contact time (~1e-16), far below any real refinement
+DT_MATCH = 1e-6
+
+
+def same_dt(a: float, b: float, rtol: float = DT_MATCH) -> bool:
+    """Are two timesteps the same step of a series? Relative only: a timestep of 1e-9 s is not 0.
+
+    (``np.isclose``'s default ``atol = 1e-8`` made every dt below ~2e-8 s "equal" to its own half.)
+    """
+    return abs(a - b) <= rtol * max(abs(a), abs(b))
+
+
+def _run_at(by: dict, target: float) -> float | None:
+    """The dt of the series that is ``target`` (None if none)."""
+    return next((k for k in by if same_dt(k, target)), None)
+
+
 def dt_convergence(dts, values, tolerance: float, ratio: float = 2.0) -> list[dict]:
-    """Is a metric converged in the timestep, at each dt of a series of halvings?
+    """Is a metric converged in the timestep, at each dt of a series of refinements by ``ratio``?
 
     At dt, with the result at dt / ``ratio`` in the series: the change
     ``|m(dt) - m(dt/ratio)| / |m(dt/ratio)|`` within ``tolerance`` ("dt/2"). At the finest dt, from
     the two coarser ones: the observed order ``p = log(|m(4dt) - m(2dt)| / |m(2dt) - m(dt)|) / log(ratio)``
     and Richardson's estimate of m(dt)'s own error, ``|m(dt) - m(2dt)| / (ratio^p - 1)``, within
     ``tolerance`` ("richardson"); without three points, or with no positive order, it is unknown.
+    Timesteps are matched relatively (:func:`same_dt`), so the answer does not depend on the unit
+    or the size of dt, and a run is never its own finer run.
 
     Returns
     -------
     list of dict
         Per dt (in the given order): ``dt``, ``converged`` (True, False or None: unknown),
-        ``error_estimate`` (relative), ``how``.
+        ``error_estimate`` (relative), ``how``, ``against`` (the other timesteps of the series the
+        verdict rests on: the finer one, or the two coarser ones of a Richardson triple; empty when unknown).
     """
+    if not ratio > 1:
+        raise ValueError(f"a refinement ratio must be > 1, got {ratio!r}")
     dts, values = np.asarray(dts, float), np.asarray(values, float)
     by = {float(d): float(v) for d, v in zip(dts, values)}
-    out = []
-    for d in dts:
-        d = float(d)
-        finer = next((by[k] for k in by if np.isclose(k, d / ratio, rtol=1e-6)), None)
-        if finer is not None:
-            est = abs(by[d] - finer) / abs(finer) if finer else float("nan")
-            out.append({"dt": d, "converged": bool(est <= tolerance), "error_estimate": est, "how": "dt/2"})
-            continue
-        c1 = next((by[k] for k in by if np.isclose(k, d * ratio, rtol=1e-6)), None)
-        c2 = next((by[k] for k in by if np.isclose(k, d * ratio**2, rtol=1e-6)), None)
-        if c1 is None or c2 is None or by[d] - c1 == 0.0 or c2 - c1 == 0.0:
-            out.append({"dt": d, "converged": None, "error_estimate": float("nan"), "how": "unknown"})
-            continue
-        p = float(np.log(abs(c2 - c1) / abs(c1 - by[d])) / np.log(ratio))
-        if not p > 0:
-            out.append({"dt": d, "converged": False, "error_estimate": float("nan"),
-                        "how": f"richardson: no convergence (observed order {p:.2f})"})
-            continue
-        _, err = richardson(c1, by[d], p, ratio)
-        est = err / abs(by[d]) if by[d] else float("nan")
-        out.append({"dt": d, "converged": bool(est <= tolerance), "error_estimate": est,
-                    "how": f"richardson (observed order {p:.2f})"})
-    return out
+    return [_one_dt(by, float(d), tolerance, ratio) for d in dts]
+
+
+def _one_dt(by: dict, d: float, tolerance: float, ratio: float) -> dict:
+    finer = _run_at(by, d / ratio)
+    if finer is not None:
+        f = by[finer]
+        est = abs(by[d] - f) / abs(f) if f else float("nan")
+        return {"dt": d, "converged": bool(est <= tolerance), "error_estimate": est, "how": f"dt/{ratio:g}",
+                "against": (finer,)}
+    k1, k2 = _run_at(by, d * ratio), _run_at(by, d * ratio**2)
+    unknown = {"dt": d, "converged": None, "error_estimate": float("nan"), "how": "unknown", "against": ()}
+    if k1 is None or k2 is None:
+        return unknown
+    c1, c2 = by[k1], by[k2]
+    if by[d] - c1 == 0.0 or c2 - c1 == 0.0:
+        return unknown
+    p = float(np.log(abs(c2 - c1) / abs(c1 - by[d])) / np.log(ratio))
+    if not p > 0:
+        return {"dt": d, "converged": False, "error_estimate": float("nan"),
+                "how": f"richardson: no convergence (observed order {p:.2f})", "against": (k1, k2)}
+    _, err = richardson(c1, by[d], p, ratio)
+    est = err / abs(by[d]) if by[d] else float("nan")
+    return {"dt": d, "converged": bool(est <= tolerance), "error_estimate": est,
+            "how": f"richardson (observed order {p:.2f})", "against": (k1, k2)}
