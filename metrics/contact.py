@@ -17,6 +17,7 @@ finite differences of the samples. These cover the measurement, not the engine.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -643,6 +644,21 @@ def reference_scene(scenario: Scenario, rtol: float = RTOL) -> str:
     for scenes that differ only in timestep, duration, probes or name."""
     data = scenario.model_dump(mode="json", include=set(REFERENCE_SECTIONS))
     return json.dumps({"scene": data, "rtol": rtol}, sort_keys=True, separators=(",", ":"))
+
+
+#: what makes two scenes one timestep series: the physical scene (:data:`REFERENCE_SECTIONS`) and its
+#: stages; not the name, the family tag, the timestep, the run's length or the probes
+SERIES_SECTIONS = REFERENCE_SECTIONS + ("stages",)
+
+
+def timestep_series(scenario: Scenario) -> str:
+    """The key of a scene's timestep series: equal for the same physical scene at any dt, however the
+    runs came to be (a family over ``timestep.fraction``, ``timestep.value`` or the ``hertz_fraction``
+    parameter, two files of one scene, the harness's own ``at_fraction`` twins), whatever their names.
+    """
+    data = scenario.model_dump(mode="json", include=set(SERIES_SECTIONS))
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def reference_for(scenario: Scenario, rtol: float = RTOL) -> ContactReference:

@@ -11,7 +11,7 @@ import pandas as pd
 
 from .. import derived
 from ..metrics.base import relative_error
-from ..metrics.contact import reference_scene
+from ..metrics.contact import reference_scene, timestep_series
 from ..metrics.convergence import dt_convergence, observed_order
 from . import html, plots, summary, units
 from .provenance import machine_info
@@ -62,7 +62,7 @@ def _run_row(o) -> dict:
         "approximated": ", ".join(sorted(o.approximations)),  # reasons: the capability table
         "run": o.key, "workdir": rec.workdir, "reused": o.reused,
         # what the report groups by, from the scene itself: the same scene, the same scene at other dt, a family
-        "scene": o.scenario.content_hash(), "series": o.scenario.series_key(),
+        "scene": o.scenario.content_hash(), "series": timestep_series(o.scenario),
         "family": family, "swept": value, "swept_label": label, "swept_other": rest,
     }
 
@@ -199,14 +199,22 @@ def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
 
 def dt_status(metrics: pd.DataFrame) -> dict:
     """(series, engine, metric, dt) -> :func:`~demxval.metrics.convergence.dt_convergence`'s row for the
-    harness-mapping runs of each timestep series, judged by :data:`~.tolerances.CONVERGED_IN_DT`."""
+    harness-mapping runs of each timestep series, judged by :data:`~.tolerances.CONVERGED_IN_DT`.
+
+    A series is every run of one physical scene (:func:`~demxval.metrics.contact.timestep_series`), however
+    it came to be; each row's ``how`` names the runs its verdict rests on (the finer run, or the two coarser
+    ones of a Richardson triple)."""
     out = {}
     for (series, engine, metric), g in metrics.groupby(["series", "engine", "metric"]):
         tol = CONVERGED_IN_DT.get(metric)
         g = g[np.isfinite(g["value"].astype(float))].drop_duplicates("dt")
         if tol is None or g.empty:
             continue
+        names = dict(zip(g["dt"].astype(float), g["scenario"]))
         for r in dt_convergence(g["dt"].to_numpy(), g["value"].to_numpy(float), tol.rel):
+            if r["against"]:
+                runs = ", ".join(f"{names[d]} (dt = {d:.3g} s)" for d in r["against"])
+                r = {**r, "how": f"{r['how']} against {runs}"}
             out[(series, engine, metric, r["dt"])] = r
     return out
 
@@ -323,11 +331,11 @@ def _force_plots(outcomes, runs, curves, refs) -> str:
     """F(t) and F(delta) of each scene (its finest dt per engine) against the reference; family members
     are drawn as their family's curves instead."""
     out = []
-    series = dict.fromkeys(o.scenario.series_key() for o in outcomes if o.scenario.meta.family is None)
+    series = dict.fromkeys(timestep_series(o.scenario) for o in outcomes if o.scenario.meta.family is None)
     for key in series:
         finest = {}
         for i, o in enumerate(outcomes):
-            if i in curves and not o.variant and o.scenario.series_key() == key:
+            if i in curves and not o.variant and timestep_series(o.scenario) == key:
                 if o.engine not in finest or o.scenario.dt < outcomes[finest[o.engine]].scenario.dt:
                     finest[o.engine] = i
         if not finest:

@@ -1,0 +1,73 @@
+"""The pair report's verdicts on user scenes (issue 18): timestep series from whatever produces them,
+cross-engine agreement on every measured quantity, misses beyond any timestep error as FAIL, and the
+tolerances a scenario states."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from demxval.cli import main
+from demxval.metrics.contact import timestep_series
+from demxval.scenarios import scenario_from_dict, scenarios_from_dict
+from demxval.scenarios.transforms import at_fraction
+
+SCENES = Path(__file__).parent / "scenes"
+
+
+def _floor(**changes) -> dict:
+    data = tomllib.loads((SCENES / "rigid-floor.toml").read_text())
+    data.update(changes)
+    return data
+
+
+def _family(name: str, vary: list[dict], **changes) -> list:
+    return scenarios_from_dict(_floor(family={"name": name, "vary": vary}, **changes), name)
+
+
+def _family_file(tmp_path, name: str, vary: str) -> Path:
+    """rigid-floor.toml with a [family] block in front, as a user writes one."""
+    path = tmp_path / f"{name}.toml"
+    path.write_text(f'[family]\nname = "{name}"\n[[family.vary]]\n{vary}\n\n' + (SCENES / "rigid-floor.toml").read_text())
+    return path
+
+
+def test_a_timestep_series_is_one_physical_scene_however_its_runs_came_to_be():
+    by_fraction = _family("f", [{"field": "timestep.fraction", "values": [0.02, 0.01]}])
+    by_value = _family("v", [{"field": "timestep.value", "values": ["2 ns", "1 ns"]}],
+                       timestep={"value": "2 ns"})
+    by_parameter = _family("h", [{"parameter": "hertz_fraction", "values": [0.02, 0.01]}])
+    one = scenario_from_dict(_floor(), "floor")
+    other_file = scenario_from_dict(_floor(meta={"name": "my-copy"}, timestep={"value": 1e-9}, run={"duration": 3e-5}),
+                                    "copy")
+    twins = [at_fraction(one, f) for f in (0.01, 0.005)]
+    scenes = by_fraction + by_value + by_parameter + [one, other_file] + twins
+    assert len({sc.dt for sc in scenes}) >= 4
+    assert {timestep_series(sc) for sc in scenes} == {timestep_series(one)}
+    # another physical scene is another series: a family over the restitution is not a dt series
+    damped = _family("e", [{"field": "contact.damping.restitution", "values": [0.5, 0.9]}],
+                     contact={"friction": 0.3, "damping": {"restitution": 0.5}})
+    assert len({timestep_series(sc) for sc in damped} | {timestep_series(one)}) == 3
+
+
+@pytest.mark.liggghts
+@pytest.mark.lammps
+def test_a_family_over_the_timestep_backs_converged_with_its_finer_run(liggghts, lammps, tmp_path):
+    """The issue's T1/T2/T4 case: a family over timestep.fraction whose half-step runs exist is a dt series;
+    every "converged" names the finer run (or the Richardson triple) it rests on."""
+    path = _family_file(tmp_path, "floor-dt", 'field = "timestep.fraction"\nvalues = [0.02, 0.01, 0.005]')
+    out = tmp_path / "report"
+    code = main(["run", str(path), "--engines", "liggghts,lammps", "--store",
+                 str(tmp_path / "store"), "--out", str(out), "--quiet", "--yes"])
+    assert code == 0
+    agree = pd.DataFrame(json.loads((out / "results.json").read_text())["agreement"])
+    peaks = agree[agree["quantity"] == "max_normal_force"].set_index("scenario")
+    assert set(peaks["verdict"]) == {"agree"}, peaks[["verdict", "converged_how"]]
+    assert peaks.loc["floor-dt-fraction0.02", "converged_how"].count("against floor-dt-fraction0.01") == 2
+    assert peaks.loc["floor-dt-fraction0.005", "converged_how"].count("richardson") == 2
+    for how in agree.loc[agree["converged"], "converged_how"]:
+        assert how.count(" against ") == 2, how
