@@ -15,7 +15,7 @@ from ..metrics.contact import reference_scene, timestep_series
 from ..metrics.convergence import dt_convergence, observed_order
 from . import html, plots, summary, units
 from .provenance import machine_info
-from .tolerances import ALL, CONVERGED_IN_DT, CROSS_ENGINE, HERTZ_PEAKS, OBLIQUE_SLIDING, RESTITUTION, Tolerance
+from .tolerances import AGREEMENT, ALL, CONVERGED_IN_DT, HERTZ_PEAKS, OBLIQUE_SLIDING, RESTITUTION, Tolerance
 
 #: metrics judged against theory, and the tolerance each is judged by
 JUDGED = {
@@ -29,7 +29,14 @@ JUDGED = {
     "rebound_angle": None,  # shown, not judged: it follows from the two restitutions
 }
 OBLIQUE_METRICS = {k for k, v in JUDGED.items() if v is OBLIQUE_SLIDING or k == "rebound_angle"}
-AGREEMENT_METRICS = ("contact_duration", "max_overlap", "max_normal_force", "normal_restitution")
+#: every quantity a pair scene measures that two engines are compared on (each with its tolerance in
+#: :data:`~.tolerances.AGREEMENT`); the histories are compared apart (:func:`_curve_agreement`)
+AGREEMENT_METRICS = ("contact_duration", "max_overlap", "max_normal_force", "normal_restitution",
+                     "tangential_restitution", "rebound_angle", "rebound_angular_velocity", "rebound_angular_velocity_1")
+#: short names of the quantities on the first screen's "engines disagree" lines
+SHORT = {"tangential_restitution": "e_t", "normal_restitution": "e_n", "rebound_angle": "theta'",
+         "rebound_angular_velocity": "omega'", "rebound_angular_velocity_1": "omega'_1", "contact_duration": "t_c",
+         "max_overlap": "delta_max", "max_normal_force": "F_max"}
 #: the engine others are compared with, the first of these that ran the scene: the study's own engine,
 #: then the other exact ones (an engine that approximates the contact law is never the yardstick if another ran)
 REFERENCE_ENGINES = ("liggghts", "lammps", "yade")
@@ -187,7 +194,7 @@ def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
             for e in engines:
                 if e == ref_engine or e not in vals or ref_engine not in vals:
                     continue
-                rows.append(_agree_row(where, metric, e, ref_engine, relative_error(vals[e], vals[ref_engine])))
+                rows.append(_agree_row(where, metric, e, ref_engine, vals[e], vals[ref_engine]))
         rows += _curve_agreement(outcomes, curves, scene_hash, where, engines, ref_engine)
     out = pd.DataFrame(rows)
     if not out.empty:
@@ -220,7 +227,8 @@ def dt_status(metrics: pd.DataFrame) -> dict:
 
 
 def _converged(status: dict, r, engine: str) -> dict:
-    metric = "max_normal_force" if r.quantity.startswith("force history") else r.quantity
+    metric = ("max_normal_force" if r.quantity.startswith("force history") else
+              "max_overlap" if r.quantity.startswith("overlap history") else r.quantity)
     found = status.get((r.series, engine, metric, float(r.dt)), {"converged": None, "error_estimate": math.nan})
     if found["converged"] is None:  # one dt, or the finest of two: nothing to tell convergence by
         return {**found, "how": "unknown (no run at dt/2, nor two coarser ones)"}
@@ -260,33 +268,40 @@ def agreement_summary(agree: pd.DataFrame) -> pd.DataFrame:
     return out.rename(columns={"dt": "at dt", "rel_difference": "largest rel. difference"})
 
 
-def _agree_row(where, metric, e, ref_engine, diff) -> dict:
+def _agree_row(where, metric, e, ref_engine, a: float, b: float) -> dict:
+    """Engine ``e``'s value ``a`` against the reference engine's ``b``, judged by the quantity's tolerance
+    (:data:`~.tolerances.AGREEMENT`: relative, or absolute where it says so)."""
     scene, dt, series = where
-    ok = abs(diff) <= CROSS_ENGINE.rel
+    tol = AGREEMENT[metric]
+    diff = a - b if tol.absolute else relative_error(a, b)
     return {"scenario": scene, "dt": dt, "series": series, "quantity": metric, "engine": e, "against": ref_engine,
-            "rel_difference": diff, "tolerance": CROSS_ENGINE.rel, "verdict": "agree" if ok else "disagree"}
+            "value": a, "against_value": b, "rel_difference": diff, "tolerance": tol.rel,
+            "tolerance_name": tol.name, "verdict": "agree" if tol.holds(diff) else "disagree"}
 
 
 def _curve_agreement(outcomes, curves, scene_hash, where, engines, ref_engine) -> list[dict]:
-    """max |F_e(step) - F_ref(step)| / max F_ref over the steps both recorded."""
+    """max |X_e(step) - X_ref(step)| / max |X_ref| over the steps both recorded, for the force and the overlap."""
     by_engine = {}
     for i, o in enumerate(outcomes):
         if i in curves and not o.variant and o.scenario.content_hash() == scene_hash:
             df = o.results.particles
-            by_engine[o.engine] = (df[df["id"] == 0]["step"].to_numpy(), curves[i]["force"])
+            by_engine[o.engine] = (df[df["id"] == 0]["step"].to_numpy(), curves[i])
     rows = []
     if ref_engine not in by_engine:
         return rows
-    s_ref, f_ref = by_engine[ref_engine]
+    s_ref, c_ref = by_engine[ref_engine]
     for e in engines:
         if e == ref_engine or e not in by_engine:
             continue
-        s_e, f_e = by_engine[e]
+        s_e, c_e = by_engine[e]
         common, ia, ib = np.intersect1d(s_ref, s_e, return_indices=True)
-        if len(common) == 0 or not np.isfinite(f_ref).any():
-            continue
-        diff = float(np.nanmax(np.abs(f_e[ib] - f_ref[ia])) / np.nanmax(np.abs(f_ref)))
-        rows.append(_agree_row(where, "force history (max over steps)", e, ref_engine, diff))
+        for key, name in (("force", "force history (max over steps)"), ("delta", "overlap history (max over steps)")):
+            x_ref, x_e = np.asarray(c_ref[key], float), np.asarray(c_e[key], float)
+            if len(common) == 0 or not np.isfinite(x_ref).any() or not np.isfinite(x_e).any():
+                continue
+            diff = float(np.nanmax(np.abs(x_e[ib] - x_ref[ia])) / np.nanmax(np.abs(x_ref)))
+            row = _agree_row(where, name, e, ref_engine, math.nan, math.nan)
+            rows.append({**row, "rel_difference": diff, "verdict": "agree" if AGREEMENT[name].holds(diff) else "disagree"})
     return rows
 
 
@@ -422,7 +437,34 @@ def summary_rows(metrics: pd.DataFrame, agree: pd.DataFrame, runs: pd.DataFrame)
         agree, "scenario", summary.versus, "rel_difference", "tolerance",
         reason=lambda r: summary.reason_for(r["verdict"], r["approximated"], "",
                                             r["converged_how"] if "not converged" in r["verdict"] else ""))
-    return summary.rows_frame([theory, engines, summary.from_runs(runs)])
+    return summary.rows_frame([theory, engines, unreferenced_disagreements(metrics, agree), summary.from_runs(runs)])
+
+
+def unreferenced_disagreements(metrics: pd.DataFrame, agree: pd.DataFrame) -> pd.DataFrame:
+    """One failing first-screen row per scene and quantity that has no reference and on which engines disagree:
+    there, the disagreement is the result ("engines disagree, no reference: e_t 0.950 .. 0.714").
+
+    Counted for no engine in particular (engine ''): none is known to be right."""
+    if agree.empty or metrics.empty:
+        return summary.rows_frame([])
+    base = metrics[metrics["variant"] == ""]
+    unref = base.groupby(["scenario", "metric"])["verdict"].agg(lambda v: set(v) == {"no reference"})
+    rows = []
+    for (scene, quantity), g in agree[agree["verdict"] == "disagree"].groupby(["scenario", "quantity"], sort=False):
+        if not unref.get((scene, quantity), False):
+            continue
+        vals = base[(base["scenario"] == scene) & (base["metric"] == quantity)]
+        order = sorted(vals["engine"], key=lambda e: (REFERENCE_ENGINES + (e,)).index(e))
+        by = dict(zip(vals["engine"], vals["value"].astype(float)))
+        ref = by[g["against"].iloc[0]]
+        far = max(by.values(), key=lambda v: abs(v - ref))
+        worst = g.loc[g["rel_difference"].abs().idxmax()]
+        each = ", ".join(f"{e} {by[e]:.3g}" for e in order)
+        rows.append({"engine": "", "group": vals["family"].iloc[0] or scene, "metric": quantity, "verdict": "disagree",
+                     "miss": worst["rel_difference"], "tolerance": worst["tolerance"],
+                     "reason": f"engines disagree, no reference: {SHORT.get(quantity, quantity)} {ref:.3g} .. {far:.3g} "
+                               f"({each}; {scene})"})
+    return summary.rows_frame(rows)
 
 
 def _json_default(x):

@@ -58,6 +58,29 @@ CROSS_ENGINE = Tolerance(
     "precision; 1e-6 absorbs output rounding and the order of floating-point sums.",
 )
 
+CROSS_ENGINE_TANGENTIAL = Tolerance(
+    "cross_engine_tangential", 2e-2,
+    "tangential restitution and rebound spin of the same oblique or spinning scene from two engines at the "
+    "same dt (relative)",
+    "The exact engines implement one simplified Mindlin law (k_t = 8 G* sqrt(R* delta), Coulomb cap), but each "
+    "carries the tangential spring its own way (incremental update, its rotation into the turning contact "
+    "plane, where the cap and the tangential damping act): model choices, not round-off, so no round-off "
+    "bound holds. While the contact slides throughout, the impulse is mu J_n whatever the spring and they "
+    "agree closely; in the stick regime the rebound is the spring's. 2 % is the precision rebound "
+    "measurements on glass beads reach (oblique_gross_sliding): engines further apart than that predict "
+    "rebounds an experiment tells apart, so they do not simulate the same contact.",
+)
+
+CROSS_ENGINE_ANGLE = Tolerance(
+    "cross_engine_rebound_angle", 2e-2,
+    "rebound angle of the centre's velocity from the normal, same scene, two engines, same dt (absolute, rad)",
+    "tan(theta') = e_t tan(theta) / e_n: a relative change x of e_t moves theta' by x sin(theta') cos(theta') "
+    "<= x / 2, so at the tangential tolerance (2 %) by at most 0.01 rad; 0.02 rad (1.1 deg) flags what e_t "
+    "already does and a rebound on the wrong side of the normal, not a sub-degree difference. Absolute: the "
+    "angle passes through zero between the stick and the sliding regimes.",
+    absolute=True,
+)
+
 OBLIQUE_SLIDING = Tolerance(
     "oblique_gross_sliding", 2e-2,
     "tangential restitution and rebound spin of an oblique or spinning impact in the gross-sliding "
@@ -219,9 +242,21 @@ BROADBAND_STEPPED = Tolerance(
 #: would not move, by more than what the report calls a miss against theory, were dt halved. The force
 #: history is judged by its peak (max_normal_force).
 CONVERGED_IN_DT = {"contact_duration": HERTZ_PEAKS, "max_overlap": HERTZ_PEAKS, "max_normal_force": HERTZ_PEAKS,
-                   "normal_restitution": RESTITUTION, "force history (max over steps)": HERTZ_PEAKS}
+                   "normal_restitution": RESTITUTION, "force history (max over steps)": HERTZ_PEAKS,
+                   "overlap history (max over steps)": HERTZ_PEAKS, "tangential_restitution": OBLIQUE_SLIDING,
+                   "rebound_angular_velocity": OBLIQUE_SLIDING, "rebound_angular_velocity_1": OBLIQUE_SLIDING,
+                   "rebound_angle": OBLIQUE_SLIDING}
 
-ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, OBLIQUE_SLIDING)
+#: the tolerance of each quantity two engines are compared on (same scene, same dt): every quantity a pair
+#: scene measures. The normal ones and the histories to round-off (the same Hertz equation, the same
+#: scheme); the tangential ones to what separates two contact models (the engines' Mindlin springs differ)
+AGREEMENT = {"contact_duration": CROSS_ENGINE, "max_overlap": CROSS_ENGINE, "max_normal_force": CROSS_ENGINE,
+             "normal_restitution": CROSS_ENGINE, "force history (max over steps)": CROSS_ENGINE,
+             "overlap history (max over steps)": CROSS_ENGINE, "tangential_restitution": CROSS_ENGINE_TANGENTIAL,
+             "rebound_angular_velocity": CROSS_ENGINE_TANGENTIAL, "rebound_angular_velocity_1": CROSS_ENGINE_TANGENTIAL,
+             "rebound_angle": CROSS_ENGINE_ANGLE}
+
+ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, CROSS_ENGINE_TANGENTIAL, CROSS_ENGINE_ANGLE, OBLIQUE_SLIDING)
 PACKINGS = (WALL_STRESS, PACKING_FRACTION_ENGINES, MODULI_ENGINES)
 MODE_FIT = Tolerance(
     "mode_fit_r2", 0.5,

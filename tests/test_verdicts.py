@@ -71,3 +71,35 @@ def test_a_family_over_the_timestep_backs_converged_with_its_finer_run(liggghts,
     assert peaks.loc["floor-dt-fraction0.005", "converged_how"].count("richardson") == 2
     for how in agree.loc[agree["converged"], "converged_how"]:
         assert how.count(" against ") == 2, how
+
+
+@pytest.mark.liggghts
+@pytest.mark.lammps
+@pytest.mark.yade
+def test_engines_that_disagree_where_there_is_no_reference_fail_on_the_first_screen(liggghts, lammps, yade, tmp_path):
+    """The issue's T4 stick regime (5 deg, no closed form): the engines' tangential springs give different
+    rebounds; the agreement table has the tangential quantities, and the first screen a failing line."""
+    from demxval.reports import summary
+    from demxval.reports.pairs import agreement, analyse, summary_rows
+    from demxval.runner import run_scenario
+    from demxval.scenarios import load_scenarios
+
+    t4 = Path(__file__).resolve().parents[1] / "examples" / "benchmarks" / "t4-oblique-al-oxide.toml"
+    scene = next(sc for sc in load_scenarios(t4) if sc.meta.family.swept[0].value == 5.0)
+    outcomes = [run_scenario(scene, e, tmp_path / "store") for e in ("liggghts", "lammps", "yade")]
+    assert all(o.ok for o in outcomes), [(o.engine, o.record.message) for o in outcomes]
+    runs, metrics, extra = analyse(outcomes)
+    agree = agreement(outcomes, metrics, extra["curves"])
+    assert {"tangential_restitution", "rebound_angle", "rebound_angular_velocity",
+            "overlap history (max over steps)"} <= set(agree["quantity"])
+    e_t = metrics[metrics["metric"] == "tangential_restitution"].set_index("engine")
+    assert set(e_t["verdict"]) == {"no reference"}
+    yade_et = agree[(agree["quantity"] == "tangential_restitution") & (agree["engine"] == "yade")].iloc[0]
+    # the engines' own numbers decide: YADE's spring gives a rebound more than the tolerance away from LIGGGHTS'
+    spread = abs(e_t.loc["yade", "value"] - e_t.loc["liggghts", "value"]) / e_t.loc["liggghts", "value"]
+    assert (yade_et["verdict"] == "disagree") == (spread > yade_et["tolerance"]) and spread > yade_et["tolerance"]
+    first = summary_rows(metrics, agree, runs)
+    lines = summary.failing_lines(first)
+    mine = lines[(lines["engine"] == "") & lines["reason"].str.startswith("engines disagree, no reference")]
+    assert len(mine) == 1 and mine["group"].iloc[0] == "t4-al-oxide", lines
+    assert "e_t" in " ".join(first.loc[first["engine"] == "", "reason"])
