@@ -30,6 +30,8 @@ def _load(arg: str):
 
 def _validate(args) -> int:
     from .capabilities import assessment_lines
+    from .metrics.convergence import timestep_warnings
+    from .reports.tolerances import COARSE_RAYLEIGH, COARSE_TIMESTEP
 
     engines = _engine_list(args.engines)
     status = 0
@@ -47,6 +49,8 @@ def _validate(args) -> int:
             print(f"{where}: ok  name={sc.meta.name}  hash={sc.content_hash()}")
             print(f"  dt = {sc.dt:.6g} s ({sc.dt / sc.rayleigh_time():.3g} T_Rayleigh), steps = {sc.n_steps}")
             print(f"  features: {', '.join(sorted(sc.features()))}")
+            for warning in timestep_warnings(sc, COARSE_TIMESTEP.rel, COARSE_RAYLEIGH.rel):
+                print(f"  warning: {warning}")
             if engines:
                 print("  engines (declared capabilities and limits; nothing is run):")
                 print("\n".join(assessment_lines(sc, engines)))

@@ -179,3 +179,31 @@ def _one_dt(by: dict, d: float, tolerance: float, ratio: float) -> dict:
     est = err / abs(by[d]) if by[d] else float("nan")
     return {"dt": d, "converged": bool(est <= tolerance), "error_estimate": est,
             "how": f"richardson (observed order {p:.2f})", "against": (k1, k2)}
+
+
+def timestep_warnings(scenario, hertz_fraction: float, rayleigh_fraction: float) -> list[str]:
+    """Why a scene's timestep is coarse, in words (empty when it is not): dt above ``hertz_fraction`` of
+    its shortest Hertz contact time, or, where no contact time is known (nothing approaches at t = 0),
+    above ``rayleigh_fraction`` of its Rayleigh time. A scene marked ``timestep.stability_study`` is coarse
+    on purpose and gets none. (The fractions: ``reports/tolerances.py``, ``COARSE_TIMESTEP`` and
+    ``COARSE_RAYLEIGH``.)"""
+    if scenario.timestep.stability_study:
+        return []
+    dt = scenario.dt
+    try:
+        t_c = scenario.hertz_time()
+    except (ValueError, ZeroDivisionError, ArithmeticError):
+        t_c = math.nan
+    if math.isfinite(t_c) and t_c > 0:
+        if dt > hertz_fraction * t_c * (1 + DT_MATCH):
+            return [f"dt = {dt:.4g} s is T_c/{t_c / dt:.3g} ({dt / scenario.rayleigh_time():.3g} T_Rayleigh): coarser "
+                    f"than T_c/{1 / hertz_fraction:.0f}, where even an exact second-order engine misses the "
+                    "closed-form tolerances by far (the report calls a miss 'too coarse' only where the timestep "
+                    "explains it); they hold from T_c/50 on elastic contacts (timestep.fraction = 0.02, of = \"hertz\"), "
+                    "damped ones need finer (the report says which dt)"]
+        return []
+    t_r = scenario.rayleigh_time()
+    if dt > rayleigh_fraction * t_r * (1 + DT_MATCH):
+        return [f"dt = {dt:.4g} s is {dt / t_r:.3g} T_Rayleigh: above {rayleigh_fraction:g} T_Rayleigh, close to where "
+                "packings blow up (docs/stability.md)"]
+    return []

@@ -15,7 +15,8 @@ from ..metrics.contact import reference_scene, timestep_series
 from ..metrics.convergence import dt_convergence, observed_order
 from . import html, plots, summary, units
 from .provenance import machine_info
-from .tolerances import AGREEMENT, ALL, CONVERGED_IN_DT, HERTZ_PEAKS, OBLIQUE_SLIDING, RESTITUTION, Tolerance
+from .tolerances import (AGREEMENT, ALL, CONVERGED_IN_DT, HERTZ_PEAKS, OBLIQUE_SLIDING, RESTITUTION, TIMESTEP_EXPLAINS,
+                         Tolerance)
 
 #: metrics judged against theory, and the tolerance each is judged by
 JUDGED = {
@@ -75,18 +76,46 @@ def _run_row(o) -> dict:
 
 
 def _verdict(tol: Tolerance | None, comp, o, predicted: dict, ref) -> tuple[str, str]:
-    """(verdict, what to change): pass / FAIL, or info, no reference, too coarse, each with why."""
+    """(verdict, what to change): pass / FAIL, or info, no reference, too coarse, each with why.
+
+    "too coarse" only where the timestep explains the miss: an exact second-order engine is itself beyond
+    the tolerance at this dt, and the miss is within :data:`~.tolerances.TIMESTEP_EXPLAINS` of its error;
+    a miss beyond that is a FAIL at any dt (:func:`_explained_by_own_series` may still call a FAIL the
+    engine's own timestep error, from its run at dt/2)."""
     if comp.outside:
         return "no reference", comp.outside
     if tol is None:
         return "info", ""
-    if tol.max_dt_fraction is not None and o.scenario.dt > tol.max_dt_fraction * o.scenario.hertz_time() * (1 + 1e-9):
-        return "info", f"coarser than the tolerance's dt <= T_c/{1 / tol.max_dt_fraction:.0f} (convergence study)"
     base = comp.name.removesuffix("_sampled")
     err = predicted.get(base)
+    miss = abs(comp.relative_error)
     if err is not None and abs(err) > tol.rel:
-        return "too coarse", _finer(o, ref, base, tol, err)
-    return ("pass" if abs(comp.relative_error) <= tol.rel else "FAIL"), ""
+        if miss <= tol.rel + TIMESTEP_EXPLAINS.rel * abs(err):
+            return "too coarse", _finer(o, ref, base, tol, err)
+        return "FAIL", (f"off by {comp.relative_error:+.3g}: beyond any timestep error at dt = T_c/{_steps_per_contact(o):.0f} "
+                        f"(an exact second-order engine is off by {err:+.3g}; explained up to {tol.rel:g} + "
+                        f"{TIMESTEP_EXPLAINS.rel:g} x that)")
+    return ("pass" if miss <= tol.rel else "FAIL"), ""
+
+
+def _explained_by_own_series(metrics: pd.DataFrame) -> pd.DataFrame:
+    """FAIL rows whose miss the engine's own timestep error explains, from its run at dt/2 of the same scene:
+    "too coarse" (its error at dt is at most twice its change from dt to dt/2, :data:`~.tolerances.TIMESTEP_EXPLAINS`)."""
+    if metrics.empty:
+        return metrics
+    status = dt_status(metrics[metrics["variant"] == ""])
+    verdicts, whys = [], []
+    for r in metrics.itertuples():
+        found = status.get((r.series, r.engine, r.metric, float(r.dt))) if r.variant == "" else None
+        own = 2.0 * found["error_estimate"] if found and found["how"].startswith("dt/") else math.nan
+        if r.verdict == "FAIL" and math.isfinite(own) and abs(r.rel_error) <= r.tolerance + own:
+            verdicts.append("too coarse")
+            whys.append(f"off by {r.rel_error:+.3g}, within the engine's own timestep error at this dt (twice its "
+                        f"change {found['error_estimate']:.3g} from {found['how']}): refine dt")
+        else:
+            verdicts.append(r.verdict)
+            whys.append(r.why)
+    return metrics.assign(verdict=verdicts, why=whys)
 
 
 def _finer(o, ref, metric: str, tol: Tolerance, err: float) -> str:
@@ -169,7 +198,7 @@ def analyse(outcomes) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
                              "force": h.force if h.force is not None else np.full_like(h.time, np.nan)}
         runs.append(row)
     refs = {k: v[0] for k, v in cache.items() if v[0] is not None}
-    return pd.DataFrame(runs), pd.DataFrame(metrics), {"curves": curves, "references": refs}
+    return pd.DataFrame(runs), _explained_by_own_series(pd.DataFrame(metrics)), {"curves": curves, "references": refs}
 
 
 def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
@@ -516,11 +545,11 @@ def _series(metrics: pd.DataFrame) -> pd.DataFrame:
 def _intro(metrics: pd.DataFrame) -> str:
     if metrics.empty:
         return "<p>No engine produced results.</p>"
-    return ("<p><i>info</i> rows are coarser than the timestep a "
-            "tolerance applies at (convergence study) or not judged; <i>no reference</i> rows are outside the "
+    return ("<p><i>info</i> rows are not judged (no tolerance); <i>no reference</i> rows are outside the "
             "domain of every reference the harness has (the row says why, and no error is computed against a "
             "number that does not hold); <i>too coarse</i> rows are at a timestep where even an exact "
-            "second-order engine misses the tolerance (the row says which dt does not); <i>approximated</i> "
+            "second-order engine misses the tolerance and the miss is within what that timestep explains (the row "
+            "says which dt does not); a miss beyond any timestep error at that dt is a FAIL; <i>approximated</i> "
             "rows come from an engine that approximates a feature the scene uses; <i>agree, not converged</i>: "
             "engines agree at a timestep where their result still moves beyond the metric's tolerance from dt to "
             "dt/2 (or cannot be shown not to): not counted as agreement. Details below, folded.</p>")

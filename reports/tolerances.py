@@ -16,8 +16,6 @@ class Tolerance:
     rel: float
     applies: str
     why: str
-    #: the verdict applies only at or below this timestep, as a fraction of the Hertz time
-    max_dt_fraction: float | None = None
     #: ``rel`` is an absolute bound (same unit as the quantity) rather than a relative one
     absolute: bool = False
 
@@ -29,25 +27,58 @@ class Tolerance:
 HERTZ_PEAKS = Tolerance(
     "hertz_closed_form", 1e-3,
     "max force, max overlap and contact duration of an elastic impact against closed-form Hertz, "
-    "at dt <= T_c/50",
+    "at any dt where an exact second-order engine is within it (coarser: 'too coarse' where the timestep "
+    "explains the miss, timestep_explains; else FAIL)",
     "Velocity Verlet (LIGGGHTS, LAMMPS) and leapfrog (YADE) are second-order: the error of these "
     "peak quantities falls as (dt/T_c)^2 and is ~1e-4 at 50 steps per contact; peaks are read "
     "between samples by a parabola through the three samples around the maximum (error "
     "O((dt/T_c)^2) as well). 1e-3 leaves room for the sampled contact start/end.",
-    max_dt_fraction=1 / 50,
 )
 
 RESTITUTION = Tolerance(
     "restitution", 5e-3,
     "measured restitution against the damped Hertz model's (the requested e when the tensile force is "
-    "allowed; above it when clamped), at dt <= T_c/40 and where an exact second-order engine is within it",
+    "allowed; above it when clamped), where an exact second-order engine is within it (coarser: as hertz_closed_form)",
     "The harness maps e to each engine's damping so that the damped Hertz equation gives e; "
     "the measured value differs by the integrator error (second order near e = 1, ~1e-4 at 40 steps; "
     "first order at low e, where a dt that misses this tolerance is reported too coarse, with the dt that "
     "does not) and by whether the damped force may turn attractive (a few 1e-4 at e = 0.95, +0.12 at "
     "e = 0.2: the clamped model is its own reference). 0.5 % is the precision at which a user would call "
     "two engines' dissipation the same.",
-    max_dt_fraction=1 / 40,
+)
+
+TIMESTEP_EXPLAINS = Tolerance(
+    "timestep_explains", 2.0,
+    "how far a miss against theory may go and still be read as the timestep's ('too coarse'), not the "
+    "engine's (FAIL): |miss| <= tolerance + this factor x the error an exact second-order engine makes at that "
+    "dt (the reference stepped by velocity Verlet, metrics.discrete.timestep_errors), or + twice the engine's "
+    "own change from dt to dt/2 where the report has the run at dt/2 (its error at dt for any order >= 1)",
+    "The stepped reference is what LIGGGHTS and LAMMPS give at any dt (tests/test_user_run.py: to the last "
+    "digits) and YADE on elastic contacts; a factor 2 leaves room for a second-order scheme with another error "
+    "constant (damping at the half step, leapfrog's velocities) without letting a miss of another size pass "
+    "as a timestep note: at T_c/6 an exact engine's F_max is +54 % on Chung & Ooi's e = 0.2 (explained), "
+    "pybullet's F_max +59 % on a T_c/2000 run is not. Where the run at dt/2 exists the engine's own "
+    "convergence bounds its error at dt: |m(dt) - m(dt/2)| x 2^p/(2^p - 1) <= 2 |m(dt) - m(dt/2)| for p >= 1.",
+)
+
+COARSE_TIMESTEP = Tolerance(
+    "coarse_timestep", 1 / 20,
+    "largest timestep, as a fraction of the scene's shortest Hertz contact time, that demxval validate accepts "
+    "without a warning (metrics.convergence.timestep_warnings)",
+    "The closed-form tolerances hold from T_c/50 (hertz_closed_form); at T_c/20 an exact second-order engine is "
+    "already off by 2e-3 in F_max on an elastic impact and by 6 % on a damped one (Chung & Ooi Test 3 at "
+    "e = 0.2), at T_c/6 by +54 % (metrics.discrete.timestep_errors). A coarser dt is a choice a user should "
+    "make knowingly: the report then reads 'too coarse' wherever the miss is the timestep's.",
+)
+
+COARSE_RAYLEIGH = Tolerance(
+    "coarse_timestep_rayleigh", 0.5,
+    "largest timestep, as a fraction of the Rayleigh time of the smallest particle, that demxval validate "
+    "accepts without a warning, for scenes whose contact time is not known (nothing approaches at t = 0)",
+    "The Hertz time is the scale where it is known (docs/stability.md: a T_R rule is too strict for stiff slow "
+    "contacts and too loose for soft fast ones); where it is not (packings), the packings measured there blow "
+    "up from 0.77 T_R and the library runs them at 0.25 T_R: half the Rayleigh time is the last step with a "
+    "margin to the first unstable one.",
 )
 
 CROSS_ENGINE = Tolerance(
@@ -256,7 +287,8 @@ AGREEMENT = {"contact_duration": CROSS_ENGINE, "max_overlap": CROSS_ENGINE, "max
              "rebound_angular_velocity": CROSS_ENGINE_TANGENTIAL, "rebound_angular_velocity_1": CROSS_ENGINE_TANGENTIAL,
              "rebound_angle": CROSS_ENGINE_ANGLE}
 
-ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, CROSS_ENGINE_TANGENTIAL, CROSS_ENGINE_ANGLE, OBLIQUE_SLIDING)
+ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, CROSS_ENGINE_TANGENTIAL, CROSS_ENGINE_ANGLE, OBLIQUE_SLIDING,
+       TIMESTEP_EXPLAINS, COARSE_TIMESTEP, COARSE_RAYLEIGH)
 PACKINGS = (WALL_STRESS, PACKING_FRACTION_ENGINES, MODULI_ENGINES)
 MODE_FIT = Tolerance(
     "mode_fit_r2", 0.5,

@@ -103,3 +103,43 @@ def test_engines_that_disagree_where_there_is_no_reference_fail_on_the_first_scr
     mine = lines[(lines["engine"] == "") & lines["reason"].str.startswith("engines disagree, no reference")]
     assert len(mine) == 1 and mine["group"].iloc[0] == "t4-al-oxide", lines
     assert "e_t" in " ".join(first.loc[first["engine"] == "", "reason"])
+
+
+def _t3(e: float, fraction: float):
+    from demxval.scenarios import load_scenarios
+
+    t3 = Path(__file__).resolve().parents[1] / "examples" / "benchmarks" / "t3-restitution-al-oxide.toml"
+    base = next(sc for sc in load_scenarios(t3) if sc.contact.damping.restitution == 1.0)
+    damping = {"restitution": e, "tensile": "allowed"}
+    return at_fraction(base.with_changes(contact={**base.contact.model_dump(mode="json"), "damping": damping}), fraction)
+
+
+@pytest.mark.liggghts
+@pytest.mark.yade
+@pytest.mark.pybullet
+def test_a_miss_beyond_any_timestep_error_fails_whatever_the_dt(liggghts, yade, pybullet, tmp_path):
+    """Chung & Ooi Test 3 at e = 0.2 and dt = T_c/6 (0.74 T_R): LIGGGHTS' F_max is off by what velocity Verlet
+    itself makes at that dt (+54 %): too coarse, with the dt that is not; YADE's restitution (+70 %) and, at
+    T_c/2000, pybullet's F_max at e = 0 (+60 %) are beyond any timestep error there: FAIL."""
+    from demxval.reports.pairs import analyse
+    from demxval.runner import run_scenario
+
+    cells = [(_t3(0.2, 1 / 6), "liggghts"), (_t3(0.2, 1 / 6), "yade"), (_t3(0.0, 1 / 2000), "pybullet")]
+    outcomes = [run_scenario(sc, e, tmp_path / "store") for sc, e in cells]
+    assert all(o.ok for o in outcomes), [(o.engine, o.record.message) for o in outcomes]
+    _, metrics, _ = analyse(outcomes)
+    row = metrics.set_index(["engine", "metric"])
+    coarse = row.loc[("liggghts", "max_normal_force")]
+    assert coarse["rel_error"] > 0.3 and coarse["verdict"] == "too coarse" and "use dt <=" in coarse["why"]
+    assert abs(coarse["rel_error"] - coarse["predicted_error"]) < 1e-3  # the timestep's own error, to the digit
+    yade_e = row.loc[("yade", "normal_restitution")]
+    assert yade_e["verdict"] == "FAIL" and "beyond any timestep error at dt = T_c/6" in yade_e["why"], yade_e
+    plastic = row.loc[("pybullet", "max_normal_force")]
+    assert plastic["rel_error"] > 0.3 and plastic["verdict"] == "FAIL", plastic
+
+
+def test_validate_warns_of_a_coarse_timestep(tmp_path, capsys):
+    path = _family_file(tmp_path, "floor-coarse", 'field = "timestep.fraction"\nvalues = [0.16666666666666666, 0.02]')
+    assert main(["validate", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("warning: dt =") == 1 and "is T_c/6 " in out and "coarser than T_c/20" in out
