@@ -147,8 +147,25 @@ def _metric_rows(o, ev, predicted: dict) -> list[dict]:
                      "rel_error": c.relative_error, "tolerance": tol.rel if tol else math.nan,
                      "tolerance_name": tol.name if tol else "", "regime": regime or "",
                      "predicted_error": predicted.get(c.name.removesuffix("_sampled"), math.nan),
-                     "verdict": verdict, "why": why})
+                     "verdict": verdict, "why": why, **_stated(o.scenario, c)})
     return rows
+
+
+def _stated(scenario, comp) -> dict:
+    """The scene's own tolerance for a metric (``[[tolerances]]``), its miss and the verdict it gives, beside
+    the harness's (empty where the scene states none)."""
+    st = next((t for t in scenario.tolerances if t.metric == comp.name), None)
+    if st is None:
+        return {"stated_tolerance": math.nan, "stated_kind": "", "stated_miss": math.nan, "stated_verdict": "",
+                "stated_source": ""}
+    kind, limit = ("absolute", st.absolute) if st.absolute is not None else ("relative", st.relative)
+    if comp.outside:
+        miss, verdict = math.nan, "no reference"
+    else:
+        miss = comp.measured.value - comp.reference.value if kind == "absolute" else comp.relative_error
+        verdict = "pass" if abs(miss) <= limit else "FAIL"
+    return {"stated_tolerance": limit, "stated_kind": kind, "stated_miss": miss, "stated_verdict": verdict,
+            "stated_source": st.source}
 
 
 def reference(scenario):
@@ -466,7 +483,21 @@ def summary_rows(metrics: pd.DataFrame, agree: pd.DataFrame, runs: pd.DataFrame)
         agree, "scenario", summary.versus, "rel_difference", "tolerance",
         reason=lambda r: summary.reason_for(r["verdict"], r["approximated"], "",
                                             r["converged_how"] if "not converged" in r["verdict"] else ""))
-    return summary.rows_frame([theory, engines, unreferenced_disagreements(metrics, agree), summary.from_runs(runs)])
+    return summary.rows_frame([theory, stated_rows(metrics), engines, unreferenced_disagreements(metrics, agree),
+                               summary.from_runs(runs)])
+
+
+def stated_rows(metrics: pd.DataFrame) -> pd.DataFrame:
+    """First-screen rows of the tolerances the scenes state (``[[tolerances]]``): the verdict each gives, with
+    the harness's verdict on the same number in the reason."""
+    if metrics.empty or "stated_verdict" not in metrics:
+        return summary.rows_frame([])
+    st = metrics[metrics["stated_verdict"] != ""]
+    return summary.from_table(
+        st, lambda r: r["family"] or r["scenario"], lambda r: f"{r['metric']} (stated tolerance)", "stated_miss",
+        "stated_tolerance", verdict="stated_verdict",
+        reason=lambda r: (f"{r['stated_kind']} {r['stated_tolerance']:g} stated by the scene ({r['stated_source']}); "
+                          f"the harness's {r['tolerance_name']} ({r['tolerance']:g} relative) gives {r['verdict']}"))
 
 
 def unreferenced_disagreements(metrics: pd.DataFrame, agree: pd.DataFrame) -> pd.DataFrame:
@@ -613,6 +644,12 @@ def _theory_sections(outcomes, t: dict, extra) -> list:
     if not unref.empty:
         sec.append(S("Metrics without a reference, and why",
                      _by_scene(unref, ["scenario", "engine", "metric", "value", "why"], None), True))
+    stated = metrics[metrics["stated_verdict"] != ""] if "stated_verdict" in metrics else metrics.iloc[:0]
+    if not stated.empty:
+        sec.append(S("Tolerances the scenes state, beside the harness's (verdict by each)",
+                     _by_scene(stated, ["scenario", "engine", "metric", "value", "reference", "rel_error", "tolerance",
+                                        "verdict", "stated_miss", "stated_tolerance", "stated_kind", "stated_verdict",
+                                        "stated_source"], "stated_verdict"), True))
     families = _families(metrics)
     if families:
         sec.append(S("Families (the metric against the varied quantity)", families, True))

@@ -553,6 +553,30 @@ class LayersProbe(Frozen):
         return AXES.index(self.axis)
 
 
+#: the metrics a scene may state its own tolerance for (``[[tolerances]]``): the ones the pair report judges
+#: against theory (``metrics.contact``'s names; tests/test_verdicts.py keeps the two lists the same)
+TOLERANCE_METRICS = ("contact_duration", "max_overlap", "max_normal_force", "normal_restitution",
+                     "tangential_restitution", "rebound_angle", "rebound_angular_velocity", "rebound_angular_velocity_1")
+
+
+class StatedTolerance(Frozen):
+    """A tolerance the scene states for one metric, and where it comes from (``[[tolerances]]``): reports judge
+    by it beside the harness's own tolerance, never instead of it. Not part of the scene's identity: it
+    changes no hash and no run key (a published benchmark's tolerance is a way to read the runs)."""
+
+    metric: Literal[TOLERANCE_METRICS]
+    #: in the metric's SI unit (1 for restitutions, rad for angles, rad/s, s, m, N)
+    absolute: Annotated[Real, Field(gt=0)] | None = None
+    relative: Annotated[Real, Field(gt=0, le=10)] | None = None
+    source: Annotated[str, Field(min_length=1, max_length=MAX_TEXT)]
+
+    @model_validator(mode="after")
+    def _one_value(self) -> "StatedTolerance":
+        if (self.absolute is None) == (self.relative is None):
+            raise ValueError("a tolerance needs exactly one of absolute = ... or relative = ...")
+        return self
+
+
 def _probe_tag(v) -> str:
     kind = v.get("kind") if isinstance(v, dict) else getattr(v, "kind", None)
     return "probe:layers" if kind == "layers" else "probe:record"
@@ -580,6 +604,8 @@ class Scenario(Frozen):
     probes: Annotated[tuple[AnyProbe, ...], Field(min_length=1, max_length=MAX_ITEMS)]
     #: how generated or loaded particles came to be (particle sets, packing files): provenance only
     sources: Annotated[tuple[dict, ...], Field(max_length=MAX_ITEMS)] = ()
+    #: tolerances the scene states (a published benchmark's), outside its identity (:meth:`canonical_json`)
+    tolerances: Annotated[tuple[StatedTolerance, ...], Field(max_length=MAX_ITEMS)] = ()
 
     # ----------------------------------------------------------------- validation
     @field_validator("sources")
@@ -592,6 +618,15 @@ class Scenario(Frozen):
                 raise ValueError(f"sources[{i}] is not plain JSON with finite numbers") from None
             if len(text) > MAX_SOURCE:
                 raise ValueError(f"sources[{i}] is {len(text)} characters of JSON; at most {MAX_SOURCE}")
+        return v
+
+    @field_validator("tolerances")
+    @classmethod
+    def _one_per_metric(cls, v: tuple[StatedTolerance, ...]) -> tuple[StatedTolerance, ...]:
+        seen = [t.metric for t in v]
+        twice = sorted({m for m in seen if seen.count(m) > 1})
+        if twice:
+            raise ValueError(f"one tolerance per metric; stated twice: {', '.join(twice)}")
         return v
 
     @model_validator(mode="after")
@@ -734,7 +769,8 @@ class Scenario(Frozen):
 
     @cached_property
     def _canonical_json(self) -> str:
-        return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        # the stated tolerances are a way to read the runs, not part of the scene (no hash or run key moves)
+        return json.dumps(self.model_dump(mode="json", exclude={"tolerances"}), sort_keys=True, separators=(",", ":"))
 
     def content_hash(self) -> str:
         """First 16 hex digits of the SHA-256 of :meth:`canonical_json`."""
@@ -746,7 +782,7 @@ class Scenario(Frozen):
 
     def series_key(self) -> str:
         """The content hash of the scene without its timestep: the same scene at several dt shares it."""
-        data = self.model_dump(mode="json")
+        data = self.model_dump(mode="json", exclude={"tolerances"})
         data.pop("timestep")
         return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
 

@@ -143,3 +143,55 @@ def test_validate_warns_of_a_coarse_timestep(tmp_path, capsys):
     assert main(["validate", str(path)]) == 0
     out = capsys.readouterr().out
     assert out.count("warning: dt =") == 1 and "is T_c/6 " in out and "coarser than T_c/20" in out
+
+
+# ----------------------------------------------------------------------------- [[tolerances]]
+STATED = {"metric": "normal_restitution", "absolute": 1e-3, "source": "a published benchmark"}
+
+
+def test_stated_tolerances_are_validated_naming_the_field():
+    from demxval.scenarios import ScenarioError
+
+    bad = {"metric": [{"metric": "e_n", "absolute": 1e-3, "source": "x"}],
+           "absolute": [{"metric": "normal_restitution", "absolute": -1e-3, "source": "x"}],
+           "exactly one of": [{"metric": "normal_restitution", "absolute": 1e-3, "relative": 0.1, "source": "x"}],
+           "source": [{"metric": "normal_restitution", "relative": 0.1}],
+           "stated twice: normal_restitution": [STATED, STATED]}
+    for field, tolerances in bad.items():
+        with pytest.raises(ScenarioError) as err:
+            scenario_from_dict(_floor(tolerances=tolerances), "floor")
+        assert "tolerances" in str(err.value) and field in str(err.value), str(err.value)
+
+
+def test_stated_tolerances_change_no_hash_and_name_the_metrics_the_report_judges():
+    from demxval.reports.pairs import JUDGED
+    from demxval.scenarios.model import TOLERANCE_METRICS
+
+    plain = scenario_from_dict(_floor(), "floor")
+    stated = scenario_from_dict(_floor(tolerances=[STATED]), "floor")
+    assert stated.tolerances[0].absolute == 1e-3
+    assert stated.content_hash() == plain.content_hash() and timestep_series(stated) == timestep_series(plain)
+    assert at_fraction(stated, 0.01).tolerances == stated.tolerances
+    assert set(TOLERANCE_METRICS) == set(JUDGED)
+
+
+@pytest.mark.pybullet
+def test_a_scene_is_judged_by_its_stated_tolerance_beside_the_harness(pybullet, tmp_path):
+    """pybullet's elastic rebound on the rigid floor against e = 1: the harness's 0.5 % relative and a stated
+    1e-3 absolute, each verdict from the same number (the issue: e = 0.9951 passes the one, not the other)."""
+    from demxval.reports.pairs import analyse, summary_rows
+    from demxval.runner import run_scenario
+
+    sc = scenario_from_dict(_floor(tolerances=[STATED]), "floor")
+    outcome = run_scenario(sc, "pybullet", tmp_path / "store")
+    assert outcome.ok, outcome.record.message
+    runs, metrics, _ = analyse([outcome])
+    row = metrics.set_index("metric").loc["normal_restitution"]
+    miss = row["value"] - row["reference"]
+    assert row["stated_miss"] == pytest.approx(miss) and row["stated_kind"] == "absolute"
+    assert row["stated_verdict"] == ("pass" if abs(miss) <= 1e-3 else "FAIL")
+    assert row["verdict"] in {"pass", "FAIL"} and (row["verdict"] == "pass") == (abs(row["rel_error"]) <= 5e-3)
+    first = summary_rows(metrics, pd.DataFrame(), runs)
+    mine = first[first["metric"] == "normal_restitution (stated tolerance)"].iloc[0]
+    assert mine["verdict"] == row["stated_verdict"] and "a published benchmark" in mine["reason"]
+    assert f"gives {row['verdict']}" in mine["reason"]
