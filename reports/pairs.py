@@ -464,7 +464,7 @@ def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dic
     sections = _sections(outcomes, tables, machine, extra)
     first = summary_rows(metrics, agree, runs)
     (out / "report.html").write_text(html.page(title, sections, summary.first_screen(first, _intro(metrics))))
-    metrics.to_csv(out / "results.csv", index=False, float_format="%.17g")
+    csv_rows(metrics, runs).to_csv(out / "results.csv", index=False, float_format="%.17g")
     payload = {"machine": machine, "engines": engine_rows.to_dict("records"),
                "tolerances": tols.to_dict("records"), "references": refs.to_dict("records"),
                "runs": runs.to_dict("records"), "metrics": metrics.to_dict("records"),
@@ -473,6 +473,26 @@ def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dic
                "limits": limits.to_dict("records"), summary.KEY: first.to_dict("records")}
     (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
     return out / "report.html"
+
+
+#: run statuses with nothing started (an engine not installed, a scene it does not support): not a run
+NOT_RUN = ("unsupported", "not installed")
+
+
+def csv_rows(metrics: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
+    """results.csv: every metric row, and a row for each run that gave none (it failed, blew up, timed out,
+    could not be read or measured), with its status as the verdict and its message as why; a run that was
+    never started (:data:`NOT_RUN`) has none."""
+    if runs.empty:
+        return metrics
+    measured = set(zip(metrics["run"], metrics["variant"])) if not metrics.empty else set()
+    unmeasured = np.array([(r, v) not in measured for r, v in zip(runs["run"], runs["variant"])], dtype=bool)
+    bare = runs[~runs["status"].isin(NOT_RUN).to_numpy() & unmeasured]
+    if bare.empty:
+        return metrics
+    extra = bare.assign(metric="", verdict=bare["status"], why=bare["message"])
+    return pd.concat([metrics, extra[[c for c in extra.columns if metrics.empty or c in metrics.columns]]],
+                     ignore_index=True)
 
 
 def summary_rows(metrics: pd.DataFrame, agree: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
