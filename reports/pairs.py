@@ -100,21 +100,27 @@ def _verdict(tol: Tolerance | None, comp, o, predicted: dict, ref) -> tuple[str,
 
 def _explained_by_own_series(metrics: pd.DataFrame) -> pd.DataFrame:
     """FAIL rows whose miss the engine's own timestep error explains, from its run at dt/2 of the same scene:
-    "too coarse" (its error at dt is at most twice its change from dt to dt/2, :data:`~.tolerances.TIMESTEP_EXPLAINS`)."""
+    "too coarse" where refining would close the miss, i.e. the engine's extrapolated limit
+    ``m(dt/2) + (m(dt/2) - m(dt)) / (2^p - 1)`` is within the tolerance for an order p between 1 and 2
+    (:data:`~.tolerances.TIMESTEP_EXPLAINS`). A miss that does not close (an engine converging to another
+    number) stays a FAIL."""
     if metrics.empty:
         return metrics
-    status = dt_status(metrics[metrics["variant"] == ""])
-    verdicts, whys = [], []
-    for r in metrics.itertuples():
+    base = metrics[metrics["variant"] == ""]
+    status = dt_status(base)
+    value = {(r.series, r.engine, r.metric, float(r.dt)): r.value for r in base.itertuples()}
+    verdicts, whys = list(metrics["verdict"]), list(metrics["why"])
+    for i, r in enumerate(metrics.itertuples()):
         found = status.get((r.series, r.engine, r.metric, float(r.dt))) if r.variant == "" else None
-        own = 2.0 * found["error_estimate"] if found and found["how"].startswith("dt/") else math.nan
-        if r.verdict == "FAIL" and math.isfinite(own) and abs(r.rel_error) <= r.tolerance + own:
-            verdicts.append("too coarse")
-            whys.append(f"off by {r.rel_error:+.3g}, within the engine's own timestep error at this dt (twice its "
-                        f"change {found['error_estimate']:.3g} from {found['how']}): refine dt")
-        else:
-            verdicts.append(r.verdict)
-            whys.append(r.why)
+        if r.verdict != "FAIL" or not found or not found["how"].startswith("dt/") or not np.isfinite(r.reference):
+            continue
+        fine = value[(r.series, r.engine, r.metric, found["against"][0])]
+        limits = [fine + (fine - r.value) / (2.0**p - 1.0) for p in (1.0, 2.0)]
+        lo, hi = (min(limits) - r.reference) / abs(r.reference), (max(limits) - r.reference) / abs(r.reference)
+        if lo <= r.tolerance and hi >= -r.tolerance:  # the limits' interval meets the tolerance band
+            verdicts[i] = "too coarse"
+            whys[i] = (f"off by {r.rel_error:+.3g}; the engine's own run at dt/2 extrapolates to {lo:+.3g} .. {hi:+.3g} "
+                       f"(orders 1 to 2), within the tolerance: refine dt ({found['how']})")
     return metrics.assign(verdict=verdicts, why=whys)
 
 

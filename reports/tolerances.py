@@ -51,14 +51,16 @@ TIMESTEP_EXPLAINS = Tolerance(
     "timestep_explains", 2.0,
     "how far a miss against theory may go and still be read as the timestep's ('too coarse'), not the "
     "engine's (FAIL): |miss| <= tolerance + this factor x the error an exact second-order engine makes at that "
-    "dt (the reference stepped by velocity Verlet, metrics.discrete.timestep_errors), or + twice the engine's "
-    "own change from dt to dt/2 where the report has the run at dt/2 (its error at dt for any order >= 1)",
+    "dt (the reference stepped by velocity Verlet, metrics.discrete.timestep_errors); or, where the report has "
+    "the engine's run at dt/2, if its Richardson limit m(dt/2) + (m(dt/2) - m(dt)) / (2^p - 1), p = 1 .. 2, "
+    "comes within the tolerance (refining would close the miss)",
     "The stepped reference is what LIGGGHTS and LAMMPS give at any dt (tests/test_user_run.py: to the last "
     "digits) and YADE on elastic contacts; a factor 2 leaves room for a second-order scheme with another error "
     "constant (damping at the half step, leapfrog's velocities) without letting a miss of another size pass "
     "as a timestep note: at T_c/6 an exact engine's F_max is +54 % on Chung & Ooi's e = 0.2 (explained), "
     "pybullet's F_max +59 % on a T_c/2000 run is not. Where the run at dt/2 exists the engine's own "
-    "convergence bounds its error at dt: |m(dt) - m(dt/2)| x 2^p/(2^p - 1) <= 2 |m(dt) - m(dt/2)| for p >= 1.",
+    "convergence tells: an engine whose limit misses the reference converges to another number (a FAIL at any "
+    "dt); orders 1 to 2 span the integrators here (second order, first at low e with damping).",
 )
 
 COARSE_TIMESTEP = Tolerance(

@@ -213,3 +213,20 @@ def test_a_run_that_gives_no_metric_still_has_its_row_in_results_csv(liggghts, t
     rows = pd.read_csv(tmp_path / "report" / "results.csv")
     assert len(rows) == 1 and rows["verdict"].iloc[0] == "unmeasurable" and rows["engine"].iloc[0] == "liggghts"
     assert isinstance(rows["why"].iloc[0], str) and rows["why"].iloc[0]
+
+
+def test_a_fail_is_too_coarse_only_where_refining_would_close_it():
+    """The engine's own run at dt/2: a miss whose Richardson limit (orders 1 to 2) reaches the tolerance is the
+    timestep's; one that converges elsewhere stays a FAIL (the judging on a metric table, as analyse builds it)."""
+    from demxval.reports.pairs import _explained_by_own_series
+
+    def rows(values):
+        return pd.DataFrame([{"series": "s", "engine": "x", "metric": "max_normal_force", "dt": dt, "variant": "",
+                              "scenario": f"m{dt:g}", "value": v, "reference": 1.0, "rel_error": v - 1.0,
+                              "tolerance": 1e-3, "verdict": "FAIL" if abs(v - 1.0) > 1e-3 else "pass", "why": ""}
+                             for dt, v in zip((2e-9, 1e-9), values)])
+
+    closing = _explained_by_own_series(rows([1.004, 1.001]))  # second order: the limit is 1.0000
+    assert list(closing["verdict"]) == ["too coarse", "pass"] and "m1e-09" in closing["why"].iloc[0]
+    elsewhere = _explained_by_own_series(rows([1.06, 1.05]))  # converging to ~1.04: a model error
+    assert list(elsewhere["verdict"]) == ["FAIL", "FAIL"]
