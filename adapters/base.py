@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Callable, ClassVar, Literal
 
 from ..scenarios import Scenario
+from ..status import Status
 from .mpi import private_session
 from .results import Results
 
@@ -141,9 +142,6 @@ class Job:
     env: dict[str, str] = field(default_factory=dict)
 
 
-Status = Literal["ok", "not installed", "unsupported", "failed", "timeout", "unreadable", "blew up"]
-
-
 @dataclass
 class RunRecord:
     """What happened when a job ran."""
@@ -164,8 +162,12 @@ class RunRecord:
     #: warnings of the health checks (:mod:`demxval.metrics.health`) that do not stop a run
     flags: list[str] = field(default_factory=list)
 
+    def __post_init__(self):
+        # a stored record.json holds the status as its word: read back as the one vocabulary
+        self.status = Status(self.status)
+
     def to_json(self) -> dict:
-        return asdict(self)
+        return asdict(self) | {"status": self.status.value}
 
 
 @dataclass(frozen=True)
@@ -355,7 +357,7 @@ def execute(job: Job, info: EngineInfo, workdir: Path, timeout: float = 600.0) -
     workdir = Path(workdir)
     write_job(job, workdir)
     argv = [a for part in job.argv for a in (info.argv if part == "{engine}" else (part,))]
-    rec = RunRecord(job.engine, "ok", str(workdir), argv, info.version)
+    rec = RunRecord(job.engine, Status.OK, str(workdir), argv, info.version)
     t0 = time.perf_counter()
     with open(workdir / "stdout.log", "wb") as out, open(workdir / "stderr.log", "wb") as err, \
             private_session(job.env) as job_env:
@@ -364,15 +366,15 @@ def execute(job: Job, info: EngineInfo, workdir: Path, timeout: float = 600.0) -
                                     env={**os.environ, **job_env}, start_new_session=True,
                                     preexec_fn=_die_with_parent)
         except OSError as exc:
-            rec.status, rec.message = "failed", f"could not start {argv[0]!r}: {exc}"
+            rec.status, rec.message = Status.FAILED, f"could not start {argv[0]!r}: {exc}"
             return rec
         rec.returncode, timed_out = _wait(proc, timeout)
         if timed_out:
-            rec.status, rec.message = "timeout", f"killed after {timeout:g} s"
+            rec.status, rec.message = Status.TIMEOUT, f"killed after {timeout:g} s"
     rec.wall_time = time.perf_counter() - t0
-    if rec.status == "ok" and rec.returncode != 0:
-        rec.status, rec.message = "failed", f"exit code {rec.returncode}"
-    if rec.status != "ok":
+    if rec.status == Status.OK and rec.returncode != 0:
+        rec.status, rec.message = Status.FAILED, f"exit code {rec.returncode}"
+    if rec.status != Status.OK:
         rec.log_tail = "\n".join(filter(None, [tail(workdir / "stdout.log"), tail(workdir / "stderr.log")]))
     (workdir / "record.json").write_text(json.dumps(rec.to_json(), indent=1))
     return rec

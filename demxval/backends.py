@@ -22,6 +22,8 @@ import time
 import traceback
 from dataclasses import dataclass, field
 
+from .status import Status
+
 BACKENDS = ("serial", "pool", "dask")
 #: prefix of a worker's stdout lines that carry a message for the pool (demxval/worker.py)
 RESULT = "DEMXVAL-RESULT "
@@ -85,7 +87,7 @@ def run_task(scenario_json: str, engine: str, variant: str | None, store: str, t
         if expected_key and prep.key != expected_key:
             msg = (f"this worker ({out['worker']}) computes key {prep.key}, the harness {expected_key}: "
                    f"its {engine} ({prep.identity.engine_version}) or demxval differs from the harness's")
-            return {**out, "record": RunRecord(engine, "failed", version=prep.identity.engine_version,
+            return {**out, "record": RunRecord(engine, Status.FAILED, version=prep.identity.engine_version,
                                                message=msg).to_json()}
         rs = RunStore(store)
         if rs.is_complete(rs.folder(prep.identity), prep.key):  # another harness finished it meanwhile
@@ -95,7 +97,7 @@ def run_task(scenario_json: str, engine: str, variant: str | None, store: str, t
                 "timings": {**timings, "task": time.perf_counter() - t0}}
     except Exception as exc:  # noqa: BLE001 - one broken run must not stop the matrix
         msg = f"harness error in the worker: {type(exc).__name__}: {exc}"
-        return {**out, "record": {"engine": engine, "status": "failed", "message": msg,
+        return {**out, "record": {"engine": engine, "status": Status.FAILED, "message": msg,
                                   "log_tail": traceback.format_exc(limit=8)}}
 
 
@@ -316,7 +318,7 @@ class PoolBackend(Backend):
             return handle.result()
         except Exception as exc:  # noqa: BLE001 - a worker that died mid-run: a failed run
             return {"key": "", "launched": True, "timings": {}, "worker": "?",
-                    "record": {"engine": "?", "status": "failed", "message": f"pool worker died: {exc}"}}
+                    "record": {"engine": "?", "status": Status.FAILED, "message": f"pool worker died: {exc}"}}
 
     def describe(self) -> str:
         return f"pool: {self.slots} run(s) at once, {self.capacity} core(s), {len(self._workers)} worker process(es)"
@@ -449,7 +451,7 @@ class DaskBackend(Backend):
             return handle.result()
         except Exception as exc:  # noqa: BLE001 - a worker lost for good: a failed run
             return {"key": "", "launched": False, "timings": {}, "worker": "?",
-                    "record": {"engine": "?", "status": "failed", "message": f"dask task failed: {exc!r}"}}
+                    "record": {"engine": "?", "status": Status.FAILED, "message": f"dask task failed: {exc!r}"}}
 
     def describe(self) -> str:
         where = self.address or f"LocalCluster at {self.client.scheduler.address}"

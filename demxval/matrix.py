@@ -18,9 +18,10 @@ from .adapters.base import RunRecord
 from .backends import Backend, Task, check_backend_args, machine_cores, make_backend, share_scene
 from .cost import DEFAULT_MAX_COST, CostModel, RunSpec, check_budget, estimate, format_estimate
 from .progress import MatrixProgress, Running
-from .runner import (FINAL_STATUSES, Outcome, Prepared, describe, discover, load_outcome, may_end_early, prepare, read_stored,
+from .runner import (Outcome, Prepared, describe, discover, load_outcome, may_end_early, prepare, read_stored,
                      run_cores)
 from .scenarios import Scenario
+from .status import Status
 from .store import PROVENANCE, RunStore, read_json
 
 
@@ -117,7 +118,7 @@ def _read_back(preps: list[Prepared], rs: RunStore) -> tuple[dict[str, Outcome],
         if p.early is not None or p.key in reused or p.key in failed or not rs.is_complete(rs.folder(p.identity), p.key):
             continue
         out = load_outcome(p, rs, reused=True)
-        if out.record.status in FINAL_STATUSES:
+        if Status(out.record.status).final:
             reused[p.key] = out
         else:
             failed[p.key] = (p, out)
@@ -202,7 +203,7 @@ class _Dispatch:
                 self.waiting.remove(p)
                 msg = f"not run: an upstream run ({', '.join(p.identity.upstream)}) failed"
                 self.finish(p, {"key": p.key, "launched": False, "reused": False, "timings": {},
-                                "record": {"engine": p.engine, "status": "failed", "message": msg}})
+                                "record": {"engine": p.engine, "status": Status.FAILED, "message": msg}})
                 continue
             cores = _cores(p, self.cores_per_run)
             if self.be.capacity is not None and self.used + cores > self.be.capacity and self.inflight:
@@ -217,7 +218,7 @@ class _Dispatch:
     def finish(self, p: Prepared, res: dict) -> None:
         out = self.outcomes[p.key] = _read_run(p, self.rs, res)
         rec = out.record
-        line = f"{_label(p)} {rec.status}" + (f" ({rec.message})" if rec.message and rec.status != "ok" else "")
+        line = f"{_label(p)} {rec.status}" + (f" ({rec.message})" if rec.message and rec.status != Status.OK else "")
         line += f" {rec.wall_time:.2f} s" + (f" -> {rec.workdir}" if self.progress.verbose else "")
         self.progress.finished(p.key, line, ok=out.ok, reused=out.reused, wall=rec.wall_time)
 
@@ -264,14 +265,14 @@ def _read_run(p: Prepared, rs: RunStore, res: dict) -> Outcome:
     :func:`demxval.runner.load_outcome` does)."""
     fields = {f.name for f in dataclasses.fields(RunRecord)}
     data = res.get("record") or {}
-    record = RunRecord(**{"engine": p.engine, "status": "failed", **{k: v for k, v in data.items() if k in fields}})
+    record = RunRecord(**{"engine": p.engine, "status": Status.FAILED, **{k: v for k, v in data.items() if k in fields}})
     folder = Path(record.workdir) if record.workdir else None
     prov = read_json(folder / PROVENANCE) if folder else {}
     out = Outcome(p.scenario, p.engine, record, p.variant, None, p.approximations, p.key, bool(res.get("reused")), prov,
                   dict(res.get("timings") or {}))
     if folder is None:
         return out
-    t0, stored_ok = time.perf_counter(), record.status == "ok"
+    t0, stored_ok = time.perf_counter(), record.status == Status.OK
     out = read_stored(out, rs, folder)
     out.timings["reread"] = time.perf_counter() - t0
     if stored_ok and not out.ok:

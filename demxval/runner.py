@@ -32,17 +32,13 @@ from .adapters.mpi import SINGLETON, mpi_env
 from .adapters.results import Results
 from .adapters.staged import BUDGET_ENV
 from .scenarios import Scenario
-from .metrics.health import check_health
-from .reports.tolerances import HEALTH_BOUNDS
+from .status import Status
+from .metrics.health import HEALTH_BOUNDS, check_health
 from .store import (
     COMPLETE, HARNESS_LOG, PROVENANCE, RECORD, RunIdentity, RunStore, StoreError, read_json, verify, write_json_atomic,
 )
 
 _DISCOVERED: dict[tuple[str, str | None], EngineInfo] = {}
-#: statuses of a run that was attempted here and gave no usable result: a failure (``demxval report``
-#: exits 1). "not installed" and "unsupported" are not: no engine was started, the scene or the
-#: machine rules the run out beforehand, and the report lists it as not run here.
-FAILED_STATUSES = frozenset({"failed", "timeout", "unreadable", "blew up"})
 #: a Python runner stops itself (status "stalled", with the step it reached) at this fraction of
 #: the run's timeout, before the harness kills it
 RUNNER_BUDGET = 0.8
@@ -93,12 +89,12 @@ class Outcome:
 
     @property
     def ok(self) -> bool:
-        return self.record.status == "ok" and self.results is not None
+        return self.record.status == Status.OK and self.results is not None
 
     @property
     def failed(self) -> bool:
-        """True for a run that was attempted and failed (its status is in :data:`FAILED_STATUSES`)."""
-        return self.record.status in FAILED_STATUSES
+        """True for a run that was attempted and failed (:attr:`demxval.status.Status.failed`)."""
+        return Status(self.record.status).failed
 
     @property
     def folder(self) -> Path | None:
@@ -131,16 +127,16 @@ def prepare(scenario: Scenario, engine: str, variant: str | None = None, *, stag
     """
     info = discover(engine)
     if not info.available:
-        return Prepared(scenario, engine, variant, None, {}, RunRecord(engine, "not installed", message=info.missing))
+        return Prepared(scenario, engine, variant, None, {}, RunRecord(engine, Status.NOT_INSTALLED, message=info.missing))
     adapter = get_adapter(engine)
     try:
         approx = adapter.check(scenario)
     except UnsupportedFeatures as exc:
         return Prepared(scenario, engine, variant, None, {},
-                        RunRecord(engine, "unsupported", version=info.version, message=str(exc)))
+                        RunRecord(engine, Status.UNSUPPORTED, version=info.version, message=str(exc)))
     if variant is not None and variant not in adapter.variants:
         msg = f"{engine} has no variant {variant!r}; it has: {sorted(adapter.variants) or 'none'}"
-        return Prepared(scenario, engine, variant, None, approx, RunRecord(engine, "unsupported", version=info.version,
+        return Prepared(scenario, engine, variant, None, approx, RunRecord(engine, Status.UNSUPPORTED, version=info.version,
                                                                            message=msg))
     ident = RunIdentity(scenario.canonical_json(), engine, info.version, adapter.adapter_version, variant,
                         stage, tuple(upstream), scene_name=scenario.meta.name)
@@ -164,7 +160,7 @@ def run_scenario(scenario: Scenario, engine: str, store: Path | RunStore, *, var
         return Outcome(scenario, engine, prep.early, variant)
     if store.is_complete(store.folder(prep.identity), prep.key):
         out = load_outcome(prep, store, reused=True)
-        if out.record.status in FINAL_STATUSES:  # ok, or a kept blow-up (a result too)
+        if Status(out.record.status).final:  # ok, or a kept blow-up (a result too)
             return out  # else: marked unreadable by load_outcome, and run again now
     store.ensure_writable()
     record, results, provenance, timings = execute_run(prep, store, timeout=timeout, cores=cores)
@@ -178,14 +174,14 @@ def load_outcome(prep: Prepared, store: RunStore, reused: bool) -> Outcome:
     data = read_json(folder / RECORD)
     fields = {f.name for f in dataclasses.fields(RunRecord)}
     record = RunRecord(**{k: v for k, v in data.items() if k in fields}) if data else \
-        RunRecord(prep.engine, "unreadable", str(folder), message=f"no {RECORD} in {folder}")
+        RunRecord(prep.engine, Status.UNREADABLE, str(folder), message=f"no {RECORD} in {folder}")
     record.workdir = str(folder)  # where it is now, even if the store was moved
     out = Outcome(prep.scenario, prep.engine, record, prep.variant, None, prep.approximations, prep.key, reused,
                   read_json(folder / PROVENANCE))
-    stored_ok = record.status == "ok"
+    stored_ok = record.status == Status.OK
     problem = verify(folder, read_json(folder / COMPLETE)) if stored_ok else None
     if problem is not None:
-        record.status, record.message = "unreadable", f"stored run changed: {problem}"
+        record.status, record.message = Status.UNREADABLE, f"stored run changed: {problem}"
     out = read_stored(out, store, folder)
     if stored_ok and not out.ok:
         store.mark_unreadable(folder, record.message)  # never reused as ok: rerun next time
@@ -198,7 +194,7 @@ def read_stored(outcome: Outcome, store: RunStore, folder: Path) -> Outcome:
     A run whose files no longer match their checksums (status already "unreadable") is not read."""
     from .derived import keep_results, stored_results
 
-    if outcome.record.status != "ok" or not outcome.key:
+    if outcome.record.status != Status.OK or not outcome.key:
         return validate(get_adapter(outcome.engine), outcome.scenario, outcome, folder)
     results = stored_results(store.root, outcome.key)
     if results is not None:
@@ -246,7 +242,7 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
             dirs = [str(store.find(k).resolve()) for k in prep.identity.upstream]
             job = dataclasses.replace(job, env={**job.env, "DEMXVAL_UPSTREAM_DIRS": json.dumps(dirs)})
     except Exception as exc:  # noqa: BLE001 - a translation bug is a status, not a crash of the matrix
-        job, record = None, RunRecord(prep.engine, "failed", str(partial), version=info.version,
+        job, record = None, RunRecord(prep.engine, Status.FAILED, str(partial), version=info.version,
                                       message=f"translation failed: {type(exc).__name__}: {exc}")
     t1 = time.perf_counter()
     cpu, exclusive = _children_cpu(), _begin_exclusive()
@@ -268,7 +264,7 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
     provenance.update(_size(prep.scenario, out.results))
     write_json_atomic(partial / RECORD, record.to_json())
     write_json_atomic(partial / PROVENANCE, provenance)
-    final = record.status in FINAL_STATUSES
+    final = Status(record.status).final
     if out.ok:  # parsed once: whoever reads this run back takes these tables (demxval.derived)
         from .derived import keep_results
 
@@ -329,12 +325,6 @@ def parallel_job(job, engine: str, cores: int):
     return dataclasses.replace(job, argv=argv, env=env)
 
 
-#: statuses whose run is kept in the store as final: its result, good or blown up, is what the
-#: engine does on this input (reruns would give the same); failed, timed-out or unreadable runs
-#: are rerun next time
-FINAL_STATUSES = ("ok", "blew up")
-
-
 def validate(adapter, scenario: Scenario, outcome: Outcome, workdir: Path) -> Outcome:
     """Read a finished run's results and judge its health (:mod:`demxval.metrics.health`).
 
@@ -345,23 +335,23 @@ def validate(adapter, scenario: Scenario, outcome: Outcome, workdir: Path) -> Ou
     """
     rec = outcome.record
     events = _events(adapter, scenario, workdir)
-    if rec.status in ("failed", "timeout"):
+    if rec.status in (Status.FAILED, Status.TIMEOUT):
         blow = next((e for e in events if e.blow_up), None)
         if blow is not None:
-            rec.status, rec.message = "blew up", blow.message
+            rec.status, rec.message = Status.BLEW_UP, blow.message
         elif any(e.kind == "stalled" for e in events):  # the runner's own wall-clock budget
-            rec.status, rec.message = "timeout", next(e.message for e in events if e.kind == "stalled")
-    if rec.status != "ok":
+            rec.status, rec.message = Status.TIMEOUT, next(e.message for e in events if e.kind == "stalled")
+    if rec.status != Status.OK:
         return outcome
     try:
         results = adapter.read_results(scenario, workdir)
     except (ReadError, OSError, ValueError, KeyError) as exc:
-        rec.status, rec.message = "unreadable", f"{type(exc).__name__}: {exc}"
+        rec.status, rec.message = Status.UNREADABLE, f"{type(exc).__name__}: {exc}"
         rec.log_tail = "\n".join(filter(None, [tail(workdir / "stdout.log"), tail(workdir / "stderr.log")]))
         return outcome
     layers = [ls.position for ls in results.layers if ls.position.size and not np.isfinite(ls.position).all()]
     if layers:
-        rec.status, rec.message = "blew up", "non-finite values in the layers output"
+        rec.status, rec.message = Status.BLEW_UP, "non-finite values in the layers output"
         rec.log_tail = tail(workdir / "stdout.log")
         return outcome
     _timing(rec, results)
@@ -369,7 +359,7 @@ def validate(adapter, scenario: Scenario, outcome: Outcome, workdir: Path) -> Ou
     results.meta["health"] = health.to_json()
     rec.flags = health.flags
     if health.blew_up:
-        rec.status, rec.message = "blew up", health.first_blow_up.message
+        rec.status, rec.message = Status.BLEW_UP, health.first_blow_up.message
         rec.log_tail = tail(workdir / "stdout.log")
         return outcome
     outcome.results = results
@@ -469,7 +459,7 @@ def describe(outcome: Outcome) -> str:
     """One line: engine, scene, status, wall time."""
     rec = outcome.record
     wall = f"{rec.wall_time:.2f} s" if rec.wall_time else ""
-    extra = f" ({rec.message})" if rec.message and rec.status != "ok" else ""
+    extra = f" ({rec.message})" if rec.message and rec.status != Status.OK else ""
     reused = " [reused]" if outcome.reused else ""
     name = outcome.scenario.meta.name + (f"[{outcome.variant}]" if outcome.variant else "")
     return f"{outcome.engine:9s} {name:28s} dt={outcome.scenario.dt:.3e} {rec.status}{extra} {wall}{reused}"

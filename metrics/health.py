@@ -1,7 +1,7 @@
 """Health of a run, from the shared results whatever the engine: did it blow up, and what to flag.
 
-Checks (bounds given by the caller; the harness's are ``reports.tolerances.HEALTH_BOUNDS``, each
-stated there with its reason):
+Checks (bounds given by the caller; the harness's are :data:`HEALTH_BOUNDS`, each stated
+below with its reason):
 
 non-finite values
     any NaN or infinity in the particle or wall tables: blew up, at the first such step.
@@ -42,6 +42,69 @@ import numpy as np
 from ..scenarios import Scenario
 from ..scenarios.packing import Packing
 from .packing import elastic_energy, find_contacts, kinetic_energy, min_contacts_for, rattlers
+from .verdict import Tolerance
+
+# ----------------------------------------------------------------------------- the harness's bounds
+HEALTH_ENERGY_GROWTH = Tolerance(
+    "health_energy_growth", 0.25,
+    "total energy (translational + rotational kinetic + Hertz elastic + gravity) at the end of a run "
+    "without energy input (no damping, drag or moving walls) above its start, relative: above this the "
+    "run blew up",
+    "Velocity Verlet and YADE's leapfrog are symplectic: on a contact they resolve they change the energy "
+    "by a phase error that does not grow. Measured on elastic pairs (LIGGGHTS; YADE gives the same bits), "
+    "25 timesteps from 5 down to 1.3 steps per contact on four members (glass at 0.2 m/s, at 0.1 % and 5 % "
+    "peak overlap, E = 1e12 Pa): between -10 % and +14 % from 5 down to 2.5 steps per contact; below, the "
+    "step carries the beads into the stiffening Hertz contact and the energy is multiplied (x1.6-2 from "
+    "2.0-2.4 steps per contact, x5-70 below 1.6; the linear limit at the peak stiffness is 2 steps). 25 % "
+    "is above every resolved contact's phase error and below that growth.",
+)
+
+HEALTH_OVERLAP = Tolerance(
+    "health_overlap", 0.5,
+    "largest overlap over a run, relative to the smaller radius of the contact (a wall contact: the "
+    "particle's): above this the run blew up",
+    "A Hertz contact of overlap delta has a contact radius sqrt(R* delta): at delta = R/2 it is ~R/2 to "
+    "0.7 R, the spheres are no longer spheres and a further step carries one through the other (the "
+    "unstable YADE pair at 10 T_R reached 56 % of R in one step, then passed through). The softest "
+    "family member (E = 1e5 Pa at 0.2 m/s) peaks at 12 %: a warning, not a blow-up.",
+)
+
+HERTZ_SMALL_STRAIN = Tolerance(
+    "hertz_small_strain", 0.02,
+    "largest overlap relative to the smaller radius above which the run is flagged (a warning): Hertz's "
+    "small-strain assumption no longer holds",
+    "Hertz's theory assumes a contact radius a = sqrt(R* delta) small against R (half-space "
+    "approximation, linear elasticity): at delta = 2 % of R, a/R is 0.1-0.14, where the force of finite "
+    "spheres departs from Hertz by a few per cent (experiments and FEM on elastic spheres); beyond it the "
+    "numbers are those of the model, not of the material.",
+)
+
+NOT_AT_REST = Tolerance(
+    "not_at_rest", 1.0,
+    "kinetic energy of all beads (translation and rotation) over the elastic energy of the contacts at the "
+    "end of a compress or relax stage: above this the packing is flagged 'not at rest'",
+    "Measured at the end of 48 glass smoke packings at 55 kPa (LIGGGHTS, LAMMPS, YADE; seeds 1-3, 0.125-0.5 "
+    "T_R): translation 0.002-0.003 of the elastic energy, rotation up to 0.33 (a few free-spinning rattlers: "
+    "no rolling resistance in these scenes). A packing holding more motion than deformation is not at rest, "
+    "whichever beads carry it: the E = 1e12 Pa smoke packing, stopped by the glass-tuned rule (an absolute "
+    "mean speed, while the elastic energy falls as E^(-2/3)), ends at 6.7 on LIGGGHTS (one spinning rattler; "
+    "0.07 on LAMMPS).",
+)
+
+NETWORK_AT_REST = Tolerance(
+    "network_at_rest", 1e-3,
+    "translational kinetic energy of the load-bearing beads (rattlers removed) over the elastic energy at "
+    "the end of a compress or relax stage: above this the packing is flagged 'not at rest'",
+    "The library's stop rule is tuned so that the load-bearing beads' translational energy falls to 2-7e-5 of "
+    "the elastic energy at every stress (docs/protocols.md); measured at the end of the 48 glass packings above: "
+    "1e-4-2e-4; of the E = 1e12 Pa packing: 3-5e-5. 1e-3 is five times the largest: the network itself moving.",
+)
+
+#: the bounds of the health checks, by the names metrics.health takes them
+HEALTH_BOUNDS = {"energy_growth": HEALTH_ENERGY_GROWTH.rel, "overlap": HEALTH_OVERLAP.rel,
+                 "small_strain": HERTZ_SMALL_STRAIN.rel, "at_rest": NOT_AT_REST.rel,
+                 "network_at_rest": NETWORK_AT_REST.rel}
+HEALTH = (HEALTH_ENERGY_GROWTH, HEALTH_OVERLAP, HERTZ_SMALL_STRAIN, NOT_AT_REST, NETWORK_AT_REST)
 
 #: most particle-table steps a check looks at (a packing probe may record thousands)
 MAX_STATES = 200

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from ..metrics.verdict import css_class
+
 STYLE = """
 body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1200px;color:#222;line-height:1.4;padding:0 1em}
 .tbl{max-width:100%;overflow-x:auto;margin:0.5em 0 1.5em}
@@ -27,9 +29,6 @@ details.sec>summary>h2{display:inline-block;font-size:1.2em;margin:0.2em 0} deta
 ul.fails li{margin:0.1em 0} .pair{display:flex;flex-wrap:wrap;gap:0.5em}.pair img{max-width:49%}
 """
 
-VERDICT_CLASS = {"pass": "pass", "FAIL": "fail", "info": "info", "approximated": "approx",
-                 "not run": "skip", "disagree": "fail", "agree": "pass", "agree, not converged": "approx",
-                 "too coarse": "info", "no reference": "info", "blew up": "fail", "stable": "pass"}
 
 
 @dataclass
@@ -67,7 +66,7 @@ def table(df: pd.DataFrame, verdict_col: str | None = "verdict", units: dict[str
     head = "".join(f"<th class='l'>{esc(c)}</th>" for c in df.columns)
     rows = []
     for _, row in df.iterrows():
-        cls = VERDICT_CLASS.get(str(row.get(verdict_col, "")), "") if verdict_col else ""
+        cls = css_class(row.get(verdict_col, "")) if verdict_col else ""
         cells = "".join(
             f"<td class='{'' if isinstance(v, (int, float)) else 'l'}'>{esc(fmt(v))}</td>" for v in row
         )

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from ..metrics.contact import measure_contact
+from ..status import Status
 from . import html
 from . import summary as first
 from .packings import _engine_versions, _json_default, packing_row
@@ -27,7 +28,7 @@ FORCE_HISTORY = "force history (max over steps)"
 #: packing metrics shown beside the judged ones (noisy at these sizes: a few beads' worth of core)
 PACKING_INFO = ("packing_fraction_core", "packing_fraction_core_box", "coordination_nonrattler", "wall_gap",
                 "lateral_stress_ratio")
-NOT_RUN = ("not installed", "unsupported")
+NOT_RUN = tuple(s for s in Status if not s.ran)
 
 
 # ============================================================================ tolerances

@@ -9,9 +9,9 @@ A report (or a new one) calls :func:`first_screen` with one row per judged resul
     intro = summary.first_screen(rows, note="<p>what the verdicts mean</p>")
 
 Columns (:data:`COLUMNS`): ``engine`` (who the verdict counts for; '' for none), ``group`` (the scene or
-family a reader thinks in), ``metric``, ``verdict`` (any text: :data:`PASSING` and :data:`FAILING` are
-counted as such, the rest as "not judged" with its verdict), ``miss`` (the number judged against the
-tolerance: a relative error or difference, or an absolute one where the tolerance is absolute; nan if
+family a reader thinks in), ``metric``, ``verdict`` (a verdict word, counted by its kind,
+:func:`demxval.metrics.verdict.kind_of`: pass, FAIL, or "not judged" with its word), ``miss`` (the number
+judged against the tolerance: a relative error or difference, or an absolute one where the tolerance is absolute; nan if
 none), ``tolerance`` (nan if none) and ``reason`` (why a row is not a plain pass: :func:`reason_for`).
 The same rows are written to results.json under :data:`KEY`; the index reads them from there.
 """
@@ -22,6 +22,7 @@ import math
 
 import pandas as pd
 
+from ..metrics.verdict import kind_of
 from . import html
 
 COLUMNS = ("engine", "group", "metric", "verdict", "miss", "tolerance", "reason")
@@ -29,8 +30,6 @@ COLUMNS = ("engine", "group", "metric", "verdict", "miss", "tolerance", "reason"
 KEY = "first_screen"
 #: failing-group lines shown per engine on the first screen (largest misses first); the rest folded
 SHOWN_PER_ENGINE = 3
-PASSING = frozenset({"pass", "agree", "stable", "ok", "bracketed"})
-FAILING = frozenset({"FAIL", "disagree", "blew up", "failed", "timeout", "error", "unstable"})
 
 
 def reason_for(verdict: str, approximated: str = "", variant: str = "", why: str = "") -> str:
@@ -110,7 +109,7 @@ def from_runs(runs: pd.DataFrame) -> pd.DataFrame:
 
 
 def _kind(verdict: str) -> str:
-    return "pass" if verdict in PASSING else "FAIL" if verdict in FAILING else "not judged"
+    return kind_of(verdict).value
 
 
 def counts(rows) -> pd.DataFrame:

@@ -58,5 +58,5 @@ def failing_scene():
     exits with code 1 before its first step, as on a machine out of memory. No input check can
     foresee that (an input LIGGGHTS refuses is refused before any run: the adapters' ``limits``);
     a blow-up, such as beads leaving the box, is a final result that the store keeps instead
-    (:data:`demxval.runner.FINAL_STATUSES`)."""
+    (:attr:`demxval.status.Status.final`)."""
     return at_fraction(load_scenario("pair-damped"), 1 / 50).with_changes(meta={"name": STARVED})

@@ -53,6 +53,7 @@ from ..reports.tolerances import (
     ENSEMBLE_SEEDS, HERTZ_PEAKS, PACKING_FRACTION_ENGINES, REGRESS_BIT, REGRESS_COORDINATION, REGRESS_DETERMINISTIC,
     REGRESS_ENSEMBLE, RESTITUTION, WALL_STRESS, Tolerance,
 )
+from ..status import Status
 
 FORMAT = "demxval-regress/1"
 SCENARIO_DIR_ENV = "DEMXVAL_REGRESS_SCENARIOS"
@@ -287,7 +288,7 @@ def _verdict(b, v, rp: Reproducibility, scene: str, metric: str, status: dict, e
         base = _SEED.sub(r"\2", scene.split(" (mean")[0])
         st = status.get((scene, rp.engine)) or next((x for (s_, e), x in status.items()
                                                      if e == rp.engine and _SEED.sub(r"\2", s_) == base), "not run")
-        missing_ok = st == "not installed" and os.environ.get("CI", "").lower() != "true"
+        missing_ok = st == Status.NOT_INSTALLED and os.environ.get("CI", "").lower() != "true"
         return row | {"verdict": "skipped" if missing_ok else "FAIL", "note": f"no value now: {st}"}
     if b.get("seeds") is not None and b.get("seeds") != v.get("seeds"):
         return row | {"verdict": "FAIL", "note": f"seeds {v.get('seeds')} now, {b.get('seeds')} in the baseline"}
@@ -403,7 +404,7 @@ def regress_main(args) -> int:
         except SETUP_ERRORS as err:
             print(f"demxval regress: {err}", file=sys.stderr)
             return 2
-    bad = {k: s for k, s in status.items() if s not in ("ok", "not installed", "unsupported")}
+    bad = {k: s for k, s in status.items() if Status(s).failed}
     if args.update:
         return _update(baseline_path, suite, rows, versions, bad)
     table = compare(baseline, rows, status, versions, repro, engines)

@@ -34,6 +34,7 @@ from functools import partial
 from pathlib import Path
 
 from ..matrix import Cell
+from ..status import Status
 from ..scenarios import load_scenario
 from ..scenarios.extremes import at_rayleigh, check_range, get_family, hertz_time
 from . import Study
@@ -163,7 +164,7 @@ class Search:
     def record(self, fraction: float, outcome=None, status: str | None = None) -> None:
         """What the run at ``fraction`` gave (an outcome, or a status for a run not made)."""
         status = status or outcome.record.status
-        verdict = {"ok": "stable", "blew up": "unstable"}.get(status, status)
+        verdict = {Status.OK: "stable", Status.BLEW_UP: "unstable"}.get(status, status)
         sc = at_rayleigh(self.scene, fraction)
         self.points.append({
             "fraction": fraction, "verdict": verdict, "status": status,
@@ -231,7 +232,7 @@ def run_maps(plan: MapPlan, engines: list[str], run_cells) -> tuple[list[Search]
                 s.record(f, status=f"over the step budget ({sc.n_steps} > {plan.max_steps} steps)")
                 continue
             cells.append((s, f, Cell(sc, s.engine, s.variant, stage="packing" if s.kind == "packing" else "run")))
-        outs = run_cells([c for *_, c in cells], timeout=plan.budget, expected=("blew up",)) if cells else []
+        outs = run_cells([c for *_, c in cells], timeout=plan.budget, expected=(Status.BLEW_UP,)) if cells else []
         for (s, f, _), o in zip(cells, outs):
             s.record(f, o)
         outcomes += outs
