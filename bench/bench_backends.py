@@ -58,7 +58,7 @@ def run(matrix, store: Path, backend, workers: int) -> dict:
 
     def go(be):
         if isinstance(matrix, str):
-            return get_study(matrix).run(list(PACKING_ENGINES), lambda cells: run_cells(cells, be), store)
+            return get_study(matrix).run(list(PACKING_ENGINES), lambda cells: run_cells(cells, be), store).outcomes
         return run_cells(matrix, be)
 
     t0, t0_unix = time.perf_counter(), time.time()

@@ -34,6 +34,7 @@ from .adapters.staged import BUDGET_ENV
 from .scenarios import Scenario
 from .status import Status
 from .metrics.health import HEALTH_BOUNDS, check_health
+from .metrics.protocol import steps_run
 from .store import (
     COMPLETE, HARNESS_LOG, PROVENANCE, RECORD, RunIdentity, RunStore, StoreError, read_json, verify, write_json_atomic,
 )
@@ -275,14 +276,6 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
     return record, out.results, provenance, timings
 
 
-def steps_run(scenario: Scenario, results: Results | None) -> int:
-    """Steps a run took: where its last stage ended (stages may end early), else the scene's steps."""
-    stages = (results.meta.get("stages") if results is not None else None) or []
-    if stages and stages[-1].get("end_step") is not None:
-        return int(stages[-1]["end_step"])
-    return scenario.n_steps
-
-
 def may_end_early(scenario: Scenario) -> bool:
     """True for a scene with stages that end when a criterion holds (``until``): its steps are a bound."""
     return any(st.until is not None for st in scenario.stages)
@@ -439,7 +432,7 @@ def _provenance(prep, info, adapter, record, start, end, cpu, cores, timings, co
 @functools.lru_cache(maxsize=1)
 def _machine() -> dict:
     """Host, CPU, cores, OS, Python: once per process (platform.platform() reads the interpreter's binary)."""
-    from .reports.provenance import cpu_model
+    from .machine import cpu_model
 
     return {"host": socket.gethostname(), "cpu": cpu_model(), "cores": os.cpu_count(), "os": platform.platform(),
             "python": sys.version.split()[0]}

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ..metrics.contact import measure_contact
+from ..metrics.protocol import stress_of
 from ..status import Status
 from . import html
 from . import summary as first
@@ -97,8 +99,6 @@ def packing_values(o) -> dict:
 
 def packing_rows(t) -> list[dict]:
     """Ensemble metrics of the final packings (judged), and a few more (info)."""
-    from ..studies.packings import stress_of
-
     base, twin = packing_values(t.base), packing_values(t.twin)
     rows = []
     for name in ("packing_fraction", "coordination"):
@@ -216,14 +216,35 @@ def _largest(worst, ratio: float) -> str:
 
 
 # ============================================================================ writing
-def write_invariance_report(twins, engines: list[str], out: Path) -> Path:
-    """Analyse the twins and write report.html, results.json, results.csv into ``out``."""
+@dataclass(frozen=True)
+class InvarianceResult:
+    """What the invariance study hands its report (``demxval.studies.invariance``).
+
+    Attributes
+    ----------
+    twins : tuple
+        One ``Twin`` per check, scene and engine: ``check`` (with ``name``), ``kind`` ("contact" or
+        "packing"), ``base`` and ``twin`` outcomes (twin None where the check does not apply), ``reason``.
+    checks : tuple of (str, str)
+        Every check the study defines: its name and what the twin changes.
+    engines : tuple of str
+        The engines asked for.
+    """
+
+    twins: tuple
+    checks: tuple[tuple[str, str], ...]
+    engines: tuple[str, ...]
+
+
+def write_invariance_report(result: InvarianceResult, out: Path) -> Path:
+    """Render the study's twins: write report.html, results.json, results.csv into ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    twins, engines = list(result.twins), list(result.engines)
     t = analyse(twins)
     t["tolerances"] = pd.DataFrame([{"name": x.name, "bound": x.rel, "absolute": x.absolute, "applies to": x.applies,
                                      "why": x.why} for x in INVARIANCE])
-    t["checks_defined"] = _checks_defined()
+    t["checks_defined"] = pd.DataFrame([{"check": name, "what": what} for name, what in result.checks])
     machine, versions = machine_info(), _engine_versions([o for x in twins for o in (x.base, x.twin) if o], engines)
     rows = summary_rows(t)
     (out / "report.html").write_text(html.page("demxval: invariance checks", _sections(t, versions, machine),
@@ -242,12 +263,6 @@ def summary_rows(t) -> pd.DataFrame:
                               "tolerance", reason=lambda r: f"not invariant under {r['check']} (the twin differs in "
                               "nothing physical)" if r["verdict"] == "FAIL" else "")
     return first.rows_frame([checks, first.from_runs(t["runs"])])
-
-
-def _checks_defined() -> pd.DataFrame:
-    from ..studies.invariance import CHECKS
-
-    return pd.DataFrame([{"check": c.name, "what": c.what} for c in CHECKS])
 
 
 def _intro(t) -> str:

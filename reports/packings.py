@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ import pandas as pd
 
 from ..metrics.moduli import EMT_EXPONENT, measure_moduli, paper_reference, power_law, shear_record, strain_record
 from ..metrics.packing import measure_packing
+from ..metrics.protocol import is_moduli, steps_run, stress_of
 from ..metrics.theory.emt import walton
 from .. import derived
 from . import html, summary
@@ -34,8 +36,6 @@ MODULI = ("constrained_modulus", "shear_modulus", "youngs_modulus", "poisson_rat
 
 # ============================================================================ per run
 def _scene_info(sc) -> dict:
-    from ..studies.packings import is_moduli, stress_of
-
     m = re.search(r"-s(\d+)$", sc.meta.name)
     size = re.sub(r"^(oedo|moduli)-((?:box-)?[a-z]+)-.*$", r"\2", sc.meta.name)  # "ci", "box-ci", ...
     return {"scenario": sc.meta.name, "kind": "moduli" if is_moduli(sc) else "preparation", "size": size,
@@ -43,8 +43,6 @@ def _scene_info(sc) -> dict:
 
 
 def _steps_run(o) -> int:
-    from ..runner import steps_run
-
     return steps_run(o.scenario, o.results) if o.results is not None else int(o.record.steps or 0)
 
 
@@ -225,10 +223,29 @@ def cost_table(runs: pd.DataFrame) -> pd.DataFrame:
 
 
 # ============================================================================ writing
-def write_packing_report(outcomes, engines: list[str], out: Path) -> Path:
-    """Analyse the packings suite and write report.html, results.json, results.csv into ``out``."""
+@dataclass(frozen=True)
+class PackingsResult:
+    """What the packings study hands its report (``demxval.studies.packings``).
+
+    Attributes
+    ----------
+    outcomes : tuple
+        Every run: the preparations (periodic cells and walled boxes), then the moduli runs on the
+        shared packings. Each scene carries what the report groups by (its servo's stress, its stages:
+        :mod:`demxval.metrics.protocol`).
+    engines : tuple of str
+        The engines asked for.
+    """
+
+    outcomes: tuple
+    engines: tuple[str, ...]
+
+
+def write_packing_report(result: PackingsResult, out: Path) -> Path:
+    """Render the packings study's runs: write report.html, results.json, results.csv into ``out``."""
     from .packing_plots import box_fractions, moduli_vs_stress, packing_fractions, stress_strain
 
+    outcomes, engines = list(result.outcomes), list(result.engines)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     a = analyse(outcomes)

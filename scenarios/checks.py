@@ -6,17 +6,16 @@ the user sees what to change before any engine starts.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import math
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from . import physics
+from .limits import MAX_RECORDS, MAX_ROWS, MAX_STEPS
 
-if TYPE_CHECKING:
-    from .model import Scenario
+# the annotations name the model's Scenario (scenarios/model.py) without importing it: the model runs
+# these checks while it validates, so importing it here, even for types only, would be a cycle
 
 
 def check_scenario(sc: "Scenario") -> None:
@@ -197,7 +196,6 @@ def _smallest_kinds(counts: dict[tuple[float, str], int]) -> list[tuple[float, s
 
 def _check_counts(sc: "Scenario") -> None:
     """Steps of the run and of every stage, and records of every probe, within their bounds."""
-    from .model import MAX_RECORDS, MAX_ROWS, MAX_STEPS
 
     spans = [("run.duration", sc.run.duration)] if sc.run is not None else []
     spans += [(f"stages[{i}].duration", st.duration) for i, st in enumerate(sc.stages)]

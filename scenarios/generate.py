@@ -26,7 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from .errors import FieldErrors, format_validation_error
 from .model import MAX_ITEMS, MAX_PARTICLES, Domain, Int, Name, Particle, Real, Wall
 from .show import shown
-from .units import Length, Velocity
+from .units import Length, Velocity, length_si, si_domain
 
 #: bump when the placement algorithm changes (the generated particles would change)
 GENERATOR_VERSION = "rsa/1"
@@ -201,18 +201,6 @@ def _items(data: dict, name: str) -> list:
     if not isinstance(value, (list, tuple)):
         raise FieldErrors([f"{name} = {shown(value)}: expected a list"])
     return list(value)
-
-
-def _length(v) -> float:
-    from .units import to_si
-
-    return to_si(v, "length")
-
-
-def _si_domain(data: dict) -> dict:
-    d = data.get("domain", {})
-    return {"lo": [_length(c) for c in d["lo"]], "hi": [_length(c) for c in d["hi"]],
-            "periodic": d.get("periodic", (False, False, False))}
 
 
 def packing_fraction_estimate(counts_radii: list[tuple[int, float]], volume: float) -> float:

@@ -10,12 +10,12 @@ The harness computes the membership here once and hands it to each engine as dat
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from .model import LayersProbe, Scenario, Wall
+# the annotations name the model's LayersProbe, Scenario and Wall (scenarios/model.py) without importing
+# them: the model runs these checks while it validates, so importing it here, even for types only, would
+# be a cycle
 
 #: a layer may stick out of the sample by this fraction of its height (the round-off of a fraction)
 EDGE_TOLERANCE = 1e-9

@@ -22,6 +22,8 @@ from pydantic import (
 
 from . import physics
 from .fields import MAX_PATH
+from .limits import (MAX_ITEMS, MAX_PARTICLES, MAX_RECORDS, MAX_ROWS, MAX_SOURCE, MAX_STEPS,  # noqa: F401
+                     MAX_SWEPT, MAX_TEXT)
 from .units import (
     AngularVelocity, DampingCoefficient, Density, Frequency, Length, Pressure, Time, Velocity, Acceleration,
     finite_number,
@@ -61,22 +63,6 @@ Int = Annotated[int, Strict()]
 Vec3 = tuple[Real, Real, Real]
 AXES = "xyz"
 
-#: most steps of a run or a stage: LAMMPS and LIGGGHTS refuse a `run N` above 2^31 - 1
-MAX_STEPS = 2**31 - 1
-#: most records a probe may write over a run (a particle probe writes one row per particle each)
-MAX_RECORDS = 10**6
-#: most rows of particle output a run may write (records x particles): ~10 GB of dump text
-MAX_ROWS = 10**8
-#: most particles in a scene (25 x the reference study's 4100 beads)
-MAX_PARTICLES = 100_000
-#: most entries of the small lists (materials, walls, stages, probes, assumptions, sources)
-MAX_ITEMS = 64
-#: longest free text (description, one assumption)
-MAX_TEXT = 2000
-#: longest provenance record (one entry of ``sources``, as JSON)
-MAX_SOURCE = 20_000
-#: most quantities one family varies (its ``[[family.vary]]`` tables)
-MAX_SWEPT = 4
 #: a count of steps: 1 .. MAX_STEPS
 Steps = Annotated[Int, Field(ge=1, le=MAX_STEPS)]
 

@@ -25,7 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from .files import MAX_PACKING_BYTES, inside, read_bounded
+from .limits import MAX_ITEMS, MAX_PARTICLES
 from .show import shown
+from .units import length_si, si_domain
 
 FORMAT = "demxval-packing/1"
 
@@ -102,7 +104,6 @@ def _floats(value, shape: tuple[int, ...], what: str) -> np.ndarray:
 
 def _packing(d: dict) -> Packing:
     """A :class:`Packing` from a file's JSON object, every part checked (``ValueError``, ``KeyError``)."""
-    from .model import MAX_ITEMS, MAX_PARTICLES
 
     p, box = d["particles"], d["box"]
     radius = _floats(p["radius"], (-1,), "particles.radius")
@@ -140,8 +141,6 @@ def apply_packing(cfg: dict, data: dict, base_dir=None) -> tuple[list[dict], lis
     record. Raises ``ValueError`` (naming ``packing.file``) if the file is unreadable, or its box
     is not the scenario's domain.
     """
-    from .generate import _length, _si_domain
-
     if not isinstance(cfg, dict):
         raise ValueError(f"packing = {shown(cfg)}: a table with file (required) and velocities")
     unknown = set(cfg) - {"file", "velocities"}
@@ -155,7 +154,7 @@ def apply_packing(cfg: dict, data: dict, base_dir=None) -> tuple[list[dict], lis
         pk = read_packing(path)
     except ValueError as exc:
         raise ValueError(f"packing.file = {shown(cfg['file'])}: {exc}") from None
-    dom = _si_domain(data)
+    dom = si_domain(data)
     scale = float(np.max(np.abs(np.array(dom["hi"]) - np.array(dom["lo"]))))
     if (not np.allclose(pk.box_lo, dom["lo"], rtol=0, atol=1e-12 * scale)
             or not np.allclose(pk.box_hi, dom["hi"], rtol=0, atol=1e-12 * scale)
@@ -169,7 +168,7 @@ def apply_packing(cfg: dict, data: dict, base_dir=None) -> tuple[list[dict], lis
                   "angular_velocity": [0.0] * 3 if zero else pk.angular_velocity[i].tolist()}
                  for i in range(len(pk.radius))]
     moved = {w["name"]: w["point"] for w in pk.walls}
-    walls = [dict(w, point=moved.get(w["name"], [_length(c) for c in w["point"]])) for w in data.get("walls", ())]
+    walls = [dict(w, point=moved.get(w["name"], [length_si(c) for c in w["point"]])) for w in data.get("walls", ())]
     src = {"kind": "packing", "file": str(cfg["file"]), "velocities": velocities,
            **{k: _meta_value(pk.meta.get(k)) for k in ("scenario", "scenario_name", "engine", "engine_version",
                                                        "stage", "step")}}

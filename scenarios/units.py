@@ -159,3 +159,15 @@ Pressure = Annotated[float, quantity("pressure")]
 Density = Annotated[float, quantity("density")]
 DampingCoefficient = Annotated[float, quantity("damping")]
 Frequency = Annotated[float, quantity("frequency")]
+
+
+def length_si(value: object) -> float:
+    """A length of a scenario dict (a number in m, or a quantity string like "5 mm") in m."""
+    return to_si(value, "length")
+
+
+def si_domain(data: dict) -> dict:
+    """The ``domain`` table of a scenario dict (before validation) in SI: lo, hi [m], periodic."""
+    d = data.get("domain", {})
+    return {"lo": [length_si(c) for c in d["lo"]], "hi": [length_si(c) for c in d["hi"]],
+            "periodic": d.get("periodic", (False, False, False))}

@@ -20,7 +20,7 @@ from demxval.scenarios import load_scenario
 from demxval.scenarios.transforms import (
     DECOY, SHIFT, at_fraction, axes_cycled, cycle, permutation, permuted, relabelled, translated,
 )
-from demxval.studies.invariance import CHECKS, Twin, pair_scenes, run_invariance
+from demxval.studies.invariance import CHECKS, Twin, pair_scenes, result, run_invariance
 from demxval.studies.packings import packing_scene
 
 CI_SCENES = ("pair-elastic", "plane-elastic")
@@ -154,7 +154,7 @@ def test_a_check_that_fails_names_the_check_and_the_metric(liggghts, tmp_path, m
     assert "the twin run failed where the base ran" in " ".join(fails["message"].dropna())
     row = a["summary"].set_index("check").loc["translation"]
     assert row["result"] == "FAIL" and "pair-elastic: normal_restitution" in row["failed"]
-    page = write_invariance_report(twins, ["liggghts"], tmp_path / "out").read_text()
+    page = write_invariance_report(result(twins, ["liggghts"]), tmp_path / "out").read_text()
     line = next(x for x in page.split("<li>") if x.startswith("<b>liggghts</b> &middot; pair-elastic:"))
     assert "Failed checks" in page and "<code>translation: " in line and "not invariant under translation" in line
     data = json.loads((tmp_path / "out" / "results.json").read_text())

@@ -13,7 +13,7 @@ from packing_helpers import lattice, moduli_results
 from demxval.adapters.base import RunRecord
 from demxval.adapters.results import Results
 from demxval.studies.packings import moduli_scene
-from demxval.reports.packings import write_packing_report
+from demxval.reports.packings import PackingsResult, write_packing_report
 from demxval.runner import Outcome
 from demxval.scenarios import scenario_from_dict
 from demxval.scenarios.packing import write_packing
@@ -70,7 +70,7 @@ def boxed(stress: float, engine: str, delta: float):
 def report(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("report")
     outcomes = _outcomes(tmp) + [boxed(55e3, e, d) for e, d in (("liggghts", 1e-7), ("pybullet", 1.05e-7))]
-    path = write_packing_report(outcomes, ["liggghts", "lammps", "yade", "pybullet"], tmp / "out")
+    path = write_packing_report(PackingsResult(tuple(outcomes), ("liggghts", "lammps", "yade", "pybullet")), tmp / "out")
     return path, json.loads((tmp / "out" / "results.json").read_text())
 
 

@@ -133,15 +133,28 @@ def run_invariance(engines: list[str], run_cells, store: Path, *, contacts: Call
             for check, kind, base, twin, reason in rows]
 
 
-def write(twins: list[Twin], engines: list[str], out: Path) -> Path:
+def result(twins: list[Twin], engines: list[str]):
+    """The study's one typed result (:class:`demxval.reports.invariance.InvarianceResult`): the twins, every
+    check's name and what it changes, the engines."""
+    from ..reports.invariance import InvarianceResult
+
+    return InvarianceResult(tuple(twins), tuple((c.name, c.what) for c in CHECKS), tuple(engines))
+
+
+def run_study(engines: list[str], run_cells, store: Path, **plan):
+    """:func:`run_invariance`, handed to the report as :func:`result`."""
+    return result(run_invariance(engines, run_cells, store, **plan), engines)
+
+
+def write(result, engines: list[str], out: Path) -> Path:
     """The invariance report (:func:`demxval.reports.invariance.write_invariance_report`)."""
     from ..reports.invariance import write_invariance_report
 
-    return write_invariance_report(twins, engines, out)
+    return write_invariance_report(result, out)
 
 
-STUDY = Study("invariance", partial(run_invariance, packings=("smoke", "box-40")), write,
+STUDY = Study("invariance", partial(run_study, packings=("smoke", "box-40")), write,
               "translation, permutation, relabelling and turned axes of the pair scenes, the smoke cell and a "
               "40-bead walled box")
-SMOKE = Study("invariance-smoke", partial(run_invariance, packings=("smoke",)), write,
+SMOKE = Study("invariance-smoke", partial(run_study, packings=("smoke",)), write,
               "translation, permutation, relabelling and turned axes of the pair scenes and the smoke cell")

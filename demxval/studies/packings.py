@@ -59,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from ..matrix import Cell
+from ..metrics.protocol import is_moduli, servo_of, stress_of  # noqa: F401 (the study's scenes, read back)
 from ..metrics.theory.emt import walton
 from ..scenarios import Scenario, library_path, scenario_from_dict
 from ..scenarios.packing import read_packing, write_packing
@@ -121,15 +122,6 @@ def small_box(count: int = 40, top: float = 6e-3, seed: int = 1) -> Scenario:
     data["stages"][0]["duration"] = (top - end) / full.stages[0].walls["top"].motion.velocity
     data["meta"]["name"] = f"{BOX}-{count}" + (f"-s{seed}" if seed != 1 else "")
     return scenario_from_dict(data, f"{BOX} with {count} beads", lib.parent)
-
-
-def servo_of(scenario: Scenario):
-    """(wall name, Servo) of the last servo stage of a preparation scene."""
-    for st in reversed(scenario.stages):
-        for name, ctl in st.walls.items():
-            if ctl.servo is not None:
-                return name, ctl.servo
-    raise ValueError(f"{scenario.meta.name!r} has no servo stage")
 
 
 # ============================================================================ moduli scenes
@@ -302,29 +294,27 @@ def run_packings(engines, run, store: Path, *, size: str = "ci", tags=tuple(STRE
     return prep + (run(cells) if cells else [])
 
 
-def write(outcomes, engines, out):
+def run_study(engines, run, store: Path, **plan):
+    """:func:`run_packings`, handed to the report as one typed result
+    (:class:`demxval.reports.packings.PackingsResult`)."""
+    from ..reports.packings import PackingsResult
+
+    return PackingsResult(tuple(run_packings(engines, run, store, **plan)), tuple(engines))
+
+
+def write(result, engines, out):
     """The packings report (:func:`demxval.reports.packings.write_packing_report`)."""
     from ..reports.packings import write_packing_report
 
-    return write_packing_report(outcomes, engines, out)
+    return write_packing_report(result, out)
 
 
-PACKINGS = Study("packings", partial(run_packings, size="ci", box=BoxPlan()), write,
+PACKINGS = Study("packings", partial(run_study, size="ci", box=BoxPlan()), write,
                  "ci packings: 4 stresses x 3 seeds x engines, moduli of shared packings, the walled box")
-SMOKE = Study("packings-smoke", partial(run_packings, size="smoke", tags=("55kpa",), seeds=(1,)), write,
+SMOKE = Study("packings-smoke", partial(run_study, size="smoke", tags=("55kpa",), seeds=(1,)), write,
               "one smoke packing per engine at 55 kPa and the moduli of one shared packing")
-PAPER = Study("packings-paper", partial(run_packings, size="paper", tags=("55kpa", "113kpa"), seeds=(1,)), write,
+PAPER = Study("packings-paper", partial(run_study, size="paper", tags=("55kpa", "113kpa"), seeds=(1,)), write,
               "paper-size packings (4100 beads) at 55 and 113 kPa, one seed, with moduli")
-
-
-def stress_of(scenario: Scenario) -> float:
-    """Target stress of a preparation or moduli scene [Pa]."""
-    return servo_of(scenario)[1].stress
-
-
-def is_moduli(scenario: Scenario) -> bool:
-    """True for a moduli scene (it has a strain or shear stage)."""
-    return any(st.kind in ("strain", "shear") for st in scenario.stages)
 
 
 __all__ = ["STRESSES", "SEEDS", "ModuliProtocol", "packing_scene", "moduli_scene", "plan_moduli", "run_packings",

@@ -341,7 +341,7 @@ def _num(x) -> str:
 # ============================================================================ baseline
 def make_baseline(suite: str, rows: list[dict], versions: dict) -> dict:
     """The baseline document: metric values, engine versions, machine."""
-    from ..reports.provenance import machine_info
+    from ..machine import machine_info
 
     return {"format": FORMAT, "suite": suite, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "machine": machine_info(), "engines": dict(sorted(versions.items())),
