@@ -22,9 +22,9 @@ from .adapters.base import Assessment
 from .matrix import Cell, run_matrix
 from .metrics.contact import compare, measure_contact, reference_for
 from .metrics.evaluation import ContactEvaluation, evaluate
-from .reports.pairs import write_pair_report
 from .runner import Outcome, run_scenario
 from .scenarios import Scenario, ScenarioError, load_scenarios
+from .studies.pairs import write_pair_report
 
 __all__ = ["load", "assess", "run", "Report", "read_report", "Scenario", "ScenarioError", "Outcome", "Cell",
            "run_matrix", "run_scenario", "evaluate", "ContactEvaluation", "reference_for", "measure_contact",

@@ -232,7 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .runs_cli import add_runs_parser
 
     add_runs_parser(sub)
-    from .studies.regress import add_regress_parser
+    from .regress_cli import add_regress_parser
 
     add_regress_parser(sub)
     return p

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from .. import derived
+from ..status import Status
 from ..metrics.base import relative_error
 from ..metrics.contact import reference_scene
 from ..metrics.convergence import dt_convergence, observed_order
@@ -370,14 +371,17 @@ def _reference_table(refs: dict, metrics: pd.DataFrame) -> pd.DataFrame:
 
 
 def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dict | None = None,
-                      title: str = "demxval: pair-impact verification") -> Path:
+                      title: str = "demxval: pair-impact verification", capabilities: dict | None = None,
+                      limits: list | None = None) -> Path:
     """Analyse the outcomes of two-body scenes and write report.html, results.json, results.csv.
 
     Everything is drawn from the outcomes themselves (any scene, library or not): the same scene at
-    several dt is a timestep series, a family's members (``meta.family``) are one curve.
+    several dt is a timestep series, a family's members (``meta.family``) are one curve. What the
+    engines are is given, never discovered here: ``engine_infos`` (engine -> EngineInfo: version, or why
+    it is missing), ``capabilities`` (feature -> engine -> support text) and ``limits`` (one dict per
+    declared limit), as ``demxval.studies.pairs.engine_facts`` gathers them; an engine without info
+    shows the version its runs recorded.
     """
-    from ..capabilities import capability_rows, limit_rows  # declarations only: no engine is started
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     runs, metrics, extra = analyse(outcomes)
@@ -385,9 +389,9 @@ def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dic
     conv = convergence(metrics)
     native = native_table(metrics)
     machine = machine_info()
-    engine_rows = _engine_rows(engines, engine_infos, runs)
-    caps = pd.DataFrame([{"feature": f, **r} for f, r in capability_rows().items()])
-    limits = pd.DataFrame(limit_rows())
+    engine_rows = _engine_rows(engines, engine_infos, outcomes)
+    caps = pd.DataFrame([{"feature": f, **r} for f, r in (capabilities or {}).items()])
+    limits = pd.DataFrame(limits or [])
     tols = pd.DataFrame([{"name": t.name, "relative": t.rel, "applies to": t.applies, "why": t.why} for t in ALL])
     refs = _reference_table(extra["references"], metrics)
     tables = {"runs": runs, "metrics": metrics, "agree": agree, "conv": conv, "native": native,
@@ -425,16 +429,16 @@ def _json_default(x):
     return str(x)
 
 
-def _engine_rows(engines, infos, runs: pd.DataFrame) -> pd.DataFrame:
-    from ..runner import discover
-
+def _engine_rows(engines, infos, outcomes) -> pd.DataFrame:
     rows = []
     for e in engines:
-        info = (infos or {}).get(e) or discover(e)
-        n = int((runs["engine"] == e).sum()) if not runs.empty else 0
-        ok = int(((runs["engine"] == e) & (runs["status"] == "ok")).sum()) if not runs.empty else 0
-        rows.append({"engine": e, "version": info.version if info.available else "",
-                     "status": "found" if info.available else info.missing, "runs": n, "ok": ok})
+        mine = [o for o in outcomes if o.engine == e]
+        info = (infos or {}).get(e)
+        ran = next((o.record.version for o in mine if o.record.version), "")
+        version, found = (info.version if info.available else "", "found" if info.available else info.missing) \
+            if info is not None else (ran, "found" if ran else "")
+        rows.append({"engine": e, "version": version, "status": found, "runs": len(mine),
+                     "ok": sum(o.record.status == Status.OK for o in mine)})
     return pd.DataFrame(rows)
 
 

@@ -20,7 +20,7 @@ import besides itself)::
                  capabilities
     reports      demxval.reports.*                  render a study's result: run and discover nothing
     studies      demxval.studies.*                  build a matrix, measure, hand a report one result
-    cli          demxval (package), cli, runs_cli, api
+    cli          demxval (package), cli, runs_cli, regress_cli, api
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ LAYERS = {
     "demxval": "cli",
     "demxval.cli": "cli",
     "demxval.runs_cli": "cli",
+    "demxval.regress_cli": "cli",
     "demxval.api": "cli",
 }
 
@@ -74,8 +75,21 @@ ALLOWED = {
             "studies"},
 }
 
-#: cycles another branch removes, to be dropped when it lands (sorted module names of the cycle)
-KNOWN_CYCLES: set[tuple[str, ...]] = set()
+#: cycles another branch removes, to be dropped when it lands (sorted module names of the cycle);
+#: :func:`test_known_exceptions_still_exist` fails once one is gone, so none outlives its fix
+KNOWN_CYCLES: set[tuple[str, ...]] = {
+    # branch `layout` (one folder per engine, shared text helpers in adapters/text.py) breaks this one
+    ("demxval.adapters.lammps_family", "demxval.adapters.layers", "demxval.adapters.mapping",
+     "demxval.adapters.staged"),
+    # the resonance helper's branch (issue 17: the resonance study hands its report one typed result)
+    ("demxval.reports.resonance", "demxval.reports.resonance_plots", "demxval.studies.resonance"),
+}
+#: imports against the layers another branch removes (the resonance helper's, as above)
+KNOWN_AGAINST: set[str] = {
+    "demxval.reports.resonance (reports) -> demxval.studies.packings (studies)",
+    "demxval.reports.resonance (reports) -> demxval.studies.resonance (studies)",
+    "demxval.reports.resonance_plots (reports) -> demxval.studies.packings (studies)",
+}
 
 
 def modules(root: Path = ROOT) -> dict[str, Path]:
@@ -182,13 +196,15 @@ def test_no_import_cycle():
 
 
 def test_no_import_against_the_layers():
-    bad = against_layers(import_graph())
+    bad = [b for b in against_layers(import_graph()) if b not in KNOWN_AGAINST]
     assert not bad, "imports against the direction of flow:\n" + "\n".join(bad)
 
 
-def test_known_cycles_still_exist():
-    """A known exception is dropped once its cycle is gone (so none outlives the branch that fixes it)."""
-    assert KNOWN_CYCLES <= set(cycles(import_graph()))
+def test_known_exceptions_still_exist():
+    """A known exception is dropped once it is gone (so none outlives the branch that fixes it)."""
+    graph = import_graph()
+    assert KNOWN_CYCLES <= set(cycles(graph)), "a known cycle is gone: drop it from KNOWN_CYCLES"
+    assert KNOWN_AGAINST <= set(against_layers(graph)), "a known import is gone: drop it from KNOWN_AGAINST"
 
 
 # ----------------------------------------------------------------------------- the test of the test

@@ -66,10 +66,25 @@ def run(engines: list[str], run_cells, store: Path) -> list[Outcome]:
     return run_cells(pair_matrix(engines))
 
 
-def write(outcomes, engines: list[str], out: Path) -> Path:
-    """The pairs report (:func:`demxval.reports.pairs.write_pair_report`)."""
-    from ..reports.pairs import write_pair_report
+def engine_facts(engines: list[str]) -> dict:
+    """What the pair report shows of the engines, gathered here (a report discovers nothing): each one's
+    discovery (version, or why it is missing), and the adapters' declared capabilities and limits."""
+    from ..capabilities import capability_rows, limit_rows  # declarations only: no engine is started
+    from ..runner import discover_all
 
+    return {"engine_infos": discover_all(engines), "capabilities": capability_rows(), "limits": limit_rows()}
+
+
+def write_pair_report(outcomes, engines: list[str], out: Path, title: str = "demxval: pair-impact verification") -> Path:
+    """The pair report of any outcomes (:func:`demxval.reports.pairs.write_pair_report`), with the engines'
+    facts (:func:`engine_facts`)."""
+    from ..reports.pairs import write_pair_report as render
+
+    return render(outcomes, engines, out, title=title, **engine_facts(engines))
+
+
+def write(outcomes, engines: list[str], out: Path) -> Path:
+    """The pairs report (:func:`write_pair_report`)."""
     return write_pair_report(outcomes, engines, out)
 
 

@@ -43,8 +43,6 @@ import json
 import math
 import os
 import re
-import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,7 +55,8 @@ from ..status import Status
 
 FORMAT = "demxval-regress/1"
 SCENARIO_DIR_ENV = "DEMXVAL_REGRESS_SCENARIOS"
-DEFAULT_BASELINE = Path(__file__).resolve().parents[2] / "tests" / "baselines" / "regress-smoke.json"
+#: the committed baseline, shipped with the package (package data of demxval.studies)
+DEFAULT_BASELINE = Path(__file__).resolve().parent / "baselines" / "regress-smoke.json"
 PAIR_SCENES = ("pair-elastic", "pair-damped")
 PAIR_FRACTION = 1 / 50
 PACKING = ("smoke", "55kpa", 1)
@@ -380,42 +379,6 @@ def run_regress(suite: str, engines, store: Path, timeout: float, baseline: dict
     return rows + more[0], {**status, **more[1]}, {**versions, **more[2]}, repro
 
 
-def regress_main(args) -> int:
-    """``demxval regress``: 0 if every metric holds, 1 on a regression, 2 on a usage problem."""
-    from ..runs_cli import SETUP_ERRORS, execution_options
-
-    suite = ALIASES.get(args.suite, args.suite)
-    if suite not in REGRESS_SUITES:
-        print(f"unknown regress suite {args.suite!r}; known: {', '.join([*REGRESS_SUITES, *ALIASES])}", file=sys.stderr)
-        return 2
-    baseline_path = Path(args.baseline)
-    baseline = None
-    if not args.update:
-        try:
-            baseline = read_baseline(baseline_path)
-        except ValueError as err:
-            print(f"demxval regress: {err}", file=sys.stderr)
-            return 2
-    engines = args.engines.split(",") if args.engines else None
-    with tempfile.TemporaryDirectory(prefix="demxval-regress-") as tmp:
-        try:
-            rows, status, versions, repro = run_regress(suite, engines, Path(args.store or tmp), args.timeout,
-                                                        baseline, **execution_options(args))
-        except SETUP_ERRORS as err:
-            print(f"demxval regress: {err}", file=sys.stderr)
-            return 2
-    bad = {k: s for k, s in status.items() if Status(s).failed}
-    if args.update:
-        return _update(baseline_path, suite, rows, versions, bad)
-    table = compare(baseline, rows, status, versions, repro, engines)
-    print(format_tiers(repro))
-    print(format_table(table))
-    failed = sum(r["verdict"] == "FAIL" for r in table)
-    print(f"regression check against {baseline_path}: {'FAILED' if failed else 'passed'}"
-          f"{f' ({failed} metric(s))' if failed else ''}")
-    return 1 if failed else 0
-
-
 def format_tiers(repro: dict[str, Reproducibility]) -> str:
     """One line per engine: the tier its packing is compared in, and the measured basis."""
     lines = ["tiers (from the pair runs, which go first):"]
@@ -424,30 +387,3 @@ def format_tiers(repro: dict[str, Reproducibility]) -> str:
         seeds = "seed 1" if r.bit else f"mean of seeds {ENSEMBLE_SEEDS[0]}-{ENSEMBLE_SEEDS[-1]}"
         lines.append(f"  {e:9s} {tier:8s} packing: {seeds}; {r.basis}")
     return "\n".join(lines)
-
-
-def _update(path: Path, suite: str, rows, versions, bad) -> int:
-    if bad:
-        print("not updating the baseline: runs did not succeed: " + ", ".join(f"{e} {s}: {st}" for (s, e), st in bad.items()),
-              file=sys.stderr)
-        return 1
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(make_baseline(suite, rows, versions), indent=1, sort_keys=True) + "\n")
-    print(f"baseline written: {path} ({len(rows)} metrics; engines: "
-          f"{', '.join(f'{e} {v}' for e, v in sorted(versions.items()))})")
-    return 0
-
-
-def add_regress_parser(sub) -> None:
-    """The ``regress`` verb."""
-    from ..runs_cli import add_execution_options
-
-    r = sub.add_parser("regress", help="run a small suite and compare every metric with a committed baseline")
-    r.add_argument("--suite", default="regress-smoke", help="regress suite (default regress-smoke, alias smoke)")
-    r.add_argument("--baseline", default=str(DEFAULT_BASELINE), help=f"baseline file (default {DEFAULT_BASELINE})")
-    r.add_argument("--update", action="store_true", help="rewrite the baseline from this run (engine versions, machine)")
-    r.add_argument("--store", default=None, help="reuse the complete runs of this run store (default: run afresh)")
-    r.add_argument("--engines", default=None, help="comma-separated subset of engines")
-    r.add_argument("--timeout", type=float, default=600.0, help="per-run timeout in seconds")
-    add_execution_options(r)
-    r.set_defaults(func=regress_main)

@@ -73,8 +73,8 @@ def run(engines: list[str], run_cells, store: Path, inputs: list) -> list[Outcom
 
 
 def write(outcomes, engines: list[str], out: Path) -> Path:
-    """The report of the pair scenes (:func:`demxval.reports.pairs.write_pair_report`), titled for your scenes."""
-    from ..reports.pairs import write_pair_report
+    """The report of the pair scenes (:func:`demxval.studies.pairs.write_pair_report`), titled for your scenes."""
+    from .pairs import write_pair_report
 
     return write_pair_report(outcomes, engines, out, title="demxval: your scenes on every engine")
 
