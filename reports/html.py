@@ -8,7 +8,6 @@ import html
 import io
 from dataclasses import dataclass
 
-import numpy as np
 import pandas as pd
 
 from ..metrics.verdict import css_class
@@ -176,14 +175,3 @@ def page(title: str, sections: list[Section], intro: str = "") -> str:
             f"{details(f'Contents ({len(sections)} sections)', f'<ul>{toc}</ul>') if sections else ''}{body}"
             "</body></html>")
 
-
-def json_default(x):
-    """``json.dumps(default=...)`` for the values of report tables: numpy scalars as Python ones,
-    non-finite floats as null, anything else as its text."""
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return None if not np.isfinite(x) else float(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return str(x)

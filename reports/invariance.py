@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,8 +14,9 @@ from ..metrics.protocol import stress_of
 from ..status import Status
 from . import html
 from . import summary as first
-from .packings import _engine_versions, _json_default, packing_row
+from .packings import _engine_versions, packing_row
 from .provenance import machine_info
+from .results_json import write_results
 from .tolerances import INVARIANCE, WALL_STRESS, Tolerance
 from .tolerances import INVARIANCE_BOX_FRACTION, INVARIANCE_COORDINATION
 from .tolerances import INVARIANCE_FRACTION, REORDERED_CONTACT, TRANSLATED_CONTACT
@@ -252,7 +252,7 @@ def write_invariance_report(result: InvarianceResult, out: Path) -> Path:
     t["checks"].to_csv(out / "results.csv", index=False, float_format="%.17g")
     payload = {"machine": machine, "engines": versions, **{k: v.to_dict("records") for k, v in t.items()},
                first.KEY: rows.to_dict("records")}
-    (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
+    write_results(out / "results.json", payload)
     return out / "report.html"
 
 

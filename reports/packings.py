@@ -3,7 +3,6 @@ stress; moduli of the shared packings against the paper and effective medium the
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from dataclasses import dataclass
@@ -20,6 +19,7 @@ from .. import derived
 from . import html, summary
 from .units import fmt_si
 from .provenance import machine_info
+from .results_json import write_results
 from .tolerances import MODULI_ENGINES, PACKING_FRACTION_ENGINES, PACKINGS, WALL_STRESS
 
 PACKING_METRICS = ("packing_fraction", "packing_fraction_core", "packing_fraction_core_box", "coordination",
@@ -269,7 +269,7 @@ def write_packing_report(result: PackingsResult, out: Path) -> Path:
     _long(tables).to_csv(out / "results.csv", index=False, float_format="%.17g")
     payload = {"machine": machine, "engines": versions,
                **{k: v.to_dict("records") for k, v in tables.items()}, summary.KEY: first.to_dict("records")}
-    (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
+    write_results(out / "results.json", payload)
     return out / "report.html"
 
 
@@ -305,14 +305,6 @@ def _long(tables) -> pd.DataFrame:
 def _engine_versions(outcomes, engines) -> list[dict]:
     seen = {o.engine: o.record.version for o in outcomes if o.record.version}
     return [{"engine": e, "version": seen.get(e, "")} for e in engines]
-
-
-def _json_default(x):
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return None if not np.isfinite(x) else float(x)
-    return str(x)
 
 
 def _intro(tables) -> str:

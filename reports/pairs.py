@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -16,6 +15,7 @@ from ..metrics.contact import reference_scene
 from ..metrics.convergence import dt_convergence, observed_order
 from . import html, plots, summary, units
 from .provenance import machine_info
+from .results_json import write_results
 from .tolerances import ALL, CONVERGED_IN_DT, CROSS_ENGINE, HERTZ_PEAKS, OBLIQUE_SLIDING, RESTITUTION, Tolerance
 
 #: metrics judged against theory, and the tolerance each is judged by
@@ -406,7 +406,7 @@ def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dic
                "agreement": agree.to_dict("records"), "convergence": conv.to_dict("records"),
                "native_restitution": native.to_dict("records"), "capabilities": caps.to_dict("records"),
                "limits": limits.to_dict("records"), summary.KEY: first.to_dict("records")}
-    (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
+    write_results(out / "results.json", payload)
     return out / "report.html"
 
 
@@ -419,14 +419,6 @@ def summary_rows(metrics: pd.DataFrame, agree: pd.DataFrame, runs: pd.DataFrame)
         reason=lambda r: summary.reason_for(r["verdict"], r["approximated"], "",
                                             r["converged_how"] if "not converged" in r["verdict"] else ""))
     return summary.rows_frame([theory, engines, summary.from_runs(runs)])
-
-
-def _json_default(x):
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.floating,)):
-        return None if not np.isfinite(x) else float(x)
-    return str(x)
 
 
 def _engine_rows(engines, infos, outcomes) -> pd.DataFrame:

@@ -7,7 +7,6 @@ engines on the same packing counts only where each engine's peak is converged in
 
 from __future__ import annotations
 
-import json
 import math
 from collections import defaultdict
 from pathlib import Path
@@ -21,6 +20,7 @@ from ..metrics.probe import broadband, chirp_drive, mode_profile, sample_height,
 from ..metrics.resonance import FREQUENCY_EXPONENT, STRAIN_EXPONENT, linearity_threshold, scaling_exponent
 from . import html, summary
 from .provenance import machine_info
+from .results_json import write_results
 from .tolerances import BROADBAND_STEPPED, LINEARITY_FREQUENCY, MODE_FIT, RESONANCE, RESONANCE_ENGINES, TIMESTEP_PEAK
 
 MODES = ("lambda/4", "3 lambda/4", "5 lambda/4")
@@ -474,7 +474,7 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     (out / "report.html").write_text(html.page("demxval: resonance spectroscopy", sections, intro))
     payload = {"machine": machine_info(), "broadband_ratio": ratio, summary.KEY: first_rows.to_dict("records"),
                **{k: v.drop(columns=[c for c in ("response",) if c in v]).to_dict("records") for k, v in tables.items()}}
-    (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json))
+    write_results(out / "results.json", payload)
     _long(tables).to_csv(out / "results.csv", index=False, float_format="%.17g")
     return out / "report.html"
 
@@ -517,16 +517,6 @@ def first_screen_rows(t: dict) -> pd.DataFrame:
                                         verdict=verdict, reason=_reason))
     parts.append(summary.from_runs(t["runs"]))
     return summary.rows_frame(parts)
-
-
-def _json(v):
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (np.floating,)):
-        return float(v)
-    if isinstance(v, complex):
-        return [v.real, v.imag]
-    return str(v)
 
 
 def _long(tables: dict) -> pd.DataFrame:

@@ -3,7 +3,6 @@ cost of accuracy per engine (``demxval report --suite stability``)."""
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -14,6 +13,7 @@ from ..metrics.contact import compare, measure_contact, reference_for
 from ..metrics.convergence import cost_to_reach, observed_order
 from . import html, summary
 from .provenance import machine_info
+from .results_json import write_results
 from .tolerances import HEALTH
 
 #: error levels of the cost table (relative)
@@ -223,7 +223,7 @@ def write_stability_report(result: dict, engines: list[str], out: Path) -> Path:
     payload = {"machine": machine, "engines": engines, "repetitions": reps,
                "health_bounds": [{"name": b.name, "bound": b.rel, "applies": b.applies, "why": b.why} for b in HEALTH],
                **{k: _records(v) for k, v in t.items()}, summary.KEY: _records(rows)}
-    (out / "results.json").write_text(json.dumps(payload, indent=1, default=html.json_default))
+    write_results(out / "results.json", payload)
     return out / "report.html"
 
 

@@ -3,6 +3,7 @@ matrices and an honest launch counter."""
 
 from __future__ import annotations
 
+import json
 import stat
 from pathlib import Path
 
@@ -60,3 +61,12 @@ def failing_scene():
     a blow-up, such as beads leaving the box, is a final result that the store keeps instead
     (:attr:`demxval.status.Status.final`)."""
     return at_fraction(load_scenario("pair-damped"), 1 / 50).with_changes(meta={"name": STARVED})
+
+
+def strict_json(path: Path):
+    """A report's results.json parsed as RFC 8259 JSON: a bare NaN, Infinity or -Infinity (what
+    ``json.dumps`` writes for a non-finite float, and a browser's ``JSON.parse`` refuses) raises."""
+    def refuse(word):
+        raise ValueError(f"{path}: {word} is not JSON (RFC 8259): a missing value must be null")
+
+    return json.loads(Path(path).read_text(), parse_constant=refuse)

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import pytest
 
+from runs_helpers import strict_json
+
 from demxval.cli import main
 
 
@@ -109,7 +111,7 @@ def test_report_exits_1_when_a_run_failed_and_still_writes_the_report(liggghts, 
     code = main(["report", "--suite", "under-test", "--engines", "liggghts", "--out", str(tmp_path / "out"),
                  "--store", str(tmp_path / "store"), "--timeout", timeout, "--backend", "serial"])
     err = capsys.readouterr().err
-    runs = json.loads((tmp_path / "out" / "results.json").read_text())["runs"]
+    runs = strict_json(tmp_path / "out" / "results.json")["runs"]
     assert (tmp_path / "out" / "report.html").is_file()
     if case == "every run ok":
         assert code == 0 and [r["status"] for r in runs] == ["ok"] and "failed (" not in err

@@ -8,11 +8,12 @@ The study's packings (minutes) run in `demxval report --suite invariance`, not h
 
 from __future__ import annotations
 
-import json
 from functools import partial
 
 import numpy as np
 import pytest
+
+from runs_helpers import strict_json
 
 from demxval.adapters import get_adapter
 from demxval.matrix import run_matrix
@@ -157,5 +158,5 @@ def test_a_check_that_fails_names_the_check_and_the_metric(liggghts, tmp_path, m
     page = write_invariance_report(result(twins, ["liggghts"]), tmp_path / "out").read_text()
     line = next(x for x in page.split("<li>") if x.startswith("<b>liggghts</b> &middot; pair-elastic:"))
     assert "Failed checks" in page and "<code>translation: " in line and "not invariant under translation" in line
-    data = json.loads((tmp_path / "out" / "results.json").read_text())
+    data = strict_json(tmp_path / "out" / "results.json")
     assert {"checks", "summary", "runs", "tolerances"} <= set(data)

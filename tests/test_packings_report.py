@@ -4,10 +4,11 @@ verdicts, the power-law fit, the files written; no engine."""
 from __future__ import annotations
 
 import dataclasses
-import json
 
 import numpy as np
 import pytest
+
+from runs_helpers import strict_json
 from packing_helpers import lattice, moduli_results
 
 from demxval.adapters.base import RunRecord
@@ -71,7 +72,7 @@ def report(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("report")
     outcomes = _outcomes(tmp) + [boxed(55e3, e, d) for e, d in (("liggghts", 1e-7), ("pybullet", 1.05e-7))]
     path = write_packing_report(PackingsResult(tuple(outcomes), ("liggghts", "lammps", "yade", "pybullet")), tmp / "out")
-    return path, json.loads((tmp / "out" / "results.json").read_text())
+    return path, strict_json(tmp / "out" / "results.json")
 
 
 def test_report_files_and_sections(report):

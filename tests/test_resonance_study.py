@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from runs_helpers import strict_json
 
 from demxval.scenarios import ScenarioError
 from demxval.scenarios.probing import Sweep, check_probe
@@ -89,7 +90,7 @@ def test_resonance_ci_study_end_to_end(tmp_path, liggghts, lammps, yade):
     out = tmp_path / "report"
     run_study("resonance-ci", out, tmp_path / "store", engines=["liggghts", "lammps", "yade", "pybullet"],
               timeout=900, yes=True, quiet=True)
-    data = json.loads((out / "results.json").read_text())
+    data = strict_json(out / "results.json")
     runs = data["runs"]
     assert {r["status"] for r in runs if r["engine"] != "pybullet"} == {"ok"}, [r for r in runs if r["status"] != "ok"]
     assert {r["status"] for r in runs if r["engine"] == "pybullet"} == {"unsupported"}

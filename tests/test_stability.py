@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import math
 
 import pytest
+
+from runs_helpers import strict_json
 
 from demxval.metrics.convergence import cost_to_reach, richardson
 from demxval.runner import run_scenario
@@ -150,7 +151,7 @@ def test_the_stability_smoke_study_brackets_every_engine_and_reruns_nothing(ligg
     done = run_study("stability-smoke", **args)
     # the maps' probes beyond the critical timestep blow up by design: a result, not a failed run
     assert any(o.record.status == "blew up" for o, _ in done.outcomes) and not done.failures
-    data = json.loads((tmp_path / "report" / "results.json").read_text())
+    data = strict_json(tmp_path / "report" / "results.json")
     maps = {(r["family"], r["engine"]): r for r in data["maps"]}
     for engine in ("liggghts", "lammps", "yade", "pybullet"):  # a stable and an unstable run on each
         r = maps[("high-speed", engine)]

@@ -3,7 +3,6 @@ the backends, into the same report as the pairs suite; and the cases that used t
 
 from __future__ import annotations
 
-import json
 import math
 import tomllib
 from pathlib import Path
@@ -11,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+
+from runs_helpers import strict_json
 
 from demxval.adapters.base import RunRecord
 from demxval.adapters.results import Results
@@ -57,7 +58,7 @@ def test_run_a_folder_of_user_scenes_on_every_engine(liggghts, lammps, yade, pyb
     assert not {p.stem for p in FOLDER.glob("*.toml")} & set(library_names())
     out = tmp_path / "report"
     assert main(["run", str(FOLDER), "--store", str(tmp_path / "store"), "--out", str(out), "--quiet", "--yes"]) == 0
-    data = json.loads((out / "results.json").read_text())
+    data = strict_json(out / "results.json")
     runs = {(r["scenario"], r["engine"]): r for r in data["runs"]}
     assert len(runs) == 6 * 4
     for engine, e in (("liggghts", "0"), ("lammps", "0"), ("lammps", "0.06")):
