@@ -183,11 +183,6 @@ def past_runs(root: str | Path) -> list[PastRun]:
     return out
 
 
-def run_seconds(engine: str, n_particles: int, n_steps: int, model: CostModel | None = None) -> float:
-    """Estimated wall time [s] of one run on one core (shipped figures unless ``model`` is given)."""
-    return (model or CostModel()).seconds(RunSpec(engine, n_particles, n_steps))
-
-
 @dataclass
 class Estimate:
     """Cost of the runs a matrix still has to do."""

@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import math
 import os
 import platform
 import resource
@@ -142,13 +141,6 @@ def prepare(scenario: Scenario, engine: str, variant: str | None = None, *, stag
     ident = RunIdentity(scenario.canonical_json(), engine, info.version, adapter.adapter_version, variant,
                         stage, tuple(upstream), scene_name=scenario.meta.name)
     return Prepared(scenario, engine, variant, ident, approx)
-
-
-def run_key(scenario: Scenario, engine: str, version: str, adapter_version: str, variant: str | None,
-            stage: str = "run", upstream: tuple[str, ...] = ()) -> str:
-    """Content key of a run (see :class:`demxval.store.RunIdentity`)."""
-    return RunIdentity(scenario.canonical_json(), engine, version, adapter_version, variant, stage,
-                       tuple(upstream)).key
 
 
 def run_scenario(scenario: Scenario, engine: str, store: Path | RunStore, *, variant: str | None = None,
@@ -377,9 +369,6 @@ def _timing(rec: RunRecord, results: Results) -> None:
         results.meta["startup_time"] = max(0.0, rec.wall_time - rec.loop_time)
 
 
-_read = validate  # the earlier name
-
-
 # ----------------------------------------------------------------------------- provenance
 _LOCK = threading.Lock()
 _ACTIVE = [0, 0]  # runs in progress in this process, runs started so far
@@ -456,8 +445,3 @@ def describe(outcome: Outcome) -> str:
     reused = " [reused]" if outcome.reused else ""
     name = outcome.scenario.meta.name + (f"[{outcome.variant}]" if outcome.variant else "")
     return f"{outcome.engine:9s} {name:28s} dt={outcome.scenario.dt:.3e} {rec.status}{extra} {wall}{reused}"
-
-
-def finite(x: float) -> bool:
-    """True for a finite float."""
-    return x is not None and math.isfinite(x)

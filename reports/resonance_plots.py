@@ -15,9 +15,6 @@ from ..metrics.theory.column import mode_profile  # noqa: E402
 from . import html  # noqa: E402
 from .plots import style  # noqa: E402
 
-MODE_MARKERS = {"lambda/4": "v", "3 lambda/4": "o", "5 lambda/4": "^"}
-
-
 def figures(a: dict, probed, tables: dict, first: str) -> dict:
     """Every figure the report has data for, as HTML ``<img>`` strings."""
     out = {}

@@ -216,8 +216,6 @@ MODE_FIT = Tolerance(
     "instead of naming the mode.",
 )
 RESONANCE = (TIMESTEP_PEAK, LINEARITY_FREQUENCY, RESONANCE_ENGINES, BROADBAND_STEPPED, MODE_FIT)
-REGRESS = (REGRESS_BIT, REGRESS_DETERMINISTIC, *REGRESS_ENSEMBLE.values(), REGRESS_COORDINATION, HERTZ_PEAKS,
-           RESTITUTION, WALL_STRESS, PACKING_FRACTION_ENGINES)
 
 
 # ---------------------------------------------------------------------------- health of a run

@@ -1,4 +1,4 @@
-"""Field paths into a scenario (``contact.damping.restitution``, ``particles[*].radius``): parse, read, set, unit.
+"""Field paths into a scenario (``contact.damping.restitution``, ``particles[*].radius``): parse, set, unit.
 
 A path is dot-separated names, each optionally followed by list indices ``[i]`` or ``[*]`` (every
 item): ``materials[0].youngs_modulus``, ``particles[1].velocity[0]``, ``particles[*].radius``.
@@ -81,16 +81,6 @@ def _set(node: Any, steps: list, value: Any, done: list) -> None:
             _set(node[i], rest, value, done + [i])
         else:
             node[i] = value
-
-
-def get_path(obj: Any, path: str) -> Any:
-    """The value at ``path`` of a validated model or of plain tables (``[*]``: the first item's)."""
-    node = obj
-    for step in parse_path(path):
-        if step == "*":
-            step = 0
-        node = node[step] if isinstance(step, int) or isinstance(node, dict) else getattr(node, step)
-    return node
 
 
 def _unwrap(tp: Any) -> Any:

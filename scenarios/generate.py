@@ -17,7 +17,6 @@ What was generated or loaded is recorded in ``sources`` (provenance; not re-appl
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal
 
 import numpy as np
@@ -201,8 +200,3 @@ def _items(data: dict, name: str) -> list:
     if not isinstance(value, (list, tuple)):
         raise FieldErrors([f"{name} = {shown(value)}: expected a list"])
     return list(value)
-
-
-def packing_fraction_estimate(counts_radii: list[tuple[int, float]], volume: float) -> float:
-    """Solid volume fraction of spheres in a volume (for messages and docs)."""
-    return sum(n * 4 / 3 * math.pi * r**3 for n, r in counts_radii) / volume
