@@ -14,6 +14,7 @@ such as "not installed", a study's own "not measured") is not judged. Tables kee
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -122,3 +123,18 @@ class Tolerance:
     def holds(self, difference: float) -> bool:
         """Is a (relative, or if ``absolute`` plain) difference within the tolerance?"""
         return abs(difference) <= self.rel
+
+
+def judge(difference: float, tolerance: Tolerance | None, missing: str = "info") -> Verdict:
+    """A difference against a tolerance: "pass" within it, "FAIL" outside (the reason gives both).
+
+    Without a tolerance the verdict is "info" (shown, not judged); a difference that is not a finite
+    number is ``missing`` ("info": nothing to judge; "FAIL" where a value was owed).
+    """
+    if tolerance is None:
+        return verdict("info")
+    if difference is None or not math.isfinite(difference):
+        return verdict(missing, f"no finite difference to judge against {tolerance.name}")
+    if tolerance.holds(difference):
+        return verdict("pass")
+    return verdict("FAIL", f"|{difference:.3g}| > {tolerance.rel:g} ({tolerance.name})")

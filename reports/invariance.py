@@ -11,6 +11,7 @@ import pandas as pd
 
 from ..metrics.contact import measure_contact
 from ..metrics.protocol import stress_of
+from ..metrics.verdict import judge
 from ..status import Status
 from . import html
 from . import summary as first
@@ -49,7 +50,7 @@ def packing_tolerance(metric: str, sc) -> Tolerance | None:
 
 
 def _row(t, metric, unit, base, twin, diff, relative, tol: Tolerance | None) -> dict:
-    verdict = "info" if tol is None or not math.isfinite(diff) else ("pass" if tol.holds(diff) else "FAIL")
+    verdict = judge(diff, tol).word
     return {"scenario": t.base.scenario.meta.name, "kind": t.kind, "engine": t.base.engine, "check": t.check.name,
             "metric": metric, "unit": unit, "base": base, "twin": twin, "difference": diff,
             "difference_is": "relative" if relative else "absolute", "tolerance": tol.rel if tol else math.nan,

@@ -15,6 +15,7 @@ from ..metrics.moduli import EMT_EXPONENT, measure_moduli, paper_reference, powe
 from ..metrics.packing import measure_packing
 from ..metrics.protocol import is_moduli, steps_run, stress_of
 from ..metrics.theory.emt import walton
+from ..metrics.verdict import judge
 from .. import derived
 from . import html, summary
 from .units import fmt_si
@@ -70,7 +71,7 @@ def packing_row(o) -> dict:
     row["servo_wall"] = wall.removeprefix("wall_stress_error_") if wall else ""
     row["wall_stress"] = m.get(f"wall_stress_{row['servo_wall']}", math.nan)
     row["wall_stress_error"] = m.get(wall, math.nan) if wall else math.nan
-    row["wall_stress_verdict"] = ("pass" if WALL_STRESS.holds(row["wall_stress_error"]) else "FAIL") if wall else "info"
+    row["wall_stress_verdict"] = judge(row["wall_stress_error"], WALL_STRESS if wall else None, missing="FAIL").word
     return row
 
 

@@ -62,3 +62,14 @@ def test_first_screen_counts_by_kind():
                                                                            "unreadable", "not installed")])
     c = summary.counts(rows).set_index("engine").loc["yade"]
     assert (c["pass"], c["FAIL"]) == (2, 2)
+
+
+def test_judge_a_difference_against_a_tolerance():
+    from demxval.metrics.verdict import Tolerance, judge
+
+    tol = Tolerance("t", 1e-3, "a test", "why")
+    assert judge(5e-4, tol).passed and judge(-1e-3, tol).passed
+    miss = judge(2e-3, tol)
+    assert miss.failed and "0.002" in miss.reason and "(t)" in miss.reason
+    assert judge(float("nan"), tol).word == "info" and judge(float("nan"), tol, missing="FAIL").failed
+    assert judge(1.0, None).kind is Kind.NOT_JUDGED

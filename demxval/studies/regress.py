@@ -47,6 +47,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..metrics.verdict import judge
 from ..reports.tolerances import (
     ENSEMBLE_SEEDS, HERTZ_PEAKS, PACKING_FRACTION_ENGINES, REGRESS_BIT, REGRESS_COORDINATION, REGRESS_DETERMINISTIC,
     REGRESS_ENSEMBLE, RESTITUTION, WALL_STRESS, Tolerance,
@@ -295,7 +296,7 @@ def _verdict(b, v, rp: Reproducibility, scene: str, metric: str, status: dict, e
         both = _undefined(b["value"]) and _undefined(v["value"])
         return row | {"verdict": "pass" if both else "FAIL", "note": "undefined in both" if both else "undefined in one"}
     row["difference"] = _difference(v["value"], b["value"], tol, b.get("scale"))
-    row["verdict"] = "pass" if tol.holds(row["difference"]) else "FAIL"
+    row["verdict"] = judge(row["difference"], tol, missing="FAIL").word
     if tier == "loose":
         row["note"] = rp.basis
     return row
