@@ -187,3 +187,39 @@ def test_regress_compares_a_mean_over_seeds_where_the_pairs_do_not_reproduce(lig
     rows = [line for line in out.splitlines() if " liggghts " in line and line.startswith("pass")]
     assert any("deterministic" in r and "pair-elastic" in r for r in rows)
     assert any("ensemble" in r and "(mean of seeds 1-4)" in r and "packing_fraction" in r for r in rows)
+
+
+def test_the_regress_report_renders_the_comparison(tmp_path):
+    """The registered study's report (reports/regress.py) of a comparison: its first screen counts the
+    FAIL, its results.json is strict JSON (the NaN of an undefined metric is null)."""
+    from runs_helpers import strict_json
+
+    from demxval.reports.regress import RegressResult, write_regress_report
+    from demxval.studies.regress import reproducibility, tier_rows
+
+    rows = _pairs(rel=1e-3) + [_row(PACK.format(k), "lammps", "packing_fraction", v) for k, v in PHI.items()]
+    table = compare(BASE, rows, {}, VERSIONS)
+    result = RegressResult(tuple(table), tuple(tier_rows(reproducibility(BASE, rows, VERSIONS))), "base.json",
+                           ("liggghts", "yade", "lammps"))
+    page = write_regress_report(result, tmp_path).read_text()
+    data = strict_json(tmp_path / "results.json")
+    assert "base.json" in page and "FAIL" in page
+    fails = [r for r in data["first_screen"] if r["verdict"] == "FAIL"]
+    assert {(r["engine"], r["metric"]) for r in fails} >= {("liggghts", "normal_restitution")}
+    assert any(r["value"] is None for r in data["metrics"])  # coordination_nonrattler: undefined now
+
+
+@pytest.mark.liggghts
+@pytest.mark.slow
+def test_regress_is_a_registered_study(liggghts, store):
+    """``demxval report --suite regress``: the same comparison as the verb, as a report."""
+    from runs_helpers import strict_json
+
+    from demxval.studies import run_study, study_names
+
+    assert "regress" in study_names()
+    done = run_study("regress", store.parent / "regress-report", store, engines=["liggghts"], quiet=True)
+    data = strict_json(done.path.with_name("results.json"))
+    mine = [r for r in data["metrics"] if r["engine"] == "liggghts"]
+    assert mine and {r["verdict"] for r in mine} == {"pass"} and not done.failures
+    assert {r["verdict"] for r in data["metrics"] if r["engine"] != "liggghts"} == {"skipped"}

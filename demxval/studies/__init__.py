@@ -38,6 +38,7 @@ REGISTRY = {
     "resonance-quick": "demxval.studies.resonance:RESONANCE_QUICK",
     "resonance-ci": "demxval.studies.resonance:RESONANCE_CI",
     "resonance-paper": "demxval.studies.resonance:RESONANCE_PAPER",
+    "regress": "demxval.studies.regress:STUDY",
 }
 #: `demxval report` without --suite: the first look
 DEFAULT = "quick"

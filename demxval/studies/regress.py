@@ -53,6 +53,7 @@ from ..reports.tolerances import (
     REGRESS_ENSEMBLE, RESTITUTION, WALL_STRESS, Tolerance,
 )
 from ..status import Status
+from . import Study
 
 FORMAT = "demxval-regress/1"
 SCENARIO_DIR_ENV = "DEMXVAL_REGRESS_SCENARIOS"
@@ -363,28 +364,61 @@ def read_baseline(path: Path) -> dict:
 
 
 # ============================================================================ the verb
+def measure(engines: list[str], run_cells, baseline: dict | None = None, suite: str = "regress-smoke"):
+    """Run a regress suite through ``run_cells`` (a matrix runner): the pairs, then each engine's packing
+    over the seeds its tier needs (seed 1 where the pairs reproduce ``baseline`` bit for bit,
+    ``ENSEMBLE_SEEDS`` elsewhere and without a baseline); returns its metric rows, run statuses, engine
+    versions and reproducibility."""
+    pairs, packings = REGRESS_SUITES[suite]
+    rows, status, versions = collect(run_cells(pairs(engines)))
+    repro = reproducibility(baseline, rows, versions, engines) if baseline is not None else {}
+    seeds = {e: (1,) if e in repro and repro[e].bit else ENSEMBLE_SEEDS for e in engines}
+    more = collect(run_cells(packings(engines, seeds)))
+    return rows + more[0], {**status, **more[1]}, {**versions, **more[2]}, repro
+
+
 def run_regress(suite: str, engines, store: Path, timeout: float, baseline: dict | None = None,
                 **options) -> tuple[list[dict], dict, dict, dict]:
-    """Run a regress suite: the pairs, then each engine's packing over the seeds its tier needs (seed 1
-    where the pairs reproduce ``baseline`` bit for bit, ``ENSEMBLE_SEEDS`` elsewhere and without a
-    baseline); returns its metric rows, run statuses, engine versions and reproducibility."""
+    """:func:`measure` with :func:`demxval.matrix.run_matrix` on ``store`` (``demxval regress``)."""
     from ..adapters import ENGINES
     from ..matrix import run_matrix
 
     engines = list(engines or ENGINES)
-    pairs, packings = REGRESS_SUITES[suite]
-    rows, status, versions = collect(run_matrix(pairs(engines), store, timeout, **options))
-    repro = reproducibility(baseline, rows, versions, engines) if baseline is not None else {}
-    seeds = {e: (1,) if e in repro and repro[e].bit else ENSEMBLE_SEEDS for e in engines}
-    more = collect(run_matrix(packings(engines, seeds), store, timeout, **options))
-    return rows + more[0], {**status, **more[1]}, {**versions, **more[2]}, repro
+    return measure(engines, lambda cells: run_matrix(cells, store, timeout, **options), baseline, suite)
+
+
+def tier_rows(repro: dict[str, Reproducibility]) -> list[dict]:
+    """Per engine: the tier its packing is compared in, the seeds, and the measured basis."""
+    return [{"engine": e, "tier": r.tier(packing=True),
+             "packing seeds": "seed 1" if r.bit else f"mean of seeds {ENSEMBLE_SEEDS[0]}-{ENSEMBLE_SEEDS[-1]}",
+             "basis": r.basis} for e, r in sorted(repro.items())]
 
 
 def format_tiers(repro: dict[str, Reproducibility]) -> str:
     """One line per engine: the tier its packing is compared in, and the measured basis."""
     lines = ["tiers (from the pair runs, which go first):"]
-    for e, r in sorted(repro.items()):
-        tier = r.tier(packing=True)
-        seeds = "seed 1" if r.bit else f"mean of seeds {ENSEMBLE_SEEDS[0]}-{ENSEMBLE_SEEDS[-1]}"
-        lines.append(f"  {e:9s} {tier:8s} packing: {seeds}; {r.basis}")
+    lines += [f"  {r['engine']:9s} {r['tier']:8s} packing: {r['packing seeds']}; {r['basis']}" for r in tier_rows(repro)]
     return "\n".join(lines)
+
+
+# ============================================================================ the registered study
+def run_study(engines: list[str], run_cells, store: Path):
+    """The suite against the committed baseline (``demxval report --suite regress``), as the report's
+    one typed result (:class:`demxval.reports.regress.RegressResult`)."""
+    from ..reports.regress import RegressResult
+
+    baseline = read_baseline(DEFAULT_BASELINE)
+    rows, status, versions, repro = measure(list(engines), run_cells, baseline)
+    table = compare(baseline, rows, status, versions, repro, engines)
+    return RegressResult(tuple(table), tuple(tier_rows(repro)), str(DEFAULT_BASELINE), tuple(engines))
+
+
+def write(result, engines: list[str], out: Path) -> Path:
+    """The regress report (:func:`demxval.reports.regress.write_regress_report`)."""
+    from ..reports.regress import write_regress_report
+
+    return write_regress_report(result, out)
+
+
+STUDY = Study("regress", run_study, write, "the regression suite against the committed baseline (demxval regress "
+              "prints it and exits 1 on a regression)")
