@@ -4,6 +4,7 @@ cost of accuracy per engine (``demxval report --suite stability``)."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -174,23 +175,51 @@ def cost_table(pairs: pd.DataFrame, staged: pd.DataFrame) -> pd.DataFrame:
 
 
 # ============================================================================ the report
-def analyse(result: dict) -> dict[str, pd.DataFrame]:
+@dataclass(frozen=True)
+class StabilityResult:
+    """What the stability study hands its report (``demxval.studies.stability``).
+
+    Attributes
+    ----------
+    searches : tuple
+        One bracket search per family member and engine (``Search``: family, value, engine, the probes'
+        outcomes and the bracket found).
+    maps, precision, pairs, packings, moduli : tuple
+        The outcomes of each part: the maps' probes, double against extended precision, the pair and
+        the staged work-precision series.
+    repetitions : int
+        Timing repetitions per pair timestep (the loop time shown is their median).
+    search : dict
+        How the maps searched: ``start`` [T_R], ``factor``, ``dt_range`` [T_R], ``refinements``.
+    """
+
+    searches: tuple
+    maps: tuple
+    precision: tuple
+    pairs: tuple
+    packings: tuple
+    moduli: tuple
+    repetitions: int
+    search: dict
+
+
+def analyse(result: StabilityResult) -> dict[str, pd.DataFrame]:
     """Every table of the report."""
-    staged = pd.concat([staged_values(result["packings"], "packing"), staged_values(result["moduli"], "moduli")],
+    staged = pd.concat([staged_values(result.packings, "packing"), staged_values(result.moduli, "moduli")],
                        ignore_index=True)
-    pairs = pair_work(result["pairs"])
+    pairs = pair_work(result.pairs)
     finest = against_finest(staged)
     runs = run_table(result)
-    return {"maps": map_table(result["searches"]), "points": map_points(result["searches"]),
-            "precision": precision_table(result["precision"]), "pairs": pairs, "staged": finest,
+    return {"maps": map_table(result.searches), "points": map_points(result.searches),
+            "precision": precision_table(result.precision), "pairs": pairs, "staged": finest,
             "cost": cost_table(pairs, finest), "runs": runs, "failed": _failed(runs)}
 
 
-def run_table(result: dict) -> pd.DataFrame:
+def run_table(result: StabilityResult) -> pd.DataFrame:
     """Every run of the study: part, scene, engine, variant, status, loop and wall time, run key."""
     rows = []
     for part in ("maps", "precision", "pairs", "packings", "moduli"):
-        for o in result[part]:
+        for o in getattr(result, part):
             rows.append({"part": part, "scenario": o.scenario.meta.name, "engine": o.engine, "variant": o.variant or "",
                          "dt": o.scenario.dt, "status": o.record.status, "message": o.record.message,
                          "flags": "; ".join(o.record.flags), "loop_time": o.record.loop_time,
@@ -206,7 +235,7 @@ def _failed(runs: pd.DataFrame) -> pd.DataFrame:
                                                                       "status", "message"]]
 
 
-def write_stability_report(result: dict, engines: list[str], out: Path) -> Path:
+def write_stability_report(result: StabilityResult, engines: list[str], out: Path) -> Path:
     """report.html, results.json and results.csv (the stability maps) of a stability study."""
     from . import stability_plots as sp
 
@@ -214,7 +243,7 @@ def write_stability_report(result: dict, engines: list[str], out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     t = analyse(result)
     machine = machine_info()
-    reps = result["plan"].work.repetitions
+    reps = result.repetitions
     sections = _sections(t, result, machine, reps, sp)
     rows = summary_rows(t)
     (out / "report.html").write_text(html.page("demxval: stability and the cost of accuracy", sections,
@@ -255,7 +284,7 @@ def _intro(t) -> str:
 
 def _sections(t, result, machine, reps, sp) -> list:
     S = lambda title, text: html.Section(title, text, True)  # noqa: E731  (every section folded)
-    plan = result["plan"]
+    search = result.search
     maps_cols = ["family", "value", "engine", "stable_max", "unstable_min", "stable_max_hertz", "unstable_min_hertz",
                  "t_hertz_over_t_rayleigh", "runs", "blew_up_by", "note"]
     sec = [S("Machine", html.table(pd.DataFrame([machine]), None) +
@@ -264,9 +293,9 @@ def _sections(t, result, machine, reps, sp) -> list:
         figs = "".join(html.figure(sp.stability_map(t["maps"], fam)) for fam in dict.fromkeys(t["maps"]["family"]))
         sec.append(S("Stability maps: largest stable dt",
                      f"<p>Bracket [stable_max, unstable_min] in Rayleigh times (and in elastic Hertz contact times "
-                     f"at the member's impact speed); search from {plan.maps.start:g} T_R up (or down) by a factor "
-                     f"{plan.maps.factor:g} within [{plan.maps.dt_range[0]:g}, {plan.maps.dt_range[1]:g}] T_R, then "
-                     f"{plan.maps.refinements} bisections in log(dt).</p>"
+                     f"at the member's impact speed); search from {search['start']:g} T_R up (or down) by a factor "
+                     f"{search['factor']:g} within [{search['dt_range'][0]:g}, {search['dt_range'][1]:g}] T_R, then "
+                     f"{search['refinements']} bisections in log(dt).</p>"
                      + html.table(t["maps"][maps_cols], None) + figs))
         sec.append(S("Every stability run", html.table(t["points"][["family", "value", "engine", "fraction", "verdict",
                                                                   "dt_hertz", "steps", "message", "run"]], None)))

@@ -327,19 +327,24 @@ class StabilityStudy:
     work: WorkPlan
 
 
-def run(plan: StabilityStudy, engines: list[str], run_cells, store: Path) -> dict:
-    """Maps, precision, then the work-precision series; everything the report needs."""
+def run(plan: StabilityStudy, engines: list[str], run_cells, store: Path):
+    """Maps, precision, then the work-precision series; everything the report needs, as its one typed
+    result (:class:`demxval.reports.stability.StabilityResult`)."""
+    from ..reports.stability import StabilityResult
+
     found, map_outcomes = run_maps(plan.maps, engines, run_cells)
     precision = run_cells(precision_cells(plan.maps, engines), timeout=plan.maps.budget)
     pairs = run_cells(pair_work_cells(plan.work, engines))
     packings = run_cells(packing_work_cells(plan.work, engines))
     moduli_cells = moduli_work_cells(plan.work, engines, packings, store)
     moduli = run_cells(moduli_cells) if moduli_cells else []
-    return {"plan": plan, "searches": found, "maps": map_outcomes, "precision": precision, "pairs": pairs,
-            "packings": packings, "moduli": moduli}
+    search = {"start": plan.maps.start, "factor": plan.maps.factor, "dt_range": tuple(plan.maps.dt_range),
+              "refinements": plan.maps.refinements}
+    return StabilityResult(tuple(found), tuple(map_outcomes), tuple(precision), tuple(pairs), tuple(packings),
+                           tuple(moduli), plan.work.repetitions, search)
 
 
-def write(result: dict, engines: list[str], out: Path) -> Path:
+def write(result, engines: list[str], out: Path) -> Path:
     """The stability report (:func:`demxval.reports.stability.write_stability_report`)."""
     from ..reports.stability import write_stability_report
 
