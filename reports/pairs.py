@@ -426,9 +426,11 @@ def _engine_rows(engines, infos, outcomes) -> pd.DataFrame:
     for e in engines:
         mine = [o for o in outcomes if o.engine == e]
         info = (infos or {}).get(e)
-        ran = next((o.record.version for o in mine if o.record.version), "")
-        version, found = (info.version if info.available else "", "found" if info.available else info.missing) \
-            if info is not None else (ran, "found" if ran else "")
+        if info is not None:
+            version, found = (info.version, "found") if info.available else ("", info.missing)
+        else:  # not given: what its runs recorded
+            version = next((o.record.version for o in mine if o.record.version), "")
+            found = "found" if version else ""
         rows.append({"engine": e, "version": version, "status": found, "runs": len(mine),
                      "ok": sum(o.record.status == Status.OK for o in mine)})
     return pd.DataFrame(rows)
