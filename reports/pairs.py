@@ -379,7 +379,7 @@ def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dic
     several dt is a timestep series, a family's members (``meta.family``) are one curve. What the
     engines are is given, never discovered here: ``engine_infos`` (engine -> EngineInfo: version, or why
     it is missing), ``capabilities`` (feature -> engine -> support text) and ``limits`` (one dict per
-    declared limit), as ``demxval.studies.pairs.engine_facts`` gathers them; an engine without info
+    declared limit), as the pairs study gathers them (its ``engine_facts``); an engine without info
     shows the version its runs recorded.
     """
     out = Path(out)
