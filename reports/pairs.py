@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -10,11 +9,13 @@ import numpy as np
 import pandas as pd
 
 from .. import derived
+from ..status import Status
 from ..metrics.base import relative_error
 from ..metrics.contact import reference_scene, timestep_series
 from ..metrics.convergence import dt_convergence, observed_order
 from . import html, plots, summary, units
 from .provenance import machine_info
+from .results_json import write_results
 from .tolerances import (AGREEMENT, ALL, CONVERGED_IN_DT, HERTZ_PEAKS, OBLIQUE_SLIDING, RESTITUTION, TIMESTEP_EXPLAINS,
                          Tolerance)
 
@@ -445,14 +446,17 @@ def _reference_table(refs: dict, metrics: pd.DataFrame) -> pd.DataFrame:
 
 
 def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dict | None = None,
-                      title: str = "demxval: pair-impact verification") -> Path:
+                      title: str = "demxval: pair-impact verification", capabilities: dict | None = None,
+                      limits: list | None = None) -> Path:
     """Analyse the outcomes of two-body scenes and write report.html, results.json, results.csv.
 
     Everything is drawn from the outcomes themselves (any scene, library or not): the same scene at
-    several dt is a timestep series, a family's members (``meta.family``) are one curve.
+    several dt is a timestep series, a family's members (``meta.family``) are one curve. What the
+    engines are is given, never discovered here: ``engine_infos`` (engine -> EngineInfo: version, or why
+    it is missing), ``capabilities`` (feature -> engine -> support text) and ``limits`` (one dict per
+    declared limit), as the pairs study gathers them (its ``engine_facts``); an engine without info
+    shows the version its runs recorded.
     """
-    from ..capabilities import capability_rows, limit_rows  # declarations only: no engine is started
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     runs, metrics, extra = analyse(outcomes)
@@ -460,9 +464,9 @@ def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dic
     conv = convergence(metrics)
     native = native_table(metrics)
     machine = machine_info()
-    engine_rows = _engine_rows(engines, engine_infos, runs)
-    caps = pd.DataFrame([{"feature": f, **r} for f, r in capability_rows().items()])
-    limits = pd.DataFrame(limit_rows())
+    engine_rows = _engine_rows(engines, engine_infos, outcomes)
+    caps = pd.DataFrame([{"feature": f, **r} for f, r in (capabilities or {}).items()])
+    limits = pd.DataFrame(limits or [])
     tols = pd.DataFrame([{"name": t.name, "relative": t.rel, "applies to": t.applies, "why": t.why} for t in ALL])
     refs = _reference_table(extra["references"], metrics)
     tables = {"runs": runs, "metrics": metrics, "agree": agree, "conv": conv, "native": native,
@@ -477,7 +481,7 @@ def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dic
                "agreement": agree.to_dict("records"), "convergence": conv.to_dict("records"),
                "native_restitution": native.to_dict("records"), "capabilities": caps.to_dict("records"),
                "limits": limits.to_dict("records"), summary.KEY: first.to_dict("records")}
-    (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
+    write_results(out / "results.json", payload)
     return out / "report.html"
 
 
@@ -553,24 +557,18 @@ def unreferenced_disagreements(metrics: pd.DataFrame, agree: pd.DataFrame) -> pd
     return summary.rows_frame(rows)
 
 
-def _json_default(x):
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.floating,)):
-        return None if not np.isfinite(x) else float(x)
-    return str(x)
-
-
-def _engine_rows(engines, infos, runs: pd.DataFrame) -> pd.DataFrame:
-    from ..runner import discover
-
+def _engine_rows(engines, infos, outcomes) -> pd.DataFrame:
     rows = []
     for e in engines:
-        info = (infos or {}).get(e) or discover(e)
-        n = int((runs["engine"] == e).sum()) if not runs.empty else 0
-        ok = int(((runs["engine"] == e) & (runs["status"] == "ok")).sum()) if not runs.empty else 0
-        rows.append({"engine": e, "version": info.version if info.available else "",
-                     "status": "found" if info.available else info.missing, "runs": n, "ok": ok})
+        mine = [o for o in outcomes if o.engine == e]
+        info = (infos or {}).get(e)
+        if info is not None:
+            version, found = (info.version, "found") if info.available else ("", info.missing)
+        else:  # not given: what its runs recorded
+            version = next((o.record.version for o in mine if o.record.version), "")
+            found = "found" if version else ""
+        rows.append({"engine": e, "version": version, "status": found, "runs": len(mine),
+                     "ok": sum(o.record.status == Status.OK for o in mine)})
     return pd.DataFrame(rows)
 
 

@@ -230,3 +230,9 @@ def test_a_fail_is_too_coarse_only_where_refining_would_close_it():
     assert list(closing["verdict"]) == ["too coarse", "pass"] and "m1e-09" in closing["why"].iloc[0]
     elsewhere = _explained_by_own_series(rows([1.06, 1.05]))  # converging to ~1.04: a model error
     assert list(elsewhere["verdict"]) == ["FAIL", "FAIL"]
+
+
+def test_unmeasurable_is_a_failing_word_of_the_first_screen():
+    from demxval.metrics.verdict import Kind, kind_of
+
+    assert kind_of("unmeasurable") is Kind.FAIL and kind_of("not measured") is Kind.NOT_JUDGED
