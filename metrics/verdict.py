@@ -48,6 +48,9 @@ WORDS: dict[str, tuple[Kind, str]] = {
     "error": (Kind.FAIL, "fail"),
     "not converged": (Kind.FAIL, "fail"),
     "misses Hertz": (Kind.FAIL, "fail"),
+    # a pair scene whose ok run measured nothing (the bodies never touch, the record too short): a mistake
+    # in the scene, which the first screen must show (issue 18)
+    "unmeasurable": (Kind.FAIL, "fail"),
     "agree, not converged": (Kind.NOT_JUDGED, "approx"),
     "approximated": (Kind.NOT_JUDGED, "approx"),
     "inconclusive": (Kind.NOT_JUDGED, "approx"),

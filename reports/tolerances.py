@@ -11,25 +11,60 @@ from ..metrics.verdict import Tolerance  # noqa: E402
 HERTZ_PEAKS = Tolerance(
     "hertz_closed_form", 1e-3,
     "max force, max overlap and contact duration of an elastic impact against closed-form Hertz, "
-    "at dt <= T_c/50",
+    "at any dt where an exact second-order engine is within it (coarser: 'too coarse' where the timestep "
+    "explains the miss, timestep_explains; else FAIL)",
     "Velocity Verlet (LIGGGHTS, LAMMPS) and leapfrog (YADE) are second-order: the error of these "
     "peak quantities falls as (dt/T_c)^2 and is ~1e-4 at 50 steps per contact; peaks are read "
     "between samples by a parabola through the three samples around the maximum (error "
     "O((dt/T_c)^2) as well). 1e-3 leaves room for the sampled contact start/end.",
-    max_dt_fraction=1 / 50,
 )
 
 RESTITUTION = Tolerance(
     "restitution", 5e-3,
     "measured restitution against the damped Hertz model's (the requested e when the tensile force is "
-    "allowed; above it when clamped), at dt <= T_c/40 and where an exact second-order engine is within it",
+    "allowed; above it when clamped), where an exact second-order engine is within it (coarser: as hertz_closed_form)",
     "The harness maps e to each engine's damping so that the damped Hertz equation gives e; "
     "the measured value differs by the integrator error (second order near e = 1, ~1e-4 at 40 steps; "
     "first order at low e, where a dt that misses this tolerance is reported too coarse, with the dt that "
     "does not) and by whether the damped force may turn attractive (a few 1e-4 at e = 0.95, +0.12 at "
     "e = 0.2: the clamped model is its own reference). 0.5 % is the precision at which a user would call "
     "two engines' dissipation the same.",
-    max_dt_fraction=1 / 40,
+)
+
+TIMESTEP_EXPLAINS = Tolerance(
+    "timestep_explains", 2.0,
+    "how far a miss against theory may go and still be read as the timestep's ('too coarse'), not the "
+    "engine's (FAIL): |miss| <= tolerance + this factor x the error an exact second-order engine makes at that "
+    "dt (the reference stepped by velocity Verlet, metrics.discrete.timestep_errors); or, where the report has "
+    "the engine's run at dt/2, if its Richardson limit m(dt/2) + (m(dt/2) - m(dt)) / (2^p - 1), p = 1 .. 2, "
+    "comes within the tolerance (refining would close the miss)",
+    "The stepped reference is what LIGGGHTS and LAMMPS give at any dt (tests/test_user_run.py: to the last "
+    "digits) and YADE on elastic contacts; a factor 2 leaves room for a second-order scheme with another error "
+    "constant (damping at the half step, leapfrog's velocities) without letting a miss of another size pass "
+    "as a timestep note: at T_c/6 an exact engine's F_max is +54 % on Chung & Ooi's e = 0.2 (explained), "
+    "pybullet's F_max +59 % on a T_c/2000 run is not. Where the run at dt/2 exists the engine's own "
+    "convergence tells: an engine whose limit misses the reference converges to another number (a FAIL at any "
+    "dt); orders 1 to 2 span the integrators here (second order, first at low e with damping).",
+)
+
+COARSE_TIMESTEP = Tolerance(
+    "coarse_timestep", 1 / 20,
+    "largest timestep, as a fraction of the scene's shortest Hertz contact time, that demxval validate accepts "
+    "without a warning (metrics.convergence.timestep_warnings)",
+    "The closed-form tolerances hold from T_c/50 (hertz_closed_form); at T_c/20 an exact second-order engine is "
+    "already off by 2e-3 in F_max on an elastic impact and by 6 % on a damped one (Chung & Ooi Test 3 at "
+    "e = 0.2), at T_c/6 by +54 % (metrics.discrete.timestep_errors). A coarser dt is a choice a user should "
+    "make knowingly: the report then reads 'too coarse' wherever the miss is the timestep's.",
+)
+
+COARSE_RAYLEIGH = Tolerance(
+    "coarse_timestep_rayleigh", 0.5,
+    "largest timestep, as a fraction of the Rayleigh time of the smallest particle, that demxval validate "
+    "accepts without a warning, for scenes whose contact time is not known (nothing approaches at t = 0)",
+    "The Hertz time is the scale where it is known (docs/stability.md: a T_R rule is too strict for stiff slow "
+    "contacts and too loose for soft fast ones); where it is not (packings), the packings measured there blow "
+    "up from 0.77 T_R and the library runs them at 0.25 T_R: half the Rayleigh time is the last step with a "
+    "margin to the first unstable one.",
 )
 
 CROSS_ENGINE = Tolerance(
@@ -38,6 +73,29 @@ CROSS_ENGINE = Tolerance(
     "The engines integrate the same Hertz equation with equivalent second-order schemes in double "
     "precision, so their trajectories agree to round-off (~1e-15) as long as they are read at full "
     "precision; 1e-6 absorbs output rounding and the order of floating-point sums.",
+)
+
+CROSS_ENGINE_TANGENTIAL = Tolerance(
+    "cross_engine_tangential", 2e-2,
+    "tangential restitution and rebound spin of the same oblique or spinning scene from two engines at the "
+    "same dt (relative)",
+    "The exact engines implement one simplified Mindlin law (k_t = 8 G* sqrt(R* delta), Coulomb cap), but each "
+    "carries the tangential spring its own way (incremental update, its rotation into the turning contact "
+    "plane, where the cap and the tangential damping act): model choices, not round-off, so no round-off "
+    "bound holds. While the contact slides throughout, the impulse is mu J_n whatever the spring and they "
+    "agree closely; in the stick regime the rebound is the spring's. 2 % is the precision rebound "
+    "measurements on glass beads reach (oblique_gross_sliding): engines further apart than that predict "
+    "rebounds an experiment tells apart, so they do not simulate the same contact.",
+)
+
+CROSS_ENGINE_ANGLE = Tolerance(
+    "cross_engine_rebound_angle", 2e-2,
+    "rebound angle of the centre's velocity from the normal, same scene, two engines, same dt (absolute, rad)",
+    "tan(theta') = e_t tan(theta) / e_n: a relative change x of e_t moves theta' by x sin(theta') cos(theta') "
+    "<= x / 2, so at the tangential tolerance (2 %) by at most 0.01 rad; 0.02 rad (1.1 deg) flags what e_t "
+    "already does and a rebound on the wrong side of the normal, not a sub-degree difference. Absolute: the "
+    "angle passes through zero between the stick and the sliding regimes.",
+    absolute=True,
 )
 
 OBLIQUE_SLIDING = Tolerance(
@@ -201,9 +259,22 @@ BROADBAND_STEPPED = Tolerance(
 #: would not move, by more than what the report calls a miss against theory, were dt halved. The force
 #: history is judged by its peak (max_normal_force).
 CONVERGED_IN_DT = {"contact_duration": HERTZ_PEAKS, "max_overlap": HERTZ_PEAKS, "max_normal_force": HERTZ_PEAKS,
-                   "normal_restitution": RESTITUTION, "force history (max over steps)": HERTZ_PEAKS}
+                   "normal_restitution": RESTITUTION, "force history (max over steps)": HERTZ_PEAKS,
+                   "overlap history (max over steps)": HERTZ_PEAKS, "tangential_restitution": OBLIQUE_SLIDING,
+                   "rebound_angular_velocity": OBLIQUE_SLIDING, "rebound_angular_velocity_1": OBLIQUE_SLIDING,
+                   "rebound_angle": OBLIQUE_SLIDING}
 
-ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, OBLIQUE_SLIDING)
+#: the tolerance of each quantity two engines are compared on (same scene, same dt): every quantity a pair
+#: scene measures. The normal ones and the histories to round-off (the same Hertz equation, the same
+#: scheme); the tangential ones to what separates two contact models (the engines' Mindlin springs differ)
+AGREEMENT = {"contact_duration": CROSS_ENGINE, "max_overlap": CROSS_ENGINE, "max_normal_force": CROSS_ENGINE,
+             "normal_restitution": CROSS_ENGINE, "force history (max over steps)": CROSS_ENGINE,
+             "overlap history (max over steps)": CROSS_ENGINE, "tangential_restitution": CROSS_ENGINE_TANGENTIAL,
+             "rebound_angular_velocity": CROSS_ENGINE_TANGENTIAL, "rebound_angular_velocity_1": CROSS_ENGINE_TANGENTIAL,
+             "rebound_angle": CROSS_ENGINE_ANGLE}
+
+ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, CROSS_ENGINE_TANGENTIAL, CROSS_ENGINE_ANGLE, OBLIQUE_SLIDING,
+       TIMESTEP_EXPLAINS, COARSE_TIMESTEP, COARSE_RAYLEIGH)
 PACKINGS = (WALL_STRESS, PACKING_FRACTION_ENGINES, MODULI_ENGINES)
 MODE_FIT = Tolerance(
     "mode_fit_r2", 0.5,
