@@ -555,7 +555,9 @@ class NormalModes:
     (``u_s`` the static response to a unit drive displacement, mass-normalised modes): what the
     drive excites (an ideal fixed-free column: 8 / ((2n-1)^2 pi^2) = 0.81, 0.09, 0.032);
     ``shapes``: the layers' mean axial displacement per mode (rows: modes), normalised to unit
-    largest magnitude, signed so that the layer nearest the servo wall is positive;
+    largest magnitude, signed so that the layer nearest the servo wall is positive; ``mac``: each
+    mode's MAC with the ideal column's first three shapes (:func:`ideal_shapes`, columns);
+    ``zero_modes``: how many were dropped (``f < 1e-4 f_max``), ``zero_vectors`` them;
     ``axial``: indices of the named axial modes ("lambda/4", "3 lambda/4", "5 lambda/4" for a
     free or dashpot servo, "lambda/2", "lambda", "3 lambda/2" for a fixed one), each the mode of
     largest effective mass among those whose layer shape matches the ideal column's best (MAC).
@@ -712,7 +714,8 @@ def column_estimate(net: Network) -> float:
     return math.sqrt(max(ks, 0.0) / float(net.M[bead][AXIS::6].sum())) / 4.0
 
 
-def normal_modes(packing, model: ContactModel, f_max: float | None = None, servo: str = "free", n_layers: int | None = None,
+def normal_modes(packing, model: ContactModel, f_max: float | None = None, servo: str = "free",
+                 n_layers: int | None = None,
                  edges=None, geometric: bool = False, dense_limit: int = 1500, batch: int = 200,
                  check_rest: bool = True, net: Network | None = None,
                  min_beads: int = MIN_LAYER_BEADS) -> NormalModes:
@@ -812,7 +815,7 @@ class PredictedH1:
 
     ``layers``: (frequencies x layers) complex mean axial displacement of each layer;
     ``drive_force``: the force the beads exert on the drive wall (+y) [N/m]; ``servo``: the plate's
-    displacement; ``modes_used``: fixed-interface modes in the basis; ``q_dashpot`` the servo dashpot
+    displacement; ``modes_used``: fixed-interface modes in the basis; ``dashpot`` the servo dashpot
     [N s/m] and ``beta`` the contact damping ratio used.
     """
 
