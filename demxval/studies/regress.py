@@ -43,20 +43,22 @@ import json
 import math
 import os
 import re
-import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..metrics.verdict import judge
 from ..reports.tolerances import (
     ENSEMBLE_SEEDS, HERTZ_PEAKS, PACKING_FRACTION_ENGINES, REGRESS_BIT, REGRESS_COORDINATION, REGRESS_DETERMINISTIC,
     REGRESS_ENSEMBLE, RESTITUTION, WALL_STRESS, Tolerance,
 )
+from ..status import Status
+from . import Study
 
 FORMAT = "demxval-regress/1"
 SCENARIO_DIR_ENV = "DEMXVAL_REGRESS_SCENARIOS"
-DEFAULT_BASELINE = Path(__file__).resolve().parents[2] / "tests" / "baselines" / "regress-smoke.json"
+#: the committed baseline, shipped with the package (package data of demxval.studies)
+DEFAULT_BASELINE = Path(__file__).resolve().parent / "baselines" / "regress-smoke.json"
 PAIR_SCENES = ("pair-elastic", "pair-damped")
 PAIR_FRACTION = 1 / 50
 PACKING = ("smoke", "55kpa", 1)
@@ -287,7 +289,7 @@ def _verdict(b, v, rp: Reproducibility, scene: str, metric: str, status: dict, e
         base = _SEED.sub(r"\2", scene.split(" (mean")[0])
         st = status.get((scene, rp.engine)) or next((x for (s_, e), x in status.items()
                                                      if e == rp.engine and _SEED.sub(r"\2", s_) == base), "not run")
-        missing_ok = st == "not installed" and os.environ.get("CI", "").lower() != "true"
+        missing_ok = st == Status.NOT_INSTALLED and os.environ.get("CI", "").lower() != "true"
         return row | {"verdict": "skipped" if missing_ok else "FAIL", "note": f"no value now: {st}"}
     if b.get("seeds") is not None and b.get("seeds") != v.get("seeds"):
         return row | {"verdict": "FAIL", "note": f"seeds {v.get('seeds')} now, {b.get('seeds')} in the baseline"}
@@ -295,7 +297,7 @@ def _verdict(b, v, rp: Reproducibility, scene: str, metric: str, status: dict, e
         both = _undefined(b["value"]) and _undefined(v["value"])
         return row | {"verdict": "pass" if both else "FAIL", "note": "undefined in both" if both else "undefined in one"}
     row["difference"] = _difference(v["value"], b["value"], tol, b.get("scale"))
-    row["verdict"] = "pass" if tol.holds(row["difference"]) else "FAIL"
+    row["verdict"] = judge(row["difference"], tol, missing="FAIL").word
     if tier == "loose":
         row["note"] = rp.basis
     return row
@@ -340,7 +342,7 @@ def _num(x) -> str:
 # ============================================================================ baseline
 def make_baseline(suite: str, rows: list[dict], versions: dict) -> dict:
     """The baseline document: metric values, engine versions, machine."""
-    from ..reports.provenance import machine_info
+    from ..machine import machine_info
 
     return {"format": FORMAT, "suite": suite, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "machine": machine_info(), "engines": dict(sorted(versions.items())),
@@ -362,91 +364,61 @@ def read_baseline(path: Path) -> dict:
 
 
 # ============================================================================ the verb
+def measure(engines: list[str], run_cells, baseline: dict | None = None, suite: str = "regress-smoke"):
+    """Run a regress suite through ``run_cells`` (a matrix runner): the pairs, then each engine's packing
+    over the seeds its tier needs (seed 1 where the pairs reproduce ``baseline`` bit for bit,
+    ``ENSEMBLE_SEEDS`` elsewhere and without a baseline); returns its metric rows, run statuses, engine
+    versions and reproducibility."""
+    pairs, packings = REGRESS_SUITES[suite]
+    rows, status, versions = collect(run_cells(pairs(engines)))
+    repro = reproducibility(baseline, rows, versions, engines) if baseline is not None else {}
+    seeds = {e: (1,) if e in repro and repro[e].bit else ENSEMBLE_SEEDS for e in engines}
+    more = collect(run_cells(packings(engines, seeds)))
+    return rows + more[0], {**status, **more[1]}, {**versions, **more[2]}, repro
+
+
 def run_regress(suite: str, engines, store: Path, timeout: float, baseline: dict | None = None,
                 **options) -> tuple[list[dict], dict, dict, dict]:
-    """Run a regress suite: the pairs, then each engine's packing over the seeds its tier needs (seed 1
-    where the pairs reproduce ``baseline`` bit for bit, ``ENSEMBLE_SEEDS`` elsewhere and without a
-    baseline); returns its metric rows, run statuses, engine versions and reproducibility."""
+    """:func:`measure` with :func:`demxval.matrix.run_matrix` on ``store`` (``demxval regress``)."""
     from ..adapters import ENGINES
     from ..matrix import run_matrix
 
     engines = list(engines or ENGINES)
-    pairs, packings = REGRESS_SUITES[suite]
-    rows, status, versions = collect(run_matrix(pairs(engines), store, timeout, **options))
-    repro = reproducibility(baseline, rows, versions, engines) if baseline is not None else {}
-    seeds = {e: (1,) if e in repro and repro[e].bit else ENSEMBLE_SEEDS for e in engines}
-    more = collect(run_matrix(packings(engines, seeds), store, timeout, **options))
-    return rows + more[0], {**status, **more[1]}, {**versions, **more[2]}, repro
+    return measure(engines, lambda cells: run_matrix(cells, store, timeout, **options), baseline, suite)
 
 
-def regress_main(args) -> int:
-    """``demxval regress``: 0 if every metric holds, 1 on a regression, 2 on a usage problem."""
-    from ..runs_cli import SETUP_ERRORS, execution_options
-
-    suite = ALIASES.get(args.suite, args.suite)
-    if suite not in REGRESS_SUITES:
-        print(f"unknown regress suite {args.suite!r}; known: {', '.join([*REGRESS_SUITES, *ALIASES])}", file=sys.stderr)
-        return 2
-    baseline_path = Path(args.baseline)
-    baseline = None
-    if not args.update:
-        try:
-            baseline = read_baseline(baseline_path)
-        except ValueError as err:
-            print(f"demxval regress: {err}", file=sys.stderr)
-            return 2
-    engines = args.engines.split(",") if args.engines else None
-    with tempfile.TemporaryDirectory(prefix="demxval-regress-") as tmp:
-        try:
-            rows, status, versions, repro = run_regress(suite, engines, Path(args.store or tmp), args.timeout,
-                                                        baseline, **execution_options(args))
-        except SETUP_ERRORS as err:
-            print(f"demxval regress: {err}", file=sys.stderr)
-            return 2
-    bad = {k: s for k, s in status.items() if s not in ("ok", "not installed", "unsupported")}
-    if args.update:
-        return _update(baseline_path, suite, rows, versions, bad)
-    table = compare(baseline, rows, status, versions, repro, engines)
-    print(format_tiers(repro))
-    print(format_table(table))
-    failed = sum(r["verdict"] == "FAIL" for r in table)
-    print(f"regression check against {baseline_path}: {'FAILED' if failed else 'passed'}"
-          f"{f' ({failed} metric(s))' if failed else ''}")
-    return 1 if failed else 0
+def tier_rows(repro: dict[str, Reproducibility]) -> list[dict]:
+    """Per engine: the tier its packing is compared in, the seeds, and the measured basis."""
+    return [{"engine": e, "tier": r.tier(packing=True),
+             "packing seeds": "seed 1" if r.bit else f"mean of seeds {ENSEMBLE_SEEDS[0]}-{ENSEMBLE_SEEDS[-1]}",
+             "basis": r.basis} for e, r in sorted(repro.items())]
 
 
 def format_tiers(repro: dict[str, Reproducibility]) -> str:
     """One line per engine: the tier its packing is compared in, and the measured basis."""
     lines = ["tiers (from the pair runs, which go first):"]
-    for e, r in sorted(repro.items()):
-        tier = r.tier(packing=True)
-        seeds = "seed 1" if r.bit else f"mean of seeds {ENSEMBLE_SEEDS[0]}-{ENSEMBLE_SEEDS[-1]}"
-        lines.append(f"  {e:9s} {tier:8s} packing: {seeds}; {r.basis}")
+    lines += [f"  {r['engine']:9s} {r['tier']:8s} packing: {r['packing seeds']}; {r['basis']}" for r in tier_rows(repro)]
     return "\n".join(lines)
 
 
-def _update(path: Path, suite: str, rows, versions, bad) -> int:
-    if bad:
-        print("not updating the baseline: runs did not succeed: " + ", ".join(f"{e} {s}: {st}" for (s, e), st in bad.items()),
-              file=sys.stderr)
-        return 1
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(make_baseline(suite, rows, versions), indent=1, sort_keys=True) + "\n")
-    print(f"baseline written: {path} ({len(rows)} metrics; engines: "
-          f"{', '.join(f'{e} {v}' for e, v in sorted(versions.items()))})")
-    return 0
+# ============================================================================ the registered study
+def run_study(engines: list[str], run_cells, store: Path):
+    """The suite against the committed baseline (``demxval report --suite regress``), as the report's
+    one typed result (:class:`demxval.reports.regress.RegressResult`)."""
+    from ..reports.regress import RegressResult
+
+    baseline = read_baseline(DEFAULT_BASELINE)
+    rows, status, versions, repro = measure(list(engines), run_cells, baseline)
+    table = compare(baseline, rows, status, versions, repro, engines)
+    return RegressResult(tuple(table), tuple(tier_rows(repro)), str(DEFAULT_BASELINE), tuple(engines))
 
 
-def add_regress_parser(sub) -> None:
-    """The ``regress`` verb."""
-    from ..runs_cli import add_execution_options
+def write(result, engines: list[str], out: Path) -> Path:
+    """The regress report (:func:`demxval.reports.regress.write_regress_report`)."""
+    from ..reports.regress import write_regress_report
 
-    r = sub.add_parser("regress", help="run a small suite and compare every metric with a committed baseline")
-    r.add_argument("--suite", default="regress-smoke", help="regress suite (default regress-smoke, alias smoke)")
-    r.add_argument("--baseline", default=str(DEFAULT_BASELINE), help=f"baseline file (default {DEFAULT_BASELINE})")
-    r.add_argument("--update", action="store_true", help="rewrite the baseline from this run (engine versions, machine)")
-    r.add_argument("--store", default=None, help="reuse the complete runs of this run store (default: run afresh)")
-    r.add_argument("--engines", default=None, help="comma-separated subset of engines")
-    r.add_argument("--timeout", type=float, default=600.0, help="per-run timeout in seconds")
-    add_execution_options(r)
-    r.set_defaults(func=regress_main)
+    return write_regress_report(result, out)
+
+
+STUDY = Study("regress", run_study, write, "the regression suite against the committed baseline (demxval regress "
+              "prints it and exits 1 on a regression)")
