@@ -39,7 +39,7 @@ sticking tangential spring ``k_t = 8 G* sqrt(R* d)``. ``1/Y* = (1-nu_1^2)/E_1 + 
 ``1/G* = 2 (2-nu_1)(1+nu_1)/E_1 + 2 (2-nu_2)(1+nu_2)/E_2``, ``1/R* = 1/R_1 + 1/R_2`` (a plane:
 ``R* = R``). These are the Y*, G* every adapter maps to (LIGGGHTS ``hertz tangential history``
 and YADE's ``k_s = 8 G* sqrt(R* d)``, LAMMPS ``mindlin`` with ``k_t = 8 G*``:
-:func:`demxval.adapters.mapping.lammps_mindlin_stiffness`), from
+:func:`demxval.adapters.lammps.mapping.lammps_mindlin_stiffness`), from
 :func:`demxval.scenarios.physics.effective_youngs_modulus` / ``effective_shear_modulus``.
 
 Geometric (prestress) term, optional: a contact carrying the repulsive force ``F_n`` on ``j``
@@ -52,7 +52,7 @@ along ``n`` turns with ``n``; ``dn = (I - n n^T)(u_j - u_i)/|r|``, so the force 
 Mass, damping
 -------------
 ``M = diag(m, m, m, J, J, J)`` per bead, ``J = 2/5 m R^2``. Contact damping, the study's
-restitution mapping (:func:`demxval.adapters.mapping.liggghts_restitution`): ``c_n = 2 sqrt(5/6)
+restitution mapping (:func:`demxval.adapters.liggghts.mapping.liggghts_restitution`): ``c_n = 2 sqrt(5/6)
 beta sqrt(k_n m*)``, ``c_t = 2 sqrt(5/6) beta sqrt(k_t m*)``, ``beta = -ln e / sqrt(ln^2 e +
 pi^2)``, ``m* = m_i m_j/(m_i + m_j)`` (``m_i`` against a wall); ``C = sum_c B_c^T C_c B_c`` plus
 the global drag ``gamma_a`` on every translation.

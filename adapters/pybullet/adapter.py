@@ -3,8 +3,8 @@
 The run is a fixed script (``engine_scripts/pybullet_runner.py`` beside this module) started in its own Python
 process, so a crash in Bullet cannot take the harness down. It reads the scene as data
 (``scenario.json``, the canonical JSON) and the engine parameters this module maps
-(``settings.json``); no user string ever reaches code. Every formula is in the pybullet section
-of :mod:`demxval.adapters.mapping`.
+(``settings.json``); no user string ever reaches code. Every formula is in
+:mod:`demxval.adapters.pybullet.mapping`.
 
 Staged protocols (non-periodic scenes only): the runner steps the protocol between Bullet steps
 with the rules every Python runner shares (``engine_scripts/stage_rules.py``; the settings' and

@@ -6,8 +6,8 @@ Nothing here needs demxval: the file is copied into the job folder as it is, wit
 ``stage_rules.py`` (the staged-protocol contract, shared with the pybullet runner) beside it.
 
 scenario.json is the scene's canonical JSON (SI units: bodies, materials, walls); settings.json
-is what the adapter mapped to YADE's own parameters (see demxval.adapters.yade and the YADE
-section of demxval.adapters.mapping). Optional physics (damping, walls, drag, gravity, a periodic
+is what the adapter mapped to YADE's own parameters (see demxval.adapters.yade.adapter and
+demxval.adapters.yade.mapping). Optional physics (damping, walls, drag, gravity, a periodic
 cell, stages) is built only when settings.json has its entry. A plane of a non-periodic scene is
 one fixed facet much larger than the domain, with Ig2_Facet_Sphere_ScGeom(hertzian=True): R* = R,
 contact point at mid-overlap. In a periodic cell (where YADE's collider finds no facet contact)
