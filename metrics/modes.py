@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .lockin import LockIn, analysis_window, local_strain, lock_in
-from .theory.column import mode_name, mode_profile
+from .theory.column import mode_name, mode_profile, mode_wavenumber
 
 
 @dataclass(frozen=True)
@@ -209,3 +209,203 @@ def identify_mode(x_lower, x_upper, values, height: float, modes=(1, 2, 3), sigm
     best = ranked[0]
     n_best = next(n for n in modes if mode_name(n) == best)
     return ModeIdentification(best, n_best, r2, amp, chi2, ranked[1], r2[best] - r2[ranked[1]])
+
+
+# ============================================================================ naming by the shape
+#: a peak is named by the column mode whose shape its operating shape matches with at least this MAC
+#: (below: "unnamed: best X"). 0.9 is the usual threshold of modal testing for "the same mode"; the
+#: ideal shapes on the shape layers are mutually orthogonal (MAC 0), so a shape at 0.9 with one of
+#: them has at most 0.1 left for all the others together
+MAC_NAMED = 0.9
+
+
+def mac(a, b) -> float:
+    """Modal assurance criterion ``|a^H b|^2 / ((a^H a)(b^H b))`` of two (complex) shapes: 1 for the same
+    shape up to a complex factor, 0 for orthogonal ones.
+
+    Raises
+    ------
+    ValueError
+        Shapes of different lengths, or a zero shape.
+    """
+    x, y = np.asarray(a).ravel(), np.asarray(b).ravel()
+    if x.shape != y.shape:
+        raise ValueError(f"shapes of different lengths: {x.shape} and {y.shape}")
+    na, nb = float(np.vdot(x, x).real), float(np.vdot(y, y).real)
+    if not (na > 0 and nb > 0):
+        raise ValueError("a MAC needs two non-zero shapes")
+    return float(abs(np.vdot(x, y)) ** 2 / (na * nb))
+
+
+def column_shape(n: int, x, height: float, impedance_ratio: float = 0.0) -> np.ndarray:
+    """Displacement shape of mode ``n`` of the probe's column at heights ``x`` from the servo wall.
+
+    Derivation (the column of :func:`demxval.metrics.theory.column.column_strain`, ``e^{i w t}``, the
+    phase convention of the lock-in and of H1). ``u = A cos(k x) + B sin(k x)``. The driven wall
+    imposes the displacement: at resonance the resonant part has its node there, ``k_n L = (2n - 1)
+    pi / 2``. The servo wall moves at ``v = gain (sigma - sigma_wall)`` into the particles: for the
+    dynamic part, a dashpot of impedance ``Z = 1 / gain`` [Pa s/m] on which the column's stress
+    ``M u_x(0) = Z i w u(0)``; with ``M k / w = rho c`` that is ``B = i r A``, ``r = Z / (rho c)``:
+
+        u_n(x) = cos(k_n x) + i r sin(k_n x).
+
+    ``r = 0`` is the ideal free (stress-free) servo end, a displacement antinode; ``r > 0`` adds
+    the wave travelling into the dashpot, where the energy goes. The probe's servo has ``r`` of
+    0.1-0.2 (the gain ``v_max / sigma``), which lowers the MAC with the ideal shape by ~``r^2``.
+    """
+    k = mode_wavenumber(n, height)
+    xx = np.asarray(x, float)
+    return np.cos(k * xx) + 1j * impedance_ratio * np.sin(k * xx)
+
+
+@dataclass(frozen=True)
+class ShapeMatch:
+    """An operating shape against the column's mode shapes.
+
+    Attributes
+    ----------
+    best : str
+        The mode whose shape it matches best.
+    mac : dict
+        Mode name -> MAC.
+    runner_up : str
+        The second best.
+    margin : float
+        ``MAC(best) - MAC(runner-up)``.
+    threshold : float
+        The MAC a name needs (:data:`MAC_NAMED`).
+    """
+
+    best: str
+    mac: dict
+    runner_up: str
+    margin: float
+    threshold: float = MAC_NAMED
+
+    @property
+    def named(self) -> str | None:
+        """The mode's name when the best MAC reaches the threshold, else None."""
+        return self.best if self.mac[self.best] >= self.threshold else None
+
+    @property
+    def best_mac(self) -> float:
+        """MAC with the best-matching shape."""
+        return self.mac[self.best]
+
+    def label(self) -> str:
+        """``"3 lambda/4"``, or ``"unnamed: best 3 lambda/4"`` below the threshold."""
+        return self.named or f"unnamed: best {self.best}"
+
+
+def match_shape(shape, x, height: float, modes=(1, 2, 3), impedance: float = 0.0, density: float | None = None,
+                frequency: float | None = None, threshold: float = MAC_NAMED) -> ShapeMatch:
+    """The MAC of a measured (complex) displacement shape with each mode's :func:`column_shape`.
+
+    ``x``: the layers' heights from the servo wall [m], ``height`` the column ``L``. With the servo's
+    ``impedance`` [Pa s/m] > 0, the bulk ``density`` [kg/m^3] and the peak's ``frequency`` [Hz], mode
+    ``n``'s shape has ``r = Z / (rho c_n)`` with the wave speed that mode would need at this
+    frequency, ``c_n = 4 L f / (2n - 1)``; else the ideal ``r = 0``.
+
+    Raises
+    ------
+    ValueError
+        Fewer than 3 layers, ``x`` and ``shape`` of different lengths, fewer than two modes.
+    """
+    z, xx = np.asarray(shape), np.asarray(x, float)
+    if z.ndim != 1 or z.shape != xx.shape:
+        raise ValueError(f"shape and x must be 1-D of one length: {z.shape} and {xx.shape}")
+    if len(z) < 3:
+        raise ValueError(f"a shape needs >= 3 layers, got {len(z)}")
+    if len(modes) < 2:
+        raise ValueError(f"modes must name >= 2 modes to compare, got {modes}")
+    values = {}
+    for n in modes:
+        r = 0.0
+        if impedance > 0 and density and frequency:
+            r = impedance / (density * 4.0 * height * frequency / (2 * n - 1))
+        values[mode_name(n)] = mac(z, column_shape(n, xx, height, r))
+    ranked = sorted(values, key=lambda m: -values[m])
+    return ShapeMatch(ranked[0], values, ranked[1], values[ranked[0]] - values[ranked[1]], threshold)
+
+
+@dataclass(frozen=True)
+class LayerResponse:
+    """The displacement transfer function of each shape layer against the drive.
+
+    ``h[:, k] = U_k(f) / D(f)``: layer ``k``'s mean displacement along ``x`` (from the servo wall
+    towards the driven wall) over the wall's drive displacement into the particles (H1 of one
+    segment, :func:`demxval.metrics.spectra.transfer_function`); ``x`` the layers' mean heights
+    from the servo wall [m], ``counts`` their beads.
+    """
+
+    frequency: np.ndarray
+    h: np.ndarray
+    x: np.ndarray
+    height: float
+    counts: np.ndarray
+
+    def shape_at(self, frequency: float) -> np.ndarray:
+        """The complex operating shape at the bin nearest ``frequency`` (K,)."""
+        return self.h[int(np.argmin(np.abs(self.frequency - frequency)))]
+
+
+def layer_response(series, drive, servo: float, driven: float) -> LayerResponse:
+    """:class:`LayerResponse` from a layers series (T samples, K layers) and the drive displacement [m]."""
+    from .lockin import sample_spacing
+    from .spectra import transfer_function
+
+    d = np.asarray(drive, float)
+    if d.shape != series.time.shape:
+        raise ValueError(f"drive must have one value per sample time: {d.shape} vs {series.time.shape}")
+    height = abs(driven - servo)
+    if not height > 0:
+        raise ValueError(f"servo ({servo}) and driven ({driven}) walls must differ")
+    sign = 1.0 if driven > servo else -1.0
+    u = sign * (series.position - series.position[0])
+    tf = transfer_function(d, u, 1.0 / sample_spacing(series.time))
+    x = sign * (series.position.mean(axis=0) - servo)
+    return LayerResponse(tf.frequency, np.asarray(tf.h1), x, float(height), np.asarray(series.count))
+
+
+def displacement_profile(series, frequency: float, servo: float, driven: float, periods: float | None = None,
+                         t0: float = 0.0, stop: float | None = None) -> tuple[np.ndarray, LockIn]:
+    """The complex displacement amplitude of every layer at one drive frequency (lock-in of each layer's
+    mean position, :func:`~demxval.metrics.lockin.lock_in`): (heights from the servo wall [m], LockIn)."""
+    sign = 1.0 if driven > servo else -1.0
+    win = analysis_window(series.time, frequency, periods, t0, stop)
+    u = sign * (series.position - series.position[win].mean(axis=0))
+    lock = lock_in(series.time, u, frequency, periods, t0, stop)
+    return sign * (series.position[win].mean(axis=0) - servo), lock
+
+
+# ============================================================================ harmonics
+#: a peak within this (relative) of an integer multiple of a stronger peak's frequency is a harmonic
+#: candidate: the bins are ~1 % of a 20-60 kHz peak at ci size, and peak fits scatter by ~0.5 %
+HARMONIC_WINDOW = 0.02
+
+
+def harmonic_of(frequencies, heights, i: int, orders=(2, 3), window: float = HARMONIC_WINDOW):
+    """``(j, m)`` when peak ``i`` sits within ``window`` of ``m`` times a stronger peak ``j``'s frequency
+    (the strongest such ``j``), else None. A nonlinear contact response to a strong mode at ``f``
+    puts power at ``2f, 3f``: in ``|H1|`` that is a peak whose height grows with the drive."""
+    f, h = np.asarray(frequencies, float), np.asarray(heights, float)
+    best = None
+    for j in range(len(f)):
+        if j == i or not h[j] > h[i]:
+            continue
+        for m in orders:
+            if abs(f[i] / (m * f[j]) - 1.0) <= window and (best is None or h[j] > h[best[0]]):
+                best = (j, m)
+    return best
+
+
+def drive_exponent(height_low: float, height_high: float, drive_ratio: float) -> float:
+    """``log(h_high / h_low) / log(drive_ratio)``: how a peak's ``|H1|`` height grows with the drive.
+
+    ``|H1| = |Y / X|`` of a linear mode does not depend on the drive (exponent 0); a second harmonic's
+    output grows as the drive squared, so its ``|H1|`` as the drive (exponent 1).
+    """
+    if not (height_low > 0 and height_high > 0 and drive_ratio > 0 and drive_ratio != 1):
+        raise ValueError(f"heights must be > 0 and the drive ratio > 0 and != 1, got {height_low}, {height_high}, "
+                         f"{drive_ratio}")
+    return float(math.log(height_high / height_low) / math.log(drive_ratio))

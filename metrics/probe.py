@@ -16,7 +16,8 @@ import numpy as np
 
 from ..scenarios.layers import sample_walls
 from .lockin import SweepPoint, stepped_point
-from .modes import StrainProfile, strain_profile
+from .modes import (MAC_NAMED, LayerResponse, ShapeMatch, StrainProfile, displacement_profile, harmonic_of,
+                    layer_response, match_shape, strain_profile)
 from .peaks import ModeAssignment, Peak, find_resonances, name_by_ratio
 from .spectra import TransferFunction, chirp_displacement, layer_transfer_function
 
@@ -74,14 +75,63 @@ def stepped_points(scenario, results, discard: float, lower: int = 0, upper: int
 
 
 @dataclass(frozen=True)
+class NamedPeak:
+    """One candidate peak of a chirp run and what it is.
+
+    ``match``: its operating shape against the column's mode shapes (None without shape layers);
+    ``harmonic``: ``(j, m)`` when it sits at ``m`` times the stronger peak ``j`` (indices into the
+    run's peaks); ``comb``: the name the ``1 : 3 : 5`` comb gives it (the cross-check), or None.
+    """
+
+    peak: Peak
+    match: ShapeMatch | None
+    harmonic: tuple[int, int] | None
+    comb: str | None
+
+    @property
+    def name(self) -> str | None:
+        """The mode it is named by its shape (MAC >= threshold), else None."""
+        return self.match.named if self.match is not None else None
+
+    def label(self, peaks=()) -> str:
+        """Its name; a harmonic's "harmonic m x of <f>"; else "unnamed: best X"."""
+        if self.name:
+            return self.name
+        if self.harmonic is not None:
+            j, m = self.harmonic
+            base = f" ({peaks[j].frequency.value / 1e3:.3g} kHz)" if peaks else ""
+            return f"harmonic {m}x{base}"
+        return self.match.label() if self.match is not None else "unnamed: no shape layers"
+
+
+@dataclass(frozen=True)
 class Broadband:
-    """A chirp run's transfer function, its peaks and their names."""
+    """A chirp run's transfer function, its candidate peaks, their operating shapes and names.
+
+    ``peaks``: every peak of the pair's ``|H1|`` in the band (no coherence gate: a peak is a mode
+    when its shape says so); ``named``: one :class:`NamedPeak` per peak; ``modes``: mode name -> the
+    strongest ``ok`` peak named so by its shape; ``comb``: the ``1 : 3 : 5`` comb's naming (the
+    cross-check, None when no comb has two teeth, ``note`` then says why); ``shapes``: the shape
+    layers' transfer functions (None for a run without shape layers).
+    """
 
     transfer: TransferFunction
     peaks: tuple[Peak, ...]
-    modes: ModeAssignment | None
+    named: tuple[NamedPeak, ...]
+    modes: dict
+    comb: ModeAssignment | None
+    shapes: LayerResponse | None
     band: tuple[float, float]
     note: str = ""
+
+    def disagreements(self) -> list[str]:
+        """Where the shape and the comb name a peak differently, in words (one line each)."""
+        out = []
+        for n in self.named:
+            if n.comb is not None and n.peak.ok and n.comb != n.name:
+                got = n.name or n.label(self.peaks)
+                out.append(f"{n.peak.frequency.value / 1e3:.3g} kHz: comb {n.comb}, shape {got}")
+        return out
 
 
 def chirp_drive(scenario, results) -> tuple[DriveStage, np.ndarray, np.ndarray]:
@@ -98,32 +148,108 @@ def chirp_drive(scenario, results) -> tuple[DriveStage, np.ndarray, np.ndarray]:
     return d, keep, drive
 
 
-#: a peak of |H1| counts only where the coherence there is at least this: below, the output at that
-#: frequency is not mostly the linear response to the drive (drift, rattlers, noise), and a fit to
-#: it finds structure in noise (measured: spurious low-frequency "peaks" of Q ~ 1e11 where the
-#: coherence of a ci run was 0.1-0.4)
-MIN_COHERENCE = 0.8
+def servo_impedance(scenario, stage: str | None = None) -> float:
+    """``Z = 1 / gain`` [Pa s/m] of the servo wall during ``stage`` (the last stage with a servo by default):
+    for the dynamic part, ``v = gain (sigma - sigma_wall)`` is a dashpot (metrics/modes.py ``column_shape``)."""
+    for st in reversed(scenario.stages):
+        if stage is not None and st.name != stage:
+            continue
+        for ctl in st.walls.values():
+            if ctl.servo is not None:
+                return 1.0 / ctl.servo.k
+    return 0.0
 
 
-def broadband(scenario, results, lower: int = 0, upper: int = 1, modes: int = 3) -> Broadband:
-    """H1 from the drive strain to the pair's local strain over the chirp and its ring-down; its peaks
-    in the chirp's band where the coherence is at least :data:`MIN_COHERENCE`, named lambda/4,
-    3 lambda/4, 5 lambda/4 by the best 1 : 3 : 5 comb (:func:`demxval.metrics.peaks.name_by_ratio`)."""
+def bulk_density(scenario, axis: int = 1) -> float:
+    """Bead mass over the volume between the walls (periodic cross-section times ``l_y``) [kg/m^3]."""
+    lo, hi = np.asarray(scenario.domain.lo, float), np.asarray(scenario.domain.hi, float)
+    area = float(np.prod(np.delete(hi - lo, axis)))
+    mass = sum(scenario.particle_mass(i) for i in range(len(scenario.particles)))
+    return mass / (area * sample_height(scenario, axis))
+
+
+def _slice(series, keep):
     from dataclasses import replace
 
+    return replace(series, step=series.step[keep], time=series.time[keep], position=series.position[keep])
+
+
+def shape_response(scenario, results, keep, drive) -> LayerResponse | None:
+    """The shape layers' (second layers probe's) displacement transfer functions over the chirp, or None."""
+    if len(results.layers) < 2:
+        return None
+    bottom, top = sample_walls(scenario, results.layers[1].axis)
+    return layer_response(_slice(results.layers[1], keep), drive, bottom.offset, top.offset)
+
+
+def name_peaks(peaks, shapes: LayerResponse | None, impedance: float = 0.0, density: float | None = None,
+               modes: int = 3, threshold: float = MAC_NAMED) -> tuple[tuple[NamedPeak, ...], dict, ModeAssignment | None, str]:
+    """Each peak named by its operating shape (:func:`demxval.metrics.modes.match_shape`), harmonics
+    marked, the comb's names beside; returns (named peaks, mode -> strongest ok peak so named, comb, note)."""
+    try:
+        comb, note = name_by_ratio(peaks, modes), ""
+    except ValueError as exc:
+        comb, note = None, str(exc)
+    by_comb = {id(p): n for n, p in zip(comb.names, comb.peaks)} if comb else {}
+    freqs = [p.frequency.value for p in peaks]
+    heights = [p.height.value if p.ok else 0.0 for p in peaks]
+    named = []
+    for i, p in enumerate(peaks):
+        match = None
+        if shapes is not None:
+            f0 = p.frequency.value
+            match = match_shape(shapes.shape_at(f0), shapes.x, shapes.height, tuple(range(1, modes + 1)),
+                                impedance, density, f0, threshold)
+        named.append(NamedPeak(p, match, harmonic_of(freqs, heights, i), by_comb.get(id(p))))
+    best: dict = {}
+    for n in named:
+        if n.name and n.peak.ok and (n.name not in best or n.peak.height.value > best[n.name].peak.height.value):
+            best[n.name] = n
+    return tuple(named), best, comb, note
+
+
+def broadband(scenario, results, lower: int = 0, upper: int = 1, modes: int = 3,
+              threshold: float = MAC_NAMED) -> Broadband:
+    """H1 from the drive strain to the pair's local strain over the chirp and its ring-down, its peaks in
+    the chirp's band, each named by the operating shape of the shape layers at its frequency
+    (:func:`name_peaks`), the 1 : 3 : 5 comb beside as a cross-check."""
     series = layer_series(results)
     d, keep, drive = chirp_drive(scenario, results)
-    part = replace(series, step=series.step[keep], time=series.time[keep], position=series.position[keep])
-    tf = layer_transfer_function(part, lower, upper, drive, sample_height(scenario))
+    tf = layer_transfer_function(_slice(series, keep), lower, upper, drive, sample_height(scenario))
     band = (d.chirp.start, d.chirp.stop)
-    found = find_resonances(tf.frequency, tf.h1, band=band)
-    peaks = tuple(p for p in found if tf.coherence[p.index] >= MIN_COHERENCE)
-    try:
-        named = name_by_ratio(peaks, modes)
-        note = ""
-    except ValueError as exc:
-        named, note = None, str(exc)
-    return Broadband(tf, peaks, named, band, note)
+    peaks = tuple(find_resonances(tf.frequency, tf.h1, band=band))
+    shapes = shape_response(scenario, results, keep, drive)
+    named, best, comb, note = name_peaks(peaks, shapes, servo_impedance(scenario, d.name), bulk_density(scenario),
+                                         modes, threshold)
+    return Broadband(tf, peaks, named, best, comb, shapes, band, note)
+
+
+@dataclass(frozen=True)
+class ModeShape:
+    """The stepped-sine mode profile on the shape layers: heights [m], the lock-in per layer, the match."""
+
+    x: np.ndarray
+    height: float
+    frequency: float
+    lock: object
+    match: ShapeMatch
+
+
+def mode_shape(scenario, results, discard: float = 0.0, threshold: float = MAC_NAMED) -> ModeShape:
+    """The complex displacement shape of a single-frequency run on its shape layers, named by MAC."""
+    if len(results.layers) < 2:
+        raise ValueError(f"{scenario.meta.name!r} recorded no shape layers")
+    series = results.layers[1]
+    d = next((s for s in drive_stages(scenario, results) if s.frequency is not None), None)
+    if d is None:
+        raise ValueError(f"{scenario.meta.name!r} has no sine drive stage")
+    bottom, top = sample_walls(scenario, series.axis)
+    periods = (d.stop - d.t0) * d.frequency - discard
+    x, lock = displacement_profile(series, d.frequency, bottom.offset, top.offset, periods, d.t0, d.stop)
+    height = top.offset - bottom.offset
+    m = match_shape(lock.complex, x, height, impedance=servo_impedance(scenario, d.name),
+                    density=bulk_density(scenario), frequency=d.frequency, threshold=threshold)
+    return ModeShape(x, height, d.frequency, lock, m)
 
 
 def mode_profile(scenario, results, separation: float | None = None, discard: float = 0.0) -> StrainProfile:

@@ -1,8 +1,8 @@
 """Layer membership of a ``layers`` probe: which particles each layer holds, one definition for every engine.
 
 A layer is the set of particles whose centre at step 0 lies in ``(lo, hi]`` along the probe's axis,
-fixed for the run. Positions along the axis are measured from the sample's bottom wall (the one
-facing +axis) and fractions are of the sample height, bottom wall to top wall (the one facing
+fixed for the run, less the particles the probe's ``exclude`` names (rattlers). Positions along
+the axis are measured from the sample's bottom wall (the one facing +axis) and fractions are of the sample height, bottom wall to top wall (the one facing
 -axis), both at step 0: for a scene loaded from a packing file, where the packing left the walls.
 The harness computes the membership here once and hands it to each engine as data (particle ids).
 """
@@ -76,7 +76,9 @@ def resolve(sc: "Scenario", probe: "LayersProbe") -> tuple[np.ndarray, list[np.n
     """
     bounds = layer_bounds(sc, probe)
     y = sc.positions()[:, probe.axis_index]
-    members = [np.flatnonzero(in_layer(y, lo, hi)) for lo, hi in bounds]
+    keep = np.ones(len(y), bool)
+    keep[[i for i in probe.exclude if i < len(y)]] = False
+    members = [np.flatnonzero(in_layer(y, lo, hi) & keep) for lo, hi in bounds]
     if probe.slabs is not None:
         keep = [k for k, m in enumerate(members) if m.size]
         bounds, members = bounds[keep], [members[k] for k in keep]
@@ -94,6 +96,10 @@ def check_probe(sc: "Scenario", k: int, probe: "LayersProbe") -> None:
     except ValueError as exc:
         raise ValueError(f"{where}.axis = {probe.axis!r}: a layers probe {exc}") from None
     height = hi - lo
+    n = len(sc.particles)
+    bad = [i for i in probe.exclude if i >= n]
+    if bad:
+        raise ValueError(f"{where}.exclude holds particle index {bad[0]}: the scene has {n} particles (0..{n - 1})")
     if probe.slabs is not None and probe.slabs.width > height:
         raise ValueError(f"{where}.slabs.width = {probe.slabs.width!r} m is larger than the sample height "
                          f"{height!r} m (bottom wall to top wall along {probe.axis} at step 0)")

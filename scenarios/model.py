@@ -540,6 +540,9 @@ class LayersProbe(Frozen):
     every: Steps = 1
     layers: Annotated[tuple[Layer, ...], Field(min_length=1, max_length=MAX_ITEMS)] | None = None
     slabs: Slabs | None = None
+    #: particle indices left out of every layer (e.g. rattlers: a free bead's motion is not the
+    #: continuum's); the harness drops them from the membership it hands to the engines
+    exclude: Annotated[tuple[Annotated[Int, Field(ge=0)], ...], Field(max_length=MAX_PARTICLES)] = ()
 
     @model_validator(mode="after")
     def _one_form(self) -> "LayersProbe":

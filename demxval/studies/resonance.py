@@ -36,6 +36,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from ..matrix import Cell
 from ..scenarios import Scenario, scenario_from_dict
 from ..scenarios.probing import Broadband, Sweep, check_probe, sample_height
@@ -68,8 +70,13 @@ class ProbeProtocol:
     restress: float = 3.0e-3
     #: the paper's two layers: (centre as a fraction of l_y, half width [m])
     pair: tuple[tuple[float, float], ...] = ((0.2, 2e-4), (0.4, 2e-4))
-    #: thickness [m] of the slabs of the mode profile (the paper's 2e-4 m layers)
-    slab_width: float = 2e-4
+    #: the mode-shape layers: this many equal layers tiling the height from wall to wall (~1 mm at ci
+    #: size: 11 x 1.03 mm of a 11.3 mm column, ~80 beads each), rattlers left out; every probe records
+    #: them beside the pair, and the peaks are named by the shape they trace (metrics/modes.py)
+    shape_layers: int = 11
+    #: fewest beads a shape layer may hold: its mean displacement must be a continuum field, not the
+    #: rattle of one or two beads (the 0.2 mm slabs of the former mode profile held 1-2: R^2 = 0.05)
+    min_layer_particles: int = 20
     #: wall records per drive stage (the drive is known; the records check it)
     wall_records: int = 50
 
@@ -110,11 +117,14 @@ def probe_scene(prep: Scenario, packing: Path, name: str, drive: list[dict], pro
                                     "probe: packing reloaded at rest without tangential history, equilibrated "
                                     f"{hold * 1e3:g} ms with drag {protocol.equilibrate_drag:g} kg/s under the "
                                     "bottom servo (the paper drives the top wall, servo at the bottom)"]}
+    shape = shape_probe(int(probe.get("every", 1)), protocol, rattler_indices(prep, Path(packing)))
     data.update(packing={"file": Path(packing).name, "velocities": "zero"},
                 stages=[_hold("equilibrate", hold, servo, protocol.equilibrate_drag),
                         _hold("settle", protocol.settle, servo), *drive],
-                probes=[probe])
-    return scenario_from_dict(data, f"probe scene {name} from {Path(packing).name}", Path(packing).parent)
+                probes=[probe, shape])
+    sc = scenario_from_dict(data, f"probe scene {name} from {Path(packing).name}", Path(packing).parent)
+    check_shape_layers(sc, protocol)
+    return sc
 
 
 def pair_probe(every: int, protocol: ProbeProtocol = ProbeProtocol()) -> dict:
@@ -123,9 +133,50 @@ def pair_probe(every: int, protocol: ProbeProtocol = ProbeProtocol()) -> dict:
             "layers": [{"center_fraction": c, "half_width": h} for c, h in protocol.pair]}
 
 
-def slab_probe(every: int, protocol: ProbeProtocol = ProbeProtocol()) -> dict:
-    """Slabs of ``protocol.slab_width`` over the whole height (the mode profile)."""
-    return {"kind": "layers", "axis": "y", "every": int(every), "slabs": {"width": protocol.slab_width}}
+def shape_probe(every: int, protocol: ProbeProtocol = ProbeProtocol(), exclude=()) -> dict:
+    """``protocol.shape_layers`` equal layers tiling the height wall to wall, ``exclude`` (rattlers) left out.
+
+    Layer ``k`` is centred at ``(k + 1/2) / K`` of the height with half width ``1 / (2K)``: with
+    heights from the servo wall, the ideal column's quarter-wave displacement shapes sampled at
+    these centres are the columns of a DCT-IV matrix, exactly orthogonal (MAC 0 between any two).
+    """
+    k = int(protocol.shape_layers)
+    if k < 3:
+        raise ValueError(f"shape_layers = {k}: a mode shape needs >= 3 layers")
+    return {"kind": "layers", "axis": "y", "every": int(every), "exclude": [int(i) for i in exclude],
+            "layers": [{"center_fraction": (j + 0.5) / k, "half_width_fraction": 0.5 / k} for j in range(k)]}
+
+
+def check_shape_layers(sc: Scenario, protocol: ProbeProtocol = ProbeProtocol()) -> None:
+    """Raise ``ValueError`` unless every shape layer of ``sc`` (its second layers probe) holds at least
+    ``protocol.min_layer_particles`` beads after the rattlers are left out."""
+    from ..scenarios.layers import resolve
+
+    _, members = resolve(sc, sc.probes[1])
+    counts = [m.size for m in members]
+    if min(counts) < protocol.min_layer_particles:
+        j = int(min(range(len(counts)), key=counts.__getitem__))
+        raise ValueError(f"shape_layers = {protocol.shape_layers}: layer {j} of {sc.meta.name!r} holds "
+                         f"{counts[j]} beads without rattlers, fewer than min_layer_particles = "
+                         f"{protocol.min_layer_particles} (a layer's mean must be a continuum field); "
+                         f"use fewer layers (counts: {counts})")
+
+
+_RATTLERS: dict = {}
+
+
+def rattler_indices(prep: Scenario, packing: Path) -> tuple[int, ...]:
+    """The packing's rattlers as the probe starts (the packing file at rest): particles left with fewer
+    than 2 contacts (walls count) once every such particle is removed, iteratively
+    (:func:`demxval.metrics.packing.rattlers`, the packing metrics' rule for frictional beads)."""
+    from ..metrics.packing import find_contacts, min_contacts_for, rattlers
+
+    p = Path(packing)
+    key = (prep.content_hash(), str(p.resolve()), p.stat().st_mtime_ns)
+    if key not in _RATTLERS:
+        c = find_contacts(prep, read_packing(p))
+        _RATTLERS[key] = tuple(int(i) for i in np.flatnonzero(rattlers(c, min_contacts_for(prep))))
+    return _RATTLERS[key]
 
 
 def every_for(dt: float, frequency: float, samples_per_period: int) -> int:
@@ -194,11 +245,11 @@ def broadband_scene(prep: Scenario, packing: Path, chirp: Broadband, name: str,
 
 def mode_scene(prep: Scenario, packing: Path, frequency: float, amplitude: float, periods: int, name: str,
                samples_per_period: int = 50, protocol: ProbeProtocol = ProbeProtocol()) -> Scenario:
-    """A long sine at one (A, f) recorded by thin slabs over the whole height (the mode profile)."""
+    """A long sine at one (A, f): the mode profile, from the shape layers every probe records."""
     base = probe_scene(prep, packing, f"{name}-check", [], pair_probe(1, protocol), protocol)
     check_probe(base, DRIVE_WALL, SERVO_WALL, frequency, samples_per_period, amplitude)
     stage = sine_stage("drive", frequency, amplitude, periods, base.dt, _servo(prep), protocol.wall_records)
-    return probe_scene(prep, packing, name, [stage], slab_probe(every_for(base.dt, frequency, samples_per_period),
+    return probe_scene(prep, packing, name, [stage], pair_probe(every_for(base.dt, frequency, samples_per_period),
                                                                 protocol), protocol)
 
 
@@ -393,7 +444,8 @@ def _amplitude(plan: ResonancePlan, f: float, height: float) -> float:
 
 
 def packer_peaks(probes: list, packer: str, tag: str) -> dict[str, float]:
-    """Mode name -> frequency [Hz] of the packer's broadband run at ``tag`` ({} if it found none)."""
+    """Mode name -> frequency [Hz] of the peaks the packer's broadband run at ``tag`` names by their shape
+    ({} if it named none)."""
     from ..metrics.probe import broadband
 
     for role, t, o in probes:
@@ -402,9 +454,7 @@ def packer_peaks(probes: list, packer: str, tag: str) -> dict[str, float]:
                 b = broadband(o.scenario, o.results)
             except ValueError:
                 return {}
-            if b.modes is None:
-                return {}
-            return {n: p.frequency.value for n, p in zip(b.modes.names, b.modes.peaks) if p.ok}
+            return {name: n.peak.frequency.value for name, n in b.modes.items()}
     return {}
 
 
@@ -449,12 +499,15 @@ FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS, line
 #: the full study's broadband part alone (every packing, dt/2, re-servoed, linearity): Fig. 3 and the
 #: peak tables on every engine without the stepped sines, softening and mode profile
 BROADBAND = ResonancePlan("ci", tuple(STRESSES), CHIRP, stepped=None, continuous_on=(), mode_periods=0)
+#: smoke size (200 beads, ~10 mm): 6 shape layers of ~1.7 mm keep >= 20 non-rattlers in each
+SMOKE_PROTOCOL = ProbeProtocol(shape_layers=6)
 QUICK = ResonancePlan("smoke", ("55kpa",), CHIRP, restress=False, stepped=None, continuous_on=(), linearity=(),
-                      mode_periods=0)
+                      mode_periods=0, protocol=SMOKE_PROTOCOL)
 CI = ResonancePlan("smoke", ("10kpa", "55kpa"), CHIRP, halve_dt="first", moduli=False, stepped=(0.06, 5), stepped_periods=(12, 6),
-                   stepped_modes=("3 lambda/4",), linearity=(), mode_periods=0)
+                   stepped_modes=("3 lambda/4",), linearity=(), mode_periods=0, protocol=SMOKE_PROTOCOL)
+#: paper size (4100 beads, ~12 mm): 12 layers of ~1 mm
 PAPER = ResonancePlan("paper", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
-                      continuous_on=(), linearity=(), mode_periods=0)
+                      continuous_on=(), linearity=(), mode_periods=0, protocol=ProbeProtocol(shape_layers=12))
 
 
 def write(probed: Probed, engines: list[str], out: Path) -> Path:
