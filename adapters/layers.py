@@ -71,6 +71,7 @@ def cell_plan(sc: Scenario) -> CellPlan | None:
     for a, b in spans:
         covered[a:b] = True
     inside = (raw >= 0) & (raw < len(edges) - 1)
+    inside[list(found[0][1].exclude)] = False  # left out of every layer (one set per scene: scenarios/checks.py)
     occupied = np.zeros(len(edges), bool)
     occupied[raw[inside]] = True
     number = np.cumsum(covered & occupied) * (covered & occupied)  # raw cell -> 1..C, 0 if not numbered

@@ -264,3 +264,7 @@ def _check_probes(sc: "Scenario") -> None:
             if axes[0] != probe.axis:
                 raise ValueError(f"probes[{k}].axis = {probe.axis!r}: every layers probe of a scene is along one "
                                  f"axis (the engines sum one partition of the particles), here {axes[0]!r}")
+            first = next(p for p in sc.probes if p.kind == "layers")
+            if set(probe.exclude) != set(first.exclude):
+                raise ValueError(f"probes[{k}].exclude: every layers probe of a scene leaves out the same particles "
+                                 "(the engines sum one partition of the particles)")

@@ -87,3 +87,21 @@ def layer_series(f: float, amplitude: float, q: float, centres, periods: float =
         pos, centres = L - pos, L - centres
     bounds = np.column_stack([centres - half_width, centres + half_width])
     return LayerSeries(1, steps, t, bounds, np.full(len(centres), 120), pos)
+
+
+def chirp_layers(q: float = 6.0, centres=None, f0: float = 3e3, f1: float = 80e3, duration: float = 3e-3,
+                 ring: float = 1e-3, velocity: float = 1e-4) -> tuple[np.ndarray, np.ndarray, LayerSeries]:
+    """(t, drive d(t) into the particles [m], LayerSeries of layer mean positions at ``centres``) of the
+    modal column under the study's chirp, sampled every EVERY steps: u(x) = u_L + sum q_n cos(k_n x)."""
+    centres = (np.arange(11) + 0.5) * L / 11 if centres is None else np.asarray(centres, float)
+    n = int(round((duration + ring) / DT)) + 1
+    t = np.arange(n) * DT
+    d = chirp_displacement(t, f0, f1, duration, velocity=velocity)
+    u = np.repeat(-d[:, None], len(centres), axis=1)
+    for k, wn, beta, qq in _modes(q):
+        num, den, _ = signal.cont2discrete(([-beta, 0.0, 0.0], [1.0, wn / qq, wn * wn]), DT, method="foh")
+        u += signal.lfilter(np.squeeze(num), den, -d)[:, None] * np.cos(k * centres)[None, :]
+    steps = np.arange(n)[::EVERY]
+    pos = centres[None, :] + u[::EVERY]
+    bounds = np.column_stack([centres - L / 22, centres + L / 22])
+    return t[::EVERY], d[::EVERY], LayerSeries(1, steps, t[::EVERY], bounds, np.full(len(centres), 80), pos)

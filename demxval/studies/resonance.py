@@ -117,7 +117,9 @@ def probe_scene(prep: Scenario, packing: Path, name: str, drive: list[dict], pro
                                     "probe: packing reloaded at rest without tangential history, equilibrated "
                                     f"{hold * 1e3:g} ms with drag {protocol.equilibrate_drag:g} kg/s under the "
                                     "bottom servo (the paper drives the top wall, servo at the bottom)"]}
-    shape = shape_probe(int(probe.get("every", 1)), protocol, rattler_indices(prep, Path(packing)))
+    rattlers = rattler_indices(prep, Path(packing))
+    probe = {**probe, "exclude": list(rattlers)}  # one partition for every layers probe (the pair too)
+    shape = shape_probe(int(probe.get("every", 1)), protocol, rattlers)
     data.update(packing={"file": Path(packing).name, "velocities": "zero"},
                 stages=[_hold("equilibrate", hold, servo, protocol.equilibrate_drag),
                         _hold("settle", protocol.settle, servo), *drive],
