@@ -1,7 +1,7 @@
 """The resonance report: the seed paper's Fig. 2-4 per engine, peaks, convergence, agreement, scaling.
 
-Every number comes from the runs of :mod:`demxval.studies.resonance` (their roles say what each
-is); the analysis is :mod:`demxval.metrics.probe` and the functions it calls. Agreement between
+Every number comes from the runs of the study's result (``demxval.studies.resonance.Probed``: their roles
+say what each is; the report imports nothing from the study); the analysis is :mod:`demxval.metrics.probe` and the functions it calls. Agreement between
 engines on the same packing counts only where each engine's peak is converged in dt.
 """
 
@@ -17,11 +17,17 @@ import pandas as pd
 
 from ..metrics.convergence import check_verdict
 from ..metrics.peaks import curve_shift, find_resonances
-from ..metrics.probe import broadband, chirp_drive, mode_profile, sample_height, stage_steps, stepped_points
+from ..metrics.modes import MAC_NAMED
+from ..metrics.probe import broadband, chirp_drive, mode_shape, sample_height, stage_steps, stepped_points
 from ..metrics.resonance import FREQUENCY_EXPONENT, STRAIN_EXPONENT, linearity_threshold, scaling_exponent
 from . import html, summary
 from .provenance import machine_info
 from .tolerances import BROADBAND_STEPPED, LINEARITY_FREQUENCY, MODE_FIT, RESONANCE, RESONANCE_ENGINES, TIMESTEP_PEAK
+
+#: a shape-named peak is consistent with its packing's moduli when within this of (2n - 1) sqrt(M / rho) / (4 l_y):
+#: the moduli stage's M is a quasi-static secant modulus, and the column's servo end and dispersion move
+#: the peaks by a few per cent (docs/resonance.md), so a mode named by its shape stays a cross-check, not a test
+PREDICTION_WINDOW = 0.10
 
 MODES = ("lambda/4", "3 lambda/4", "5 lambda/4")
 #: the band around a peak [relative] in which two curves are compared (curve_shift)
@@ -42,10 +48,8 @@ def _kind(role: str) -> tuple[str, str]:
     return kind, param
 
 
-def _stress(tag: str) -> float:
-    from ..studies.packings import STRESSES
-
-    return STRESSES[tag]
+def _stress(probed, tag: str) -> float:
+    return probed.stresses[tag]
 
 
 # ============================================================================ analysis
@@ -60,7 +64,8 @@ def analyse(probed, packer: str) -> dict:
                 a["broadband"][(role, tag, o.engine)] = (o, broadband(o.scenario, o.results))
             except ValueError as exc:
                 a["errors"].append({"role": role, "tag": tag, "engine": o.engine, "problem": str(exc)})
-    a["peaks"] = _peak_table(a["broadband"], packer)
+    a["peaks"] = _peak_table(a["broadband"])
+    a["candidates"] = _candidates(a["broadband"])
     a["stepped"] = _stepped(probed, a["errors"])
     a["mode"] = _modes(probed, a["errors"])
     return a
@@ -79,57 +84,97 @@ def _runs(probed) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-#: a run's peak takes a mode's name when it lies within this (relative) of the reference's named peak
-MATCH_WINDOW = 0.08
+PEAK_COLUMNS = ["role", "tag", "engine", "mode", "frequency_Hz", "frequency_sd_Hz", "Q", "Q_sd", "height", "MAC",
+                "runner_up", "MAC_runner_up", "margin", "comb", "note"]
 
 
-def _group(role: str) -> str:
-    return "restress" if role == "restress" else "probe"
-
-
-def reference_modes(bb: dict, packer: str) -> dict:
-    """(group, tag) -> {mode: frequency}: the modes named on the packer's run of each packing (its
-    broadband run, or for a re-servoed packing its own), by the 1:3:5 comb; every other run of that
-    packing (other engines, dt/2, other amplitudes) is named by nearness to these, so one packing's
-    modes carry one name on every engine."""
-    refs = {}
-    for prefer in (packer, None):
-        for (role, tag, engine), (o, b) in bb.items():
-            key = (_group(role), tag)
-            if key in refs or role not in ("broadband", "restress") or b.modes is None:
-                continue
-            if prefer is None or engine == prefer:
-                refs[key] = {n: p.frequency.value for n, p in zip(b.modes.names, b.modes.peaks)}
-    return refs
-
-
-def _match(peaks, named: dict) -> dict:
-    out = {}
-    for mode, f0 in named.items():
-        near = [p for p in peaks if p.status == "ok" and abs(p.frequency.value / f0 - 1.0) < MATCH_WINDOW]
-        if near:
-            out[mode] = max(near, key=lambda p: p.height.value)
-    return out
-
-
-PEAK_COLUMNS = ["role", "tag", "engine", "mode", "frequency_Hz", "frequency_sd_Hz", "Q", "Q_sd", "height", "note"]
-
-
-def _peak_table(bb: dict, packer: str) -> pd.DataFrame:
-    rows, refs = [], reference_modes(bb, packer)
+def _peak_table(bb: dict) -> pd.DataFrame:
+    """Per run and mode, the strongest peak that run names so by its operating shape (MAC >= MAC_NAMED)."""
+    rows = []
     for (role, tag, engine), (o, b) in bb.items():
-        ref = refs.get((_group(role), tag), {})
-        named = _match(b.peaks, ref)
         for mode in MODES:
-            p = named.get(mode)
-            note = "" if p else ("no mode named on this packing" if mode not in ref else
-                                 f"no peak within {MATCH_WINDOW:.0%} of {ref[mode]:.0f} Hz (the packing's {mode})")
+            n = b.modes.get(mode)
+            p = n.peak if n else None
+            m = n.match if n else None
+            if n is None:
+                best = [x for x in b.named if x.match is not None and x.match.best == mode and x.peak.ok]
+                top = max(best, key=lambda x: x.match.best_mac, default=None)
+                note = ("no shape layers in this run" if b.shapes is None else
+                        f"no peak's shape reaches MAC {MAC_NAMED:g}" + (
+                            f" (best {top.match.best_mac:.2f} at {top.peak.frequency.value / 1e3:.3g} kHz)" if top else ""))
+            else:
+                h = n.harmonic
+                note = (f"also {h[1]}x the stronger {b.peaks[h[0]].frequency.value / 1e3:.3g} kHz peak: a harmonic?"
+                        if h else "")
             rows.append({"role": role, "tag": tag, "engine": engine, "mode": mode,
                          "frequency_Hz": p.frequency.value if p else math.nan,
                          "frequency_sd_Hz": p.frequency.uncertainty if p else math.nan,
                          "Q": p.quality.value if p else math.nan, "Q_sd": p.quality.uncertainty if p else math.nan,
-                         "height": p.height.value if p else math.nan, "note": note})
+                         "height": p.height.value if p else math.nan, "MAC": m.best_mac if m else math.nan,
+                         "runner_up": m.runner_up if m else "", "MAC_runner_up": m.mac[m.runner_up] if m else math.nan,
+                         "margin": m.margin if m else math.nan, "comb": (n.comb or "") if n else "", "note": note})
     return pd.DataFrame(rows, columns=PEAK_COLUMNS)
+
+
+def _candidates(bb: dict) -> pd.DataFrame:
+    """Every peak of every broadband run: its fit, its shape's MAC with each mode, its name, the comb's."""
+    rows = []
+    for (role, tag, engine), (o, b) in bb.items():
+        for n in b.named:
+            p, m = n.peak, n.match
+            rows.append({"role": role, "tag": tag, "engine": engine, "frequency_Hz": p.frequency.value,
+                         "frequency_sd_Hz": p.frequency.uncertainty, "Q": p.quality.value,
+                         "Q_sd": p.quality.uncertainty, "height": p.height.value, "status": p.status,
+                         "shape": n.label(b.peaks), **({f"MAC {k}": v for k, v in m.mac.items()} if m else {}),
+                         "margin": m.margin if m else math.nan, "comb": n.comb or ""})
+    return pd.DataFrame(rows)
+
+
+def harmonics(bb: dict) -> pd.DataFrame:
+    """Every peak at an integer multiple of a stronger one (broadband at dt and re-servoed runs), and where
+    the same packing ran at other drive amplitudes (linearity runs), how its |H1| height grows with the
+    drive: exponent ~0 for a linear mode, ~1 for a harmonic (its output ~ drive^2)."""
+    from ..metrics.modes import HARMONIC_WINDOW, drive_exponent
+
+    rows = []
+    for (role, tag, engine), (o, b) in bb.items():
+        if role not in ("broadband", "restress"):
+            continue
+        for n in b.named:
+            if n.harmonic is None or not n.peak.ok:
+                continue
+            j, m = n.harmonic
+            f = n.peak.frequency.value
+            row = {"role": role, "tag": tag, "engine": engine, "frequency_Hz": f,
+                   "frequency_sd_Hz": n.peak.frequency.uncertainty, "order": m,
+                   "of_Hz": b.peaks[j].frequency.value, "shape": n.label(b.peaks)}
+            exps = []
+            for (r2, t2, e2), (o2, b2) in bb.items():
+                factor = float(r2.partition(":")[2] or "nan") if r2.startswith("linearity:") else math.nan
+                if role != "broadband" or t2 != tag or e2 != engine or not math.isfinite(factor):
+                    continue
+                near = [p for p in b2.peaks if p.ok and abs(p.frequency.value / f - 1) <= HARMONIC_WINDOW]
+                if near:
+                    p2 = max(near, key=lambda p: p.height.value)
+                    exps.append(f"x{factor:g}: {drive_exponent(n.peak.height.value, p2.height.value, factor):.2f}")
+            row["drive_exponent"] = ", ".join(exps) or "no other amplitude run"
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def shape_vs_comb(bb: dict) -> pd.DataFrame:
+    """One row per peak the comb names otherwise than its shape (broadband runs at dt)."""
+    rows = []
+    for (role, tag, engine), (o, b) in bb.items():
+        if role not in ("broadband", "restress"):
+            continue
+        for n in b.named:
+            if n.comb and n.peak.ok and n.comb != n.name:
+                rows.append({"role": role, "tag": tag, "engine": engine, "frequency_Hz": n.peak.frequency.value,
+                             "frequency_sd_Hz": n.peak.frequency.uncertainty, "comb": n.comb,
+                             "shape": n.label(b.peaks), "MAC": n.match.mac.get(n.comb, math.nan) if n.match else math.nan,
+                             "verdict": "disagree"})
+    return pd.DataFrame(rows)
 
 
 def _stepped(probed, errors: list) -> pd.DataFrame:
@@ -161,8 +206,7 @@ def _modes(probed, errors: list) -> dict:
     for role, tag, o in probed.probes:
         if role == "mode" and o.ok:
             try:
-                prof = mode_profile(o.scenario, o.results, discard=probed.plan.stepped_periods[1] if probed.plan else 0)
-                out[o.engine] = (prof, prof.identify())
+                out[o.engine] = mode_shape(o.scenario, o.results, discard=probed.plan.stepped_periods[1] if probed.plan else 0)
             except ValueError as exc:
                 errors.append({"role": role, "tag": tag, "engine": o.engine, "problem": str(exc)})
     return out
@@ -298,7 +342,7 @@ def scaling(a: dict, probed) -> pd.DataFrame:
                 rows.append({"engine": engine, "way": way, "quantity": "f(3 lambda/4)", "points": len(g),
                              "verdict": "not measured", "note": "fewer than 3 stresses with a 3 lambda/4 peak"})
                 continue
-            sigma = [_stress(t) for t in g.tag]
+            sigma = [_stress(probed, t) for t in g.tag]
             fit = scaling_exponent(sigma, g.frequency_Hz, FREQUENCY_EXPONENT)
             rows.append(_exponent_row(engine, way, "f(3 lambda/4)", len(g), fit))
             strain = [_local_strain(a, r, probed) for _, r in g.iterrows()]
@@ -373,7 +417,7 @@ def prediction(a: dict, probed) -> pd.DataFrame:
     from ..metrics.moduli import constrained_modulus
     from ..metrics.packing import packing_fraction
     from ..metrics.theory.column import quarter_wave_prediction
-    from ..studies.packings import PREP_STAGE
+    PREP_STAGE = probed.prep_stage  # noqa: N806
 
     rows, peaks = [], a["peaks"]
     phi = {}
@@ -396,30 +440,28 @@ def prediction(a: dict, probed) -> pd.DataFrame:
         pred = quarter_wave_prediction(m.value, phi[prep.scenario.meta.name], prep.scenario.materials[0].density,
                                        height, m.uncertainty or 0.0)
         got = peaks[(peaks.role == "broadband") & (peaks.tag == tag) & (peaks.engine == o.engine)].set_index("mode")
-        f1, f3 = got.frequency_Hz.get("lambda/4", math.nan), got.frequency_Hz.get("3 lambda/4", math.nan)
-        rows.append({"tag": tag, "engine": o.engine, "M_MPa": m.value / 1e6, "phi": phi[prep.scenario.meta.name],
-                     "height_mm": height * 1e3, "predicted_lambda4_Hz": pred.value, "predicted_sd_Hz": pred.uncertainty,
-                     "measured_lambda4_Hz": f1, "measured_3lambda4_over_3_Hz": f3 / 3.0,
-                     "ratio_3lambda4_over_3": f3 / 3.0 / pred.value})
+        for k, mode in enumerate(MODES):
+            f = got.frequency_Hz.get(mode, math.nan)
+            fp, up = (2 * k + 1) * pred.value, (2 * k + 1) * pred.uncertainty
+            d = f / fp - 1.0 if math.isfinite(f) else math.nan
+            rows.append({"tag": tag, "engine": o.engine, "mode": mode, "M_MPa": m.value / 1e6,
+                         "phi": phi[prep.scenario.meta.name], "height_mm": height * 1e3, "predicted_Hz": fp,
+                         "predicted_sd_Hz": up, "measured_Hz": f, "measured_sd_Hz": got.frequency_sd_Hz.get(mode, math.nan),
+                         "relative_difference": d, "tolerance": PREDICTION_WINDOW,
+                         "verdict": ("not named" if not math.isfinite(d) else "consistent" if abs(d) <= PREDICTION_WINDOW
+                                     else "off the moduli")})
     return pd.DataFrame(rows)
 
 
 def mode_table(a: dict) -> pd.DataFrame:
+    """The stepped-sine mode profile on the shape layers, named by MAC as the broadband peaks are."""
     rows = []
-    for engine, (prof, ident) in a["mode"].items():
-        rows.append({"engine": engine, "frequency_Hz": prof.frequency, "pairs": len(prof.x_mid), "named": ident.mode,
-                     "r2": ident.r2[ident.mode], "runner_up": ident.runner_up, "margin": ident.margin,
-                     **{f"r2 {k}": v for k, v in ident.r2.items()},
-                     "verdict": _mode_verdict(ident)})
+    for engine, ms in a["mode"].items():
+        m = ms.match
+        rows.append({"engine": engine, "frequency_Hz": ms.frequency, "layers": len(ms.x), "named": m.label(),
+                     "MAC": m.best_mac, "runner_up": m.runner_up, "margin": m.margin,
+                     **{f"MAC {k}": v for k, v in m.mac.items()}})
     return pd.DataFrame(rows)
-
-
-def _mode_verdict(ident) -> str:
-    """The mode named by its profile, or only the best of three where the fit is weak (:data:`MODE_FIT`)."""
-    r2 = ident.r2[ident.mode]
-    if not r2 >= MODE_FIT.rel:
-        return f"weak fit: {ident.mode} best (R2 {r2:.2f} < {MODE_FIT.rel:g})"
-    return f"{ident.mode} named"
 
 
 def cost_table(a: dict, probed) -> pd.DataFrame:
@@ -450,12 +492,11 @@ def broadband_ratio(probed) -> dict:
 # ============================================================================ the page
 def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     """Analyse the study's outcomes and write report.html, results.json and results.csv into ``out``."""
-    from ..studies.resonance import shared_packer
     from . import resonance_plots as plots
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    packer, first = shared_packer(engines), probed.plan.tags[0]
+    packer, first = probed.packer, probed.plan.tags[0]
     a = analyse(probed, packer)
     conv = convergence(a)
     sp = stepped_peaks(a)
@@ -464,13 +505,15 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
               "broadband_vs_stepped": broadband_vs_stepped(a, sp, first), "scaling": scaling(a, probed),
               "linearity": linearity(a, probed), "softening": softening_table(sp), "prediction": prediction(a, probed),
               "mode": mode_table(a), "cost": cost_table(a, probed), "problems": pd.DataFrame(a["errors"]),
+              "candidates": a["candidates"], "shape_vs_comb": shape_vs_comb(a["broadband"]),
+              "harmonics": harmonics(a["broadband"]),
               "tolerances": pd.DataFrame([{"name": t.name, "bound": t.rel, "applies to": t.applies, "why": t.why}
-                                          for t in RESONANCE])}
+                                          for t in RESONANCE if t is not MODE_FIT] + _own_bounds())}
     ratio = broadband_ratio(probed)
     figs = plots.figures(a, probed, tables, first)
     sections = _sections(tables, figs, ratio, probed, packer)
     first_rows = first_screen_rows(tables)
-    intro = summary.first_screen(first_rows, _intro(tables, ratio, probed))
+    intro = summary.first_screen(first_rows, headline(tables, probed) + _intro(tables, ratio, probed))
     (out / "report.html").write_text(html.page("demxval: resonance spectroscopy", sections, intro))
     payload = {"machine": machine_info(), "broadband_ratio": ratio, summary.KEY: first_rows.to_dict("records"),
                **{k: v.drop(columns=[c for c in ("response",) if c in v]).to_dict("records") for k, v in tables.items()}}
@@ -515,8 +558,100 @@ def first_screen_rows(t: dict) -> pd.DataFrame:
         parts.append(summary.from_table(t["scaling"], "way", lambda r: f"{r['quantity']} exponent",
                                         lambda r: r.get("exponent", math.nan) - r.get("hertz", math.nan),
                                         verdict=verdict, reason=_reason))
+    if not t["shape_vs_comb"].empty:
+        parts.append(summary.from_table(t["shape_vs_comb"], lambda r: f"{r['tag']} {r['frequency_Hz'] / 1e3:.3g} kHz",
+                                        "shape vs comb", verdict="verdict",
+                                        reason=lambda r: f"the 1 : 3 : 5 comb names it {r['comb']}, its shape: "
+                                                         f"{r['shape']}"))
     parts.append(summary.from_runs(t["runs"]))
     return summary.rows_frame(parts)
+
+
+# ============================================================================ numbers as read
+def with_uncertainty(value: float, sd: float, factor: float = 1.0) -> str:
+    """``value +- sd`` (both divided by ``factor``) to the digits the uncertainty allows: the uncertainty to
+    two significant figures when it starts with 1 or 2, else one, the value to the same decimal place
+    (``19539.2, 80.4`` -> ``19540 +- 80``; no uncertainty: 4 significant figures)."""
+    if not isinstance(value, (int, float)) or not math.isfinite(value):
+        return ""
+    v = value / factor
+    if not isinstance(sd, (int, float)) or not math.isfinite(sd) or sd <= 0:
+        return f"{v:.4g}"
+    u = sd / factor
+    exp = math.floor(math.log10(u))
+    digits = 2 if f"{u:.1e}"[0] in "12" else 1
+    place = exp - digits + 1  # the decimal place of the last shown digit
+    decimals = max(0, -place)
+    return f"{round(v, -place):.{decimals}f} +- {round(u, -place):.{decimals}f}"
+
+
+#: value column -> its 1 sigma column, shown as one "value +- sd" column
+PAIRS = {"frequency_Hz": "frequency_sd_Hz", "Q": "Q_sd", "measured_Hz": "measured_sd_Hz", "predicted_Hz": "predicted_sd_Hz",
+         "stepped_Hz": "stepped_sd_Hz", "broadband_Hz": "broadband_sd_Hz", "relative_difference": "sd",
+         "dt_vs_dt2": "sd", "predicted_lambda4_Hz": "predicted_sd_Hz"}
+#: shown to two decimals (criteria in [0, 1])
+FIXED = ("MAC", "margin", "phi")
+
+
+def shown(df: pd.DataFrame) -> pd.DataFrame:
+    """A table as read: frequencies in kHz, each value with its uncertainty to the digits it allows
+    (:func:`with_uncertainty`), criteria to two decimals, other numbers to 3 significant figures."""
+    if df.empty:
+        return df
+    out, drop = pd.DataFrame(index=df.index), set()
+    for col in df.columns:
+        if col in drop:
+            continue
+        sd = PAIRS.get(col)
+        hz = col.endswith("_Hz")
+        name = col[:-3] + " [kHz]" if hz else col
+        factor = 1e3 if hz else 1.0
+        if sd in df.columns:
+            out[name] = [with_uncertainty(v, u, factor) for v, u in zip(df[col], df[sd])]
+            drop.add(sd)
+            out.pop(sd) if sd in out else None
+        elif pd.api.types.is_float_dtype(df[col]):
+            fixed = col in FIXED or col.startswith("MAC")
+            out[name] = ["" if not math.isfinite(v) else f"{v / factor:.2f}" if fixed else f"{v / factor:.3g}"
+                         for v in df[col]]
+        else:
+            out[name] = df[col]
+    return out
+
+
+def headline(t: dict, probed) -> str:
+    """The first screen's numbers: per stress and mode, each engine's shape-named peak (kHz, +- 1 sigma) and
+    its MAC, from the broadband runs at dt; modes no engine named at a stress are left out."""
+    p = t["peaks"]
+    p = p[(p.role == "broadband") & np.isfinite(p.frequency_Hz)] if not p.empty else p
+    if p.empty:
+        return "<p>No peak named by its shape (MAC >= {:g}) on any engine.</p>".format(MAC_NAMED)
+    engines = sorted(set(p.engine))
+    rows = []
+    for (tag, mode), g in sorted(p.groupby(["tag", "mode"]), key=lambda x: (_stress(probed, x[0][0]), MODES.index(x[0][1]))):
+        row = {"stress": tag, "mode": mode}
+        for e in engines:
+            r = g[g.engine == e]
+            row[e] = "" if r.empty else (f"{with_uncertainty(r.frequency_Hz.iloc[0], r.frequency_sd_Hz.iloc[0], 1e3)} kHz"
+                                         f" (MAC {r.MAC.iloc[0]:.2f})")
+        rows.append(row)
+    note = (f"<p>Peaks named by their operating shape on the {probed.plan.protocol.shape_layers} shape layers "
+            f"(MAC with the column's mode shape >= {MAC_NAMED:g}; rattlers left out), broadband at dt, +- 1 sigma of "
+            "the fit.</p>")
+    return "<h3>Named peaks</h3>" + html.table(pd.DataFrame(rows), None) + note
+
+
+def _own_bounds() -> list[dict]:
+    from ..metrics.modes import HARMONIC_WINDOW
+
+    return [{"name": "MAC_NAMED", "bound": MAC_NAMED, "applies to": "naming a peak by its operating shape",
+             "why": "the usual threshold of modal testing for one mode; the ideal shapes on equal layers are "
+                    "orthogonal, so a shape at 0.9 with one leaves at most 0.1 to all the others"},
+            {"name": "PREDICTION_WINDOW", "bound": PREDICTION_WINDOW, "applies to": "a named peak against its "
+             "packing's moduli, (2n - 1) sqrt(M / rho) / (4 l_y)", "why": "M is a quasi-static modulus; the servo end "
+             "and dispersion move peaks by a few per cent: a cross-check"},
+            {"name": "HARMONIC_WINDOW", "bound": HARMONIC_WINDOW, "applies to": "a peak at m x a stronger one",
+             "why": "bins are ~1 % of the peaks at ci size; fits scatter by ~0.5 %"}]
 
 
 def _json(v):
@@ -555,24 +690,32 @@ def _intro(tables: dict, ratio: dict, probed) -> str:
 
 
 def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> list:
-    t = html.table
+    """The folded sections below the first screen; a section with nothing in it is left out."""
+    def t(df, verdict="verdict"):
+        return html.table(shown(df), verdict if verdict in df else None) if not df.empty else ""
 
-    def S(title: str, body: str) -> html.Section:  # noqa: N802 - every section folded below the first screen
-        return html.Section(title, body, folded=True)
-
-    out = [S("Fig. 2: response against frequency", figs.get("fig2", "") + "<p>Broadband |H1| (lines) and stepped-sine "
-             "points (markers, +-1 sigma) of the first stress's packing, per engine.</p>"),
-           S("Peaks per engine (broadband)", t(tables["peaks"], None)),
-           S("Timestep convergence (dt against dt/2)", t(tables["timestep_convergence"])),
-           S(f"Engines on the same packing (against {packer})", t(tables["engine_agreement"])),
-           S("Broadband against stepped sine", t(tables["broadband_vs_stepped"]) + t(tables["stepped_peaks"], None)),
-           S("Fig. 3: sigma scaling and collapse", figs.get("fig3", "") + t(tables["scaling"])),
-           S("f(lambda/4) predicted from the P-wave modulus", t(tables["prediction"], None)),
-           S("Fig. 4: mode profile", figs.get("fig4", "") + t(tables["mode"])),
-           S("Linearity and softening", figs.get("softening", "") + t(tables["linearity"], None)
-             + t(tables["softening"], None)),
-           S("Cost", t(tables["cost"], None) + t(pd.DataFrame([ratio]) if ratio else pd.DataFrame(), None)),
-           S("Runs", t(tables["runs"], "status")),
-           S("Problems", t(tables["problems"], None) if not tables["problems"].empty else "<p>none</p>"),
-           S("Tolerances", t(tables["tolerances"], None))]
-    return out
+    parts = [("Fig. 2: response against frequency", figs.get("fig2", ""), "<p>Broadband |H1| (lines) and stepped-sine "
+              "points (markers, +-1 sigma) of the first stress's packing, per engine.</p>"),
+             ("Mode shapes (operating shapes at the named peaks)", figs.get("shapes", ""),
+              "<p>Each engine's operating shape (the shape layers' displacement against the drive at the peak, "
+              "turned by the complex factor that fits it best) over the ideal column (driven wall: node; servo "
+              "wall: free).</p>"),
+             ("Peaks named by their shape (broadband)", t(tables["peaks"], None), ""),
+             ("Every peak: its shape's MAC with each mode, and the comb's name", t(tables["candidates"], None), ""),
+             ("Shape against comb", t(tables["shape_vs_comb"]), ""),
+             ("Harmonics (a peak at m x a stronger one)", t(tables["harmonics"], None),
+              "<p>drive_exponent: log(h'/h) / log(k) of the peak's |H1| height at k x the chirp's amplitude: ~0 for "
+              "a linear mode, ~1 for a harmonic.</p>"),
+             ("Timestep convergence (dt against dt/2)", t(tables["timestep_convergence"]), ""),
+             (f"Engines on the same packing (against {packer})", t(tables["engine_agreement"]), ""),
+             ("Broadband against stepped sine", t(tables["broadband_vs_stepped"]) + t(tables["stepped_peaks"], None), ""),
+             ("Fig. 3: sigma scaling and collapse", figs.get("fig3", "") + t(tables["scaling"]), ""),
+             ("Named peaks against the packing's P-wave modulus", t(tables["prediction"]), ""),
+             ("Fig. 4: mode profile (stepped sine, shape layers)", figs.get("fig4", "") + t(tables["mode"], None), ""),
+             ("Linearity and softening", figs.get("softening", "") + t(tables["linearity"], None)
+              + t(tables["softening"], None), ""),
+             ("Cost", t(tables["cost"], None) + (t(pd.DataFrame([ratio]), None) if ratio else ""), ""),
+             ("Runs", t(tables["runs"], "status"), ""),
+             ("Problems", t(tables["problems"], None), ""),
+             ("Tolerances", t(tables["tolerances"], None), "")]
+    return [html.Section(title, body + note, folded=True) for title, body, note in parts if body]

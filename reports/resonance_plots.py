@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..metrics.resonance import FREQUENCY_EXPONENT  # noqa: E402
-from ..metrics.theory.column import mode_profile  # noqa: E402
+from ..metrics.modes import column_shape  # noqa: E402
 from . import html  # noqa: E402
 from .plots import style  # noqa: E402
 
@@ -28,6 +28,8 @@ def figures(a: dict, probed, tables: dict, first: str) -> dict:
         out["fig3"] = html.figure(scaling(a, probed))
     if a["mode"]:
         out["fig4"] = html.figure(mode_profiles(a))
+    if any(b.shapes is not None and b.modes for (role, _, _), (_, b) in a["broadband"].items() if role == "broadband"):
+        out["shapes"] = html.figure(operating_shapes(a))
     if not tables["softening"].empty:
         out["softening"] = html.figure(softening(a))
     return out
@@ -70,7 +72,7 @@ def response(a: dict, engines: list[str], first: str) -> plt.Figure:
 
 def scaling(a: dict, probed) -> plt.Figure:
     """Fig. 3: f(3 lambda/4) against sigma, both ways, per engine; and the Hertzian collapse."""
-    from ..studies.packings import STRESSES
+    STRESSES = probed.stresses  # noqa: N806
 
     peaks = a["peaks"]
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
@@ -106,18 +108,62 @@ def scaling(a: dict, probed) -> plt.Figure:
     return fig
 
 
-def mode_profiles(a: dict) -> plt.Figure:
-    """Fig. 4: the strain amplitude profile over the height per engine, with the ideal modes."""
-    fig, ax = plt.subplots(figsize=(5.5, 5))
+def aligned(shape, ideal) -> np.ndarray:
+    """``shape`` turned by the complex factor that best fits it to ``ideal`` (least squares), its real part:
+    what a reader compares with the ideal column's (real) shape; 1 where the ideal's largest value is."""
+    z, s = np.asarray(shape), np.asarray(ideal)
+    c = np.vdot(s, z) / np.vdot(s, s)
+    return np.real(z / c) if abs(c) > 0 else np.zeros(len(z))
+
+
+def _ideal(ax, n: int, ls: str = "-") -> None:
     x = np.linspace(0, 1, 200)
+    ax.plot(np.real(column_shape(n, x, 1.0)), x, "k" + ls, lw=1, alpha=0.5, label="ideal column")
+
+
+def operating_shapes(a: dict) -> plt.Figure:
+    """Per stress (rows) and mode (columns): each engine's operating shape at its shape-named peak (the
+    broadband run at dt), turned onto the ideal column's displacement shape, over the ideal."""
+    runs = {(tag, e): b for (role, tag, e), (_, b) in a["broadband"].items() if role == "broadband" and b.shapes is not None}
+    tags = sorted({t for t, _ in runs}, key=lambda t: float(t.rstrip("kpa") or 0))
+    modes = [m for m in MODE_MARKERS if any(m in b.modes for b in runs.values())]
+    fig, axes = plt.subplots(len(tags), len(modes), figsize=(3.4 * len(modes), 3.2 * len(tags)), squeeze=False,
+                             sharey=True)
+    for i, tag in enumerate(tags):
+        for j, mode in enumerate(modes):
+            ax, n = axes[i][j], list(MODE_MARKERS).index(mode) + 1
+            _ideal(ax, n)
+            for (t, engine), b in sorted(runs.items()):
+                named = b.modes.get(mode)
+                if t != tag or named is None:
+                    continue
+                sh = b.shapes
+                z = sh.shape_at(named.peak.frequency.value)
+                c = style(engine)
+                ax.plot(aligned(z, column_shape(n, sh.x, sh.height)), sh.x / sh.height, c["marker"] + "-",
+                        color=c["color"], ms=4, lw=0.8,
+                        label=f"{engine} {named.peak.frequency.value / 1e3:.3g} kHz, MAC {named.match.best_mac:.2f}")
+            ax.set(title=f"{tag}: {mode}", xlabel="u / u_max (turned onto the ideal)")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=6)
+        axes[i][0].set_ylabel("height from the servo wall / l_y")
+    fig.tight_layout()
+    return fig
+
+
+def mode_profiles(a: dict) -> plt.Figure:
+    """Fig. 4: the stepped-sine mode profile on the shape layers per engine, over the ideal modes."""
+    fig, ax = plt.subplots(figsize=(5.5, 5))
     for n, ls in ((1, ":"), (2, "-"), (3, "--")):
-        prof = np.abs(mode_profile(n, x, x, 1.0))
-        ax.plot(prof / prof.max(), x, "k" + ls, lw=1, alpha=0.5, label=f"ideal {(2 * n - 1)} lambda/4")
-    for engine, (prof, ident) in a["mode"].items():
-        amp = prof.lock.amplitude
-        ax.plot(amp / np.nanmax(amp), prof.x_mid / prof.height, style(engine)["marker"], color=style(engine)["color"],
-                ms=3, label=f"{engine}: {ident.mode} (R2 {ident.r2[ident.mode]:.2f})")
-    ax.set(xlabel="|eps_local| (normalised)", ylabel="height from the servo wall / l_y", title="Fig. 4: mode profile")
+        x = np.linspace(0, 1, 200)
+        ax.plot(np.real(column_shape(n, x, 1.0)), x, "k" + ls, lw=1, alpha=0.5, label=f"ideal {(2 * n - 1)} lambda/4")
+    for engine, ms in a["mode"].items():
+        n = list(MODE_MARKERS).index(ms.match.best) + 1
+        z = aligned(ms.lock.complex, column_shape(n, ms.x, ms.height))
+        ax.plot(z, ms.x / ms.height, style(engine)["marker"], color=style(engine)["color"],
+                ms=4, label=f"{engine}: {ms.match.label()} (MAC {ms.match.best_mac:.2f})")
+    ax.set(xlabel="u (turned onto the best ideal shape)", ylabel="height from the servo wall / l_y",
+           title="Fig. 4: mode profile")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     return fig

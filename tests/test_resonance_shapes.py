@@ -87,21 +87,21 @@ def _resonance(f, f0, q, amp):
 
 def test_the_shape_names_right_where_the_comb_names_wrong():
     """Modes off the 1 : 3 : 5 comb (lambda/4 at 8, 3 lambda/4 at 20, 5 lambda/4 at 30 kHz: an impedance
-    boundary and dispersion do that) and a strong rattler-like resonance at 6.7 kHz moving one layer:
-    the comb (6.7 x 1 : 3 : 5 = 6.7, 20.1, 33.5 within 12 %) calls 6.7 kHz lambda/4; the shapes call it
+    boundary and dispersion do that) and a strong rattler-like resonance at 6.4 kHz moving one layer:
+    the comb (6.4 x 1 : 3 : 5 = 6.4, 19.2, 32 within 12 %) calls 6.4 kHz lambda/4; the shapes call it
     unnamed and 8 kHz lambda/4."""
     f = np.linspace(3e3, 40e3, 1481)
     local = np.zeros(11)
     local[5] = 1.0
     parts = [(8e3, 10.0, 0.6, column_shape(1, X, L)), (20e3, 20.0, 1.0, column_shape(2, X, L)),
-             (30e3, 20.0, 0.8, column_shape(3, X, L)), (6.7e3, 30.0, 1.0, local)]
+             (30e3, 20.0, 0.8, column_shape(3, X, L)), (6.4e3, 40.0, 0.6, local)]
     h = sum(_resonance(f, f0, q, a)[:, None] * s[None, :] for f0, q, a, s in parts)
     resp = LayerResponse(f, h, X, L, np.full(11, 80))
     curve = sum(_resonance(f, f0, q, a) for f0, q, a, _ in parts)  # every peak seen by the "pair"
     peaks = find_resonances(f, curve)
     named, modes, comb, _ = name_peaks(peaks, resp)
     by_f = {round(n.peak.frequency.value / 1e2) / 10: n for n in named}
-    assert by_f[6.7].comb == "lambda/4" and by_f[6.7].name is None  # the comb names it; its shape does not
+    assert by_f[6.4].comb == "lambda/4" and by_f[6.4].name is None  # the comb names it; its shape does not
     assert by_f[8.0].name == "lambda/4" and by_f[8.0].comb != "lambda/4"
     assert modes["3 lambda/4"].peak.frequency.value == pytest.approx(20e3, rel=1e-3)
     assert modes["5 lambda/4"].peak.frequency.value == pytest.approx(30e3, rel=1e-3)

@@ -71,10 +71,43 @@ def test_dt_halved_keeps_the_sampling_in_time(lattice_packing):
     assert half.meta.name == "bb-test-dt0.5"
 
 
-def test_mode_scene_records_slabs(lattice_packing):
+def test_every_probe_records_the_shape_layers_wall_to_wall(lattice_packing):
+    """The pair, and 11 equal layers tiling the height (the mode profile's too), one rattler set for both."""
     sc, path = lattice_packing
-    m = mode_scene(sc, path, 23e3, 1e-9, 8, "mode")
-    assert m.probes[0].slabs is not None and m.stages[-1].walls["top"].motion.frequency == 23e3
+    for scene in (broadband_scene(sc, path, CHIRP, "bb-test"), mode_scene(sc, path, 23e3, 1e-9, 8, "mode")):
+        pair, shape = scene.probes
+        assert len(pair.layers) == 2 and len(shape.layers) == ProbeProtocol().shape_layers
+        assert [x.center_fraction for x in shape.layers] == pytest.approx((np.arange(11) + 0.5) / 11)
+        assert sum(2 * x.half_width_fraction for x in shape.layers) == pytest.approx(1.0)
+        assert pair.exclude == shape.exclude == ()  # a pressed lattice has no rattler
+        assert shape.every == pair.every
+    assert mode_scene(sc, path, 23e3, 1e-9, 8, "mode").stages[-1].walls["top"].motion.frequency == 23e3
+
+
+def test_rattlers_are_left_out_of_every_layer(lattice_packing, tmp_path):
+    """A bead moved off its neighbours (no contact) is a rattler: neither the pair nor a shape layer holds it."""
+    from demxval.scenarios.layers import resolve
+    from demxval.scenarios.packing import read_packing
+    from demxval.studies.resonance import rattler_indices
+
+    sc, path = lattice_packing
+    pk = read_packing(path)
+    lone = int(np.argmin(np.abs(pk.position[:, 1] - np.median(pk.position[:, 1]))))
+    pk.position[lone, 0] += 0.3 * pk.radius[lone]  # into the gap beside it: off its four lateral neighbours ...
+    pk.radius[lone] *= 0.5  # ... and small enough to touch nothing
+    moved = write_packing(tmp_path / "rattler.json", pk)
+    assert lone in rattler_indices(sc, moved)
+    bb = broadband_scene(sc, moved, CHIRP, "bb-rattler")
+    assert lone in bb.probes[0].exclude and bb.probes[0].exclude == bb.probes[1].exclude
+    assert all(lone not in m for p in bb.probes for m in resolve(bb, p)[1])
+
+
+def test_too_many_shape_layers_are_refused_before_anything_runs(lattice_packing):
+    sc, path = lattice_packing
+    with pytest.raises(ValueError, match="fewer than min_layer_particles = 20"):
+        broadband_scene(sc, path, CHIRP, "bb", ProbeProtocol(shape_layers=24))
+    with pytest.raises(ValueError, match="a mode shape needs >= 3 layers"):
+        broadband_scene(sc, path, CHIRP, "bb", ProbeProtocol(shape_layers=2))
 
 
 # ----------------------------------------------------------------------------- the CI variant, real engines
@@ -118,13 +151,17 @@ def test_an_exponent_row_says_whether_its_interval_holds_hertz():
     assert steeper["verdict"] == "misses Hertz" and steeper["ci_low"] > 1 / 6
 
 
-def test_a_mode_is_named_only_where_its_profile_fits():
-    from types import SimpleNamespace
+def test_numbers_are_shown_to_the_digits_their_uncertainty_allows():
+    import pandas as pd
 
-    from demxval.reports.resonance import _mode_verdict
-    from demxval.reports.tolerances import MODE_FIT
+    from demxval.reports.resonance import shown, with_uncertainty
 
-    fit = lambda r2: SimpleNamespace(mode="3 lambda/4", r2={"3 lambda/4": r2})  # noqa: E731
-    assert _mode_verdict(fit(0.9)) == "3 lambda/4 named"
-    assert _mode_verdict(fit(0.05)).startswith("weak fit: 3 lambda/4 best (R2 0.05")
-    assert _mode_verdict(fit(float("nan"))).startswith("weak fit") and 0 < MODE_FIT.rel < 1
+    assert with_uncertainty(19539.2, 80.4) == "19540 +- 80"
+    assert with_uncertainty(9698.85, 16.2, 1e3) == "9.699 +- 0.016"
+    assert with_uncertainty(279.093, 3.4) == "279 +- 3"
+    assert with_uncertainty(1.0, float("nan")) == "1" and with_uncertainty(float("nan"), 1.0) == ""
+    df = pd.DataFrame({"frequency_Hz": [30421.4], "frequency_sd_Hz": [84.2], "MAC": [0.9712], "Q": [20.31],
+                       "Q_sd": [1.7]})
+    out = shown(df)
+    assert list(out.columns) == ["frequency [kHz]", "MAC", "Q"]
+    assert out.iloc[0].tolist() == ["30.42 +- 0.08", "0.97", "20.3 +- 1.7"]

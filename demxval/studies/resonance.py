@@ -321,17 +321,24 @@ class ResonancePlan:
 
 
 # ============================================================================ running it
-@dataclass
+@dataclass(frozen=True)
 class Probed:
-    """The outcomes of a resonance study, each with its role (what the report does with it)."""
+    """The study's result: its outcomes, each probe with its role, and what the report needs to read them
+    (the plan, the packer, the stresses by tag, the preparation stage), so that the report only renders."""
 
-    packings: list = field(default_factory=list)
-    moduli: list = field(default_factory=list)
+    packings: tuple = ()
+    moduli: tuple = ()
     #: (role, tag, outcome): role "broadband", "broadband-dt/2", "restress" (tag: the stress it was
     #: brought to), "linearity:<factor>", "stepped:<mode>", "continuous:<mode>",
     #: "softening:<drive strain>", "mode"; tag the stress tag
-    probes: list = field(default_factory=list)
+    probes: tuple = ()
     plan: ResonancePlan | None = None
+    #: the engine whose packings every engine probes
+    packer: str = ""
+    #: stress tag -> stress [Pa]
+    stresses: dict = field(default_factory=dict)
+    #: the preparation stage whose packing file the probes load
+    prep_stage: str = ""
 
     @property
     def outcomes(self) -> list:
@@ -472,7 +479,9 @@ def run_resonance(engines: list[str], run_cells, store: Path, plan: ResonancePla
     probes = _run_roles(run_cells, first_cells(plan, engines, shared, store))
     peaks = packer_peaks(probes, packer, plan.tags[0])
     probes += _run_roles(run_cells, second_cells(plan, engines, shared, store, peaks))
-    return Probed(preps, moduli, probes, plan)
+    from .packings import PREP_STAGE
+
+    return Probed(tuple(preps), tuple(moduli), tuple(probes), plan, packer, dict(STRESSES), PREP_STAGE)
 
 
 def _run_roles(run_cells, roles: list[tuple[str, str, Cell]]) -> list:
