@@ -106,6 +106,10 @@ def _peak_table(bb: dict) -> pd.DataFrame:
                 h = n.harmonic
                 note = (f"also {h[1]}x the stronger {b.peaks[h[0]].frequency.value / 1e3:.3g} kHz peak: a harmonic?"
                         if h else "")
+                twins = [x for x in b.named if x is not n and x.name == mode and x.peak.ok]
+                if twins:  # one mode's broad response with more than one local maximum, or a split mode
+                    note = "; ".join(filter(None, [note, "the shape also names " + ", ".join(
+                        f"{x.peak.frequency.value / 1e3:.4g} kHz (MAC {x.match.best_mac:.2f})" for x in twins)]))
             rows.append({"role": role, "tag": tag, "engine": engine, "mode": mode,
                          "frequency_Hz": p.frequency.value if p else math.nan,
                          "frequency_sd_Hz": p.frequency.uncertainty if p else math.nan,
@@ -561,8 +565,8 @@ def first_screen_rows(t: dict) -> pd.DataFrame:
     if not t["shape_vs_comb"].empty:
         parts.append(summary.from_table(t["shape_vs_comb"], lambda r: f"{r['tag']} {r['frequency_Hz'] / 1e3:.3g} kHz",
                                         "shape vs comb", verdict="verdict",
-                                        reason=lambda r: f"the 1 : 3 : 5 comb names it {r['comb']}, its shape: "
-                                                         f"{r['shape']}"))
+                                        reason=lambda r: f"shape vs comb: the 1 : 3 : 5 comb names it {r['comb']}, "
+                                                         f"its shape says {r['shape']}"))
     parts.append(summary.from_runs(t["runs"]))
     return summary.rows_frame(parts)
 
@@ -629,7 +633,7 @@ def headline(t: dict, probed) -> str:
     engines = sorted(set(p.engine))
     rows = []
     for (tag, mode), g in sorted(p.groupby(["tag", "mode"]), key=lambda x: (_stress(probed, x[0][0]), MODES.index(x[0][1]))):
-        row = {"stress": tag, "mode": mode}
+        row = {"packing": tag, "mode": mode}
         for e in engines:
             r = g[g.engine == e]
             row[e] = "" if r.empty else (f"{with_uncertainty(r.frequency_Hz.iloc[0], r.frequency_sd_Hz.iloc[0], 1e3)} kHz"
@@ -685,7 +689,8 @@ def _intro(tables: dict, ratio: dict, probed) -> str:
             f"the shared packer and loaded by every engine; the top wall driven by a linear chirp "
             f"{bb.start / 1e3:g} to {bb.stop / 1e3:g} kHz in {bb.duration * 1e3:g} ms at {html.esc(drive)}, then "
             f"{bb.ringdown * 1e3:g} ms of ring-down, the bottom wall under the servo at the packing's stress; the paper's "
-            f"layer pair at 0.2 and 0.4 l_y (+-0.2 mm).{html.esc(r)} Agreement between engines counts only where both "
+            f"layer pair at 0.2 and 0.4 l_y (+-0.2 mm) gives H1 and its peaks, {plan.protocol.shape_layers} equal layers "
+            "wall to wall (rattlers left out) give each peak's operating shape and its name.{html.esc(r)} Agreement between engines counts only where both "
             "peaks are converged in dt.</p>")
 
 
