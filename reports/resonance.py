@@ -1,222 +1,35 @@
 """The resonance report: the seed paper's Fig. 2-4 per engine, peaks, convergence, agreement, scaling.
 
 Every number comes from the runs of the study's result (``demxval.studies.resonance.Probed``: their roles
-say what each is; the report imports nothing from the study); the analysis is :mod:`demxval.metrics.probe` and the functions it calls. Agreement between
-engines on the same packing counts only where each engine's peak is converged in dt.
+say what each is; the report imports nothing from the study). The measurements are
+:mod:`demxval.metrics.resonance` (tables) and :mod:`demxval.metrics.probe` (one run); here the verdicts
+against the tolerances, the first screen, the tables as read and the page. Agreement between engines
+on the same packing counts only where each engine's peak is converged in dt.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ..metrics.convergence import check_verdict
-from ..metrics.peaks import curve_shift, find_resonances
 from ..metrics.modes import MAC_NAMED
-from ..metrics.probe import broadband, chirp_drive, mode_shape, sample_height, stage_steps, stepped_points
-from ..metrics.resonance import FREQUENCY_EXPONENT, STRAIN_EXPONENT, linearity_threshold, scaling_exponent
+from ..metrics.peaks import curve_shift
+from ..metrics.resonance import (MODES, PREDICTION_WINDOW, _exponent_row, _local_strain, _stress, analyse,  # noqa: F401
+                                 broadband_ratio, cost_table, harmonics, linearity_threshold, mode_table,
+                                 paper_sweep_steps, prediction, scaling, shape_vs_comb, stepped_peaks)
 from . import html, summary
 from .provenance import machine_info
 from .tolerances import BROADBAND_STEPPED, LINEARITY_FREQUENCY, MODE_FIT, RESONANCE, RESONANCE_ENGINES, TIMESTEP_PEAK
 
-#: a shape-named peak is consistent with its packing's moduli when within this of (2n - 1) sqrt(M / rho) / (4 l_y):
-#: the moduli stage's M is a quasi-static secant modulus, and the column's servo end and dispersion move
-#: the peaks by a few per cent (docs/resonance.md), so a mode named by its shape stays a cross-check, not a test
-PREDICTION_WINDOW = 0.10
-
-MODES = ("lambda/4", "3 lambda/4", "5 lambda/4")
 #: the band around a peak [relative] in which two curves are compared (curve_shift)
 SHIFT_BAND = 0.15
-#: the paper's full stepped sweep: 1 to 103 kHz by 300 Hz, 100 periods each, at dt = 8e-8 s
-PAPER_SWEEP = {"start": 1e3, "stop": 103e3, "step": 300.0, "periods": 100, "dt": 8e-8}
 
 
-def paper_sweep_steps(dt: float = PAPER_SWEEP["dt"]) -> int:
-    """Timesteps of the paper's full stepped sweep (341 frequencies x 100 periods) at ``dt``."""
-    p = PAPER_SWEEP
-    freqs = p["start"] + p["step"] * np.arange(int(round((p["stop"] - p["start"]) / p["step"])) + 1)
-    return int(np.sum(np.ceil(p["periods"] / (freqs * dt))))
-
-
-def _kind(role: str) -> tuple[str, str]:
-    kind, _, param = role.partition(":")
-    return kind, param
-
-
-def _stress(probed, tag: str) -> float:
-    return probed.stresses[tag]
-
-
-# ============================================================================ analysis
-def analyse(probed, packer: str) -> dict:
-    """Everything the report shows, from the study's outcomes (see :class:`demxval.studies.resonance.Probed`);
-    ``packer``: the engine whose runs name each packing's modes."""
-    a = {"runs": _runs(probed), "broadband": {}, "errors": []}
-    for role, tag, o in probed.probes:
-        kind, _ = _kind(role)
-        if o.ok and kind in ("broadband", "broadband-dt/2", "restress", "linearity"):
-            try:
-                a["broadband"][(role, tag, o.engine)] = (o, broadband(o.scenario, o.results))
-            except ValueError as exc:
-                a["errors"].append({"role": role, "tag": tag, "engine": o.engine, "problem": str(exc)})
-    a["peaks"] = _peak_table(a["broadband"])
-    a["candidates"] = _candidates(a["broadband"])
-    a["stepped"] = _stepped(probed, a["errors"])
-    a["mode"] = _modes(probed, a["errors"])
-    return a
-
-
-def _runs(probed) -> pd.DataFrame:
-    rows = []
-    roles = {id(o): (role, tag) for role, tag, o in probed.probes}
-    for o in probed.outcomes:
-        role, tag = roles.get(id(o), ("packing" if o in probed.packings else "moduli", ""))
-        steps = stage_steps(o.results) if o.ok else 0
-        wall = o.record.wall_time or math.nan
-        rows.append({"role": role, "tag": tag, "scenario": o.scenario.meta.name, "engine": o.engine,
-                     "status": o.record.status, "message": o.record.message, "particles": len(o.scenario.particles),
-                     "steps": steps, "wall_time_s": wall, "reused": o.reused, "run": o.key})
-    return pd.DataFrame(rows)
-
-
-PEAK_COLUMNS = ["role", "tag", "engine", "mode", "frequency_Hz", "frequency_sd_Hz", "Q", "Q_sd", "height", "MAC",
-                "runner_up", "MAC_runner_up", "margin", "comb", "note"]
-
-
-def _peak_table(bb: dict) -> pd.DataFrame:
-    """Per run and mode, the strongest peak that run names so by its operating shape (MAC >= MAC_NAMED)."""
-    rows = []
-    for (role, tag, engine), (o, b) in bb.items():
-        for mode in MODES:
-            n = b.modes.get(mode)
-            p = n.peak if n else None
-            m = n.match if n else None
-            if n is None:
-                best = [x for x in b.named if x.match is not None and x.match.best == mode and x.peak.ok]
-                top = max(best, key=lambda x: x.match.best_mac, default=None)
-                note = ("no shape layers in this run" if b.shapes is None else
-                        f"no peak's shape reaches MAC {MAC_NAMED:g}" + (
-                            f" (best {top.match.best_mac:.2f} at {top.peak.frequency.value / 1e3:.3g} kHz)" if top else ""))
-            else:
-                h = n.harmonic
-                note = (f"also {h[1]}x the stronger {b.peaks[h[0]].frequency.value / 1e3:.3g} kHz peak: a harmonic?"
-                        if h else "")
-                twins = [x for x in b.named if x is not n and x.name == mode and x.peak.ok]
-                if twins:  # one mode's broad response with more than one local maximum, or a split mode
-                    note = "; ".join(filter(None, [note, "the shape also names " + ", ".join(
-                        f"{x.peak.frequency.value / 1e3:.4g} kHz (MAC {x.match.best_mac:.2f})" for x in twins)]))
-            rows.append({"role": role, "tag": tag, "engine": engine, "mode": mode,
-                         "frequency_Hz": p.frequency.value if p else math.nan,
-                         "frequency_sd_Hz": p.frequency.uncertainty if p else math.nan,
-                         "Q": p.quality.value if p else math.nan, "Q_sd": p.quality.uncertainty if p else math.nan,
-                         "height": p.height.value if p else math.nan, "MAC": m.best_mac if m else math.nan,
-                         "runner_up": m.runner_up if m else "", "MAC_runner_up": m.mac[m.runner_up] if m else math.nan,
-                         "margin": m.margin if m else math.nan, "comb": (n.comb or "") if n else "", "note": note})
-    return pd.DataFrame(rows, columns=PEAK_COLUMNS)
-
-
-def _candidates(bb: dict) -> pd.DataFrame:
-    """Every peak of every broadband run: its fit, its shape's MAC with each mode, its name, the comb's."""
-    rows = []
-    for (role, tag, engine), (o, b) in bb.items():
-        for n in b.named:
-            p, m = n.peak, n.match
-            rows.append({"role": role, "tag": tag, "engine": engine, "frequency_Hz": p.frequency.value,
-                         "frequency_sd_Hz": p.frequency.uncertainty, "Q": p.quality.value,
-                         "Q_sd": p.quality.uncertainty, "height": p.height.value, "status": p.status,
-                         "shape": n.label(b.peaks), **({f"MAC {k}": v for k, v in m.mac.items()} if m else {}),
-                         "margin": m.margin if m else math.nan, "comb": n.comb or ""})
-    return pd.DataFrame(rows)
-
-
-def harmonics(bb: dict) -> pd.DataFrame:
-    """Every peak at an integer multiple of a stronger one (broadband at dt and re-servoed runs), and where
-    the same packing ran at other drive amplitudes (linearity runs), how its |H1| height grows with the
-    drive: exponent ~0 for a linear mode, ~1 for a harmonic (its output ~ drive^2)."""
-    from ..metrics.modes import HARMONIC_WINDOW, drive_exponent
-
-    rows = []
-    for (role, tag, engine), (o, b) in bb.items():
-        if role not in ("broadband", "restress"):
-            continue
-        for n in b.named:
-            if n.harmonic is None or not n.peak.ok:
-                continue
-            j, m = n.harmonic
-            f = n.peak.frequency.value
-            row = {"role": role, "tag": tag, "engine": engine, "frequency_Hz": f,
-                   "frequency_sd_Hz": n.peak.frequency.uncertainty, "order": m,
-                   "of_Hz": b.peaks[j].frequency.value, "shape": n.label(b.peaks)}
-            exps = []
-            for (r2, t2, e2), (o2, b2) in bb.items():
-                factor = float(r2.partition(":")[2] or "nan") if r2.startswith("linearity:") else math.nan
-                if role != "broadband" or t2 != tag or e2 != engine or not math.isfinite(factor):
-                    continue
-                near = [p for p in b2.peaks if p.ok and abs(p.frequency.value / f - 1) <= HARMONIC_WINDOW]
-                if near:
-                    p2 = max(near, key=lambda p: p.height.value)
-                    exps.append(f"x{factor:g}: {drive_exponent(n.peak.height.value, p2.height.value, factor):.2f}")
-            row["drive_exponent"] = ", ".join(exps) or "no other amplitude run"
-            rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def shape_vs_comb(bb: dict) -> pd.DataFrame:
-    """One row per peak the comb names otherwise than its shape (broadband runs at dt)."""
-    rows = []
-    for (role, tag, engine), (o, b) in bb.items():
-        if role not in ("broadband", "restress"):
-            continue
-        for n in b.named:
-            if n.comb and n.peak.ok and n.comb != n.name:
-                rows.append({"role": role, "tag": tag, "engine": engine, "frequency_Hz": n.peak.frequency.value,
-                             "frequency_sd_Hz": n.peak.frequency.uncertainty, "comb": n.comb,
-                             "shape": n.label(b.peaks), "MAC": n.match.mac.get(n.comb, math.nan) if n.match else math.nan,
-                             "verdict": "disagree"})
-    return pd.DataFrame(rows)
-
-
-def _stepped(probed, errors: list) -> pd.DataFrame:
-    """One row per stepped, continuous or softening point."""
-    rows = []
-    for role, tag, o in probed.probes:
-        kind, param = _kind(role)
-        if kind not in ("stepped", "continuous", "softening", "stepped-linear") or not o.ok:
-            continue
-        plan = probed.plan
-        own = kind != "softening" and plan is not None and plan.window_periods is not None
-        periods = (plan.window_periods[1] if own else plan.stepped_periods[1]) if plan else 0
-        try:
-            points = stepped_points(o.scenario, o.results, periods)
-        except ValueError as exc:
-            errors.append({"role": role, "tag": tag, "engine": o.engine, "problem": str(exc)})
-            continue
-        height = sample_height(o.scenario)
-        for p in points:
-            rows.append({"kind": kind, "param": param, "tag": tag, "engine": o.engine, "frequency_Hz": p.frequency,
-                         "response": p.response, "magnitude": abs(p.response), "sd": p.d_response,
-                         "drive_strain": p.lock.amplitude / abs(p.response) if abs(p.response) > 0 else math.nan,
-                         "height_m": height, "steps": stage_steps(o.results), "wall_time_s": o.record.wall_time})
-    return pd.DataFrame(rows)
-
-
-def _modes(probed, errors: list) -> dict:
-    out = {}
-    for role, tag, o in probed.probes:
-        if role == "mode" and o.ok:
-            try:
-                out[o.engine] = mode_shape(o.scenario, o.results, discard=probed.plan.stepped_periods[1] if probed.plan else 0)
-            except ValueError as exc:
-                errors.append({"role": role, "tag": tag, "engine": o.engine, "problem": str(exc)})
-    return out
-
-
-# ============================================================================ comparisons
 def _band(f0: float) -> tuple[float, float]:
     return f0 * (1.0 - SHIFT_BAND), f0 * (1.0 + SHIFT_BAND)
 
@@ -276,28 +89,6 @@ def engine_agreement(a: dict, packer: str, conv: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def stepped_peaks(a: dict) -> pd.DataFrame:
-    """A peak fitted to each stepped window (independent and continuous) and softening strain."""
-    st, rows = a["stepped"], []
-    if st.empty:
-        return pd.DataFrame()
-    for (kind, param, tag, engine), g in st.groupby(["kind", "param", "tag", "engine"]):
-        g = g.sort_values("frequency_Hz")
-        f, z, s = g.frequency_Hz.to_numpy(), g.response.to_numpy(), g.sd.to_numpy()
-        row = {"kind": kind, "param": param, "tag": tag, "engine": engine, "points": len(g),
-               "steps": int(g.steps.sum()) if kind != "continuous" else int(g.steps.iloc[0]),
-               "wall_time_s": float(g.wall_time_s.sum()) if kind != "continuous" else float(g.wall_time_s.iloc[0]),
-               "drive_strain": float(np.nanmedian(g.drive_strain))}
-        try:
-            p = max(find_resonances(f, z, s, background="linear"), key=lambda q: q.height.value)
-            row.update(frequency_Hz=p.frequency.value, frequency_sd_Hz=p.frequency.uncertainty, Q=p.quality.value,
-                       height=p.height.value, status=p.status, note=p.note)
-        except ValueError as exc:
-            row.update(frequency_Hz=math.nan, status="no peak", note=str(exc))
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
 def broadband_vs_stepped(a: dict, sp: pd.DataFrame, first: str) -> pd.DataFrame:
     """The broadband peak against the stepped sine's around it, per engine and mode."""
     rows, peaks = [], a["peaks"]
@@ -329,49 +120,6 @@ def _verdict(d: float, u: float, tol: float, z: float = 1.96) -> str:
     if abs(d) <= tol:
         return "agree"
     return "disagree" if abs(d) - z * u > tol else "inconclusive"
-
-
-def scaling(a: dict, probed) -> pd.DataFrame:
-    """Exponent of f(3 lambda/4) (and of the mode's local strain under the chirp) against sigma, both ways."""
-    peaks, rows = a["peaks"], []
-    first = probed.plan.tags[0]
-    for engine in sorted(set(peaks.engine)):
-        p3 = peaks[(peaks.engine == engine) & (peaks["mode"] == "3 lambda/4")]
-        ways = {"independent packings": p3[p3.role == "broadband"],
-                "one packing re-servoed": pd.concat([p3[(p3.role == "broadband") & (p3.tag == first)],
-                                                     p3[p3.role == "restress"]])}
-        for way, g in ways.items():
-            g = g[np.isfinite(g.frequency_Hz)]
-            if len(g) < 3:
-                rows.append({"engine": engine, "way": way, "quantity": "f(3 lambda/4)", "points": len(g),
-                             "verdict": "not measured", "note": "fewer than 3 stresses with a 3 lambda/4 peak"})
-                continue
-            sigma = [_stress(probed, t) for t in g.tag]
-            fit = scaling_exponent(sigma, g.frequency_Hz, FREQUENCY_EXPONENT)
-            rows.append(_exponent_row(engine, way, "f(3 lambda/4)", len(g), fit))
-            strain = [_local_strain(a, r, probed) for _, r in g.iterrows()]
-            if all(math.isfinite(x) and x > 0 for x in strain):
-                rows.append(_exponent_row(engine, way, "eps_local(3 lambda/4)", len(g),
-                                          scaling_exponent(sigma, strain, STRAIN_EXPONENT)))
-    return pd.DataFrame(rows)
-
-
-def _exponent_row(engine, way, quantity, n, fit) -> dict:
-    law = fit.law
-    return {"engine": engine, "way": way, "quantity": quantity, "points": n, "exponent": law.exponent,
-            "ci_low": law.interval[0], "ci_high": law.interval[1], "hertz": fit.expected,
-            "verdict": "contains Hertz" if fit.contains_expected else "misses Hertz"}
-
-
-def _local_strain(a: dict, row, probed) -> float:
-    """The chirp's local strain at the peak: |H| there times the drive strain the run's own chirp had
-    there (a linearity run drives at a multiple of the plan's amplitude)."""
-    o, _ = a["broadband"].get((row.role, row.tag, row.engine), (None, None))
-    if o is None:
-        return math.nan
-    c, height = chirp_drive(o.scenario, o.results)[0].chirp, sample_height(o.scenario)
-    amplitude = c.velocity_amplitude / (2 * math.pi * row.frequency_Hz) if c.velocity_amplitude else c.amplitude
-    return row.height * amplitude / height
 
 
 def linearity(a: dict, probed) -> pd.DataFrame:
@@ -416,84 +164,6 @@ def softening_table(sp: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def prediction(a: dict, probed) -> pd.DataFrame:
-    """f(lambda/4) and f(3 lambda/4) / 3 against sqrt(M / rho_bulk) / (4 l_y) from the moduli runs."""
-    from ..metrics.moduli import constrained_modulus
-    from ..metrics.packing import packing_fraction
-    from ..metrics.theory.column import quarter_wave_prediction
-    PREP_STAGE = probed.prep_stage  # noqa: N806
-
-    rows, peaks = [], a["peaks"]
-    phi = {}
-    for o in probed.packings:
-        if o.ok and PREP_STAGE in o.results.packings:
-            phi[o.scenario.meta.name] = packing_fraction(o.scenario, o.results.packings[PREP_STAGE]).value
-    for o in probed.moduli:
-        if not o.ok:
-            continue
-        tag = next((t for t in probed.plan.tags if f"-{t}" in o.scenario.meta.name), None)
-        prep = next((p for p in probed.packings if p.ok and f"-{tag}-" in p.scenario.meta.name), None)
-        bb = a["broadband"].get(("broadband", tag, o.engine))
-        if tag is None or prep is None or bb is None:
-            continue
-        try:
-            m = constrained_modulus(o.scenario, o.results)
-        except ValueError:
-            continue
-        height = sample_height(bb[0].scenario)
-        pred = quarter_wave_prediction(m.value, phi[prep.scenario.meta.name], prep.scenario.materials[0].density,
-                                       height, m.uncertainty or 0.0)
-        got = peaks[(peaks.role == "broadband") & (peaks.tag == tag) & (peaks.engine == o.engine)].set_index("mode")
-        for k, mode in enumerate(MODES):
-            f = got.frequency_Hz.get(mode, math.nan)
-            fp, up = (2 * k + 1) * pred.value, (2 * k + 1) * pred.uncertainty
-            d = f / fp - 1.0 if math.isfinite(f) else math.nan
-            rows.append({"tag": tag, "engine": o.engine, "mode": mode, "M_MPa": m.value / 1e6,
-                         "phi": phi[prep.scenario.meta.name], "height_mm": height * 1e3, "predicted_Hz": fp,
-                         "predicted_sd_Hz": up, "measured_Hz": f, "measured_sd_Hz": got.frequency_sd_Hz.get(mode, math.nan),
-                         "relative_difference": d, "tolerance": PREDICTION_WINDOW,
-                         "verdict": ("not named" if not math.isfinite(d) else "consistent" if abs(d) <= PREDICTION_WINDOW
-                                     else "off the moduli")})
-    return pd.DataFrame(rows)
-
-
-def mode_table(a: dict) -> pd.DataFrame:
-    """The stepped-sine mode profile on the shape layers, named by MAC as the broadband peaks are."""
-    rows = []
-    for engine, ms in a["mode"].items():
-        m = ms.match
-        rows.append({"engine": engine, "frequency_Hz": ms.frequency, "layers": len(ms.x), "named": m.label(),
-                     "MAC": m.best_mac, "runner_up": m.runner_up, "margin": m.margin,
-                     **{f"MAC {k}": v for k, v in m.mac.items()}})
-    return pd.DataFrame(rows)
-
-
-def cost_table(a: dict, probed) -> pd.DataFrame:
-    """Per engine and role: runs, steps, wall time; the broadband's steps against the paper's sweep."""
-    runs = a["runs"]
-    if runs.empty:
-        return pd.DataFrame()
-    runs = runs.assign(kind=runs.role.str.split(":").str[0])
-    out = runs.groupby(["engine", "kind"], as_index=False).agg(runs=("run", "count"), steps=("steps", "sum"),
-                                                                wall_time_s=("wall_time_s", "sum"))
-    return out
-
-
-def broadband_ratio(probed) -> dict:
-    """Timesteps of one broadband probe (chirp and ring-down, and with its equilibration) against the paper's sweep."""
-    for role, _, o in probed.probes:
-        if role == "broadband" and o.ok:
-            stages = {s["name"]: s for s in o.results.meta.get("stages", [])}
-            probe = sum(s["end_step"] - s["start_step"] for n, s in stages.items() if n in ("chirp", "ringdown"))
-            total = stage_steps(o.results)
-            paper = paper_sweep_steps()
-            return {"paper_sweep_steps": paper, "probe_steps": probe, "run_steps": total,
-                    "ratio_probe": paper / probe if probe else math.nan, "ratio_run": paper / total if total else math.nan,
-                    "dt": o.scenario.dt}
-    return {}
-
-
-# ============================================================================ the page
 def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     """Analyse the study's outcomes and write report.html, results.json and results.csv into ``out``."""
     from . import resonance_plots as plots
@@ -501,7 +171,7 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     packer, first = probed.packer, probed.plan.tags[0]
-    a = analyse(probed, packer)
+    a = probed.measured or analyse(probed, packer)
     conv = convergence(a)
     sp = stepped_peaks(a)
     tables = {"runs": a["runs"], "peaks": a["peaks"], "timestep_convergence": conv,

@@ -171,7 +171,7 @@ def mode_profiles(a: dict) -> plt.Figure:
 
 def softening(a: dict) -> plt.Figure:
     """Peak frequency of 3 lambda/4 against drive strain per engine (stepped sines)."""
-    from .resonance import stepped_peaks
+    from ..metrics.resonance import stepped_peaks
 
     sp = stepped_peaks(a)
     fig, ax = plt.subplots(figsize=(6, 4))

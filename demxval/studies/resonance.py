@@ -337,6 +337,9 @@ class Probed:
     packer: str = ""
     #: stress tag -> stress [Pa]
     stresses: dict = field(default_factory=dict)
+    #: the study's measurements (:func:`demxval.metrics.resonance.analyse`): every run's transfer function,
+    #: peaks named by shape, stepped points, mode profile; the report renders them
+    measured: dict = field(default_factory=dict)
     #: the preparation stage whose packing file the probes load
     prep_stage: str = ""
 
@@ -479,9 +482,13 @@ def run_resonance(engines: list[str], run_cells, store: Path, plan: ResonancePla
     probes = _run_roles(run_cells, first_cells(plan, engines, shared, store))
     peaks = packer_peaks(probes, packer, plan.tags[0])
     probes += _run_roles(run_cells, second_cells(plan, engines, shared, store, peaks))
+    from dataclasses import replace
+
+    from ..metrics.resonance import analyse
     from .packings import PREP_STAGE
 
-    return Probed(tuple(preps), tuple(moduli), tuple(probes), plan, packer, dict(STRESSES), PREP_STAGE)
+    result = Probed(tuple(preps), tuple(moduli), tuple(probes), plan, packer, dict(STRESSES), prep_stage=PREP_STAGE)
+    return replace(result, measured=analyse(result, packer))
 
 
 def _run_roles(run_cells, roles: list[tuple[str, str, Cell]]) -> list:
