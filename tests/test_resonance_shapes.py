@@ -120,3 +120,18 @@ def test_a_harmonic_grows_with_the_drive_and_a_mode_does_not():
     assert drive_exponent(1.0, 3.0, 3.0) == pytest.approx(1.0)  # |H1| of a 2nd harmonic ~ drive
     with pytest.raises(ValueError, match="drive ratio"):
         drive_exponent(1.0, 2.0, 1.0)
+
+
+def test_a_stepped_sine_at_a_mode_traces_its_shape_on_the_shape_layers():
+    """The modal column driven at 22.5 kHz (3 lambda/4, Q = 8) with layer noise: the lock-in of each
+    layer's displacement names 3 lambda/4; driven at 37.5 kHz, 5 lambda/4 (MAC 0.93 there: at Q = 8 the
+    column's forced motion with the wall and the neighbouring modes' tails are a tenth of the shape)."""
+    from column_helpers import layer_series
+
+    from demxval.metrics.modes import displacement_profile
+
+    for n, name in ((2, "3 lambda/4"), (3, "5 lambda/4")):
+        s = layer_series(TRUE_F[n - 1], 1e-9, 8.0, X, periods=40, noise=2e-11, seed=n)
+        x, lock = displacement_profile(s, TRUE_F[n - 1], servo=0.0, driven=L, periods=30)
+        m = match_shape(lock.complex, x, L)
+        assert m.named == name and m.margin > 0.8, m
