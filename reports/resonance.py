@@ -255,6 +255,11 @@ def with_uncertainty(value: float, sd: float, factor: float = 1.0) -> str:
     exp = math.floor(math.log10(u))
     digits = 2 if f"{u:.1e}"[0] in "12" else 1
     place = exp - digits + 1  # the decimal place of the last shown digit
+    big = math.floor(math.log10(max(abs(v), u)))
+    if big < -3:  # a small relative number: one common power of ten, (-0.9 +- 0.9)e-5
+        m = big + 1
+        d = max(0, m - place)
+        return f"({round(v / 10 ** m, d):.{d}f} +- {round(u / 10 ** m, d):.{d}f})e{m:d}"
     decimals = max(0, -place)
     return f"{round(v, -place):.{decimals}f} +- {round(u, -place):.{decimals}f}"
 

@@ -160,6 +160,7 @@ def test_numbers_are_shown_to_the_digits_their_uncertainty_allows():
     assert with_uncertainty(9698.85, 16.2, 1e3) == "9.699 +- 0.016"
     assert with_uncertainty(279.093, 3.4) == "279 +- 3"
     assert with_uncertainty(1.0, float("nan")) == "1" and with_uncertainty(float("nan"), 1.0) == ""
+    assert with_uncertainty(-9.1e-6, 9.3e-6) == "(-0.9 +- 0.9)e-5"  # a dt/2 shift: one power of ten
     df = pd.DataFrame({"frequency_Hz": [30421.4], "frequency_sd_Hz": [84.2], "MAC": [0.9712], "Q": [20.31],
                        "Q_sd": [1.7]})
     out = shown(df)
