@@ -349,6 +349,17 @@ class LayerResponse:
         return self.h[int(np.argmin(np.abs(self.frequency - frequency)))]
 
 
+def modal_coordinate(resp: LayerResponse, n: int) -> np.ndarray:
+    """The layers' response filtered onto mode ``n``'s ideal shape: ``q(f) = s^H H(f) / (s^H s)``, (F,).
+
+    The ideal shapes on equal layers are orthogonal, so the other modes' resonances leave ``q`` (as far
+    as the real shapes are the ideal ones): one peak per mode, whose fit does not depend on which of
+    several local maxima of a pair's |H1| one takes (a modal filter).
+    """
+    shape = column_shape(n, resp.x, resp.height)
+    return resp.h @ np.conj(shape) / float(np.vdot(shape, shape).real)
+
+
 def layer_response(series, drive, servo: float, driven: float) -> LayerResponse:
     """:class:`LayerResponse` from a layers series (T samples, K layers) and the drive displacement [m]."""
     from .lockin import sample_spacing

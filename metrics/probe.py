@@ -10,14 +10,15 @@ The first layers probe's layers 0 and 1 are the paper's pair (lower, upper).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..scenarios.layers import sample_walls
 from .lockin import SweepPoint, stepped_point
 from .modes import (MAC_NAMED, LayerResponse, ShapeMatch, StrainProfile, displacement_profile, harmonic_of,
-                    layer_response, match_shape, strain_profile)
+                    layer_response, match_shape, modal_coordinate, strain_profile)
+from .theory.column import mode_name
 from .peaks import ModeAssignment, Peak, find_resonances, name_by_ratio
 from .spectra import TransferFunction, chirp_displacement, layer_transfer_function
 
@@ -87,6 +88,9 @@ class NamedPeak:
     match: ShapeMatch | None
     harmonic: tuple[int, int] | None
     comb: str | None
+    #: for the peak that names a mode: the fit of the layers' response filtered onto that mode's shape
+    #: (:func:`demxval.metrics.modes.modal_coordinate`) within +-FILTER_BAND of it, or None
+    filtered: Peak | None = None
 
     @property
     def name(self) -> str | None:
@@ -205,7 +209,26 @@ def name_peaks(peaks, shapes: LayerResponse | None, impedance: float = 0.0, dens
     for n in named:
         if n.name and n.peak.ok and (n.name not in best or n.peak.height.value > best[n.name].peak.height.value):
             best[n.name] = n
+    if shapes is not None:
+        best = {name: replace(n, filtered=filtered_peak(shapes, name, n.peak.frequency.value)) for name, n in best.items()}
+        named = [next((b for b in best.values() if b.peak is n.peak), n) for n in named]
     return tuple(named), best, comb, note
+
+
+#: the band (relative) around a named peak in which its modal coordinate is fitted
+FILTER_BAND = 0.2
+
+
+def filtered_peak(shapes: LayerResponse, name: str, frequency: float) -> Peak | None:
+    """The strongest ok peak of the modal coordinate of mode ``name`` within +-FILTER_BAND of ``frequency``."""
+    n = next(k for k in range(1, 10) if mode_name(k) == name)
+    q = modal_coordinate(shapes, n)
+    try:
+        found = [p for p in find_resonances(shapes.frequency, q, band=(frequency * (1 - FILTER_BAND),
+                                                                       frequency * (1 + FILTER_BAND))) if p.ok]
+    except ValueError:
+        return None
+    return max(found, key=lambda p: p.height.value, default=None)
 
 
 def broadband(scenario, results, lower: int = 0, upper: int = 1, modes: int = 3,

@@ -294,7 +294,7 @@ def _runs(probed) -> pd.DataFrame:
 
 
 PEAK_COLUMNS = ["role", "tag", "engine", "mode", "frequency_Hz", "frequency_sd_Hz", "Q", "Q_sd", "height", "MAC",
-                "runner_up", "MAC_runner_up", "margin", "comb", "note"]
+                "runner_up", "MAC_runner_up", "margin", "filtered_Hz", "filtered_sd_Hz", "comb", "note"]
 
 
 def _peak_table(bb: dict) -> pd.DataFrame:
@@ -325,7 +325,10 @@ def _peak_table(bb: dict) -> pd.DataFrame:
                          "Q": p.quality.value if p else math.nan, "Q_sd": p.quality.uncertainty if p else math.nan,
                          "height": p.height.value if p else math.nan, "MAC": m.best_mac if m else math.nan,
                          "runner_up": m.runner_up if m else "", "MAC_runner_up": m.mac[m.runner_up] if m else math.nan,
-                         "margin": m.margin if m else math.nan, "comb": (n.comb or "") if n else "", "note": note})
+                         "margin": m.margin if m else math.nan,
+                         "filtered_Hz": n.filtered.frequency.value if n and n.filtered else math.nan,
+                         "filtered_sd_Hz": n.filtered.frequency.uncertainty if n and n.filtered else math.nan,
+                         "comb": (n.comb or "") if n else "", "note": note})
     return pd.DataFrame(rows, columns=PEAK_COLUMNS)
 
 

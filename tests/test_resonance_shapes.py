@@ -77,6 +77,7 @@ def test_the_modal_column_under_the_chirp_names_its_three_modes_by_shape():
         p = modes[{1: "lambda/4", 2: "3 lambda/4", 3: "5 lambda/4"}[n]]
         assert p.peak.frequency.value == pytest.approx(f, rel=5e-3)
         assert p.match.best_mac >= MAC_NAMED and p.match.margin > 0.8
+        assert p.filtered.frequency.value == pytest.approx(f, rel=5e-3)  # the modal filter's own fit
     assert comb is not None and all(n.comb in (None, n.name) for n in named if n.peak.ok)
 
 
