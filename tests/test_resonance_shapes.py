@@ -116,6 +116,18 @@ def test_a_peak_at_twice_a_stronger_one_is_a_harmonic_candidate():
     assert harmonic_of([20e3, 40e3], [1.0, 2.0], 1) is None  # stronger than its "fundamental": not one
 
 
+def test_an_unnamed_peak_at_twice_a_named_one_is_labelled_a_harmonic():
+    f = np.linspace(3e3, 50e3, 1881)
+    odd = np.cos(np.arange(11) * 2.1) * np.linspace(1, 0.2, 11)  # no column shape (MAC < 0.5 with each)
+    parts = [(20e3, 20.0, 1.0, column_shape(2, X, L)), (40e3, 40.0, 0.3, odd)]
+    h = sum(_resonance(f, f0, q, a)[:, None] * s[None, :] for f0, q, a, s in parts)
+    peaks = find_resonances(f, sum(_resonance(f, f0, q, a) for f0, q, a, _ in parts))
+    named, modes, _, _ = name_peaks(peaks, LayerResponse(f, h, X, L, np.full(11, 80)))
+    second = next(n for n in named if abs(n.peak.frequency.value - 40e3) < 200)
+    assert second.name is None and second.harmonic is not None and second.label(peaks) == "harmonic 2x (20 kHz)"
+    assert list(modes) == ["3 lambda/4"]
+
+
 def test_a_harmonic_grows_with_the_drive_and_a_mode_does_not():
     assert drive_exponent(2.0, 2.0, 3.0) == pytest.approx(0.0)
     assert drive_exponent(1.0, 3.0, 3.0) == pytest.approx(1.0)  # |H1| of a 2nd harmonic ~ drive
