@@ -5,7 +5,9 @@ A probe run (``demxval.studies.resonance``) loads a packing, equilibrates it und
 servo, then drives the top wall: one or more ``drive`` stages with a sine (a stepped sweep), or a
 chirp stage and a ring-down. Stage boundaries come from ``results.meta["stages"]`` (the steps each
 engine ran), drive parameters from the scene, the sample height ``l_y`` from the walls at step 0.
-The first layers probe's layers 0 and 1 are the paper's pair (lower, upper).
+The first layers probe's layers 0 and 1 are the paper's pair (lower, upper); the second layers probe, when
+there is one, holds the shape layers (equal layers wall to wall, rattlers left out), from which each peak's
+operating shape is taken and named (:func:`name_peaks`).
 """
 
 from __future__ import annotations
@@ -16,8 +18,8 @@ import numpy as np
 
 from ..scenarios.layers import sample_walls
 from .lockin import SweepPoint, stepped_point
-from .modes import (MAC_NAMED, LayerResponse, ShapeMatch, StrainProfile, displacement_profile, harmonic_of,
-                    layer_response, match_shape, modal_coordinate, strain_profile)
+from .modes import (MAC_NAMED, LayerResponse, ShapeMatch, displacement_profile, harmonic_of, layer_response,
+                    match_shape, modal_coordinate)
 from .theory.column import mode_name
 from .peaks import ModeAssignment, Peak, find_resonances, name_by_ratio
 from .spectra import TransferFunction, chirp_displacement, layer_transfer_function
@@ -273,17 +275,6 @@ def mode_shape(scenario, results, discard: float = 0.0, threshold: float = MAC_N
     m = match_shape(lock.complex, x, height, impedance=servo_impedance(scenario, d.name),
                     density=bulk_density(scenario), frequency=d.frequency, threshold=threshold)
     return ModeShape(x, height, d.frequency, lock, m)
-
-
-def mode_profile(scenario, results, separation: float | None = None, discard: float = 0.0) -> StrainProfile:
-    """The strain amplitude and phase profile of a single-frequency run with many slabs."""
-    series = layer_series(results)
-    (d,) = [s for s in drive_stages(scenario, results) if s.frequency is not None][:1] or [None]
-    if d is None:
-        raise ValueError(f"{scenario.meta.name!r} has no sine drive stage")
-    bottom, top = sample_walls(scenario, series.axis)
-    periods = (d.stop - d.t0) * d.frequency - discard
-    return strain_profile(series, d.frequency, bottom.offset, top.offset, periods, d.t0, d.stop, separation)
 
 
 def stage_steps(results) -> int:
