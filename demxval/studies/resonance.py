@@ -16,8 +16,10 @@ What runs (``demxval report --suite resonance``; smaller variants below):
    - the drive: a stepped sine (one ``drive`` stage per frequency, :func:`sweep_scenes`), a
      broadband chirp and a ring-down (:func:`broadband_scene`), or one long sine for the mode
      profile (:func:`mode_scene`, many thin slabs).
-   Layers are the paper's pair (0.2 l_y and 0.4 l_y +- 0.2 mm: the text's "+- 2e-2 m" is a typo,
-   NOTES), sampled inside the engine (``kind = "layers"`` probe).
+   Two layers probes, sampled inside the engine (``kind = "layers"``): the paper's pair (0.2 l_y and
+   0.4 l_y +- 0.2 mm: the text's "+- 2e-2 m" is a typo, NOTES), whose local strain gives H1, and the
+   shape layers (:func:`shape_probe`: equal layers wall to wall), whose displacements give each peak's
+   operating shape and so its name; the packing's rattlers (:func:`rattler_indices`) are left out of both.
 3. The **one-packing** way to the sigma exponent: the lowest stress's packing re-servoed to each
    other stress in its damped equilibration, so the contact law is separated from packing-to-
    packing scatter.
