@@ -9,7 +9,6 @@ on the same packing counts only where each engine's peak is converged in dt.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -22,8 +21,10 @@ from ..metrics.peaks import curve_shift
 from ..metrics.resonance import (MODES, PREDICTION_WINDOW, _exponent_row, _local_strain, _stress, analyse,  # noqa: F401
                                  broadband_ratio, cost_table, harmonics, linearity_threshold, mode_table,
                                  paper_sweep_steps, prediction, scaling, shape_vs_comb, stepped_peaks)
+from ..metrics.verdict import Verdict, verdict
 from . import html, summary
 from .provenance import machine_info
+from .results_json import write_results
 from .tolerances import BROADBAND_STEPPED, LINEARITY_FREQUENCY, MODE_FIT, RESONANCE, RESONANCE_ENGINES, TIMESTEP_PEAK
 
 #: the band around a peak [relative] in which two curves are compared (curve_shift)
@@ -191,13 +192,16 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     (out / "report.html").write_text(html.page("demxval: resonance spectroscopy", sections, intro))
     payload = {"machine": machine_info(), "broadband_ratio": ratio, summary.KEY: first_rows.to_dict("records"),
                **{k: v.drop(columns=[c for c in ("response",) if c in v]).to_dict("records") for k, v in tables.items()}}
-    (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json))
+    write_results(out / "results.json", payload)
     _long(tables).to_csv(out / "results.csv", index=False, float_format="%.17g")
     return out / "report.html"
 
 
-#: the study's verdicts in the first screen's words (:data:`demxval.reports.summary.PASSING` / ``FAILING``)
-FIRST_SCREEN_VERDICT = {"converged": "pass", "not converged": "FAIL", "contains Hertz": "pass", "misses Hertz": "FAIL"}
+def judged(r: dict) -> Verdict:
+    """A table row's verdict word as the shared :class:`~demxval.metrics.verdict.Verdict` (its kind from the
+    one vocabulary, :data:`demxval.metrics.verdict.WORDS`: "converged", "contains Hertz" pass, "not
+    converged", "misses Hertz", "disagree" fail, the rest not judged), with the reason in words."""
+    return verdict(str(r.get("verdict", "")), _reason(r))
 
 
 def _reason(r: dict) -> str:
@@ -215,23 +219,24 @@ def _reason(r: dict) -> str:
 def first_screen_rows(t: dict) -> pd.DataFrame:
     """The first screen's rows (:mod:`demxval.reports.summary`): peaks at dt against dt/2, engines on the
     same packing, broadband against stepped sine, the sigma exponents, and the runs that did not end ok."""
-    verdict = lambda r: FIRST_SCREEN_VERDICT.get(str(r.get("verdict")), str(r.get("verdict")))  # noqa: E731
+    word = lambda r: judged(r).word  # noqa: E731
+    why = lambda r: judged(r).reason  # noqa: E731
     tag = lambda r: f"{r.get('tag', '')} {r.get('mode', '')}".strip()  # noqa: E731
     parts = []
     if not t["timestep_convergence"].empty:
         parts.append(summary.from_table(t["timestep_convergence"], tag, "peak at dt vs dt/2", "dt_vs_dt2", "tolerance",
-                                        verdict=verdict, reason=_reason))
+                                        verdict=word, reason=why))
     if not t["engine_agreement"].empty:
         parts.append(summary.from_table(t["engine_agreement"], tag, lambda r: f"peak vs {r['against']}",
-                                        "relative_difference", "tolerance", verdict=verdict, reason=_reason))
+                                        "relative_difference", "tolerance", verdict=word, reason=why))
     if not t["broadband_vs_stepped"].empty:
         parts.append(summary.from_table(t["broadband_vs_stepped"], lambda r: f"{r['mode']} ({r['stepped']})",
                                         "broadband vs stepped", "relative_difference", "tolerance",
-                                        verdict=verdict, reason=_reason))
+                                        verdict=word, reason=why))
     if not t["scaling"].empty:
         parts.append(summary.from_table(t["scaling"], "way", lambda r: f"{r['quantity']} exponent",
                                         lambda r: r.get("exponent", math.nan) - r.get("hertz", math.nan),
-                                        verdict=verdict, reason=_reason))
+                                        verdict=word, reason=why))
     if not t["shape_vs_comb"].empty:
         parts.append(summary.from_table(t["shape_vs_comb"], lambda r: f"{r['tag']} {r['frequency_Hz'] / 1e3:.3g} kHz",
                                         "shape vs comb", verdict="verdict",
@@ -331,16 +336,6 @@ def _own_bounds() -> list[dict]:
              "and dispersion move peaks by a few per cent: a cross-check"},
             {"name": "HARMONIC_WINDOW", "bound": HARMONIC_WINDOW, "applies to": "a peak at m x a stronger one",
              "why": "bins are ~1 % of the peaks at ci size; fits scatter by ~0.5 %"}]
-
-
-def _json(v):
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (np.floating,)):
-        return float(v)
-    if isinstance(v, complex):
-        return [v.real, v.imag]
-    return str(v)
 
 
 def _long(tables: dict) -> pd.DataFrame:

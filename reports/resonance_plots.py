@@ -10,13 +10,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..metrics.resonance import FREQUENCY_EXPONENT  # noqa: E402
+from ..metrics.resonance import FREQUENCY_EXPONENT, MODES  # noqa: E402
 from ..metrics.modes import column_shape  # noqa: E402
 from . import html  # noqa: E402
 from .plots import style  # noqa: E402
-
-MODE_MARKERS = {"lambda/4": "v", "3 lambda/4": "o", "5 lambda/4": "^"}
-
 
 def figures(a: dict, probed, tables: dict, first: str) -> dict:
     """Every figure the report has data for, as HTML ``<img>`` strings."""
@@ -126,12 +123,12 @@ def operating_shapes(a: dict) -> plt.Figure:
     broadband run at dt), turned onto the ideal column's displacement shape, over the ideal."""
     runs = {(tag, e): b for (role, tag, e), (_, b) in a["broadband"].items() if role == "broadband" and b.shapes is not None}
     tags = sorted({t for t, _ in runs}, key=lambda t: float(t.rstrip("kpa") or 0))
-    modes = [m for m in MODE_MARKERS if any(m in b.modes for b in runs.values())]
+    modes = [m for m in MODES if any(m in b.modes for b in runs.values())]
     fig, axes = plt.subplots(len(tags), len(modes), figsize=(3.4 * len(modes), 3.2 * len(tags)), squeeze=False,
                              sharey=True)
     for i, tag in enumerate(tags):
         for j, mode in enumerate(modes):
-            ax, n = axes[i][j], list(MODE_MARKERS).index(mode) + 1
+            ax, n = axes[i][j], list(MODES).index(mode) + 1
             _ideal(ax, n)
             for (t, engine), b in sorted(runs.items()):
                 named = b.modes.get(mode)
@@ -158,7 +155,7 @@ def mode_profiles(a: dict) -> plt.Figure:
         x = np.linspace(0, 1, 200)
         ax.plot(np.real(column_shape(n, x, 1.0)), x, "k" + ls, lw=1, alpha=0.5, label=f"ideal {(2 * n - 1)} lambda/4")
     for engine, ms in a["mode"].items():
-        n = list(MODE_MARKERS).index(ms.match.best) + 1
+        n = list(MODES).index(ms.match.best) + 1
         z = aligned(ms.lock.complex, column_shape(n, ms.x, ms.height))
         ax.plot(z, ms.x / ms.height, style(engine)["marker"], color=style(engine)["color"],
                 ms=4, label=f"{engine}: {ms.match.label()} (MAC {ms.match.best_mac:.2f})")

@@ -5,49 +5,66 @@ Reports print the tolerance and its reason beside each verdict; tests import the
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-
-@dataclass(frozen=True)
-class Tolerance:
-    """A relative tolerance, where it applies, and why it has that size."""
-
-    name: str
-    rel: float
-    applies: str
-    why: str
-    #: the verdict applies only at or below this timestep, as a fraction of the Hertz time
-    max_dt_fraction: float | None = None
-    #: ``rel`` is an absolute bound (same unit as the quantity) rather than a relative one
-    absolute: bool = False
-
-    def holds(self, difference: float) -> bool:
-        """Is a (relative, or if ``absolute`` plain) difference within the tolerance?"""
-        return abs(difference) <= self.rel
-
+# the type lives with the verdicts it sets (judging is metrics' work); re-exported for the reports and tests
+from ..metrics.verdict import Tolerance  # noqa: E402
 
 HERTZ_PEAKS = Tolerance(
     "hertz_closed_form", 1e-3,
     "max force, max overlap and contact duration of an elastic impact against closed-form Hertz, "
-    "at dt <= T_c/50",
+    "at any dt where an exact second-order engine is within it (coarser: 'too coarse' where the timestep "
+    "explains the miss, timestep_explains; else FAIL)",
     "Velocity Verlet (LIGGGHTS, LAMMPS) and leapfrog (YADE) are second-order: the error of these "
     "peak quantities falls as (dt/T_c)^2 and is ~1e-4 at 50 steps per contact; peaks are read "
     "between samples by a parabola through the three samples around the maximum (error "
     "O((dt/T_c)^2) as well). 1e-3 leaves room for the sampled contact start/end.",
-    max_dt_fraction=1 / 50,
 )
 
 RESTITUTION = Tolerance(
     "restitution", 5e-3,
     "measured restitution against the damped Hertz model's (the requested e when the tensile force is "
-    "allowed; above it when clamped), at dt <= T_c/40 and where an exact second-order engine is within it",
+    "allowed; above it when clamped), where an exact second-order engine is within it (coarser: as hertz_closed_form)",
     "The harness maps e to each engine's damping so that the damped Hertz equation gives e; "
     "the measured value differs by the integrator error (second order near e = 1, ~1e-4 at 40 steps; "
     "first order at low e, where a dt that misses this tolerance is reported too coarse, with the dt that "
     "does not) and by whether the damped force may turn attractive (a few 1e-4 at e = 0.95, +0.12 at "
     "e = 0.2: the clamped model is its own reference). 0.5 % is the precision at which a user would call "
     "two engines' dissipation the same.",
-    max_dt_fraction=1 / 40,
+)
+
+TIMESTEP_EXPLAINS = Tolerance(
+    "timestep_explains", 2.0,
+    "how far a miss against theory may go and still be read as the timestep's ('too coarse'), not the "
+    "engine's (FAIL): |miss| <= tolerance + this factor x the error an exact second-order engine makes at that "
+    "dt (the reference stepped by velocity Verlet, metrics.discrete.timestep_errors); or, where the report has "
+    "the engine's run at dt/2, if its Richardson limit m(dt/2) + (m(dt/2) - m(dt)) / (2^p - 1), p = 1 .. 2, "
+    "comes within the tolerance (refining would close the miss)",
+    "The stepped reference is what LIGGGHTS and LAMMPS give at any dt (tests/test_user_run.py: to the last "
+    "digits) and YADE on elastic contacts; a factor 2 leaves room for a second-order scheme with another error "
+    "constant (damping at the half step, leapfrog's velocities) without letting a miss of another size pass "
+    "as a timestep note: at T_c/6 an exact engine's F_max is +54 % on Chung & Ooi's e = 0.2 (explained), "
+    "pybullet's F_max +59 % on a T_c/2000 run is not. Where the run at dt/2 exists the engine's own "
+    "convergence tells: an engine whose limit misses the reference converges to another number (a FAIL at any "
+    "dt); orders 1 to 2 span the integrators here (second order, first at low e with damping).",
+)
+
+COARSE_TIMESTEP = Tolerance(
+    "coarse_timestep", 1 / 20,
+    "largest timestep, as a fraction of the scene's shortest Hertz contact time, that demxval validate accepts "
+    "without a warning (metrics.convergence.timestep_warnings)",
+    "The closed-form tolerances hold from T_c/50 (hertz_closed_form); at T_c/20 an exact second-order engine is "
+    "already off by 2e-3 in F_max on an elastic impact and by 6 % on a damped one (Chung & Ooi Test 3 at "
+    "e = 0.2), at T_c/6 by +54 % (metrics.discrete.timestep_errors). A coarser dt is a choice a user should "
+    "make knowingly: the report then reads 'too coarse' wherever the miss is the timestep's.",
+)
+
+COARSE_RAYLEIGH = Tolerance(
+    "coarse_timestep_rayleigh", 0.5,
+    "largest timestep, as a fraction of the Rayleigh time of the smallest particle, that demxval validate "
+    "accepts without a warning, for scenes whose contact time is not known (nothing approaches at t = 0)",
+    "The Hertz time is the scale where it is known (docs/stability.md: a T_R rule is too strict for stiff slow "
+    "contacts and too loose for soft fast ones); where it is not (packings), the packings measured there blow "
+    "up from 0.77 T_R and the library runs them at 0.25 T_R: half the Rayleigh time is the last step with a "
+    "margin to the first unstable one.",
 )
 
 CROSS_ENGINE = Tolerance(
@@ -56,6 +73,29 @@ CROSS_ENGINE = Tolerance(
     "The engines integrate the same Hertz equation with equivalent second-order schemes in double "
     "precision, so their trajectories agree to round-off (~1e-15) as long as they are read at full "
     "precision; 1e-6 absorbs output rounding and the order of floating-point sums.",
+)
+
+CROSS_ENGINE_TANGENTIAL = Tolerance(
+    "cross_engine_tangential", 2e-2,
+    "tangential restitution and rebound spin of the same oblique or spinning scene from two engines at the "
+    "same dt (relative)",
+    "The exact engines implement one simplified Mindlin law (k_t = 8 G* sqrt(R* delta), Coulomb cap), but each "
+    "carries the tangential spring its own way (incremental update, its rotation into the turning contact "
+    "plane, where the cap and the tangential damping act): model choices, not round-off, so no round-off "
+    "bound holds. While the contact slides throughout, the impulse is mu J_n whatever the spring and they "
+    "agree closely; in the stick regime the rebound is the spring's. 2 % is the precision rebound "
+    "measurements on glass beads reach (oblique_gross_sliding): engines further apart than that predict "
+    "rebounds an experiment tells apart, so they do not simulate the same contact.",
+)
+
+CROSS_ENGINE_ANGLE = Tolerance(
+    "cross_engine_rebound_angle", 2e-2,
+    "rebound angle of the centre's velocity from the normal, same scene, two engines, same dt (absolute, rad)",
+    "tan(theta') = e_t tan(theta) / e_n: a relative change x of e_t moves theta' by x sin(theta') cos(theta') "
+    "<= x / 2, so at the tangential tolerance (2 %) by at most 0.01 rad; 0.02 rad (1.1 deg) flags what e_t "
+    "already does and a rebound on the wrong side of the normal, not a sub-degree difference. Absolute: the "
+    "angle passes through zero between the stick and the sliding regimes.",
+    absolute=True,
 )
 
 OBLIQUE_SLIDING = Tolerance(
@@ -219,9 +259,22 @@ BROADBAND_STEPPED = Tolerance(
 #: would not move, by more than what the report calls a miss against theory, were dt halved. The force
 #: history is judged by its peak (max_normal_force).
 CONVERGED_IN_DT = {"contact_duration": HERTZ_PEAKS, "max_overlap": HERTZ_PEAKS, "max_normal_force": HERTZ_PEAKS,
-                   "normal_restitution": RESTITUTION, "force history (max over steps)": HERTZ_PEAKS}
+                   "normal_restitution": RESTITUTION, "force history (max over steps)": HERTZ_PEAKS,
+                   "overlap history (max over steps)": HERTZ_PEAKS, "tangential_restitution": OBLIQUE_SLIDING,
+                   "rebound_angular_velocity": OBLIQUE_SLIDING, "rebound_angular_velocity_1": OBLIQUE_SLIDING,
+                   "rebound_angle": OBLIQUE_SLIDING}
 
-ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, OBLIQUE_SLIDING)
+#: the tolerance of each quantity two engines are compared on (same scene, same dt): every quantity a pair
+#: scene measures. The normal ones and the histories to round-off (the same Hertz equation, the same
+#: scheme); the tangential ones to what separates two contact models (the engines' Mindlin springs differ)
+AGREEMENT = {"contact_duration": CROSS_ENGINE, "max_overlap": CROSS_ENGINE, "max_normal_force": CROSS_ENGINE,
+             "normal_restitution": CROSS_ENGINE, "force history (max over steps)": CROSS_ENGINE,
+             "overlap history (max over steps)": CROSS_ENGINE, "tangential_restitution": CROSS_ENGINE_TANGENTIAL,
+             "rebound_angular_velocity": CROSS_ENGINE_TANGENTIAL, "rebound_angular_velocity_1": CROSS_ENGINE_TANGENTIAL,
+             "rebound_angle": CROSS_ENGINE_ANGLE}
+
+ALL = (HERTZ_PEAKS, RESTITUTION, CROSS_ENGINE, CROSS_ENGINE_TANGENTIAL, CROSS_ENGINE_ANGLE, OBLIQUE_SLIDING,
+       TIMESTEP_EXPLAINS, COARSE_TIMESTEP, COARSE_RAYLEIGH)
 PACKINGS = (WALL_STRESS, PACKING_FRACTION_ENGINES, MODULI_ENGINES)
 MODE_FIT = Tolerance(
     "mode_fit_r2", 0.5,
@@ -234,71 +287,13 @@ MODE_FIT = Tolerance(
     "instead of naming the mode.",
 )
 RESONANCE = (TIMESTEP_PEAK, LINEARITY_FREQUENCY, RESONANCE_ENGINES, BROADBAND_STEPPED, MODE_FIT)
-REGRESS = (REGRESS_BIT, REGRESS_DETERMINISTIC, *REGRESS_ENSEMBLE.values(), REGRESS_COORDINATION, HERTZ_PEAKS,
-           RESTITUTION, WALL_STRESS, PACKING_FRACTION_ENGINES)
 
 
 # ---------------------------------------------------------------------------- health of a run
-HEALTH_ENERGY_GROWTH = Tolerance(
-    "health_energy_growth", 0.25,
-    "total energy (translational + rotational kinetic + Hertz elastic + gravity) at the end of a run "
-    "without energy input (no damping, drag or moving walls) above its start, relative: above this the "
-    "run blew up",
-    "Velocity Verlet and YADE's leapfrog are symplectic: on a contact they resolve they change the energy "
-    "by a phase error that does not grow. Measured on elastic pairs (LIGGGHTS; YADE gives the same bits), "
-    "25 timesteps from 5 down to 1.3 steps per contact on four members (glass at 0.2 m/s, at 0.1 % and 5 % "
-    "peak overlap, E = 1e12 Pa): between -10 % and +14 % from 5 down to 2.5 steps per contact; below, the "
-    "step carries the beads into the stiffening Hertz contact and the energy is multiplied (x1.6-2 from "
-    "2.0-2.4 steps per contact, x5-70 below 1.6; the linear limit at the peak stiffness is 2 steps). 25 % "
-    "is above every resolved contact's phase error and below that growth.",
-)
-
-HEALTH_OVERLAP = Tolerance(
-    "health_overlap", 0.5,
-    "largest overlap over a run, relative to the smaller radius of the contact (a wall contact: the "
-    "particle's): above this the run blew up",
-    "A Hertz contact of overlap delta has a contact radius sqrt(R* delta): at delta = R/2 it is ~R/2 to "
-    "0.7 R, the spheres are no longer spheres and a further step carries one through the other (the "
-    "unstable YADE pair at 10 T_R reached 56 % of R in one step, then passed through). The softest "
-    "family member (E = 1e5 Pa at 0.2 m/s) peaks at 12 %: a warning, not a blow-up.",
-)
-
-HERTZ_SMALL_STRAIN = Tolerance(
-    "hertz_small_strain", 0.02,
-    "largest overlap relative to the smaller radius above which the run is flagged (a warning): Hertz's "
-    "small-strain assumption no longer holds",
-    "Hertz's theory assumes a contact radius a = sqrt(R* delta) small against R (half-space "
-    "approximation, linear elasticity): at delta = 2 % of R, a/R is 0.1-0.14, where the force of finite "
-    "spheres departs from Hertz by a few per cent (experiments and FEM on elastic spheres); beyond it the "
-    "numbers are those of the model, not of the material.",
-)
-
-NOT_AT_REST = Tolerance(
-    "not_at_rest", 1.0,
-    "kinetic energy of all beads (translation and rotation) over the elastic energy of the contacts at the "
-    "end of a compress or relax stage: above this the packing is flagged 'not at rest'",
-    "Measured at the end of 48 glass smoke packings at 55 kPa (LIGGGHTS, LAMMPS, YADE; seeds 1-3, 0.125-0.5 "
-    "T_R): translation 0.002-0.003 of the elastic energy, rotation up to 0.33 (a few free-spinning rattlers: "
-    "no rolling resistance in these scenes). A packing holding more motion than deformation is not at rest, "
-    "whichever beads carry it: the E = 1e12 Pa smoke packing, stopped by the glass-tuned rule (an absolute "
-    "mean speed, while the elastic energy falls as E^(-2/3)), ends at 6.7 on LIGGGHTS (one spinning rattler; "
-    "0.07 on LAMMPS).",
-)
-
-NETWORK_AT_REST = Tolerance(
-    "network_at_rest", 1e-3,
-    "translational kinetic energy of the load-bearing beads (rattlers removed) over the elastic energy at "
-    "the end of a compress or relax stage: above this the packing is flagged 'not at rest'",
-    "The library's stop rule is tuned so that the load-bearing beads' translational energy falls to 2-7e-5 of "
-    "the elastic energy at every stress (docs/protocols.md); measured at the end of the 48 glass packings above: "
-    "1e-4-2e-4; of the E = 1e12 Pa packing: 3-5e-5. 1e-3 is five times the largest: the network itself moving.",
-)
-
-#: the bounds of the health checks, by the names metrics.health takes them
-HEALTH_BOUNDS = {"energy_growth": HEALTH_ENERGY_GROWTH.rel, "overlap": HEALTH_OVERLAP.rel,
-                 "small_strain": HERTZ_SMALL_STRAIN.rel, "at_rest": NOT_AT_REST.rel,
-                 "network_at_rest": NETWORK_AT_REST.rel}
-HEALTH = (HEALTH_ENERGY_GROWTH, HEALTH_OVERLAP, HERTZ_SMALL_STRAIN, NOT_AT_REST, NETWORK_AT_REST)
+# stated in metrics.health (the execution layer judges every run by them, and knows no report); listed here
+# with every other tolerance
+from ..metrics.health import (HEALTH, HEALTH_BOUNDS, HEALTH_ENERGY_GROWTH, HEALTH_OVERLAP,  # noqa: E402,F401
+                              HERTZ_SMALL_STRAIN, NETWORK_AT_REST, NOT_AT_REST)
 
 # ----------------------------------------------------------------------------- invariance checks
 TRANSLATED_CONTACT = Tolerance(
