@@ -77,11 +77,8 @@ ALLOWED = {
 
 #: cycles another branch removes, to be dropped when it lands (sorted module names of the cycle);
 #: :func:`test_known_exceptions_still_exist` fails once one is gone, so none outlives its fix
-KNOWN_CYCLES: set[tuple[str, ...]] = {
-    # the resonance helper's branch (issue 17: the resonance study hands its report one typed result)
-    ("demxval.reports.resonance", "demxval.reports.resonance_plots", "demxval.studies.resonance"),
-}
-#: imports against the layers another branch removes (the resonance helper's, as above)
+KNOWN_CYCLES: set[tuple[str, ...]] = set()
+#: imports against the layers another branch removes
 KNOWN_AGAINST: set[str] = {
     # branch `layout`: the reports read what the adapters declare (plot_style; which engines' contact law
     # is exact, and the reference engine, for the yardstick of a comparison) from the registry; to go
@@ -90,9 +87,6 @@ KNOWN_AGAINST: set[str] = {
     "demxval.reports.pairs (reports) -> demxval.adapters (adapters)",
     "demxval.reports.plots (reports) -> demxval.adapters (adapters)",
     "demxval.reports.plots (reports) -> demxval.adapters.base (adapters)",
-    "demxval.reports.resonance (reports) -> demxval.studies.packings (studies)",
-    "demxval.reports.resonance (reports) -> demxval.studies.resonance (studies)",
-    "demxval.reports.resonance_plots (reports) -> demxval.studies.packings (studies)",
 }
 
 
