@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from .. import derived
+from ..adapters import by_preference, supporting
 from ..status import Status
 from ..metrics.base import relative_error
 from ..metrics.contact import reference_scene, timestep_series
@@ -39,9 +40,20 @@ AGREEMENT_METRICS = ("contact_duration", "max_overlap", "max_normal_force", "nor
 SHORT = {"tangential_restitution": "e_t", "normal_restitution": "e_n", "rebound_angle": "theta'",
          "rebound_angular_velocity": "omega'", "rebound_angular_velocity_1": "omega'_1", "contact_duration": "t_c",
          "max_overlap": "delta_max", "max_normal_force": "F_max"}
-#: the engine others are compared with, the first of these that ran the scene: the study's own engine,
-#: then the other exact ones (an engine that approximates the contact law is never the yardstick if another ran)
-REFERENCE_ENGINES = ("liggghts", "lammps", "yade")
+
+
+def reference_engines(engines) -> list[str]:
+    """The engines of ``engines`` others may be compared with, best first: those whose Hertz-Mindlin
+    contact is exact, the study's own engine first (:data:`demxval.adapters.PREFERENCE`); an engine
+    that approximates the contact law is never the yardstick if another ran."""
+    return by_preference(supporting("hertz_mindlin", engines, exact=True))
+
+
+def reference_order(engines) -> list[str]:
+    """``engines`` with the :func:`reference_engines` first, best first, the others after in their order."""
+    engines = list(engines)
+    yardsticks = reference_engines(engines)
+    return yardsticks + [e for e in engines if e not in yardsticks]
 
 
 def _steps_per_contact(o) -> float:
@@ -240,7 +252,7 @@ def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
         if len(engines) < 2:
             continue
         where = (g["scenario"].iloc[0], g["dt"].iloc[0], g["series"].iloc[0])
-        ref_engine = next((e for e in REFERENCE_ENGINES if e in engines), engines[0])
+        ref_engine = next(iter(reference_engines(engines)), engines[0])
         by_metric = {m: dict(zip(sub["engine"], sub["value"])) for m, sub in g.groupby("metric")}
         for metric in AGREEMENT_METRICS:
             vals = by_metric.get(metric, {})
@@ -412,7 +424,7 @@ def _force_plots(outcomes, runs, curves, refs) -> str:
         ref = refs.get(first.content_hash())
         theory = ({"t": ref.history.t, "delta": ref.history.delta, "force": ref.history.force} if ref is not None
                   else {"t": np.array([0.0, 1e-30]), "delta": np.full(2, np.nan), "force": np.full(2, np.nan)})
-        order = sorted(finest, key=lambda e: (REFERENCE_ENGINES + (e,)).index(e))
+        order = reference_order(finest)
         out.append(html.figure(plots.force_histories(first.meta.name, {e: curves[finest[e]] for e in order}, theory)))
     return "".join(out) or "<p>No engine produced a force history.</p>"
 
@@ -544,7 +556,7 @@ def unreferenced_disagreements(metrics: pd.DataFrame, agree: pd.DataFrame) -> pd
         if not unref.get((scene, quantity), False):
             continue
         vals = base[(base["scenario"] == scene) & (base["metric"] == quantity)]
-        order = sorted(vals["engine"], key=lambda e: (REFERENCE_ENGINES + (e,)).index(e))
+        order = reference_order(vals["engine"])
         by = dict(zip(vals["engine"], vals["value"].astype(float)))
         ref = by[g["against"].iloc[0]]
         far = max(by.values(), key=lambda v: abs(v - ref))

@@ -77,13 +77,17 @@ ALLOWED = {
 
 #: cycles another branch removes, to be dropped when it lands (sorted module names of the cycle);
 #: :func:`test_known_exceptions_still_exist` fails once one is gone, so none outlives its fix
-KNOWN_CYCLES: set[tuple[str, ...]] = {
-    # branch `layout` (one folder per engine, shared text helpers in adapters/text.py) breaks this one
-    ("demxval.adapters.lammps_family", "demxval.adapters.layers", "demxval.adapters.mapping",
-     "demxval.adapters.staged"),
-}
+KNOWN_CYCLES: set[tuple[str, ...]] = set()
 #: imports against the layers another branch removes
-KNOWN_AGAINST: set[str] = set()
+KNOWN_AGAINST: set[str] = {
+    # branch `layout`: the reports read what the adapters declare (plot_style; which engines' contact law
+    # is exact, and the reference engine, for the yardstick of a comparison) from the registry; to go
+    # when a study hands its report these engine facts with its result (issue 17 item 2)
+    "demxval.reports.packings (reports) -> demxval.adapters (adapters)",
+    "demxval.reports.pairs (reports) -> demxval.adapters (adapters)",
+    "demxval.reports.plots (reports) -> demxval.adapters (adapters)",
+    "demxval.reports.plots (reports) -> demxval.adapters.base (adapters)",
+}
 
 
 def modules(root: Path = ROOT) -> dict[str, Path]:
