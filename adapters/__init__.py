@@ -12,6 +12,7 @@ REGISTRY = {
     "yade": "demxval.adapters.yade:YadeAdapter",
     "lammps": "demxval.adapters.lammps:LammpsAdapter",
     "pybullet": "demxval.adapters.pybullet:PybulletAdapter",
+    "kratos": "demxval.adapters.kratos:KratosAdapter",
 }
 ENGINES = tuple(REGISTRY)
 

@@ -1,0 +1,122 @@
+"""The Kratos adapter class: capabilities, limits, discovery, translation and reading."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import tempfile
+from importlib import resources
+from pathlib import Path
+
+from ...cost import EngineCost
+from ...scenarios import Scenario
+from .. import staged
+from ..base import EXACT, Adapter, AdapterError, Job, Support
+from ..results import Results
+from . import inputs, reader
+
+#: Kratos' own virtual environment (scripts/setup.sh creates it), kept out of the harness's interpreter
+DEFAULT_PYTHON = "/opt/demxval-kratos/bin/python"
+VERSION_MARK = "DEMXVAL-KRATOS-VERSION"
+#: imports the DEM application and prints both distributions' versions after a marker
+PROBE_CODE = (
+    "import importlib.metadata as m\n"
+    "import KratosMultiphysics, KratosMultiphysics.DEMApplication\n"
+    f"print({VERSION_MARK!r}, m.version('KratosMultiphysics'), m.version('KratosDEMApplication'))\n"
+)
+VARIANTS = {
+    "native_damping": "Kratos' own COEFFICIENT_OF_RESTITUTION, which 10.4.4 turns into DAMPING_GAMMA with the fit of "
+                      "Thornton et al. (2013) for a clamped dashpot (gamma 0.015632 at e = 0.9501, 5 % more damping "
+                      "than the harness's 0.014872): the pair at e = 0.95 rebounds at 0.948",
+}
+NOT_YET = "not implemented in demxval's Kratos adapter yet"
+
+CAPABILITIES = {
+    "sphere": EXACT,
+    "hertz_mindlin": Support(
+        "approximated", "DEM_D_Hertz_viscous_Coulomb: k_n = 2 Y* sqrt(R* d), k_t = 8 G* sqrt(R* d), Coulomb on the "
+                        "total tangential force; while the overlap decreases it rescales the stored tangential force by "
+                        "sqrt(d/d_prev) (LIGGGHTS keeps it): head-on impacts are untouched, oblique ones may differ"),
+    "wall.plane": Support("exact", "two rigid RigidFace3D3N triangles 100x the domain wide; face contact R* = R, "
+                                   "as LIGGGHTS"),
+    "wall.rigid": Support("exact", "a face of the stand-in material of mapping.rigid_wall_stand_in (compliance below "
+                                   "half an ulp of the particle's)"),
+    "damping.tensile_clamped": Support("exact", "DAMPING_GAMMA = sqrt(5/6) beta(e) written by the driver; Kratos "
+                                                "clamps the damped normal force at 0"),
+    "damping.tensile_allowed": Support(
+        "approximated", "Kratos always clamps the damped normal force at zero: the pair at e = 0.9501 rebounds at "
+                        "0.95061 (dt = T_c/50) instead of 0.95010"),
+    "gravity": Support("exact", "GravityX/Y/Z; the leapfrog starts from v(-1/2) = v(0) - g dt / 2"),
+    "polydisperse": EXACT,
+    "initial_spin": EXACT,
+    "probe.walls": Support("exact", "CONTACT_FORCES summed over each wall's face nodes"),
+    "rolling.constant_directional_torque": Support(
+        "unsupported", f"{NOT_YET}: Kratos' DEMRollingFrictionModelConstantTorque is the candidate, not yet "
+                       "checked against LIGGGHTS' cdt"),
+    "drag": Support("unsupported", f"{NOT_YET} (no global viscous drag mapped)"),
+    "periodic": Support("unsupported", f"{NOT_YET}: Kratos' PeriodicDomainOption makes the bounding box periodic on "
+                                       "all three axes at once, not per axis"),
+    "stages": Support("unsupported", f"{NOT_YET}: Kratos has no 3D wall servo; the plan is a Python controller in the "
+                                     "driver every N steps (to be declared approximated with its period)"),
+    "probe.layers": Support("unsupported", NOT_YET),
+}
+
+
+def driver_text() -> str:
+    """The fixed driver script, as shipped in the package."""
+    return (resources.files("demxval.adapters.kratos") / inputs.DRIVER).read_text()
+
+
+class KratosAdapter(Adapter):
+    """Kratos Multiphysics' DEMApplication 10.4.4, run by a fixed driver in its own virtual environment.
+
+    The harness's translation writes DAMPING_GAMMA = sqrt(5/6) beta(e) over Kratos' own fit, which
+    reproduces LIGGGHTS' damping coefficient; the ``native_damping`` variant keeps Kratos' fit.
+    """
+
+    name = "kratos"
+    capabilities = CAPABILITIES
+    env_var = "DEMXVAL_KRATOS_PYTHON"
+    install_hint = ("bash scripts/setup.sh (pip install kratosmultiphysics==10.4.4 kratosdemapplication==10.4.4 "
+                    "into its own venv)")
+    adapter_version = "1"
+    variants = VARIANTS
+    #: Kratos' DEM loops are OpenMP-parallel (OMP_NUM_THREADS; one thread per core given)
+    parallelism = "openmp"
+    #: measured on the 2-core build machine (see docs/capabilities.md and the report of issue 21)
+    cost = EngineCost(0.9, 2.0e4, "measured 2026-12-24: pair runs (startup) and pair loops (rate, 2 beads)")
+    plot_style = dict(color="tab:purple", marker="v")
+
+    def default_argv(self) -> list[str]:
+        """The interpreter of Kratos' own virtual environment."""
+        return [DEFAULT_PYTHON]
+
+    def probe_version(self, argv: tuple[str, ...]) -> str:
+        """Import KratosMultiphysics.DEMApplication (in an empty folder) and return its version."""
+        with tempfile.TemporaryDirectory(prefix="demxval-kratos-probe-") as tmp:
+            proc = subprocess.run([*argv, "-c", PROBE_CODE], cwd=tmp, capture_output=True, text=True, timeout=120,
+                                  stdin=subprocess.DEVNULL, env={**os.environ, "OMP_NUM_THREADS": "1"})
+        for line in proc.stdout.splitlines():
+            if line.startswith(VERSION_MARK):
+                core, dem = line[len(VERSION_MARK):].split()
+                return dem if core == dem else f"{dem} (KratosMultiphysics {core})"
+        err = " | ".join(proc.stderr.strip().splitlines()[-3:])
+        raise AdapterError(f"`import KratosMultiphysics.DEMApplication` failed under {argv[0]} "
+                           f"(exit {proc.returncode}): {err}")
+
+    def write_inputs(self, scenario: Scenario, variant: str | None = None) -> Job:
+        """The driver, its settings and Kratos' own files (pure: writes nothing); see :data:`VARIANTS`."""
+        if variant is not None and variant not in self.variants:
+            raise ValueError(f"kratos has no variant {variant!r}; it has: {sorted(self.variants)}")
+        files, settings = inputs.job_files(scenario, driver_text(),
+                                           "native" if variant == "native_damping" else "mapped")
+        return Job(self.name, files, ("{engine}", inputs.DRIVER, "scenario.json", "settings.json"),
+                   outputs=tuple(settings["output"].values()), env={"OMP_NUM_THREADS": "1"})
+
+    def log_events(self, scenario: Scenario, workdir: Path) -> list:
+        """The driver's watchdog verdict (a blow-up, or an overrun budget) from its done file."""
+        return staged.runner_events(Path(workdir) / inputs.OUTPUTS["done"], self.name)
+
+    def read_results(self, scenario: Scenario, workdir: Path) -> Results:
+        """Canonical tables from the driver's CSV files (:func:`reader.read_results`)."""
+        return reader.read_results(scenario, workdir, self.name)

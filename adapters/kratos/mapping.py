@@ -1,0 +1,100 @@
+"""Kratos DEMApplication 10.4.4: every mapping from our parameters to the engine's, one function each.
+
+Read from Kratos' sources (custom_constitutive/DEM_D_Hertz_viscous_Coulomb_CL.cpp, sphere_strategy.py)
+and checked against the engine (tests/test_kratos.py). ``DEM_D_Hertz_viscous_Coulomb`` uses
+``k_n = 2 Y* sqrt(R* delta)`` (the tangent stiffness S_n), ``F_n = 2/3 k_n delta`` (Hertz),
+``k_t = 4 G* k_n / Y* = 8 G* sqrt(R* delta)`` (Mindlin's S_t), the same Y* and G* as
+:mod:`demxval.scenarios.physics`, R* = R1 R2 / (R1 + R2) between spheres and R* = R against a rigid
+face; viscous forces ``c = 2 gamma sqrt(m* k)`` normal and tangential, ``gamma`` the contact
+properties' ``DAMPING_GAMMA``; the damped normal force is clamped at zero (never attractive).
+"""
+
+from __future__ import annotations
+
+import math
+
+from ...scenarios import physics
+
+#: Kratos' plane is two rigid triangles this many times the domain's largest extent wide, so that
+#: every sphere-plane contact is a face contact (never one with an edge or a vertex)
+PLANE_MARGIN = 100.0
+
+
+def kratos_damping_gamma(e: float | None) -> float:
+    """``DAMPING_GAMMA`` of a contact reproducing LIGGGHTS' (the harness's) viscous damping.
+
+    ``gamma = sqrt(5/6) beta(e)``, beta from :func:`physics.beta_from_restitution`; 0 without damping.
+
+    Derivation: Kratos applies ``c_n = 2 gamma sqrt(m* k_n)`` with ``k_n = S_n = 2 Y* sqrt(R* delta)``;
+    LIGGGHTS (and the paper) ``gamma_n = 2 sqrt(5/6) beta sqrt(S_n m*)``: equal at every overlap iff
+    ``gamma = sqrt(5/6) beta``, and likewise tangentially (``k_t = S_t``). At e = 0.9501 this is
+    0.014872. Kratos' own input ``COEFFICIENT_OF_RESTITUTION`` is turned into gamma by the fit of
+    Thornton et al. (2013) for a clamped dashpot (``GammaForHertzThornton``: 0.015632 at e = 0.9501,
+    5 % more damping), which the ``native_damping`` variant uses; the driver writes this value over it.
+    """
+    if e is None:
+        return 0.0
+    return math.sqrt(5.0 / 6.0) * physics.beta_from_restitution(e)
+
+
+def kratos_native_restitution(e: float | None) -> float:
+    """``COEFFICIENT_OF_RESTITUTION`` for Kratos' own damping input: e itself (1.0 without damping).
+
+    Kratos' fit gives gamma = 0 at e = 1 exactly, so an undamped scene is elastic in both translations.
+    """
+    if e is None:
+        return 1.0
+    physics.beta_from_restitution(e)  # validates 0 <= e <= 1
+    return float(e)
+
+
+def kratos_friction(mu: float) -> float:
+    """``STATIC_FRICTION`` = ``DYNAMIC_FRICTION`` of the contact properties: mu itself.
+
+    Kratos limits ``|F_t| <= mu_eq F_n``; with static and dynamic coefficients equal, its
+    velocity-dependent decay (``FRICTION_DECAY``) has nothing to interpolate between, so the limit
+    is Coulomb's with the scene's mu.
+    """
+    if mu < 0:
+        raise ValueError(f"friction coefficient must be >= 0, got {mu!r}")
+    return float(mu)
+
+
+def kratos_plane_triangles(axis: int, offset: float, lo, hi) -> list[list[list[float]]]:
+    """Two triangles (vertex coordinates) covering the plane ``x[axis] = offset``.
+
+    They span :data:`PLANE_MARGIN` times the domain's largest extent around its centre, so a
+    sphere inside the domain only ever touches a face (a Kratos rigid face contact has R* = R
+    there). The normal's sign does not matter to Kratos' face contact (it is two-sided).
+    """
+    if axis not in (0, 1, 2):
+        raise ValueError(f"axis must be 0, 1 or 2, got {axis!r}")
+    half = PLANE_MARGIN * max(h - l for l, h in zip(lo, hi))
+    centre = [0.5 * (l + h) for l, h in zip(lo, hi)]
+    u, w = [k for k in range(3) if k != axis]
+
+    def corner(su: float, sw: float) -> list[float]:
+        p = [0.0, 0.0, 0.0]
+        p[axis], p[u], p[w] = float(offset), centre[u] + su * half, centre[w] + sw * half
+        return p
+
+    a, b, c, d = corner(-1, -1), corner(1, -1), corner(1, 1), corner(-1, 1)
+    return [[a, b, c], [a, c, d]]
+
+
+def kratos_initial_half_step_velocity(v0: float, a0: float, dt: float) -> float:
+    """The velocity Kratos starts from, ``v(-1/2) = v(0) - a(0) dt / 2``.
+
+    Kratos' ``Symplectic_Euler`` scheme updates ``v += a(x_n) dt`` then ``x += v dt``: a leapfrog whose
+    stored velocity after step n is v(n - 1/2). Started from v(-1/2) it follows velocity Verlet's
+    (LIGGGHTS') trajectory exactly; a(0) is the body-force acceleration at t = 0 (gravity).
+    """
+    return v0 - 0.5 * a0 * dt
+
+
+def kratos_full_step_velocity(v_half, force, mass, dt):
+    """Full-step ``v(n) = v(n - 1/2) + F(n) dt / (2 m)`` from Kratos' stored leapfrog velocity.
+
+    Works on floats and numpy arrays alike (also for w(n) with torque and moment of inertia).
+    """
+    return v_half + 0.5 * dt * force / mass

@@ -1,0 +1,118 @@
+"""Kratos driver output -> canonical :class:`Results` tables (full-step velocities, SI)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ...scenarios import Scenario
+from .. import staged
+from ..base import ReadError
+from ..results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
+from . import mapping
+from .inputs import OUTPUTS
+
+PARTICLE_RAW = ["step", "id", "x", "y", "z", "vx_half", "vy_half", "vz_half", "wx_half", "wy_half", "wz_half",
+                "fx", "fy", "fz", "tx", "ty", "tz"]
+VELOCITY_STAGGERING = (
+    "full step: v(n) = v(n-1/2) + F(n) dt / (2 m), w(n) = w(n-1/2) + T(n) dt / (2 I), rebuilt from Kratos' "
+    "Symplectic Euler (leapfrog) velocities (raw v(n-1/2), w(n-1/2) in kratos_particles.csv)"
+)
+
+
+def read_done(sc: Scenario, workdir: Path) -> dict:
+    """The driver's done file, checked against the scene (steps, dt)."""
+    path = workdir / OUTPUTS["done"]
+    try:
+        done = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ReadError(f"{path} missing: the Kratos run did not complete") from None
+    except json.JSONDecodeError as exc:
+        raise ReadError(f"{path} is not JSON: {exc}") from None
+    if done.get("steps") != sc.n_steps:
+        raise ReadError(f"{path}: {done.get('steps')!r} steps run, the scene needs {sc.n_steps}")
+    if done.get("dt") != sc.dt:
+        raise ReadError(f"{path}: Kratos ran at dt = {done.get('dt')!r} s, the scene has {sc.dt!r} s")
+    return done
+
+
+def recorded_steps(sc: Scenario, kind: str, fields=None) -> dict[str, np.ndarray]:
+    """Field -> the steps some probe of ``kind`` records it at."""
+    steps = np.arange(sc.n_steps + 1)
+    out: dict[str, np.ndarray] = {}
+    for p in sc.probes:
+        if p.kind == kind:
+            for f in (p.fields if fields is None else fields):
+                hit = steps[steps % p.every == 0]
+                out[f] = np.union1d(out.get(f, hit), hit)
+    return out
+
+
+def check_rows(df: pd.DataFrame, path: Path, steps: np.ndarray, n: int, key: str) -> None:
+    """Every recorded step has exactly one row per particle (or wall): else the run was truncated."""
+    ok = len(df) == len(steps) * n and np.array_equal(np.unique(df["step"]), steps)
+    ok = ok and not df.duplicated(["step", key]).any() and np.array_equal(np.sort(df[key].unique()), np.arange(n))
+    if not ok:
+        raise ReadError(f"{path}: rows do not cover steps {steps[:3]}... x {n} {key}s (truncated run?)")
+
+
+def particles(sc: Scenario, raw: pd.DataFrame) -> pd.DataFrame:
+    """Canonical particle table: time, full-step velocities, the probed fields."""
+    ids = raw["id"].to_numpy(int)
+    mass = np.array([sc.particle_mass(i) for i in range(len(sc.particles))])[ids]
+    inertia = 0.4 * mass * sc.radii()[ids] ** 2  # solid sphere, as SphericParticle3D
+    df = raw[["step", "id", "x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz"]].copy()
+    df.insert(1, "time", raw["step"].to_numpy() * sc.dt)
+    for k in "xyz":
+        df[f"v{k}"] = mapping.kratos_full_step_velocity(raw[f"v{k}_half"].to_numpy(), raw[f"f{k}"].to_numpy(), mass, sc.dt)
+        df[f"w{k}"] = mapping.kratos_full_step_velocity(raw[f"w{k}_half"].to_numpy(), raw[f"t{k}"].to_numpy(),
+                                                        inertia, sc.dt)
+    recorded = recorded_steps(sc, "particles")
+    df = df.drop(columns=[c for f, cols in FIELD_COLUMNS.items() if f not in recorded for c in cols])
+    return df[[c for c in PARTICLE_COLUMNS if c in df.columns]].sort_values(["step", "id"]).reset_index(drop=True)
+
+
+def walls(sc: Scenario, workdir: Path) -> pd.DataFrame:
+    """Wall forces (the particles' push on each wall, summed over its faces' nodes)."""
+    path = workdir / OUTPUTS["walls"]
+    raw = staged.read_csv(path, ["step", "wall", "fx", "fy", "fz"], engine="kratos")
+    check_rows(raw, path, recorded_steps(sc, "walls", ("force",))["force"], len(sc.walls), "wall")
+    names = np.array([w.name for w in sc.walls])
+    df = pd.DataFrame({"step": raw["step"], "time": raw["step"] * sc.dt, "wall": names[raw["wall"].to_numpy(int)],
+                       "position": 0.0, "fx": raw["fx"], "fy": raw["fy"], "fz": raw["fz"]})
+    return df[list(WALL_COLUMNS)].sort_values(["step", "wall"]).reset_index(drop=True)
+
+
+def engine_parameters(workdir: Path) -> dict:
+    """The mapped parameters the run used, from its settings and materials files."""
+    out = {}
+    try:
+        s = json.loads((workdir / "settings.json").read_text())
+        out["damping_gamma"] = s.get("damping_gamma", "Kratos' fit of COEFFICIENT_OF_RESTITUTION")
+        rel = json.loads((workdir / "MaterialsDEM.json").read_text())["material_relations"][0]["Variables"]
+        out.update({k: rel[k] for k in ("COEFFICIENT_OF_RESTITUTION", "STATIC_FRICTION", "DYNAMIC_FRICTION")})
+    except (FileNotFoundError, json.JSONDecodeError, KeyError, IndexError):
+        pass
+    return out
+
+
+def read_results(sc: Scenario, workdir: Path, engine: str = "kratos") -> Results:
+    """Canonical tables from the driver's CSV files; :class:`ReadError` if missing or garbled."""
+    workdir = Path(workdir)
+    done = read_done(sc, workdir)
+    path = workdir / OUTPUTS["particles"]
+    raw = staged.read_csv(path, PARTICLE_RAW, engine=engine)
+    rec = recorded_steps(sc, "particles")
+    if rec:
+        check_rows(raw, path, np.unique(np.concatenate(list(rec.values()))), len(sc.particles), "id")
+    meta = {"version": done.get("dem_version", ""), "dt": float(sc.dt), "n_steps": done["steps"],
+            "wall_time": done.get("wall_time_s"), "cpu_time": done.get("cpu_time_s"),
+            "loop_time": done.get("wall_time_s"), "velocity_staggering": VELOCITY_STAGGERING,
+            "engine_parameters": engine_parameters(workdir)}
+    table = particles(sc, raw)
+    if any(p.kind == "walls" for p in sc.probes):
+        return Results(engine, table, walls(sc, workdir), meta=meta)
+    return Results(engine, table, meta=meta)
