@@ -58,6 +58,11 @@ def pybullet():
     return require_engine("pybullet")
 
 
+@pytest.fixture
+def kratos():
+    return require_engine("kratos")
+
+
 def pytest_report_header(config):
     lines = ["demxval engines:"]
     for name in ENGINES:

@@ -142,10 +142,10 @@ def test_the_sampler_sees_the_listeners_of_an_unconfigured_openmpi_start(lammps,
 
 
 # ----------------------------------------------------------------------------- each engine
-@pytest.mark.parametrize("engine", ["liggghts", "lammps", "yade"])
+@pytest.mark.parametrize("engine", ["liggghts", "lammps", "yade", "kratos"])
 def test_no_engine_run_or_version_probe_listens_outside_loopback(engine, request, tag, tmp_path):
     request.getfixturevalue(engine)  # skip (or fail under CI) if missing
-    fraction = 1 / 25 if engine == "yade" else 1 / 200  # ~1 s runs: many samples while they last
+    fraction = 1 / 25 if engine == "yade" else 1 / 200  # ~1 s runs: many samples while they last (kratos ~0.6 s)
     sc = at_fraction(load_scenario("pair-elastic"), fraction)
     with Sampler(tag) as s:
         info = get_adapter(engine).discover()  # the version probe (uncached)

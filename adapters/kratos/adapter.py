@@ -35,21 +35,29 @@ CAPABILITIES = {
     "sphere": EXACT,
     "hertz_mindlin": Support(
         "approximated", "DEM_D_Hertz_viscous_Coulomb: k_n = 2 Y* sqrt(R* d), k_t = 8 G* sqrt(R* d), Coulomb on the "
-                        "total tangential force; while the overlap decreases it rescales the stored tangential force by "
-                        "sqrt(d/d_prev) (LIGGGHTS keeps it): head-on impacts are untouched, oblique ones may differ"),
-    "wall.plane": Support("exact", "two rigid RigidFace3D3N triangles 100x the domain wide; face contact R* = R, "
-                                   "as LIGGGHTS"),
+                        "total tangential force; while the overlap decreases it rescales the stored tangential force "
+                        "by sqrt(d/d_prev), LIGGGHTS keeps it: sliding contacts agree with LIGGGHTS to 1e-12 (pair-spin, "
+                        "plane-oblique, clamped), sticking ones do not (mu = 10: pair-spin's tangential rebound "
+                        "0.0563 against 0.0128 m/s, plane-oblique's 0.149 against 0.167 m/s)"),
+    "wall.plane": Support(
+        "approximated", "two rigid RigidFace3D3N triangles 100x the domain wide, face contact R* = R as LIGGGHTS, but "
+                        "torque arm R - d (contact point on the plane) where LIGGGHTS and YADE use R - d/2: "
+                        "plane-oblique's spin after the bounce is 1.5e-4 off LIGGGHTS' (-268.114 against -268.155 "
+                        "rad/s, clamped, dt = T_c/50); forces and positions agree to 1e-12"),
     "wall.rigid": Support("exact", "a face of the stand-in material of mapping.rigid_wall_stand_in (compliance below "
                                    "half an ulp of the particle's)"),
     "damping.tensile_clamped": Support("exact", "DAMPING_GAMMA = sqrt(5/6) beta(e) written by the driver; Kratos "
                                                 "clamps the damped normal force at 0"),
     "damping.tensile_allowed": Support(
-        "approximated", "Kratos always clamps the damped normal force at zero: the pair at e = 0.9501 rebounds at "
-                        "0.95061 (dt = T_c/50) instead of 0.95010"),
-    "gravity": Support("exact", "GravityX/Y/Z; the leapfrog starts from v(-1/2) = v(0) - g dt / 2"),
+        "approximated", "Kratos always clamps the damped normal force at zero (no attraction at the end of a "
+                        "contact): pair-damped (e = 0.9501, dt = T_c/50) rebounds at 0.950420 against LIGGGHTS' 0.950219; "
+                        "equal to LIGGGHTS' clamped run to 1e-12"),
+    "gravity": Support("exact", "GravityX/Y/Z (in TOTAL_FORCES); the leapfrog starts from v(-1/2) = v(0) - g dt / 2, "
+                                "so positions follow velocity Verlet"),
     "polydisperse": EXACT,
     "initial_spin": EXACT,
-    "probe.walls": Support("exact", "CONTACT_FORCES summed over each wall's face nodes"),
+    "probe.walls": Support("exact", "CONTACT_FORCES summed over each wall's face nodes: minus the particles' contact "
+                                    "force to round-off"),
     "rolling.constant_directional_torque": Support(
         "unsupported", f"{NOT_YET}: Kratos' DEMRollingFrictionModelConstantTorque is the candidate, not yet "
                        "checked against LIGGGHTS' cdt"),
