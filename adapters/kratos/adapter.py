@@ -66,7 +66,17 @@ CAPABILITIES = {
                                        "all three axes at once, not per axis"),
     "stages": Support("unsupported", f"{NOT_YET}: Kratos has no 3D wall servo; the plan is a Python controller in the "
                                      "driver every N steps (to be declared approximated with its period)"),
-    "probe.layers": Support("unsupported", NOT_YET),
+    "probe.layers": Support("unsupported", f"{NOT_YET} (the driver would sum each layer's centres at the sample steps, "
+                                           "as YADE's runner does)"),
+    "wall.servo": Support("unsupported", f"{NOT_YET}: Kratos' DEM has no servo on a rigid face (its bounding-box servo "
+                                         "loads a periodic box isotropically); a driver controller every N steps "
+                                         "would be approximated by its period"),
+    "wall.motion": Support("unsupported", f"{NOT_YET}: the driver would move the wall's face nodes every step"),
+    "wall.oscillation": Support("unsupported", f"{NOT_YET}: as wall.motion"),
+    "wall.chirp": Support("unsupported", f"{NOT_YET}: as wall.motion"),
+    "wall.shear": Support("unsupported", f"{NOT_YET}: as wall.motion, with the face's velocity in the contact"),
+    "stage.until": Support("unsupported", f"{NOT_YET} (stages)"),
+    "stage.drag": Support("unsupported", f"{NOT_YET} (stages, drag)"),
 }
 
 
