@@ -102,7 +102,8 @@ class KratosAdapter(Adapter):
     #: Kratos' DEM loops are OpenMP-parallel (OMP_NUM_THREADS; one thread per core given)
     parallelism = "openmp"
     #: measured on the 2-core build machine (see docs/capabilities.md and the report of issue 21)
-    cost = EngineCost(0.9, 2.0e4, "measured 2026-12-24: pair runs (startup) and pair loops (rate, 2 beads)")
+    cost = EngineCost(0.8, 1.5e5, "measured 2026-12-24 on the 2-core build machine, one thread: startup the wall time "
+                                  "of a pair run, rate a 512-bead settling scene under gravity (search every step)")
     plot_style = dict(color="tab:purple", marker="v")
 
     def default_argv(self) -> list[str]:
