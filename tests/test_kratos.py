@@ -123,6 +123,32 @@ def test_gravity_starts_the_leapfrog_half_a_step_back(adapter):
     assert params["MaxTimeStep"] == sc.dt and params["TranslationalIntegrationScheme"] == "Symplectic_Euler"
 
 
+def rolling_pair(damping=None, radii=(4e-4, 4e-4)):
+    """pair-spin with opposite spins (a relative rolling of 2000 rad/s), rolling mu_r = 0.01, every field probed."""
+    base = load_scenario("pair-spin")
+    parts = base.model_dump(mode="json")["particles"]
+    parts[1]["angular_velocity"] = [0.0, 0.0, -1000.0]
+    for p, r in zip(parts, radii):
+        p["radius"] = r
+    contact = base.contact.model_dump(mode="json") | {"damping": damping, "rolling": {"coefficient": 0.01}}
+    probes = [{"kind": "particles", "fields": ["position", "velocity", "angular_velocity", "force", "torque"],
+               "every": 1}]
+    return base.with_changes(particles=parts, contact=contact, probes=probes)
+
+
+def test_rolling_maps_to_the_constant_torque_model(adapter):
+    job = adapter.translate(rolling_pair())
+    rel = json.loads(job.files[inputs.MATERIALS])["material_relations"][0]["Variables"]
+    assert rel["DEM_ROLLING_FRICTION_MODEL_NAME"] == "DEMRollingFrictionModelConstantTorque"
+    assert (rel["ROLLING_FRICTION"], rel["ROLLING_FRICTION_WITH_WALLS"]) == mapping.kratos_rolling_friction(0.01) == (0.005, 0.01)
+    assert json.loads(job.files[inputs.PARAMETERS])["RollingFrictionOption"] is True
+    assert json.loads(adapter.translate(load_scenario("pair-spin")).files[inputs.PARAMETERS])["RollingFrictionOption"] is False
+    with pytest.raises(UnsupportedFeatures, match="contact.rolling"):
+        adapter.translate(rolling_pair(radii=(4e-4, 3e-4)))
+    with pytest.raises(ValueError, match="rolling"):
+        mapping.kratos_rolling_friction(-1.0)
+
+
 def test_unsupported_features_are_refused_before_writing(adapter):
     with pytest.raises(UnsupportedFeatures) as err:
         adapter.translate(load_scenario("oedo-smoke-10kpa"))
@@ -261,6 +287,25 @@ def test_clamped_damped_pair_agrees_with_liggghts_row_by_row(kratos, liggghts, t
     for col in ("x", "vx", "fx"):
         scale = np.abs(lig[col].to_numpy()).max()
         assert np.abs(k[col].to_numpy() - lig[col].to_numpy()).max() <= SAME_EQUATIONS * scale, col
+
+
+@pytest.mark.kratos
+@pytest.mark.liggghts
+def test_elastic_rolling_torque_is_liggghts_cdt(kratos, liggghts, tmp_path):
+    """Opposite spins, no damping: Kratos' constant torque (mu_r/2 between equal beads) is LIGGGHTS' cdt
+    up to the contact geometry's O(delta/R) (measured 2.9e-4 of the torque at the peak overlap, delta/R = 5.8e-4)."""
+    from demxval.adapters import get_adapter
+
+    sc = rolling_pair()
+    k = run(KratosAdapter(), sc, kratos, tmp_path / "k").particle(0)
+    lig = run(get_adapter("liggghts"), sc, liggghts, tmp_path / "l").particle(0)
+    touching = lig["tz"].abs().to_numpy() > 0
+    assert touching.sum() > 40
+    d_over_r = (8e-4 - 2 * lig["x"].abs()).max() / 4e-4
+    assert np.allclose(k["tz"].to_numpy()[touching], lig["tz"].to_numpy()[touching], rtol=d_over_r, atol=0)
+    spin_loss = 1000.0 - lig["wz"].iloc[-1]  # bead 0 spins at +1000 rad/s
+    assert spin_loss > 1.0  # the rolling torque slowed the spin...
+    assert abs(k["wz"].iloc[-1] - lig["wz"].iloc[-1]) < d_over_r * abs(spin_loss)  # ...by the same amount
 
 
 @pytest.mark.kratos

@@ -11,7 +11,7 @@ from pathlib import Path
 from ...cost import EngineCost
 from ...scenarios import Scenario
 from .. import staged
-from ..base import EXACT, Adapter, AdapterError, Job, Support
+from ..base import EXACT, Adapter, AdapterError, Job, Limit, Support
 from ..results import Results
 from . import inputs, reader
 
@@ -59,8 +59,12 @@ CAPABILITIES = {
     "probe.walls": Support("exact", "CONTACT_FORCES summed over each wall's face nodes: minus the particles' contact "
                                     "force to round-off"),
     "rolling.constant_directional_torque": Support(
-        "unsupported", f"{NOT_YET}: Kratos' DEMRollingFrictionModelConstantTorque is the candidate, not yet "
-                       "checked against LIGGGHTS' cdt"),
+        "approximated", "DEMRollingFrictionModelConstantTorque with mapping.kratos_rolling_friction (mu_r/2 between "
+                        "equal beads, mu_r on walls): a constant torque along the relative spin as LIGGGHTS' cdt, but "
+                        "from the total normal force (elastic + viscous) where cdt takes the elastic k_n delta: elastic "
+                        "impacts agree with LIGGGHTS to 3e-4 in the torque (pair with opposite spins, plane-oblique), a "
+                        "damped one (e = 0.9501) differs from 6x at first touch to 0.5x at separation, its spin change "
+                        "over the contact within 1.2e-3 of LIGGGHTS'; beads of one radius only (see limits)"),
     "drag": Support("unsupported", f"{NOT_YET} (no global viscous drag mapped)"),
     "periodic": Support("unsupported", f"{NOT_YET}: Kratos' PeriodicDomainOption makes the bounding box periodic on "
                                        "all three axes at once, not per axis"),
@@ -80,6 +84,18 @@ CAPABILITIES = {
 }
 
 
+def _rolling_radii(sc: Scenario) -> str | None:
+    radii = sorted({p.radius for p in sc.particles})
+    return f"rolling with {len(radii)} radii" if sc.contact.rolling is not None and len(radii) > 1 else None
+
+
+LIMITS = (
+    Limit("rolling_one_radius", "contact.rolling", "beads of one radius", "unsupported",
+          "Kratos' constant rolling torque takes the bead's own radius where LIGGGHTS takes R* of the pair: one "
+          "coefficient per material pair maps it for one radius only", _rolling_radii),
+)
+
+
 def driver_text() -> str:
     """The fixed driver script, as shipped in the package."""
     return (resources.files("demxval.adapters.kratos") / inputs.DRIVER).read_text()
@@ -94,6 +110,7 @@ class KratosAdapter(Adapter):
 
     name = "kratos"
     capabilities = CAPABILITIES
+    limits = LIMITS
     env_var = "DEMXVAL_KRATOS_PYTHON"
     install_hint = ("bash scripts/setup.sh (pip install kratosmultiphysics==10.4.4 kratosdemapplication==10.4.4 "
                     "into its own venv)")

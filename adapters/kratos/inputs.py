@@ -102,13 +102,23 @@ def walls_part(sc: Scenario) -> str:
     return text + "".join(subs)
 
 
+def _rolling(sc: Scenario) -> dict:
+    """The rolling entries of a relation: none (0, 0), or the constant torque of :func:`mapping.kratos_rolling_friction`
+    (one radius: the adapter's limits refuse rolling with several)."""
+    if sc.contact.rolling is None:
+        return {"ROLLING_FRICTION": 0.0, "ROLLING_FRICTION_WITH_WALLS": 0.0}
+    beads, walls = mapping.kratos_rolling_friction(sc.contact.rolling.coefficient)
+    return {"ROLLING_FRICTION": beads, "ROLLING_FRICTION_WITH_WALLS": walls,
+            "DEM_ROLLING_FRICTION_MODEL_NAME": mapping.ROLLING_MODEL}
+
+
 def _relation(a: dict, b: dict, sc: Scenario, restitution: float) -> dict:
     return {"material_names_list": [a["name"], b["name"]], "material_ids_list": [a["id"], b["id"]],
             "Variables": {"DEM_DISCONTINUUM_CONSTITUTIVE_LAW_NAME": LAW,
                           "COEFFICIENT_OF_RESTITUTION": restitution,
                           "STATIC_FRICTION": mapping.kratos_friction(sc.contact.friction),
                           "DYNAMIC_FRICTION": mapping.kratos_friction(sc.contact.friction),
-                          "FRICTION_DECAY": 500.0, "ROLLING_FRICTION": 0.0, "ROLLING_FRICTION_WITH_WALLS": 0.0}}
+                          "FRICTION_DECAY": 500.0, **_rolling(sc)}}
 
 
 def materials(sc: Scenario) -> dict:
@@ -135,7 +145,7 @@ def project_parameters(sc: Scenario) -> dict:
     return {
         "problem_name": PROBLEM, "Dimension": 3, "ElementType": "SphericPartDEMElement3D",
         "GravityX": g[0], "GravityY": g[1], "GravityZ": g[2], "RotationOption": True,
-        "RollingFrictionOption": False, "GlobalDamping": 0.0, "dem_inlet_option": False,
+        "RollingFrictionOption": sc.contact.rolling is not None, "GlobalDamping": 0.0, "dem_inlet_option": False,
         "do_print_results_option": False, "BoundingBoxOption": False, "PeriodicDomainOption": False,
         "TranslationalIntegrationScheme": "Symplectic_Euler", "RotationalIntegrationScheme": "Direct_Integration",
         "AutomaticTimestep": False, "MaxTimeStep": sc.dt, "FinalTime": (sc.n_steps + 1) * sc.dt,

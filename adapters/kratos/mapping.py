@@ -98,3 +98,21 @@ def kratos_full_step_velocity(v_half, force, mass, dt):
     Works on floats and numpy arrays alike (also for w(n) with torque and moment of inertia).
     """
     return v_half + 0.5 * dt * force / mass
+
+
+#: Kratos' rolling model the harness's constant directional torque maps to
+ROLLING_MODEL = "DEMRollingFrictionModelConstantTorque"
+
+
+def kratos_rolling_friction(mu_r: float) -> tuple[float, float]:
+    """``ROLLING_FRICTION`` (sphere-sphere) and ``ROLLING_FRICTION_WITH_WALLS`` for our mu_r, beads of one radius.
+
+    Measured against LIGGGHTS' cdt (tests/test_kratos.py): Kratos' ``DEMRollingFrictionModelConstantTorque``
+    applies ``mu_K |F_n| R`` along the relative spin with R the bead's radius, where the harness's model
+    (LIGGGHTS) takes ``mu_r k_n delta R*``: R* = R/2 between two equal beads, R* = R on a plane. So
+    ``mu_K = mu_r R* / R``: ``(mu_r / 2, mu_r)``. (Kratos' |F_n| includes the viscous part, LIGGGHTS' is
+    the elastic force: the capability declaration says what that changes.)
+    """
+    if mu_r < 0:
+        raise ValueError(f"rolling coefficient must be >= 0, got {mu_r!r}")
+    return 0.5 * mu_r, float(mu_r)  # R*/R = 1/2 exactly for two beads of one radius
