@@ -149,6 +149,22 @@ def test_rolling_maps_to_the_constant_torque_model(adapter):
         mapping.kratos_rolling_friction(-1.0)
 
 
+def test_contacts_at_start_are_flagged_approximated(adapter):
+    """A scene starting in contact (a packing's small overlaps pass validation) is flagged: the driver's leapfrog
+    start has body forces only. Library scenes start apart; the check's own counting on a stand-in scene."""
+    from types import SimpleNamespace
+
+    from demxval.adapters.kratos.adapter import LIMITS
+
+    touching = next(lim for lim in LIMITS if lim.name == "contact_at_start")
+    assert all(touching.applies(load_scenario(n)) is None for n in ("pair-elastic", "plane-elastic", "pair-bidisperse"))
+    beads = [SimpleNamespace(position=(0.0, 1e-3, 0.0)), SimpleNamespace(position=(7.9e-4, 1e-3, 0.0)),
+             SimpleNamespace(position=(5e-3, 3.9e-4, 0.0))]
+    floor = SimpleNamespace(axis=1, sign=1.0, offset=0.0)
+    stand_in = SimpleNamespace(particles=beads, radii=lambda: np.full(3, 4e-4), walls=[floor])
+    assert touching.applies(stand_in) == "2 contact(s) at t = 0"
+
+
 def test_unsupported_features_are_refused_before_writing(adapter):
     with pytest.raises(UnsupportedFeatures) as err:
         adapter.translate(load_scenario("oedo-smoke-10kpa"))

@@ -89,7 +89,24 @@ def _rolling_radii(sc: Scenario) -> str | None:
     return f"rolling with {len(radii)} radii" if sc.contact.rolling is not None and len(radii) > 1 else None
 
 
+def _touching_at_start(sc: Scenario) -> str | None:
+    """The contacts at t = 0 (bead pairs and bead-wall), in words; None when every body starts apart."""
+    import numpy as np
+    from scipy.spatial import cKDTree  # here: scipy is slow to import and only this check needs it
+
+    x, r = np.array([p.position for p in sc.particles]), sc.radii()
+    pairs = cKDTree(x).query_pairs(2.0 * r.max(), output_type="ndarray")
+    n = int(np.sum(np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) < r[pairs[:, 0]] + r[pairs[:, 1]])) \
+        if len(pairs) else 0
+    n += sum(int(np.sum(w.sign * (x[:, w.axis] - w.offset) < r)) for w in sc.walls)
+    return f"{n} contact(s) at t = 0" if n else None
+
+
 LIMITS = (
+    Limit("contact_at_start", "particles", "no contact at t = 0", "approximated",
+          "the driver starts Kratos' leapfrog from v(-1/2) = v(0) - g dt/2 (body forces only): a contact force F(0) "
+          "shifts every later position by F(0) dt^2 / 2m against velocity Verlet (YADE's runner includes it)",
+          _touching_at_start),
     Limit("rolling_one_radius", "contact.rolling", "beads of one radius", "unsupported",
           "Kratos' constant rolling torque takes the bead's own radius where LIGGGHTS takes R* of the pair: one "
           "coefficient per material pair maps it for one radius only", _rolling_radii),
