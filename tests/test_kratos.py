@@ -169,6 +169,7 @@ def test_unsupported_features_are_refused_before_writing(adapter):
     with pytest.raises(UnsupportedFeatures) as err:
         adapter.translate(load_scenario("oedo-smoke-10kpa"))
     assert "periodic" in err.value.features and "stages" in err.value.features
+    assert json.loads(adapter.translate(scene("pair-elastic", drag={"coefficient": 1e-7})).files["settings.json"])["drag"] == 1e-7
     assert adapter.check(load_scenario("pair-damped")).keys() == {"damping.tensile_allowed", "hertz_mindlin"}
 
 
@@ -278,6 +279,31 @@ def test_gravity_wall_reaction_and_torque_arm(kratos, adapter, tmp_path):
     slide = (d > 0) & (np.abs(p["fx"].to_numpy()) > 1e-3)
     assert slide.sum() > 20
     assert np.allclose(p["tz"].to_numpy()[slide], (r - d[slide]) * p["fx"].to_numpy()[slide], rtol=ROUND_OFF, atol=0)
+
+
+@pytest.mark.kratos
+@pytest.mark.liggghts
+def test_gravity_and_drag_in_free_flight_are_liggghts(kratos, liggghts, tmp_path):
+    """One bead under gravity and drag: F(n) = m g - gamma v(n-1/2) to round-off for n >= 1 (the velocity fix viscous
+    sees; F(0) from v(0)), and LIGGGHTS' trajectory up to the leapfrog start's second-order drag term (gamma dt / m)^2."""
+    from demxval.adapters import get_adapter
+
+    data = json.loads(load_scenario("pair-elastic").canonical_json())
+    data.update(particles=data["particles"][:1], gravity={"acceleration": [0.0, -9.81, 0.0]},
+                drag={"coefficient": 1e-7}, timestep={"value": 1e-7}, run={"duration": 1e-5})
+    sc = scenario_from_dict(data, "free flight")
+    res = run(KratosAdapter(), sc, kratos, tmp_path / "k")
+    raw = pd.read_csv(tmp_path / "k" / inputs.OUTPUTS["particles"], **CSV_EXACT)
+    m = sc.particle_mass(0)
+    later = raw["step"] > 0
+    assert np.allclose(raw["fy"][later], m * -9.81 - 1e-7 * raw["vy_half"][later], rtol=ROUND_OFF, atol=0)
+    assert np.allclose(raw["fx"][later], -1e-7 * raw["vx_half"][later], rtol=ROUND_OFF, atol=0)
+    assert raw["fx"].iloc[0] == -1e-7 * 0.1 and raw["fy"].iloc[0] == m * -9.81
+    k, lig = res.particle(0), run(get_adapter("liggghts"), sc, liggghts, tmp_path / "l").particle(0)
+    gamma_dt_m = 1e-7 * sc.dt / m
+    for col in ("x", "y", "vx", "vy"):
+        scale = np.abs(lig[col].to_numpy()).max()
+        assert np.abs(k[col].to_numpy() - lig[col].to_numpy()).max() <= 10 * gamma_dt_m**2 * scale + ROUND_OFF * scale, col
 
 
 @pytest.mark.kratos

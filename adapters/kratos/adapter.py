@@ -65,7 +65,9 @@ CAPABILITIES = {
                         "impacts agree with LIGGGHTS to 3e-4 in the torque (pair with opposite spins, plane-oblique), a "
                         "damped one (e = 0.9501) differs from 6x at first touch to 0.5x at separation, its spin change "
                         "over the contact within 1.2e-3 of LIGGGHTS'; beads of one radius only (see limits)"),
-    "drag": Support("unsupported", f"{NOT_YET} (no global viscous drag mapped)"),
+    "drag": Support("exact", "EXTERNAL_APPLIED_FORCE = -gamma v(n-1/2) set by the driver before every step (the "
+                             "velocity LIGGGHTS' fix viscous sees); v(-1/2) from the drag at t = 0; a Python loop per "
+                             "bead per step"),
     "periodic": Support("unsupported", f"{NOT_YET}: Kratos' PeriodicDomainOption makes the bounding box periodic on "
                                        "all three axes at once, not per axis"),
     "stages": Support("unsupported", f"{NOT_YET}: Kratos has no 3D wall servo; the plan is a Python controller in the "

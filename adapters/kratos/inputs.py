@@ -164,10 +164,12 @@ def _record(sc: Scenario) -> dict:
 
 
 def _start(sc: Scenario) -> tuple[list, list]:
-    """v(-1/2) per particle (gravity acts from t = 0; contacts do not: the scene starts apart), w(0)."""
+    """v(-1/2) per particle from the body forces at t = 0 (gravity, drag; contacts: see the adapter's limits), w(0)."""
     g = sc.gravity.acceleration if sc.gravity is not None else (0.0, 0.0, 0.0)
-    vel = [[mapping.kratos_initial_half_step_velocity(p.velocity[k], g[k], sc.dt) for k in range(3)]
-           for p in sc.particles]
+    gamma = sc.drag.coefficient if sc.drag is not None else 0.0
+    vel = [[mapping.kratos_initial_half_step_velocity(p.velocity[k], g[k] - gamma * p.velocity[k] / sc.particle_mass(i),
+                                                      sc.dt) for k in range(3)]
+           for i, p in enumerate(sc.particles)]
     return vel, [list(p.angular_velocity) for p in sc.particles]
 
 
@@ -178,6 +180,8 @@ def settings(sc: Scenario, damping_input: str = "mapped") -> dict:
     s = {"format": SETTINGS_FORMAT, "dt": sc.dt, "n_steps": sc.n_steps, "project_parameters": PARAMETERS,
          "velocities": vel, "angular_velocities": ang, "record": _record(sc),
          "output": {k: OUTPUTS[k] for k in keys}, "walls": [f"W{j + 1}" for j in range(len(sc.walls))]}
+    if sc.drag is not None:
+        s["drag"] = float(sc.drag.coefficient)
     d = sc.contact.damping
     if damping_input == "mapped":
         s["damping_gamma"] = mapping.kratos_damping_gamma(d.restitution if d is not None else None)

@@ -9,7 +9,7 @@ The adapter wrote the engine's own inputs beside it: the model part ``demxvalDEM
 (each plane as two rigid ``RigidFace3D3N`` triangles), ``MaterialsDEM.json`` and
 ``ProjectParametersDEM.json``; settings.json holds what Kratos cannot read from them (the start
 velocities, the mapped ``DAMPING_GAMMA`` written over the one Kratos fits from its restitution
-input, what to record).
+input, the drag coefficient, what to record).
 
 Stepping: Kratos' sphere strategy computes the forces F(x_n) from the positions of the last step,
 then updates v and x (Symplectic Euler: a leapfrog). So after step n+1 the force variables hold
@@ -193,10 +193,27 @@ def step_once(stage):
     stage.FinalizeSolutionStep()
 
 
-def run(stage, recorder, n_steps, watchdog):
+class Drag:
+    """Global viscous drag F = -gamma v: EXTERNAL_APPLIED_FORCE (Kratos adds it to TOTAL_FORCES) set before each
+    step from the stored velocity, v(n - 1/2) when the step computes F(n): the velocity LIGGGHTS' fix viscous sees;
+    F(0) from v(0) itself (the scene's velocities), as velocity Verlet computes it at set-up."""
+
+    def __init__(self, KM, nodes, gamma, v0):
+        self.KM, self.nodes, self.gamma, self.v0 = KM, nodes, float(gamma), v0
+
+    def __call__(self, step):
+        KM, g = self.KM, self.gamma
+        for i, node in enumerate(self.nodes):
+            v = self.v0[i] if step == 0 else node.GetSolutionStepValue(KM.VELOCITY)
+            node.SetSolutionStepValue(KM.EXTERNAL_APPLIED_FORCE, v_array(KM, (-g * v[0], -g * v[1], -g * v[2])))
+
+
+def run(stage, recorder, n_steps, watchdog, drag=None):
     """Steps 1..n+1; the state of step n is written after step n+1. Returns the steps recorded."""
     for step in range(n_steps + 1):
         recorder.before(step)
+        if drag is not None:
+            drag(step)
         step_once(stage)
         recorder.after()
         if step:
@@ -230,7 +247,9 @@ def main(argv):
     info, code = {"status": "ok"}, 0
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        steps = run(stage, recorder, settings["n_steps"], watchdog)
+        v0 = [p["velocity"] for p in scenario["particles"]]
+        drag = Drag(KM, nodes, settings["drag"], v0) if "drag" in settings else None
+        steps = run(stage, recorder, settings["n_steps"], watchdog, drag)
     except stage_rules.Stopped as stop:  # a blow-up or an overrun budget: say so
         info, steps, code = {"status": stop.status, "step": stop.step}, stop.step, stop.exit_code
     wall_time, cpu_time = time.perf_counter() - t0, time.process_time() - c0

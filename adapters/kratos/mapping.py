@@ -87,7 +87,7 @@ def kratos_initial_half_step_velocity(v0: float, a0: float, dt: float) -> float:
 
     Kratos' ``Symplectic_Euler`` scheme updates ``v += a(x_n) dt`` then ``x += v dt``: a leapfrog whose
     stored velocity after step n is v(n - 1/2). Started from v(-1/2) it follows velocity Verlet's
-    (LIGGGHTS') trajectory exactly; a(0) is the body-force acceleration at t = 0 (gravity).
+    (LIGGGHTS') trajectory exactly; a(0) is the body-force acceleration at t = 0 (gravity, drag -gamma v(0) / m).
     """
     return v0 - 0.5 * a0 * dt
 
