@@ -77,15 +77,24 @@ def test_model_part_holds_every_particle_exactly(adapter):
     assert "Begin Elements SphericParticle3D" in text
 
 
-def test_plane_is_two_triangles_through_its_point(adapter):
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_plane_is_one_triangle_whose_edges_are_far_from_the_domain(adapter, axis):
     sc = load_scenario("plane-elastic")
     text = adapter.translate(sc).files[inputs.WALLS_PART]
-    assert text.count("RigidFace3D3N") == 1 and "Begin SubModelPart W1" in text
-    tris = mapping.kratos_plane_triangles(1, 0.0, sc.domain.lo, sc.domain.hi)
-    corners = np.array([x for t in tris for x in t])
-    assert np.all(corners[:, 1] == 0.0)
-    span = mapping.PLANE_MARGIN * max(h - l for l, h in zip(sc.domain.lo, sc.domain.hi))
-    assert corners[:, 0].min() < sc.domain.lo[0] - span / 2 and corners[:, 2].max() > sc.domain.hi[2] + span / 2
+    assert text.count("RigidFace3D3N") == 1 and "Begin SubModelPart W1" in text and "  1 0 1 2 3\n" in text
+    (tri,) = mapping.kratos_plane_triangles(axis, 1e-3, sc.domain.lo, sc.domain.hi)
+    corners = np.array(tri)
+    assert np.all(corners[:, axis] == 1e-3)
+    u, w = [k for k in range(3) if k != axis]
+    lo, hi = np.array(sc.domain.lo), np.array(sc.domain.hi)
+    span = mapping.PLANE_MARGIN * (hi - lo).max()
+    # every point of the domain's footprint is inside the triangle, at least ~span from each edge
+    a, b, c = corners[:, [u, w]]
+    for p in [(lo[u], lo[w]), (lo[u], hi[w]), (hi[u], lo[w]), (hi[u], hi[w])]:
+        for e0, e1 in ((a, b), (b, c), (c, a)):
+            edge, rel = e1 - e0, np.subtract(p, e0)
+            dist = (edge[0] * rel[1] - edge[1] * rel[0]) / np.linalg.norm(edge)  # > 0: inside (counter-clockwise)
+            assert dist > 0.5 * span
 
 
 def test_damping_mapped_and_native(adapter):

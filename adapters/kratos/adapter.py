@@ -40,7 +40,7 @@ CAPABILITIES = {
                         "plane-oblique, clamped), sticking ones do not (mu = 10: pair-spin's tangential rebound "
                         "0.0563 against 0.0128 m/s, plane-oblique's 0.149 against 0.167 m/s)"),
     "wall.plane": Support(
-        "approximated", "two rigid RigidFace3D3N triangles 100x the domain wide, face contact R* = R as LIGGGHTS, but "
+        "approximated", "one rigid RigidFace3D3N triangle, its edges 100x the domain away, face contact R* = R as LIGGGHTS, but "
                         "torque arm R - d (contact point on the plane) where LIGGGHTS and YADE use R - d/2: "
                         "plane-oblique's spin after the bounce is 1.5e-4 off LIGGGHTS' (-268.114 against -268.155 "
                         "rad/s, clamped, dt = T_c/50); forces and positions agree to 1e-12"),

@@ -76,7 +76,7 @@ def _sub_model_part(name: str, nodes, elements, conditions) -> str:
 
 
 def walls_part(sc: Scenario) -> str:
-    """``demxvalDEM_FEM_boundary.mdpa``: each wall two RigidFace3D3N triangles (:func:`mapping.kratos_plane_triangles`)."""
+    """``demxvalDEM_FEM_boundary.mdpa``: each wall a RigidFace3D3N triangle (:func:`mapping.kratos_plane_triangles`)."""
     if not sc.walls:
         return _HEAD
     nodes, conds, subs = [], [], []

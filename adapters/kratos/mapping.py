@@ -15,8 +15,8 @@ import math
 
 from ...scenarios import physics
 
-#: Kratos' plane is two rigid triangles this many times the domain's largest extent wide, so that
-#: every sphere-plane contact is a face contact (never one with an edge or a vertex)
+#: Kratos' plane is one rigid triangle whose edges are at least this many times the domain's largest
+#: extent from its centre, so that every sphere-plane contact is a face contact (never an edge or a vertex)
 PLANE_MARGIN = 100.0
 
 
@@ -61,11 +61,14 @@ def kratos_friction(mu: float) -> float:
 
 
 def kratos_plane_triangles(axis: int, offset: float, lo, hi) -> list[list[list[float]]]:
-    """Two triangles (vertex coordinates) covering the plane ``x[axis] = offset``.
+    """One triangle (vertex coordinates, in a list) covering the plane ``x[axis] = offset`` over the domain.
 
-    They span :data:`PLANE_MARGIN` times the domain's largest extent around its centre, so a
-    sphere inside the domain only ever touches a face (a Kratos rigid face contact has R* = R
-    there). The normal's sign does not matter to Kratos' face contact (it is two-sided).
+    Its edges lie at least :data:`PLANE_MARGIN` times the domain's largest extent H away from the
+    domain's centre c: vertices (c_u -+ 4H, c_w - 2H) and (c_u, c_w + 4H) in the plane's two other axes
+    contain the square c +- H, so a sphere inside the domain only ever touches the face (a Kratos
+    rigid-face contact with R* = R there), never an edge or a vertex. Two triangles would share a
+    diagonal through the domain, where Kratos' edge handling broke the axis invariance of an oblique
+    impact (measured: up to 2e-2 in the rebound spin). Kratos' face contact is two-sided.
     """
     if axis not in (0, 1, 2):
         raise ValueError(f"axis must be 0, 1 or 2, got {axis!r}")
@@ -78,8 +81,7 @@ def kratos_plane_triangles(axis: int, offset: float, lo, hi) -> list[list[list[f
         p[axis], p[u], p[w] = float(offset), centre[u] + su * half, centre[w] + sw * half
         return p
 
-    a, b, c, d = corner(-1, -1), corner(1, -1), corner(1, 1), corner(-1, 1)
-    return [[a, b, c], [a, c, d]]
+    return [[corner(-4, -2), corner(4, -2), corner(0, 4)]]
 
 
 def kratos_initial_half_step_velocity(v0: float, a0: float, dt: float) -> float:
