@@ -121,8 +121,10 @@ def test_report_exits_1_when_a_run_failed_and_still_writes_the_report(liggghts, 
         assert code == RUNS_FAILED and {r["status"] for r in runs} == {"timeout"}
         assert "demxval report: 1 of 1 run(s) failed (1 timeout)" in err  # the two cells are one run
 def test_engines_all_is_every_engine_and_validate_checks_engines_alike(capsys):
+    from demxval.adapters import ENGINES
     from demxval.cli import build_parser
 
-    assert build_parser().parse_args(["run", "x.toml", "--engines", "all"]).engines == "liggghts,yade,lammps,pybullet"
+    assert build_parser().parse_args(["run", "x.toml", "--engines", "all"]).engines == ",".join(ENGINES)
+    assert ENGINES[:4] == ("liggghts", "yade", "lammps", "pybullet")  # the registry's order, new engines after
     assert "unknown engine(s) 'ligghts'" in usage_error(["validate", "pair-elastic", "--engines", "ligghts"], capsys)
     assert "--timeout" in usage_error(["run", "x.toml", "--timeout", "nan"], capsys)
