@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from demxval.adapters import ENGINES
 from demxval.adapters.base import RunRecord
 from demxval.adapters.results import Results
 from demxval.cli import main
@@ -59,7 +60,7 @@ def test_run_a_folder_of_user_scenes_on_every_engine(liggghts, lammps, yade, pyb
     assert main(["run", str(FOLDER), "--store", str(tmp_path / "store"), "--out", str(out), "--quiet", "--yes"]) == 0
     data = json.loads((out / "results.json").read_text())
     runs = {(r["scenario"], r["engine"]): r for r in data["runs"]}
-    assert len(runs) == 6 * 4
+    assert len(runs) == 6 * len(ENGINES)  # every registered engine ran (or said why not)
     for engine, e in (("liggghts", "0"), ("lammps", "0"), ("lammps", "0.06")):
         r = runs[(f"floor-e-e{e}", engine)]
         assert r["status"] == "unsupported" and "contact.damping.restitution" in r["message"]
