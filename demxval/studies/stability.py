@@ -34,6 +34,7 @@ from functools import partial
 from pathlib import Path
 
 from ..matrix import Cell
+from ..status import Status
 from ..scenarios import load_scenario
 from ..scenarios.extremes import at_rayleigh, check_range, get_family, hertz_time
 from . import Study
@@ -163,7 +164,7 @@ class Search:
     def record(self, fraction: float, outcome=None, status: str | None = None) -> None:
         """What the run at ``fraction`` gave (an outcome, or a status for a run not made)."""
         status = status or outcome.record.status
-        verdict = {"ok": "stable", "blew up": "unstable"}.get(status, status)
+        verdict = {Status.OK: "stable", Status.BLEW_UP: "unstable"}.get(status, status)
         sc = at_rayleigh(self.scene, fraction)
         self.points.append({
             "fraction": fraction, "verdict": verdict, "status": status,
@@ -231,7 +232,7 @@ def run_maps(plan: MapPlan, engines: list[str], run_cells) -> tuple[list[Search]
                 s.record(f, status=f"over the step budget ({sc.n_steps} > {plan.max_steps} steps)")
                 continue
             cells.append((s, f, Cell(sc, s.engine, s.variant, stage="packing" if s.kind == "packing" else "run")))
-        outs = run_cells([c for *_, c in cells], timeout=plan.budget, expected=("blew up",)) if cells else []
+        outs = run_cells([c for *_, c in cells], timeout=plan.budget, expected=(Status.BLEW_UP,)) if cells else []
         for (s, f, _), o in zip(cells, outs):
             s.record(f, o)
         outcomes += outs
@@ -326,19 +327,24 @@ class StabilityStudy:
     work: WorkPlan
 
 
-def run(plan: StabilityStudy, engines: list[str], run_cells, store: Path) -> dict:
-    """Maps, precision, then the work-precision series; everything the report needs."""
+def run(plan: StabilityStudy, engines: list[str], run_cells, store: Path):
+    """Maps, precision, then the work-precision series; everything the report needs, as its one typed
+    result (:class:`demxval.reports.stability.StabilityResult`)."""
+    from ..reports.stability import StabilityResult
+
     found, map_outcomes = run_maps(plan.maps, engines, run_cells)
     precision = run_cells(precision_cells(plan.maps, engines), timeout=plan.maps.budget)
     pairs = run_cells(pair_work_cells(plan.work, engines))
     packings = run_cells(packing_work_cells(plan.work, engines))
     moduli_cells = moduli_work_cells(plan.work, engines, packings, store)
     moduli = run_cells(moduli_cells) if moduli_cells else []
-    return {"plan": plan, "searches": found, "maps": map_outcomes, "precision": precision, "pairs": pairs,
-            "packings": packings, "moduli": moduli}
+    search = {"start": plan.maps.start, "factor": plan.maps.factor, "dt_range": tuple(plan.maps.dt_range),
+              "refinements": plan.maps.refinements}
+    return StabilityResult(tuple(found), tuple(map_outcomes), tuple(precision), tuple(pairs), tuple(packings),
+                           tuple(moduli), plan.work.repetitions, search)
 
 
-def write(result: dict, engines: list[str], out: Path) -> Path:
+def write(result, engines: list[str], out: Path) -> Path:
     """The stability report (:func:`demxval.reports.stability.write_stability_report`)."""
     from ..reports.stability import write_stability_report
 
