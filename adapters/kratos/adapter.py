@@ -8,9 +8,8 @@ import tempfile
 from importlib import resources
 from pathlib import Path
 
-from ...cost import EngineCost
 from ...scenarios import Scenario
-from .. import staged
+from .. import base, staged
 from ..base import EXACT, Adapter, AdapterError, Job, Limit, Support
 from ..results import Results
 from . import inputs, reader
@@ -115,6 +114,12 @@ LIMITS = (
 )
 
 
+#: measured on the 2-core build machine, one thread (docs/kratos.md): startup [s] (the wall time of a pair run),
+#: particle-steps/s (a 512-bead settling scene under gravity, neighbour search every step), and where from
+COST = (0.8, 1.5e5, "measured 2026-12-24 on the 2-core build machine, one thread: startup the wall time of a pair "
+                    "run, rate a 512-bead settling scene under gravity (search every step)")
+
+
 def driver_text() -> str:
     """The fixed driver script, as shipped in the package."""
     return (resources.files("demxval.adapters.kratos") / inputs.DRIVER).read_text()
@@ -137,9 +142,9 @@ class KratosAdapter(Adapter):
     variants = VARIANTS
     #: Kratos' DEM loops are OpenMP-parallel (OMP_NUM_THREADS; one thread per core given)
     parallelism = "openmp"
-    #: measured on the 2-core build machine (see docs/capabilities.md and the report of issue 21)
-    cost = EngineCost(0.8, 1.5e5, "measured 2026-12-24 on the 2-core build machine, one thread: startup the wall time "
-                                  "of a pair run, rate a 512-bead settling scene under gravity (search every step)")
+    #: EngineCost(*COST) once EngineCost lives in adapters.base (the layout branch moves it there; adapters may
+    #: not import demxval.cost, the execution layer): until then the plain figures
+    cost = base.EngineCost(*COST) if hasattr(base, "EngineCost") else COST
     plot_style = dict(color="tab:purple", marker="v")
 
     def default_argv(self) -> list[str]:
