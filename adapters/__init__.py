@@ -16,6 +16,7 @@ REGISTRY = {
     "yade": "demxval.adapters.yade.adapter:YadeAdapter",
     "lammps": "demxval.adapters.lammps.adapter:LammpsAdapter",
     "pybullet": "demxval.adapters.pybullet.adapter:PybulletAdapter",
+    "kratos": "demxval.adapters.kratos.adapter:KratosAdapter",
 }
 ENGINES = tuple(REGISTRY)
 #: the order in which a study picks one engine to stand for the others (the packer whose packing

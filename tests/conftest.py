@@ -53,6 +53,11 @@ for _name in ENGINES:
     globals()[f"_{_name}_fixture"] = _engine_fixture(_name)
 
 
+@pytest.fixture
+def kratos():
+    return require_engine("kratos")
+
+
 def pytest_report_header(config):
     lines = ["demxval engines:"]
     for name in ENGINES:
