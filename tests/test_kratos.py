@@ -16,12 +16,12 @@ import pytest
 from demxval.adapters.base import EngineInfo, ReadError, UnsupportedFeatures, execute
 from demxval.adapters.kratos import KratosAdapter, inputs, mapping
 from demxval.adapters.kratos.adapter import driver_text
-from demxval.adapters.staged import CSV_EXACT
+from demxval.adapters.text import CSV_EXACT
 from demxval.metrics.contact import measure_contact
 from demxval.reports.tolerances import HERTZ_PEAKS, RESTITUTION
 from demxval.scenarios import load_scenario, physics, scenario_from_dict
 
-DRIVER_PATH = Path(__file__).parents[1] / "adapters" / "kratos" / inputs.DRIVER
+DRIVER_PATH = Path(__file__).parents[1] / "adapters" / "kratos" / "engine_scripts" / inputs.DRIVER
 #: identities that hold to round-off (a few ulps of the quantities involved)
 ROUND_OFF = 1e-12
 #: the same equations integrated the same way (Kratos' leapfrog started at v(-1/2) is velocity

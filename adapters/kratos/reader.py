@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from ...scenarios import Scenario
-from .. import staged
+from .. import staged, text
 from ..base import ReadError
 from ..results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 from . import mapping
@@ -78,7 +78,7 @@ def particles(sc: Scenario, raw: pd.DataFrame) -> pd.DataFrame:
 def walls(sc: Scenario, workdir: Path) -> pd.DataFrame:
     """Wall forces (the particles' push on each wall, summed over its faces' nodes)."""
     path = workdir / OUTPUTS["walls"]
-    raw = staged.read_csv(path, ["step", "wall", "fx", "fy", "fz"], engine="kratos")
+    raw = text.read_csv(path, ["step", "wall", "fx", "fy", "fz"], engine="kratos")
     check_rows(raw, path, recorded_steps(sc, "walls", ("force",))["force"], len(sc.walls), "wall")
     names = np.array([w.name for w in sc.walls])
     df = pd.DataFrame({"step": raw["step"], "time": raw["step"] * sc.dt, "wall": names[raw["wall"].to_numpy(int)],
@@ -104,7 +104,7 @@ def read_results(sc: Scenario, workdir: Path, engine: str = "kratos") -> Results
     workdir = Path(workdir)
     done = read_done(sc, workdir)
     path = workdir / OUTPUTS["particles"]
-    raw = staged.read_csv(path, PARTICLE_RAW, engine=engine)
+    raw = text.read_csv(path, PARTICLE_RAW, engine=engine)
     rec = recorded_steps(sc, "particles")
     if rec:
         check_rows(raw, path, np.unique(np.concatenate(list(rec.values()))), len(sc.particles), "id")
