@@ -29,8 +29,6 @@ def _load(arg: str):
 
 
 def _validate(args) -> int:
-    from .capabilities import assessment_lines
-
     engines = _engine_list(args.engines)
     status = 0
     for path in args.files:
@@ -48,6 +46,8 @@ def _validate(args) -> int:
             print(f"  dt = {sc.dt:.6g} s ({sc.dt / sc.rayleigh_time():.3g} T_Rayleigh), steps = {sc.n_steps}")
             print(f"  features: {', '.join(sorted(sc.features()))}")
             if engines:
+                from .capabilities import assessment_lines  # the adapters (pandas...): only when asked
+
                 print("  engines (declared capabilities and limits; nothing is run):")
                 print("\n".join(assessment_lines(sc, engines)))
     return status

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import itertools
 import math
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import physics
 
@@ -100,9 +100,8 @@ def _check_overlaps(sc: "Scenario") -> None:
     extent = np.array(sc.domain.hi) - np.array(sc.domain.lo)
     box = np.where(sc.domain.periodic, extent, 4 * extent + 4 * rad.max())
     pos = np.where(sc.domain.periodic, np.mod(pos, extent), pos + 1.5 * extent)
-    tree = cKDTree(pos, boxsize=box)
     allowed = _allowed_overlap(sc)
-    for i, j in sorted(tree.query_pairs(2 * rad.max())):
+    for i, j in _near_pairs(pos, rad, box):
         d = pos[i] - pos[j]
         d -= np.where(sc.domain.periodic, extent * np.round(d / extent), 0.0)
         dist = float(np.linalg.norm(d))
@@ -111,6 +110,21 @@ def _check_overlaps(sc: "Scenario") -> None:
                 f"particles[{i}] and particles[{j}] overlap at t = 0 by "
                 f"{rad[i] + rad[j] - dist:.3e} m (centres {dist:.6e} m apart, radii {rad[i]} and {rad[j]} m)"
             )
+
+
+#: scenes of at most this many particles are checked pair by pair, without a k-d tree: importing
+#: scipy.spatial takes longer (0.2 s) than validating a pair scene whole
+BRUTE_FORCE_PARTICLES = 64
+
+
+def _near_pairs(pos: np.ndarray, rad: np.ndarray, box: np.ndarray) -> list[tuple[int, int]]:
+    """The index pairs i < j, in sorted order, that may overlap: every pair of a small scene, else those
+    within 2 r_max in the (periodic) ``box`` (an overlapping pair is always among them)."""
+    if len(rad) <= BRUTE_FORCE_PARTICLES:
+        return list(itertools.combinations(range(len(rad)), 2))
+    from scipy.spatial import cKDTree
+
+    return sorted(cKDTree(pos, boxsize=box).query_pairs(2 * rad.max()))
 
 
 def _check_timestep(sc: "Scenario") -> None:

@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import math
 
-from scipy.special import gamma as _gamma
-
 #: t_c = HERTZ_DURATION_FACTOR * delta_max / v for an elastic Hertz impact at closing speed v.
-#: It is 2 * (2/5) * B(2/5, 1/2) = (4/5) sqrt(pi) Gamma(2/5) / Gamma(9/10) ~= 2.9432.
-HERTZ_DURATION_FACTOR = 0.8 * math.sqrt(math.pi) * _gamma(0.4) / _gamma(0.9)
+#: It is 2 * (2/5) * B(2/5, 1/2) = (4/5) sqrt(pi) Gamma(2/5) / Gamma(9/10) ~= 2.9432, written as the
+#: double ``0.8 * math.sqrt(math.pi) * scipy.special.gamma(0.4) / scipy.special.gamma(0.9)`` gives
+#: (tests/test_physics.py checks it), not computed at import: scipy.special took 0.36 s of every
+#: ``demxval validate``, and math.gamma differs in the last bit (every dt would move by one ulp).
+HERTZ_DURATION_FACTOR = 2.9432751843247043
 
 
 def effective_youngs_modulus(e1: float, nu1: float, e2: float | None = None, nu2: float | None = None) -> float:

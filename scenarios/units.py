@@ -15,7 +15,6 @@ import re
 from functools import lru_cache
 from typing import Annotated
 
-import pint
 from pydantic import BeforeValidator
 
 from .show import shown
@@ -50,8 +49,43 @@ MAX_INT = 2**63 - 1
 MAX_MAGNITUDE = 1e30
 
 
+#: the unit strings scenes use most, as pint reads them: unit text -> (SI factor, the kinds it is a
+#: unit of). A value in one of them is ``magnitude * factor``, the very double pint's
+#: ``to_base_units`` gives (tests/test_units.py checks both against pint), so a scene written in
+#: these units is read without importing pint and building its registry (0.6 s, more than the rest of
+#: ``demxval validate``); any other unit text goes to pint.
+COMMON_UNITS = {
+    "m": (1.0, ("length",)),
+    "mm": (0.001, ("length",)),
+    "um": (1e-06, ("length",)),
+    "cm": (0.01, ("length",)),
+    "km": (1000.0, ("length",)),
+    "s": (1.0, ("time",)),
+    "ms": (0.001, ("time",)),
+    "us": (1e-06, ("time",)),
+    "ns": (1e-09, ("time",)),
+    "m/s": (1.0, ("velocity",)),
+    "mm/s": (0.001, ("velocity",)),
+    "cm/s": (0.01, ("velocity",)),
+    "m/s^2": (1.0, ("acceleration",)),
+    "kg/m^3": (1.0, ("density",)),
+    "g/cm^3": (999.9999999999999, ("density",)),
+    "Pa": (1.0, ("pressure",)),
+    "kPa": (1000.0, ("pressure",)),
+    "MPa": (1000000.0, ("pressure",)),
+    "GPa": (1000000000.0, ("pressure",)),
+    "kg/s": (1.0, ("damping",)),
+    "rad/s": (1.0, ("angular_velocity", "frequency")),
+    "Hz": (1.0, ("angular_velocity", "frequency")),
+    "kHz": (1000.0, ("angular_velocity", "frequency")),
+    "1/s": (1.0, ("angular_velocity", "frequency")),
+}
+
+
 @lru_cache(maxsize=1)
-def _registry() -> pint.UnitRegistry:
+def _registry() -> "pint.UnitRegistry":  # noqa: F821 - imported on the first unit string
+    import pint  # 0.2 s: a scene written in SI numbers never needs it
+
     return pint.UnitRegistry()
 
 
@@ -112,6 +146,21 @@ def to_si(value: object, kind: str) -> float:
 def _convert(value: str, magnitude: float, unit_text: str, kind: str) -> float:
     """SI value of ``magnitude`` in the units ``unit_text`` (checked: known, of dimension ``kind``)."""
     dim, unit = DIMENSIONS[kind]
+    common = COMMON_UNITS.get(unit_text)
+    if common is None:
+        si = _pint_si(value, magnitude, unit_text, kind)
+    elif kind not in common[1]:
+        raise ValueError(f"{shown(value)} is not a {kind}: expected units of {unit}")
+    else:
+        si = magnitude * common[0]
+    if not math.isfinite(magnitude) or not math.isfinite(si):
+        raise ValueError(f"{shown(value)} is not a finite {kind}")
+    return in_range(si, value, f"a {kind} in {unit}")
+
+
+def _pint_si(value: str, magnitude: float, unit_text: str, kind: str) -> float:
+    """pint's SI value of ``magnitude`` in ``unit_text``, checked: known units of dimension ``kind``."""
+    dim, unit = DIMENSIONS[kind]
     try:
         units = _units(unit_text)
     except Exception as exc:  # noqa: BLE001 - pint raises several unrelated exception types
@@ -123,10 +172,7 @@ def _convert(value: str, magnitude: float, unit_text: str, kind: str) -> float:
         raise ValueError(f"{shown(value)} has no unit; write a number for SI or a {kind} like '1 {unit}'")
     if not q.check(dim):
         raise ValueError(f"{shown(value)} is not a {kind}: expected units of {unit}")
-    si = float(q.to_base_units().magnitude)
-    if not math.isfinite(magnitude) or not math.isfinite(si):
-        raise ValueError(f"{shown(value)} is not a finite {kind}")
-    return in_range(si, value, f"a {kind} in {unit}")
+    return float(q.to_base_units().magnitude)
 
 
 class ToSI:

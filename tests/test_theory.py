@@ -249,3 +249,13 @@ def test_pair_spin_impact():
     plane = sphere_plane_oblique(math.atan2(0.3, v_n), mu, e, R, math.hypot(0.3, v_n))
     assert big.angular_velocities[0] == pytest.approx(plane.angular_velocity, rel=1e-9)
     assert 0.3 + big.tangential_velocity_changes[0] == pytest.approx(plane.tangential_velocity, rel=1e-9)
+
+
+def test_hertz_duration_factor_is_the_gamma_formula():
+    """The constant is written out (scipy.special is not imported to validate a scene): it must be
+    exactly the double the formula (4/5) sqrt(pi) Gamma(2/5) / Gamma(9/10) gives."""
+    import math
+
+    from scipy.special import gamma
+
+    assert physics.HERTZ_DURATION_FACTOR == 0.8 * math.sqrt(math.pi) * gamma(0.4) / gamma(0.9)
