@@ -6,6 +6,7 @@ the user sees what to change before any engine starts.
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from typing import TYPE_CHECKING
 
 import itertools
@@ -19,16 +20,13 @@ if TYPE_CHECKING:
     from .model import Scenario
 
 
-def check_scenario(sc: "Scenario") -> None:
-    """Run every cross-field check; raise ``ValueError`` on the first problem found."""
-    _check_names(sc)
-    _check_walls(sc)
-    _check_inside(sc)
-    _check_overlaps(sc)
-    _check_timestep(sc)
-    _check_stages(sc)
-    _check_counts(sc)
-    _check_probes(sc)
+def check_scenario(sc: "Scenario", changed: Collection[str] | None = None) -> None:
+    """Run every cross-field check (or, given the top-level sections that ``changed`` from a scene that
+    passed them all, those of :data:`CHECKS` that read one of them); ``ValueError`` on the first
+    problem found."""
+    for check, reads in CHECKS:
+        if changed is None or reads & set(changed):
+            check(sc)
 
 
 def _check_names(sc: "Scenario") -> None:
@@ -278,3 +276,22 @@ def _check_probes(sc: "Scenario") -> None:
             if axes[0] != probe.axis:
                 raise ValueError(f"probes[{k}].axis = {probe.axis!r}: every layers probe of a scene is along one "
                                  f"axis (the engines sum one partition of the particles), here {axes[0]!r}")
+
+
+#: what the timestep (``sc.dt``) is computed from: the Rayleigh and Hertz times of the particles'
+#: materials and radii, against the walls, at the closing speed of the particles' velocities
+_DT = frozenset({"timestep", "particles", "materials", "walls"})
+#: every whole-scene check, in the order they run, and the top-level sections it reads (directly or
+#: through ``sc.dt``, ``sc.n_steps``, :func:`.layers.check_probe`): a scene changed only in other
+#: sections than a check's passes it as the scene it was changed from did (scenarios/families.py
+#: validates a family's members so, each in the sections it varies)
+CHECKS = (
+    (_check_names, frozenset({"materials", "particles", "walls"})),
+    (_check_walls, frozenset({"walls", "domain"})),
+    (_check_inside, frozenset({"domain", "particles", "walls", "sources"})),
+    (_check_overlaps, frozenset({"domain", "particles", "sources"})),
+    (_check_timestep, _DT),
+    (_check_stages, frozenset({"run", "stages", "walls"})),
+    (_check_counts, _DT | {"run", "stages", "probes"}),
+    (_check_probes, frozenset({"probes", "domain", "walls", "particles"})),
+)

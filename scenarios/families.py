@@ -6,8 +6,10 @@ named ``parameter`` (:data:`.transforms.PARAMETERS`: ``incidence_angle`` sets th
 components), and its ``values`` (a list) or ``range`` (``{start, stop, num}`` or ``{start, stop,
 step}``, linear or log spacing). Several vary tables combine as a grid (``mode = "product"``) or
 side by side (``mode = "zip"``). Each member is named by its values (``<family>-<label><value>``),
-validated on its own (an error names the member and the field) and carries a
-:class:`~.model.FamilyTag` in its meta, from which reports draw the family as one curve.
+validated (an error names the member and the field) and carries a :class:`~.model.FamilyTag` in its
+meta, from which reports draw the family as one curve. A family that varies neither the particles
+nor what generates them validates its first member whole and each other member only in the
+sections it varies (:func:`validated_member`): 500 members of 20,000 particles in seconds, not hours.
 See docs/scenario-format.md (Families).
 """
 
@@ -247,7 +249,8 @@ def member_plan(data: dict, fam: Family, values: tuple[Value, ...]) -> tuple[str
         For a value that cannot be read, naming the vary table.
     """
     family_name = fam.name or _base_name(data)
-    member = copy.deepcopy({k: v for k, v in data.items() if k != "family"})
+    varied = varied_sections(fam)  # the rest is shared with the file's tables (nothing writes it)
+    member = {k: copy.deepcopy(v) if k in varied else v for k, v in data.items() if k != "family"}
     swept, transforms, parts = [], [], []
     for k, (v, value) in enumerate(zip(fam.vary, values)):
         try:
@@ -269,6 +272,44 @@ def member_plan(data: dict, fam: Family, values: tuple[Value, ...]) -> tuple[str
     meta.update(name=name, family={"name": family_name, "swept": swept})
     member["meta"] = meta
     return name, member, transforms
+
+
+def varied_sections(fam: Family) -> frozenset[str]:
+    """The top-level sections (tables) of the file that the family's field paths write into."""
+    return frozenset(parse_path(v.field)[0] for v in fam.vary if v.field is not None)
+
+
+#: sections a member is validated whole for varying: the particles (and what they are made from)
+#: are most of a scene's validation, and a varied ``particles[*].radius`` changes each one
+WHOLE_FOR = frozenset({"particles", "particle_sets", "packing", "sources"})
+#: sections particle generation (``particle_sets``, ``packing``: :func:`.generate.resolve`) reads
+GENERATION_READS = frozenset({"domain", "walls"})
+
+
+def validated_in_part(fam: Family, data: dict) -> bool:
+    """True if the family's members may be validated in what they vary (:func:`validated_member`):
+    they vary only sections of the scene model, none of :data:`WHOLE_FOR`, and none that
+    generates their particles (:data:`GENERATION_READS`, when the file has particle sets or a packing)."""
+    varied = varied_sections(fam)
+    generated = "particle_sets" in data or "packing" in data
+    return (varied <= set(Scenario.model_fields) and not varied & WHOLE_FOR
+            and not (generated and varied & GENERATION_READS))
+
+
+def validated_member(member: dict, source: str, base_dir, base: Scenario | None = None,
+                     varied: frozenset[str] = frozenset()) -> Scenario:
+    """One member's scene: derived from ``base`` (a member of the same family, validated) by
+    validating only the ``varied`` sections and ``meta``, and rerunning only the whole-scene checks
+    that read a varied section (:meth:`.model.Scenario.with_sections`); validated whole when there is
+    no base, and whenever the derived scene fails (so a bad member's errors are exactly those of the
+    member validated alone). :class:`ScenarioError` only.
+    """
+    if base is not None:
+        try:
+            return base.with_sections({k: member[k] for k in (*sorted(varied), "meta") if k in member})
+        except Exception:  # noqa: BLE001 - any failure: validated whole, which names the field
+            pass
+    return scenario_from_dict(member, source, base_dir)
 
 
 def apply_parameters(sc: Scenario, transforms: list[tuple[str, float]], source: str) -> Scenario:
@@ -316,15 +357,21 @@ def _members(data: dict, source: str, base_dir) -> list[Scenario]:
     """The validated members of a family file (:func:`scenarios_from_dict`); ``ValueError`` for the table."""
     fam = family_of(data)
     plans = [member_plan(data, fam, values) for values in combinations(fam)]
-    out, problems, bad = [], [], 0
+    in_part, varied = validated_in_part(fam, data), varied_sections(fam)
+    # validated whole: every member, or (in part) the first valid one, the base of the others
+    whole = 1 if in_part else len(plans)
+    out, problems, bad, base = [], [], 0, None
     for name, member, transforms in plans:
         where = f"{source} [member {name}]"
         try:
-            out.append(apply_parameters(scenario_from_dict(member, where, base_dir), transforms, where))
+            sc = validated_member(member, where, base_dir, base, varied)
+            if base is None and in_part:
+                base = sc
+            out.append(apply_parameters(sc, transforms, where))
         except ScenarioError as err:  # every member is checked: the bad ones are named at once
             bad += 1
             problems += [f"member {name}: {p}" for p in err.problems] if bad <= MAX_NAMED else []
-        if out and len(out[0].particles) * len(plans) > MAX_FAMILY_PARTICLES:
+        if out and len(out[0].particles) * whole > MAX_FAMILY_PARTICLES:
             raise ValueError(f"family: {len(plans)} members of {len(out[0].particles)} particles; at most "
                              f"{MAX_FAMILY_PARTICLES} particles over all members")
     if problems:

@@ -7,6 +7,7 @@ that adapters emit only that. See ``docs/scenario-format.md`` for the field refe
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
@@ -16,7 +17,7 @@ from typing import Annotated, ClassVar, Literal
 
 import numpy as np
 from pydantic import (
-    BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Strict, StrictBool, Tag, field_validator,
+    BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Strict, StrictBool, Tag, TypeAdapter, field_validator,
     model_serializer, model_validator,
 )
 
@@ -637,9 +638,10 @@ class Scenario(Frozen):
             f.add("drag")
         if self.gravity is not None:
             f.add("gravity")
-        if len({p.radius for p in self.particles}) > 1 or len(self.materials) > 1:
+        several_radii, spin = self._particle_traits
+        if several_radii or len(self.materials) > 1:
             f.add("polydisperse")
-        if any(p.angular_velocity != (0.0, 0.0, 0.0) for p in self.particles):
+        if spin:
             f.add("initial_spin")
         f.update(k for k, on in (("probe.walls", any(pr.kind == "walls" for pr in self.probes)),
                                  ("probe.layers", any(pr.kind == "layers" for pr in self.probes))) if on)
@@ -656,6 +658,12 @@ class Scenario(Frozen):
                                              ("wall.chirp", m.chirp is not None),
                                              ("wall.shear", any(m.tangential_velocity))) if on)
         return frozenset(f)
+
+    @cached_property
+    def _particle_traits(self) -> tuple[bool, bool]:
+        """(more than one radius, some initial spin): what :meth:`features` reads of the particles."""
+        return (len({p.radius for p in self.particles}) > 1,
+                any(p.angular_velocity != (0.0, 0.0, 0.0) for p in self.particles))
 
     # Derived values are cached on the instance (the model is frozen; cached_property values live
     # in the instance __dict__, outside the fields, so dumps, equality and hashes ignore them): a
@@ -734,7 +742,25 @@ class Scenario(Frozen):
 
     @cached_property
     def _canonical_json(self) -> str:
-        return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        return "".join(self._canonical_parts())
+
+    def _canonical_parts(self) -> list[str]:
+        """:meth:`canonical_json` in pieces, the particles' JSON (:attr:`_particles_json`, shared by
+        the members of a family that keep their base's particles) one of them: the same text as
+        ``json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))``, since a
+        sorted dump of a table is its sorted keys, each followed by its value's own sorted dump."""
+        data = self.model_dump(mode="json", exclude={"particles"})
+        parts = {k: json.dumps(v, sort_keys=True, separators=(",", ":")) for k, v in data.items()}
+        parts["particles"] = self._particles_json
+        out = []
+        for k in sorted(parts):
+            out += [("{" if not out else ",") + json.dumps(k) + ":", parts[k]]
+        return out + ["}"]
+
+    @cached_property
+    def _particles_json(self) -> str:
+        return json.dumps(self.model_dump(mode="json", include={"particles"})["particles"], sort_keys=True,
+                          separators=(",", ":"))
 
     def content_hash(self) -> str:
         """First 16 hex digits of the SHA-256 of :meth:`canonical_json`."""
@@ -742,7 +768,12 @@ class Scenario(Frozen):
 
     @cached_property
     def _content_hash(self) -> str:
-        return hashlib.sha256(self.canonical_json().encode()).hexdigest()[:16]
+        if "_canonical_json" in self.__dict__:
+            return hashlib.sha256(self.canonical_json().encode()).hexdigest()[:16]
+        h = hashlib.sha256()  # piece by piece: 500 members of 20,000 particles never hold 1 GB of JSON
+        for part in self._canonical_parts():
+            h.update(part.encode())
+        return h.hexdigest()[:16]
 
     def series_key(self) -> str:
         """The content hash of the scene without its timestep: the same scene at several dt shares it."""
@@ -750,12 +781,64 @@ class Scenario(Frozen):
         data.pop("timestep")
         return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
 
+    def with_sections(self, sections: dict) -> "Scenario":
+        """A copy with top-level sections replaced by raw tables, validated in what changed only.
+
+        Each section in ``sections`` is validated by its own field's type, and of the whole-scene
+        checks only those that read a changed section run again (:data:`.checks.CHECKS` says which
+        section each reads; ``meta`` is read by none); the other sections are this scene's objects,
+        and the derived values computed from unchanged sections only (:data:`INHERITED`) are carried
+        over. For what ``sections`` may not hold, see :func:`.families.validated_member`, which uses
+        it for family members and falls back on whole validation (the same errors) on any failure.
+
+        Raises
+        ------
+        pydantic.ValidationError
+            For an invalid section (its locations are relative to the section).
+        ValueError
+            For a failed whole-scene check, as its message.
+        """
+        from .checks import check_scenario
+
+        values = {k: getattr(self, k) for k in type(self).model_fields}
+        for key, raw in sections.items():
+            values[key] = _section_adapter(key).validate_python(raw)
+        new = type(self).model_construct(_fields_set=self.model_fields_set | set(sections), **values)
+        changed = set(sections) - {"meta"}
+        check_scenario(new, changed)
+        for name, reads in INHERITED.items():
+            if not reads & changed and (name in self.__dict__ or name in SHARED):
+                new.__dict__[name] = getattr(self, name)
+        return new
+
     def with_changes(self, **sections) -> "Scenario":
         """A re-validated copy with top-level sections replaced (dicts or models)."""
         data = self.model_dump(mode="json")
         for key, value in sections.items():
             data[key] = value.model_dump(mode="json") if isinstance(value, BaseModel) else value
         return Scenario.model_validate(data)
+
+
+#: the derived values a scene caches, and the sections each is computed from: a copy that changes
+#: none of them takes its original's (:meth:`Scenario.with_sections`)
+INHERITED = {
+    "_particle_traits": {"particles"},
+    "_particles_json": {"particles"},
+    "_rayleigh_time": {"particles", "materials"},
+    "_hertz_time": {"particles", "materials", "walls", "timestep"},
+    "dt": {"particles", "materials", "walls", "timestep"},
+}
+
+#: of those, the ones computed for the copy's sake if its original has not (each is the particles'
+#: share of the work of every member of a family: the other values are cheap to compute, and an
+#: original's may not be computable: a Hertz time without a closing speed)
+SHARED = ("_particle_traits", "_particles_json")
+
+
+@functools.lru_cache(maxsize=None)
+def _section_adapter(key: str) -> TypeAdapter:
+    """The validator of one top-level section of a scene (its field's type and constraints)."""
+    return TypeAdapter(Scenario.model_fields[key].rebuild_annotation())
 
 
 def pairs(n: int):

@@ -205,3 +205,80 @@ def test_the_family_tag_is_as_strict_as_any_field():
         scenarios_from_dict(data)
     assert "meta.family.swept[0].value = inf" in str(err.value) and "meta.family.swept[1].value = True" in str(err.value)
     assert "meta.family.swept[1].unit" in str(err.value)
+
+
+# ----------------------------------------------------------------------------- validated in what they vary
+def _whole(data: dict) -> list[Scenario]:
+    """The members as they were validated before: each one whole, on its own."""
+    from demxval.scenarios.families import apply_parameters, combinations, family_of, member_plan
+    from demxval.scenarios.loader import scenario_from_dict
+
+    fam = family_of(data)
+    return [apply_parameters(scenario_from_dict(member, name), transforms, name)
+            for name, member, transforms in (member_plan(data, fam, v) for v in combinations(fam))]
+
+
+def _library_family(name: str, *vary) -> dict:
+    data = tomllib.loads(library_path(name).read_text())
+    data["family"] = {"name": f"{name}-fam", "vary": list(vary)}
+    return data
+
+
+@pytest.mark.parametrize("data", [
+    _library_family("oedo-smoke-10kpa", {"field": "contact.friction", "values": [0.1, 0.5]},
+                    {"field": "timestep.fraction", "values": [0.05, 0.2]}),  # generated particles
+    _library_family("oedo-smoke-10kpa", {"field": "stages[1].walls.top.servo.stress", "values": [5000, 20000]}),
+    _library_family("oedo-smoke-10kpa", {"field": "materials[0].density", "values": [2000, 3000]}),
+    _library_family("plane-oblique", {"field": "contact.damping.restitution", "values": [0.2, 0.9]},
+                    {"parameter": "incidence_angle", "values": [10, 60]}),
+    _library_family("plane-oblique", {"field": "walls[0].point[1]", "values": [0.0, -0.001]}),
+    _library_family("pair-elastic", {"field": "run.duration", "values": ["20 us", "40 us"]}),
+], ids=["oedo-friction-dt", "oedo-servo", "oedo-density", "oblique-e-angle", "oblique-wall", "pair-duration"])
+def test_members_validated_in_part_are_the_members_validated_whole(data):
+    """A member validated only in the sections it varies is the member validated whole: the same
+    canonical JSON (the run store's keys), features, timestep and steps."""
+    fast, whole = scenarios_from_dict(data, "fam"), _whole(data)
+    assert [m.canonical_json() for m in fast] == [m.canonical_json() for m in whole]
+    assert [(m.content_hash(), m.features(), m.dt, m.n_steps) for m in fast] == \
+        [(m.content_hash(), m.features(), m.dt, m.n_steps) for m in whole]
+    assert fast == whole
+
+
+@pytest.mark.parametrize("vary, error", [
+    ({"field": "contact.friction", "values": [0.3, -1.0]}, "contact.friction = -1.0"),
+    ({"field": "timestep.fraction", "values": [0.1, 2.0]}, "exceeds the Rayleigh time"),
+    ({"field": "walls[1].point[1]", "values": [0.024, 0.03]}, "the plane lies outside the domain"),
+])
+def test_bad_member_validated_in_part_has_the_errors_of_the_member_alone(vary, error):
+    data = _library_family("oedo-smoke-10kpa", vary)
+    bad = f"oedo-smoke-10kpa-fam-{vary['field'].split('.')[-1].split('[')[0]}{vary['values'][1]:g}"
+    with pytest.raises(ScenarioError) as err:
+        scenarios_from_dict(data, "fam")
+    from demxval.scenarios.families import combinations, family_of, member_plan
+    from demxval.scenarios.loader import scenario_from_dict
+
+    name, member, _ = member_plan(data, family_of(data), combinations(family_of(data))[1])
+    assert name == bad
+    with pytest.raises(ScenarioError) as alone:
+        scenario_from_dict(member, "alone")
+    assert err.value.problems == [f"member {bad}: {p}" for p in alone.value.problems]
+    assert error in err.value.problems[0]
+
+
+def test_canonical_json_is_the_sorted_dump():
+    """The canonical JSON assembled from its pieces (the particles' shared) is the sorted compact dump."""
+    import json
+
+    for name in ["pair-elastic", "plane-oblique", "oedo-smoke-10kpa", "oedo-box-smoke-55kpa"]:
+        sc = load_scenario(name)
+        assert sc.canonical_json() == json.dumps(sc.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+
+
+def test_family_of_large_scene_shares_particles():
+    """Members of a family that does not vary the particles share their base's (so 500 members of
+    20,000 particles validate in seconds and are not refused as 10^7 particles)."""
+    data = _library_family("oedo-smoke-10kpa", {"field": "contact.friction",
+                                                "range": {"start": 0.1, "stop": 0.6, "num": 20}})
+    members = scenarios_from_dict(data, "fam")
+    assert all(m.particles is members[0].particles for m in members)
+    assert len({m.content_hash() for m in members}) == 20
