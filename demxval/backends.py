@@ -2,8 +2,11 @@
 
 The unit of work is :func:`run_task`, a picklable module-level function of plain values (the
 scenario's canonical JSON, engine, variant, store path, timeout...) that runs one engine job into
-the store and returns a small dict (key, record, timings); the parent re-reads results from the
-store, so nothing big crosses a process boundary. Cores are accounted per run: a backend has a
+the store and returns a small dict (key, record, timings); the parent takes the results from the
+store, so nothing big crosses a process boundary. On this machine (serial, pool) the task carries
+the harness's prepared cell (:class:`demxval.runner.Prepared`: the validated scene, its key), which
+the worker trusts: the scene is validated once per run, in the harness. A Dask worker may be another
+machine with another environment, so it validates the scene again and checks the key. Cores are accounted per run: a backend has a
 ``capacity`` in cores (serial and pool: ``workers x cores_per_run``) that the dispatcher never
 exceeds; Dask accounts them itself through the worker resource ``cores``.
 """
@@ -50,76 +53,94 @@ class Task:
     #: the harness's engine discovery (argv, version): a worker on the same machine and
     #: environment may take it instead of starting the engine to ask its version again
     engine_found: tuple = ()
+    #: the harness's prepared cell (:class:`demxval.runner.Prepared`), for a worker that trusts it
+    prepared: object = None
 
     def kwargs(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        """The arguments of :func:`run_task` in plain values (without the prepared cell)."""
+        return {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "prepared"}
 
 
 def run_task(scenario_json: str, engine: str, variant: str | None, store: str, timeout: float,
              stage: str = "run", upstream: tuple[str, ...] = (), cores: int = 1, expected_key: str = "",
-             context: dict | None = None, engine_found: tuple = ()) -> dict:
+             context: dict | None = None, engine_found: tuple = (), prepared=None, local: bool = False) -> dict:
     """Run one scene on one engine into ``store`` (reusing a complete run); never raises.
+
+    ``prepared`` is the harness's prepared cell (:class:`demxval.runner.Prepared`), trusted as it is
+    (a worker of this machine: serial, pool); without it (Dask) the scene is validated from
+    ``scenario_json`` and prepared here, and a key other than ``expected_key`` is a failed run.
+    ``local`` (the harness's own process) returns the record and results as objects.
 
     Returns
     -------
     dict
-        ``key``, ``record`` (RunRecord as JSON), ``launched`` (an engine was started),
-        ``timings`` [s] and ``worker`` (host:pid).
+        ``key``, ``record`` (RunRecord as JSON; the object itself if ``local``), ``launched`` (an
+        engine was started), ``timings`` [s], ``worker`` (host:pid), and if ``local`` ``results``.
     """
-    from .runner import RunRecord, execute_run, prepare
-    from .scenarios import scenario_from_dict
+    from .runner import execute_run
     from .store import RECORD, RunStore, read_json
-
-    import json
 
     t0 = time.perf_counter()
     if engine_found:
         seed_discovery(engine, *engine_found)
     out = {"key": expected_key, "launched": False, "reused": False, "timings": {},
            "worker": f"{socket.gethostname()}:{os.getpid()}"}
+    as_sent = (lambda rec: rec) if local else (lambda rec: rec.to_json())
     try:
-        sc = _SCENES.get(scenario_json) or scenario_from_dict(json.loads(scenario_json), "<task>")
-        prep = prepare(sc, engine, variant, stage=stage, upstream=tuple(upstream))
-        if prep.early is not None:
-            return {**out, "record": prep.early.to_json()}
+        prep = prepared if prepared is not None else _prepared_here(scenario_json, engine, variant, stage, upstream)
+        if isinstance(prep, dict):  # stopped early, or a key that is not the harness's
+            return {**out, "record": prep}
         if expected_key and prep.key != expected_key:
-            msg = (f"this worker ({out['worker']}) computes key {prep.key}, the harness {expected_key}: "
-                   f"its {engine} ({prep.identity.engine_version}) or demxval differs from the harness's")
-            return {**out, "record": RunRecord(engine, "failed", version=prep.identity.engine_version,
-                                               message=msg).to_json()}
+            return {**out, "record": _other_key(prep, expected_key, out["worker"])}
         rs = RunStore(store)
         if rs.is_complete(rs.folder(prep.identity), prep.key):  # another harness finished it meanwhile
             return {**out, "key": prep.key, "reused": True, "record": read_json(rs.folder(prep.identity) / RECORD)}
-        record, _, _, timings = execute_run(prep, rs, timeout=timeout, cores=cores, context=context)
-        return {**out, "key": prep.key, "record": record.to_json(), "launched": True,
+        record, results, _, timings = execute_run(prep, rs, timeout=timeout, cores=cores, context=context)
+        done = {**out, "key": prep.key, "record": as_sent(record), "launched": True,
                 "timings": {**timings, "task": time.perf_counter() - t0}}
+        return {**done, "results": results} if local else done
     except Exception as exc:  # noqa: BLE001 - one broken run must not stop the matrix
         msg = f"harness error in the worker: {type(exc).__name__}: {exc}"
         return {**out, "record": {"engine": engine, "status": "failed", "message": msg,
                                   "log_tail": traceback.format_exc(limit=8)}}
 
 
-class _SceneCache:
-    """The last scenes the harness handed to tasks, by canonical JSON: a task run in the harness's own
-    process (serial backend) takes the validated scene instead of parsing its JSON again (70 ms
-    for 900 beads); worker processes parse theirs."""
+def _prepared_here(scenario_json: str, engine: str, variant, stage: str, upstream):
+    """The cell validated and prepared by this worker (one that may differ from the harness); the
+    early record as JSON if it stops here."""
+    import json
 
-    def __init__(self, size: int = 256):
-        self.size, self.lock, self.scenes = size, threading.Lock(), {}
+    from .runner import prepare
+    from .scenarios import scenario_from_dict
 
-    def share(self, scenario) -> None:
-        with self.lock:
-            self.scenes[scenario.canonical_json()] = scenario
-            while len(self.scenes) > self.size:
-                self.scenes.pop(next(iter(self.scenes)))
-
-    def get(self, scenario_json: str):
-        with self.lock:
-            return self.scenes.get(scenario_json)
+    prep = prepare(scenario_from_dict(json.loads(scenario_json), "<task>"), engine, variant, stage=stage,
+                   upstream=tuple(upstream))
+    return prep.early.to_json() if prep.early is not None else prep
 
 
-_SCENES = _SceneCache()
-share_scene = _SCENES.share
+def _other_key(prep, expected_key: str, worker: str) -> dict:
+    from .runner import RunRecord
+
+    msg = (f"this worker ({worker}) computes key {prep.key}, the harness {expected_key}: "
+           f"its {prep.engine} ({prep.identity.engine_version}) or demxval differs from the harness's")
+    return RunRecord(prep.engine, "failed", version=prep.identity.engine_version, message=msg).to_json()
+
+
+def pack_prepared(prep) -> str:
+    """A prepared cell as text for a pool worker's JSON line: pickled (a worker this harness started,
+    of the same environment: it unpickles what its harness pickled), so it is not validated again."""
+    import base64
+    import pickle
+
+    return base64.b64encode(pickle.dumps(prep, protocol=pickle.HIGHEST_PROTOCOL)).decode("ascii")
+
+
+def unpack_prepared(text: str):
+    """:func:`pack_prepared` undone (in the pool worker)."""
+    import base64
+    import pickle
+
+    return pickle.loads(base64.b64decode(text))
 
 
 def seed_discovery(engine: str, argv, version: str) -> None:
@@ -245,7 +266,8 @@ class SerialBackend(Backend):
         self._pool = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="demxval-serial")
 
     def submit(self, task: Task):
-        return self._pool.submit(run_task, **{**task.kwargs(), "context": {**task.context, "backend": self.name}})
+        return self._pool.submit(run_task, **{**task.kwargs(), "context": {**task.context, "backend": self.name}},
+                                 prepared=task.prepared, local=True)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
@@ -286,6 +308,8 @@ class PoolBackend(Backend):
         fut: cf.Future = cf.Future()
         kwargs = {**task.kwargs(), "context": {**task.context, "backend": self.name}, "upstream": list(task.upstream),
                   "engine_found": list(task.engine_found)}
+        if task.prepared is not None:  # the worker takes the harness's validated scene and key
+            kwargs.update(scenario_json="", prepared=pack_prepared(task.prepared))
         with self._lock:
             self._queue.append((fut, kwargs))
             self._assign()

@@ -8,20 +8,19 @@ and reads every outcome back.
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from .adapters.base import RunRecord
-from .backends import Backend, Task, check_backend_args, machine_cores, make_backend, share_scene
+from .backends import Backend, Task, check_backend_args, machine_cores, make_backend
 from .cost import DEFAULT_MAX_COST, CostModel, RunSpec, check_budget, estimate, format_estimate
 from .progress import MatrixProgress, Running
-from .runner import (FINAL_STATUSES, Outcome, Prepared, describe, discover, load_outcome, may_end_early, prepare, read_stored,
-                     run_cores)
+from .runner import (FINAL_STATUSES, Outcome, Prepared, describe, discover, load_outcome, may_end_early, outcome_of,
+                     prepare, record_from_json, run_cores)
 from .scenarios import Scenario
-from .store import PROVENANCE, RunStore, read_json
+from .store import RunStore
 
 
 @dataclass(frozen=True)
@@ -92,7 +91,7 @@ def run_matrix(cells: list[Cell], store: Path, timeout: float, workers: int | No
                               slots=est.slots)
     for p in preps:
         if p.early is not None:
-            progress.finished(str(id(p)), describe(Outcome(p.scenario, p.engine, p.early, p.variant)), ok=False,
+            progress.finished(str(id(p)), describe(outcome_of(p, p.early)), ok=False,
                               reused=False, skipped=True)
     for key, out in reused.items():
         status = "" if out.ok else f" {out.record.status} ({out.record.message})"
@@ -245,36 +244,25 @@ def _label(p: Prepared | Outcome) -> str:
 
 def _task(p: Prepared, rs: RunStore, timeout: float, cores_per_run: int, context: dict) -> Task:
     info = discover(p.engine)
-    share_scene(p.scenario)  # an in-process task takes the scene as it is
     return Task(p.identity.scenario_json, p.engine, p.variant, str(rs.root), timeout, p.identity.stage,
                 p.identity.upstream, run_cores(p.engine, cores_per_run), p.key, context,
-                (list(info.argv), info.version))
+                (list(info.argv), info.version), prepared=p)
 
 
 def _outcome(p: Prepared, rs: RunStore, read: dict[str, Outcome]) -> Outcome:
     """The outcome of one cell: its early status, or its run as read back (``read``: key -> outcome)."""
     if p.early is not None:
-        return Outcome(p.scenario, p.engine, p.early, p.variant)
+        return outcome_of(p, p.early)
     return read.get(p.key) or load_outcome(p, rs, reused=True)
 
 
 def _read_run(p: Prepared, rs: RunStore, res: dict) -> Outcome:
-    """The outcome of a run the backend finished: its record, and its results as committed (else
-    re-read from the store; a run that does not read back is marked unreadable there, as
-    :func:`demxval.runner.load_outcome` does)."""
-    fields = {f.name for f in dataclasses.fields(RunRecord)}
-    data = res.get("record") or {}
-    record = RunRecord(**{"engine": p.engine, "status": "failed", **{k: v for k, v in data.items() if k in fields}})
-    folder = Path(record.workdir) if record.workdir else None
-    prov = read_json(folder / PROVENANCE) if folder else {}
-    out = Outcome(p.scenario, p.engine, record, p.variant, None, p.approximations, p.key, bool(res.get("reused")), prov,
-                  dict(res.get("timings") or {}))
-    if folder is None:
-        return out
-    t0, stored_ok = time.perf_counter(), record.status == "ok"
-    out = read_stored(out, rs, folder)
-    out.timings["reread"] = time.perf_counter() - t0
-    if stored_ok and not out.ok:
-        rs.mark_unreadable(folder, out.record.message)
-    return out
+    """The outcome of a run the backend finished (:func:`demxval.runner.load_outcome` with its answer):
+    its record as the backend answered it (the object itself from an in-process run, JSON from a
+    worker process), its results as parsed in the run's process when that is this one."""
+    record = res.get("record")
+    if not isinstance(record, RunRecord):
+        record = record_from_json(record, p.engine)
+    return load_outcome(p, rs, bool(res.get("reused")), record=record, timings=res.get("timings") or {},
+                        results=res.get("results"))
 

@@ -122,6 +122,19 @@ class Prepared:
         return self.identity.key if self.identity else ""
 
 
+def outcome_of(prep: Prepared, record: RunRecord, *, results: Results | None = None, reused: bool = False,
+               provenance: dict | None = None, timings: dict | None = None) -> Outcome:
+    """The :class:`Outcome` of a prepared cell with what happened to it: the one place one is built.
+
+    A cell stopped early (``prep.early``: not installed, unsupported) has no key and no
+    approximations; any other carries its key and the approximations its check found.
+    """
+    started = prep.early is None
+    return Outcome(scenario=prep.scenario, engine=prep.engine, record=record, variant=prep.variant, results=results,
+                   approximations=dict(prep.approximations) if started else {}, key=prep.key if started else "",
+                   reused=reused, provenance=dict(provenance or {}), timings=dict(timings or {}))
+
+
 def prepare(scenario: Scenario, engine: str, variant: str | None = None, *, stage: str = "run",
             upstream: tuple[str, ...] = ()) -> Prepared:
     """Discover the engine, check the scene's features and the variant, and build the run identity.
@@ -161,32 +174,68 @@ def run_scenario(scenario: Scenario, engine: str, store: Path | RunStore, *, var
     store = store if isinstance(store, RunStore) else RunStore(store)
     prep = prepare(scenario, engine, variant, stage=stage, upstream=upstream)
     if prep.early is not None:
-        return Outcome(scenario, engine, prep.early, variant)
+        return outcome_of(prep, prep.early)
     if store.is_complete(store.folder(prep.identity), prep.key):
         out = load_outcome(prep, store, reused=True)
         if out.record.status in FINAL_STATUSES:  # ok, or a kept blow-up (a result too)
             return out  # else: marked unreadable by load_outcome, and run again now
     store.ensure_writable()
     record, results, provenance, timings = execute_run(prep, store, timeout=timeout, cores=cores)
-    return Outcome(scenario, engine, record, variant, results, prep.approximations, prep.key, False, provenance,
-                   timings)
+    return outcome_of(prep, record, results=results, provenance=provenance, timings=timings)
 
 
-def load_outcome(prep: Prepared, store: RunStore, reused: bool) -> Outcome:
-    """The outcome of a finished run, read back from its folder (results re-read by the adapter)."""
-    folder = store.folder(prep.identity)
-    data = read_json(folder / RECORD)
+def record_from_json(data: dict | None, engine: str) -> RunRecord:
+    """A :class:`RunRecord` from its JSON (``record.json``, a worker's answer): unknown keys are left
+    out, and a record without a status is a failure."""
     fields = {f.name for f in dataclasses.fields(RunRecord)}
-    record = RunRecord(**{k: v for k, v in data.items() if k in fields}) if data else \
-        RunRecord(prep.engine, "unreadable", str(folder), message=f"no {RECORD} in {folder}")
-    record.workdir = str(folder)  # where it is now, even if the store was moved
-    out = Outcome(prep.scenario, prep.engine, record, prep.variant, None, prep.approximations, prep.key, reused,
-                  read_json(folder / PROVENANCE))
+    return RunRecord(**{"engine": engine, "status": "failed", **{k: v for k, v in (data or {}).items() if k in fields}})
+
+
+def load_outcome(prep: Prepared, store: RunStore, reused: bool, record: RunRecord | None = None,
+                 timings: dict | None = None, results: Results | None = None) -> Outcome:
+    """The outcome of a finished run, read back from the store: the one read-back path.
+
+    Parameters
+    ----------
+    prep : Prepared
+        The cell.
+    store : RunStore
+    reused : bool
+        The run was in the store before (not run now).
+    record : RunRecord, optional
+        What the backend that just ran it answered; without it the stored ``record.json`` is read
+        and the run's files are checked against their checksums (a stored run may have changed).
+    timings : dict, optional
+        The harness timings of a run just done (a "reread" time is added to them).
+    results : Results, optional
+        The results as the run's own process parsed them (serial backend: the same process);
+        otherwise they are taken from the store's derived values, else parsed from the folder
+        (:func:`read_stored`).
+
+    A run stored as ok that does not read back is marked unreadable in the store (never reused
+    as ok: it is run again next time).
+    """
+    t0 = time.perf_counter()
+    if record is None:
+        folder = store.folder(prep.identity)
+        data = read_json(folder / RECORD)
+        record = record_from_json(data, prep.engine) if data else \
+            RunRecord(prep.engine, "unreadable", str(folder), message=f"no {RECORD} in {folder}")
+        record.workdir = str(folder)  # where it is now, even if the store was moved
+        problem = verify(folder, read_json(folder / COMPLETE)) if record.status == "ok" else None
+        if problem is not None:
+            record.status, record.message = "unreadable", f"stored run changed: {problem}"
+    elif not record.workdir:  # never started (an upstream run failed, a harness error in the worker)
+        return outcome_of(prep, record, reused=reused, timings=timings)
+    folder = Path(record.workdir)
     stored_ok = record.status == "ok"
-    problem = verify(folder, read_json(folder / COMPLETE)) if stored_ok else None
-    if problem is not None:
-        record.status, record.message = "unreadable", f"stored run changed: {problem}"
-    out = read_stored(out, store, folder)
+    out = outcome_of(prep, record, reused=reused, provenance=read_json(folder / PROVENANCE), timings=timings)
+    if results is not None and stored_ok:
+        out.results = results
+    else:
+        out = read_stored(out, store, folder)
+    if timings is not None:
+        out.timings["reread"] = time.perf_counter() - t0
     if stored_ok and not out.ok:
         store.mark_unreadable(folder, record.message)  # never reused as ok: rerun next time
     return out
@@ -258,7 +307,7 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
     wall1, t2 = time.time(), time.perf_counter()
     record.steps = prep.scenario.n_steps
     log(f"engine finished: {record.status} (exit code {record.returncode}) after {record.wall_time:.3f} s")
-    out = validate(adapter, prep.scenario, Outcome(prep.scenario, prep.engine, record, prep.variant), partial)
+    out = validate(adapter, prep.scenario, outcome_of(prep, record), partial)
     t3 = time.perf_counter()
     log(f"read: {record.status}{' (' + record.message + ')' if record.message else ''}")
     record.workdir = str(store.folder(prep.identity))

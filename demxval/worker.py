@@ -33,7 +33,7 @@ def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the harness's: it closes our stdin
     out = os.fdopen(os.dup(1), "w", buffering=1)
     os.dup2(2, 1)  # stray prints of libraries go to the log, not into the result channel
-    from .backends import run_task
+    from .backends import run_task, unpack_prepared
     from . import runner  # noqa: F401 - import the harness (pandas, pydantic...) before the first task
 
     tasks: queue.Queue = queue.Queue()
@@ -41,7 +41,10 @@ def main() -> int:
     out.write(RESULT + json.dumps({"ready": os.getpid()}) + "\n")
     while True:
         msg = tasks.get()
-        res = run_task(**msg["kwargs"])
+        kwargs = msg["kwargs"]
+        if kwargs.get("prepared") is not None:
+            kwargs["prepared"] = unpack_prepared(kwargs["prepared"])
+        res = run_task(**kwargs)
         out.write(RESULT + json.dumps({"id": msg["id"], "result": res}) + "\n")
 
 
