@@ -145,7 +145,18 @@ def _check_timestep(sc: "Scenario") -> None:
 
 
 def closing_speed(sc: "Scenario") -> float:
-    """Largest initial approach speed between two particles or a particle and a wall [m/s]."""
+    """Largest initial approach speed between two particles or a particle and a wall [m/s].
+
+    Computed once per scene and kept on it (the scene is frozen): the pair loop of a 200-bead scene
+    takes 50 ms, and a report asked it 678 times (every timestep, capability check and reference of
+    the same scenes), a third of an unchanged second ``demxval report``.
+    """
+    if "_closing_speed" not in sc.__dict__:
+        sc.__dict__["_closing_speed"] = _closing_speed(sc)
+    return sc.__dict__["_closing_speed"]
+
+
+def _closing_speed(sc: "Scenario") -> float:
     best = 0.0
     pos, vel = sc.positions(), np.array([p.velocity for p in sc.particles])
     n = len(pos)

@@ -825,6 +825,7 @@ INHERITED = {
     "_particle_traits": {"particles"},
     "_particles_json": {"particles"},
     "_rayleigh_time": {"particles", "materials"},
+    "_closing_speed": {"particles", "walls"},  # scenarios/checks.py: closing_speed
     "_hertz_time": {"particles", "materials", "walls", "timestep"},
     "dt": {"particles", "materials", "walls", "timestep"},
 }
