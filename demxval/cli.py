@@ -29,6 +29,9 @@ def _load(arg: str):
 
 
 def _validate(args) -> int:
+    from .metrics.convergence import timestep_warnings
+    from .reports.tolerances import COARSE_RAYLEIGH, COARSE_TIMESTEP
+
     engines = _engine_list(args.engines)
     status = 0
     for path in args.files:
@@ -45,6 +48,8 @@ def _validate(args) -> int:
             print(f"{where}: ok  name={sc.meta.name}  hash={sc.content_hash()}")
             print(f"  dt = {sc.dt:.6g} s ({sc.dt / sc.rayleigh_time():.3g} T_Rayleigh), steps = {sc.n_steps}")
             print(f"  features: {', '.join(sorted(sc.features()))}")
+            for warning in timestep_warnings(sc, COARSE_TIMESTEP.rel, COARSE_RAYLEIGH.rel):
+                print(f"  warning: {warning}")
             if engines:
                 from .capabilities import assessment_lines  # the adapters (pandas...): only when asked
 
@@ -232,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .runs_cli import add_runs_parser
 
     add_runs_parser(sub)
-    from .studies.regress import add_regress_parser
+    from .regress_cli import add_regress_parser
 
     add_regress_parser(sub)
     return p

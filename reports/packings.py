@@ -3,9 +3,9 @@ stress; moduli of the shared packings against the paper and effective medium the
 
 from __future__ import annotations
 
-import json
 import math
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -13,11 +13,14 @@ import pandas as pd
 
 from ..metrics.moduli import EMT_EXPONENT, measure_moduli, paper_reference, power_law, shear_record, strain_record
 from ..metrics.packing import measure_packing
+from ..metrics.protocol import is_moduli, steps_run, stress_of
 from ..metrics.theory.emt import walton
+from ..metrics.verdict import judge
 from .. import derived
 from . import html, summary
 from .units import fmt_si
 from .provenance import machine_info
+from .results_json import write_results
 from .tolerances import MODULI_ENGINES, PACKING_FRACTION_ENGINES, PACKINGS, WALL_STRESS
 
 PACKING_METRICS = ("packing_fraction", "packing_fraction_core", "packing_fraction_core_box", "coordination",
@@ -34,8 +37,6 @@ MODULI = ("constrained_modulus", "shear_modulus", "youngs_modulus", "poisson_rat
 
 # ============================================================================ per run
 def _scene_info(sc) -> dict:
-    from ..studies.packings import is_moduli, stress_of
-
     m = re.search(r"-s(\d+)$", sc.meta.name)
     size = re.sub(r"^(oedo|moduli)-((?:box-)?[a-z]+)-.*$", r"\2", sc.meta.name)  # "ci", "box-ci", ...
     return {"scenario": sc.meta.name, "kind": "moduli" if is_moduli(sc) else "preparation", "size": size,
@@ -43,8 +44,6 @@ def _scene_info(sc) -> dict:
 
 
 def _steps_run(o) -> int:
-    from ..runner import steps_run
-
     return steps_run(o.scenario, o.results) if o.results is not None else int(o.record.steps or 0)
 
 
@@ -72,7 +71,7 @@ def packing_row(o) -> dict:
     row["servo_wall"] = wall.removeprefix("wall_stress_error_") if wall else ""
     row["wall_stress"] = m.get(f"wall_stress_{row['servo_wall']}", math.nan)
     row["wall_stress_error"] = m.get(wall, math.nan) if wall else math.nan
-    row["wall_stress_verdict"] = ("pass" if WALL_STRESS.holds(row["wall_stress_error"]) else "FAIL") if wall else "info"
+    row["wall_stress_verdict"] = judge(row["wall_stress_error"], WALL_STRESS if wall else None, missing="FAIL").word
     return row
 
 
@@ -225,10 +224,29 @@ def cost_table(runs: pd.DataFrame) -> pd.DataFrame:
 
 
 # ============================================================================ writing
-def write_packing_report(outcomes, engines: list[str], out: Path) -> Path:
-    """Analyse the packings suite and write report.html, results.json, results.csv into ``out``."""
+@dataclass(frozen=True)
+class PackingsResult:
+    """What the packings study hands its report (``demxval.studies.packings``).
+
+    Attributes
+    ----------
+    outcomes : tuple
+        Every run: the preparations (periodic cells and walled boxes), then the moduli runs on the
+        shared packings. Each scene carries what the report groups by (its servo's stress, its stages:
+        :mod:`demxval.metrics.protocol`).
+    engines : tuple of str
+        The engines asked for.
+    """
+
+    outcomes: tuple
+    engines: tuple[str, ...]
+
+
+def write_packing_report(result: PackingsResult, out: Path) -> Path:
+    """Render the packings study's runs: write report.html, results.json, results.csv into ``out``."""
     from .packing_plots import box_fractions, moduli_vs_stress, packing_fractions, stress_strain
 
+    outcomes, engines = list(result.outcomes), list(result.engines)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     a = analyse(outcomes)
@@ -252,7 +270,7 @@ def write_packing_report(outcomes, engines: list[str], out: Path) -> Path:
     _long(tables).to_csv(out / "results.csv", index=False, float_format="%.17g")
     payload = {"machine": machine, "engines": versions,
                **{k: v.to_dict("records") for k, v in tables.items()}, summary.KEY: first.to_dict("records")}
-    (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
+    write_results(out / "results.json", payload)
     return out / "report.html"
 
 
@@ -288,14 +306,6 @@ def _long(tables) -> pd.DataFrame:
 def _engine_versions(outcomes, engines) -> list[dict]:
     seen = {o.engine: o.record.version for o in outcomes if o.record.version}
     return [{"engine": e, "version": seen.get(e, "")} for e in engines]
-
-
-def _json_default(x):
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return None if not np.isfinite(x) else float(x)
-    return str(x)
 
 
 def _intro(tables) -> str:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -10,12 +9,15 @@ import numpy as np
 import pandas as pd
 
 from .. import derived
+from ..status import Status
 from ..metrics.base import relative_error
-from ..metrics.contact import reference_scene
+from ..metrics.contact import reference_scene, timestep_series
 from ..metrics.convergence import dt_convergence, observed_order
 from . import html, plots, summary, units
 from .provenance import machine_info
-from .tolerances import ALL, CONVERGED_IN_DT, CROSS_ENGINE, HERTZ_PEAKS, OBLIQUE_SLIDING, RESTITUTION, Tolerance
+from .results_json import write_results
+from .tolerances import (AGREEMENT, ALL, CONVERGED_IN_DT, HERTZ_PEAKS, OBLIQUE_SLIDING, RESTITUTION, TIMESTEP_EXPLAINS,
+                         Tolerance)
 
 #: metrics judged against theory, and the tolerance each is judged by
 JUDGED = {
@@ -29,7 +31,14 @@ JUDGED = {
     "rebound_angle": None,  # shown, not judged: it follows from the two restitutions
 }
 OBLIQUE_METRICS = {k for k, v in JUDGED.items() if v is OBLIQUE_SLIDING or k == "rebound_angle"}
-AGREEMENT_METRICS = ("contact_duration", "max_overlap", "max_normal_force", "normal_restitution")
+#: every quantity a pair scene measures that two engines are compared on (each with its tolerance in
+#: :data:`~.tolerances.AGREEMENT`); the histories are compared apart (:func:`_curve_agreement`)
+AGREEMENT_METRICS = ("contact_duration", "max_overlap", "max_normal_force", "normal_restitution",
+                     "tangential_restitution", "rebound_angle", "rebound_angular_velocity", "rebound_angular_velocity_1")
+#: short names of the quantities on the first screen's "engines disagree" lines
+SHORT = {"tangential_restitution": "e_t", "normal_restitution": "e_n", "rebound_angle": "theta'",
+         "rebound_angular_velocity": "omega'", "rebound_angular_velocity_1": "omega'_1", "contact_duration": "t_c",
+         "max_overlap": "delta_max", "max_normal_force": "F_max"}
 #: the engine others are compared with, the first of these that ran the scene: the study's own engine,
 #: then the other exact ones (an engine that approximates the contact law is never the yardstick if another ran)
 REFERENCE_ENGINES = ("liggghts", "lammps", "yade")
@@ -62,24 +71,58 @@ def _run_row(o) -> dict:
         "approximated": ", ".join(sorted(o.approximations)),  # reasons: the capability table
         "run": o.key, "workdir": rec.workdir, "reused": o.reused,
         # what the report groups by, from the scene itself: the same scene, the same scene at other dt, a family
-        "scene": o.scenario.content_hash(), "series": o.scenario.series_key(),
+        "scene": o.scenario.content_hash(), "series": timestep_series(o.scenario),
         "family": family, "swept": value, "swept_label": label, "swept_other": rest,
     }
 
 
 def _verdict(tol: Tolerance | None, comp, o, predicted: dict, ref) -> tuple[str, str]:
-    """(verdict, what to change): pass / FAIL, or info, no reference, too coarse, each with why."""
+    """(verdict, what to change): pass / FAIL, or info, no reference, too coarse, each with why.
+
+    "too coarse" only where the timestep explains the miss: an exact second-order engine is itself beyond
+    the tolerance at this dt, and the miss is within :data:`~.tolerances.TIMESTEP_EXPLAINS` of its error;
+    a miss beyond that is a FAIL at any dt (:func:`_explained_by_own_series` may still call a FAIL the
+    engine's own timestep error, from its run at dt/2)."""
     if comp.outside:
         return "no reference", comp.outside
     if tol is None:
         return "info", ""
-    if tol.max_dt_fraction is not None and o.scenario.dt > tol.max_dt_fraction * o.scenario.hertz_time() * (1 + 1e-9):
-        return "info", f"coarser than the tolerance's dt <= T_c/{1 / tol.max_dt_fraction:.0f} (convergence study)"
     base = comp.name.removesuffix("_sampled")
     err = predicted.get(base)
+    miss = abs(comp.relative_error)
     if err is not None and abs(err) > tol.rel:
-        return "too coarse", _finer(o, ref, base, tol, err)
-    return ("pass" if abs(comp.relative_error) <= tol.rel else "FAIL"), ""
+        if miss <= tol.rel + TIMESTEP_EXPLAINS.rel * abs(err):
+            return "too coarse", _finer(o, ref, base, tol, err)
+        return "FAIL", (f"off by {comp.relative_error:+.3g}: beyond any timestep error at dt = T_c/{_steps_per_contact(o):.0f} "
+                        f"(an exact second-order engine is off by {err:+.3g}; explained up to {tol.rel:g} + "
+                        f"{TIMESTEP_EXPLAINS.rel:g} x that)")
+    return ("pass" if miss <= tol.rel else "FAIL"), ""
+
+
+def _explained_by_own_series(metrics: pd.DataFrame) -> pd.DataFrame:
+    """FAIL rows whose miss the engine's own timestep error explains, from its run at dt/2 of the same scene:
+    "too coarse" where refining would close the miss, i.e. the engine's extrapolated limit
+    ``m(dt/2) + (m(dt/2) - m(dt)) / (2^p - 1)`` is within the tolerance for an order p between 1 and 2
+    (:data:`~.tolerances.TIMESTEP_EXPLAINS`). A miss that does not close (an engine converging to another
+    number) stays a FAIL."""
+    if metrics.empty:
+        return metrics
+    base = metrics[metrics["variant"] == ""]
+    status = dt_status(base)
+    value = {(r.series, r.engine, r.metric, float(r.dt)): r.value for r in base.itertuples()}
+    verdicts, whys = list(metrics["verdict"]), list(metrics["why"])
+    for i, r in enumerate(metrics.itertuples()):
+        found = status.get((r.series, r.engine, r.metric, float(r.dt))) if r.variant == "" else None
+        if r.verdict != "FAIL" or not found or not found["how"].startswith("dt/") or not np.isfinite(r.reference):
+            continue
+        fine = value[(r.series, r.engine, r.metric, found["against"][0])]
+        limits = [fine + (fine - r.value) / (2.0**p - 1.0) for p in (1.0, 2.0)]
+        lo, hi = (min(limits) - r.reference) / abs(r.reference), (max(limits) - r.reference) / abs(r.reference)
+        if lo <= r.tolerance and hi >= -r.tolerance:  # the limits' interval meets the tolerance band
+            verdicts[i] = "too coarse"
+            whys[i] = (f"off by {r.rel_error:+.3g}; the engine's own run at dt/2 extrapolates to {lo:+.3g} .. {hi:+.3g} "
+                       f"(orders 1 to 2), within the tolerance: refine dt ({found['how']})")
+    return metrics.assign(verdict=verdicts, why=whys)
 
 
 def _finer(o, ref, metric: str, tol: Tolerance, err: float) -> str:
@@ -111,8 +154,25 @@ def _metric_rows(o, ev, predicted: dict) -> list[dict]:
                      "rel_error": c.relative_error, "tolerance": tol.rel if tol else math.nan,
                      "tolerance_name": tol.name if tol else "", "regime": regime or "",
                      "predicted_error": predicted.get(c.name.removesuffix("_sampled"), math.nan),
-                     "verdict": verdict, "why": why})
+                     "verdict": verdict, "why": why, **_stated(o.scenario, c)})
     return rows
+
+
+def _stated(scenario, comp) -> dict:
+    """The scene's own tolerance for a metric (``[[tolerances]]``), its miss and the verdict it gives, beside
+    the harness's (empty where the scene states none)."""
+    st = next((t for t in scenario.tolerances if t.metric == comp.name), None)
+    if st is None:
+        return {"stated_tolerance": math.nan, "stated_kind": "", "stated_miss": math.nan, "stated_verdict": "",
+                "stated_source": ""}
+    kind, limit = ("absolute", st.absolute) if st.absolute is not None else ("relative", st.relative)
+    if comp.outside:
+        miss, verdict = math.nan, "no reference"
+    else:
+        miss = comp.measured.value - comp.reference.value if kind == "absolute" else comp.relative_error
+        verdict = "pass" if abs(miss) <= limit else "FAIL"
+    return {"stated_tolerance": limit, "stated_kind": kind, "stated_miss": miss, "stated_verdict": verdict,
+            "stated_source": st.source}
 
 
 def reference(scenario):
@@ -162,7 +222,7 @@ def analyse(outcomes) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
                              "force": h.force if h.force is not None else np.full_like(h.time, np.nan)}
         runs.append(row)
     refs = {k: v[0] for k, v in cache.items() if v[0] is not None}
-    return pd.DataFrame(runs), pd.DataFrame(metrics), {"curves": curves, "references": refs}
+    return pd.DataFrame(runs), _explained_by_own_series(pd.DataFrame(metrics)), {"curves": curves, "references": refs}
 
 
 def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
@@ -187,7 +247,7 @@ def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
             for e in engines:
                 if e == ref_engine or e not in vals or ref_engine not in vals:
                     continue
-                rows.append(_agree_row(where, metric, e, ref_engine, relative_error(vals[e], vals[ref_engine])))
+                rows.append(_agree_row(where, metric, e, ref_engine, vals[e], vals[ref_engine]))
         rows += _curve_agreement(outcomes, curves, scene_hash, where, engines, ref_engine)
     out = pd.DataFrame(rows)
     if not out.empty:
@@ -199,20 +259,29 @@ def agreement(outcomes, metrics: pd.DataFrame, curves: dict) -> pd.DataFrame:
 
 def dt_status(metrics: pd.DataFrame) -> dict:
     """(series, engine, metric, dt) -> :func:`~demxval.metrics.convergence.dt_convergence`'s row for the
-    harness-mapping runs of each timestep series, judged by :data:`~.tolerances.CONVERGED_IN_DT`."""
+    harness-mapping runs of each timestep series, judged by :data:`~.tolerances.CONVERGED_IN_DT`.
+
+    A series is every run of one physical scene (:func:`~demxval.metrics.contact.timestep_series`), however
+    it came to be; each row's ``how`` names the runs its verdict rests on (the finer run, or the two coarser
+    ones of a Richardson triple)."""
     out = {}
     for (series, engine, metric), g in metrics.groupby(["series", "engine", "metric"]):
         tol = CONVERGED_IN_DT.get(metric)
         g = g[np.isfinite(g["value"].astype(float))].drop_duplicates("dt")
         if tol is None or g.empty:
             continue
+        names = dict(zip(g["dt"].astype(float), g["scenario"]))
         for r in dt_convergence(g["dt"].to_numpy(), g["value"].to_numpy(float), tol.rel):
+            if r["against"]:
+                runs = ", ".join(f"{names[d]} (dt = {d:.3g} s)" for d in r["against"])
+                r = {**r, "how": f"{r['how']} against {runs}"}
             out[(series, engine, metric, r["dt"])] = r
     return out
 
 
 def _converged(status: dict, r, engine: str) -> dict:
-    metric = "max_normal_force" if r.quantity.startswith("force history") else r.quantity
+    metric = ("max_normal_force" if r.quantity.startswith("force history") else
+              "max_overlap" if r.quantity.startswith("overlap history") else r.quantity)
     found = status.get((r.series, engine, metric, float(r.dt)), {"converged": None, "error_estimate": math.nan})
     if found["converged"] is None:  # one dt, or the finest of two: nothing to tell convergence by
         return {**found, "how": "unknown (no run at dt/2, nor two coarser ones)"}
@@ -252,33 +321,40 @@ def agreement_summary(agree: pd.DataFrame) -> pd.DataFrame:
     return out.rename(columns={"dt": "at dt", "rel_difference": "largest rel. difference"})
 
 
-def _agree_row(where, metric, e, ref_engine, diff) -> dict:
+def _agree_row(where, metric, e, ref_engine, a: float, b: float) -> dict:
+    """Engine ``e``'s value ``a`` against the reference engine's ``b``, judged by the quantity's tolerance
+    (:data:`~.tolerances.AGREEMENT`: relative, or absolute where it says so)."""
     scene, dt, series = where
-    ok = abs(diff) <= CROSS_ENGINE.rel
+    tol = AGREEMENT[metric]
+    diff = a - b if tol.absolute else relative_error(a, b)
     return {"scenario": scene, "dt": dt, "series": series, "quantity": metric, "engine": e, "against": ref_engine,
-            "rel_difference": diff, "tolerance": CROSS_ENGINE.rel, "verdict": "agree" if ok else "disagree"}
+            "value": a, "against_value": b, "rel_difference": diff, "tolerance": tol.rel,
+            "tolerance_name": tol.name, "verdict": "agree" if tol.holds(diff) else "disagree"}
 
 
 def _curve_agreement(outcomes, curves, scene_hash, where, engines, ref_engine) -> list[dict]:
-    """max |F_e(step) - F_ref(step)| / max F_ref over the steps both recorded."""
+    """max |X_e(step) - X_ref(step)| / max |X_ref| over the steps both recorded, for the force and the overlap."""
     by_engine = {}
     for i, o in enumerate(outcomes):
         if i in curves and not o.variant and o.scenario.content_hash() == scene_hash:
             df = o.results.particles
-            by_engine[o.engine] = (df[df["id"] == 0]["step"].to_numpy(), curves[i]["force"])
+            by_engine[o.engine] = (df[df["id"] == 0]["step"].to_numpy(), curves[i])
     rows = []
     if ref_engine not in by_engine:
         return rows
-    s_ref, f_ref = by_engine[ref_engine]
+    s_ref, c_ref = by_engine[ref_engine]
     for e in engines:
         if e == ref_engine or e not in by_engine:
             continue
-        s_e, f_e = by_engine[e]
+        s_e, c_e = by_engine[e]
         common, ia, ib = np.intersect1d(s_ref, s_e, return_indices=True)
-        if len(common) == 0 or not np.isfinite(f_ref).any():
-            continue
-        diff = float(np.nanmax(np.abs(f_e[ib] - f_ref[ia])) / np.nanmax(np.abs(f_ref)))
-        rows.append(_agree_row(where, "force history (max over steps)", e, ref_engine, diff))
+        for key, name in (("force", "force history (max over steps)"), ("delta", "overlap history (max over steps)")):
+            x_ref, x_e = np.asarray(c_ref[key], float), np.asarray(c_e[key], float)
+            if len(common) == 0 or not np.isfinite(x_ref).any() or not np.isfinite(x_e).any():
+                continue
+            diff = float(np.nanmax(np.abs(x_e[ib] - x_ref[ia])) / np.nanmax(np.abs(x_ref)))
+            row = _agree_row(where, name, e, ref_engine, math.nan, math.nan)
+            rows.append({**row, "rel_difference": diff, "verdict": "agree" if AGREEMENT[name].holds(diff) else "disagree"})
     return rows
 
 
@@ -323,11 +399,11 @@ def _force_plots(outcomes, runs, curves, refs) -> str:
     """F(t) and F(delta) of each scene (its finest dt per engine) against the reference; family members
     are drawn as their family's curves instead."""
     out = []
-    series = dict.fromkeys(o.scenario.series_key() for o in outcomes if o.scenario.meta.family is None)
+    series = dict.fromkeys(timestep_series(o.scenario) for o in outcomes if o.scenario.meta.family is None)
     for key in series:
         finest = {}
         for i, o in enumerate(outcomes):
-            if i in curves and not o.variant and o.scenario.series_key() == key:
+            if i in curves and not o.variant and timestep_series(o.scenario) == key:
                 if o.engine not in finest or o.scenario.dt < outcomes[finest[o.engine]].scenario.dt:
                     finest[o.engine] = i
         if not finest:
@@ -370,14 +446,17 @@ def _reference_table(refs: dict, metrics: pd.DataFrame) -> pd.DataFrame:
 
 
 def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dict | None = None,
-                      title: str = "demxval: pair-impact verification") -> Path:
+                      title: str = "demxval: pair-impact verification", capabilities: dict | None = None,
+                      limits: list | None = None) -> Path:
     """Analyse the outcomes of two-body scenes and write report.html, results.json, results.csv.
 
     Everything is drawn from the outcomes themselves (any scene, library or not): the same scene at
-    several dt is a timestep series, a family's members (``meta.family``) are one curve.
+    several dt is a timestep series, a family's members (``meta.family``) are one curve. What the
+    engines are is given, never discovered here: ``engine_infos`` (engine -> EngineInfo: version, or why
+    it is missing), ``capabilities`` (feature -> engine -> support text) and ``limits`` (one dict per
+    declared limit), as the pairs study gathers them (its ``engine_facts``); an engine without info
+    shows the version its runs recorded.
     """
-    from ..capabilities import capability_rows, limit_rows  # declarations only: no engine is started
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     runs, metrics, extra = analyse(outcomes)
@@ -385,9 +464,9 @@ def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dic
     conv = convergence(metrics)
     native = native_table(metrics)
     machine = machine_info()
-    engine_rows = _engine_rows(engines, engine_infos, runs)
-    caps = pd.DataFrame([{"feature": f, **r} for f, r in capability_rows().items()])
-    limits = pd.DataFrame(limit_rows())
+    engine_rows = _engine_rows(engines, engine_infos, outcomes)
+    caps = pd.DataFrame([{"feature": f, **r} for f, r in (capabilities or {}).items()])
+    limits = pd.DataFrame(limits or [])
     tols = pd.DataFrame([{"name": t.name, "relative": t.rel, "applies to": t.applies, "why": t.why} for t in ALL])
     refs = _reference_table(extra["references"], metrics)
     tables = {"runs": runs, "metrics": metrics, "agree": agree, "conv": conv, "native": native,
@@ -395,15 +474,35 @@ def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dic
     sections = _sections(outcomes, tables, machine, extra)
     first = summary_rows(metrics, agree, runs)
     (out / "report.html").write_text(html.page(title, sections, summary.first_screen(first, _intro(metrics))))
-    metrics.to_csv(out / "results.csv", index=False, float_format="%.17g")
+    csv_rows(metrics, runs).to_csv(out / "results.csv", index=False, float_format="%.17g")
     payload = {"machine": machine, "engines": engine_rows.to_dict("records"),
                "tolerances": tols.to_dict("records"), "references": refs.to_dict("records"),
                "runs": runs.to_dict("records"), "metrics": metrics.to_dict("records"),
                "agreement": agree.to_dict("records"), "convergence": conv.to_dict("records"),
                "native_restitution": native.to_dict("records"), "capabilities": caps.to_dict("records"),
                "limits": limits.to_dict("records"), summary.KEY: first.to_dict("records")}
-    (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
+    write_results(out / "results.json", payload)
     return out / "report.html"
+
+
+#: run statuses with nothing started (an engine not installed, a scene it does not support): not a run
+NOT_RUN = ("unsupported", "not installed")
+
+
+def csv_rows(metrics: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
+    """results.csv: every metric row, and a row for each run that gave none (it failed, blew up, timed out,
+    could not be read or measured), with its status as the verdict and its message as why; a run that was
+    never started (:data:`NOT_RUN`) has none."""
+    if runs.empty:
+        return metrics
+    measured = set(zip(metrics["run"], metrics["variant"])) if not metrics.empty else set()
+    unmeasured = np.array([(r, v) not in measured for r, v in zip(runs["run"], runs["variant"])], dtype=bool)
+    bare = runs[~runs["status"].isin(NOT_RUN).to_numpy() & unmeasured]
+    if bare.empty:
+        return metrics
+    extra = bare.assign(metric="", verdict=bare["status"], why=bare["message"])
+    return pd.concat([metrics, extra[[c for c in extra.columns if metrics.empty or c in metrics.columns]]],
+                     ignore_index=True)
 
 
 def summary_rows(metrics: pd.DataFrame, agree: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
@@ -414,27 +513,62 @@ def summary_rows(metrics: pd.DataFrame, agree: pd.DataFrame, runs: pd.DataFrame)
         agree, "scenario", summary.versus, "rel_difference", "tolerance",
         reason=lambda r: summary.reason_for(r["verdict"], r["approximated"], "",
                                             r["converged_how"] if "not converged" in r["verdict"] else ""))
-    return summary.rows_frame([theory, engines, summary.from_runs(runs)])
+    return summary.rows_frame([theory, stated_rows(metrics), engines, unreferenced_disagreements(metrics, agree),
+                               summary.from_runs(runs)])
 
 
-def _json_default(x):
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.floating,)):
-        return None if not np.isfinite(x) else float(x)
-    return str(x)
+def stated_rows(metrics: pd.DataFrame) -> pd.DataFrame:
+    """First-screen rows of the tolerances the scenes state (``[[tolerances]]``): the verdict each gives, with
+    the harness's verdict on the same number in the reason."""
+    if metrics.empty or "stated_verdict" not in metrics:
+        return summary.rows_frame([])
+    st = metrics[metrics["stated_verdict"] != ""]
+    return summary.from_table(
+        st, lambda r: r["family"] or r["scenario"], lambda r: f"{r['metric']} (stated tolerance)", "stated_miss",
+        "stated_tolerance", verdict="stated_verdict",
+        reason=lambda r: (f"{r['stated_kind']} {r['stated_tolerance']:g} stated by the scene ({r['stated_source']}); "
+                          f"the harness's {r['tolerance_name']} ({r['tolerance']:g} relative) gives {r['verdict']}"))
 
 
-def _engine_rows(engines, infos, runs: pd.DataFrame) -> pd.DataFrame:
-    from ..runner import discover
+def unreferenced_disagreements(metrics: pd.DataFrame, agree: pd.DataFrame) -> pd.DataFrame:
+    """One failing first-screen row per scene and quantity that has no reference and on which engines disagree:
+    there, the disagreement is the result ("engines disagree, no reference: e_t 0.950 .. 0.714").
 
+    Counted for no engine in particular (engine ''): none is known to be right."""
+    if agree.empty or metrics.empty:
+        return summary.rows_frame([])
+    base = metrics[metrics["variant"] == ""]
+    unref = base.groupby(["scenario", "metric"])["verdict"].agg(lambda v: set(v) == {"no reference"})
+    rows = []
+    for (scene, quantity), g in agree[agree["verdict"] == "disagree"].groupby(["scenario", "quantity"], sort=False):
+        if not unref.get((scene, quantity), False):
+            continue
+        vals = base[(base["scenario"] == scene) & (base["metric"] == quantity)]
+        order = sorted(vals["engine"], key=lambda e: (REFERENCE_ENGINES + (e,)).index(e))
+        by = dict(zip(vals["engine"], vals["value"].astype(float)))
+        ref = by[g["against"].iloc[0]]
+        far = max(by.values(), key=lambda v: abs(v - ref))
+        worst = g.loc[g["rel_difference"].abs().idxmax()]
+        each = ", ".join(f"{e} {by[e]:.3g}" for e in order)
+        rows.append({"engine": "", "group": vals["family"].iloc[0] or scene, "metric": quantity, "verdict": "disagree",
+                     "miss": worst["rel_difference"], "tolerance": worst["tolerance"],
+                     "reason": f"engines disagree, no reference: {SHORT.get(quantity, quantity)} {ref:.3g} .. {far:.3g} "
+                               f"({each}; {scene})"})
+    return summary.rows_frame(rows)
+
+
+def _engine_rows(engines, infos, outcomes) -> pd.DataFrame:
     rows = []
     for e in engines:
-        info = (infos or {}).get(e) or discover(e)
-        n = int((runs["engine"] == e).sum()) if not runs.empty else 0
-        ok = int(((runs["engine"] == e) & (runs["status"] == "ok")).sum()) if not runs.empty else 0
-        rows.append({"engine": e, "version": info.version if info.available else "",
-                     "status": "found" if info.available else info.missing, "runs": n, "ok": ok})
+        mine = [o for o in outcomes if o.engine == e]
+        info = (infos or {}).get(e)
+        if info is not None:
+            version, found = (info.version, "found") if info.available else ("", info.missing)
+        else:  # not given: what its runs recorded
+            version = next((o.record.version for o in mine if o.record.version), "")
+            found = "found" if version else ""
+        rows.append({"engine": e, "version": version, "status": found, "runs": len(mine),
+                     "ok": sum(o.record.status == Status.OK for o in mine)})
     return pd.DataFrame(rows)
 
 
@@ -466,11 +600,11 @@ def _series(metrics: pd.DataFrame) -> pd.DataFrame:
 def _intro(metrics: pd.DataFrame) -> str:
     if metrics.empty:
         return "<p>No engine produced results.</p>"
-    return ("<p><i>info</i> rows are coarser than the timestep a "
-            "tolerance applies at (convergence study) or not judged; <i>no reference</i> rows are outside the "
+    return ("<p><i>info</i> rows are not judged (no tolerance); <i>no reference</i> rows are outside the "
             "domain of every reference the harness has (the row says why, and no error is computed against a "
             "number that does not hold); <i>too coarse</i> rows are at a timestep where even an exact "
-            "second-order engine misses the tolerance (the row says which dt does not); <i>approximated</i> "
+            "second-order engine misses the tolerance and the miss is within what that timestep explains (the row "
+            "says which dt does not); a miss beyond any timestep error at that dt is a FAIL; <i>approximated</i> "
             "rows come from an engine that approximates a feature the scene uses; <i>agree, not converged</i>: "
             "engines agree at a timestep where their result still moves beyond the metric's tolerance from dt to "
             "dt/2 (or cannot be shown not to): not counted as agreement. Details below, folded.</p>")
@@ -534,6 +668,12 @@ def _theory_sections(outcomes, t: dict, extra) -> list:
     if not unref.empty:
         sec.append(S("Metrics without a reference, and why",
                      _by_scene(unref, ["scenario", "engine", "metric", "value", "why"], None), True))
+    stated = metrics[metrics["stated_verdict"] != ""] if "stated_verdict" in metrics else metrics.iloc[:0]
+    if not stated.empty:
+        sec.append(S("Tolerances the scenes state, beside the harness's (verdict by each)",
+                     _by_scene(stated, ["scenario", "engine", "metric", "value", "reference", "rel_error", "tolerance",
+                                        "verdict", "stated_miss", "stated_tolerance", "stated_kind", "stated_verdict",
+                                        "stated_source"], "stated_verdict"), True))
     families = _families(metrics)
     if families:
         sec.append(S("Families (the metric against the varied quantity)", families, True))
