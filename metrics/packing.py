@@ -57,7 +57,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..scenarios import Scenario
 from ..scenarios.packing import Packing
@@ -293,6 +292,8 @@ def _periodic_tree(scenario: Scenario, pos: np.ndarray, reach: float):
     free = rel - rel.min(axis=0) + reach
     rel = np.where(per, wrapped, free)
     box = np.where(per, ext, np.ptp(free, axis=0) + 4.0 * reach)
+    from scipy.spatial import cKDTree  # here: the health bounds are imported by the CLI's start
+
     return cKDTree(rel, boxsize=box), ext, per
 
 
