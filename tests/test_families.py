@@ -266,12 +266,14 @@ def test_bad_member_validated_in_part_has_the_errors_of_the_member_alone(vary, e
 
 
 def test_canonical_json_is_the_sorted_dump():
-    """The canonical JSON assembled from its pieces (the particles' shared) is the sorted compact dump."""
+    """The canonical JSON assembled from its pieces (the particles' shared) is the sorted compact dump
+    (of the scene's identity: the stated tolerances are not part of it)."""
     import json
 
     for name in ["pair-elastic", "plane-oblique", "oedo-smoke-10kpa", "oedo-box-smoke-55kpa"]:
         sc = load_scenario(name)
-        assert sc.canonical_json() == json.dumps(sc.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        whole = json.dumps(sc.model_dump(mode="json", exclude={"tolerances"}), sort_keys=True, separators=(",", ":"))
+        assert sc.canonical_json() == whole
 
 
 def test_family_of_large_scene_shares_particles():
