@@ -178,9 +178,7 @@ def hertz_time(sc: "Scenario") -> float:
     initial closing speed).
     """
     v = sc.timestep.impact_velocity or closing_speed(sc)
-    counts: dict[tuple[float, str], int] = {}
-    for p in sc.particles:
-        counts[(p.radius, p.material)] = counts.get((p.radius, p.material), 0) + 1
+    counts = kind_counts(sc)
     kinds = _smallest_kinds(counts)
     times = []
     for a, (ra, ma) in enumerate(kinds):
@@ -200,6 +198,17 @@ def hertz_time(sc: "Scenario") -> float:
             y = physics.effective_youngs_modulus(mat_a.youngs_modulus, mat_a.poisson_ratio, *sc.wall_moduli(w))
             times.append(physics.hertz_contact_time(y, ra, m_a, v))
     return min(times)
+
+
+def kind_counts(sc: "Scenario") -> dict[tuple[float, str], int]:
+    """How many particles of each (radius, material) the scene has; kept on the scene, as
+    :func:`closing_speed` (family members that keep the particles share it)."""
+    if "_kind_counts" not in sc.__dict__:
+        counts: dict[tuple[float, str], int] = {}
+        for p in sc.particles:
+            counts[(p.radius, p.material)] = counts.get((p.radius, p.material), 0) + 1
+        sc.__dict__["_kind_counts"] = counts
+    return sc.__dict__["_kind_counts"]
 
 
 def _smallest_kinds(counts: dict[tuple[float, str], int]) -> list[tuple[float, str]]:

@@ -829,8 +829,11 @@ class Scenario(Frozen):
         changed = set(sections) - {"meta"}
         check_scenario(new, changed)
         for name, reads in INHERITED.items():
-            if not reads & changed and (name in self.__dict__ or name in SHARED):
-                new.__dict__[name] = getattr(self, name)
+            if not reads & changed:
+                try:  # computed once, on the original, for all its copies
+                    new.__dict__[name] = _derived(self, name)
+                except Exception:  # noqa: BLE001 - not computable here (a Hertz time without a closing
+                    pass  # speed): the copy computes it itself, and fails alike, if ever asked
         return new
 
     def with_changes(self, **sections) -> "Scenario":
@@ -848,14 +851,18 @@ INHERITED = {
     "_particles_json": {"particles"},
     "_rayleigh_time": {"particles", "materials"},
     "_closing_speed": {"particles", "walls"},  # scenarios/checks.py: closing_speed
+    "_kind_counts": {"particles"},  # scenarios/checks.py: kind_counts
     "_hertz_time": {"particles", "materials", "walls", "timestep"},
     "dt": {"particles", "materials", "walls", "timestep"},
 }
 
-#: of those, the ones computed for the copy's sake if its original has not (each is the particles'
-#: share of the work of every member of a family: the other values are cheap to compute, and an
-#: original's may not be computable: a Hertz time without a closing speed)
-SHARED = ("_particle_traits", "_particles_json")
+
+def _derived(sc: Scenario, name: str):
+    """One of the :data:`INHERITED` values of a scene (computed now if it was not)."""
+    from . import checks
+
+    computed = {"_closing_speed": checks.closing_speed, "_kind_counts": checks.kind_counts}.get(name)
+    return computed(sc) if computed is not None else getattr(sc, name)
 
 
 @functools.lru_cache(maxsize=None)
