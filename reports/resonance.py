@@ -1,174 +1,36 @@
 """The resonance report: the seed paper's Fig. 2-4 per engine, peaks, convergence, agreement, scaling.
 
-Every number comes from the runs of :mod:`demxval.studies.resonance` (their roles say what each
-is); the analysis is :mod:`demxval.metrics.probe` and the functions it calls. Agreement between
-engines on the same packing counts only where each engine's peak is converged in dt.
+Every number comes from the runs of the study's result (``demxval.studies.resonance.Probed``: their roles
+say what each is; the report imports nothing from the study). The measurements are
+:mod:`demxval.metrics.resonance` (tables) and :mod:`demxval.metrics.probe` (one run); here the verdicts
+against the tolerances, the first screen, the tables as read and the page. Agreement between engines
+on the same packing counts only where each engine's peak is converged in dt.
 """
 
 from __future__ import annotations
 
 import math
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ..metrics.convergence import check_verdict
-from ..metrics.peaks import curve_shift, find_resonances
-from ..metrics.probe import broadband, chirp_drive, mode_profile, sample_height, stage_steps, stepped_points
-from ..metrics.resonance import FREQUENCY_EXPONENT, STRAIN_EXPONENT, linearity_threshold, scaling_exponent
+from ..metrics.modes import MAC_NAMED
+from ..metrics.peaks import curve_shift
+from ..metrics.resonance import (MODES, PREDICTION_WINDOW, _exponent_row, _local_strain, _stress, analyse,  # noqa: F401
+                                 broadband_ratio, cost_table, harmonics, linearity_threshold, mode_table,
+                                 paper_sweep_steps, prediction, scaling, shape_vs_comb, stepped_peaks)
+from ..metrics.verdict import Verdict, verdict
 from . import html, summary
 from .provenance import machine_info
 from .results_json import write_results
 from .tolerances import BROADBAND_STEPPED, LINEARITY_FREQUENCY, MODE_FIT, RESONANCE, RESONANCE_ENGINES, TIMESTEP_PEAK
 
-MODES = ("lambda/4", "3 lambda/4", "5 lambda/4")
 #: the band around a peak [relative] in which two curves are compared (curve_shift)
 SHIFT_BAND = 0.15
-#: the paper's full stepped sweep: 1 to 103 kHz by 300 Hz, 100 periods each, at dt = 8e-8 s
-PAPER_SWEEP = {"start": 1e3, "stop": 103e3, "step": 300.0, "periods": 100, "dt": 8e-8}
 
 
-def paper_sweep_steps(dt: float = PAPER_SWEEP["dt"]) -> int:
-    """Timesteps of the paper's full stepped sweep (341 frequencies x 100 periods) at ``dt``."""
-    p = PAPER_SWEEP
-    freqs = p["start"] + p["step"] * np.arange(int(round((p["stop"] - p["start"]) / p["step"])) + 1)
-    return int(np.sum(np.ceil(p["periods"] / (freqs * dt))))
-
-
-def _kind(role: str) -> tuple[str, str]:
-    kind, _, param = role.partition(":")
-    return kind, param
-
-
-def _stress(tag: str) -> float:
-    from ..studies.packings import STRESSES
-
-    return STRESSES[tag]
-
-
-# ============================================================================ analysis
-def analyse(probed, packer: str) -> dict:
-    """Everything the report shows, from the study's outcomes (see :class:`demxval.studies.resonance.Probed`);
-    ``packer``: the engine whose runs name each packing's modes."""
-    a = {"runs": _runs(probed), "broadband": {}, "errors": []}
-    for role, tag, o in probed.probes:
-        kind, _ = _kind(role)
-        if o.ok and kind in ("broadband", "broadband-dt/2", "restress", "linearity"):
-            try:
-                a["broadband"][(role, tag, o.engine)] = (o, broadband(o.scenario, o.results))
-            except ValueError as exc:
-                a["errors"].append({"role": role, "tag": tag, "engine": o.engine, "problem": str(exc)})
-    a["peaks"] = _peak_table(a["broadband"], packer)
-    a["stepped"] = _stepped(probed, a["errors"])
-    a["mode"] = _modes(probed, a["errors"])
-    return a
-
-
-def _runs(probed) -> pd.DataFrame:
-    rows = []
-    roles = {id(o): (role, tag) for role, tag, o in probed.probes}
-    for o in probed.outcomes:
-        role, tag = roles.get(id(o), ("packing" if o in probed.packings else "moduli", ""))
-        steps = stage_steps(o.results) if o.ok else 0
-        wall = o.record.wall_time or math.nan
-        rows.append({"role": role, "tag": tag, "scenario": o.scenario.meta.name, "engine": o.engine,
-                     "status": o.record.status, "message": o.record.message, "particles": len(o.scenario.particles),
-                     "steps": steps, "wall_time_s": wall, "reused": o.reused, "run": o.key})
-    return pd.DataFrame(rows)
-
-
-#: a run's peak takes a mode's name when it lies within this (relative) of the reference's named peak
-MATCH_WINDOW = 0.08
-
-
-def _group(role: str) -> str:
-    return "restress" if role == "restress" else "probe"
-
-
-def reference_modes(bb: dict, packer: str) -> dict:
-    """(group, tag) -> {mode: frequency}: the modes named on the packer's run of each packing (its
-    broadband run, or for a re-servoed packing its own), by the 1:3:5 comb; every other run of that
-    packing (other engines, dt/2, other amplitudes) is named by nearness to these, so one packing's
-    modes carry one name on every engine."""
-    refs = {}
-    for prefer in (packer, None):
-        for (role, tag, engine), (o, b) in bb.items():
-            key = (_group(role), tag)
-            if key in refs or role not in ("broadband", "restress") or b.modes is None:
-                continue
-            if prefer is None or engine == prefer:
-                refs[key] = {n: p.frequency.value for n, p in zip(b.modes.names, b.modes.peaks)}
-    return refs
-
-
-def _match(peaks, named: dict) -> dict:
-    out = {}
-    for mode, f0 in named.items():
-        near = [p for p in peaks if p.status == "ok" and abs(p.frequency.value / f0 - 1.0) < MATCH_WINDOW]
-        if near:
-            out[mode] = max(near, key=lambda p: p.height.value)
-    return out
-
-
-PEAK_COLUMNS = ["role", "tag", "engine", "mode", "frequency_Hz", "frequency_sd_Hz", "Q", "Q_sd", "height", "note"]
-
-
-def _peak_table(bb: dict, packer: str) -> pd.DataFrame:
-    rows, refs = [], reference_modes(bb, packer)
-    for (role, tag, engine), (o, b) in bb.items():
-        ref = refs.get((_group(role), tag), {})
-        named = _match(b.peaks, ref)
-        for mode in MODES:
-            p = named.get(mode)
-            note = "" if p else ("no mode named on this packing" if mode not in ref else
-                                 f"no peak within {MATCH_WINDOW:.0%} of {ref[mode]:.0f} Hz (the packing's {mode})")
-            rows.append({"role": role, "tag": tag, "engine": engine, "mode": mode,
-                         "frequency_Hz": p.frequency.value if p else math.nan,
-                         "frequency_sd_Hz": p.frequency.uncertainty if p else math.nan,
-                         "Q": p.quality.value if p else math.nan, "Q_sd": p.quality.uncertainty if p else math.nan,
-                         "height": p.height.value if p else math.nan, "note": note})
-    return pd.DataFrame(rows, columns=PEAK_COLUMNS)
-
-
-def _stepped(probed, errors: list) -> pd.DataFrame:
-    """One row per stepped, continuous or softening point."""
-    rows = []
-    for role, tag, o in probed.probes:
-        kind, param = _kind(role)
-        if kind not in ("stepped", "continuous", "softening", "stepped-linear") or not o.ok:
-            continue
-        plan = probed.plan
-        own = kind != "softening" and plan is not None and plan.window_periods is not None
-        periods = (plan.window_periods[1] if own else plan.stepped_periods[1]) if plan else 0
-        try:
-            points = stepped_points(o.scenario, o.results, periods)
-        except ValueError as exc:
-            errors.append({"role": role, "tag": tag, "engine": o.engine, "problem": str(exc)})
-            continue
-        height = sample_height(o.scenario)
-        for p in points:
-            rows.append({"kind": kind, "param": param, "tag": tag, "engine": o.engine, "frequency_Hz": p.frequency,
-                         "response": p.response, "magnitude": abs(p.response), "sd": p.d_response,
-                         "drive_strain": p.lock.amplitude / abs(p.response) if abs(p.response) > 0 else math.nan,
-                         "height_m": height, "steps": stage_steps(o.results), "wall_time_s": o.record.wall_time})
-    return pd.DataFrame(rows)
-
-
-def _modes(probed, errors: list) -> dict:
-    out = {}
-    for role, tag, o in probed.probes:
-        if role == "mode" and o.ok:
-            try:
-                prof = mode_profile(o.scenario, o.results, discard=probed.plan.stepped_periods[1] if probed.plan else 0)
-                out[o.engine] = (prof, prof.identify())
-            except ValueError as exc:
-                errors.append({"role": role, "tag": tag, "engine": o.engine, "problem": str(exc)})
-    return out
-
-
-# ============================================================================ comparisons
 def _band(f0: float) -> tuple[float, float]:
     return f0 * (1.0 - SHIFT_BAND), f0 * (1.0 + SHIFT_BAND)
 
@@ -228,28 +90,6 @@ def engine_agreement(a: dict, packer: str, conv: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def stepped_peaks(a: dict) -> pd.DataFrame:
-    """A peak fitted to each stepped window (independent and continuous) and softening strain."""
-    st, rows = a["stepped"], []
-    if st.empty:
-        return pd.DataFrame()
-    for (kind, param, tag, engine), g in st.groupby(["kind", "param", "tag", "engine"]):
-        g = g.sort_values("frequency_Hz")
-        f, z, s = g.frequency_Hz.to_numpy(), g.response.to_numpy(), g.sd.to_numpy()
-        row = {"kind": kind, "param": param, "tag": tag, "engine": engine, "points": len(g),
-               "steps": int(g.steps.sum()) if kind != "continuous" else int(g.steps.iloc[0]),
-               "wall_time_s": float(g.wall_time_s.sum()) if kind != "continuous" else float(g.wall_time_s.iloc[0]),
-               "drive_strain": float(np.nanmedian(g.drive_strain))}
-        try:
-            p = max(find_resonances(f, z, s, background="linear"), key=lambda q: q.height.value)
-            row.update(frequency_Hz=p.frequency.value, frequency_sd_Hz=p.frequency.uncertainty, Q=p.quality.value,
-                       height=p.height.value, status=p.status, note=p.note)
-        except ValueError as exc:
-            row.update(frequency_Hz=math.nan, status="no peak", note=str(exc))
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
 def broadband_vs_stepped(a: dict, sp: pd.DataFrame, first: str) -> pd.DataFrame:
     """The broadband peak against the stepped sine's around it, per engine and mode."""
     rows, peaks = [], a["peaks"]
@@ -281,49 +121,6 @@ def _verdict(d: float, u: float, tol: float, z: float = 1.96) -> str:
     if abs(d) <= tol:
         return "agree"
     return "disagree" if abs(d) - z * u > tol else "inconclusive"
-
-
-def scaling(a: dict, probed) -> pd.DataFrame:
-    """Exponent of f(3 lambda/4) (and of the mode's local strain under the chirp) against sigma, both ways."""
-    peaks, rows = a["peaks"], []
-    first = probed.plan.tags[0]
-    for engine in sorted(set(peaks.engine)):
-        p3 = peaks[(peaks.engine == engine) & (peaks["mode"] == "3 lambda/4")]
-        ways = {"independent packings": p3[p3.role == "broadband"],
-                "one packing re-servoed": pd.concat([p3[(p3.role == "broadband") & (p3.tag == first)],
-                                                     p3[p3.role == "restress"]])}
-        for way, g in ways.items():
-            g = g[np.isfinite(g.frequency_Hz)]
-            if len(g) < 3:
-                rows.append({"engine": engine, "way": way, "quantity": "f(3 lambda/4)", "points": len(g),
-                             "verdict": "not measured", "note": "fewer than 3 stresses with a 3 lambda/4 peak"})
-                continue
-            sigma = [_stress(t) for t in g.tag]
-            fit = scaling_exponent(sigma, g.frequency_Hz, FREQUENCY_EXPONENT)
-            rows.append(_exponent_row(engine, way, "f(3 lambda/4)", len(g), fit))
-            strain = [_local_strain(a, r, probed) for _, r in g.iterrows()]
-            if all(math.isfinite(x) and x > 0 for x in strain):
-                rows.append(_exponent_row(engine, way, "eps_local(3 lambda/4)", len(g),
-                                          scaling_exponent(sigma, strain, STRAIN_EXPONENT)))
-    return pd.DataFrame(rows)
-
-
-def _exponent_row(engine, way, quantity, n, fit) -> dict:
-    law = fit.law
-    return {"engine": engine, "way": way, "quantity": quantity, "points": n, "exponent": law.exponent,
-            "ci_low": law.interval[0], "ci_high": law.interval[1], "hertz": fit.expected,
-            "verdict": "contains Hertz" if fit.contains_expected else "misses Hertz"}
-
-
-def _local_strain(a: dict, row, probed) -> float:
-    """The chirp's local strain at the peak: |H| there times the drive strain the run's own chirp had
-    there (a linearity run drives at a multiple of the plan's amplitude)."""
-    o, _ = a["broadband"].get((row.role, row.tag, row.engine), (None, None))
-    if o is None:
-        return math.nan
-    c, height = chirp_drive(o.scenario, o.results)[0].chirp, sample_height(o.scenario)
-    amplitude = c.velocity_amplitude / (2 * math.pi * row.frequency_Hz) if c.velocity_amplitude else c.amplitude
-    return row.height * amplitude / height
 
 
 def linearity(a: dict, probed) -> pd.DataFrame:
@@ -368,95 +165,14 @@ def softening_table(sp: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def prediction(a: dict, probed) -> pd.DataFrame:
-    """f(lambda/4) and f(3 lambda/4) / 3 against sqrt(M / rho_bulk) / (4 l_y) from the moduli runs."""
-    from ..metrics.moduli import constrained_modulus
-    from ..metrics.packing import packing_fraction
-    from ..metrics.theory.column import quarter_wave_prediction
-    from ..studies.packings import PREP_STAGE
-
-    rows, peaks = [], a["peaks"]
-    phi = {}
-    for o in probed.packings:
-        if o.ok and PREP_STAGE in o.results.packings:
-            phi[o.scenario.meta.name] = packing_fraction(o.scenario, o.results.packings[PREP_STAGE]).value
-    for o in probed.moduli:
-        if not o.ok:
-            continue
-        tag = next((t for t in probed.plan.tags if f"-{t}" in o.scenario.meta.name), None)
-        prep = next((p for p in probed.packings if p.ok and f"-{tag}-" in p.scenario.meta.name), None)
-        bb = a["broadband"].get(("broadband", tag, o.engine))
-        if tag is None or prep is None or bb is None:
-            continue
-        try:
-            m = constrained_modulus(o.scenario, o.results)
-        except ValueError:
-            continue
-        height = sample_height(bb[0].scenario)
-        pred = quarter_wave_prediction(m.value, phi[prep.scenario.meta.name], prep.scenario.materials[0].density,
-                                       height, m.uncertainty or 0.0)
-        got = peaks[(peaks.role == "broadband") & (peaks.tag == tag) & (peaks.engine == o.engine)].set_index("mode")
-        f1, f3 = got.frequency_Hz.get("lambda/4", math.nan), got.frequency_Hz.get("3 lambda/4", math.nan)
-        rows.append({"tag": tag, "engine": o.engine, "M_MPa": m.value / 1e6, "phi": phi[prep.scenario.meta.name],
-                     "height_mm": height * 1e3, "predicted_lambda4_Hz": pred.value, "predicted_sd_Hz": pred.uncertainty,
-                     "measured_lambda4_Hz": f1, "measured_3lambda4_over_3_Hz": f3 / 3.0,
-                     "ratio_3lambda4_over_3": f3 / 3.0 / pred.value})
-    return pd.DataFrame(rows)
-
-
-def mode_table(a: dict) -> pd.DataFrame:
-    rows = []
-    for engine, (prof, ident) in a["mode"].items():
-        rows.append({"engine": engine, "frequency_Hz": prof.frequency, "pairs": len(prof.x_mid), "named": ident.mode,
-                     "r2": ident.r2[ident.mode], "runner_up": ident.runner_up, "margin": ident.margin,
-                     **{f"r2 {k}": v for k, v in ident.r2.items()},
-                     "verdict": _mode_verdict(ident)})
-    return pd.DataFrame(rows)
-
-
-def _mode_verdict(ident) -> str:
-    """The mode named by its profile, or only the best of three where the fit is weak (:data:`MODE_FIT`)."""
-    r2 = ident.r2[ident.mode]
-    if not r2 >= MODE_FIT.rel:
-        return f"weak fit: {ident.mode} best (R2 {r2:.2f} < {MODE_FIT.rel:g})"
-    return f"{ident.mode} named"
-
-
-def cost_table(a: dict, probed) -> pd.DataFrame:
-    """Per engine and role: runs, steps, wall time; the broadband's steps against the paper's sweep."""
-    runs = a["runs"]
-    if runs.empty:
-        return pd.DataFrame()
-    runs = runs.assign(kind=runs.role.str.split(":").str[0])
-    out = runs.groupby(["engine", "kind"], as_index=False).agg(runs=("run", "count"), steps=("steps", "sum"),
-                                                                wall_time_s=("wall_time_s", "sum"))
-    return out
-
-
-def broadband_ratio(probed) -> dict:
-    """Timesteps of one broadband probe (chirp and ring-down, and with its equilibration) against the paper's sweep."""
-    for role, _, o in probed.probes:
-        if role == "broadband" and o.ok:
-            stages = {s["name"]: s for s in o.results.meta.get("stages", [])}
-            probe = sum(s["end_step"] - s["start_step"] for n, s in stages.items() if n in ("chirp", "ringdown"))
-            total = stage_steps(o.results)
-            paper = paper_sweep_steps()
-            return {"paper_sweep_steps": paper, "probe_steps": probe, "run_steps": total,
-                    "ratio_probe": paper / probe if probe else math.nan, "ratio_run": paper / total if total else math.nan,
-                    "dt": o.scenario.dt}
-    return {}
-
-
-# ============================================================================ the page
 def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     """Analyse the study's outcomes and write report.html, results.json and results.csv into ``out``."""
-    from ..studies.resonance import shared_packer
     from . import resonance_plots as plots
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    packer, first = shared_packer(engines), probed.plan.tags[0]
-    a = analyse(probed, packer)
+    packer, first = probed.packer, probed.plan.tags[0]
+    a = probed.measured or analyse(probed, packer)
     conv = convergence(a)
     sp = stepped_peaks(a)
     tables = {"runs": a["runs"], "peaks": a["peaks"], "timestep_convergence": conv,
@@ -464,13 +180,15 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
               "broadband_vs_stepped": broadband_vs_stepped(a, sp, first), "scaling": scaling(a, probed),
               "linearity": linearity(a, probed), "softening": softening_table(sp), "prediction": prediction(a, probed),
               "mode": mode_table(a), "cost": cost_table(a, probed), "problems": pd.DataFrame(a["errors"]),
+              "candidates": a["candidates"], "shape_vs_comb": shape_vs_comb(a["broadband"]),
+              "harmonics": harmonics(a["broadband"]),
               "tolerances": pd.DataFrame([{"name": t.name, "bound": t.rel, "applies to": t.applies, "why": t.why}
-                                          for t in RESONANCE])}
+                                          for t in RESONANCE if t is not MODE_FIT] + _own_bounds())}
     ratio = broadband_ratio(probed)
     figs = plots.figures(a, probed, tables, first)
     sections = _sections(tables, figs, ratio, probed, packer)
     first_rows = first_screen_rows(tables)
-    intro = summary.first_screen(first_rows, _intro(tables, ratio, probed))
+    intro = summary.first_screen(first_rows, headline(tables, probed) + _intro(tables, ratio, probed))
     (out / "report.html").write_text(html.page("demxval: resonance spectroscopy", sections, intro))
     payload = {"machine": machine_info(), "broadband_ratio": ratio, summary.KEY: first_rows.to_dict("records"),
                **{k: v.drop(columns=[c for c in ("response",) if c in v]).to_dict("records") for k, v in tables.items()}}
@@ -479,8 +197,11 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     return out / "report.html"
 
 
-#: the study's verdicts in the first screen's words (:data:`demxval.reports.summary.PASSING` / ``FAILING``)
-FIRST_SCREEN_VERDICT = {"converged": "pass", "not converged": "FAIL", "contains Hertz": "pass", "misses Hertz": "FAIL"}
+def judged(r: dict) -> Verdict:
+    """A table row's verdict word as the shared :class:`~demxval.metrics.verdict.Verdict` (its kind from the
+    one vocabulary, :data:`demxval.metrics.verdict.WORDS`: "converged", "contains Hertz" pass, "not
+    converged", "misses Hertz", "disagree" fail, the rest not judged), with the reason in words."""
+    return verdict(str(r.get("verdict", "")), _reason(r))
 
 
 def _reason(r: dict) -> str:
@@ -498,25 +219,123 @@ def _reason(r: dict) -> str:
 def first_screen_rows(t: dict) -> pd.DataFrame:
     """The first screen's rows (:mod:`demxval.reports.summary`): peaks at dt against dt/2, engines on the
     same packing, broadband against stepped sine, the sigma exponents, and the runs that did not end ok."""
-    verdict = lambda r: FIRST_SCREEN_VERDICT.get(str(r.get("verdict")), str(r.get("verdict")))  # noqa: E731
+    word = lambda r: judged(r).word  # noqa: E731
+    why = lambda r: judged(r).reason  # noqa: E731
     tag = lambda r: f"{r.get('tag', '')} {r.get('mode', '')}".strip()  # noqa: E731
     parts = []
     if not t["timestep_convergence"].empty:
         parts.append(summary.from_table(t["timestep_convergence"], tag, "peak at dt vs dt/2", "dt_vs_dt2", "tolerance",
-                                        verdict=verdict, reason=_reason))
+                                        verdict=word, reason=why))
     if not t["engine_agreement"].empty:
         parts.append(summary.from_table(t["engine_agreement"], tag, lambda r: f"peak vs {r['against']}",
-                                        "relative_difference", "tolerance", verdict=verdict, reason=_reason))
+                                        "relative_difference", "tolerance", verdict=word, reason=why))
     if not t["broadband_vs_stepped"].empty:
         parts.append(summary.from_table(t["broadband_vs_stepped"], lambda r: f"{r['mode']} ({r['stepped']})",
                                         "broadband vs stepped", "relative_difference", "tolerance",
-                                        verdict=verdict, reason=_reason))
+                                        verdict=word, reason=why))
     if not t["scaling"].empty:
         parts.append(summary.from_table(t["scaling"], "way", lambda r: f"{r['quantity']} exponent",
                                         lambda r: r.get("exponent", math.nan) - r.get("hertz", math.nan),
-                                        verdict=verdict, reason=_reason))
+                                        verdict=word, reason=why))
+    if not t["shape_vs_comb"].empty:
+        parts.append(summary.from_table(t["shape_vs_comb"], lambda r: f"{r['tag']} {r['frequency_Hz'] / 1e3:.3g} kHz",
+                                        "shape vs comb", verdict="verdict",
+                                        reason=lambda r: f"shape vs comb: the 1 : 3 : 5 comb names it {r['comb']}, "
+                                                         f"its shape says {r['shape']}"))
     parts.append(summary.from_runs(t["runs"]))
     return summary.rows_frame(parts)
+
+
+# ============================================================================ numbers as read
+def with_uncertainty(value: float, sd: float, factor: float = 1.0) -> str:
+    """``value +- sd`` (both divided by ``factor``) to the digits the uncertainty allows: the uncertainty to
+    two significant figures when it starts with 1 or 2, else one, the value to the same decimal place
+    (``19539.2, 80.4`` -> ``19540 +- 80``; no uncertainty: 4 significant figures)."""
+    if not isinstance(value, (int, float)) or not math.isfinite(value):
+        return ""
+    v = value / factor
+    if not isinstance(sd, (int, float)) or not math.isfinite(sd) or sd <= 0:
+        return f"{v:.4g}"
+    u = sd / factor
+    exp = math.floor(math.log10(u))
+    digits = 2 if f"{u:.1e}"[0] in "12" else 1
+    place = exp - digits + 1  # the decimal place of the last shown digit
+    big = math.floor(math.log10(max(abs(v), u)))
+    if big < -3:  # a small relative number: one common power of ten, (-0.9 +- 0.9)e-5
+        m = big + 1
+        d = max(0, m - place)
+        return f"({round(v / 10 ** m, d):.{d}f} +- {round(u / 10 ** m, d):.{d}f})e{m:d}"
+    decimals = max(0, -place)
+    return f"{round(v, -place):.{decimals}f} +- {round(u, -place):.{decimals}f}"
+
+
+#: value column -> its 1 sigma column, shown as one "value +- sd" column
+PAIRS = {"frequency_Hz": "frequency_sd_Hz", "filtered_Hz": "filtered_sd_Hz", "Q": "Q_sd", "measured_Hz": "measured_sd_Hz", "predicted_Hz": "predicted_sd_Hz",
+         "stepped_Hz": "stepped_sd_Hz", "broadband_Hz": "broadband_sd_Hz", "relative_difference": "sd",
+         "dt_vs_dt2": "sd", "predicted_lambda4_Hz": "predicted_sd_Hz"}
+#: shown to two decimals (criteria in [0, 1])
+FIXED = ("MAC", "margin", "phi")
+
+
+def shown(df: pd.DataFrame) -> pd.DataFrame:
+    """A table as read: frequencies in kHz, each value with its uncertainty to the digits it allows
+    (:func:`with_uncertainty`), criteria to two decimals, other numbers to 3 significant figures."""
+    if df.empty:
+        return df
+    out, drop = pd.DataFrame(index=df.index), set()
+    for col in df.columns:
+        if col in drop:
+            continue
+        sd = PAIRS.get(col)
+        hz = col.endswith("_Hz")
+        name = col[:-3] + " [kHz]" if hz else col
+        factor = 1e3 if hz else 1.0
+        if sd in df.columns:
+            out[name] = [with_uncertainty(v, u, factor) for v, u in zip(df[col], df[sd])]
+            drop.add(sd)
+            out.pop(sd) if sd in out else None
+        elif pd.api.types.is_float_dtype(df[col]):
+            fixed = col in FIXED or col.startswith("MAC")
+            out[name] = ["" if not math.isfinite(v) else f"{v / factor:.2f}" if fixed else f"{v / factor:.3g}"
+                         for v in df[col]]
+        else:
+            out[name] = df[col]
+    return out
+
+
+def headline(t: dict, probed) -> str:
+    """The first screen's numbers: per stress and mode, each engine's shape-named peak (kHz, +- 1 sigma) and
+    its MAC, from the broadband runs at dt; modes no engine named at a stress are left out."""
+    p = t["peaks"]
+    p = p[(p.role == "broadband") & np.isfinite(p.frequency_Hz)] if not p.empty else p
+    if p.empty:
+        return "<p>No peak named by its shape (MAC >= {:g}) on any engine.</p>".format(MAC_NAMED)
+    engines = sorted(set(p.engine))
+    rows = []
+    for (tag, mode), g in sorted(p.groupby(["tag", "mode"]), key=lambda x: (_stress(probed, x[0][0]), MODES.index(x[0][1]))):
+        row = {"packing": tag, "mode": mode}
+        for e in engines:
+            r = g[g.engine == e]
+            row[e] = "" if r.empty else (f"{with_uncertainty(r.frequency_Hz.iloc[0], r.frequency_sd_Hz.iloc[0], 1e3)} kHz"
+                                         f" (MAC {r.MAC.iloc[0]:.2f})")
+        rows.append(row)
+    note = (f"<p>Peaks named by their operating shape on the {probed.plan.protocol.shape_layers} shape layers "
+            f"(MAC with the column's mode shape >= {MAC_NAMED:g}; rattlers left out), broadband at dt, +- 1 sigma of "
+            "the fit.</p>")
+    return "<h3>Named peaks</h3>" + html.table(pd.DataFrame(rows), None) + note
+
+
+def _own_bounds() -> list[dict]:
+    from ..metrics.modes import HARMONIC_WINDOW
+
+    return [{"name": "MAC_NAMED", "bound": MAC_NAMED, "applies to": "naming a peak by its operating shape",
+             "why": "the usual threshold of modal testing for one mode; the ideal shapes on equal layers are "
+                    "orthogonal, so a shape at 0.9 with one leaves at most 0.1 to all the others"},
+            {"name": "PREDICTION_WINDOW", "bound": PREDICTION_WINDOW, "applies to": "a named peak against its "
+             "packing's moduli, (2n - 1) sqrt(M / rho) / (4 l_y)", "why": "M is a quasi-static modulus; the servo end "
+             "and dispersion move peaks by a few per cent: a cross-check"},
+            {"name": "HARMONIC_WINDOW", "bound": HARMONIC_WINDOW, "applies to": "a peak at m x a stronger one",
+             "why": "bins are ~1 % of the peaks at ci size; fits scatter by ~0.5 %"}]
 
 
 def _long(tables: dict) -> pd.DataFrame:
@@ -540,29 +359,38 @@ def _intro(tables: dict, ratio: dict, probed) -> str:
             f"the shared packer and loaded by every engine; the top wall driven by a linear chirp "
             f"{bb.start / 1e3:g} to {bb.stop / 1e3:g} kHz in {bb.duration * 1e3:g} ms at {html.esc(drive)}, then "
             f"{bb.ringdown * 1e3:g} ms of ring-down, the bottom wall under the servo at the packing's stress; the paper's "
-            f"layer pair at 0.2 and 0.4 l_y (+-0.2 mm).{html.esc(r)} Agreement between engines counts only where both "
+            f"layer pair at 0.2 and 0.4 l_y (+-0.2 mm) gives H1 and its peaks, {plan.protocol.shape_layers} equal layers "
+            "wall to wall (rattlers left out) give each peak's operating shape and its name.{html.esc(r)} Agreement between engines counts only where both "
             "peaks are converged in dt.</p>")
 
 
 def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> list:
-    t = html.table
+    """The folded sections below the first screen; a section with nothing in it is left out."""
+    def t(df, verdict="verdict"):
+        return html.table(shown(df), verdict if verdict in df else None) if not df.empty else ""
 
-    def S(title: str, body: str) -> html.Section:  # noqa: N802 - every section folded below the first screen
-        return html.Section(title, body, folded=True)
-
-    out = [S("Fig. 2: response against frequency", figs.get("fig2", "") + "<p>Broadband |H1| (lines) and stepped-sine "
-             "points (markers, +-1 sigma) of the first stress's packing, per engine.</p>"),
-           S("Peaks per engine (broadband)", t(tables["peaks"], None)),
-           S("Timestep convergence (dt against dt/2)", t(tables["timestep_convergence"])),
-           S(f"Engines on the same packing (against {packer})", t(tables["engine_agreement"])),
-           S("Broadband against stepped sine", t(tables["broadband_vs_stepped"]) + t(tables["stepped_peaks"], None)),
-           S("Fig. 3: sigma scaling and collapse", figs.get("fig3", "") + t(tables["scaling"])),
-           S("f(lambda/4) predicted from the P-wave modulus", t(tables["prediction"], None)),
-           S("Fig. 4: mode profile", figs.get("fig4", "") + t(tables["mode"])),
-           S("Linearity and softening", figs.get("softening", "") + t(tables["linearity"], None)
-             + t(tables["softening"], None)),
-           S("Cost", t(tables["cost"], None) + t(pd.DataFrame([ratio]) if ratio else pd.DataFrame(), None)),
-           S("Runs", t(tables["runs"], "status")),
-           S("Problems", t(tables["problems"], None) if not tables["problems"].empty else "<p>none</p>"),
-           S("Tolerances", t(tables["tolerances"], None))]
-    return out
+    parts = [("Fig. 2: response against frequency", figs.get("fig2", ""), "<p>Broadband |H1| (lines) and stepped-sine "
+              "points (markers, +-1 sigma) of the first stress's packing, per engine.</p>"),
+             ("Mode shapes (operating shapes at the named peaks)", figs.get("shapes", ""),
+              "<p>Each engine's operating shape (the shape layers' displacement against the drive at the peak, "
+              "turned by the complex factor that fits it best) over the ideal column (driven wall: node; servo "
+              "wall: free).</p>"),
+             ("Peaks named by their shape (broadband)", t(tables["peaks"], None), ""),
+             ("Every peak: its shape's MAC with each mode, and the comb's name", t(tables["candidates"], None), ""),
+             ("Shape against comb", t(tables["shape_vs_comb"]), ""),
+             ("Harmonics (a peak at m x a stronger one)", t(tables["harmonics"], None),
+              "<p>drive_exponent: log(h'/h) / log(k) of the peak's |H1| height at k x the chirp's amplitude: ~0 for "
+              "a linear mode, ~1 for a harmonic.</p>"),
+             ("Timestep convergence (dt against dt/2)", t(tables["timestep_convergence"]), ""),
+             (f"Engines on the same packing (against {packer})", t(tables["engine_agreement"]), ""),
+             ("Broadband against stepped sine", t(tables["broadband_vs_stepped"]) + t(tables["stepped_peaks"], None), ""),
+             ("Fig. 3: sigma scaling and collapse", figs.get("fig3", "") + t(tables["scaling"]), ""),
+             ("Named peaks against the packing's P-wave modulus", t(tables["prediction"]), ""),
+             ("Fig. 4: mode profile (stepped sine, shape layers)", figs.get("fig4", "") + t(tables["mode"], None), ""),
+             ("Linearity and softening", figs.get("softening", "") + t(tables["linearity"], None)
+              + t(tables["softening"], None), ""),
+             ("Cost", t(tables["cost"], None) + (t(pd.DataFrame([ratio]), None) if ratio else ""), ""),
+             ("Runs", t(tables["runs"], "status"), ""),
+             ("Problems", t(tables["problems"], None), ""),
+             ("Tolerances", t(tables["tolerances"], None), "")]
+    return [html.Section(title, body + note, folded=True) for title, body, note in parts if body]

@@ -81,15 +81,9 @@ KNOWN_CYCLES: set[tuple[str, ...]] = {
     # branch `layout` (one folder per engine, shared text helpers in adapters/text.py) breaks this one
     ("demxval.adapters.lammps_family", "demxval.adapters.layers", "demxval.adapters.mapping",
      "demxval.adapters.staged"),
-    # the resonance helper's branch (issue 17: the resonance study hands its report one typed result)
-    ("demxval.reports.resonance", "demxval.reports.resonance_plots", "demxval.studies.resonance"),
 }
-#: imports against the layers another branch removes (the resonance helper's, as above)
-KNOWN_AGAINST: set[str] = {
-    "demxval.reports.resonance (reports) -> demxval.studies.packings (studies)",
-    "demxval.reports.resonance (reports) -> demxval.studies.resonance (studies)",
-    "demxval.reports.resonance_plots (reports) -> demxval.studies.packings (studies)",
-}
+#: imports against the layers another branch removes
+KNOWN_AGAINST: set[str] = set()
 
 
 def modules(root: Path = ROOT) -> dict[str, Path]:
