@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from importlib import import_module
 
-from .base import Adapter, EngineCost, EngineInfo, Job, RunRecord, Support
 
 #: engine name -> "module:Class"; imported lazily so a broken adapter cannot break the others
 REGISTRY = {
@@ -28,7 +27,7 @@ PREFERENCE = ("liggghts", "lammps", "yade")
 REFERENCE = PREFERENCE[0]
 
 
-def get_adapter(name: str) -> Adapter:
+def get_adapter(name: str) -> "Adapter":
     """The adapter instance for an engine name."""
     try:
         target = REGISTRY[name]
@@ -58,6 +57,19 @@ def by_preference(engines) -> list[str]:
     engines = list(engines)
     rank = {e: i for i, e in enumerate(PREFERENCE)}
     return sorted(engines, key=lambda e: rank.get(e, len(PREFERENCE)))
+
+
+_BASE_NAMES = ("Adapter", "EngineCost", "EngineInfo", "Job", "RunRecord", "Support")
+
+
+def __getattr__(name: str):
+    """The base classes, imported on first use: ``ENGINES`` (the command line's parser) needs no
+    pandas (:mod:`.base` reads results into tables)."""
+    if name in _BASE_NAMES:
+        from . import base
+
+        return getattr(base, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = ["Adapter", "EngineCost", "EngineInfo", "Job", "RunRecord", "Support", "get_adapter", "supporting",

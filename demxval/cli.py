@@ -29,7 +29,6 @@ def _load(arg: str):
 
 
 def _validate(args) -> int:
-    from .capabilities import assessment_lines
     from .metrics.convergence import timestep_warnings
     from .reports.tolerances import COARSE_RAYLEIGH, COARSE_TIMESTEP
 
@@ -52,6 +51,8 @@ def _validate(args) -> int:
             for warning in timestep_warnings(sc, COARSE_TIMESTEP.rel, COARSE_RAYLEIGH.rel):
                 print(f"  warning: {warning}")
             if engines:
+                from .capabilities import assessment_lines  # the adapters (pandas...): only when asked
+
                 print("  engines (declared capabilities and limits; nothing is run):")
                 print("\n".join(assessment_lines(sc, engines)))
     return status

@@ -6,10 +6,11 @@ the user sees what to change before any engine starts.
 
 from __future__ import annotations
 
+from collections.abc import Collection
+import itertools
 import math
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import physics
 from .limits import MAX_RECORDS, MAX_ROWS, MAX_STEPS
@@ -18,16 +19,13 @@ from .limits import MAX_RECORDS, MAX_ROWS, MAX_STEPS
 # these checks while it validates, so importing it here, even for types only, would be a cycle
 
 
-def check_scenario(sc: "Scenario") -> None:
-    """Run every cross-field check; raise ``ValueError`` on the first problem found."""
-    _check_names(sc)
-    _check_walls(sc)
-    _check_inside(sc)
-    _check_overlaps(sc)
-    _check_timestep(sc)
-    _check_stages(sc)
-    _check_counts(sc)
-    _check_probes(sc)
+def check_scenario(sc: "Scenario", changed: Collection[str] | None = None) -> None:
+    """Run every cross-field check (or, given the top-level sections that ``changed`` from a scene that
+    passed them all, those of :data:`CHECKS` that read one of them); ``ValueError`` on the first
+    problem found."""
+    for check, reads in CHECKS:
+        if changed is None or reads & set(changed):
+            check(sc)
 
 
 def _check_names(sc: "Scenario") -> None:
@@ -99,9 +97,8 @@ def _check_overlaps(sc: "Scenario") -> None:
     extent = np.array(sc.domain.hi) - np.array(sc.domain.lo)
     box = np.where(sc.domain.periodic, extent, 4 * extent + 4 * rad.max())
     pos = np.where(sc.domain.periodic, np.mod(pos, extent), pos + 1.5 * extent)
-    tree = cKDTree(pos, boxsize=box)
     allowed = _allowed_overlap(sc)
-    for i, j in sorted(tree.query_pairs(2 * rad.max())):
+    for i, j in _near_pairs(pos, rad, box):
         d = pos[i] - pos[j]
         d -= np.where(sc.domain.periodic, extent * np.round(d / extent), 0.0)
         dist = float(np.linalg.norm(d))
@@ -110,6 +107,21 @@ def _check_overlaps(sc: "Scenario") -> None:
                 f"particles[{i}] and particles[{j}] overlap at t = 0 by "
                 f"{rad[i] + rad[j] - dist:.3e} m (centres {dist:.6e} m apart, radii {rad[i]} and {rad[j]} m)"
             )
+
+
+#: scenes of at most this many particles are checked pair by pair, without a k-d tree: importing
+#: scipy.spatial takes longer (0.2 s) than validating a pair scene whole
+BRUTE_FORCE_PARTICLES = 64
+
+
+def _near_pairs(pos: np.ndarray, rad: np.ndarray, box: np.ndarray) -> list[tuple[int, int]]:
+    """The index pairs i < j, in sorted order, that may overlap: every pair of a small scene, else those
+    within 2 r_max in the (periodic) ``box`` (an overlapping pair is always among them)."""
+    if len(rad) <= BRUTE_FORCE_PARTICLES:
+        return list(itertools.combinations(range(len(rad)), 2))
+    from scipy.spatial import cKDTree
+
+    return sorted(cKDTree(pos, boxsize=box).query_pairs(2 * rad.max()))
 
 
 def _check_timestep(sc: "Scenario") -> None:
@@ -132,7 +144,18 @@ def _check_timestep(sc: "Scenario") -> None:
 
 
 def closing_speed(sc: "Scenario") -> float:
-    """Largest initial approach speed between two particles or a particle and a wall [m/s]."""
+    """Largest initial approach speed between two particles or a particle and a wall [m/s].
+
+    Computed once per scene and kept on it (the scene is frozen): the pair loop of a 200-bead scene
+    takes 50 ms, and a report asked it 678 times (every timestep, capability check and reference of
+    the same scenes), a third of an unchanged second ``demxval report``.
+    """
+    if "_closing_speed" not in sc.__dict__:
+        sc.__dict__["_closing_speed"] = _closing_speed(sc)
+    return sc.__dict__["_closing_speed"]
+
+
+def _closing_speed(sc: "Scenario") -> float:
     best = 0.0
     pos, vel = sc.positions(), np.array([p.velocity for p in sc.particles])
     n = len(pos)
@@ -155,9 +178,7 @@ def hertz_time(sc: "Scenario") -> float:
     initial closing speed).
     """
     v = sc.timestep.impact_velocity or closing_speed(sc)
-    counts: dict[tuple[float, str], int] = {}
-    for p in sc.particles:
-        counts[(p.radius, p.material)] = counts.get((p.radius, p.material), 0) + 1
+    counts = kind_counts(sc)
     kinds = _smallest_kinds(counts)
     times = []
     for a, (ra, ma) in enumerate(kinds):
@@ -177,6 +198,17 @@ def hertz_time(sc: "Scenario") -> float:
             y = physics.effective_youngs_modulus(mat_a.youngs_modulus, mat_a.poisson_ratio, *sc.wall_moduli(w))
             times.append(physics.hertz_contact_time(y, ra, m_a, v))
     return min(times)
+
+
+def kind_counts(sc: "Scenario") -> dict[tuple[float, str], int]:
+    """How many particles of each (radius, material) the scene has; kept on the scene, as
+    :func:`closing_speed` (family members that keep the particles share it)."""
+    if "_kind_counts" not in sc.__dict__:
+        counts: dict[tuple[float, str], int] = {}
+        for p in sc.particles:
+            counts[(p.radius, p.material)] = counts.get((p.radius, p.material), 0) + 1
+        sc.__dict__["_kind_counts"] = counts
+    return sc.__dict__["_kind_counts"]
 
 
 def _smallest_kinds(counts: dict[tuple[float, str], int]) -> list[tuple[float, str]]:
@@ -266,3 +298,22 @@ def _check_probes(sc: "Scenario") -> None:
             if set(probe.exclude) != set(first.exclude):
                 raise ValueError(f"probes[{k}].exclude: every layers probe of a scene leaves out the same particles "
                                  "(the engines sum one partition of the particles)")
+
+
+#: what the timestep (``sc.dt``) is computed from: the Rayleigh and Hertz times of the particles'
+#: materials and radii, against the walls, at the closing speed of the particles' velocities
+_DT = frozenset({"timestep", "particles", "materials", "walls"})
+#: every whole-scene check, in the order they run, and the top-level sections it reads (directly or
+#: through ``sc.dt``, ``sc.n_steps``, :func:`.layers.check_probe`): a scene changed only in other
+#: sections than a check's passes it as the scene it was changed from did (scenarios/families.py
+#: validates a family's members so, each in the sections it varies)
+CHECKS = (
+    (_check_names, frozenset({"materials", "particles", "walls"})),
+    (_check_walls, frozenset({"walls", "domain"})),
+    (_check_inside, frozenset({"domain", "particles", "walls", "sources"})),
+    (_check_overlaps, frozenset({"domain", "particles", "sources"})),
+    (_check_timestep, _DT),
+    (_check_stages, frozenset({"run", "stages", "walls"})),
+    (_check_counts, _DT | {"run", "stages", "probes"}),
+    (_check_probes, frozenset({"probes", "domain", "walls", "particles"})),
+)
