@@ -18,7 +18,8 @@ import besides itself)::
     execution    runner, matrix, store, backends,   run a matrix: knows no study and no report
                  worker, progress, cost, translate,
                  capabilities
-    reports      demxval.reports.*                  render a study's result: run and discover nothing
+    reports      demxval.reports.*                  render a study's result; may read adapters' declarations,
+                                                    never run, discover or translate
     studies      demxval.studies.*                  build a matrix, measure, hand a report one result
     cli          demxval (package), cli, runs_cli, regress_cli, api
 """
@@ -68,8 +69,9 @@ ALLOWED = {
     "metrics": {"vocabulary", "scenarios", "results"},
     "cache": {"vocabulary"},
     "execution": {"vocabulary", "scenarios", "results", "adapters", "metrics", "cache"},
-    # a report renders: it may cache a figure, never run, discover or ask an engine
-    "reports": {"vocabulary", "scenarios", "results", "metrics", "cache"},
+    # a report renders: it may cache a figure and read what an adapter *declares* (its plot style, which
+    # features it supports exactly), never run, discover or translate (test_reports_run_no_engine)
+    "reports": {"vocabulary", "scenarios", "results", "adapters", "metrics", "cache"},
     "studies": {"vocabulary", "scenarios", "results", "adapters", "metrics", "cache", "execution", "reports"},
     "cli": {"vocabulary", "scenarios", "results", "adapters", "metrics", "cache", "execution", "reports",
             "studies"},
@@ -79,15 +81,7 @@ ALLOWED = {
 #: :func:`test_known_exceptions_still_exist` fails once one is gone, so none outlives its fix
 KNOWN_CYCLES: set[tuple[str, ...]] = set()
 #: imports against the layers another branch removes
-KNOWN_AGAINST: set[str] = {
-    # branch `layout`: the reports read what the adapters declare (plot_style; which engines' contact law
-    # is exact, and the reference engine, for the yardstick of a comparison) from the registry; to go
-    # when a study hands its report these engine facts with its result (issue 17 item 2)
-    "demxval.reports.packings (reports) -> demxval.adapters (adapters)",
-    "demxval.reports.pairs (reports) -> demxval.adapters (adapters)",
-    "demxval.reports.plots (reports) -> demxval.adapters (adapters)",
-    "demxval.reports.plots (reports) -> demxval.adapters.base (adapters)",
-}
+KNOWN_AGAINST: set[str] = set()
 
 
 def modules(root: Path = ROOT) -> dict[str, Path]:
@@ -246,3 +240,37 @@ def test_reads_imports_inside_functions_and_relative_ones(tmp_path):
                                           ("demxval", "cli"), ("demxval.metrics.theory.hertz", "metrics")])
 def test_layer_table(module, layer):
     assert layer_of(module) == layer
+
+
+#: what only the execution layer and studies may do with an engine: a report that calls one of these
+#: runs, discovers or translates (reading ``get_adapter(e).plot_style`` or ``.support(f)`` is declaration)
+ENGINE_ACTIONS = ("discover", "execute", "translate", "write_inputs", "read_results", "run_cells", "run_matrix")
+
+
+def engine_actions(root: Path = ROOT) -> list[str]:
+    """Calls of :data:`ENGINE_ACTIONS` in the modules of the reports layer, as "module:line name"."""
+    out = []
+    for name, path in modules(root).items():
+        if layer_of(name) != "reports":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Call):
+                f = node.func
+                called = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+                if called in ENGINE_ACTIONS:
+                    out.append(f"{name}:{node.lineno} {called}")
+    return out
+
+
+def test_reports_run_no_engine():
+    assert engine_actions() == []
+
+
+def test_finds_a_planted_engine_call_in_a_report(tmp_path):
+    (tmp_path / "pyproject.toml").write_text((ROOT / "pyproject.toml").read_text())
+    for folder in ("demxval", "adapters", "scenarios", "metrics", "reports"):
+        (tmp_path / folder).mkdir()
+    (tmp_path / "reports" / "__init__.py").write_text("")
+    (tmp_path / "reports" / "bad.py").write_text("from ..adapters import get_adapter\n"
+                                                "def f():\n    return get_adapter('x').discover()\n")
+    assert engine_actions(tmp_path) == ["demxval.reports.bad:3 discover"]
