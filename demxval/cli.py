@@ -10,7 +10,7 @@ from pathlib import Path
 
 from .scenarios import ScenarioError, library_names, load_scenario, load_scenarios, locate
 from .studies import DEFAULT as DEFAULT_SUITE
-from .studies import study_names
+from .studies import get_study, study_names
 
 
 
@@ -127,8 +127,8 @@ def _report(args) -> int:
     if args.suite not in study_names():
         print(f"unknown suite {args.suite!r}; known: {', '.join(study_names())}", file=sys.stderr)
         return 2
-    if args.suite == "user":
-        print("demxval report: the user study runs your files: demxval run FILE|DIR|GLOB ...", file=sys.stderr)
+    if get_study(args.suite).takes_inputs:  # a study of the user's own files (``user``): `demxval run` gives them
+        print(f"demxval report: the {args.suite} study runs your files: demxval run FILE|DIR|GLOB ...", file=sys.stderr)
         return 2
     return _study(args, args.suite, None, "report")
 
