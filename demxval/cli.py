@@ -173,13 +173,16 @@ RUNS_FAILED = 1
 
 
 def _failed_runs(done, verb: str = "report") -> int:
-    """0, or :data:`RUNS_FAILED` after a line on stderr counting the failed runs by status."""
+    """0, or :data:`RUNS_FAILED` after a line on stderr counting the failed runs by status: runs that
+    failed (``StudyReport.failures``) and runs that ended ok but measured nothing
+    (``StudyReport.failing_verdicts``: "unmeasurable")."""
     failures = done.failures
-    if not failures:
+    verdicts = done.failing_verdicts
+    if not failures and not verdicts:
         return 0
-    by_status = Counter(o.record.status for o in failures)
+    by_status = Counter(o.record.status for o in failures) + Counter(r["verdict"] for r in verdicts)
     runs = len({o.key or id(o) for o, _ in done.outcomes})
-    print(f"demxval {verb}: {len(failures)} of {runs} run(s) failed ("
+    print(f"demxval {verb}: {sum(by_status.values())} of {runs} run(s) failed ("
           + ", ".join(f"{n} {s}" for s, n in sorted(by_status.items()))
           + f"); the report lists them with their log tails: {done.path}", file=sys.stderr)
     return RUNS_FAILED

@@ -64,6 +64,12 @@ WORDS: dict[str, tuple[Kind, str]] = {
 }
 
 
+#: verdicts that make the exit status of ``demxval report`` / ``demxval run`` 1 as a failed run does: the run
+#: ended ok but its scene measured nothing (the bodies never touch), a mistake in the scene, not a finding
+#: about an engine. Every other FAIL is a finding the report shows; the exit status counts only these.
+EXIT_FAILURES = frozenset({"unmeasurable"})
+
+
 def kind_of(word: str) -> Kind:
     """The :class:`Kind` of a verdict word (not judged for a word outside :data:`WORDS`)."""
     return WORDS.get(str(word), (Kind.NOT_JUDGED, ""))[0]

@@ -236,3 +236,24 @@ def test_unmeasurable_is_a_failing_word_of_the_first_screen():
     from demxval.metrics.verdict import Kind, kind_of
 
     assert kind_of("unmeasurable") is Kind.FAIL and kind_of("not measured") is Kind.NOT_JUDGED
+
+
+@pytest.mark.liggghts
+def test_a_pair_whose_bodies_never_touch_makes_the_exit_status_1(liggghts, tmp_path, capsys):
+    """tests/scenes/run/glass-steel.toml with its velocities reversed: the beads fly apart, the LIGGGHTS run
+    ends ok and measures nothing; `demxval run` writes the report and exits 1 naming "unmeasurable"
+    (issue 18: it exited 0)."""
+    text = (SCENES / "run" / "glass-steel.toml").read_text()
+    text = text.replace('"0.2 m/s"', '"-0.2 m/s"', 1).replace('"-0.2 m/s", 0.0, 0.0]\nmaterial = "steel"',
+                                                               '"0.2 m/s", 0.0, 0.0]\nmaterial = "steel"')
+    text = text.replace('of = "hertz"', 'of = "hertz"\nimpact_velocity = "0.4 m/s"').replace("glass-steel-pair", "apart")
+    scene = tmp_path / "apart.toml"
+    scene.write_text(text)
+    data = tomllib.loads(text)
+    assert [p["velocity"][0] for p in data["particles"]] == ["-0.2 m/s", "0.2 m/s"]  # moving apart
+    code = main(["run", str(scene), "--engines", "liggghts", "--out", str(tmp_path / "report"),
+                 "--store", str(tmp_path / "store"), "--backend", "serial"])
+    err = capsys.readouterr().err
+    runs = pd.read_csv(tmp_path / "report" / "results.csv")
+    assert list(runs["verdict"]) == ["unmeasurable"]
+    assert code == 1 and "1 of 1 run(s) failed (1 unmeasurable)" in err

@@ -104,6 +104,20 @@ class StudyReport:
                 out.append(o)
         return out
 
+    @property
+    def failing_verdicts(self) -> list[dict]:
+        """First-screen rows of the report (its results.json, ``reports.summary.KEY``) whose verdict counts
+        as a failure for the exit status (:data:`demxval.metrics.verdict.EXIT_FAILURES`: a run that ended ok
+        and measured nothing); [] for a report without them."""
+        from ..metrics.verdict import EXIT_FAILURES
+        from ..reports.index import first_screen_rows
+
+        results = Path(self.path).with_name("results.json")
+        if not results.is_file():
+            return []
+        rows = first_screen_rows(results)
+        return rows[rows["verdict"].isin(EXIT_FAILURES)].to_dict("records")
+
 
 def run_study(name: str, out: Path, store: Path, engines: list[str] | None = None, timeout: float = 600.0,
               inputs: list | None = None, **options) -> StudyReport:
