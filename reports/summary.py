@@ -28,7 +28,7 @@ from . import html
 COLUMNS = ("engine", "group", "metric", "verdict", "miss", "tolerance", "reason")
 #: the key of results.json that holds the rows (the index counts from it, and only from it where present)
 KEY = "first_screen"
-#: failing-group lines shown per engine on the first screen (largest misses first); the rest folded
+#: failing-group lines shown per engine on the first screen (misses against theory first); the rest folded
 SHOWN_PER_ENGINE = 3
 
 
@@ -96,9 +96,18 @@ def from_table(df: pd.DataFrame, group, metric, miss=None, tolerance=None, verdi
     return rows_frame(rows)
 
 
+#: what joins a quantity and the engine it is compared with in the metric of an engine-against-engine row
+VERSUS = " vs "
+
+
 def versus(row: dict) -> str:
     """The metric of an engine-against-engine row: ``<quantity> vs <against>``."""
-    return f"{row['quantity']} vs {row['against']}"
+    return f"{row['quantity']}{VERSUS}{row['against']}"
+
+
+def between_engines(metric: str) -> bool:
+    """Is a first-screen row's metric an engine against another (:func:`versus`), not against theory?"""
+    return VERSUS in str(metric)
 
 
 def from_runs(runs: pd.DataFrame) -> pd.DataFrame:
@@ -129,22 +138,28 @@ def counts(rows) -> pd.DataFrame:
 
 
 def failing_lines(rows) -> pd.DataFrame:
-    """One row per (engine, group) with a FAIL: its largest miss (metric, miss, tolerance), how many
-    rows fail there, and the reason of the largest miss."""
+    """One row per (engine, group) with a FAIL: its worst miss (metric, miss, tolerance), how many rows fail
+    there, and the reason of that miss.
+
+    A miss against theory (or a stated tolerance, or a run that failed) ranks before a difference between
+    engines (:func:`between_engines`), within a group and among an engine's lines: a force history that
+    differs by 1.6 against a tolerance of 1e-6 is a million tolerances off, yet the reader's first question is
+    whether the engine meets the physics; among misses of one rank, the largest in tolerances comes first."""
     df = rows_frame(rows)
     fails = df[df["verdict"].map(_kind) == "FAIL"].copy()
     if fails.empty:
         return pd.DataFrame(columns=["engine", "group", "metric", "miss", "tolerance", "failing", "reason"])
     # the size of a miss in tolerances (the miss itself where there is no tolerance)
     fails["size"] = (fails["miss"].abs() / fails["tolerance"].where(fails["tolerance"] > 0, 1.0)).fillna(-1.0)
+    fails["between"] = fails["metric"].map(between_engines)
     out = []
     for (engine, group), g in fails.groupby(["engine", "group"], sort=True):
-        worst = g.loc[g["size"].idxmax()]
+        worst = g.sort_values(["between", "size"], ascending=[True, False], kind="stable").iloc[0]
         out.append({"engine": engine, "group": group, "metric": worst["metric"], "miss": worst["miss"],
                     "tolerance": worst["tolerance"], "failing": len(g), "reason": worst["reason"],
-                    "size": worst["size"]})
-    out = pd.DataFrame(out).sort_values(["engine", "size"], ascending=[True, False], kind="stable")
-    return out.drop(columns="size").reset_index(drop=True)
+                    "between": worst["between"], "size": worst["size"]})
+    out = pd.DataFrame(out).sort_values(["engine", "between", "size"], ascending=[True, True, False], kind="stable")
+    return out.drop(columns=["between", "size"]).reset_index(drop=True)
 
 
 def _num(x) -> str:
@@ -161,7 +176,8 @@ def _line(r) -> str:
 
 
 def _lines(lines: pd.DataFrame) -> str:
-    """Per engine its first :data:`SHOWN_PER_ENGINE` lines (largest misses), the others folded below them."""
+    """Per engine its first :data:`SHOWN_PER_ENGINE` lines (misses against theory first, then the largest),
+    the others folded below them."""
     out = []
     for engine, g in lines.groupby("engine", sort=True):
         items = [_line(r) for r in g.itertuples()]

@@ -67,6 +67,25 @@ def test_an_engine_with_many_failing_groups_shows_its_largest_misses_and_folds_t
     assert "2 more failing groups of pybullet" in folded and "scene-1" in folded
 
 
+def test_a_miss_against_theory_ranks_before_a_difference_between_engines():
+    """Issue 18: the first screen's top lines were force-history differences ("off by 1.6, tolerance 1e-06"),
+    a million tolerances, above the miss against theory that the reader looks for first."""
+    vs = {"quantity": "force_history", "against": "liggghts"}
+    rows = [{"engine": "yade", "group": "pair-damped", "metric": summary.versus(vs), "verdict": "FAIL", "miss": 1.6,
+             "tolerance": 1e-6, "reason": "engine disagreement"},
+            {"engine": "yade", "group": "pair-damped", "metric": "normal_restitution", "verdict": "FAIL", "miss": 0.02,
+             "tolerance": 5e-3, "reason": ""}]
+    rows += [{**rows[0], "group": f"scene-{i}"} for i in range(4)]
+    rows += [{**rows[1], "group": "pair-elastic", "miss": 0.006}]
+    lines = failing_lines(rows)
+    assert list(lines["metric"][:2]) == ["normal_restitution", "normal_restitution"]
+    assert list(lines["group"][:2]) == ["pair-damped", "pair-elastic"]  # theory first, the larger miss on top
+    assert lines.iloc[0]["failing"] == 2 and set(lines["metric"][2:]) == {"force_history vs liggghts"}
+    shown = first_screen(rows).split("<details>")[0]
+    assert shown.count("normal_restitution") == 2 and shown.count("force_history") == 1
+    assert not summary.between_engines("normal_restitution") and summary.between_engines(lines["metric"].iloc[-1])
+
+
 def _at(steps_per_contact: float):
     sc = load_scenario("pair-elastic")
     return sc.with_changes(timestep={"fraction": 1.0 / steps_per_contact, "of": "hertz", "stability_study": True})
