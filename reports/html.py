@@ -23,7 +23,7 @@ th{background:#f0f0f0} td.l,th.l{text-align:left}
 .pass{background:#e3f6e3}.fail{background:#fbe0e0}.info{background:#f6f6f6}.approx{background:#fff4d6}
 .skip{background:#eeeeff} code,pre{background:#f6f6f6;padding:1px 3px} pre{padding:6px;overflow:auto}
 img{max-width:100%} h2{border-bottom:1px solid #ddd;margin-top:2em}
-details.sec>summary>h2{display:inline-block;font-size:1.2em;margin:0.2em 0} details.sec{margin-top:0.4em}
+details.sec>summary>h2{display:inline-block;font-size:1.2em;margin:0.2em 0;max-width:calc(100% - 1.5em);vertical-align:top} details.sec{margin-top:0.4em}
 .first{border:1px solid #ccc;padding:0.3em 1em;background:#fcfcfc} ul.fails{font-size:0.9em;margin:0.3em 0}
 ul.fails li{margin:0.1em 0} .pair{display:flex;flex-wrap:wrap;gap:0.5em}.pair img{max-width:49%}
 """

@@ -710,8 +710,9 @@ def _sections(outcomes, t: dict, machine, extra):
     if not t["native"].empty or (not metrics.empty and (metrics["variant"] != "").any()):
         sec.append(S("What the harness's mappings are worth", _variant_section(metrics, t["native"]), True))
     if not t["agree"].empty:
-        sec.append(S("Agreement between engines (same scene, same dt; largest difference over the timesteps; counted "
-                     "only where both are converged in dt)", html.table(agreement_summary(t["agree"])), True))
+        sec.append(S("Agreement between engines",
+                     "<p>Same scene, same dt; the largest difference over the timesteps; counted only where both "
+                     "engines are converged in dt.</p>" + html.table(agreement_summary(t["agree"])), True))
     problems = _problems(outcomes, t["runs"])
     if problems:
         sec.append(S("Runs that did not complete, or could not be measured in full", problems, True))

@@ -115,9 +115,23 @@ def test_the_default_report_renders_in_chromium_with_every_figure(report, browse
 
 
 def _first_screen_decides(page, name: str) -> None:
-    """The per-engine counts start on the first screen, and every section below it is folded."""
+    """The per-engine counts start on the first screen, and every section below it is folded, its heading
+    inside its fold (:data:`FOLD_JS`)."""
     first = page.locator("div.first").first
     box = first.bounding_box()
     assert box and box["y"] < VIEWPORT["height"] / 4, (name, box)
     assert "FAILs come from" in first.inner_text(), name
     assert page.evaluate("() => [...document.querySelectorAll('h2')].every(h => h.closest('details.sec'))"), name
+    outside = page.evaluate(FOLD_JS)
+    assert outside == [], (name, outside)
+
+
+#: the headings drawn outside their fold: a section's h2 must sit inside its <summary>, beside the fold's marker
+#: and on its first line (issue 18: a long "Agreement between engines" heading, an inline-block wider than what
+#: the marker leaves, dropped to the line below the marker and out of the fold's line)
+FOLD_JS = """() => [...document.querySelectorAll('details.sec > summary > h2')].filter(h => {
+  const s = h.parentElement.getBoundingClientRect(), b = h.getBoundingClientRect();
+  const line = parseFloat(getComputedStyle(h).fontSize);
+  return !(b.left > s.left && b.right <= s.right + 0.5 && b.top >= s.top - 0.5 && b.bottom <= s.bottom + 0.5
+           && b.top < s.top + line);
+}).map(h => h.innerText)"""
