@@ -8,7 +8,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from .scenarios import ScenarioError, library_names, load_scenario, load_scenarios, locate
+from .scenarios import ScenarioError, library_names, load_scenario, load_scenarios, locate, scenario_files
 from .studies import DEFAULT as DEFAULT_SUITE
 from .studies import get_study, study_names
 
@@ -34,9 +34,13 @@ def _validate(args) -> int:
 
     engines = _engine_list(args.engines)
     status = 0
-    for path in args.files:
+    for path, target in _validated_files(args.files):
+        if isinstance(target, ScenarioError):
+            print(target, file=sys.stderr)
+            status = 1
+            continue
         try:
-            scenes = load_scenarios(_located(path))
+            scenes = load_scenarios(target)
         except ScenarioError as err:
             print(err, file=sys.stderr)
             status = 1
@@ -56,6 +60,23 @@ def _validate(args) -> int:
                 print("  engines (declared capabilities and limits; nothing is run):")
                 print("\n".join(assessment_lines(sc, engines)))
     return status
+
+
+def _validated_files(args: list[str]) -> list:
+    """What ``demxval validate`` checks, in the order given: each argument as ``demxval run`` takes it (a file
+    or library name as it is; a folder's ``*.toml`` and a glob's files, :func:`scenario_files`), or the
+    :class:`ScenarioError` of one that names nothing; each as (what to call it, what to load)."""
+    out: list = []
+    for arg in args:
+        target = _located(arg)
+        if Path(target).is_dir() or (any(c in str(target) for c in "*?[") and not Path(target).exists()):
+            try:
+                out += [(str(f), f) for f in scenario_files([str(target)])]
+            except ScenarioError as err:
+                out.append((arg, err))
+        else:
+            out.append((arg, target))  # a missing or unreadable file says why when it is loaded
+    return out
 
 
 def _engine_list(text: str | None) -> list[str]:

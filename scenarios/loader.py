@@ -7,6 +7,7 @@ whose lines name the field; nothing else escapes (tests/test_fuzz_scenarios.py c
 
 from __future__ import annotations
 
+import glob
 import os
 import tomllib
 from functools import lru_cache
@@ -83,6 +84,32 @@ def locate(arg: str) -> tuple[str | Path, str | None]:
         also = f" (not the library scene {arg!r})" if arg in library_names() else ""
         return Path.cwd() / arg, f"note: {shown(arg)} is the file ./{shown(arg)[1:-1]} of the working folder{also}"
     return arg, None
+
+
+def scenario_files(inputs: list[str]) -> list[Path | str]:
+    """The scenario files named by ``inputs``: files, folders (their ``*.toml``, sorted), globs, or
+    library names; ``ScenarioError`` for one that names nothing. What ``demxval run`` and ``demxval validate``
+    take."""
+    out: list[Path | str] = []
+    missing = []
+    for item in inputs:
+        p = Path(item)
+        if p.is_dir():
+            found = sorted(p.glob("*.toml")) or ([item] if item in library_names() else [])
+        elif p.is_file():
+            found = [p]
+        elif any(c in item for c in "*?["):
+            found = sorted(Path(f) for f in glob.glob(item, recursive=True) if Path(f).is_file())
+        elif item in library_names():
+            found = [item]
+        else:
+            found = []
+        if not found:
+            missing.append(f"{item}: no such file, folder with *.toml files, matching glob, or library scene")
+        out += found
+    if missing:
+        raise ScenarioError("demxval run", missing)
+    return list(dict.fromkeys(out))
 
 
 def read_scenario_text(path: Path) -> str:

@@ -130,3 +130,23 @@ def test_engines_all_is_every_engine_and_validate_checks_engines_alike(capsys):
     assert ENGINES[:4] == ("liggghts", "yade", "lammps", "pybullet")  # the registry's order, new engines after
     assert "unknown engine(s) 'ligghts'" in usage_error(["validate", "pair-elastic", "--engines", "ligghts"], capsys)
     assert "--timeout" in usage_error(["run", "x.toml", "--timeout", "nan"], capsys)
+
+
+def test_validate_takes_what_run_takes(tmp_path, monkeypatch, capsys):
+    """Issue 18: `demxval validate` refused a folder that `demxval run` accepts. A folder (its *.toml), a glob,
+    a library name and a family file, each checked; a folder with no scene says so and exits 1."""
+    from pathlib import Path
+
+    scenes = Path(__file__).parent / "scenes"
+    folder = scenes / "run"
+    files = sorted(folder.glob("*.toml"))
+    assert main(["validate", str(folder), str(scenes / "rigid-*.toml"), "pair-elastic"]) == 0
+    out = capsys.readouterr().out
+    for f in [*files, scenes / "rigid-floor.toml"]:
+        assert f"{f}: ok" in out, f
+    assert "pair-elastic: ok" in out and "family 'floor-e'" in out
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["validate", str(empty), str(tmp_path / "none-*.toml")]) == 1
+    err = capsys.readouterr().err
+    assert f"{empty}: no such file, folder with *.toml files" in err and "none-*.toml: no such file" in err

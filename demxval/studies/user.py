@@ -9,38 +9,12 @@ what each engine supports and says why it will not run the rest, and
 
 from __future__ import annotations
 
-import glob
 from pathlib import Path
 
 from ..matrix import Cell
 from ..runner import Outcome
-from ..scenarios import Scenario, ScenarioError, library_names, load_scenarios
+from ..scenarios import Scenario, ScenarioError, load_scenarios, scenario_files
 from . import Study
-
-
-def scenario_files(inputs: list[str]) -> list[Path | str]:
-    """The scenario files named by ``inputs``: files, folders (their ``*.toml``, sorted), globs, or
-    library names; ``ScenarioError`` for one that names nothing."""
-    out: list[Path | str] = []
-    missing = []
-    for item in inputs:
-        p = Path(item)
-        if p.is_dir():
-            found = sorted(p.glob("*.toml")) or ([item] if item in library_names() else [])
-        elif p.is_file():
-            found = [p]
-        elif any(c in item for c in "*?["):
-            found = sorted(Path(f) for f in glob.glob(item, recursive=True) if Path(f).is_file())
-        elif item in library_names():
-            found = [item]
-        else:
-            found = []
-        if not found:
-            missing.append(f"{item}: no such file, folder with *.toml files, matching glob, or library scene")
-        out += found
-    if missing:
-        raise ScenarioError("demxval run", missing)
-    return list(dict.fromkeys(out))
 
 
 def scenes(inputs: list) -> list[Scenario]:
