@@ -123,7 +123,9 @@ class MatrixProgress:
         self.stream = stream or sys.stderr
         self.mode = mode or ("tty" if _isatty(self.stream) else "lines")
         self.total, self.verbose, self.slots, self.heartbeat = total, verbose, max(1, slots), heartbeat
-        self.done = self.failed = self.reused = self.skipped = 0
+        # reused: every run found final in the store; reused_failed: those of them that failed (a stored
+        # blow-up), so the summary never counts a reused failure as a negative number of new runs
+        self.done = self.failed = self.reused = self.reused_failed = self.skipped = 0
         self.running: dict[str, Running] = {}
         self.waiting: dict[str, float] = {}
         self.t0 = time.perf_counter()
@@ -157,6 +159,7 @@ class MatrixProgress:
         self.done += 1
         self.failed += 0 if ok or skipped else 1
         self.reused += 1 if reused else 0
+        self.reused_failed += 1 if reused and not ok and not skipped else 0
         self.skipped += 1 if skipped else 0
         if run is not None and not reused and ok:
             self._spent += wall
@@ -201,7 +204,7 @@ class MatrixProgress:
         """The one-line summary: counters, elapsed, estimated, the longest run's step counter."""
         active = self.in_progress()
         ok = self.done - self.failed - self.skipped
-        parts = [f"[{self.done}/{self.total}] ok {ok} (reused {self.reused}) failed {self.failed} "
+        parts = [f"[{self.done}/{self.total}] ok {ok} (reused {self.reused - self.reused_failed}) failed {self.failed} "
                  f"running {len(active)}",
                  f"{fmt_time(self.elapsed)} elapsed, ~{fmt_time(self.remaining())} left"]
         if active:
@@ -226,8 +229,10 @@ class MatrixProgress:
         """Clear the status line; returns the final summary line (printed unless quiet)."""
         self._clear()
         ok = self.done - self.failed - self.skipped
-        line = (f"{self.done}/{self.total} runs: {ok} ok ({self.reused} reused from the store, {ok - self.reused} "
-                f"new), {self.failed} failed, {self.skipped} not run here (engine missing or scene unsupported), "
+        reused_ok = self.reused - self.reused_failed
+        failed = f"{self.failed} failed" + (f" ({self.reused_failed} reused from the store)" if self.reused_failed else "")
+        line = (f"{self.done}/{self.total} runs: {ok} ok ({reused_ok} reused from the store, {ok - reused_ok} "
+                f"new), {failed}, {self.skipped} not run here (engine missing or scene unsupported), "
                 f"{fmt_time(self.elapsed)}")
         if self.mode != "quiet":
             print(line, file=self.stream, flush=True)

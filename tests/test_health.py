@@ -108,6 +108,24 @@ def test_a_blown_up_run_is_kept_and_not_rerun(liggghts, tmp_path):
     assert again.record.message == first.record.message
 
 
+def test_reused_blow_ups_count_as_reused_failures_never_as_negative_new_runs(liggghts, tmp_path):
+    """Issue 18: a part whose reused runs include blown-up ones read "1 ok (7 reused from the store, -6 new),
+    6 failed". One run that blows up and one that does not, on LIGGGHTS, then the same matrix again."""
+    import io
+
+    from demxval.matrix import Cell, run_matrix
+
+    cells = [Cell(issue_impact(10.0), "liggghts"), Cell(issue_impact(0.1), "liggghts")]
+    first = run_matrix(cells, tmp_path, 120, backend="serial", stream=io.StringIO())
+    assert [o.record.status for o in first] == ["blew up", "ok"]
+    log = io.StringIO()
+    again = run_matrix(cells, tmp_path, 120, backend="serial", stream=log)
+    assert all(o.reused for o in again)
+    summary = log.getvalue().strip().splitlines()[-1]
+    assert summary.startswith("2/2 runs: 1 ok (1 reused from the store, 0 new), 1 failed (1 reused from the store)"), \
+        summary
+
+
 def test_the_runner_budget_cuts_a_stalled_run_with_the_step_it_reached(yade, tmp_path):
     o = run_scenario(packing_member("oedo-smoke-55kpa-s1"), "yade", tmp_path, stage="packing", timeout=6.0)
     assert o.record.status == "timeout" and "stalled: over the wall-clock budget of 4.8 s at step" in o.record.message
