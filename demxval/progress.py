@@ -99,6 +99,23 @@ class Running:
     submitted: float
     started: float | None = None
     partial: Path | None = None
+    #: the last step the engine reported (its dump or CSV), read by :meth:`MatrixProgress.status`
+    step: int | None = None
+
+    def running_for(self, now: float) -> float:
+        """Seconds since this run's attempt started: from its partial folder's time_ns, else since first seen."""
+        ns = _ns(self.partial.name) if self.partial is not None else 0
+        if ns:
+            return max(0.0, (time.time_ns() - ns) / 1e9)
+        return now - self.started if self.started else 0.0
+
+    def left(self, now: float, scale: float) -> float:
+        """Seconds this run has left: at the rate it is going once it has reported a step (its time so far
+        times the steps left over the steps done), else its estimate (scaled) less its time so far."""
+        spent = self.running_for(now)
+        if self.step and 0 < self.step <= self.n_steps:
+            return spent * (self.n_steps - self.step) / self.step
+        return max(0.0, self.estimate * scale - spent)
 
 
 class MatrixProgress:
@@ -190,26 +207,28 @@ class MatrixProgress:
         return out
 
     def remaining(self) -> float | None:
-        """Estimated seconds to the end: estimates of the runs running and waiting, scaled by what runs
-        really took against their estimates."""
+        """Estimated seconds to the end: a running run at the rate it is going once it has reported a step
+        (:meth:`Running.left`), else its estimate; the runs waiting by their estimates; estimates scaled by
+        what finished runs really took against theirs."""
         if not self.running and not self.waiting:
             return 0.0
         scale = self._spent / self._estimated_done if self._estimated_done > 0 else 1.0
         now = time.perf_counter()
-        left = sum(max(0.0, r.estimate * scale - (now - r.started if r.started else 0.0))
-                   for r in self.running.values())
+        left = sum(r.left(now, scale) for r in self.running.values())
         return (left + scale * sum(self.waiting.values())) / self.slots
 
     def status(self) -> str:
         """The one-line summary: counters, elapsed, estimated, the longest run's step counter."""
         active = self.in_progress()
+        for _, run in active:  # the steps each run reports: its time left follows them (remaining)
+            run.step = current_step(run.engine, run.partial)
         ok = self.done - self.failed - self.skipped
         parts = [f"[{self.done}/{self.total}] ok {ok} (reused {self.reused - self.reused_failed}) failed {self.failed} "
                  f"running {len(active)}",
                  f"{fmt_time(self.elapsed)} elapsed, ~{fmt_time(self.remaining())} left"]
         if active:
             key, run = min(active, key=lambda kr: kr[1].started or 0.0)
-            step = current_step(run.engine, run.partial) if run.partial else None
+            step = run.step
             where = f"{' '.join(run.label.split())} {key[:8]}"
             if step is not None and run.n_steps:
                 where += f" step {step}/{run.n_steps} ({100 * step / run.n_steps:.0f}%)"

@@ -310,3 +310,23 @@ def test_the_dispatcher_starts_the_longest_runs_first(liggghts, tmp_path):
     outs = run_matrix(cells, tmp_path / "store", 60, backend="serial", quiet=True)
     started = sorted(outs, key=lambda o: o.provenance["start_unix"])
     assert [o.scenario.n_steps for o in started] == sorted((o.scenario.n_steps for o in outs), reverse=True)
+
+
+def test_time_left_follows_the_steps_once_a_run_reports_them(tmp_path):
+    """Issue 18: "2m00s elapsed, ~12.9s left" at 30 % of the steps (the estimate counted down). Once a run's dump
+    says how far it is, its time left is its time so far times the steps left over the steps done."""
+    p = MatrixProgress(1, stream=io.StringIO())
+    run = Running("liggghts  slow", "liggghts", tmp_path / "liggghts" / f"slow-{'cd' * 10}", 100, 100.0,
+                  time.perf_counter())
+    p.submitted("k", run)
+    partial = run.final.with_name(run.final.name + f"{PARTIAL}host-1-{time.time_ns()}")
+    partial.mkdir(parents=True)
+    p.status()
+    assert p.remaining() == pytest.approx(100.0, abs=1.0)  # no step yet: the estimate
+    time.sleep(0.5)
+    (partial / "probe0.dump").write_text("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n2\nITEM: TIMESTEP\n25\n"
+                                         "ITEM: NUMBER OF ATOMS\n2\nITEM: TIMESTEP\n26\nITEM: NUM")
+    line = p.status()
+    spent = run.running_for(time.perf_counter())
+    assert run.step == 26 and "step 26/100" in line
+    assert spent >= 0.5 and p.remaining() == pytest.approx(spent * 74 / 26, rel=0.2)  # not 100 s less 0.5 s
