@@ -8,8 +8,8 @@ A run is estimated as ``startup + particles x steps / rate`` per engine, where
   size* (particles within a factor :data:`SIMILAR` of the run's; of the same stage if there are
   such) of ``particles x steps run / (wall - startup)``, and
 - ``steps`` is the scene's steps, times, for a scene whose stages may end early (``until``), the
-  median fraction of their steps that similar runs of the same stage really took (1, an upper
-  bound, without any),
+  median fraction of their steps that similar runs of the same stage (particles and planned steps
+  within a factor :data:`SIMILAR`) really took (1, an upper bound, without any),
 
 each falling back to the figures each adapter ships (its ``cost``: measured on this project's machine)
 where the store has no such runs. The store's runs are read from their ``provenance.json``
@@ -141,8 +141,11 @@ class CostModel:
         """The fraction of its steps a run will take (1 for a scene that runs to its end), and its source."""
         if not spec.ends_early:
             return 1.0, ""
+        # of a similar planned length too: a stage planned ten times longer settles at another fraction of it
+        # (the invariance packings end at ~15 % of 386k steps; the stability map's 5k-step packings run to the
+        # end, and set the fraction of the first made them 5x high, issue 18)
         alike = [r for r in self.history if r.ends_early and r.stage == spec.stage and r.planned_steps > 0
-                 and _similar(r.particles, spec.particles)]
+                 and _similar(r.particles, spec.particles) and _similar(r.planned_steps, spec.steps)]
         same = [r for r in alike if r.engine == spec.engine] or alike
         if same:
             return statistics.median(r.steps_run / r.planned_steps for r in same), f"steps of {len(same)} similar runs"

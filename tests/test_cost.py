@@ -46,6 +46,22 @@ def test_calibrated_on_past_runs_of_a_similar_size():
     assert model.cost(RunSpec("liggghts", 20_000, 1000)).rate == get_adapter("liggghts").cost.rate
 
 
+def test_the_fraction_of_steps_comes_from_runs_of_a_similar_planned_length():
+    """Issue 18: the default report's invariance packings (386k steps planned, ~15 % run) were estimated at the
+    fraction of the stability map's 5k-step packings (which run to the end) and the reverse: 3.3x high on the
+    one, 0.6x on the other (bench/cost_by_part.py on a default-report store)."""
+    def probe(steps):  # a stability map's short packing: runs all its steps
+        return PastRun("liggghts", 200, steps, steps, 1, "packing", 2.0, ends_early=True)
+
+    history = [probe(5392), probe(10783), probe(21564), packing(10.0, 60_000, particles=200)]
+    model = CostModel(history)
+    long = model.cost(RunSpec("liggghts", 200, 400_000, stage="packing", ends_early=True))
+    short = model.cost(RunSpec("liggghts", 200, 10_000, stage="packing", ends_early=True))
+    assert long.steps == pytest.approx(60_000) and short.steps == pytest.approx(10_000)
+    # no run of a similar length: the upper bound, not another length's fraction
+    assert model.cost(RunSpec("liggghts", 200, 100_000_000, stage="packing", ends_early=True)).steps == 100_000_000
+
+
 def test_the_estimate_table_says_where_its_figures_come_from():
     model = CostModel([pair(0.3), pair(0.4), pair(0.5)])
     est = estimate([RunSpec("liggghts", 2, 500)] * 4 + [RunSpec("yade", 200, 1000)], slots=2, model=model)
