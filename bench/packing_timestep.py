@@ -3,7 +3,7 @@
 Runs the library's ``oedo-<size>-<stress>`` over the seeds at ``--fraction`` of the Rayleigh time
 (the library's is 0.25) on the engines asked for, in the given store (runs are reused), and prints
 each packing, then the mean and spread per engine and each engine's mean minus the first engine's
-(the packings report's tables). docs/packings.md quotes it for the 113 kPa difference of YADE.
+(the packings report's tables). docs/findings/packings.md quotes it for the 113 kPa difference of YADE.
 
     python3 bench/packing_timestep.py --stress 113kpa --seeds 1,2,3,4,5,6 --fraction 0.125 [--engines liggghts,yade]
 """

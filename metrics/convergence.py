@@ -205,5 +205,5 @@ def timestep_warnings(scenario, hertz_fraction: float, rayleigh_fraction: float)
     t_r = scenario.rayleigh_time()
     if dt > rayleigh_fraction * t_r * (1 + DT_MATCH):
         return [f"dt = {dt:.4g} s is {dt / t_r:.3g} T_Rayleigh: above {rayleigh_fraction:g} T_Rayleigh, close to where "
-                "packings blow up (docs/stability.md)"]
+                "packings blow up (docs/findings/stability.md)"]
     return []

@@ -61,7 +61,7 @@ COARSE_RAYLEIGH = Tolerance(
     "coarse_timestep_rayleigh", 0.5,
     "largest timestep, as a fraction of the Rayleigh time of the smallest particle, that demxval validate "
     "accepts without a warning, for scenes whose contact time is not known (nothing approaches at t = 0)",
-    "The Hertz time is the scale where it is known (docs/stability.md: a T_R rule is too strict for stiff slow "
+    "The Hertz time is the scale where it is known (docs/findings/stability.md: a T_R rule is too strict for stiff slow "
     "contacts and too loose for soft fast ones); where it is not (packings), the packings measured there blow "
     "up from 0.77 T_R and the library runs them at 0.25 T_R: half the Rayleigh time is the last step with a "
     "margin to the first unstable one.",
@@ -134,7 +134,7 @@ MODULI_ENGINES = Tolerance(
     "Every engine starts from the same positions and runs the same protocol, so the contact network "
     "is the same up to the rearrangements of the hold stage (chaotic, but small at rest) and the "
     "wall contact stiffness (YADE, declared); the linear response of one contact network is fixed "
-    "by its overlaps. Measured: LIGGGHTS, LAMMPS and YADE within 1.3 % at 10-113 kPa (ci size, docs/packings.md); "
+    "by its overlaps. Measured: LIGGGHTS, LAMMPS and YADE within 1.3 % at 10-113 kPa (ci size, docs/findings/packings.md); "
     "2 % separates a different mapping of the contact law from sampling.",
 )
 

@@ -114,7 +114,7 @@ LIMITS = (
 )
 
 
-#: measured on the 2-core build machine, one thread (docs/kratos.md): startup [s] (the wall time of a pair run),
+#: measured on the 2-core build machine, one thread (docs/findings/kratos.md): startup [s] (the wall time of a pair run),
 #: particle-steps/s (a 512-bead settling scene under gravity, neighbour search every step), and where from
 COST = base.EngineCost(0.8, 1.5e5, "measured 2026-12-24 on the 2-core build machine, one thread: startup the wall "
                           "time of a pair run, rate a 512-bead settling scene under gravity (search every step)")
