@@ -249,7 +249,9 @@ class MatrixProgress:
         self._clear()
         ok = self.done - self.failed - self.skipped
         reused_ok = self.reused - self.reused_failed
-        failed = f"{self.failed} failed" + (f" ({self.reused_failed} reused from the store)" if self.reused_failed else "")
+        failed = f"{self.failed} failed"
+        if self.reused_failed:
+            failed += f" ({self.reused_failed} reused from the store)"
         line = (f"{self.done}/{self.total} runs: {ok} ok ({reused_ok} reused from the store, {ok - reused_ok} "
                 f"new), {failed}, {self.skipped} not run here (engine missing or scene unsupported), "
                 f"{fmt_time(self.elapsed)}")
