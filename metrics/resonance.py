@@ -572,3 +572,98 @@ def broadband_ratio(probed) -> dict:
 
 
 # ============================================================================ the page
+
+
+# ============================================================================ the normal-mode reference
+#: issue 19's target for an engine's small-amplitude peak against the packing's computed normal mode: the
+#: linearised network is the tangent stiffness of the same contact law (Hertz-Mindlin, sticking) the engines
+#: integrate, on the same packing; what it leaves out (geometric term < 6e-4, the dashpot's shift < 1 %,
+#: docs/resonance-network.md) is under 2 %, so a larger gap is a peak that is not the linear mode (or a
+#: packing that slid between the file and the drive), and the report says which
+NORMAL_MODE_TARGET = 0.02
+#: k_t factor of the slip bound: every contact's tangential spring halved (contacts near the Coulomb limit)
+SLIP_FACTOR = 0.5
+#: the band [relative] around a computed mode in which the predicted H1's peak and half-power width are read
+Q_BAND = 0.2
+#: points of the predicted H1 over that band (a Q of 100 at 20 kHz is 200 Hz wide: 8 kHz / 800 = 10 Hz bins)
+Q_POINTS = 801
+
+
+def normal_mode_prediction(scenario, packing_path) -> dict:
+    """The packing's first three axial modes (servo free and fixed, and with every k_t halved), the cost,
+    and the Q the damped network predicts at each free mode (servo dashpot and contact damping, and the
+    contact damping alone), from :mod:`demxval.metrics.network`; no engine runs.
+
+    ``scenario``: the probe scene (its servo's gain gives the dashpot), ``packing_path``: the packing
+    file it loads. Returns plain data (kept as a derived value): ``free`` / ``fixed`` / ``slip``
+    {mode: Hz}, ``mac`` / ``effective_mass`` {mode: ...} (free), ``seconds`` {"free", "fixed", "slip",
+    "h1"}, ``q`` {mode: {"dashpot": Q, "contact": Q, "peak_Hz": f}}, ``bearing``, ``rattlers``, ``dof``;
+    or ``{"error": message, "kind": error class}`` for a packing the solver refuses
+    (:class:`~demxval.metrics.network.NetworkError`: not at rest, disconnected, layers).
+    """
+    from ..scenarios.layers import layer_bounds
+    from ..scenarios.packing import read_packing
+    from . import network as nw
+
+    try:
+        pk, model = read_packing(packing_path), nw.contact_model(scenario)
+        out = {"error": None, "kind": "", "seconds": {}}
+        free = nw.normal_modes(pk, model, servo="free")
+        out["seconds"]["free"] = free.assembly_seconds + free.solve_seconds
+        fixed = nw.normal_modes(pk, model, servo="fixed", f_max=free.f_max, net=free.network)
+        out["seconds"]["fixed"] = fixed.solve_seconds
+        slip_net = nw.network(pk, model, tangential=SLIP_FACTOR)
+        slip = nw.normal_modes(pk, model, servo="free", f_max=free.f_max, net=slip_net)
+        out["seconds"]["slip"] = slip.assembly_seconds + slip.solve_seconds
+        out.update(free=free.axial_frequencies(), fixed=_by_order(fixed, nw.mode_names("fixed")),
+                   slip=slip.axial_frequencies(),
+                   mac={k: float(free.mac[i, nw.mode_names("free").index(k)]) for k, i in free.axial.items()},
+                   effective_mass={k: float(free.effective_mass[i]) for k, i in free.axial.items()},
+                   bearing=free.bearing, rattlers=free.rattlers, dof=free.n_dof, f_max=free.f_max,
+                   dashpot=model.servo_dashpot)
+        (a0, a1), (b0, b1) = layer_bounds(scenario, scenario.probes[0])[:2]
+        out["q"], out["seconds"]["h1"] = _predicted_q(pk, model, fixed, out["free"], [a0, a1, b0, b1],
+                                                      0.5 * (b0 + b1) - 0.5 * (a0 + a1), sample_height(scenario))
+    except nw.NetworkError as exc:
+        return {"error": str(exc), "kind": type(exc).__name__}
+    return out
+
+
+def _by_order(modes, names) -> dict:
+    """The fixed-servo family's named modes in the order of the free family (the n-th free mode's bracket)."""
+    f = modes.axial_frequencies()
+    return {free: f[name] for free, name in zip(MODES, names) if name in f}
+
+
+def _predicted_q(pk, model, held, free: dict, edges: list, gap: float, height: float) -> tuple[dict, float]:
+    """Per free mode: the peak of the predicted pair-strain H1 within :data:`Q_BAND` of it and the Q of its
+    half-power width, with the servo dashpot (what the probe sees) and without (the contact damping alone)."""
+    import time
+
+    from . import network as nw
+
+    t0, out = time.perf_counter(), {}
+    for mode, f0 in free.items():
+        f = np.linspace(f0 * (1 - Q_BAND), f0 * (1 + Q_BAND), Q_POINTS)
+        row = {}
+        for servo, label in (("dashpot", "dashpot"), ("free", "contact")):
+            h = nw.predicted_h1(pk, model, f, servo=servo, edges=edges, min_beads=1, modes=held)
+            peak, q = half_power_q(f, np.abs(h.pair_strain(0, 2, height, gap)))
+            row[label], row[f"{label}_peak_Hz"] = q, peak
+        out[mode] = row
+    return out, time.perf_counter() - t0
+
+
+def half_power_q(f: np.ndarray, mag: np.ndarray) -> tuple[float, float]:
+    """(peak frequency, Q = f_peak / half-power width) of the largest maximum of ``mag`` over ``f``; Q is NaN
+    where the half-power level is not crossed on both sides inside the band (an overlapping neighbour)."""
+    k = int(np.argmax(mag))
+    level = mag[k] / math.sqrt(2.0)
+    lo = np.nonzero(mag[:k] < level)[0]
+    hi = np.nonzero(mag[k:] < level)[0]
+    if k in (0, len(f) - 1) or not len(lo) or not len(hi):
+        return float(f[k]), math.nan
+    i, j = lo[-1], k + hi[0]
+    f1 = np.interp(level, [mag[i], mag[i + 1]], [f[i], f[i + 1]])
+    f2 = np.interp(level, [mag[j], mag[j - 1]], [f[j], f[j - 1]])
+    return float(f[k]), float(f[k] / (f2 - f1))

@@ -18,7 +18,7 @@ import pandas as pd
 from ..metrics.convergence import check_verdict
 from ..metrics.modes import MAC_NAMED
 from ..metrics.peaks import curve_shift
-from ..metrics.resonance import (MODES, PREDICTION_WINDOW, _exponent_row, _local_strain, _stress, analyse,  # noqa: F401
+from ..metrics.resonance import (MODES, NORMAL_MODE_TARGET, PREDICTION_WINDOW, SLIP_FACTOR, _exponent_row, _local_strain, _stress, analyse,  # noqa: F401
                                  broadband_ratio, cost_table, harmonics, linearity_threshold, mode_table,
                                  paper_sweep_steps, prediction, scaling, shape_vs_comb, stepped_peaks)
 from ..metrics.verdict import Verdict, verdict
@@ -165,6 +165,113 @@ def softening_table(sp: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+# ============================================================================ against the normal modes
+def _predictions(probed) -> dict:
+    return getattr(probed, "normal_modes", None) or {}
+
+
+def _peak_note(peaks: pd.DataFrame, tag: str, engine: str, mode: str) -> str:
+    r = peaks[(peaks.role == "broadband") & (peaks.tag == tag) & (peaks.engine == engine) & (peaks["mode"] == mode)]
+    return str(r.note.iloc[0]) if not r.empty else ""
+
+
+def _why_off(f: float, nm: dict, mode: str, conv: str, note: str) -> str:
+    """Why an engine's peak is more than the target off the computed modes, if a reason is in the numbers ('' if none)."""
+    free, slip, m = nm["free"][mode], nm["slip"].get(mode, math.nan), nm["mac"].get(mode, math.nan)
+    reasons = []
+    if conv == "not converged":
+        reasons.append("the engine's peak is not converged in dt")
+    if "harmonic" in note:
+        reasons.append("the engine's peak sits at a multiple of a stronger one (a harmonic?)")
+    if math.isfinite(slip) and min(slip, free) * (1 - NORMAL_MODE_TARGET) <= f <= max(slip, free):
+        reasons.append(f"between the slip bound (every k_t x {SLIP_FACTOR:g}: {slip / 1e3:.4g} kHz) and the sticking "
+                       "network: contacts at the Coulomb limit")
+    if m < MAC_NAMED:
+        reasons.append(f"the computed mode matches the column's shape only weakly (MAC {m:.2f}): a scattered family")
+    return "; ".join(reasons)
+
+
+def normal_mode_table(a: dict, probed, conv: pd.DataFrame) -> pd.DataFrame:
+    """Per stress, mode and engine: the computed mode (servo free and fixed, the slip bound, and the peak of the
+    damped prediction with the servo's dashpot, ``predicted_h1``) against the engine's shape-named broadband peak
+    at dt, the difference against :data:`NORMAL_MODE_TARGET` and the verdict: "agree" within it of the free mode
+    or of the damped prediction (the probe's own boundary; the note says which), "inconclusive" with the reason
+    the numbers give, "disagree" with none, "not measured" where the engine named no peak or the eigen-solve
+    refused the packing (its error as the note)."""
+    peaks, rows = a["peaks"], []
+    done = {(r.tag, r.engine, r["mode"]): r.verdict for _, r in conv.iterrows()} if not conv.empty else {}
+    engines = sorted(set(peaks.engine)) if not peaks.empty else []
+    for tag, nm in sorted(_predictions(probed).items(), key=lambda x: _stress(probed, x[0])):
+        if nm.get("error"):
+            rows.append({"tag": tag, "mode": "", "engine": "", "verdict": "not measured",
+                         "note": f"normal modes not computed ({nm['kind']}): {nm['error']}"})
+            continue
+        for mode in MODES:
+            free, fixed, slip = (nm[k].get(mode, math.nan) for k in ("free", "fixed", "slip"))
+            damped = nm["q"].get(mode, {}).get("dashpot_peak_Hz", math.nan)
+            base = {"tag": tag, "mode": mode, "computed_free_Hz": free, "computed_fixed_Hz": fixed,
+                    "slip_bound_Hz": slip, "predicted_peak_Hz": damped, "MAC_computed": nm["mac"].get(mode, math.nan)}
+            if not math.isfinite(free):
+                rows.append({**base, "verdict": "not measured", "note": "no computed mode's shape matches it (MAC >= 0.5)"})
+                continue
+            for e in engines:
+                r = peaks[(peaks.role == "broadband") & (peaks.tag == tag) & (peaks.engine == e) & (peaks["mode"] == mode)]
+                f = float(r.frequency_Hz.iloc[0]) if not r.empty else math.nan
+                sd = float(r.frequency_sd_Hz.iloc[0]) if not r.empty else math.nan
+                row = {**base, "engine": e, "measured_Hz": f, "measured_sd_Hz": sd, "tolerance": NORMAL_MODE_TARGET}
+                if not math.isfinite(f):
+                    rows.append({**row, "verdict": "not measured", "note": "the engine named no peak so by its shape"})
+                    continue
+                d, dd = f / free - 1.0, f / damped - 1.0
+                if abs(d) <= NORMAL_MODE_TARGET:
+                    v, note = "agree", ""
+                elif abs(dd) <= NORMAL_MODE_TARGET:
+                    v, note = "agree", (f"with the servo's dashpot: the damped prediction peaks at {damped / 1e3:.4g} kHz "
+                                        f"({dd:+.1%}); the free mode is {d:+.1%} off (the servo is not a free end here)")
+                else:
+                    note = _why_off(f, nm, mode, done.get((tag, e, mode), ""), _peak_note(peaks, tag, e, mode))
+                    v = "inconclusive" if note else "disagree"
+                    note = note or (f"no reason in the numbers (damped prediction {damped / 1e3:.4g} kHz, {dd:+.1%}; "
+                                    "not within the slip bound)")
+                rows.append({**row, "relative_difference": d, "sd": sd / free, "vs_damped": dd, "verdict": v,
+                             "note": note})
+    return pd.DataFrame(rows)
+
+
+def normal_mode_cost(a: dict, probed) -> pd.DataFrame:
+    """Per stress: the eigen-solve's seconds (servo free with assembly, fixed, slip bound, predicted H1) beside
+    one broadband run's wall time per engine (the issue: the solve must cost less than one broadband run)."""
+    runs, rows = a["runs"], []
+    for tag, nm in sorted(_predictions(probed).items(), key=lambda x: _stress(probed, x[0])):
+        if nm.get("error"):
+            continue
+        s = nm["seconds"]
+        row = {"tag": tag, "dof": nm["dof"], "bearing": nm["bearing"], "rattlers": nm["rattlers"],
+               "free_s": s["free"], "fixed_s": s["fixed"], "slip_s": s["slip"], "h1_s": s["h1"],
+               "eigen_total_s": sum(s.values())}
+        bb = runs[(runs.role == "broadband") & (runs.tag == tag)] if not runs.empty else runs
+        for _, r in bb.iterrows():
+            row[f"broadband_{r.engine}_s"] = r.wall_time_s
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def q_table(a: dict, probed) -> pd.DataFrame:
+    """Per stress and mode: the Q the damped network predicts (servo dashpot and contact damping: what the probe
+    sees; contact damping alone: the material's) beside each engine's broadband fit's Q."""
+    peaks, rows = a["peaks"], []
+    for tag, nm in sorted(_predictions(probed).items(), key=lambda x: _stress(probed, x[0])):
+        if nm.get("error"):
+            continue
+        for mode, q in nm["q"].items():
+            row = {"tag": tag, "mode": mode, "predicted_peak_Hz": q["dashpot_peak_Hz"], "Q_dashpot_and_contact": q["dashpot"],
+                   "Q_contact_only": q["contact"]}
+            for _, r in peaks[(peaks.role == "broadband") & (peaks.tag == tag) & (peaks["mode"] == mode)].iterrows():
+                row[f"Q_{r.engine}"] = r.Q
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     """Analyse the study's outcomes and write report.html, results.json and results.csv into ``out``."""
     from . import resonance_plots as plots
@@ -181,7 +288,8 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
               "linearity": linearity(a, probed), "softening": softening_table(sp), "prediction": prediction(a, probed),
               "mode": mode_table(a), "cost": cost_table(a, probed), "problems": pd.DataFrame(a["errors"]),
               "candidates": a["candidates"], "shape_vs_comb": shape_vs_comb(a["broadband"]),
-              "harmonics": harmonics(a["broadband"]),
+              "harmonics": harmonics(a["broadband"]), "normal_modes": normal_mode_table(a, probed, conv),
+              "normal_mode_cost": normal_mode_cost(a, probed), "q": q_table(a, probed),
               "tolerances": pd.DataFrame([{"name": t.name, "bound": t.rel, "applies to": t.applies, "why": t.why}
                                           for t in RESONANCE if t is not MODE_FIT] + _own_bounds())}
     ratio = broadband_ratio(probed)
@@ -233,6 +341,10 @@ def first_screen_rows(t: dict) -> pd.DataFrame:
         parts.append(summary.from_table(t["broadband_vs_stepped"], lambda r: f"{r['mode']} ({r['stepped']})",
                                         "broadband vs stepped", "relative_difference", "tolerance",
                                         verdict=word, reason=why))
+    nm = t.get("normal_modes", pd.DataFrame())
+    if not nm.empty:
+        parts.append(summary.from_table(nm, tag, "peak vs normal mode", "relative_difference", "tolerance",
+                                        verdict="verdict", reason=lambda r: summary.text(r, "note") or judged(r).reason))
     if not t["scaling"].empty:
         parts.append(summary.from_table(t["scaling"], "way", lambda r: f"{r['quantity']} exponent",
                                         lambda r: r.get("exponent", math.nan) - r.get("hertz", math.nan),
@@ -275,6 +387,8 @@ PAIRS = {"frequency_Hz": "frequency_sd_Hz", "filtered_Hz": "filtered_sd_Hz", "Q"
          "dt_vs_dt2": "sd", "predicted_lambda4_Hz": "predicted_sd_Hz"}
 #: shown to two decimals (criteria in [0, 1])
 FIXED = ("MAC", "margin", "phi")
+#: computed (no uncertainty of their own, judged at 2 %): four significant figures
+FOUR = ("computed_free_Hz", "computed_fixed_Hz", "slip_bound_Hz", "predicted_peak_Hz")
 
 
 def shown(df: pd.DataFrame) -> pd.DataFrame:
@@ -296,8 +410,8 @@ def shown(df: pd.DataFrame) -> pd.DataFrame:
             out.pop(sd) if sd in out else None
         elif pd.api.types.is_float_dtype(df[col]):
             fixed = col in FIXED or col.startswith("MAC")
-            out[name] = ["" if not math.isfinite(v) else f"{v / factor:.2f}" if fixed else f"{v / factor:.3g}"
-                         for v in df[col]]
+            fmt = ".2f" if fixed else ".4g" if col in FOUR else ".3g"
+            out[name] = ["" if not math.isfinite(v) else f"{v / factor:{fmt}}" for v in df[col]]
         else:
             out[name] = df[col]
     return out
@@ -308,21 +422,33 @@ def headline(t: dict, probed) -> str:
     its MAC, from the broadband runs at dt; modes no engine named at a stress are left out."""
     p = t["peaks"]
     p = p[(p.role == "broadband") & np.isfinite(p.frequency_Hz)] if not p.empty else p
+    nm = _predictions(probed)
+    errors = "".join(f"<p><b>Normal modes of the {html.esc(tag)} packing not computed</b> ({html.esc(x['kind'])}): "
+                     f"{html.esc(x['error'])}</p>" for tag, x in nm.items() if x.get("error"))
     if p.empty:
-        return "<p>No peak named by its shape (MAC >= {:g}) on any engine.</p>".format(MAC_NAMED)
+        return "<p>No peak named by its shape (MAC >= {:g}) on any engine.</p>".format(MAC_NAMED) + errors
     engines = sorted(set(p.engine))
     rows = []
     for (tag, mode), g in sorted(p.groupby(["tag", "mode"]), key=lambda x: (_stress(probed, x[0][0]), MODES.index(x[0][1]))):
         row = {"packing": tag, "mode": mode}
+        x = nm.get(tag, {})
+        if nm:
+            free, fixed = (x.get(k, {}).get(mode, math.nan) for k in ("free", "fixed"))
+            row["normal mode, servo free / fixed"] = (f"{free / 1e3:.4g} / {fixed / 1e3:.4g} kHz" if math.isfinite(free)
+                                                      else "")
         for e in engines:
             r = g[g.engine == e]
+            d = r.frequency_Hz.iloc[0] / free - 1.0 if nm and not r.empty and math.isfinite(free) else math.nan
             row[e] = "" if r.empty else (f"{with_uncertainty(r.frequency_Hz.iloc[0], r.frequency_sd_Hz.iloc[0], 1e3)} kHz"
-                                         f" (MAC {r.MAC.iloc[0]:.2f})")
+                                         f" (MAC {r.MAC.iloc[0]:.2f}" + (f", {d:+.1%}" if math.isfinite(d) else "") + ")")
         rows.append(row)
     note = (f"<p>Peaks named by their operating shape on the {probed.plan.protocol.shape_layers} shape layers "
             f"(MAC with the column's mode shape >= {MAC_NAMED:g}; rattlers left out), broadband at dt, +- 1 sigma of "
-            "the fit.</p>")
-    return "<h3>Named peaks</h3>" + html.table(pd.DataFrame(rows), None) + note
+            "the fit." + (" Beside them the packing's normal modes computed from its linearised contact network "
+                          "(no engine; metrics/network.py), the servo wall free and held (the bracket), and each "
+                          "peak's difference from the free one (target "
+                          f"{NORMAL_MODE_TARGET:.0%})." if nm else "") + "</p>")
+    return "<h3>Named peaks</h3>" + html.table(pd.DataFrame(rows), None) + note + errors
 
 
 def _own_bounds() -> list[dict]:
@@ -334,6 +460,10 @@ def _own_bounds() -> list[dict]:
             {"name": "PREDICTION_WINDOW", "bound": PREDICTION_WINDOW, "applies to": "a named peak against its "
              "packing's moduli, (2n - 1) sqrt(M / rho) / (4 l_y)", "why": "M is a quasi-static modulus; the servo end "
              "and dispersion move peaks by a few per cent: a cross-check"},
+            {"name": "NORMAL_MODE_TARGET", "bound": NORMAL_MODE_TARGET, "applies to": "an engine's shape-named "
+             "peak against the packing's computed normal mode (servo free)", "why": "issue 19: the network is the "
+             "tangent of the engines' own contact law on the same packing; what it leaves out (geometric term, the "
+             "dashpot's shift) is under 1 %"},
             {"name": "HARMONIC_WINDOW", "bound": HARMONIC_WINDOW, "applies to": "a peak at m x a stronger one",
              "why": "bins are ~1 % of the peaks at ci size; fits scatter by ~0.5 %"}]
 
@@ -385,6 +515,18 @@ def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> lis
              (f"Engines on the same packing (against {packer})", t(tables["engine_agreement"]), ""),
              ("Broadband against stepped sine", t(tables["broadband_vs_stepped"]) + t(tables["stepped_peaks"], None), ""),
              ("Fig. 3: sigma scaling and collapse", figs.get("fig3", "") + t(tables["scaling"]), ""),
+             ("Named peaks against the packing's normal modes (computed, no engine)",
+              t(tables["normal_modes"]) + t(tables["normal_mode_cost"], None),
+              f"<p>computed: the linearised Hertz-Mindlin network of the packing file (sticking contacts; rattlers out), "
+              f"servo wall free and held; slip bound: every k_t x {SLIP_FACTOR:g}. Target {NORMAL_MODE_TARGET:.0%} "
+              "where the engine's peak is linear; outside it the verdict is 'inconclusive' with the reason the numbers "
+              "give, 'disagree' where they give none. Cost: the eigen-solve's seconds (when first computed; kept as a "
+              "derived value after) beside one broadband run's wall time.</p>"),
+             ("Q: the damped network's prediction against the broadband fits", t(tables["q"], None),
+              "<p>Q_dashpot_and_contact: the half-power width of the predicted pair-strain H1 (modal superposition "
+              "with the contact damping and the servo's dashpot c_w = A / g) near each computed mode; Q_contact_only: "
+              "the same without the dashpot (the material's loss alone); Q_engine: each engine's broadband fit. "
+              "NaN: the half-power level is not crossed on both sides within +-20 % (an overlapping neighbour).</p>"),
              ("Named peaks against the packing's P-wave modulus", t(tables["prediction"]), ""),
              ("Fig. 4: mode profile (stepped sine, shape layers)", figs.get("fig4", "") + t(tables["mode"], None), ""),
              ("Linearity and softening", figs.get("softening", "") + t(tables["linearity"], None)

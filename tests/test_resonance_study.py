@@ -135,6 +135,66 @@ def test_resonance_ci_study_end_to_end(tmp_path, liggghts, lammps, yade):
     assert ll and all(r["verdict"] == "agree" for r in ll), ll
     assert data["stepped_peaks"] and data["broadband_ratio"]["ratio_probe"] > 400
     assert (out / "report.html").read_text().count("<img") >= 1
+    _check_normal_modes(data, out, tmp_path)
+
+
+def _check_normal_modes(data: dict, out: Path, tmp_path: Path) -> None:
+    """The eigen-solve on the engine-made smoke packings (issue 19, item 2): the prediction present and finite
+    at every stress, the axial modes ordered, each engine's 3 lambda/4 within NORMAL_MODE_TARGET of it (free
+    mode or the damped prediction with the servo's dashpot) or the row naming why, the solve cheaper than one
+    broadband run, and a second report reading the kept prediction back instead of solving again."""
+    from demxval.metrics.resonance import NORMAL_MODE_TARGET
+    from demxval.studies import run_study
+
+    nm = data["normal_modes"]
+    assert {r["tag"] for r in nm} == {"10kpa", "55kpa"} and not [r for r in nm if r["verdict"] == "not measured"
+                                                                   and "not computed" in str(r.get("note"))], nm
+    for tag in ("10kpa", "55kpa"):
+        free = {r["mode"]: r["computed_free_Hz"] for r in nm if r["tag"] == tag}
+        fixed = {r["mode"]: r["computed_fixed_Hz"] for r in nm if r["tag"] == tag}
+        assert all(np.isfinite(list(free.values()))) and len(free) == 3, free
+        assert free["lambda/4"] < free["3 lambda/4"] < free["5 lambda/4"], free
+        assert all(free[m] < fixed[m] for m in free), (free, fixed)  # holding the servo wall stiffens every mode
+    three = [r for r in nm if r["mode"] == "3 lambda/4" and r["engine"]]
+    assert {r["engine"] for r in three} == {"liggghts", "lammps", "yade"}
+    for r in three:
+        near = min(abs(r["relative_difference"]), abs(r["vs_damped"]))
+        assert near <= NORMAL_MODE_TARGET or (r["verdict"] != "agree" and r["note"]), r
+    for c in data["normal_mode_cost"]:
+        assert c["eigen_total_s"] < min(v for k, v in c.items() if k.startswith("broadband_")), c
+    assert {r["tag"] for r in data["q"]} == {"10kpa", "55kpa"}
+    kept = sorted((tmp_path / "store" / ".derived" / "normal-modes").glob("*.pickle"))
+    assert len(kept) == 2
+    stamps = [p.stat().st_mtime_ns for p in kept]
+    run_study("resonance-ci", tmp_path / "again", tmp_path / "store", engines=["liggghts", "lammps", "yade"],
+              timeout=900, yes=True, quiet=True)
+    assert [p.stat().st_mtime_ns for p in kept] == stamps  # read back, not solved again
+    assert strict_json(tmp_path / "again" / "results.json")["normal_modes"] == nm
+
+
+def test_a_packing_the_eigen_solve_refuses_is_a_line_of_the_report(lattice_packing, tmp_path):
+    """A packing whose network does not join the walls (the top wall lifted off it): the prediction is the
+    solver's error, and the report shows it as a row and a first-screen line, not a traceback."""
+    import types
+
+    import pandas as pd
+
+    from demxval.metrics.resonance import normal_mode_prediction
+    from demxval.reports.resonance import headline, normal_mode_table
+    from demxval.scenarios.packing import read_packing
+
+    sc, path = lattice_packing
+    bb = broadband_scene(sc, path, CHIRP, "bb-refused")
+    pk = read_packing(path)
+    pk.walls[1]["point"][1] += 1e-4  # the top wall off the beads: no load path between the walls
+    lifted = write_packing(tmp_path / "lifted.json", pk)
+    nm = normal_mode_prediction(bb, lifted)
+    assert nm["kind"] == "DisconnectedError" and "does not join wall" in nm["error"]
+    probed = types.SimpleNamespace(normal_modes={"55kpa": nm}, stresses={"55kpa": 55e3})
+    a = {"peaks": pd.DataFrame(columns=["role", "tag", "engine", "mode", "frequency_Hz", "frequency_sd_Hz", "note"])}
+    (row,) = normal_mode_table(a, probed, pd.DataFrame()).to_dict("records")
+    assert row["verdict"] == "not measured" and "DisconnectedError" in row["note"]
+    assert "not computed" in headline({"peaks": a["peaks"]}, probed)
 
 
 def test_an_exponent_row_says_whether_its_interval_holds_hertz():

@@ -344,6 +344,9 @@ class Probed:
     measured: dict = field(default_factory=dict)
     #: the preparation stage whose packing file the probes load
     prep_stage: str = ""
+    #: stress tag -> the packing's computed normal modes (:func:`demxval.metrics.resonance.normal_mode_prediction`:
+    #: servo free / fixed / slip bound, cost, predicted Q; or an error), no engine involved
+    normal_modes: dict = field(default_factory=dict)
 
     @property
     def outcomes(self) -> list:
@@ -489,8 +492,27 @@ def run_resonance(engines: list[str], run_cells, store: Path, plan: ResonancePla
     from ..metrics.resonance import analyse
     from .packings import PREP_STAGE
 
-    result = Probed(tuple(preps), tuple(moduli), tuple(probes), plan, packer, dict(STRESSES), prep_stage=PREP_STAGE)
+    result = Probed(tuple(preps), tuple(moduli), tuple(probes), plan, packer, dict(STRESSES), prep_stage=PREP_STAGE,
+                    normal_modes=normal_modes_of(shared, probes, store))
     return replace(result, measured=analyse(result, packer))
+
+
+def normal_modes_of(shared: dict, probes: list, store: Path) -> dict:
+    """Stress tag -> the normal-mode prediction of the packing every engine probed there (its broadband scene:
+    the servo's gain), kept as a derived value under the packing run's key and the scene's content (the
+    eigen-solve runs once per packing and code version; a second report reads it back)."""
+    from .. import derived
+    from ..metrics.resonance import normal_mode_prediction
+
+    out = {}
+    for tag, o in shared.items():
+        scene = next((p.scenario for role, t, p in probes if role == "broadband" and t == tag), None)
+        if scene is None or not o.ok:
+            continue
+        pk = packing_file(o, store)
+        out[tag] = derived.of_run(o, "normal-modes", lambda s=scene, p=pk: normal_mode_prediction(s, p),
+                                  scene.content_hash(), code=derived.REFERENCE_CODE)
+    return out
 
 
 def _run_roles(run_cells, roles: list[tuple[str, str, Cell]]) -> list:
