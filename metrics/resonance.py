@@ -636,8 +636,11 @@ def _by_order(modes, names) -> dict:
 
 
 def _predicted_q(pk, model, held, free: dict, edges: list, gap: float, height: float) -> tuple[dict, float]:
-    """Per free mode: the peak of the predicted pair-strain H1 within :data:`Q_BAND` of it and the Q of its
-    half-power width, with the servo dashpot (what the probe sees) and without (the contact damping alone)."""
+    """Per free mode, with the servo dashpot (what the probe sees) and without (the contact damping alone): the
+    largest maximum within :data:`Q_BAND` of it and the Q of its half-power width, of the predicted pair-strain
+    H1 (``<label>``, ``<label>_peak_Hz``: what the engines' peaks are fitted to, a local field that each member
+    of a split mode family marks) and of the servo wall's displacement (``<label>_wall``,
+    ``<label>_wall_peak_Hz``: a global field, an antinode of every quarter-wave mode)."""
     import time
 
     from . import network as nw
@@ -650,6 +653,8 @@ def _predicted_q(pk, model, held, free: dict, edges: list, gap: float, height: f
             h = nw.predicted_h1(pk, model, f, servo=servo, edges=edges, min_beads=1, modes=held)
             peak, q = half_power_q(f, np.abs(h.pair_strain(0, 2, height, gap)))
             row[label], row[f"{label}_peak_Hz"] = q, peak
+            peak, q = half_power_q(f, np.abs(h.servo))
+            row[f"{label}_wall"], row[f"{label}_wall_peak_Hz"] = q, peak
         out[mode] = row
     return out, time.perf_counter() - t0
 

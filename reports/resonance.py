@@ -226,8 +226,13 @@ def normal_mode_table(a: dict, probed, conv: pd.DataFrame) -> pd.DataFrame:
                 if abs(d) <= NORMAL_MODE_TARGET:
                     v, note = "agree", ""
                 elif abs(dd) <= NORMAL_MODE_TARGET:
-                    v, note = "agree", (f"with the servo's dashpot: the damped prediction peaks at {damped / 1e3:.4g} kHz "
-                                        f"({dd:+.1%}); the free mode is {d:+.1%} off (the servo is not a free end here)")
+                    undamped = nm["q"][mode]["contact_peak_Hz"]
+                    why = ("the strongest member of the split family in the probe's response, there without the "
+                           "dashpot too" if abs(undamped / damped - 1) <= NORMAL_MODE_TARGET else
+                           "the servo's dashpot moves the response there")
+                    v, note = "agree", (f"against the damped prediction (modal superposition, servo dashpot), peaking "
+                                        f"at {damped / 1e3:.4g} kHz ({dd:+.1%}): {why}; the free mode of largest "
+                                        f"effective mass is {d:+.1%} off")
                 else:
                     note = _why_off(f, nm, mode, done.get((tag, e, mode), ""), _peak_note(peaks, tag, e, mode))
                     v = "inconclusive" if note else "disagree"
@@ -249,7 +254,7 @@ def normal_mode_cost(a: dict, probed) -> pd.DataFrame:
         row = {"tag": tag, "dof": nm["dof"], "bearing": nm["bearing"], "rattlers": nm["rattlers"],
                "free_s": s["free"], "fixed_s": s["fixed"], "slip_s": s["slip"], "h1_s": s["h1"],
                "eigen_total_s": sum(s.values())}
-        bb = runs[(runs.role == "broadband") & (runs.tag == tag)] if not runs.empty else runs
+        bb = runs[(runs.role == "broadband") & (runs.tag == tag) & (runs.status == "ok")] if not runs.empty else runs
         for _, r in bb.iterrows():
             row[f"broadband_{r.engine}_s"] = r.wall_time_s
         rows.append(row)
@@ -265,7 +270,8 @@ def q_table(a: dict, probed) -> pd.DataFrame:
             continue
         for mode, q in nm["q"].items():
             row = {"tag": tag, "mode": mode, "predicted_peak_Hz": q["dashpot_peak_Hz"], "Q_dashpot_and_contact": q["dashpot"],
-                   "Q_contact_only": q["contact"]}
+                   "Q_contact_only": q["contact"], "Q_wall_dashpot_and_contact": q.get("dashpot_wall", math.nan),
+                   "Q_wall_contact_only": q.get("contact_wall", math.nan)}
             for _, r in peaks[(peaks.role == "broadband") & (peaks.tag == tag) & (peaks["mode"] == mode)].iterrows():
                 row[f"Q_{r.engine}"] = r.Q
             rows.append(row)
@@ -434,8 +440,9 @@ def headline(t: dict, probed) -> str:
         x = nm.get(tag, {})
         if nm:
             free, fixed = (x.get(k, {}).get(mode, math.nan) for k in ("free", "fixed"))
-            row["normal mode, servo free / fixed"] = (f"{free / 1e3:.4g} / {fixed / 1e3:.4g} kHz" if math.isfinite(free)
-                                                      else "")
+            damped = x.get("q", {}).get(mode, {}).get("dashpot_peak_Hz", math.nan)
+            row["normal mode: servo free / fixed; damped H1 peak"] = (
+                f"{free / 1e3:.4g} / {fixed / 1e3:.4g}; {damped / 1e3:.4g} kHz" if math.isfinite(free) else "")
         for e in engines:
             r = g[g.engine == e]
             d = r.frequency_Hz.iloc[0] / free - 1.0 if nm and not r.empty and math.isfinite(free) else math.nan
@@ -445,9 +452,10 @@ def headline(t: dict, probed) -> str:
     note = (f"<p>Peaks named by their operating shape on the {probed.plan.protocol.shape_layers} shape layers "
             f"(MAC with the column's mode shape >= {MAC_NAMED:g}; rattlers left out), broadband at dt, +- 1 sigma of "
             "the fit." + (" Beside them the packing's normal modes computed from its linearised contact network "
-                          "(no engine; metrics/network.py), the servo wall free and held (the bracket), and each "
-                          "peak's difference from the free one (target "
-                          f"{NORMAL_MODE_TARGET:.0%})." if nm else "") + "</p>")
+                          "(no engine; metrics/network.py), the servo wall free and held (the bracket), the peak of "
+                          "its predicted pair-strain H1 with the servo's dashpot and the contact damping, and each "
+                          f"peak's difference from the free one (target {NORMAL_MODE_TARGET:.0%}; the verdicts, "
+                          "against the free mode or the damped peak, are on the first screen's list)." if nm else "") + "</p>")
     return "<h3>Named peaks</h3>" + html.table(pd.DataFrame(rows), None) + note + errors
 
 
@@ -490,7 +498,7 @@ def _intro(tables: dict, ratio: dict, probed) -> str:
             f"{bb.start / 1e3:g} to {bb.stop / 1e3:g} kHz in {bb.duration * 1e3:g} ms at {html.esc(drive)}, then "
             f"{bb.ringdown * 1e3:g} ms of ring-down, the bottom wall under the servo at the packing's stress; the paper's "
             f"layer pair at 0.2 and 0.4 l_y (+-0.2 mm) gives H1 and its peaks, {plan.protocol.shape_layers} equal layers "
-            "wall to wall (rattlers left out) give each peak's operating shape and its name.{html.esc(r)} Agreement between engines counts only where both "
+            f"wall to wall (rattlers left out) give each peak's operating shape and its name.{html.esc(r)} Agreement between engines counts only where both "
             "peaks are converged in dt.</p>")
 
 
@@ -525,7 +533,8 @@ def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> lis
              ("Q: the damped network's prediction against the broadband fits", t(tables["q"], None),
               "<p>Q_dashpot_and_contact: the half-power width of the predicted pair-strain H1 (modal superposition "
               "with the contact damping and the servo's dashpot c_w = A / g) near each computed mode; Q_contact_only: "
-              "the same without the dashpot (the material's loss alone); Q_engine: each engine's broadband fit. "
+              "the same without the dashpot (the material's loss alone); Q_wall_*: the same read from the servo wall's "
+              "displacement (a global field: every quarter-wave mode has an antinode there); Q_engine: each engine's broadband fit. "
               "NaN: the half-power level is not crossed on both sides within +-20 % (an overlapping neighbour).</p>"),
              ("Named peaks against the packing's P-wave modulus", t(tables["prediction"]), ""),
              ("Fig. 4: mode profile (stepped sine, shape layers)", figs.get("fig4", "") + t(tables["mode"], None), ""),
