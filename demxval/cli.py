@@ -10,7 +10,7 @@ from pathlib import Path
 
 from .scenarios import ScenarioError, library_names, load_scenario, load_scenarios, locate
 from .studies import DEFAULT as DEFAULT_SUITE
-from .studies import study_names
+from .studies import get_study, study_names
 
 
 
@@ -29,7 +29,6 @@ def _load(arg: str):
 
 
 def _validate(args) -> int:
-    from .capabilities import assessment_lines
     from .metrics.convergence import timestep_warnings
     from .reports.tolerances import COARSE_RAYLEIGH, COARSE_TIMESTEP
 
@@ -52,6 +51,8 @@ def _validate(args) -> int:
             for warning in timestep_warnings(sc, COARSE_TIMESTEP.rel, COARSE_RAYLEIGH.rel):
                 print(f"  warning: {warning}")
             if engines:
+                from .capabilities import assessment_lines  # the adapters (pandas...): only when asked
+
                 print("  engines (declared capabilities and limits; nothing is run):")
                 print("\n".join(assessment_lines(sc, engines)))
     return status
@@ -126,8 +127,8 @@ def _report(args) -> int:
     if args.suite not in study_names():
         print(f"unknown suite {args.suite!r}; known: {', '.join(study_names())}", file=sys.stderr)
         return 2
-    if args.suite == "user":
-        print("demxval report: the user study runs your files: demxval run FILE|DIR|GLOB ...", file=sys.stderr)
+    if get_study(args.suite).takes_inputs:  # a study of the user's own files (``user``): `demxval run` gives them
+        print(f"demxval report: the {args.suite} study runs your files: demxval run FILE|DIR|GLOB ...", file=sys.stderr)
         return 2
     return _study(args, args.suite, None, "report")
 

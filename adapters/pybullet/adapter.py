@@ -1,10 +1,10 @@
 """pybullet adapter: Bullet's soft-constraint contacts as an approximated, linear and implicit DEM.
 
-The run is a fixed script (``engine_scripts/pybullet_runner.py``) started in its own Python
+The run is a fixed script (``engine_scripts/pybullet_runner.py`` beside this module) started in its own Python
 process, so a crash in Bullet cannot take the harness down. It reads the scene as data
 (``scenario.json``, the canonical JSON) and the engine parameters this module maps
-(``settings.json``); no user string ever reaches code. Every formula is in the pybullet section
-of :mod:`demxval.adapters.mapping`.
+(``settings.json``); no user string ever reaches code. Every formula is in
+:mod:`demxval.adapters.pybullet.mapping`.
 
 Staged protocols (non-periodic scenes only): the runner steps the protocol between Bullet steps
 with the rules every Python runner shares (``engine_scripts/stage_rules.py``; the settings' and
@@ -30,12 +30,14 @@ from typing import ClassVar
 import numpy as np
 import pandas as pd
 
-from ..scenarios import Scenario, physics
-from ..scenarios.checks import closing_speed
-from . import mapping, staged
-from .base import EXACT, Adapter, AdapterError, Job, Limit, ReadError, Support, UnsupportedFeatures
-from .layers import read_runner_layers, runner_outputs, runner_settings
-from .results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
+from ...scenarios import Scenario, physics
+from ...scenarios.checks import closing_speed
+from .. import staged
+from . import mapping
+from ..base import EXACT, Adapter, AdapterError, EngineCost, Job, Limit, ReadError, Support, UnsupportedFeatures
+from ..layers import read_runner_layers, runner_outputs, runner_settings
+from ..results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
+from ..text import read_csv
 
 RUNNER = "pybullet_runner.py"
 SCENE_FILE, SETTINGS_FILE, DONE_FILE = "scenario.json", "settings.json", "done.json"
@@ -77,6 +79,11 @@ class PybulletAdapter(Adapter):
     name = "pybullet"
     env_var = "DEMXVAL_PYBULLET_PYTHON"
     install_hint = "pip install pybullet==3.2.7"
+    parallelism: ClassVar[str | None] = None  # one core
+    #: measured 2026-12-17 on the 2-core build machine (one core per run; ``python3 -m demxval.cost
+    #: --from-store S`` on a quick suite's and a ci packings suite's store, demxval/cost.py says how)
+    cost: ClassVar[EngineCost] = EngineCost(0.17, 4.6e4, "shipped")
+    plot_style: ClassVar[dict] = dict(color="tab:red", marker="D")
     limits: ClassVar[tuple[Limit, ...]] = (
         Limit("impact_velocity", "timestep.impact_velocity", "a closing speed: two bodies approaching at t = 0, "
               "or timestep.impact_velocity", "unsupported", "the linear stiffness is matched to the Hertz contact "
@@ -171,8 +178,9 @@ class PybulletAdapter(Adapter):
         return f"pybullet {match.group(1)} (API {match.group(2)})"
 
     # ---------------------------------------------------------------- translation
-    def write_inputs(self, scenario: Scenario) -> Job:
-        """The runner, the canonical scene and the mapped settings; pure, nothing is written."""
+    def write_inputs(self, scenario: Scenario, variant: str | None = None) -> Job:
+        """The runner, the canonical scene and the mapped settings; pure, nothing is written (no
+        variants: :meth:`translate` refuses any ``variant`` but None before this)."""
         self.check(scenario)  # never build a job for a scene with unsupported features
         settings = build_settings(scenario)
         files = {
@@ -238,7 +246,7 @@ class PybulletAdapter(Adapter):
 # ----------------------------------------------------------------------------- settings
 def runner_source() -> str:
     """Text of the fixed runner script shipped with the package."""
-    return (resources.files("demxval.adapters") / "engine_scripts" / RUNNER).read_text()
+    return (resources.files(__package__) / "engine_scripts" / RUNNER).read_text()
 
 
 def impact_velocity(sc: Scenario) -> float:
@@ -349,7 +357,7 @@ def _predictions(sc: Scenario, ck: list[dict]) -> None:
 
 
 def engine_parameters(sc: Scenario) -> dict:
-    """``setPhysicsEngineParameter`` keywords, each chosen (see the pybullet section of mapping.py).
+    """``setPhysicsEngineParameter`` keywords, each chosen (see :mod:`.mapping`).
 
     contactSlop 0 (the default 1e-5 m exceeds the overlaps, ~2e-7 m, and would hide the force);
     numSubSteps 0 and fixedTimeStep dt (one Bullet step per scene step, so impulse / dt is the
@@ -453,7 +461,7 @@ def _read_json(path: Path, why: str) -> dict:
 
 
 def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
-    return staged.read_csv(path, columns, engine="pybullet", finite=True)
+    return read_csv(path, columns, engine="pybullet", finite=True)
 
 
 def _check_steps(sc: Scenario, steps: np.ndarray, every: int, per_step: int, path: Path,
