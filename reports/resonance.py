@@ -18,7 +18,8 @@ import pandas as pd
 from ..metrics.convergence import check_verdict
 from ..metrics.modes import MAC_NAMED
 from ..metrics.peaks import curve_shift
-from ..metrics.resonance import (MODES, NORMAL_MODE_TARGET, PREDICTION_WINDOW, SLIP_FACTOR, _exponent_row, _local_strain, _stress, analyse,  # noqa: F401
+from ..metrics.resonance import (MODES, NORMAL_MODE_TARGET, PREDICTION_WINDOW, SLIP_FACTOR,  # noqa: F401
+                                 _exponent_row, _local_strain, _stress, analyse,
                                  broadband_ratio, cost_table, harmonics, linearity_threshold, mode_table,
                                  paper_sweep_steps, prediction, scaling, shape_vs_comb, stepped_peaks)
 from ..metrics.verdict import Verdict, verdict
@@ -176,7 +177,7 @@ def _peak_note(peaks: pd.DataFrame, tag: str, engine: str, mode: str) -> str:
 
 
 def _why_off(f: float, nm: dict, mode: str, conv: str, note: str) -> str:
-    """Why an engine's peak is more than the target off the computed modes, if a reason is in the numbers ('' if none)."""
+    """Why an engine's peak is more than the target off the computed modes, if the numbers give a reason ('' if none)."""
     free, slip, m = nm["free"][mode], nm["slip"].get(mode, math.nan), nm["mac"].get(mode, math.nan)
     reasons = []
     if conv == "not converged":
@@ -212,10 +213,12 @@ def normal_mode_table(a: dict, probed, conv: pd.DataFrame) -> pd.DataFrame:
             base = {"tag": tag, "mode": mode, "computed_free_Hz": free, "computed_fixed_Hz": fixed,
                     "slip_bound_Hz": slip, "predicted_peak_Hz": damped, "MAC_computed": nm["mac"].get(mode, math.nan)}
             if not math.isfinite(free):
-                rows.append({**base, "verdict": "not measured", "note": "no computed mode's shape matches it (MAC >= 0.5)"})
+                rows.append({**base, "verdict": "not measured",
+                             "note": "no computed mode's shape matches it (MAC >= 0.5)"})
                 continue
             for e in engines:
-                r = peaks[(peaks.role == "broadband") & (peaks.tag == tag) & (peaks.engine == e) & (peaks["mode"] == mode)]
+                r = peaks[(peaks.role == "broadband") & (peaks.tag == tag) & (peaks.engine == e)
+                          & (peaks["mode"] == mode)]
                 f = float(r.frequency_Hz.iloc[0]) if not r.empty else math.nan
                 sd = float(r.frequency_sd_Hz.iloc[0]) if not r.empty else math.nan
                 row = {**base, "engine": e, "measured_Hz": f, "measured_sd_Hz": sd, "tolerance": NORMAL_MODE_TARGET}
@@ -269,7 +272,8 @@ def q_table(a: dict, probed) -> pd.DataFrame:
         if nm.get("error"):
             continue
         for mode, q in nm["q"].items():
-            row = {"tag": tag, "mode": mode, "predicted_peak_Hz": q["dashpot_peak_Hz"], "Q_dashpot_and_contact": q["dashpot"],
+            row = {"tag": tag, "mode": mode, "predicted_peak_Hz": q["dashpot_peak_Hz"],
+                   "Q_dashpot_and_contact": q["dashpot"],
                    "Q_contact_only": q["contact"], "Q_wall_dashpot_and_contact": q.get("dashpot_wall", math.nan),
                    "Q_wall_contact_only": q.get("contact_wall", math.nan)}
             for _, r in peaks[(peaks.role == "broadband") & (peaks.tag == tag) & (peaks["mode"] == mode)].iterrows():
@@ -350,7 +354,8 @@ def first_screen_rows(t: dict) -> pd.DataFrame:
     nm = t.get("normal_modes", pd.DataFrame())
     if not nm.empty:
         parts.append(summary.from_table(nm, tag, "peak vs normal mode", "relative_difference", "tolerance",
-                                        verdict="verdict", reason=lambda r: summary.text(r, "note") or judged(r).reason))
+                                        verdict="verdict",
+                                        reason=lambda r: summary.text(r, "note") or judged(r).reason))
     if not t["scaling"].empty:
         parts.append(summary.from_table(t["scaling"], "way", lambda r: f"{r['quantity']} exponent",
                                         lambda r: r.get("exponent", math.nan) - r.get("hertz", math.nan),
