@@ -235,7 +235,7 @@ from .probe import broadband, chirp_drive, mode_shape, sample_height, stage_step
 
 #: a shape-named peak is consistent with its packing's moduli when within this of (2n - 1) sqrt(M / rho) / (4 l_y):
 #: the moduli stage's M is a quasi-static secant modulus, and the column's servo end and dispersion move
-#: the peaks by a few per cent (docs/resonance.md), so a mode named by its shape stays a cross-check, not a test
+#: the peaks by a few per cent (docs/findings/resonance.md), so a mode named by its shape stays a cross-check, not a test
 PREDICTION_WINDOW = 0.10
 
 MODES = ("lambda/4", "3 lambda/4", "5 lambda/4")
@@ -578,7 +578,7 @@ def broadband_ratio(probed) -> dict:
 #: issue 19's target for an engine's small-amplitude peak against the packing's computed normal mode: the
 #: linearised network is the tangent stiffness of the same contact law (Hertz-Mindlin, sticking) the engines
 #: integrate, on the same packing; what it leaves out (geometric term < 6e-4, the dashpot's shift < 1 %,
-#: docs/resonance-network.md) is under 2 %, so a larger gap is a peak that is not the linear mode (or a
+#: docs/findings/resonance-network.md) is under 2 %, so a larger gap is a peak that is not the linear mode (or a
 #: packing that slid between the file and the drive), and the report says which
 NORMAL_MODE_TARGET = 0.02
 #: k_t factor of the slip bound: every contact's tangential spring halved (contacts near the Coulomb limit)

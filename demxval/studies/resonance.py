@@ -538,7 +538,7 @@ PAPER_STRAINS = (6e-8, 4.13e-6, 3e-5, 2e-4, 1e-3, 4.95e-3)
 #: periods (60 analysed) over +-4 % (window_periods=(100, 60), stepped=(0.04, 9)): on LIGGGHTS and LAMMPS at
 #: 10 kPa the 3 lambda/4 response then peaks at or below the window's lower edge (18.7-18.8 kHz, 4 % under
 #: the broadband peak) at 1x and at 0.3x the chirp's amplitude: the longer a sine drives the packing, the
-#: lower its peak (docs/resonance.md), so the shorter windows are kept
+#: lower its peak (docs/findings/resonance.md), so the shorter windows are kept
 FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS, linear_stepped=0.3)
 #: the full study's broadband part alone (every packing, dt/2, re-servoed, linearity): Fig. 3 and the
 #: peak tables on every engine without the stepped sines, softening and mode profile
