@@ -5,6 +5,7 @@ Copied into a job's folder beside the runner, which imports it: standard library
 The runners own their engines' state; these functions only decide (and write the layer sums).
 """
 
+import json
 import math
 import os
 import time
@@ -169,3 +170,26 @@ class LayerFiles:
     def close(self):
         for _, _, fh in self.probes:
             fh.close()
+
+
+def plain_name(name):
+    """An output file name without any folder part (a runner writes only in its job folder)."""
+    if not isinstance(name, str) or not name or os.path.basename(name) != name or name.startswith("."):
+        raise ValueError(f"output file name {name!r} must be a plain file name")
+    return name
+
+
+def load_inputs(argv, settings_format):
+    """(scenario, settings) dictionaries from the two JSON files named on a runner's command line
+    (``python RUNNER scenario.json settings.json``), the settings checked against the runner's format."""
+    if len(argv) != 3:
+        raise SystemExit(f"usage: python {os.path.basename(argv[0]) if argv else 'RUNNER'} scenario.json settings.json")
+    with open(argv[1]) as f:
+        scenario = json.load(f)
+    with open(argv[2]) as f:
+        settings = json.load(f)
+    if settings.get("format") != settings_format:
+        raise ValueError(f"settings format {settings.get('format')!r}, expected {settings_format!r}")
+    if not (isinstance(settings["n_steps"], int) and settings["n_steps"] >= 1 and settings["dt"] > 0):
+        raise ValueError(f"bad dt {settings['dt']!r} or n_steps {settings['n_steps']!r}")
+    return scenario, settings

@@ -73,26 +73,12 @@ def import_yade(build="double"):
     return yade
 
 
-def plain_name(name):
-    """An output file name without any folder part (the runner writes only in its folder)."""
-    if not isinstance(name, str) or not name or os.path.basename(name) != name or name.startswith("."):
-        raise ValueError(f"output file name {name!r} must be a plain file name")
-    return name
+plain_name = stage_rules.plain_name
 
 
 def load_inputs(argv):
-    """(scenario, settings) dictionaries from the two JSON files named on the command line."""
-    if len(argv) != 3:
-        raise SystemExit("usage: python3 yade_runner.py scenario.json settings.json")
-    with open(argv[1]) as f:
-        scenario = json.load(f)
-    with open(argv[2]) as f:
-        settings = json.load(f)
-    if settings.get("format") != SETTINGS_FORMAT:
-        raise ValueError(f"settings format {settings.get('format')!r}, expected {SETTINGS_FORMAT!r}")
-    if not (isinstance(settings["n_steps"], int) and settings["n_steps"] >= 1 and settings["dt"] > 0):
-        raise ValueError(f"bad dt {settings['dt']!r} or n_steps {settings['n_steps']!r}")
-    return scenario, settings
+    """(scenario, settings) from the command line (stage_rules.load_inputs, this runner's settings format)."""
+    return stage_rules.load_inputs(argv, SETTINGS_FORMAT)
 
 
 # ----------------------------------------------------------------------------- building
