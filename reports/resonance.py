@@ -304,7 +304,7 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
                                           for t in RESONANCE if t is not MODE_FIT] + _own_bounds())}
     ratio = broadband_ratio(probed)
     figs = plots.figures(a, probed, tables, first)
-    sections = _sections(tables, figs, ratio, probed, packer)
+    sections = [s for s in (packing_section(probed, out),) if s] + _sections(tables, figs, ratio, probed, packer)
     first_rows = first_screen_rows(tables)
     intro = summary.first_screen(first_rows, headline(tables, probed) + _intro(tables, ratio, probed))
     (out / "report.html").write_text(html.page("demxval: resonance spectroscopy", sections, intro))
@@ -313,6 +313,30 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     write_results(out / "results.json", payload)
     _long(tables).to_csv(out / "results.csv", index=False, float_format="%.17g")
     return out / "report.html"
+
+
+#: the file the picture of the probed packings is also written to (beside report.html, which inlines it)
+PACKING_PNG = "fig1-packing.png"
+
+
+def packing_section(probed, out: Path) -> html.Section | None:
+    """The paper's Fig. 1 for the probed packings (:func:`resonance_plots.packing_picture`), folded, its PNG
+    written to ``out`` / :data:`PACKING_PNG`; None if the study kept no view of its packings."""
+    from . import resonance_plots as plots
+
+    views = getattr(probed, "views", None) or {}
+    if not views:
+        return None
+    fig = plots.packing_picture(views, dict(probed.stresses))
+    (Path(out) / PACKING_PNG).write_bytes(fig.data)
+    v = views[min(views, key=lambda t: probed.stresses.get(t, 0.0))]
+    (lo1, hi1), (lo2, hi2) = v.pair
+    note = (f"<p>Side view (x across, y the column axis) of the packing every engine probed at each stress: each bead "
+            f"a circle of its radius, the far ones drawn first, coloured by radius; the walls in blue, by role; the "
+            f"{len(v.shape_edges) - 1} shape layers' edges dashed; the paper's layer pair shaded (here "
+            f"{lo1 * 1e3:.2f}-{hi1 * 1e3:.2f} mm and {lo2 * 1e3:.2f}-{hi2 * 1e3:.2f} mm at the lowest stress). "
+            f"Also written to {html.esc(PACKING_PNG)}.</p>")
+    return html.Section("Fig. 1: the probed packing", html.figure(fig) + note, folded=True)
 
 
 def judged(r: dict) -> Verdict:

@@ -1,8 +1,10 @@
-"""Figures of the resonance report: the paper's Fig. 2 (response), Fig. 3 (scaling, collapse), Fig. 4 (mode)."""
+"""Figures of the resonance report: the paper's Fig. 1 (the probed packing), Fig. 2 (response), Fig. 3 (scaling,
+collapse), Fig. 4 (mode)."""
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -13,7 +15,12 @@ import numpy as np  # noqa: E402
 from ..metrics.resonance import FREQUENCY_EXPONENT, MODES  # noqa: E402
 from ..metrics.modes import column_shape  # noqa: E402
 from . import html  # noqa: E402
+from .html import cached_figure, pyplot  # noqa: E402
 from .plots import style  # noqa: E402
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 
 def figures(a: dict, probed, tables: dict, first: str) -> dict:
     """Every figure the report has data for, as HTML ``<img>`` strings."""
@@ -182,4 +189,47 @@ def softening(a: dict) -> plt.Figure:
     ax.set(xscale="log", xlabel="drive strain A / l_y", ylabel="f(3 lambda/4) [kHz]", title="Softening")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
+    return fig
+
+
+@cached_figure
+def packing_picture(views: dict, stresses: dict) -> Figure:
+    """The paper's Fig. 1 (left), seen from the side: per stress, the probed packing's beads (circles of their
+    radius, far ones first, coloured by radius), the walls by role, the shape layers' edges (thin dashed) and
+    the paper's layer pair (shaded). ``views``: tag -> the study's ``PackingView``; ``stresses``: tag -> Pa."""
+    from matplotlib.collections import EllipseCollection
+
+    plt = pyplot()
+    tags = sorted(views, key=lambda t: stresses.get(t, 0.0))
+    spans = [(v.x_span[1] - v.x_span[0], max(y for _, y in v.walls.values()) - min(y for _, y in v.walls.values()))
+             for v in (views[t] for t in tags)]
+    panel_w = 3.2 * max(w / h for w, h in spans)  # the column keeps its aspect; 3.2 in per unit of height ~ 4.5 in tall
+    fig, axes = plt.subplots(1, len(tags), figsize=(panel_w * len(tags) + 1.6, 4.6), squeeze=False)
+    r_all = np.concatenate([views[t].radius for t in tags]) * 1e3
+    norm = plt.Normalize(r_all.min(), r_all.max() if r_all.max() > r_all.min() else r_all.min() * 1.01)
+    for ax, tag in zip(axes[0], tags):
+        v = views[tag]
+        o = np.argsort(v.z)  # the far beads first, the near ones drawn over them
+        mm = 1e3
+        beads = EllipseCollection(2 * v.radius[o] * mm, 2 * v.radius[o] * mm, np.zeros(len(o)), units="xy",
+                                  offsets=np.column_stack([v.x[o], v.y[o]]) * mm, offset_transform=ax.transData,
+                                  cmap="viridis", norm=norm, edgecolors="k", linewidths=0.2)
+        beads.set_array(v.radius[o] * mm)
+        ax.add_collection(beads)
+        for lo, hi in v.pair:
+            ax.axhspan(lo * mm, hi * mm, color="tab:red", alpha=0.35, lw=0)
+        for e in v.shape_edges:
+            ax.axhline(e * mm, color="k", ls="--", lw=0.5, alpha=0.7)
+        x0, x1 = v.x_span[0] * mm, v.x_span[1] * mm
+        for role, (name, y) in v.walls.items():
+            ax.axhline(y * mm, color="tab:blue", lw=3)
+            top = y >= max(w for _, w in v.walls.values())
+            ax.text(x0, y * mm + (0.15 if top else -0.15), f"{role} ({name})", va="bottom" if top else "top",
+                    fontsize=8, color="tab:blue")
+        ys = [y * mm for _, y in v.walls.values()]
+        ax.set(xlim=(x0, x1), ylim=(min(ys) - 0.6, max(ys) + 0.6), aspect="equal", xlabel="x [mm]",
+               title=f"{tag} ({stresses.get(tag, float('nan')) / 1e3:g} kPa), {len(v.x)} beads")
+        ax.text(x1, np.mean(v.pair[0]) * mm, " probe layers\n (shaded)", fontsize=7, color="tab:red", va="bottom")
+    axes[0][0].set_ylabel("y (column axis) [mm]")
+    fig.colorbar(beads, ax=axes[0].tolist(), label="bead radius [mm]", shrink=0.8)
     return fig

@@ -174,7 +174,8 @@ def _check_normal_modes(data: dict, out: Path, tmp_path: Path) -> None:
 
 def test_a_packing_the_eigen_solve_refuses_is_a_line_of_the_report(lattice_packing, tmp_path):
     """A packing whose network does not join the walls (the top wall lifted off it): the prediction is the
-    solver's error, and the report shows it as a row and a first-screen line, not a traceback."""
+    solver's error, and the report shows it as a row and a first-screen line, not a traceback; the packing's
+    picture (Fig. 1) is still drawn and inlined."""
     import types
 
     import pandas as pd
@@ -195,6 +196,22 @@ def test_a_packing_the_eigen_solve_refuses_is_a_line_of_the_report(lattice_packi
     (row,) = normal_mode_table(a, probed, pd.DataFrame()).to_dict("records")
     assert row["verdict"] == "not measured" and "DisconnectedError" in row["note"]
     assert "not computed" in headline({"peaks": a["peaks"]}, probed)
+
+    # the picture of the probed packing (the paper's Fig. 1) from the study's view of the scene: the PNG is
+    # written beside the page and the page inlines those bytes
+    import base64
+
+    from demxval.reports import html
+    from demxval.reports.resonance import PACKING_PNG, packing_section
+    from demxval.studies.resonance import packing_view
+
+    view = packing_view(bb)
+    assert len(view.x) == len(bb.particles) and view.walls["servo wall"][1] < view.pair[0][0] < view.pair[1][1]
+    assert view.walls["driven wall"][1] == pytest.approx(view.shape_edges[-1])
+    probed.views = {"55kpa": view}
+    section = packing_section(probed, tmp_path)
+    png = (tmp_path / PACKING_PNG).read_bytes()
+    assert png.startswith(b"\x89PNG") and base64.b64encode(png).decode() in html.page("t", [section])
 
 
 def test_an_exponent_row_says_whether_its_interval_holds_hertz():

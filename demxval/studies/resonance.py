@@ -324,6 +324,40 @@ class ResonancePlan:
 
 # ============================================================================ running it
 @dataclass(frozen=True)
+class PackingView:
+    """What the report's picture of a probed packing draws (the paper's Fig. 1, seen from the side): the
+    beads as the probe scene loads them, the walls by role, the layers probes' edges along y [m]."""
+
+    #: bead centres along x and along the column axis y, and radii [m]
+    x: np.ndarray
+    y: np.ndarray
+    radius: np.ndarray
+    #: the bead centres' depth (z) [m]: the picture draws the far beads first
+    z: np.ndarray
+    #: the cell along x [m]
+    x_span: tuple[float, float]
+    #: role ("driven wall", "servo wall") -> (wall name, its y at step 0 [m])
+    walls: dict
+    #: the shape layers' edges along y, ascending [m]
+    shape_edges: tuple
+    #: the paper's layer pair: ((lo, hi), (lo, hi)) along y [m]
+    pair: tuple
+
+
+def packing_view(sc: Scenario) -> PackingView:
+    """The :class:`PackingView` of a probe scene (its first layers probe the pair, its second the shape layers)."""
+    from ..scenarios.layers import layer_bounds
+
+    pos, walls = sc.positions(), {w.name: w.offset for w in sc.walls}
+    shape = layer_bounds(sc, sc.probes[1])
+    return PackingView(pos[:, 0], pos[:, 1], sc.radii(), pos[:, 2], (float(sc.domain.lo[0]), float(sc.domain.hi[0])),
+                       {"driven wall": (DRIVE_WALL, float(walls[DRIVE_WALL])),
+                        "servo wall": (SERVO_WALL, float(walls[SERVO_WALL]))},
+                       tuple(sorted({float(v) for v in shape.ravel()})),
+                       tuple((float(a), float(b)) for a, b in layer_bounds(sc, sc.probes[0])))
+
+
+@dataclass(frozen=True)
 class Probed:
     """The study's result: its outcomes, each probe with its role, and what the report needs to read them
     (the plan, the packer, the stresses by tag, the preparation stage), so that the report only renders."""
@@ -347,6 +381,8 @@ class Probed:
     #: stress tag -> the packing's computed normal modes (:func:`demxval.metrics.resonance.normal_mode_prediction`:
     #: servo free / fixed / slip bound, cost, predicted Q; or an error), no engine involved
     normal_modes: dict = field(default_factory=dict)
+    #: stress tag -> the :class:`PackingView` of the packing every engine probed there (the report's Fig. 1)
+    views: dict = field(default_factory=dict)
 
     @property
     def outcomes(self) -> list:
@@ -495,7 +531,7 @@ def run_resonance(engines: list[str], run_cells, store: Path, plan: ResonancePla
     from .packings import PREP_STAGE
 
     result = Probed(tuple(preps), tuple(moduli), tuple(probes), plan, packer, dict(STRESSES), prep_stage=PREP_STAGE,
-                    normal_modes=normal_modes_of(shared, probes, store))
+                    normal_modes=normal_modes_of(shared, probes, store), views=views_of(probes))
     return replace(result, measured=analyse(result, packer))
 
 
@@ -514,6 +550,15 @@ def normal_modes_of(shared: dict, probes: list, store: Path) -> dict:
         pk = packing_file(o, store)
         out[tag] = derived.of_run(o, "normal-modes", lambda s=scene, p=pk: normal_mode_prediction(s, p),
                                   scene.content_hash(), code=derived.REFERENCE_CODE)
+    return out
+
+
+def views_of(probes: list) -> dict:
+    """Stress tag -> the :class:`PackingView` of its broadband scene (the packing every engine probed there)."""
+    out = {}
+    for role, tag, o in probes:
+        if role == "broadband" and tag not in out:
+            out[tag] = packing_view(o.scenario)
     return out
 
 
