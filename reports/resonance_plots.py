@@ -1,5 +1,4 @@
-"""Figures of the resonance report: the paper's Fig. 1 (the probed packing), Fig. 2 (response), Fig. 3 (scaling,
-collapse), Fig. 4 (mode)."""
+"""Figures of the resonance report: the paper's Fig. 1 (packing), 2 (response), 3 (scaling, collapse), 4 (mode)."""
 
 from __future__ import annotations
 
@@ -197,39 +196,52 @@ def packing_picture(views: dict, stresses: dict) -> Figure:
     """The paper's Fig. 1 (left), seen from the side: per stress, the probed packing's beads (circles of their
     radius, far ones first, coloured by radius), the walls by role, the shape layers' edges (thin dashed) and
     the paper's layer pair (shaded). ``views``: tag -> the study's ``PackingView``; ``stresses``: tag -> Pa."""
-    from matplotlib.collections import EllipseCollection
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+    from matplotlib.patheffects import withStroke
 
     plt = pyplot()
     tags = sorted(views, key=lambda t: stresses.get(t, 0.0))
-    spans = [(v.x_span[1] - v.x_span[0], max(y for _, y in v.walls.values()) - min(y for _, y in v.walls.values()))
-             for v in (views[t] for t in tags)]
-    panel_w = 3.2 * max(w / h for w, h in spans)  # the column keeps its aspect; 3.2 in per unit of height ~ 4.5 in tall
-    fig, axes = plt.subplots(1, len(tags), figsize=(panel_w * len(tags) + 1.6, 4.6), squeeze=False)
+    aspect = max((v.x_span[1] - v.x_span[0]) / (v.walls["driven wall"][1] - v.walls["servo wall"][1])
+                 for v in views.values())
+    panel_w = max(2.0, 5.0 * aspect)  # the column keeps its aspect (5 in tall); a narrow one still gets 2 in
+    fig, axes = plt.subplots(1, len(tags), figsize=(panel_w * len(tags) + 1.2, 6.2), squeeze=False)
+    edge = [withStroke(linewidth=2.2, foreground="w")]  # dashed black on white: seen on dark and light beads
     r_all = np.concatenate([views[t].radius for t in tags]) * 1e3
     norm = plt.Normalize(r_all.min(), r_all.max() if r_all.max() > r_all.min() else r_all.min() * 1.01)
     for ax, tag in zip(axes[0], tags):
-        v = views[tag]
-        o = np.argsort(v.z)  # the far beads first, the near ones drawn over them
-        mm = 1e3
-        beads = EllipseCollection(2 * v.radius[o] * mm, 2 * v.radius[o] * mm, np.zeros(len(o)), units="xy",
-                                  offsets=np.column_stack([v.x[o], v.y[o]]) * mm, offset_transform=ax.transData,
-                                  cmap="viridis", norm=norm, edgecolors="k", linewidths=0.2)
-        beads.set_array(v.radius[o] * mm)
-        ax.add_collection(beads)
-        for lo, hi in v.pair:
-            ax.axhspan(lo * mm, hi * mm, color="tab:red", alpha=0.35, lw=0)
-        for e in v.shape_edges:
-            ax.axhline(e * mm, color="k", ls="--", lw=0.5, alpha=0.7)
-        x0, x1 = v.x_span[0] * mm, v.x_span[1] * mm
-        for role, (name, y) in v.walls.items():
-            ax.axhline(y * mm, color="tab:blue", lw=3)
-            top = y >= max(w for _, w in v.walls.values())
-            ax.text(x0, y * mm + (0.15 if top else -0.15), f"{role} ({name})", va="bottom" if top else "top",
-                    fontsize=8, color="tab:blue")
-        ys = [y * mm for _, y in v.walls.values()]
-        ax.set(xlim=(x0, x1), ylim=(min(ys) - 0.6, max(ys) + 0.6), aspect="equal", xlabel="x [mm]",
-               title=f"{tag} ({stresses.get(tag, float('nan')) / 1e3:g} kPa), {len(v.x)} beads")
-        ax.text(x1, np.mean(v.pair[0]) * mm, " probe layers\n (shaded)", fontsize=7, color="tab:red", va="bottom")
-    axes[0][0].set_ylabel("y (column axis) [mm]")
-    fig.colorbar(beads, ax=axes[0].tolist(), label="bead radius [mm]", shrink=0.8)
+        beads = _packing_panel(ax, views[tag], norm, edge)
+        ax.set_title(f"{stresses.get(tag, float('nan')) / 1e3:g} kPa: {len(views[tag].x)} beads")
+    axes[0][0].set_ylabel("y, the column axis [mm]")
+    fig.colorbar(beads, ax=axes[0].tolist(), label="bead radius [mm]", shrink=0.7)
+    fig.legend([Line2D([], [], color="tab:blue", lw=4), Patch(color="tab:red", alpha=0.45),
+                Line2D([], [], color="k", ls="--", lw=0.8, path_effects=edge)],
+               ["walls", "the paper's probe layers", "shape layers' edges"], loc="lower center", ncol=3, fontsize=8,
+               frameon=False)
     return fig
+
+
+def _packing_panel(ax, v, norm, edge):
+    """One packing's side view on ``ax`` in mm (beads, pair, shape edges, walls); the beads' collection."""
+    from matplotlib.collections import EllipseCollection
+
+    mm = 1e3
+    o = np.argsort(v.z)  # the far beads first, the near ones drawn over them
+    beads = EllipseCollection(2 * v.radius[o] * mm, 2 * v.radius[o] * mm, np.zeros(len(o)), units="xy",
+                              offsets=np.column_stack([v.x[o], v.y[o]]) * mm, offset_transform=ax.transData,
+                              cmap="viridis", norm=norm, edgecolors="k", linewidths=0.2)
+    beads.set_array(v.radius[o] * mm)
+    ax.add_collection(beads)
+    for lo, hi in v.pair:  # over the beads, else the near beads hide it
+        ax.axhspan(lo * mm, hi * mm, color="tab:red", alpha=0.45, lw=0, zorder=3)
+    for e in v.shape_edges:
+        ax.axhline(e * mm, color="k", ls="--", lw=0.8, zorder=3, path_effects=edge)
+    x0, x1 = v.x_span[0] * mm, v.x_span[1] * mm
+    for role, (name, y) in v.walls.items():
+        ax.axhline(y * mm, color="tab:blue", lw=4, zorder=4)
+        top = role == "driven wall"
+        ax.text((x0 + x1) / 2, y * mm + (0.2 if top else -0.2), f"{role} ({name})", ha="center",
+                va="bottom" if top else "top", fontsize=7, color="tab:blue")
+    ys = [y * mm for _, y in v.walls.values()]
+    ax.set(xlim=(x0, x1), ylim=(min(ys) - 0.9, max(ys) + 0.9), aspect="equal", xlabel="x [mm]")
+    return beads
