@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -457,18 +458,43 @@ def _reference_table(refs: dict, metrics: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dict | None = None,
-                      title: str = "demxval: pair-impact verification", capabilities: dict | None = None,
-                      limits: list | None = None) -> Path:
-    """Analyse the outcomes of two-body scenes and write report.html, results.json, results.csv.
+@dataclass(frozen=True)
+class PairsResult:
+    """What the pairs study and the user study (``demxval run``) hand the pair report.
 
     Everything is drawn from the outcomes themselves (any scene, library or not): the same scene at
     several dt is a timestep series, a family's members (``meta.family``) are one curve. What the
-    engines are is given, never discovered here: ``engine_infos`` (engine -> EngineInfo: version, or why
-    it is missing), ``capabilities`` (feature -> engine -> support text) and ``limits`` (one dict per
-    declared limit), as the pairs study gathers them (its ``engine_facts``); an engine without info
-    shows the version its runs recorded.
+    engines are is given, never discovered by the report.
+
+    Attributes
+    ----------
+    outcomes : tuple
+        Every run of two-body scenes (``Outcome``), in the order run.
+    engines : tuple of str
+        The engines asked for (a row each in the engine table, even one that ran nothing).
+    title : str
+        The page's title.
+    engine_infos : dict
+        Engine -> ``EngineInfo`` (version, or why it is missing); an engine without one shows the
+        version its runs recorded.
+    capabilities : dict
+        Feature -> engine -> support text, as the adapters declare them.
+    limits : tuple of dict
+        One dict per declared limit.
     """
+
+    outcomes: tuple
+    engines: tuple[str, ...]
+    title: str
+    engine_infos: dict = field(default_factory=dict)
+    capabilities: dict = field(default_factory=dict)
+    limits: tuple = ()
+
+
+def write_pair_report(result: PairsResult, out: Path) -> Path:
+    """Render a :class:`PairsResult`: analyse its outcomes and write report.html, results.json,
+    results.csv into ``out``."""
+    outcomes, engines = list(result.outcomes), list(result.engines)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     runs, metrics, extra = analyse(outcomes)
@@ -476,16 +502,16 @@ def write_pair_report(outcomes, engines: list[str], out: Path, engine_infos: dic
     conv = convergence(metrics)
     native = native_table(metrics)
     machine = machine_info()
-    engine_rows = _engine_rows(engines, engine_infos, outcomes)
-    caps = pd.DataFrame([{"feature": f, **r} for f, r in (capabilities or {}).items()])
-    limits = pd.DataFrame(limits or [])
+    engine_rows = _engine_rows(engines, result.engine_infos, outcomes)
+    caps = pd.DataFrame([{"feature": f, **r} for f, r in result.capabilities.items()])
+    limits = pd.DataFrame(list(result.limits))
     tols = pd.DataFrame([{"name": t.name, "relative": t.rel, "applies to": t.applies, "why": t.why} for t in ALL])
     refs = _reference_table(extra["references"], metrics)
     tables = {"runs": runs, "metrics": metrics, "agree": agree, "conv": conv, "native": native,
               "engines": engine_rows, "caps": caps, "limits": limits, "tols": tols, "refs": refs}
     sections = _sections(outcomes, tables, machine, extra)
     first = summary_rows(metrics, agree, runs)
-    (out / "report.html").write_text(html.page(title, sections, summary.first_screen(first, _intro(metrics))))
+    (out / "report.html").write_text(html.page(result.title, sections, summary.first_screen(first, _intro(metrics))))
     csv_rows(metrics, runs).to_csv(out / "results.csv", index=False, float_format="%.17g")
     payload = {"machine": machine, "engines": engine_rows.to_dict("records"),
                "tolerances": tols.to_dict("records"), "references": refs.to_dict("records"),

@@ -79,9 +79,10 @@ def _study(name, scenes):
     """A study of real LIGGGHTS runs of ``scenes`` (callables making a scene), reported as pairs."""
     from demxval.matrix import Cell
     from demxval.studies import Study
-    from demxval.studies.pairs import write
+    from demxval.studies.pairs import result, write
 
-    return Study(name, lambda engines, run_cells, store: run_cells([Cell(s(), "liggghts") for s in scenes]), write)
+    return Study(name, lambda engines, run_cells, store: result(run_cells([Cell(s(), "liggghts") for s in scenes]),
+                                                                 engines), write)
 
 
 @pytest.mark.liggghts

@@ -60,11 +60,12 @@ def test_the_pair_and_invariance_reports_of_real_runs_are_strict_json(liggghts, 
     from demxval.reports.pairs import write_pair_report
     from demxval.runner import run_scenario
     from demxval.studies.invariance import CHECKS, Twin, result
+    from demxval.studies.pairs import result as pairs_result
 
     store = tmp_path / "store"
     outs = [run_scenario(at_fraction(load_scenario("pair-elastic"), f), "liggghts", store) for f in (1 / 25, 1 / 50)]
     assert all(o.ok for o in outs)
-    write_pair_report(outs, ["liggghts", "yade"], tmp_path / "pairs")
+    write_pair_report(pairs_result(outs, ["liggghts", "yade"]), tmp_path / "pairs")
     pairs = strict_json(tmp_path / "pairs" / "results.json")
     assert pairs["runs"] and any(v is None for r in pairs["metrics"] for v in r.values())
     write_invariance_report(result([Twin(CHECKS[0], "contact", outs[0], outs[0])], ["liggghts"]), tmp_path / "inv")

@@ -21,6 +21,7 @@ from demxval.metrics.contact import compare, measure_contact, reference_for
 from demxval.metrics.discrete import stepped_metrics, timestep_errors
 from demxval.metrics.evaluation import evaluate
 from demxval.reports.pairs import analyse, write_pair_report
+from demxval.studies.pairs import result as pairs_result
 from demxval.runner import Outcome, run_scenario
 from demxval.scenarios import library_names, library_path, load_scenario, scenario_from_dict
 
@@ -104,7 +105,7 @@ def test_a_run_that_ends_in_contact_is_a_verdict_that_says_how_long_to_run(liggg
     assert "ends in contact" in runs.loc[0, "message"]
     assert f"set run.duration >= {1.25 * end:.3g} s" in runs.loc[0, "message"]
     assert set(metrics["metric"]) == {"max_overlap", "max_normal_force"}  # the peaks it holds
-    write_pair_report([out], ["liggghts"], tmp_path / "report")
+    write_pair_report(pairs_result([out], ["liggghts"]), tmp_path / "report")
 
 
 def test_evaluate_never_raises_for_a_short_record_a_stuck_contact_or_three_bodies():

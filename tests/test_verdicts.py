@@ -203,13 +203,14 @@ def test_a_run_that_gives_no_metric_still_has_its_row_in_results_csv(liggghts, t
     holds its row with that status and why (issue 18: a scene whose every run failed wrote no row at all)."""
     from demxval.reports.pairs import write_pair_report
     from demxval.runner import run_scenario
+    from demxval.studies.pairs import result
 
     away = _floor()
     away["particles"][0]["velocity"] = [0.0, "0.5 m/s", 0.0]
     away["timestep"] = {"fraction": 0.02, "of": "hertz", "impact_velocity": "0.5 m/s"}
     outcome = run_scenario(scenario_from_dict(away, "away"), "liggghts", tmp_path / "store")
     assert outcome.ok, outcome.record.message
-    write_pair_report([outcome], ["liggghts"], tmp_path / "report")
+    write_pair_report(result([outcome], ["liggghts"]), tmp_path / "report")
     rows = pd.read_csv(tmp_path / "report" / "results.csv")
     assert len(rows) == 1 and rows["verdict"].iloc[0] == "unmeasurable" and rows["engine"].iloc[0] == "liggghts"
     assert isinstance(rows["why"].iloc[0], str) and rows["why"].iloc[0]

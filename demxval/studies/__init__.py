@@ -52,10 +52,11 @@ class Study:
     ----------
     name : str
     run : callable
-        ``run(engines, run_cells, store) -> outcomes``; ``run_cells(cells)`` executes a matrix
-        (``run(engines, run_cells, store, inputs)`` for a study that takes inputs).
+        ``run(engines, run_cells, store) -> result``, one frozen dataclass: the outcomes and the plan
+        values the writer needs; ``run_cells(cells)`` executes a matrix (``run(engines, run_cells,
+        store, inputs)`` for a study that takes inputs).
     write : callable
-        ``write(outcomes, engines, out) -> Path`` of the report's HTML.
+        ``write(result, engines, out) -> Path`` of the report's HTML: it renders ``result``, runs nothing.
     description : str
         One line for ``--help`` and the index.
     takes_inputs : bool
@@ -142,6 +143,6 @@ def run_study(name: str, out: Path, store: Path, engines: list[str] | None = Non
             return outcomes
 
         default_timeout = timeout
-        outcomes = (study.run(engines, run_cells, Path(store), inputs) if study.takes_inputs
-                    else study.run(engines, run_cells, Path(store)))
-        return StudyReport(study.write(outcomes, engines, out), tuple(seen))
+        result = (study.run(engines, run_cells, Path(store), inputs) if study.takes_inputs
+                  else study.run(engines, run_cells, Path(store)))
+        return StudyReport(study.write(result, engines, out), tuple(seen))

@@ -8,7 +8,6 @@ from pathlib import Path
 
 from ..adapters import get_adapter
 from ..matrix import Cell
-from ..runner import Outcome
 from ..scenarios import load_scenario, scenarios_from_dict
 from ..scenarios.transforms import at_fraction
 from . import Study
@@ -24,6 +23,8 @@ OBLIQUE_SCENES = ("pair-spin",)
 #: scene each is run on (at T_c/50)
 VARIANT_SCENES = {"native_damping": "pair-damped", "default_plane_geometry": "plane-elastic"}
 OBLIQUE_DT_FRACTION = 1 / 100
+#: the report's page title
+TITLE = "demxval: pair-impact verification"
 
 
 def oblique_family() -> list:
@@ -61,31 +62,38 @@ def _variants(engine: str) -> dict:
 
 
 
-def run(engines: list[str], run_cells, store: Path) -> list[Outcome]:
-    """The pairs matrix, run."""
-    return run_cells(pair_matrix(engines))
-
-
 def engine_facts(engines: list[str]) -> dict:
     """What the pair report shows of the engines, gathered here (a report discovers nothing): each one's
     discovery (version, or why it is missing), and the adapters' declared capabilities and limits."""
     from ..capabilities import capability_rows, limit_rows  # declarations only: no engine is started
     from ..runner import discover_all
 
-    return {"engine_infos": discover_all(engines), "capabilities": capability_rows(), "limits": limit_rows()}
+    return {"engine_infos": discover_all(engines), "capabilities": capability_rows(), "limits": tuple(limit_rows())}
 
 
-def write_pair_report(outcomes, engines: list[str], out: Path, title: str = "demxval: pair-impact verification") -> Path:
-    """The pair report of any outcomes (:func:`demxval.reports.pairs.write_pair_report`), with the engines'
-    facts (:func:`engine_facts`)."""
+def result(outcomes, engines: list[str], title: str = TITLE):
+    """The one typed result the pair report renders (:class:`demxval.reports.pairs.PairsResult`): the
+    outcomes, the engines asked for and their facts (:func:`engine_facts`), the page's title."""
+    from ..reports.pairs import PairsResult
+
+    return PairsResult(tuple(outcomes), tuple(engines), title, **engine_facts(engines))
+
+
+def run(engines: list[str], run_cells, store: Path):
+    """The pairs matrix, run, as the report's typed result (:func:`result`)."""
+    return result(run_cells(pair_matrix(engines)), engines)
+
+
+def write(pairs, engines: list[str], out: Path) -> Path:
+    """The pair report of the study's result (:func:`demxval.reports.pairs.write_pair_report`)."""
     from ..reports.pairs import write_pair_report as render
 
-    return render(outcomes, engines, out, title=title, **engine_facts(engines))
+    return render(pairs, out)
 
 
-def write(outcomes, engines: list[str], out: Path) -> Path:
-    """The pairs report (:func:`write_pair_report`)."""
-    return write_pair_report(outcomes, engines, out)
+def write_pair_report(outcomes, engines: list[str], out: Path, title: str = TITLE) -> Path:
+    """The pair report of any outcomes (the API's one step: :func:`result`, then :func:`write`)."""
+    return write(result(outcomes, engines, title), engines, out)
 
 
 STUDY = Study("pairs", run, write, "pair impacts at five timesteps, adapter variants, the oblique sweep")

@@ -5,6 +5,7 @@ index."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from . import Study, get_study
@@ -13,17 +14,37 @@ from . import Study, get_study
 QUICK_PARTS = ("pairs", "packings-smoke", "stability-smoke", "invariance-smoke", "resonance-quick")
 
 
-def run(engines: list[str], run_cells, store: Path) -> list[tuple[str, list]]:
-    """Every part's outcomes, part by part."""
-    return [(part, get_study(part).run(engines, run_cells, store)) for part in QUICK_PARTS]
+@dataclass(frozen=True)
+class QuickResult:
+    """What the first look hands its writer: each part's own typed result, in :data:`QUICK_PARTS` order.
+
+    Defined here, not in ``reports/``: its writer is the parts' own writers (a study's, each rendering
+    its part's result), then :func:`demxval.reports.index.write_index`, which needs only each part's page.
+
+    Attributes
+    ----------
+    parts : tuple of (str, object)
+        (part's study name, the result its ``run`` returned).
+    engines : tuple of str
+        The engines asked for.
+    """
+
+    parts: tuple[tuple[str, object], ...]
+    engines: tuple[str, ...]
 
 
-def write(parts, engines: list[str], out: Path) -> Path:
+def run(engines: list[str], run_cells, store: Path) -> QuickResult:
+    """Every part's result, part by part."""
+    return QuickResult(tuple((part, get_study(part).run(engines, run_cells, store)) for part in QUICK_PARTS),
+                       tuple(engines))
+
+
+def write(result: QuickResult, engines: list[str], out: Path) -> Path:
     """Each part's report in ``out/<part>/`` and the index (:func:`demxval.reports.index.write_index`)."""
     from ..reports.index import write_index
 
-    return write_index([(part, get_study(part).write(outcomes, engines, Path(out) / part))
-                        for part, outcomes in parts], out)
+    return write_index([(part, get_study(part).write(typed, list(result.engines), Path(out) / part))
+                        for part, typed in result.parts], out)
 
 
 STUDY = Study("quick", run, write, "the first look: pairs + packings-smoke + stability-smoke + invariance-smoke + resonance-quick")

@@ -4,7 +4,8 @@ every engine, into the same report as the library's pair scenes (``demxval run``
 Nothing here knows a library scene: a file of the library and a file of yours take the same path
 (:func:`scenes` loads them, :func:`user_matrix` crosses them with the engines, the run matrix runs
 what each engine supports and says why it will not run the rest, and
-:func:`demxval.reports.pairs.write_pair_report` reads everything from the outcomes).
+the pair report renders the same typed result as the pairs study's, :class:`demxval.reports.pairs.PairsResult`,
+reading everything from the outcomes).
 """
 
 from __future__ import annotations
@@ -13,9 +14,9 @@ import glob
 from pathlib import Path
 
 from ..matrix import Cell
-from ..runner import Outcome
 from ..scenarios import Scenario, ScenarioError, library_names, load_scenarios
 from . import Study
+from .pairs import result, write
 
 
 def scenario_files(inputs: list[str]) -> list[Path | str]:
@@ -67,16 +68,13 @@ def user_matrix(scenarios: list[Scenario], engines: list[str]) -> list[Cell]:
     return [Cell(sc, e) for sc in scenarios for e in engines]
 
 
-def run(engines: list[str], run_cells, store: Path, inputs: list) -> list[Outcome]:
-    """The inputs' scenes, run."""
-    return run_cells(user_matrix(scenes(inputs), engines))
+#: the page's title of the report of your scenes
+TITLE = "demxval: your scenes on every engine"
 
 
-def write(outcomes, engines: list[str], out: Path) -> Path:
-    """The report of the pair scenes (:func:`demxval.studies.pairs.write_pair_report`), titled for your scenes."""
-    from .pairs import write_pair_report
-
-    return write_pair_report(outcomes, engines, out, title="demxval: your scenes on every engine")
+def run(engines: list[str], run_cells, store: Path, inputs: list):
+    """The inputs' scenes, run, as the pair report's typed result (:func:`demxval.studies.pairs.result`)."""
+    return result(run_cells(user_matrix(scenes(inputs), engines)), engines, TITLE)
 
 
 STUDY = Study("user", run, write, "your own scenario files (demxval run FILE|DIR|GLOB ...)", takes_inputs=True)
