@@ -312,19 +312,23 @@ class Adapter:
         raise NotImplementedError
 
     # ---- translation and reading
-    def translate(self, scenario: Scenario, variant: str | None = None) -> Job:
+    def translate(self, scenario: Scenario, variant: str | None = None, *, checked: bool = False) -> Job:
         """Check capabilities, then build the job (pure: writes nothing).
 
-        ``variant`` names one of :attr:`variants`; ``None`` is the harness's own mapping.
+        ``variant`` names one of :attr:`variants`; ``None`` is the harness's own mapping. ``checked``:
+        the caller has already run :meth:`check` on this scene (a run prepared by
+        :func:`demxval.runner.prepare`, whose check its key trusts), so it is not run again.
         """
-        self.check(scenario)
+        if not checked:
+            self.check(scenario)
         if variant is not None and variant not in self.variants:
             raise ValueError(f"{self.name} has no variant {variant!r}; it has: {sorted(self.variants) or 'none'}")
         return self.write_inputs(scenario, variant=variant)
 
     def write_inputs(self, scenario: Scenario, variant: str | None = None) -> Job:  # pragma: no cover - abstract
         """The job of ``scenario`` (pure: writes nothing), in ``variant`` (one of :attr:`variants`,
-        already checked; None: the harness's own mapping)."""
+        already checked; None: the harness's own mapping). The scene's features and limits are
+        checked by :meth:`translate` (or by the harness, once per run), not here."""
         raise NotImplementedError
 
     def read_results(self, scenario: Scenario, workdir: Path) -> Results:  # pragma: no cover

@@ -276,7 +276,8 @@ def execute_run(prep: Prepared, store: RunStore, *, timeout: float, cores: int =
     try:
         if missing:
             raise StoreError(f"upstream run(s) {', '.join(missing)} not complete in {store.root}")
-        job = parallel_job(adapter.translate(prep.scenario, prep.variant), prep.engine, cores)
+        # checked in prepare (the harness's, or a Dask worker's own): trusted, as the key is
+        job = parallel_job(adapter.translate(prep.scenario, prep.variant, checked=True), prep.engine, cores)
         job = dataclasses.replace(job, env={**job.env, BUDGET_ENV: f"{RUNNER_BUDGET * timeout:g}"})
         if prep.identity.upstream:
             dirs = [str(store.find(k).resolve()) for k in prep.identity.upstream]

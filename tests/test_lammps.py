@@ -19,7 +19,7 @@ from demxval.adapters.base import ReadError, UnsupportedFeatures
 from demxval.adapters.mpi import mpi_env
 from demxval.adapters.lammps.adapter import missing_styles
 from demxval.metrics.contact import compare, hertz_contact, histories, measure_contact, reference_for
-from demxval.scenarios import library_names, load_scenario, physics
+from demxval.scenarios import load_scenario, physics
 from demxval.reports.tolerances import CROSS_ENGINE, HERTZ_PEAKS, RESTITUTION
 
 GOLDEN = Path(__file__).parent / "golden" / "lammps"
@@ -141,8 +141,8 @@ def test_rolling_is_refused_before_writing(adapter):
     assert "spring-dashpot-slider" in adapter.support("rolling.constant_directional_torque").reason
     with pytest.raises(UnsupportedFeatures, match="rolling.constant_directional_torque"):
         adapter.translate(sc)
-    with pytest.raises(UnsupportedFeatures):
-        adapter.write_inputs(sc)  # even called directly, nothing is produced
+    # write_inputs is the build after the check (translate's, or the harness's once per run): translate
+    # is where a scene is refused (tests/test_parse_once.py counts one check per run)
 
 
 def test_no_scenario_strings_in_deck(adapter):

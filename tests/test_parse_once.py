@@ -1,6 +1,7 @@
-"""The scenario is validated once per run on the serial and pool backends (in the harness: its
-workers trust the prepared cell), and twice on Dask (a remote worker checks the key itself); a
-run's record and results reach the harness without a detour through JSON on the serial backend."""
+"""The scenario is validated once and checked against the engine's capabilities once per run on the
+serial and pool backends (in the harness: its workers and the adapter's translation trust the prepared
+cell), and twice on Dask (a remote worker checks the key itself); a run's record and results reach the
+harness without a detour through JSON on the serial backend."""
 
 from __future__ import annotations
 
@@ -12,28 +13,57 @@ from pathlib import Path
 
 import pytest
 
-#: counts every validation of a whole Scenario, in whichever process (the harness and the pool
-#: workers it starts inherit PYTHONPATH), one line per validation in $DEMXVAL_TEST_COUNT
+#: counts every validation of a whole Scenario and every capability check of one (``Adapter.check``,
+#: patched when ``demxval.adapters.base`` is first imported), in whichever process (the harness and the pool
+#: workers it starts inherit PYTHONPATH), one line each in $DEMXVAL_TEST_COUNT: "pid what"
 SITECUSTOMIZE = textwrap.dedent("""
+    import importlib.abc
+    import importlib.machinery
     import os
+    import sys
 
     from pydantic import BaseModel
 
     _path = os.environ["DEMXVAL_TEST_COUNT"]
+
+    def _note(what):
+        with open(_path, "a") as f:
+            f.write(f"{os.getpid()} {what}\\n")
 
     def _counting(name):
         orig = getattr(BaseModel, name).__func__
 
         def wrapped(cls, *args, **kwargs):
             if cls.__name__ == "Scenario":
-                with open(_path, "a") as f:
-                    f.write(f"{os.getpid()} {name}\\n")
+                _note(name)
             return orig(cls, *args, **kwargs)
 
         setattr(BaseModel, name, classmethod(wrapped))
 
     for _name in ("model_validate", "model_validate_json"):
         _counting(_name)
+
+    class _CountChecks(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path, target=None):
+            if name != "demxval.adapters.base":
+                return None
+            spec = importlib.machinery.PathFinder.find_spec(name, path)
+            run = spec.loader.exec_module
+
+            def exec_module(module):
+                run(module)
+                check = module.Adapter.check
+
+                def counted(self, scenario):
+                    _note("check")
+                    return check(self, scenario)
+
+                module.Adapter.check = counted
+
+            spec.loader.exec_module = exec_module
+            return spec
+
+    sys.meta_path.insert(0, _CountChecks())
 """)
 
 HARNESS = textwrap.dedent("""
@@ -60,19 +90,41 @@ def _validations(tmp_path: Path, backend: str) -> list[str]:
     return count.read_text().splitlines() if count.exists() else []
 
 
+def _kinds(lines: list[str]) -> tuple[list[str], list[str]]:
+    """The validation lines and the check lines of a count."""
+    return [x for x in lines if not x.endswith(" check")], [x for x in lines if x.endswith(" check")]
+
+
 @pytest.mark.parametrize("backend", ["serial", "pool"])
-def test_scenario_validated_once_per_run(pybullet, tmp_path, backend):
-    lines = _validations(tmp_path, backend)
-    assert len(lines) == 1, lines  # the harness's load_scenario; the worker trusts its prepared cell
+def test_scenario_validated_and_checked_once_per_run(pybullet, tmp_path, backend):
+    validations, checks = _kinds(_validations(tmp_path, backend))
+    assert len(validations) == 1, validations  # the harness's load_scenario; the worker trusts its prepared cell
+    assert len(checks) == 1, checks  # the harness's prepare; translate and read-back trust it, as the key
 
 
-def test_counter_sees_a_worker_that_validates(pybullet, tmp_path):
+def test_counter_sees_a_worker_that_validates_and_checks(pybullet, tmp_path):
     """The count is not blind to worker processes: a Dask worker (another process, untrusted)
-    validates the scene again and is counted."""
+    validates and checks the scene again and is counted."""
     pytest.importorskip("distributed")
-    lines = _validations(tmp_path, "dask")
-    assert len(lines) == 2, lines
-    assert len({line.split()[0] for line in lines}) == 2  # the harness and the Dask worker
+    validations, checks = _kinds(_validations(tmp_path, "dask"))
+    assert len(validations) == 2, validations
+    assert len({line.split()[0] for line in validations}) == 2  # the harness and the Dask worker
+    assert len(checks) == 2 and len({line.split()[0] for line in checks}) == 2, checks
+
+
+def test_translate_checks_unless_told_the_scene_was_checked():
+    """A direct translate still refuses a scene the engine cannot run; ``checked=True`` (a prepared
+    run's) skips the check, and builds the same job."""
+    from demxval.adapters import get_adapter
+    from demxval.adapters.base import UnsupportedFeatures
+    from demxval.scenarios import load_scenario
+
+    adapter = get_adapter("pybullet")
+    sc = load_scenario("pair-elastic")
+    periodic = sc.with_changes(domain={**sc.domain.model_dump(mode="json"), "periodic": [True, False, True]})
+    with pytest.raises(UnsupportedFeatures):
+        adapter.translate(periodic)
+    assert adapter.translate(sc, checked=True).files == adapter.translate(sc).files
 
 
 def test_serial_run_hands_its_objects_to_the_harness(pybullet, tmp_path):

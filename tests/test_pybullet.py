@@ -15,7 +15,7 @@ from demxval.adapters import get_adapter, staged
 from demxval.adapters.pybullet import mapping as pybullet_mapping
 from demxval.adapters.base import EngineInfo, ReadError, UnsupportedFeatures, execute
 from demxval.adapters.pybullet.adapter import RUNNER, SETTINGS_FILE, runner_source
-from demxval.scenarios import library_names, load_scenario
+from demxval.scenarios import load_scenario
 
 GOLDEN = Path(__file__).parent / "golden" / "pybullet"
 REGEN = os.environ.get("DEMXVAL_REGEN_GOLDEN") == "1"
@@ -102,8 +102,7 @@ def test_periodic_scene_is_refused_before_anything_is_written(adapter, tmp_path)
     with pytest.raises(UnsupportedFeatures) as err:
         execute(adapter.translate(periodic), EngineInfo("pybullet", ("python3",), "?"), workdir)
     assert err.value.features == ["periodic"]
-    with pytest.raises(UnsupportedFeatures):
-        adapter.write_inputs(periodic)
+    # write_inputs is the build after the check (translate's, or the harness's once per run)
     assert not workdir.exists()
 
 

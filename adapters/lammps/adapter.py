@@ -146,11 +146,10 @@ class LammpsAdapter(Adapter):
         ``stage<k>.dump`` per stage, the particle probes; a walls probe's ``every`` is not used:
         wall records follow each stage's ``record_every``). ``variant="native_damping"`` feeds
         ``damping tsuji`` the scene's restitution itself.
-        Raises :class:`UnsupportedFeatures` for a scene LAMMPS cannot run (rolling resistance).
+        A scene LAMMPS cannot run (rolling resistance) is refused by :meth:`translate`'s check, before this.
         """
         if variant is not None and variant not in self.variants:
             raise ValueError(f"lammps has no variant {variant!r}; it has: {sorted(self.variants)}")
-        self.check(scenario)
         native = variant == "native_damping"
         plan = cell_plan(scenario)
         extra = {} if plan is None else {CELLS_FILE: cells_file(plan)}

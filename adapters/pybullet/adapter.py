@@ -180,8 +180,8 @@ class PybulletAdapter(Adapter):
     # ---------------------------------------------------------------- translation
     def write_inputs(self, scenario: Scenario, variant: str | None = None) -> Job:
         """The runner, the canonical scene and the mapped settings; pure, nothing is written (no
-        variants: :meth:`translate` refuses any ``variant`` but None before this)."""
-        self.check(scenario)  # never build a job for a scene with unsupported features
+        variants: :meth:`translate` refuses any ``variant`` but None before this, and checks the scene's
+        features: a scene pybullet cannot run never gets here)."""
         settings = build_settings(scenario)
         files = {
             RUNNER: runner_source(),
@@ -232,12 +232,10 @@ class PybulletAdapter(Adapter):
         return Results(self.name, table, wall_df, meta, layers=layers)
 
     def _meta(self, scenario: Scenario, done: dict, settings: dict) -> dict:
-        approximated = {f: s.reason for f, s in self.check(scenario).items()}
         return {
             "version": f"pybullet {done.get('pybullet_version')} (API {done.get('pybullet_api_version')})",
             "dt": float(scenario.dt), "n_steps": scenario.n_steps, "engine_steps": done["engine_steps"],
             "wall_time": done["wall_time"], "loop_time": done["wall_time"], "staggering": STAGGERING,
-            "approximated": approximated,
             "contact_kinds": settings["contact_kinds"],
             "engine_parameters": done.get("engine_parameters_read_back", {}),
         }
