@@ -79,7 +79,7 @@ def stepped_metrics(reference: ContactReference, steps_per_contact: float, phase
         metric -> value in SI, as :func:`demxval.metrics.contact.measure_contact` would read them
         from an exact engine's record; only the peaks when the stepped contact does not end.
     """
-    hist, contact, app = reference.history, reference.contact, reference.approach
+    contact, app = reference.contact, reference.approach
     d_m = physics.hertz_max_overlap(contact.y_star, contact.r_star, contact.m_star, app.speed)
     t_s, f_s = d_m / app.speed, contact.m_star * app.speed**2 / d_m
     e, tensile = reference.damping

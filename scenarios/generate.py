@@ -25,7 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from .errors import FieldErrors, format_validation_error
 from .model import MAX_ITEMS, MAX_PARTICLES, Domain, Int, Name, Particle, Real, Wall
 from .show import shown
-from .units import Length, Velocity, length_si, si_domain
+from .units import Length, Velocity
 
 #: bump when the placement algorithm changes (the generated particles would change)
 GENERATOR_VERSION = "rsa/1"

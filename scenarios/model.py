@@ -23,8 +23,7 @@ from pydantic import (
 
 from . import physics
 from .fields import MAX_PATH
-from .limits import (MAX_ITEMS, MAX_PARTICLES, MAX_RECORDS, MAX_ROWS, MAX_SOURCE, MAX_STEPS,  # noqa: F401
-                     MAX_SWEPT, MAX_TEXT)
+from .limits import MAX_ITEMS, MAX_PARTICLES, MAX_SOURCE, MAX_STEPS, MAX_SWEPT, MAX_TEXT
 from .units import (
     AngularVelocity, DampingCoefficient, Density, Frequency, Length, Pressure, Time, Velocity, Acceleration,
     finite_number,

@@ -91,7 +91,6 @@ def test_report_exits_1_when_a_run_failed_and_still_writes_the_report(liggghts, 
                                                                        case):
     """`demxval report` exits 1 (RUNS_FAILED) when any run failed, timed out, did not read back or blew up,
     and writes the report all the same; 0 when every run was ok (issue 13, item 11)."""
-    import json
     import sys
 
     from runs_helpers import counting_engine, failing_scene

@@ -10,7 +10,7 @@ import pytest
 
 from runs_helpers import strict_json
 
-from demxval.reports.results_json import dumps, jsonable, write_results
+from demxval.reports.results_json import dumps, write_results
 from demxval.scenarios import load_scenario
 from demxval.scenarios.transforms import at_fraction
 from demxval.status import Status

@@ -12,7 +12,7 @@ from demxval.metrics.convergence import cost_to_reach, richardson
 from demxval.runner import run_scenario
 from demxval.scenarios import load_scenario, physics
 from demxval.scenarios.extremes import (
-    FAMILIES, at_rayleigh, dt_fractions, get_family, hertz_time, packing_member, speed_for_overlap,
+    FAMILIES, at_rayleigh, dt_fractions, get_family, hertz_time, packing_member,
 )
 from demxval.studies import get_study, run_study
 from demxval.studies.stability import MapPlan, Search, WorkPlan

@@ -23,7 +23,7 @@ from demxval.metrics.evaluation import evaluate
 from demxval.reports.pairs import analyse, write_pair_report
 from demxval.studies.pairs import result as pairs_result
 from demxval.runner import Outcome, run_scenario
-from demxval.scenarios import library_names, library_path, load_scenario, scenario_from_dict
+from demxval.scenarios import library_names, library_path, scenario_from_dict
 
 SCENES = Path(__file__).parent / "scenes"
 FOLDER = SCENES / "run"

@@ -23,7 +23,7 @@ from demxval.adapters.base import EngineInfo, ReadError, UnsupportedFeatures, ex
 from demxval.adapters.text import CSV_EXACT
 from demxval.adapters.yade.adapter import OUTPUTS, RUNNER, YadeAdapter, runner_text, yade_settings
 from demxval.metrics.contact import measure_contact
-from demxval.scenarios import library_names, load_scenario, physics, scenario_from_dict
+from demxval.scenarios import load_scenario, physics, scenario_from_dict
 from demxval.reports.tolerances import HERTZ_PEAKS, RESTITUTION
 
 GOLDEN = Path(__file__).parent / "golden" / "yade"

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from ...scenarios import Scenario
-from .. import staged, text
+from .. import text
 from ..base import ReadError
 from ..results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 from . import mapping

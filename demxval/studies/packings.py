@@ -60,7 +60,7 @@ import numpy as np
 
 from ..adapters import by_preference, supporting
 from ..matrix import Cell
-from ..metrics.protocol import is_moduli, servo_of, stress_of  # noqa: F401 (the study's scenes, read back)
+from ..metrics.protocol import servo_of
 from ..metrics.theory.emt import walton
 from ..scenarios import Scenario, library_path, scenario_from_dict
 from ..scenarios.packing import read_packing, write_packing

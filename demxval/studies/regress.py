@@ -50,7 +50,7 @@ from pathlib import Path
 from ..metrics.verdict import judge
 from ..reports.tolerances import (
     ENSEMBLE_SEEDS, HERTZ_PEAKS, PACKING_FRACTION_ENGINES, REGRESS_BIT, REGRESS_COORDINATION, REGRESS_DETERMINISTIC,
-    REGRESS_ENSEMBLE, RESTITUTION, WALL_STRESS, Tolerance,
+    REGRESS_ENSEMBLE, RESTITUTION, Tolerance,
 )
 from ..status import Status
 from . import Study
