@@ -1,8 +1,9 @@
-"""Figures of the resonance report: the paper's Fig. 2 (response), Fig. 3 (scaling, collapse), Fig. 4 (mode)."""
+"""Figures of the resonance report: the paper's Fig. 1 (packing), 2 (response), 3 (scaling, collapse), 4 (mode)."""
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -13,7 +14,12 @@ import numpy as np  # noqa: E402
 from ..metrics.resonance import FREQUENCY_EXPONENT, MODES  # noqa: E402
 from ..metrics.modes import column_shape  # noqa: E402
 from . import html  # noqa: E402
+from .html import cached_figure, pyplot  # noqa: E402
 from .plots import style  # noqa: E402
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 
 def figures(a: dict, probed, tables: dict, first: str) -> dict:
     """Every figure the report has data for, as HTML ``<img>`` strings."""
@@ -183,3 +189,59 @@ def softening(a: dict) -> plt.Figure:
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
     return fig
+
+
+@cached_figure
+def packing_picture(views: dict, stresses: dict) -> Figure:
+    """The paper's Fig. 1 (left), seen from the side: per stress, the probed packing's beads (circles of their
+    radius, far ones first, coloured by radius), the walls by role, the shape layers' edges (thin dashed) and
+    the paper's layer pair (shaded). ``views``: tag -> the study's ``PackingView``; ``stresses``: tag -> Pa."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+    from matplotlib.patheffects import withStroke
+
+    plt = pyplot()
+    tags = sorted(views, key=lambda t: stresses.get(t, 0.0))
+    aspect = max((v.x_span[1] - v.x_span[0]) / (v.walls["driven wall"][1] - v.walls["servo wall"][1])
+                 for v in views.values())
+    panel_w = max(2.0, 5.0 * aspect)  # the column keeps its aspect (5 in tall); a narrow one still gets 2 in
+    fig, axes = plt.subplots(1, len(tags), figsize=(panel_w * len(tags) + 1.2, 6.2), squeeze=False)
+    edge = [withStroke(linewidth=2.2, foreground="w")]  # dashed black on white: seen on dark and light beads
+    r_all = np.concatenate([views[t].radius for t in tags]) * 1e3
+    norm = plt.Normalize(r_all.min(), r_all.max() if r_all.max() > r_all.min() else r_all.min() * 1.01)
+    for ax, tag in zip(axes[0], tags):
+        beads = _packing_panel(ax, views[tag], norm, edge)
+        ax.set_title(f"{stresses.get(tag, float('nan')) / 1e3:g} kPa: {len(views[tag].x)} beads")
+    axes[0][0].set_ylabel("y, the column axis [mm]")
+    fig.colorbar(beads, ax=axes[0].tolist(), label="bead radius [mm]", shrink=0.7)
+    fig.legend([Line2D([], [], color="tab:blue", lw=4), Patch(color="tab:red", alpha=0.45),
+                Line2D([], [], color="k", ls="--", lw=0.8, path_effects=edge)],
+               ["walls", "the paper's probe layers", "shape layers' edges"], loc="lower center", ncol=3, fontsize=8,
+               frameon=False)
+    return fig
+
+
+def _packing_panel(ax, v, norm, edge):
+    """One packing's side view on ``ax`` in mm (beads, pair, shape edges, walls); the beads' collection."""
+    from matplotlib.collections import EllipseCollection
+
+    mm = 1e3
+    o = np.argsort(v.z)  # the far beads first, the near ones drawn over them
+    beads = EllipseCollection(2 * v.radius[o] * mm, 2 * v.radius[o] * mm, np.zeros(len(o)), units="xy",
+                              offsets=np.column_stack([v.x[o], v.y[o]]) * mm, offset_transform=ax.transData,
+                              cmap="viridis", norm=norm, edgecolors="k", linewidths=0.2)
+    beads.set_array(v.radius[o] * mm)
+    ax.add_collection(beads)
+    for lo, hi in v.pair:  # over the beads, else the near beads hide it
+        ax.axhspan(lo * mm, hi * mm, color="tab:red", alpha=0.45, lw=0, zorder=3)
+    for e in v.shape_edges:
+        ax.axhline(e * mm, color="k", ls="--", lw=0.8, zorder=3, path_effects=edge)
+    x0, x1 = v.x_span[0] * mm, v.x_span[1] * mm
+    for role, (name, y) in v.walls.items():
+        ax.axhline(y * mm, color="tab:blue", lw=4, zorder=4)
+        top = role == "driven wall"
+        ax.text((x0 + x1) / 2, y * mm + (0.2 if top else -0.2), f"{role} ({name})", ha="center",
+                va="bottom" if top else "top", fontsize=7, color="tab:blue")
+    ys = [y * mm for _, y in v.walls.values()]
+    ax.set(xlim=(x0, x1), ylim=(min(ys) - 0.9, max(ys) + 0.9), aspect="equal", xlabel="x [mm]")
+    return beads
