@@ -23,6 +23,7 @@ from typing import Callable, ClassVar, Literal
 
 from ..scenarios import Scenario
 from ..status import Status
+from .costs import UNKNOWN_COST, EngineCost  # noqa: F401 (part of the adapter API)
 from .mpi import private_session
 from .results import Results
 
@@ -43,17 +44,6 @@ class Support:
 EXACT = Support("exact")
 
 
-@dataclass(frozen=True)
-class EngineCost:
-    """How fast one engine runs on one core (the figures :mod:`demxval.cost` falls back to)."""
-
-    startup: float  # [s] from launch to the first step, plus reading the output of a tiny run
-    rate: float  # particle-steps per second at packing sizes (see :func:`demxval.cost.fit_figures`)
-    source: str = ""
-
-
-#: the cost of an engine that ships no figure: slow on purpose, so that an estimate errs on the safe side
-UNKNOWN_COST = EngineCost(1.0, 1.0e5, "no figure for this engine (a deliberately slow guess)")
 #: the plot style of an engine that declares none
 DEFAULT_PLOT_STYLE = dict(color="k", marker="x")
 

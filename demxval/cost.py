@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .adapters import ENGINES, get_adapter
-from .adapters.base import UNKNOWN_COST, EngineCost
+from .adapters.costs import UNKNOWN_COST, EngineCost
 
 
 def shipped_figures() -> dict[str, EngineCost]:

@@ -4,6 +4,9 @@ and a translate that names a bad engine or --out and never overwrites without --
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import pytest
 
 from runs_helpers import strict_json
@@ -150,3 +153,15 @@ def test_validate_takes_what_run_takes(tmp_path, monkeypatch, capsys):
     assert main(["validate", str(empty), str(tmp_path / "none-*.toml")]) == 1
     err = capsys.readouterr().err
     assert f"{empty}: no such file, folder with *.toml files" in err and "none-*.toml: no such file" in err
+
+
+def test_validate_of_a_small_scene_imports_no_heavy_library():
+    """`demxval validate` of a small scene stays instant (issue 17: ~1 s of its 2.4 s was imports): the
+    libraries only a run or a report needs are not imported. A merge that put pandas back on this path
+    (the cost figures living beside the adapters' result tables) is what this catches."""
+    heavy = ("pandas", "scipy.special", "scipy.spatial", "pint", "matplotlib")
+    code = ("import sys; from demxval.cli import main; rc = main(['validate', 'pair-elastic']); "
+            f"print(sorted(m for m in {heavy!r} if m in sys.modules)); sys.exit(rc)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]", proc.stdout
