@@ -74,6 +74,25 @@ def stages_settings(sc: Scenario) -> list[dict]:
     return stages
 
 
+def read_done(sc: Scenario, path: Path, label: str) -> dict:
+    """A Python runner's done file (``path``), checked against the scene: the stages it ended (or the
+    steps it ran, for a scene without stages) and its dt; ``ReadError`` naming the file otherwise.
+    ``label`` names the engine in the messages."""
+    try:
+        done = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ReadError(f"{path} missing: the {label} run did not complete") from None
+    except json.JSONDecodeError as exc:
+        raise ReadError(f"{path} is not JSON: {exc}") from None
+    if sc.stages:
+        check_stages(sc, done, path)
+    elif done.get("steps") != sc.n_steps:
+        raise ReadError(f"{path}: {done.get('steps')!r} steps run, the scene needs {sc.n_steps}")
+    if done.get("dt") != sc.dt:
+        raise ReadError(f"{path}: {label} ran at dt = {done.get('dt')!r} s, the scene has {sc.dt!r} s")
+    return done
+
+
 def check_stages(sc: Scenario, done: dict, path: Path) -> None:
     """The stages a run reports: all of the scene's, in order, contiguous, none over its duration."""
     stages = done.get("stages")

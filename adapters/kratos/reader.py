@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from ...scenarios import Scenario
-from .. import text
+from .. import staged, text
 from ..base import ReadError
 from ..results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 from . import mapping
@@ -25,18 +25,7 @@ VELOCITY_STAGGERING = (
 
 def read_done(sc: Scenario, workdir: Path) -> dict:
     """The driver's done file, checked against the scene (steps, dt)."""
-    path = workdir / OUTPUTS["done"]
-    try:
-        done = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ReadError(f"{path} missing: the Kratos run did not complete") from None
-    except json.JSONDecodeError as exc:
-        raise ReadError(f"{path} is not JSON: {exc}") from None
-    if done.get("steps") != sc.n_steps:
-        raise ReadError(f"{path}: {done.get('steps')!r} steps run, the scene needs {sc.n_steps}")
-    if done.get("dt") != sc.dt:
-        raise ReadError(f"{path}: Kratos ran at dt = {done.get('dt')!r} s, the scene has {sc.dt!r} s")
-    return done
+    return staged.read_done(sc, workdir / OUTPUTS["done"], "Kratos")
 
 
 def recorded_steps(sc: Scenario, kind: str, fields=None) -> dict[str, np.ndarray]:

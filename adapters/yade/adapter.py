@@ -338,20 +338,7 @@ def yade_settings(sc: Scenario, damping_input: str = "mapped", hertzian_walls: b
 
 # ------------------------------------------------------------------------------- reading
 def _read_done(sc: Scenario, workdir: Path) -> dict:
-    path = workdir / OUTPUTS["done"]
-    try:
-        done = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ReadError(f"{path} missing: the YADE run did not complete") from None
-    except json.JSONDecodeError as exc:
-        raise ReadError(f"{path} is not JSON: {exc}") from None
-    if sc.stages:
-        staged.check_stages(sc, done, path)
-    elif done.get("steps") != sc.n_steps:
-        raise ReadError(f"{path}: {done.get('steps')!r} steps run, the scene needs {sc.n_steps}")
-    if done.get("dt") != sc.dt:
-        raise ReadError(f"{path}: YADE ran at dt = {done.get('dt')!r} s, the scene has {sc.dt!r} s")
-    return done
+    return staged.read_done(sc, workdir / OUTPUTS["done"], "YADE")
 
 
 def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
