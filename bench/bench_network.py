@@ -7,8 +7,12 @@ the neutral files a resonance run writes into its store (``<store>/packings/*-co
 the scene (materials, contact, servo) is the library's ``oedo-<size>-<tag>`` named in the file.
 
     python3 bench/bench_network.py STORE/packings/*-compress.json
+    python3 bench/bench_network.py --loaded STORE/packings/*-compress.json
 
 Run it with ``OPENBLAS_NUM_THREADS=1`` to time one core (the machine's other runs share the rest).
+``--loaded``: the whole solve with one BLAS thread (what the study uses, metrics/resonance.py) and with
+BLAS's default threads, side by side, on a quiet machine and while one busy process per core stands in for
+the engines that hold the cores while the harness solves; it prints the ratios.
 """
 
 from __future__ import annotations
@@ -56,10 +60,46 @@ def bench(path: str) -> dict:
             "axial": free.axial_frequencies(), "estimate_lambda4": f1}
 
 
+def _spin(seconds: float) -> None:
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+
+
+def loaded(paths: list[str]) -> int:
+    """Wall time of the solve per BLAS thread count, quiet and with every core busy; the ratios."""
+    import multiprocessing as mp
+    import os
+
+    from threadpoolctl import threadpool_limits
+
+    print(f"{'packing':22s} {'load':>6s} {'1 thread s':>10s} {'default s':>9s} {'default/1':>9s}")
+    for path in paths:
+        for load in (False, True):
+            spin = [mp.Process(target=_spin, args=(600.0,)) for _ in range(os.cpu_count() or 1)] if load else []
+            for p in spin:
+                p.start()
+            try:
+                times = []
+                for limit in (1, None):
+                    with threadpool_limits(limits=limit, user_api="blas"):
+                        t = time.perf_counter()
+                        r = bench(path)
+                        times.append(time.perf_counter() - t)
+            finally:
+                for p in spin:
+                    p.terminate()
+            print(f"{r['name']:22s} {'busy' if load else 'quiet':>6s} {times[0]:10.2f} {times[1]:9.2f} "
+                  f"{times[1] / times[0]:9.2f}")
+    return 0
+
+
 def main(argv: list[str]) -> int:
     if not argv:
         print(__doc__, file=sys.stderr)
         return 2
+    if argv[0] == "--loaded":
+        return loaded(argv[1:])
     print(f"{'packing':22s} {'beads':>5s} {'dof':>5s} {'contacts':>8s} {'assembly':>8s} {'modes':>5s} "
           f"{'f_max kHz':>9s} {'free s':>7s} {'fixed s':>7s} {'H1 s':>6s}  axial modes (servo free), kHz")
     for path in argv:

@@ -601,6 +601,16 @@ def normal_mode_prediction(scenario, packing_path) -> dict:
     or ``{"error": message, "kind": error class}`` for a packing the solver refuses
     (:class:`~demxval.metrics.network.NetworkError`: not at rest, disconnected, layers).
     """
+    from threadpoolctl import threadpool_limits
+
+    # one BLAS thread: the matrices are ~1e3 dofs (one thread is within 10 % of two on a quiet machine) and the
+    # harness computes this while engines hold the cores; OpenBLAS's spinning threads then cost 2-50x
+    # (bench/bench_network.py --loaded measures it side by side)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _normal_mode_prediction(scenario, packing_path)
+
+
+def _normal_mode_prediction(scenario, packing_path) -> dict:
     from ..scenarios.layers import layer_bounds
     from ..scenarios.packing import read_packing
     from . import network as nw
