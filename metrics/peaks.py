@@ -394,6 +394,38 @@ def _problem(fit: _Fit, fr, f0, q) -> str:
     return ""
 
 
+def fit_single_mode(frequency, response, sigma=None, background: str = "constant") -> Peak:
+    """The complex single-mode fit through every point given (no neighbourhood search): ``f0``, ``Q``,
+    the complex residue and a complex background, by least squares on the complex values.
+
+    For a stepped sine whose points were placed around a peak (the resonance study's ring-up windows,
+    ``f0 (1 +- 2 / Q)``): the model of the module docstring, ``R / (1 - r^2 + i r / Q) + B``, which is
+    ``A / (f0^2 - f^2 + i f f0 / Q) + B`` with ``A = R f0^2``; weighted by ``1 / sigma`` (the lock-in's
+    1 sigma, the same in the real and imaginary parts), the covariance scaled by ``max(1, reduced
+    chi-square)`` (the points' scatter is trusted when it exceeds their stated errors: a lock-in's
+    error assumes white residuals). ``f0``'s 1 sigma is ``peak.frequency.uncertainty``.
+
+    Raises
+    ------
+    ValueError
+        Fewer than 5 points (:func:`_curve`), or than the fit has parameters (complex data: 2 real
+        values a point), frequencies not increasing, or a real ``response``.
+    """
+    f, y = _curve(frequency, response)
+    if not np.iscomplexobj(y):
+        raise ValueError("fit_single_mode needs complex responses (the lock-in's phase)")
+    if background not in BACKGROUNDS:
+        raise ValueError(f"background = {background!r}; allowed: {BACKGROUNDS}")
+    nb = BACKGROUNDS.index(background)
+    if 2 * len(f) <= 4 + 2 * nb:
+        raise ValueError(f"{len(f)} points for a complex single-mode fit with a {background} background: need "
+                         f"> {(4 + 2 * nb) // 2} (2 real values a point, {4 + 2 * nb} parameters)")
+    s = None if sigma is None else np.asarray(sigma, float)
+    i = int(np.argmax(np.abs(y)))
+    fit = _least_squares(f, y, s, i, True, nb)
+    return _peak(f, y, i, 0, len(f), False, fit, True, nb, background)
+
+
 def find_resonances(frequency, response, sigma=None, band=None, snr: float = PEAK_SNR,
                     min_relative: float = PEAK_MIN_RELATIVE, level: float = FIT_LEVEL,
                     background: str = "quadratic") -> list[Peak]:

@@ -65,14 +65,18 @@ def drive_stages(scenario, results) -> list[DriveStage]:
     return out
 
 
-def stepped_points(scenario, results, discard: float, lower: int = 0, upper: int = 1) -> list[SweepPoint]:
-    """The paper's lock-in on every sine drive stage of the run, the first ``discard`` periods left out."""
+def stepped_points(scenario, results, discard: float, lower: int = 0, upper: int = 1,
+                   analysed=None) -> list[SweepPoint]:
+    """The paper's lock-in on every sine drive stage of the run, the first ``discard`` periods left out;
+    or, with ``analysed`` (a number, or a function of the stage's periods), the last that many periods."""
     series, height = layer_series(results), sample_height(scenario)
     points = []
     for d in drive_stages(scenario, results):
         if d.frequency is None:
             continue
         periods = (d.stop - d.t0) * d.frequency - discard
+        if analysed is not None:
+            periods = analysed((d.stop - d.t0) * d.frequency) if callable(analysed) else analysed
         points.append(stepped_point(series, lower, upper, d.frequency, d.amplitude, height, periods, d.t0, d.stop))
     return points
 

@@ -276,6 +276,7 @@ def analyse(probed, packer: str) -> dict:
     a["peaks"] = _peak_table(a["broadband"])
     a["candidates"] = _candidates(a["broadband"])
     a["stepped"] = _stepped(probed, a["errors"])
+    a["ringup"] = _ringup(probed, a["errors"])
     a["mode"] = _modes(probed, a["errors"])
     return a
 
@@ -414,6 +415,61 @@ def _stepped(probed, errors: list) -> pd.DataFrame:
                          "response": p.response, "magnitude": abs(p.response), "sd": p.d_response,
                          "drive_strain": p.lock.amplitude / abs(p.response) if abs(p.response) > 0 else math.nan,
                          "height_m": height, "steps": stage_steps(o.results), "wall_time_s": o.record.wall_time})
+    return pd.DataFrame(rows)
+
+
+def _ringup(probed, errors: list) -> pd.DataFrame:
+    """One row per ring-up stepped point and window: the plan's analysed periods (``window`` "full") and the
+    last ``check_periods`` of the same stage (``window`` "check")."""
+    rows, r = [], probed.plan.ringup if probed.plan is not None else None
+    for role, tag, o in probed.probes:
+        kind, param = _kind(role)
+        if kind != "ringup" or not o.ok or r is None:
+            continue
+        try:
+            full = stepped_points(o.scenario, o.results, 0.0, analysed=r.analysed_of)
+            check = stepped_points(o.scenario, o.results, 0.0, analysed=r.check_periods)
+        except ValueError as exc:
+            errors.append({"role": role, "tag": tag, "engine": o.engine, "problem": str(exc)})
+            continue
+        for window, points in (("full", full), ("check", check)):
+            for p in points:
+                rows.append({"param": param, "tag": tag, "engine": o.engine, "window": window,
+                             "periods": p.lock.periods, "frequency_Hz": p.frequency, "response": p.response,
+                             "magnitude": abs(p.response), "sd": p.d_response,
+                             "drive_strain": p.lock.amplitude / abs(p.response) if abs(p.response) > 0 else math.nan,
+                             "steps": stage_steps(o.results), "wall_time_s": o.record.wall_time})
+    return pd.DataFrame(rows)
+
+
+def ringup_peaks(a: dict) -> pd.DataFrame:
+    """Per mode, stress and engine: the complex single-mode fit (:func:`demxval.metrics.peaks.fit_single_mode`)
+    through the ring-up points over the full analysed window, and over the last ``check_periods``, and the
+    relative change of ``f0`` between them."""
+    from .peaks import fit_single_mode
+
+    st, rows = a.get("ringup", pd.DataFrame()), []
+    if st.empty:
+        return pd.DataFrame()
+    for (param, tag, engine), g in st.groupby(["param", "tag", "engine"]):
+        row = {"mode": param, "tag": tag, "engine": engine}
+        for window, w in g.groupby("window"):
+            w = w.sort_values("frequency_Hz")
+            key = "" if window == "full" else "check_"
+            row[f"{key}periods"] = float(w.periods.median())
+            try:
+                p = fit_single_mode(w.frequency_Hz.to_numpy(), w.response.to_numpy(), w.sd.to_numpy())
+                row.update({f"{key}frequency_Hz": p.frequency.value, f"{key}frequency_sd_Hz": p.frequency.uncertainty,
+                            f"{key}Q": p.quality.value, f"{key}Q_sd": p.quality.uncertainty, f"{key}status": p.status,
+                            f"{key}note": p.note})
+            except ValueError as exc:
+                row.update({f"{key}frequency_Hz": math.nan, f"{key}status": "no fit", f"{key}note": str(exc)})
+            if window == "full":
+                row.update(points=len(w), drive_strain=float(np.nanmedian(w.drive_strain)),
+                           steps=int(w.steps.sum()), wall_time_s=float(w.wall_time_s.sum()))
+        f, c = row.get("frequency_Hz", math.nan), row.get("check_frequency_Hz", math.nan)
+        row["window_change"] = c / f - 1.0 if math.isfinite(f) and math.isfinite(c) else math.nan
+        rows.append(row)
     return pd.DataFrame(rows)
 
 

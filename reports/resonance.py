@@ -21,12 +21,13 @@ from ..metrics.peaks import curve_shift
 from ..metrics.resonance import (MODES, NORMAL_MODE_TARGET, PREDICTION_WINDOW, SLIP_FACTOR,  # noqa: F401
                                  _exponent_row, _local_strain, _stress, analyse,
                                  broadband_ratio, cost_table, harmonics, linearity_threshold, mode_table,
-                                 paper_sweep_steps, prediction, scaling, shape_vs_comb, stepped_peaks)
+                                 paper_sweep_steps, prediction, ringup_peaks, scaling, shape_vs_comb, stepped_peaks)
 from ..metrics.verdict import Verdict, verdict
 from . import html, summary
 from .provenance import machine_info
 from .results_json import write_results
-from .tolerances import BROADBAND_STEPPED, LINEARITY_FREQUENCY, MODE_FIT, RESONANCE, RESONANCE_ENGINES, TIMESTEP_PEAK
+from .tolerances import (BROADBAND_STEPPED, LINEARITY_FREQUENCY, MODE_FIT, RESONANCE, RESONANCE_ENGINES,
+                         STEPPED_WINDOW, TIMESTEP_PEAK)
 
 #: the band around a peak [relative] in which two curves are compared (curve_shift)
 SHIFT_BAND = 0.15
@@ -115,6 +116,56 @@ def broadband_vs_stepped(a: dict, sp: pd.DataFrame, first: str) -> pd.DataFrame:
                      "relative_difference": d, "sd": u, "tolerance": BROADBAND_STEPPED.rel,
                      "verdict": _verdict(d, u, BROADBAND_STEPPED.rel)})
     return pd.DataFrame(rows)
+
+
+def broadband_vs_ringup(a: dict, ru: pd.DataFrame, first: str, factor: float | None) -> pd.DataFrame:
+    """The broadband peak against the ring-up stepped sine's complex single-mode fit, per engine and mode, with
+    the target (BROADBAND_STEPPED) and the stepped f0's change between the last ``check_periods`` and the full
+    analysed window (target STEPPED_WINDOW). A stepped drive at ``factor`` x the chirp is compared with the
+    linearity run at that multiple where the study ran one (same drive), else with the chirp's own run."""
+    rows, peaks = [], a["peaks"]
+    if ru.empty:
+        return pd.DataFrame()
+    for _, s in ru.iterrows():
+        role = f"linearity:{factor:g}" if factor is not None and factor != 1.0 else "broadband"
+        if not (peaks.role == role).any():
+            role = "broadband"
+        label = f"ring-up x{factor:g} ({s.get('periods', math.nan):.0f} periods) vs {role}"
+        base = {"engine": s.engine, "mode": s["mode"], "stepped": label, "tolerance": BROADBAND_STEPPED.rel,
+                "window_change": s.get("window_change", math.nan), "window_tolerance": STEPPED_WINDOW.rel}
+        if s.get("status") != "ok":
+            rows.append({**base, "verdict": "not measured",
+                         "note": f"ring-up fit: {s.get('status')} {s.get('note', '')}".strip()})
+            continue
+        b = peaks[(peaks.role == role) & (peaks.tag == first) & (peaks.engine == s.engine) & (peaks["mode"] == s["mode"])]
+        if b.empty or not math.isfinite(b.frequency_Hz.iloc[0]):
+            rows.append({**base, "verdict": "not measured", "note": f"no {s['mode']} peak in the {role} run"})
+            continue
+        fb, ub = b.frequency_Hz.iloc[0], b.frequency_sd_Hz.iloc[0]
+        d = (fb - s.frequency_Hz) / s.frequency_Hz
+        u = math.hypot(ub, s.frequency_sd_Hz) / s.frequency_Hz
+        wc = s.get("window_change", math.nan)
+        v = _verdict(d, u, BROADBAND_STEPPED.rel)
+        note = ""
+        if not (math.isfinite(wc) and abs(wc) <= STEPPED_WINDOW.rel):
+            note = (f"the stepped f0 moves {wc:+.2%} between {s.get('check_periods', math.nan):.0f} and "
+                    f"{s.get('periods', math.nan):.0f} analysed periods (target {STEPPED_WINDOW.rel:.1%})")
+        rows.append({**base, "stepped_Hz": s.frequency_Hz, "stepped_sd_Hz": s.frequency_sd_Hz, "broadband_Hz": fb,
+                     "broadband_sd_Hz": ub, "relative_difference": d, "sd": u, "verdict": v, "note": note})
+    return pd.DataFrame(rows)
+
+
+def _ringup_note(r) -> str:
+    """How the ring-up stepped sine was run, in words (the report's note under its table)."""
+    if r is None:
+        return ""
+    return (f"<p>Ring-up stepped sine (issue 20 item 4): {r.points} points over f0 (1 +- {r.band:g} / Q), each its own "
+            f"run from the relaxed packing at {r.factor:g} x the chirp's displacement amplitude there; {r.rise} periods "
+            f"of onset (not yet ramped: Motion.envelope is not on main), then {r.discard:g} ring-up times Q / (pi f) "
+            f"discarded and max({r.min_analysed}, {r.analysed:g} Q / pi) periods analysed (Q: the larger of the packer's "
+            f"broadband fit and the normal-mode prediction); f0 from the complex single-mode fit through the points "
+            f"(A / (f0^2 - f^2 + i f f0 / Q) + a constant). Targets: {BROADBAND_STEPPED.rel:.1%} against broadband, "
+            f"{STEPPED_WINDOW.rel:.1%} between the last {r.check_periods} and all analysed periods.</p>")
 
 
 def _verdict(d: float, u: float, tol: float, z: float = 1.96) -> str:
@@ -292,9 +343,14 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     a = probed.measured or analyse(probed, packer)
     conv = convergence(a)
     sp = stepped_peaks(a)
-    tables = {"runs": a["runs"], "peaks": a["peaks"], "timestep_convergence": conv,
+    ru = ringup_peaks(a)
+    ringup = probed.plan.ringup
+    bvs = broadband_vs_stepped(a, sp, first)
+    bvr = broadband_vs_ringup(a, ru, first, ringup.factor if ringup is not None else None)
+    tables = {"ringup_peaks": ru, "runs": a["runs"], "peaks": a["peaks"], "timestep_convergence": conv,
               "engine_agreement": engine_agreement(a, packer, conv), "stepped_peaks": sp,
-              "broadband_vs_stepped": broadband_vs_stepped(a, sp, first), "scaling": scaling(a, probed),
+              "broadband_vs_stepped": pd.concat([x for x in (bvs, bvr) if not x.empty], ignore_index=True)
+              if not (bvs.empty and bvr.empty) else pd.DataFrame(), "scaling": scaling(a, probed),
               "linearity": linearity(a, probed), "softening": softening_table(sp), "prediction": prediction(a, probed),
               "mode": mode_table(a), "cost": cost_table(a, probed), "problems": pd.DataFrame(a["errors"]),
               "candidates": a["candidates"], "shape_vs_comb": shape_vs_comb(a["broadband"]),
@@ -550,7 +606,8 @@ def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> lis
               "a linear mode, ~1 for a harmonic.</p>"),
              ("Timestep convergence (dt against dt/2)", t(tables["timestep_convergence"]), ""),
              (f"Engines on the same packing (against {packer})", t(tables["engine_agreement"]), ""),
-             ("Broadband against stepped sine", t(tables["broadband_vs_stepped"]) + t(tables["stepped_peaks"], None), ""),
+             ("Broadband against stepped sine", t(tables["broadband_vs_stepped"]) + t(tables["stepped_peaks"], None)
+              + t(tables["ringup_peaks"], None), _ringup_note(probed.plan.ringup)),
              ("Fig. 3: sigma scaling and collapse", figs.get("fig3", "") + t(tables["scaling"]), ""),
              ("Named peaks against the packing's normal modes (computed, no engine)",
               t(tables["normal_modes"]) + t(tables["normal_mode_cost"], None),

@@ -250,6 +250,16 @@ BROADBAND_STEPPED = Tolerance(
     "0.1-0.2 % on a LIGGGHTS column of this size.",
 )
 
+STEPPED_WINDOW = Tolerance(
+    "stepped_window", 1e-3,
+    "the ring-up stepped sine's f0 (complex single-mode fit) from the last 40 analysed periods against "
+    "all of them (>= 100), same runs",
+    "A steady state does not depend on how long it is watched: after 5 ring-up times what is left of the "
+    "start-up transient is e^-5 of the response, and a drift of the packing under a sustained drive (the "
+    "former stepped sine's peak fell the longer it drove, docs/findings/resonance.md) shows as a change "
+    "between the two windows. 0.1 % is issue 20's bound, a third of BROADBAND_STEPPED's.",
+)
+
 #: the pair report's tolerances, the packings report's, the regression check's
 #: the tolerance within which an engine's metric must be converged in dt (its change from dt to dt/2, or at
 #: the finest dt of a series its Richardson error estimate from the observed order) for the engines'
@@ -286,7 +296,7 @@ MODE_FIT = Tolerance(
     "a margin that says nothing, so the report says which profile fits best and that the fit is weak, "
     "instead of naming the mode.",
 )
-RESONANCE = (TIMESTEP_PEAK, LINEARITY_FREQUENCY, RESONANCE_ENGINES, BROADBAND_STEPPED, MODE_FIT)
+RESONANCE = (TIMESTEP_PEAK, LINEARITY_FREQUENCY, RESONANCE_ENGINES, BROADBAND_STEPPED, STEPPED_WINDOW, MODE_FIT)
 
 
 # ---------------------------------------------------------------------------- health of a run

@@ -192,12 +192,15 @@ def _record_every(dt: float, duration: float, records: int) -> int:
 
 
 def sine_stage(name: str, frequency: float, amplitude: float, periods: int, dt: float, servo: dict,
-               records: int) -> dict:
-    """A drive stage: the top wall at ``amplitude sin(2 pi f t)`` for ``periods`` periods, servo kept."""
+               records: int, rise: float = 0.0) -> dict:
+    """A drive stage: the top wall at ``amplitude sin(2 pi f t)`` for ``periods`` periods, servo kept;
+    ``rise`` [s]: the onset ramped over that time (0: a sudden start, the former scenes exactly)."""
     duration = periods / frequency
+    motion = {"amplitude": amplitude, "frequency": frequency}
+    # RISE (issue 20 item 4): the ramped onset goes here once Motion.envelope is on main (branch envelope):
+    # if rise > 0: motion["envelope"] = {"rise": rise}
     return {"name": name, "kind": "drive", "duration": duration, "record_every": _record_every(dt, duration, records),
-            "walls": {DRIVE_WALL: {"motion": {"amplitude": amplitude, "frequency": frequency}},
-                      SERVO_WALL: {"servo": servo}}}
+            "walls": {DRIVE_WALL: {"motion": motion}, SERVO_WALL: {"servo": servo}}}
 
 
 def frequency_tag(f: float) -> str:
@@ -224,6 +227,81 @@ def sweep_scenes(prep: Scenario, packing: Path, sweep: Sweep, name: str,
                         [sine_stage("drive", f, amplitude, sweep.periods, dt, servo, protocol.wall_records)],
                         pair_probe(every_for(dt, f, sweep.samples_per_period), protocol), protocol)
             for f in freqs]
+
+
+@dataclass(frozen=True)
+class RingUp:
+    """The stepped sine in the linear regime (issue 20 item 4): every window scaled by the peak's ring-up time.
+
+    A mode of quality ``Q`` at ``f`` reaches its steady amplitude in ``tau = Q / (pi f)`` (its amplitude's
+    time constant), i.e. ``Q / pi`` periods at any frequency; after ``5 tau`` what is left of the start-up
+    transient is ``e^-5 = 0.7 %`` of the response, and it decays further over the window. Each point drives
+    ``rise`` periods (the ramped onset), then discards ``discard`` ring-up times and analyses the last
+    ``max(min_analysed, analysed Q / pi)`` periods (>= 3 ring-up times), and the last ``check_periods`` too
+    (the window check: the result must not move between 40 and 100 analysed periods). ``points`` points
+    over ``f0 (1 +- band / Q)`` (``band = 2``: +-4 half-power half-widths, phase within +-76 deg of the
+    resonance's: the part of the circle a single-mode fit is well conditioned on), fitted by the complex
+    single-mode model (:func:`demxval.metrics.peaks.fit_single_mode`). ``factor``: the drive's amplitude
+    as a multiple of the chirp's displacement amplitude at that frequency (<= 1: never above the chirp,
+    which is already at the measured linearity threshold at 10 kPa).
+    """
+
+    discard: float = 5.0
+    analysed: float = 3.0
+    min_analysed: int = 100
+    check_periods: int = 40
+    band: float = 2.0
+    points: int = 5
+    rise: int = 3
+    factor: float = 0.3
+    samples_per_period: int = 50
+
+    def __post_init__(self):
+        if not 0.0 < self.factor <= 1.0:
+            raise ValueError(f"ring-up factor = {self.factor}: the stepped drive must be > 0 and at most the "
+                             "chirp's amplitude (factor <= 1)")
+        if self.points < 5:
+            raise ValueError(f"ring-up points = {self.points}: the complex single-mode fit needs >= 5")
+        if self.discard < 5.0 or self.analysed < 3.0:
+            raise ValueError(f"ring-up discard = {self.discard}, analysed = {self.analysed} ring-up times: "
+                             "issue 20 asks >= 5 discarded and >= 3 analysed")
+        if not 0 < self.check_periods <= self.min_analysed:
+            raise ValueError(f"check_periods = {self.check_periods} must be in (0, min_analysed = {self.min_analysed}]")
+
+    def periods(self, q: float) -> tuple[int, int]:
+        """(discarded, analysed) periods after the rise for a peak of quality ``q``."""
+        if not q > 0:
+            raise ValueError(f"Q = {q}: a ring-up window needs the peak's Q > 0")
+        tau = q / math.pi  # the ring-up time in periods
+        return math.ceil(self.discard * tau), max(self.min_analysed, math.ceil(self.analysed * tau))
+
+    def analysed_of(self, periods: float) -> int:
+        """The analysed periods of a stage of ``periods`` periods (rise included): :meth:`periods` inverted,
+        the analysed part at most one period short of ``analysed`` ring-up times where that is longer than
+        ``min_analysed``."""
+        after = periods - self.rise
+        return max(self.min_analysed, int(math.floor(after * self.analysed / (self.analysed + self.discard) + 1e-9)))
+
+    def frequencies(self, f0: float, q: float) -> list[float]:
+        """The points: ``f0 (1 + band / Q x k / m)``, ``k = -m .. m`` (``points`` of them, evenly spaced)."""
+        return [float(f0 * (1.0 + self.band / q * x)) for x in np.linspace(-1.0, 1.0, self.points)]
+
+
+def ringup_scenes(prep: Scenario, packing: Path, f0: float, q: float, amplitude: float, name: str, ringup: RingUp,
+                  protocol: ProbeProtocol = ProbeProtocol()) -> list[Scenario]:
+    """The ring-up stepped sine around a peak at ``f0`` of quality ``q``: one scene per point, each from the
+    relaxed packing, the top wall at ``amplitude`` [m] for ``rise + discard + analysed`` periods."""
+    base = probe_scene(prep, packing, f"{name}-check", [], pair_probe(1, protocol), protocol)
+    freqs = ringup.frequencies(f0, q)
+    check_probe(base, DRIVE_WALL, SERVO_WALL, max(freqs), ringup.samples_per_period, amplitude)
+    discard, analysed = ringup.periods(q)
+    servo, dt, out = _servo(prep), base.dt, []
+    for f in freqs:
+        stage = sine_stage("drive", f, amplitude, ringup.rise + discard + analysed, dt, servo, protocol.wall_records,
+                           rise=ringup.rise / f)
+        out.append(probe_scene(prep, packing, f"{name}-{frequency_tag(f)}", [stage],
+                               pair_probe(every_for(dt, f, ringup.samples_per_period), protocol), protocol))
+    return out
 
 
 def broadband_scene(prep: Scenario, packing: Path, chirp: Broadband, name: str,
@@ -310,6 +388,8 @@ class ResonancePlan:
     #: the softening runs and the mode profile keep): a linear peak of quality Q rings up in
     #: Q / (pi f), 1.6 ms for Q = 100 at 20 kHz, longer than 24 periods (1.2 ms)
     window_periods: tuple[int, int] | None = None
+    #: the ring-up stepped sine around each of ``stepped_modes`` (issue 20 item 4), None for none
+    ringup: RingUp | None = None
     #: engines that also run the continuous sweep (by default the reference engine alone)
     continuous_on: tuple[str, ...] = (REFERENCE,)
     linearity: tuple[float, ...] = (0.1, 0.3, 3.0, 10.0)
@@ -447,10 +527,11 @@ def window_sweep(plan: ResonancePlan, f0: float, amplitude: float, mode: str = "
 
 
 def second_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: Path,
-                 peaks: dict[str, float]) -> list[tuple[str, str, Cell]]:
+                 peaks: dict[str, float], quality: dict[str, float] | None = None) -> list[tuple[str, str, Cell]]:
     """Around the packer's broadband peaks of the first stress (``peaks``: mode name -> Hz): the
-    stepped sine (every engine, independent runs; the packer also continuous), the softening runs
-    and the mode profile at 3 lambda/4."""
+    stepped sine (every engine, independent runs; the packer also continuous), the ring-up stepped
+    sine (``quality``: mode name -> the Q its windows are scaled by, :func:`ringup_quality`), the
+    softening runs and the mode profile at 3 lambda/4."""
     first = plan.tags[0]
     if first not in shared or not peaks:
         return []
@@ -469,6 +550,8 @@ def second_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: P
                 (sc,) = sweep_scenes(prep, pk, window_sweep(plan, f, amp[name], "continuous"),
                                      _name(plan, first, f"ct-{label}"), plan.protocol)
                 out.append((f"continuous:{name}", first, Cell(sc, e, stage="probe", upstream=upstream)))
+    if plan.ringup is not None:
+        out += _ringup_cells(plan, engines, prep, pk, peaks, quality or {}, amp, upstream)
     f3 = peaks.get("3 lambda/4")
     if f3 is not None and plan.stepped is not None and plan.linear_stepped:
         k = plan.linear_stepped
@@ -487,6 +570,48 @@ def second_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: P
                        periods=periods, discard=discard, amplitude=strain * height)
             for sc in sweep_scenes(prep, pk, sw, _name(plan, first, f"soft{strain:g}"), plan.protocol):
                 out += [(f"softening:{strain:g}", first, Cell(sc, e, stage="probe", upstream=upstream)) for e in engines]
+    return out
+
+
+def _ringup_cells(plan, engines, prep, pk, peaks, quality, amp, upstream) -> list[tuple[str, str, Cell]]:
+    """The ring-up stepped sine around each of ``plan.stepped_modes`` that the packer's chirp named and
+    whose Q is known: role ``ringup:<mode>``."""
+    r, first, out = plan.ringup, plan.tags[0], []
+    for name, f in ((n, f) for n, f in peaks.items() if n in plan.stepped_modes and quality.get(n)):
+        label = name.replace(" ", "").replace("/", "o")
+        for sc in ringup_scenes(prep, pk, f, quality[name], amp[name] * r.factor, _name(plan, first, f"ru-{label}"),
+                                r, plan.protocol):
+            out += [(f"ringup:{name}", first, Cell(sc, e, stage="probe", upstream=upstream)) for e in engines]
+    return out
+
+
+def ringup_quality(probes: list, packer: str, tag: str, normal_modes: dict) -> dict[str, tuple[float, str]]:
+    """Mode name -> (the Q the ring-up windows are scaled by, where it came from): the larger of the packer's
+    broadband fit of that peak and the normal-mode prediction's Q with the servo's dashpot (the pair's H1).
+
+    Why the larger: the ring-up time grows with Q, and a too-short discard is the failure to avoid. The
+    chirp's Q is measured on this packing but at the chirp's amplitude, where amplitude-dependent loss
+    lowers it (ci 10 kPa: Q 19-22 at 1x, 114-117 at 0.1x, docs/findings/resonance.md), while the
+    stepped sine drives below it; the prediction is the linear Q of the same packing (servo dashpot and
+    contact damping, no slip), which the engines' small-amplitude Q matched at smoke size (54-59
+    against 50-57). Either alone would undercount the ring-up in one of those cases."""
+    from ..metrics.probe import broadband
+
+    bb = {}
+    for role, t, o in probes:
+        if role == "broadband" and t == tag and o.engine == packer and o.ok:
+            try:
+                bb = {n: p.peak.quality.value for n, p in broadband(o.scenario, o.results).modes.items()}
+            except ValueError:
+                pass
+    nm = (normal_modes.get(tag) or {}).get("q") or {}
+    out = {}
+    for mode in set(bb) | set(nm):
+        cands = [(q, src) for q, src in ((bb.get(mode), "broadband fit"), ((nm.get(mode) or {}).get("dashpot"),
+                                                                           "normal-mode prediction (dashpot)"))
+                 if q is not None and math.isfinite(q) and q > 0]
+        if cands:
+            out[mode] = max(cands)
     return out
 
 
@@ -524,14 +649,18 @@ def run_resonance(engines: list[str], run_cells, store: Path, plan: ResonancePla
     moduli = run_cells(moduli_cells(engines, shared_outcomes(preps), store)) if plan.moduli and shared else []
     probes = _run_roles(run_cells, first_cells(plan, engines, shared, store))
     peaks = packer_peaks(probes, packer, plan.tags[0])
-    probes += _run_roles(run_cells, second_cells(plan, engines, shared, store, peaks))
+    # the normal modes before the second runs: the ring-up windows are scaled by their Q (kept as a derived value)
+    normal = normal_modes_of(shared, probes, store)
+    quality = ({m: q for m, (q, _) in ringup_quality(probes, packer, plan.tags[0], normal).items()}
+               if plan.ringup is not None else {})
+    probes += _run_roles(run_cells, second_cells(plan, engines, shared, store, peaks, quality))
     from dataclasses import replace
 
     from ..metrics.resonance import analyse
     from .packings import PREP_STAGE
 
     result = Probed(tuple(preps), tuple(moduli), tuple(probes), plan, packer, dict(STRESSES), prep_stage=PREP_STAGE,
-                    normal_modes=normal_modes_of(shared, probes, store), views=views_of(probes))
+                    normal_modes=normal, views=views_of(probes))
     return replace(result, measured=analyse(result, packer))
 
 
