@@ -251,8 +251,15 @@ def paper_sweep_steps(dt: float = PAPER_SWEEP["dt"]) -> int:
 
 
 def _kind(role: str) -> tuple[str, str]:
-    kind, _, param = role.partition(":")
+    """(kind, parameter) of a run's role: ``linearity:0.3`` -> ("linearity", "0.3"); a variant's
+    ``rolling+linearity:0.3`` the same (:func:`variant`)."""
+    kind, _, param = role.rpartition("+")[2].partition(":")
     return kind, param
+
+
+def variant(role: str) -> str:
+    """The variant of a run's role (``rolling+broadband`` -> "rolling"), "" for the plan's own runs."""
+    return role.rpartition("+")[0]
 
 
 def _stress(probed, tag: str) -> float:

@@ -10,6 +10,7 @@ on the same packing counts only where each engine's peak is converged in dt.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -125,22 +126,33 @@ def _verdict(d: float, u: float, tol: float, z: float = 1.96) -> str:
 
 
 def linearity(a: dict, probed) -> pd.DataFrame:
-    """f(3 lambda/4) against the chirp's drive strain at the peak; the threshold per engine."""
+    """f(3 lambda/4) against the chirp's drive strain at the peak; the threshold per engine and variant of the
+    protocol (the plan's own, ``""``, and each of ``plan.variants``), with the chirp's own peak and Q."""
     peaks, rows = a["peaks"], []
     first = probed.plan.tags[0]
-    for engine in sorted(set(peaks.engine)):
+    for engine, var in [(e, v) for e in sorted(set(peaks.engine)) for v in ("", *probed.plan.variants)]:
+        prefix = re.escape(f"{var}+") if var else ""
         g = peaks[(peaks.engine == engine) & (peaks["mode"] == "3 lambda/4") & (peaks.tag == first)
-                  & peaks.role.str.match(r"^(broadband|linearity)(:|$)") & np.isfinite(peaks.frequency_Hz)]
+                  & peaks.role.str.match(rf"^{prefix}(broadband|linearity)(:|$)") & np.isfinite(peaks.frequency_Hz)]
         if len(g) < 2:
             continue
+        own = g[g.role == f"{var}+broadband".lstrip("+")]
         drive = [_local_strain(a, r, probed) / r.height for _, r in g.iterrows()]
         t = linearity_threshold(drive, g.frequency_Hz, g.frequency_sd_Hz, LINEARITY_FREQUENCY.rel)
-        rows.append({"engine": engine, "drive_strains": ", ".join(f"{x:.3g}" for x in t.drive),
+        rows.append({"engine": engine, "variant": var or _own_variant(probed),
+                     "f_3l4_Hz": float(own.frequency_Hz.iloc[0]) if len(own) else math.nan,
+                     "Q_3l4": float(own.Q.iloc[0]) if len(own) else math.nan,
+                     "drive_strains": ", ".join(f"{x:.3g}" for x in t.drive),
                      "departures": ", ".join(f"{x:+.2%}" for x in t.departures),
                      "threshold": t.threshold if t.threshold is not None else math.nan,
                      "bracket": f"{t.bracket[0]:.3g} .. {t.bracket[1]:.3g}", "criterion": t.criterion,
                      "paper_linear_at": 4.13e-6})
     return pd.DataFrame(rows)
+
+
+def _own_variant(probed) -> str:
+    """How the plan's own runs were probed, in a word or two (the linearity table's variant column)."""
+    return "conditioned" if probed.plan.protocol.condition is not None else "as loaded"
 
 
 def softening_table(sp: pd.DataFrame) -> pd.DataFrame:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -244,3 +245,31 @@ def test_numbers_are_shown_to_the_digits_their_uncertainty_allows():
     out = shown(df)
     assert list(out.columns) == ["frequency [kHz]", "MAC", "Q"]
     assert out.iloc[0].tolist() == ["30.42 +- 0.08", "0.97", "20.3 +- 1.7"]
+
+
+def test_variants_run_the_first_packing_again_on_the_engines_that_can(lattice_packing):
+    """The "rolling" variant adds the paper's rolling resistance and runs only where an engine has the constant
+    directional torque exactly (LIGGGHTS); "unconditioned" drops the protocol's conditioning; both keep the
+    plan's roles under a ``<variant>+`` prefix that the analysis reads as the same kinds."""
+    import types
+
+    from demxval.metrics.resonance import _kind, variant
+    from demxval.studies.resonance import CI, variant_cells, variant_of
+
+    sc, path = lattice_packing
+    plan = replace(CI, variants=("rolling", "unconditioned"), linearity=(0.3,))
+    prep, _, on = variant_of(plan, "rolling", sc, ["liggghts", "lammps", "yade", "pybullet"])
+    assert on == ["liggghts"] and prep.contact.rolling.coefficient == plan.rolling
+    assert variant_of(plan, "unconditioned", sc, ["lammps"])[1].condition is None
+    o = types.SimpleNamespace(scenario=sc, key="k")
+    cells = variant_cells(plan, ["liggghts", "lammps"], o, path)
+    roles = sorted({(r, c.engine) for r, _, c in cells})
+    assert roles == sorted([("rolling+broadband", "liggghts"), ("rolling+linearity:0.3", "liggghts"),
+                            *((f"unconditioned+{r}", e) for r in ("broadband", "linearity:0.3")
+                              for e in ("liggghts", "lammps"))])
+    roll = next(c for r, _, c in cells if r == "rolling+broadband")
+    assert roll.scenario.contact.rolling is not None and roll.scenario.meta.name.endswith("rolling-bb")
+    assert _kind("rolling+linearity:0.3") == ("linearity", "0.3") and variant("rolling+broadband") == "rolling"
+    assert _kind("broadband-dt/2") == ("broadband-dt/2", "") and variant("broadband") == ""
+    with pytest.raises(ValueError, match="variant = 'wet'"):
+        variant_of(plan, "wet", sc, ["liggghts"])

@@ -80,6 +80,10 @@ class ProbeProtocol:
     min_layer_particles: int = 20
     #: wall records per drive stage (the drive is known; the records check it)
     wall_records: int = 50
+    #: the paper's preparation before any drive (:class:`demxval.scenarios.probing.Conditioning`: a sine of the
+    #: drive wall under the servo, its amplitude ramped down, then a rest), or None for none; it runs inside
+    #: every probe scene after the settle because a packing reloaded from a file has lost what it built
+    condition: object | None = None
 
 
 # ============================================================================ probe scenes
@@ -125,9 +129,15 @@ def probe_scene(prep: Scenario, packing: Path, name: str, drive: list[dict], pro
                 stages=[_hold("equilibrate", hold, servo, protocol.equilibrate_drag),
                         _hold("settle", protocol.settle, servo), *drive],
                 probes=[probe, shape])
-    sc = scenario_from_dict(data, f"probe scene {name} from {Path(packing).name}", Path(packing).parent)
+    where = f"probe scene {name} from {Path(packing).name}"
+    sc = scenario_from_dict(data, where, Path(packing).parent)
     check_shape_layers(sc, protocol)
-    return sc
+    if protocol.condition is None:
+        return sc
+    condition = protocol.condition.stages(sample_height(sc), servo, DRIVE_WALL, SERVO_WALL, sc.dt)
+    data["stages"] = [*data["stages"][:2], *condition, *drive]
+    data["meta"]["assumptions"].append(f"probe: conditioned before the drive ({protocol.condition.describe()})")
+    return scenario_from_dict(data, where, Path(packing).parent)
 
 
 def pair_probe(every: int, protocol: ProbeProtocol = ProbeProtocol()) -> dict:
@@ -320,6 +330,12 @@ class ResonancePlan:
     softening_points: int = 7
     mode_periods: int = 40
     protocol: ProbeProtocol = field(default_factory=ProbeProtocol)
+    #: the first tag's broadband and linearity runs again in other ways (:data:`VARIANTS`), each on the
+    #: engines that can run it, beside the plan's own: "unconditioned" (the protocol without its
+    #: conditioning: the before of the after), "rolling" (the paper's rolling resistance, ``rolling``)
+    variants: tuple[str, ...] = ()
+    #: the paper's rolling-resistance coefficient (constant directional torque, mu_r) of the "rolling" variant
+    rolling: float = 0.01
 
 
 # ============================================================================ running it
@@ -410,6 +426,41 @@ def _broadband_for(plan: ResonancePlan, factor: float) -> Broadband:
     return bb.model_copy(update={key: getattr(bb, key) * factor})
 
 
+#: variant -> what it changes (the roles of its runs are ``<variant>+<role>``)
+VARIANTS = {"unconditioned": "the probe protocol without its conditioning stage",
+            "rolling": "the paper's rolling resistance (constant directional torque) on the engines that have it"}
+
+
+def variant_of(plan: ResonancePlan, variant: str, prep: Scenario, engines: list[str]):
+    """(preparation scene, protocol, engines) of one variant of the plan's first-tag runs."""
+    from dataclasses import replace
+
+    from ..adapters import supporting
+
+    if variant == "unconditioned":
+        return prep, replace(plan.protocol, condition=None), list(engines)
+    if variant == "rolling":
+        contact = prep.contact.model_dump(mode="json", exclude_none=True)
+        contact["rolling"] = {"model": "constant_directional_torque", "coefficient": plan.rolling}
+        meta = prep.meta.model_dump(mode="json") | {"name": f"{prep.meta.name}-rolling"}
+        return (prep.with_changes(contact=contact, meta=meta), plan.protocol,
+                supporting("rolling.constant_directional_torque", engines, exact=True))
+    raise ValueError(f"variant = {variant!r}: allowed {sorted(VARIANTS)}")
+
+
+def variant_cells(plan: ResonancePlan, engines: list[str], o, pk: Path) -> list[tuple[str, str, Cell]]:
+    """The first tag's broadband and linearity runs in each of ``plan.variants``."""
+    out, first = [], plan.tags[0]
+    for variant in plan.variants:
+        prep, protocol, on = variant_of(plan, variant, o.scenario, engines)
+        for factor, role in ((1.0, "broadband"), *((f, f"linearity:{f:g}") for f in plan.linearity)):
+            chirp = plan.broadband if factor == 1.0 else _broadband_for(plan, factor)
+            what = "bb" if factor == 1.0 else f"x{factor:g}-bb"
+            sc = broadband_scene(prep, pk, chirp, _name(plan, first, f"{variant}-{what}"), protocol)
+            out += [(f"{variant}+{role}", first, Cell(sc, e, stage="probe", upstream=(o.key,))) for e in on]
+    return out
+
+
 def first_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: Path) -> list[tuple[str, str, Cell]]:
     """Broadband runs (and their dt/2 twins) per stress, the one-packing re-servoed runs and the
     linearity runs: (role, tag, cell)."""
@@ -433,6 +484,7 @@ def first_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: Pa
             sc = broadband_scene(o.scenario, pk, _broadband_for(plan, factor), _name(plan, first, f"x{factor:g}-bb"),
                                  plan.protocol)
             out += [(f"linearity:{factor:g}", first, Cell(sc, e, stage="probe", upstream=(o.key,))) for e in engines]
+        out += variant_cells(plan, engines, o, pk)
     return out
 
 
