@@ -297,6 +297,19 @@ def _periodic_tree(scenario: Scenario, pos: np.ndarray, reach: float):
     return cKDTree(rel, boxsize=box), ext, per
 
 
+def affine_strain(contacts: Contacts, axis: int = 1) -> float:
+    """The static strain along ``axis`` that the packing's overlaps carry: the least-squares affine fit
+    ``delta / d = eps n_axis^2`` over the particle-particle contacts (``d`` the centre distance, ``n`` the
+    contact normal), ``eps = sum(delta/d n^2) / sum(n^4)``; 0 without contacts. A wall that moves back by
+    more than ``eps`` times the sample height unloads the column to zero stress even if it followed
+    affinely: the limit of a drive that keeps every wall contact closed."""
+    if not len(contacts.overlap):
+        return 0.0
+    n2 = contacts.normal[:, axis] ** 2
+    den = float(np.sum(n2 * n2))
+    return float(np.sum(contacts.overlap / contacts.distance * n2) / den) if den > 0 else 0.0
+
+
 def find_contacts(scenario: Scenario, packing: Packing) -> Contacts:
     """Particle-particle (minimum image on periodic axes) and particle-wall contacts, overlap > 0."""
     pos, rad = packing.position, packing.radius

@@ -170,3 +170,14 @@ def test_box_volume_is_the_slab_volume_inside_and_converged_at_the_edges():
     got = mp.box_volume(c, r, lo, hi, 1)
     fine = mp.box_volume(c, r, lo, hi, 1, nodes=2048)
     assert np.any(got < 0.99 * v) and np.all(np.abs(got - fine) < 2e-6 * v)  # BOX_NODES' stated accuracy
+
+
+def test_affine_strain_of_a_lattice_is_its_vertical_contacts_strain():
+    """A simple cubic lattice of spacing a = 2r - delta: the vertical contacts carry delta / a, the horizontal
+    ones (n_y = 0) nothing, so the affine fit is delta / a exactly; with no contacts it is 0."""
+    from demxval.metrics.packing import affine_strain, find_contacts
+
+    sc, pk, lat = lattice(n=(3, 6, 3), delta=2e-7)
+    assert affine_strain(find_contacts(sc, pk)) == pytest.approx(2e-7 / lat.a, rel=1e-9)
+    sc, pk, lat = lattice(n=(3, 6, 3), delta=-1e-7)
+    assert affine_strain(find_contacts(sc, pk)) == 0.0

@@ -134,10 +134,44 @@ def probe_scene(prep: Scenario, packing: Path, name: str, drive: list[dict], pro
     check_shape_layers(sc, protocol)
     if protocol.condition is None:
         return sc
-    condition = protocol.condition.stages(sample_height(sc), servo, DRIVE_WALL, SERVO_WALL, sc.dt)
+    height = sample_height(sc)
+    check_conditioning(protocol.condition, prep, Path(packing), servo["stress"], _smallest_drive(drive) / height)
+    condition = protocol.condition.stages(height, servo, DRIVE_WALL, SERVO_WALL, sc.dt)
     data["stages"] = [*data["stages"][:2], *condition, *drive]
     data["meta"]["assumptions"].append(f"probe: conditioned before the drive ({protocol.condition.describe()})")
     return scenario_from_dict(data, where, Path(packing).parent)
+
+
+def _smallest_drive(drive: list[dict]) -> float:
+    """The smallest displacement amplitude [m] the drive stages reach (a chirp at constant velocity amplitude:
+    at its top frequency), inf without a drive."""
+    out = math.inf
+    for st in drive:
+        for c in st.get("walls", {}).values():
+            m = c.get("motion") or {}
+            ch = m.get("chirp")
+            if ch:
+                amp = ch.get("amplitude") or ch["velocity_amplitude"] / (2.0 * math.pi * ch["stop"])
+                out = min(out, amp)
+            elif m.get("amplitude"):
+                out = min(out, m["amplitude"])
+    return out
+
+
+def check_conditioning(condition, prep: Scenario, packing: Path, stress: float, drive_strain: float) -> None:
+    """Refuse, before any engine starts, a conditioning whose sine would open a gap at the wall (its strain not
+    below the packing's static strain, :func:`demxval.metrics.packing.affine_strain`) or whose ramp-down ends
+    at or above the probe's smallest drive strain (``drive_strain``; inf: no drive to compare with)."""
+    from ..metrics.packing import affine_strain, find_contacts
+
+    static = affine_strain(find_contacts(prep, read_packing(packing)))
+    if not condition.strain < static:
+        raise ValueError(f"conditioning strain = {condition.strain:g}: not below the packing's static strain "
+                         f"{static:.3g} at {stress:g} Pa (the overlaps' affine strain), so the wall would open a "
+                         f"gap; allowed: below {static:.3g}")
+    if not condition.final_strain < drive_strain:
+        raise ValueError(f"conditioning final_strain = {condition.final_strain:g}: the ramp-down must end below the "
+                         f"probe's smallest drive strain {drive_strain:.3g}; allowed: below {drive_strain:.3g}")
 
 
 def pair_probe(every: int, protocol: ProbeProtocol = ProbeProtocol()) -> dict:
