@@ -5,17 +5,13 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..metrics.resonance import FREQUENCY_EXPONENT, MODES  # noqa: E402
-from ..metrics.modes import column_shape  # noqa: E402
-from . import html  # noqa: E402
-from .html import cached_figure, pyplot  # noqa: E402
-from .plots import style  # noqa: E402
+from ..metrics.resonance import FREQUENCY_EXPONENT, MODES
+from ..metrics.modes import column_shape
+from . import html
+from .html import cached_figure, pyplot
+from .plots import style
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -38,8 +34,9 @@ def figures(a: dict, probed, tables: dict, first: str) -> dict:
     return out
 
 
-def response(a: dict, engines: list[str], first: str) -> plt.Figure:
+def response(a: dict, engines: list[str], first: str) -> Figure:
     """Fig. 2: |eps_local / eps_drive| against f per engine (broadband line, stepped markers)."""
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(engines), figsize=(5.2 * len(engines), 3.8), squeeze=False, sharey=True)
     st = a["stepped"]
     for ax, engine in zip(axes[0], engines):
@@ -73,8 +70,9 @@ def response(a: dict, engines: list[str], first: str) -> plt.Figure:
     return fig
 
 
-def scaling(a: dict, probed) -> plt.Figure:
+def scaling(a: dict, probed) -> Figure:
     """Fig. 3: f(3 lambda/4) against sigma, both ways, per engine; and the Hertzian collapse."""
+    plt = pyplot()
     STRESSES = probed.stresses  # noqa: N806
 
     peaks = a["peaks"]
@@ -124,9 +122,10 @@ def _ideal(ax, n: int, ls: str = "-") -> None:
     ax.plot(np.real(column_shape(n, x, 1.0)), x, "k" + ls, lw=1, alpha=0.5, label="ideal column")
 
 
-def operating_shapes(a: dict) -> plt.Figure:
+def operating_shapes(a: dict) -> Figure:
     """Per stress (rows) and mode (columns): each engine's operating shape at its shape-named peak (the
     broadband run at dt), turned onto the ideal column's displacement shape, over the ideal."""
+    plt = pyplot()
     runs = {(tag, e): b for (role, tag, e), (_, b) in a["broadband"].items() if role == "broadband" and b.shapes is not None}
     tags = sorted({t for t, _ in runs}, key=lambda t: float(t.rstrip("kpa") or 0))
     modes = [m for m in MODES if any(m in b.modes for b in runs.values())]
@@ -154,8 +153,9 @@ def operating_shapes(a: dict) -> plt.Figure:
     return fig
 
 
-def mode_profiles(a: dict) -> plt.Figure:
+def mode_profiles(a: dict) -> Figure:
     """Fig. 4: the stepped-sine mode profile on the shape layers per engine, over the ideal modes."""
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 5))
     for n, ls in ((1, ":"), (2, "-"), (3, "--")):
         x = np.linspace(0, 1, 200)
@@ -172,8 +172,9 @@ def mode_profiles(a: dict) -> plt.Figure:
     return fig
 
 
-def softening(a: dict) -> plt.Figure:
+def softening(a: dict) -> Figure:
     """Peak frequency of 3 lambda/4 against drive strain per engine (stepped sines)."""
+    plt = pyplot()
     from ..metrics.resonance import stepped_peaks
 
     sp = stepped_peaks(a)
@@ -221,16 +222,27 @@ def packing_picture(views: dict, stresses: dict) -> Figure:
     return fig
 
 
+def wrapped_beads(v) -> tuple[np.ndarray, ...]:
+    """(x, y, z, radius) of the beads with their periodic images across the x edges of ``v.x_span``: a bead
+    the box's edge cuts is drawn whole on both sides, as the periodic packing holds it."""
+    x0, x1 = v.x_span
+    x = x0 + np.mod(v.x - x0, x1 - x0)  # a packing file may hold centres outside the periodic box
+    shift = np.where(x - v.radius < x0, x1 - x0, np.where(x + v.radius > x1, x0 - x1, 0.0))
+    cut = shift != 0.0
+    return (np.concatenate([x, x[cut] + shift[cut]]), *(np.concatenate([a, a[cut]]) for a in (v.y, v.z, v.radius)))
+
+
 def _packing_panel(ax, v, norm, edge):
     """One packing's side view on ``ax`` in mm (beads, pair, shape edges, walls); the beads' collection."""
     from matplotlib.collections import EllipseCollection
 
     mm = 1e3
-    o = np.argsort(v.z)  # the far beads first, the near ones drawn over them
-    beads = EllipseCollection(2 * v.radius[o] * mm, 2 * v.radius[o] * mm, np.zeros(len(o)), units="xy",
-                              offsets=np.column_stack([v.x[o], v.y[o]]) * mm, offset_transform=ax.transData,
+    x, y, z, r = wrapped_beads(v)
+    o = np.argsort(z)  # the far beads first, the near ones drawn over them
+    beads = EllipseCollection(2 * r[o] * mm, 2 * r[o] * mm, np.zeros(len(o)), units="xy",
+                              offsets=np.column_stack([x[o], y[o]]) * mm, offset_transform=ax.transData,
                               cmap="viridis", norm=norm, edgecolors="k", linewidths=0.2)
-    beads.set_array(v.radius[o] * mm)
+    beads.set_array(r[o] * mm)
     ax.add_collection(beads)
     for lo, hi in v.pair:  # over the beads, else the near beads hide it
         ax.axhspan(lo * mm, hi * mm, color="tab:red", alpha=0.45, lw=0, zorder=3)

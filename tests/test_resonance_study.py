@@ -273,3 +273,16 @@ def test_variants_run_the_first_packing_again_on_the_engines_that_can(lattice_pa
     assert _kind("broadband-dt/2") == ("broadband-dt/2", "") and variant("broadband") == ""
     with pytest.raises(ValueError, match="variant = 'wet'"):
         variant_of(plan, "wet", sc, ["liggghts"])
+
+
+def test_fig1_draws_a_bead_the_periodic_edge_cuts_on_both_sides():
+    """A bead across x = 0 is drawn at its place and once more a box length to the right; a centre outside the
+    box is drawn inside it first; a bead clear of both edges once."""
+    from demxval.reports.resonance_plots import wrapped_beads
+    from demxval.studies.resonance import PackingView
+
+    v = PackingView(np.array([0.1, 5.0, 12.0]), np.zeros(3), np.full(3, 0.5), np.arange(3.0), (0.0, 10.0),
+                    {}, (), ())
+    x, y, z, r = wrapped_beads(v)
+    assert sorted(x.tolist()) == pytest.approx([0.1, 2.0, 5.0, 10.1])
+    assert len(r) == 4 and z.tolist().count(0.0) == 2
