@@ -7,10 +7,11 @@ multiple of the chirp's amplitude, on every ``--engines`` (one run at a time); a
 chirp with that much ring-down (the check that the study's 0.8 ms lets the peak ring out). Prints one
 markdown table: per engine and factor, the stepped f0 (complex single-mode fit) over the full window and the
 last 40 periods, against the broadband peak (the report's) and the same complex fit through the broadband
-H1 over the stepped points' band, and the chirp's sweep-rate bias estimate r Q / (pi f) / f.
+H1 over the stepped points' band, the linear-background fit beside, and how long the broadband record runs
+after the chirp passes the peak, in ring-up times (the ring-down a Fourier transfer function needs).
 
     python bench/stepped_vs_broadband.py --size smoke --tag 10kpa --engines liggghts,lammps \\
-        --factors 0.3,1 --ringdown 4e-3 --store /tmp/stepped/store
+        --factors 0.3,1 --points 5 --ringdown 4e-3 --store /tmp/stepped/store
 """
 
 from __future__ import annotations
@@ -29,12 +30,12 @@ from demxval.studies.resonance import CHIRP, SMOKE_PROTOCOL, ProbeProtocol, Reso
 MODE = "3 lambda/4"
 
 
-def plan_for(size: str, tag: str, factor: float | None, ringdown: float | None = None) -> ResonancePlan:
+def plan_for(size: str, tag: str, factor: float | None, ringdown: float | None = None, points: int = 5) -> ResonancePlan:
     """The study's chirp at ``tag`` (and its 0.3x twin), and the ring-up stepped sine at ``factor`` (None: none)."""
     chirp = CHIRP if ringdown is None else CHIRP.model_copy(update={"ringdown": ringdown})
     return ResonancePlan(size, (tag,), chirp, halve_dt="none", restress=False, moduli=False, stepped=None,
                          continuous_on=(), linearity=(0.3,) if ringdown is None else (), mode_periods=0,
-                         stepped_modes=(MODE,), ringup=None if factor is None else RingUp(factor=factor),
+                         stepped_modes=(MODE,), ringup=None if factor is None else RingUp(factor=factor, points=points),
                          protocol=SMOKE_PROTOCOL if size == "smoke" else ProbeProtocol())
 
 
@@ -61,7 +62,7 @@ def run(args) -> None:
     store = Path(args.store)
     results = {}
     for factor in [float(x) for x in args.factors.split(",")] + ([None] if args.ringdown else []):
-        plan = plan_for(args.size, args.tag, factor, args.ringdown if factor is None else None)
+        plan = plan_for(args.size, args.tag, factor, args.ringdown if factor is None else None, args.points)
         key = f"stepped-vs-bb-{factor}"
 
         def write(probed, engines, out, factor=factor):
@@ -82,8 +83,8 @@ def table(results: dict, engines: list[str]) -> str:
 
     chirp_rate = (CHIRP.stop - CHIRP.start) / CHIRP.duration
     lines = ["| engine | stepped drive | points, periods (discard after rise) | stepped f0 [Hz] (Q) | f0, last 40 periods | "
-             "40 vs full | broadband peak [Hz] (Q) | stepped vs broadband | complex fit of H1 over the band | "
-             "chirp bias r Q / (pi f^2) |", "|" + "---|" * 10]
+             "40 vs full | broadband peak [Hz] (Q) | stepped vs broadband | linear-background fit: f0, vs broadband | "
+             "complex fit of H1 over the band | record after the chirp passes f0 [ring-up times] |", "|" + "---|" * 11]
     long_bb = results.get(None)
     for factor, probed in results.items():
         if factor is None:
@@ -106,13 +107,17 @@ def table(results: dict, engines: list[str]) -> str:
             d = fb / s.frequency_Hz - 1.0
             q = s.get("Q", math.nan)
             disc, ana = r.periods(q if math.isfinite(q) else 50)
-            bias = chirp_rate * qb / (math.pi * fb ** 2) * (factor or 1)
+            # the chirp passes fb at t = (fb - start) / rate; the rest of the chirp and the ring-down follow
+            after = (CHIRP.duration - (fb - CHIRP.start) / chirp_rate + probed.plan.broadband.ringdown) * math.pi * fb / q
+            lin = ringup_peaks(probed.measured, "linear")
+            lin = lin[lin.engine == engine].iloc[0]
             cf = (f"{fit.frequency.value:.0f} +- {fit.frequency.uncertainty:.0f} (Q {fit.quality.value:.1f}): "
                   f"{fit.frequency.value / s.frequency_Hz - 1:+.2%}" if fit is not None else "no fit")
             lines.append(f"| {engine} | x{factor:g} (strain {s.drive_strain:.2g}) | {int(s.points)}, {s.periods:.0f} "
                          f"| {s.frequency_Hz:.0f} +- {s.frequency_sd_Hz:.0f} ({q:.1f}) | {s.check_frequency_Hz:.0f} +- "
                          f"{s.check_frequency_sd_Hz:.0f} | {s.window_change:+.3%} | {fb:.0f} ({qb:.1f}) [{role}] | "
-                         f"{d:+.2%} | {cf} | {chirp_rate * qb / (math.pi * fb ** 2):.2%} |")
+                         f"{d:+.2%} | {lin.frequency_Hz:.0f} +- {lin.frequency_sd_Hz:.0f} (Q {lin.Q:.1f}): "
+                         f"{fb / lin.frequency_Hz - 1:+.2%} | {cf} | {after:.1f} (e^-x = {math.exp(-after):.1%}) |")
     if long_bb is not None:
         pk = long_bb.measured["peaks"]
         for engine in engines:
@@ -129,6 +134,7 @@ def main(argv=None) -> None:
     ap.add_argument("--tag", default="10kpa")
     ap.add_argument("--engines", default="liggghts,lammps")
     ap.add_argument("--factors", default="0.3,1")
+    ap.add_argument("--points", type=int, default=5)
     ap.add_argument("--ringdown", type=float, default=None)
     ap.add_argument("--store", default="/tmp/stepped/store")
     run(ap.parse_args(argv))

@@ -449,10 +449,10 @@ def _ringup(probed, errors: list) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def ringup_peaks(a: dict) -> pd.DataFrame:
+def ringup_peaks(a: dict, background: str = "constant") -> pd.DataFrame:
     """Per mode, stress and engine: the complex single-mode fit (:func:`demxval.metrics.peaks.fit_single_mode`)
     through the ring-up points over the full analysed window, and over the last ``check_periods``, and the
-    relative change of ``f0`` between them."""
+    relative change of ``f0`` between them; ``background``: the fit's (the plan's ``RingUp.background``)."""
     from .peaks import fit_single_mode
 
     st, rows = a.get("ringup", pd.DataFrame()), []
@@ -465,7 +465,7 @@ def ringup_peaks(a: dict) -> pd.DataFrame:
             key = "" if window == "full" else "check_"
             row[f"{key}periods"] = float(w.periods.median())
             try:
-                p = fit_single_mode(w.frequency_Hz.to_numpy(), w.response.to_numpy(), w.sd.to_numpy())
+                p = fit_single_mode(w.frequency_Hz.to_numpy(), w.response.to_numpy(), w.sd.to_numpy(), background)
                 row.update({f"{key}frequency_Hz": p.frequency.value, f"{key}frequency_sd_Hz": p.frequency.uncertainty,
                             f"{key}Q": p.quality.value, f"{key}Q_sd": p.quality.uncertainty, f"{key}status": p.status,
                             f"{key}note": p.note})

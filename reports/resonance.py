@@ -165,7 +165,7 @@ def _ringup_note(r) -> str:
             f"of onset (not yet ramped: Motion.envelope is not on main), then {r.discard:g} ring-up times Q / (pi f) "
             f"discarded and max({r.min_analysed}, {r.analysed:g} Q / pi) periods analysed (Q: the larger of the packer's "
             f"broadband fit and the normal-mode prediction); f0 from the complex single-mode fit through the points "
-            f"(A / (f0^2 - f^2 + i f f0 / Q) + a constant). Targets: {BROADBAND_STEPPED.rel:.1%} against broadband, "
+            f"(A / (f0^2 - f^2 + i f f0 / Q) + a {r.background} background). Targets: {BROADBAND_STEPPED.rel:.1%} against broadband, "
             f"{STEPPED_WINDOW.rel:.1%} between the last {r.check_periods} and all analysed periods.</p>")
 
 
@@ -355,8 +355,8 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     a = probed.measured or analyse(probed, packer)
     conv = convergence(a)
     sp = stepped_peaks(a)
-    ru = ringup_peaks(a)
     ringup = probed.plan.ringup
+    ru = ringup_peaks(a, ringup.background) if ringup is not None else pd.DataFrame()
     bvs = broadband_vs_stepped(a, sp, first)
     bvr = broadband_vs_ringup(a, ru, first, ringup.factor if ringup is not None else None)
     tables = {"ringup_peaks": ru, "runs": a["runs"], "peaks": a["peaks"], "timestep_convergence": conv,

@@ -115,7 +115,7 @@ def test_too_many_shape_layers_are_refused_before_anything_runs(lattice_packing)
 # ----------------------------------------------------------------------------- the CI variant, real engines
 @pytest.mark.slow
 def test_resonance_ci_study_end_to_end(tmp_path, liggghts, lammps, yade):
-    """Smoke packings at two stresses, broadband (and dt/2) on every engine, a few stepped frequencies:
+    """Smoke packings at two stresses, broadband (and dt/2) on every engine, the ring-up stepped sine:
     every run ok (pybullet: unsupported, periodic), the report written, peaks named on every engine,
     the dt/2 check converged, LIGGGHTS and LAMMPS (the same contact code family) agreeing on the same
     packing within the engines' tolerance."""
@@ -134,9 +134,26 @@ def test_resonance_ci_study_end_to_end(tmp_path, liggghts, lammps, yade):
     assert conv and all(c["verdict"] == "converged" for c in conv), conv
     ll = [r for r in data["engine_agreement"] if r["engine"] == "lammps" and r["tag"] == "10kpa"]
     assert ll and all(r["verdict"] == "agree" for r in ll), ll
-    assert data["stepped_peaks"] and data["broadband_ratio"]["ratio_probe"] > 400
+    assert data["broadband_ratio"]["ratio_probe"] > 400
+    _check_ringup(data)
     assert (out / "report.html").read_text().count("<img") >= 1
     _check_normal_modes(data, out, tmp_path)
+
+
+def _check_ringup(data: dict) -> None:
+    """The ring-up stepped sine (issue 20 item 4) on LIGGGHTS and LAMMPS: a complex fit with a finite f0 and
+    uncertainty on each, a row against broadband stating the 0.3 % target and the measured difference, and
+    the 40-period window's change beside it (the numbers are the report's, not asserted to agree here)."""
+    from demxval.reports.tolerances import BROADBAND_STEPPED, STEPPED_WINDOW
+
+    ru = data["ringup_peaks"]
+    assert {r["engine"] for r in ru} == {"liggghts", "lammps"}, ru
+    assert all(r["status"] == "ok" and r["frequency_sd_Hz"] > 0 and r["periods"] >= 100 for r in ru), ru
+    rows = [r for r in data["broadband_vs_stepped"] if str(r["stepped"]).startswith("ring-up")]
+    assert {r["engine"] for r in rows} == {"liggghts", "lammps"}, rows
+    for r in rows:
+        assert r["tolerance"] == BROADBAND_STEPPED.rel and r["window_tolerance"] == STEPPED_WINDOW.rel
+        assert np.isfinite(r["relative_difference"]) and np.isfinite(r["window_change"]), r
 
 
 def _check_normal_modes(data: dict, out: Path, tmp_path: Path) -> None:

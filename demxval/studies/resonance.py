@@ -299,13 +299,21 @@ class RingUp:
     rise: int = 3
     factor: float = 0.3
     samples_per_period: int = 50
+    #: the single-mode fit's complex background over the points (:data:`demxval.metrics.peaks.BACKGROUNDS`)
+    background: str = "constant"
 
     def __post_init__(self):
         if not 0.0 < self.factor <= 1.0:
             raise ValueError(f"ring-up factor = {self.factor}: the stepped drive must be > 0 and at most the "
                              "chirp's amplitude (factor <= 1)")
+        from ..metrics.peaks import BACKGROUNDS
+
         if self.points < 5:
             raise ValueError(f"ring-up points = {self.points}: the complex single-mode fit needs >= 5")
+        if self.background not in BACKGROUNDS[1:3]:
+            raise ValueError(f"ring-up background = {self.background!r}: allowed 'constant' or 'linear'")
+        if 2 * self.points <= 4 + 2 * BACKGROUNDS.index(self.background):
+            raise ValueError(f"ring-up points = {self.points}: too few for a {self.background} background")
         if self.discard < 5.0 or self.analysed < 3.0:
             raise ValueError(f"ring-up discard = {self.discard}, analysed = {self.analysed} ring-up times: "
                              "issue 20 asks >= 5 discarded and >= 3 analysed")
@@ -434,6 +442,8 @@ class ResonancePlan:
     window_periods: tuple[int, int] | None = None
     #: the ring-up stepped sine around each of ``stepped_modes`` (issue 20 item 4), None for none
     ringup: RingUp | None = None
+    #: the engines that run it (None: every engine of the study)
+    ringup_on: tuple[str, ...] | None = None
     #: engines that also run the continuous sweep (by default the reference engine alone)
     continuous_on: tuple[str, ...] = (REFERENCE,)
     linearity: tuple[float, ...] = (0.1, 0.3, 3.0, 10.0)
@@ -663,6 +673,7 @@ def _ringup_cells(plan, engines, prep, pk, peaks, quality, amp, upstream) -> lis
     """The ring-up stepped sine around each of ``plan.stepped_modes`` that the packer's chirp named and
     whose Q is known: role ``ringup:<mode>``."""
     r, first, out = plan.ringup, plan.tags[0], []
+    engines = [e for e in engines if plan.ringup_on is None or e in plan.ringup_on]
     for name, f in ((n, f) for n, f in peaks.items() if n in plan.stepped_modes and quality.get(n)):
         label = name.replace(" ", "").replace("/", "o")
         for sc in ringup_scenes(prep, pk, f, quality[name], amp[name] * r.factor, _name(plan, first, f"ru-{label}"),
@@ -794,12 +805,13 @@ CHIRP = Broadband(start=3e3, stop=60e3, duration=3e-3, ringdown=0.8e-3, velocity
 #: ~20 kHz, linear), then the paper's range from 4.13e-6 to 4.95e-3
 PAPER_STRAINS = (6e-8, 4.13e-6, 3e-5, 2e-4, 1e-3, 4.95e-3)
 
-#: the stepped windows: +-12 % in 9 points, 24 periods (12 analysed). Measured against the paper's 100
-#: periods (60 analysed) over +-4 % (window_periods=(100, 60), stepped=(0.04, 9)): on LIGGGHTS and LAMMPS at
-#: 10 kPa the 3 lambda/4 response then peaks at or below the window's lower edge (18.7-18.8 kHz, 4 % under
-#: the broadband peak) at 1x and at 0.3x the chirp's amplitude: the longer a sine drives the packing, the
-#: lower its peak (docs/findings/resonance.md), so the shorter windows are kept
-FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS, linear_stepped=0.3)
+#: the stepped sine: the ring-up windows (RingUp: 5 ring-up times discarded, >= 100 periods analysed, points over
+#: f0 (1 +- 2 / Q)) around every named peak at 0.3x the chirp (strain 2.1e-8 at 10 kPa, the lower end of the
+#: measured threshold bracket 2.1e-8 .. 7.2e-8), compared with the chirp's 0.3x linearity run. They replace the
+#: former fixed windows (+-12 % in 9 points, 24 periods, 12 analysed; stepped / linear_stepped / continuous_on),
+#: whose peaks sat 1.3-2.9 % below broadband (docs/findings/resonance.md)
+FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS, stepped=None, continuous_on=(),
+                     ringup=RingUp(factor=0.3))
 #: the full study's broadband part alone (every packing, dt/2, re-servoed, linearity): Fig. 3 and the
 #: peak tables on every engine without the stepped sines, softening and mode profile
 BROADBAND = ResonancePlan("ci", tuple(STRESSES), CHIRP, stepped=None, continuous_on=(), mode_periods=0)
@@ -807,8 +819,11 @@ BROADBAND = ResonancePlan("ci", tuple(STRESSES), CHIRP, stepped=None, continuous
 SMOKE_PROTOCOL = ProbeProtocol(shape_layers=6)
 QUICK = ResonancePlan("smoke", ("55kpa",), CHIRP, restress=False, stepped=None, continuous_on=(), linearity=(),
                       mode_periods=0, protocol=SMOKE_PROTOCOL)
-CI = ResonancePlan("smoke", ("10kpa", "55kpa"), CHIRP, halve_dt="first", moduli=False, stepped=(0.06, 5), stepped_periods=(12, 6),
-                   stepped_modes=("3 lambda/4",), linearity=(), mode_periods=0, protocol=SMOKE_PROTOCOL)
+#: the ring-up stepped sine around 3 lambda/4 of the 10 kPa packing on the two engines issue 20 measures it on
+#: (LIGGGHTS, LAMMPS; YADE runs the broadband part), 5 points at 0.3x the chirp
+CI = ResonancePlan("smoke", ("10kpa", "55kpa"), CHIRP, halve_dt="first", moduli=False, stepped=None, continuous_on=(),
+                   stepped_modes=("3 lambda/4",), linearity=(), mode_periods=0, protocol=SMOKE_PROTOCOL,
+                   ringup=RingUp(factor=0.3), ringup_on=("liggghts", "lammps"))
 #: paper size (4100 beads, ~12 mm): 12 layers of ~1 mm
 PAPER = ResonancePlan("paper", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
                       continuous_on=(), linearity=(), mode_periods=0, protocol=ProbeProtocol(shape_layers=12))
