@@ -299,8 +299,12 @@ class RingUp:
     rise: int = 3
     factor: float = 0.3
     samples_per_period: int = 50
-    #: the single-mode fit's complex background over the points (:data:`demxval.metrics.peaks.BACKGROUNDS`)
-    background: str = "constant"
+    #: the single-mode fit's complex background over the points (:data:`demxval.metrics.peaks.BACKGROUNDS`):
+    #: linear, since a constant one is not enough where the mode is one of a split family (smoke 10 kPa: 3 lambda/4
+    #: at 22.8 kHz beside a 21.6 kHz twin and the pair strain's zero between them at 22.35 kHz, inside +-2 / Q):
+    #: measured on LIGGGHTS / LAMMPS at 0.3x, 9 points, the constant background's f0 is 0.40 / 0.33 % above the
+    #: broadband peak, the linear one's 0.06 / 0.03 % (docs/findings/resonance-stepped.md)
+    background: str = "linear"
 
     def __post_init__(self):
         if not 0.0 < self.factor <= 1.0:
@@ -811,7 +815,7 @@ PAPER_STRAINS = (6e-8, 4.13e-6, 3e-5, 2e-4, 1e-3, 4.95e-3)
 #: former fixed windows (+-12 % in 9 points, 24 periods, 12 analysed; stepped / linear_stepped / continuous_on),
 #: whose peaks sat 1.3-2.9 % below broadband (docs/findings/resonance.md)
 FULL = ResonancePlan("ci", tuple(STRESSES), CHIRP, softening=PAPER_STRAINS, stepped=None, continuous_on=(),
-                     ringup=RingUp(factor=0.3))
+                     ringup=RingUp(factor=0.3, points=9))
 #: the full study's broadband part alone (every packing, dt/2, re-servoed, linearity): Fig. 3 and the
 #: peak tables on every engine without the stepped sines, softening and mode profile
 BROADBAND = ResonancePlan("ci", tuple(STRESSES), CHIRP, stepped=None, continuous_on=(), mode_periods=0)
@@ -820,7 +824,8 @@ SMOKE_PROTOCOL = ProbeProtocol(shape_layers=6)
 QUICK = ResonancePlan("smoke", ("55kpa",), CHIRP, restress=False, stepped=None, continuous_on=(), linearity=(),
                       mode_periods=0, protocol=SMOKE_PROTOCOL)
 #: the ring-up stepped sine around 3 lambda/4 of the 10 kPa packing on the two engines issue 20 measures it on
-#: (LIGGGHTS, LAMMPS; YADE runs the broadband part), 5 points at 0.3x the chirp
+#: (LIGGGHTS, LAMMPS; YADE runs the broadband part), 5 points at 0.3x the chirp (FULL: 9; measured at smoke
+#: size, 5 points give -0.13 / -0.10 % against broadband +- 0.14 %, 9 points -0.06 / -0.03 % +- 0.05 %)
 CI = ResonancePlan("smoke", ("10kpa", "55kpa"), CHIRP, halve_dt="first", moduli=False, stepped=None, continuous_on=(),
                    stepped_modes=("3 lambda/4",), linearity=(), mode_periods=0, protocol=SMOKE_PROTOCOL,
                    ringup=RingUp(factor=0.3), ringup_on=("liggghts", "lammps"))
