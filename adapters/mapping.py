@@ -1,4 +1,4 @@
-"""The mappings every engine shares: the chirp of a wall drive, the stand-in for a rigid wall.
+"""The mappings every engine shares: the chirp and the envelope of a wall drive, the stand-in for a rigid wall.
 
 Each engine's own mappings from demxval's parameters to its inputs are in ``adapters/<engine>/mapping.py``;
 each function documents its formula and is tested (tests/test_resonance_inputs.py, test_rigid_walls.py).
@@ -51,6 +51,61 @@ def chirp_expression(start: float, stop: float, duration: float, tau: str, veloc
     c, f0, k, w0, q = chirp_constants(start, stop, duration, velocity_amplitude, amplitude)
     wave = f"sin({num(w0)}*{tau}+{num(q)}*{tau}*{tau})"
     return f"{num(c)}/({num(f0)}+{num(k)}*{tau})*{wave}" if velocity_amplitude is not None else f"{num(c)}*{wave}"
+
+
+# The amplitude envelope of a `motion.envelope` (a sinusoid's ramped onset and geometric ramp-down), as
+# a factor of the decks' formulas; the Python runners evaluate the same factor in the same order in
+# engine_scripts/stage_rules.py (envelope_constants, envelope); tests/test_envelope.py keeps them equal.
+# LIGGGHTS 3.8's equal-style variables have no min() and no ternary, and refuse x^0 ("Power by 0 in
+# variable formula"), so the pieces are boolean factors and the power's exponent is never 0.
+
+def envelope_arguments(envelope, duration: float) -> dict:
+    """A scenario envelope (``Motion.envelope``) over a stage of ``duration`` T as the plain keyword
+    arguments of :func:`envelope_expression` (but ``tau``), which are also the Python runners' settings."""
+    return {"rise": float(envelope.rise), "decay": float(envelope.decay),
+            "final": None if envelope.final is None else float(envelope.final), "duration": float(duration)}
+
+
+def envelope_constants(rise: float, decay: float, final: float | None, duration: float) -> tuple[float, float, float, float]:
+    """``(r, t0, D, F)`` of ``e(t) = min(t / r, 1) * (F ** ((t - t0) / D) if t > t0 else 1)``: the rise
+    ``r``, the decay's start ``t0 = max(T - D, 0)`` (never negative, so ``tau-t0`` is a plain difference),
+    the decay ``D`` and the final factor ``F`` (1.0 without a decay, unused);
+    ``stage_rules.envelope_constants`` computes the same ones."""
+    t0 = max(float(duration) - float(decay), 0.0)
+    return float(rise), t0, float(decay), 1.0 if final is None else float(final)
+
+
+def envelope_expression(rise: float, decay: float, final: float | None, duration: float, tau: str) -> str:
+    """Deck formula of the envelope factor ``e(tau)`` at stage time ``tau`` (a formula), in (0, 1].
+
+    ``e = min(tau/r, 1) * (F^((tau-t0)/D) if tau > t0 else 1)`` (constants from
+    :func:`envelope_constants`), written ``((tau<r)*(tau/r)+(tau>=r))`` for the rise and
+    ``((tau>t0)*F^((tau>t0)*((tau-t0)/D)+(tau<=t0))+(tau<=t0))`` for the decay (the exponent is 1,
+    not 0, where the factor is unused): each piece is exactly its branch's value (x*1, x*0 = 0 and
+    x + 0 are exact), so the deck gives the doubles of ``stage_rules.envelope``; a piece whose length
+    is 0 is left out ("1.0" for neither).
+    """
+    r, t0, d, f = envelope_constants(rise, decay, final, duration)
+    pieces = []
+    if r > 0.0:
+        pieces.append(f"(({tau}<{num(r)})*({tau}/{num(r)})+({tau}>={num(r)}))")
+    if d > 0.0:
+        after, before = f"({tau}>{num(t0)})", f"({tau}<={num(t0)})"
+        pieces.append(f"({after}*{num(f)}^({after}*(({tau}-{num(t0)})/{num(d)})+{before})+{before})")
+    return "*".join(pieces) or "1.0"
+
+
+def sinusoid_expression(amplitude: float, frequency: float, tau: str, envelope: dict | None = None) -> str:
+    """Deck formula of a sinusoid's displacement ``A e(tau) sin(2 pi f tau)`` [m] (``envelope``: the
+    keyword arguments of :func:`envelope_expression` but ``tau``; None: e = 1, ``A*sin(w*tau)``).
+
+    ``A*(e)*sin(w*tau)`` with ``w = 2 pi f`` computed once, evaluated left to right as
+    ``stage_rules.motion_offset`` evaluates it.
+    """
+    wave = f"sin({num(2.0 * math.pi * float(frequency))}*{tau})"
+    if envelope is None:
+        return f"{num(amplitude)}*{wave}"
+    return f"{num(amplitude)}*({envelope_expression(tau=tau, **envelope)})*{wave}"
 
 
 # ----------------------------------------------------------------------------- rigid walls

@@ -21,7 +21,7 @@ import pandas as pd
 from ..scenarios import Scenario
 from ..scenarios.packing import Packing
 from .base import EngineEvent, ReadError
-from .mapping import chirp_arguments
+from .mapping import chirp_arguments, envelope_arguments
 
 #: the contract's decisions (servo law, motion formula, until, stage end), shipped beside each runner
 RULES = "stage_rules.py"
@@ -37,8 +37,8 @@ def rules_source() -> str:
 
 
 def control(sc: Scenario, name: str, ctl, stage) -> dict:
-    """One wall's control in a stage as data: servo (gain resolved), motion (a chirp with the stage's
-    duration), or neither (held)."""
+    """One wall's control in a stage as data: servo (gain resolved), motion (a chirp or an envelope with
+    the stage's duration), or neither (held)."""
     k = [w.name for w in sc.walls].index(name)
     if ctl.servo is not None:
         s = ctl.servo
@@ -48,6 +48,8 @@ def control(sc: Scenario, name: str, ctl, stage) -> dict:
         motion = {"velocity": m.velocity, "tangential_velocity": list(m.tangential_velocity)}
         if m.amplitude > 0.0:
             motion.update(amplitude=m.amplitude, frequency=m.frequency)
+        if m.envelope is not None:
+            motion["envelope"] = envelope_arguments(m.envelope, stage.duration)
         if m.chirp is not None:
             motion["chirp"] = chirp_arguments(m.chirp, stage.duration)
         return {"wall": k, "motion": motion}

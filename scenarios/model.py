@@ -52,6 +52,7 @@ FEATURES = {
     "stage.until": "a stage that ends early when the packing is at rest / at the target stress",
     "stage.drag": "a stage with its own global viscous drag F = -gamma u (instead of the scene's)",
     "wall.chirp": "a wall displaced along its normal by a linear chirp (constant velocity or displacement amplitude)",
+    "wall.envelope": "a wall's sinusoid shaped by an amplitude envelope (linear rise, geometric decay)",
     "probe.layers": "mean positions of groups of particles (chosen at step 0) along an axis, sampled in the engine",
 }
 
@@ -341,19 +342,48 @@ class Chirp(Frozen):
         return self.velocity_amplitude / (2.0 * math.pi * self.start)
 
 
+class Envelope(Frozen):
+    """An amplitude envelope ``e(t)`` on a wall's sinusoid over the stage time t in [0, T], T the
+    stage's duration: the displacement is ``velocity t + amplitude e(t) sin(2 pi frequency t)`` with
+
+    ``e(t) = min(t / rise, 1) * (final ** ((t - (T - decay)) / decay) if t > T - decay else 1)``
+
+    a linear rise from 0 to 1 over the first ``rise`` seconds (rise = 0: no rise), and over the
+    last ``decay`` seconds a geometric fall to ``final`` at the stage's end (decay = 0: none). A
+    stepped sine's ramped onset is a rise; a conditioning stage's ramp-down is a decay. The formula:
+    ``adapters/mapping.py`` (:func:`envelope_expression`, decks) and ``stage_rules.envelope`` (Python
+    runners).
+    """
+
+    rise: Annotated[Time, Field(ge=0.0)] = 0.0
+    decay: Annotated[Time, Field(ge=0.0)] = 0.0
+    final: Annotated[Real, Field(gt=0.0, le=1.0)] | None = None
+
+    @model_validator(mode="after")
+    def _final_with_decay(self) -> "Envelope":
+        if self.decay > 0.0 and self.final is None:
+            raise ValueError(f"envelope.decay = {self.decay!r} s needs final (the factor reached at the stage's "
+                             "end, 0 < final <= 1)")
+        if self.decay == 0.0 and self.final is not None:
+            raise ValueError(f"envelope.final = {self.final!r} without a decay: give decay > 0 [s] (the time "
+                             "over which the amplitude falls to final), or leave final out")
+        return self
+
+
 class Motion(Growing):
     """Prescribed wall motion from the start of the stage: along the normal (positive: into the
-    particles) ``velocity * t + amplitude * sin(2 pi frequency t)`` or ``velocity * t`` plus a
-    :class:`Chirp`, and in the plane of the wall at ``tangential_velocity`` (a vector with no
-    component along the normal)."""
+    particles) ``velocity * t + amplitude * sin(2 pi frequency t)`` (the sinusoid optionally shaped by
+    an :class:`Envelope`) or ``velocity * t`` plus a :class:`Chirp`, and in the plane of the wall at
+    ``tangential_velocity`` (a vector with no component along the normal)."""
 
-    _absent_when_none: ClassVar[tuple[str, ...]] = ("chirp",)
+    _absent_when_none: ClassVar[tuple[str, ...]] = ("chirp", "envelope")
 
     velocity: Velocity = 0.0
     amplitude: Annotated[Length, Field(ge=0.0)] = 0.0
     frequency: Annotated[Frequency, Field(gt=0.0)] | None = None
     tangential_velocity: tuple[Velocity, Velocity, Velocity] = (0.0, 0.0, 0.0)
     chirp: Chirp | None = None
+    envelope: Envelope | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> "Motion":
@@ -361,6 +391,12 @@ class Motion(Growing):
             raise ValueError("motion: amplitude and frequency go together (a sinusoid needs both)")
         if self.chirp is not None and self.amplitude > 0.0:
             raise ValueError("motion: a chirp replaces the sinusoid; give either chirp or amplitude and frequency")
+        if self.envelope is not None and self.chirp is not None:
+            raise ValueError("motion.envelope with motion.chirp: an envelope shapes a sinusoid only (amplitude and "
+                             "frequency), not a chirp")
+        if self.envelope is not None and not self.amplitude > 0.0:
+            raise ValueError(f"motion.envelope with amplitude = {self.amplitude!r} m and frequency = "
+                             f"{self.frequency!r}: an envelope shapes a sinusoid, give amplitude > 0 and frequency")
         return self
 
     @property
@@ -407,15 +443,16 @@ class Until(Frozen):
         return self
 
 
-STAGE_KINDS = ("settle", "compress", "relax", "strain", "shear", "drive")
+STAGE_KINDS = ("settle", "compress", "relax", "strain", "shear", "drive", "condition")
 
 
 class Stage(Growing):
     """One step of a protocol. Walls not named in ``walls`` stay where they are.
 
     ``kind`` says what the stage is for and is checked against its wall controls: compress needs a
-    servo, strain a normal motion, shear a tangential motion, drive an oscillation; relax and settle
-    take anything. The stage lasts ``duration`` unless ``until`` ends it earlier; its end state is
+    servo, strain a normal motion, shear a tangential motion, drive an oscillation, condition a
+    sinusoid whose envelope decays (a ramp-down, :class:`Envelope` ``decay > 0``); relax and settle
+    take anything. A wall's envelope must fit the stage: ``rise + decay <= duration``. The stage lasts ``duration`` unless ``until`` ends it earlier; its end state is
     written as a neutral packing file. ``record_every``: wall forces and positions are recorded
     every so many steps (default: 100 records over the stage). ``drag``: the global viscous drag
     F = -gamma u on every particle during this stage, instead of the scene's ``[drag]`` (absent: the
@@ -447,9 +484,18 @@ class Stage(Growing):
             "strain": (any(c.motion and c.motion.velocity != 0.0 for c in ctl), "a wall moving along its normal"),
             "shear": (any(c.motion and any(c.motion.tangential_velocity) for c in ctl), "a wall moving in its plane"),
             "drive": (any(c.motion and c.motion.oscillates for c in ctl), "an oscillating wall (sinusoid or chirp)"),
+            "condition": (any(c.motion and c.motion.envelope and c.motion.envelope.decay > 0.0 for c in ctl),
+                          "an oscillating wall with an envelope that decays (motion.envelope.decay > 0)"),
         }.get(self.kind, (True, ""))
         if not need[0]:
             raise ValueError(f"stage {self.name!r} of kind {self.kind!r} needs {need[1]}")
+        for name, c in self.walls.items():
+            env = c.motion.envelope if c.motion is not None else None
+            # the rise must end before the decay starts: e(t) is defined piecewise on that order
+            if env is not None and env.rise + env.decay > self.duration * (1.0 + 1e-12):
+                raise ValueError(f"stage {self.name!r}: walls.{name}.motion.envelope rise = {env.rise!r} s + decay = "
+                                 f"{env.decay!r} s exceeds the stage's duration = {self.duration!r} s; allowed: "
+                                 "rise + decay <= duration")
         return self
 
 
@@ -679,6 +725,7 @@ class Scenario(Frozen):
                     m = c.motion
                     f.update(k for k, on in (("wall.motion", m.velocity != 0.0), ("wall.oscillation", m.amplitude > 0.0),
                                              ("wall.chirp", m.chirp is not None),
+                                             ("wall.envelope", m.envelope is not None),
                                              ("wall.shear", any(m.tangential_velocity))) if on)
         return frozenset(f)
 

@@ -98,11 +98,37 @@ def chirp_offset(chirp, t):
     return c / (f0 + k * t) * wave if chirp.get("velocity_amplitude") is not None else c * wave
 
 
+def envelope_constants(env):
+    """(r, t0, D, F) of e(t) = min(t / r, 1) * (F ** ((t - t0) / D) if t > t0 else 1): t0 = max(T - D, 0),
+    F = 1.0 without a decay; computed as demxval's adapters/mapping.py envelope_constants computes them."""
+    t0 = max(float(env["duration"]) - float(env["decay"]), 0.0)
+    final = env.get("final")
+    return float(env["rise"]), t0, float(env["decay"]), 1.0 if final is None else float(final)
+
+
+def envelope(env, t):
+    """The amplitude envelope e(t) at stage time t: a linear rise over r, a geometric decay to F over the
+    last D of the stage; the same doubles as the decks' formula (mapping.envelope_expression)."""
+    r, t0, d, f = envelope_constants(env)
+    e = None
+    if r > 0.0:
+        e = t / r if t < r else 1.0
+    if d > 0.0:
+        fall = f ** ((t - t0) / d) if t > t0 else 1.0
+        e = fall if e is None else e * fall
+    return 1.0 if e is None else e
+
+
 def motion_offset(motion, t):
-    """Prescribed displacement along the normal at stage time t: v t + A sin(2 pi f t), or v t + a chirp."""
+    """Prescribed displacement along the normal at stage time t: v t + A e(t) sin(2 pi f t) (e = 1 without
+    an envelope), or v t + a chirp."""
     d = motion["velocity"] * t
     if motion.get("amplitude"):
-        d += motion["amplitude"] * math.sin(2.0 * math.pi * motion["frequency"] * t)
+        wave = math.sin(2.0 * math.pi * motion["frequency"] * t)
+        if motion.get("envelope"):
+            d += motion["amplitude"] * envelope(motion["envelope"], t) * wave
+        else:
+            d += motion["amplitude"] * wave
     if motion.get("chirp"):
         d += chirp_offset(motion["chirp"], t)
     return d

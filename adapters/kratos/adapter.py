@@ -79,6 +79,7 @@ CAPABILITIES = {
     "wall.motion": Support("unsupported", f"{NOT_YET}: the driver would move the wall's face nodes every step"),
     "wall.oscillation": Support("unsupported", f"{NOT_YET}: as wall.motion"),
     "wall.chirp": Support("unsupported", f"{NOT_YET}: as wall.motion"),
+    "wall.envelope": Support("unsupported", f"{NOT_YET}: as wall.motion"),
     "wall.shear": Support("unsupported", f"{NOT_YET}: as wall.motion, with the face's velocity in the contact"),
     "stage.until": Support("unsupported", f"{NOT_YET} (stages)"),
     "stage.drag": Support("unsupported", f"{NOT_YET} (stages, drag)"),

@@ -14,7 +14,7 @@ import pandas as pd
 from ...scenarios import Scenario, physics
 from ...scenarios.model import Material, Wall
 from .. import lammps_family as lf
-from ..mapping import chirp_arguments
+from ..mapping import chirp_arguments, envelope_arguments
 from . import mapping
 from ..mpi import SESSION_BASE, mpi_env
 from ..base import EXACT, Adapter, AdapterError, EngineCost, Job, Limit, ReadError, Support, UnsupportedFeatures
@@ -97,6 +97,9 @@ class LammpsAdapter(Adapter):
         "wall.chirp": Support("exact", "region plane moved by d = the chirp formula of the step "
                                        "(mapping.chirp_expression); contacts see LAMMPS' backward-difference "
                                        "wall velocity, as for wall.oscillation"),
+        "wall.envelope": Support("exact", "region plane moved by d = A e(t) sin(2 pi f t) of the step "
+                                          "(mapping.envelope_expression); contacts see LAMMPS' backward-difference "
+                                          "wall velocity, as for wall.oscillation"),
         "probe.layers": Support("exact", "chunks from an atomfile of each particle's cell (adapters/layers.py), "
                                          "assigned once; compute reduce/chunk sums the coordinate per cell in one "
                                          "pass; a one-atom dump of the sums at 17 digits every `every` steps; " +
@@ -483,7 +486,9 @@ def _displacement(sc: Scenario, k: int, j: int, a: int, current: bool) -> str:
         mo = ctl.motion
         if a == w.axis and (mo.velocity or mo.oscillates):
             chirp = None if mo.chirp is None else chirp_arguments(mo.chirp, stage.duration)
-            return f"{base}+" + mapping.lammps_motion_expression(mo.velocity, mo.amplitude, mo.frequency, tau, chirp)
+            env = None if mo.envelope is None else envelope_arguments(mo.envelope, stage.duration)
+            return f"{base}+" + mapping.lammps_motion_expression(mo.velocity, mo.amplitude, mo.frequency, tau, chirp,
+                                                                 env)
         if a != w.axis and mo.tangential_velocity[a]:
             return f"{base}+{num(mo.tangential_velocity[a])}*{tau}"
     return base

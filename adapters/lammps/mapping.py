@@ -12,7 +12,7 @@ import math
 
 from ...scenarios import physics
 from ..text import num
-from ..mapping import chirp_expression
+from ..mapping import chirp_expression, sinusoid_expression
 
 # LAMMPS 29 Sep 2021 - Update 2 (Debian's package 20220106), `pair_style granular`, read from its
 # documentation and source (src/GRANULAR/pair_granular.cpp, fix_wall_gran.cpp) and checked against
@@ -160,16 +160,17 @@ def lammps_servo_velocity_expression(stress: str, target: float, gain: float, ma
 
 
 def lammps_motion_expression(velocity: float, amplitude: float, frequency: float | None, tau: str,
-                             chirp: dict | None = None) -> str:
+                             chirp: dict | None = None, envelope: dict | None = None) -> str:
     """Normal displacement of a prescribed motion at stage time ``tau`` (a formula) [m].
 
-    ``d(tau) = velocity tau + amplitude sin(2 pi frequency tau)``, or ``velocity tau`` plus a chirp
-    (``chirp``: the keyword arguments of :func:`chirp_expression` but ``tau``); terms that are zero
-    are left out.
+    ``d(tau) = velocity tau + amplitude e(tau) sin(2 pi frequency tau)`` (``envelope``: the keyword
+    arguments of :func:`..mapping.envelope_expression` but ``tau``; None: e = 1), or ``velocity tau``
+    plus a chirp (``chirp``: the keyword arguments of :func:`chirp_expression` but ``tau``); terms
+    that are zero are left out.
     """
     terms = [f"{num(velocity)}*{tau}"] if velocity else []
     if amplitude:
-        terms.append(f"{num(amplitude)}*sin({num(2.0 * math.pi * float(frequency))}*{tau})")
+        terms.append(sinusoid_expression(amplitude, frequency, tau, envelope))
     if chirp is not None:
         terms.append(chirp_expression(tau=tau, **chirp))
     return "+".join(terms) or "0.0"

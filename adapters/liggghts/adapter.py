@@ -14,7 +14,7 @@ import pandas as pd
 
 from ...scenarios import Scenario
 from .. import lammps_family as lf
-from ..mapping import chirp_arguments, rigid_wall_stand_in
+from ..mapping import chirp_arguments, envelope_arguments, rigid_wall_stand_in
 from . import mapping
 from ..mpi import SESSION_BASE, mpi_env
 from ..base import EXACT, Adapter, AdapterError, EngineCost, Job, Limit, ReadError, Support
@@ -79,6 +79,8 @@ class LiggghtsAdapter(Adapter):
                                        "beyond fix viscous (callgrind)"),
         "wall.chirp": Support("exact", _MOVING + "per-step velocity [d(t_n+1) - d(t_n)] / dt of the chirp "
                                        "formula (mapping.chirp_expression), so the wall sits on d(t) at every step"),
+        "wall.envelope": Support("exact", _MOVING + "per-step velocity [d(t_n+1) - d(t_n)] / dt of the enveloped "
+                                          "sinusoid (mapping.envelope_expression), so the wall sits on d(t) at every step"),
         "probe.layers": Support("exact", "each particle's cell (adapters/layers.py) as its molecule ID (atom_style "
                                          "hybrid sphere molecular: the same forces, bit for bit), summed per "
                                          "molecule by compute atom/molecule in one pass; a one-atom dump of the "
@@ -582,8 +584,9 @@ def _velocity(sc: Scenario, stage, j: int) -> list[str]:
     elif ctl.motion is not None:
         m = ctl.motion
         chirp = None if m.chirp is None else chirp_arguments(m.chirp, stage.duration)
+        env = None if m.envelope is None else envelope_arguments(m.envelope, stage.duration)
         normal = mapping.liggghts_motion_velocity_expression(m.velocity, m.amplitude, m.frequency, sc.dt, "v_dx_s0",
-                                                             chirp)
+                                                             chirp, env)
         out = [num(v) for v in m.tangential_velocity]
     out[w.axis] = normal if w.sign > 0 or normal == "0.0" else f"(-{normal})"
     return out

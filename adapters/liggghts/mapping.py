@@ -12,7 +12,7 @@ import math
 
 from ...scenarios import physics
 from ..text import num
-from ..mapping import chirp_expression
+from ..mapping import chirp_expression, sinusoid_expression
 
 # LIGGGHTS' `pair_style gran model hertz tangential history` is the reference model of the study
 # (seed NOTES.md): its inputs are our parameters, so every mapping here is the identity, and each
@@ -89,20 +89,27 @@ def liggghts_servo_velocity_expression(stress: str, target: float, gain: float, 
 
 
 def liggghts_motion_velocity_expression(velocity: float, amplitude: float, frequency: float | None,
-                                        dt: float, start: str, chirp: dict | None = None) -> str:
+                                        dt: float, start: str, chirp: dict | None = None,
+                                        envelope: dict | None = None) -> str:
     """Normal wall velocity that makes a `linear/variable` mesh follow ``d(t)`` step by step.
 
     ``d(t) = velocity t + amplitude sin(2 pi frequency t)`` from the stage start, or ``velocity t``
-    plus a chirp (``chirp``: the keyword arguments of :func:`chirp_expression` but ``tau``). The mesh
-    moves by ``v dt`` in step n + 1 (where `step` reads n + 1), so ``v = [d(m dt) - d((m - 1) dt)] / dt``
-    with ``m = step - start``: ``velocity + amplitude (sin(w m) - sin(w (m - 1))) / dt``,
-    ``w = 2 pi frequency dt`` (a chirp: ``(chirp(m dt) - chirp((m - 1) dt)) / dt``), and the wall sits
-    on ``d`` at every step (up to round-off). ``start`` is the formula of the stage's first step.
+    plus a chirp (``chirp``: the keyword arguments of :func:`chirp_expression` but ``tau``), or the
+    sinusoid times an envelope (``envelope``: the keyword arguments of
+    :func:`..mapping.envelope_expression` but ``tau``). The mesh moves by ``v dt`` in step n + 1 (where
+    `step` reads n + 1), so ``v = [d(m dt) - d((m - 1) dt)] / dt`` with ``m = step - start``:
+    ``velocity + amplitude (sin(w m) - sin(w (m - 1))) / dt``, ``w = 2 pi frequency dt`` (a chirp or an
+    envelope: the difference of the two displacements over dt), and the wall sits on ``d`` at every
+    step (up to round-off). ``start`` is the formula of the stage's first step.
     """
     v = num(velocity)
     m = f"(step-{start})"
-    if chirp is not None:
-        now, before = (chirp_expression(tau=f"({n}*{num(dt)})", **chirp) for n in (m, f"({m}-1)"))
+    if chirp is not None or envelope is not None:
+        def wave(tau):
+            if chirp is not None:
+                return chirp_expression(tau=tau, **chirp)
+            return sinusoid_expression(amplitude, frequency, tau, envelope)
+        now, before = (wave(f"({n}*{num(dt)})") for n in (m, f"({m}-1)"))
         return f"({v}+({now}-{before})/{num(dt)})"
     if not amplitude:
         return v

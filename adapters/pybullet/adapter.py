@@ -158,6 +158,9 @@ class PybulletAdapter(Adapter):
         "wall.chirp": Support("exact", "the chirp formula (stage_rules.motion_offset) from the stage start, set as the "
                                        "plane's position every step (contacts see no wall velocity, as for "
                                        "wall.motion)"),
+        "wall.envelope": Support("exact", "the enveloped sinusoid (stage_rules.motion_offset) from the stage start, set "
+                                          "as the plane's position every step (contacts see no wall velocity, as "
+                                          "for wall.motion)"),
         "probe.layers": Support("exact", "the runner sums each cell's centre coordinates (adapters/layers.py ids) "
                                          "from the positions it reads anyway, at the sample steps only, 17 digits; " +
                                          "per step at 900 beads sampled every 20 steps: +0.004 % for 2 layers, +0.015 % for 54 slabs (of the loop's CPU time; bench/bench_layers.py)"),
@@ -387,9 +390,20 @@ def _wall_speed(stage) -> float:
         if c.motion is not None:
             m = c.motion
             chirp = 0.0 if m.chirp is None else m.chirp.velocity_amplitude or 2.0 * math.pi * m.chirp.stop * m.chirp.amplitude
-            speeds.append(math.hypot(abs(m.velocity) + 2.0 * math.pi * m.amplitude * (m.frequency or 0.0) + chirp,
-                                     *m.tangential_velocity))
+            speeds.append(math.hypot(abs(m.velocity) + 2.0 * math.pi * m.amplitude * (m.frequency or 0.0) + chirp
+                                     + _envelope_speed(m), *m.tangential_velocity))
     return max(speeds)
+
+
+def _envelope_speed(m) -> float:
+    """Bound on the speed an envelope adds to a sinusoid, ``A |e'|``: ``A / rise`` during the rise,
+    ``A |ln final| / decay`` during the decay (e <= 1); 0 without an envelope."""
+    env = m.envelope
+    if env is None:
+        return 0.0
+    rise = m.amplitude / env.rise if env.rise > 0.0 else 0.0
+    decay = m.amplitude * abs(math.log(env.final)) / env.decay if env.decay > 0.0 else 0.0
+    return rise + decay
 
 
 def breaking_threshold(sc: Scenario) -> dict:
