@@ -1,5 +1,7 @@
 """How a packing is probed for its resonances: a stepped-sine sweep or a broadband chirp, as data.
 
+A :class:`Conditioning` prepares a packing before it is probed (a sine, a ramp-down, a rest).
+
 These descriptions are validated on their own (a frequency step <= 0, a stop below the start...)
 and against the scene they probe (:func:`check_probe`: a driven wall and a servo wall, the
 samples a period can hold at the scene's timestep, an amplitude below the gap it would close)
@@ -105,6 +107,100 @@ class Broadband(Frozen):
         if self.velocity_amplitude is not None:
             return self.velocity_amplitude / (2.0 * math.pi * self.start)
         return self.amplitude if self.amplitude is not None else self.drive_strain * height
+
+
+class Conditioning(Frozen):
+    """The paper's preparation of a packing before it is probed, affordable: a sine of the driven wall at
+    ``frequency`` [Hz] and drive strain ``strain`` (displacement amplitude / sample height) for ``cycles``
+    periods N, then a geometric ramp-down of the amplitude over ``ramp_cycles`` periods M to
+    ``final_strain``, then ``rest`` [s] at rest; the servo holds the stress throughout (:meth:`stages`).
+
+    The paper vibrated its packings at 10 kHz and 5e-5 for 0.8 s (8000 cycles) and let them relax for
+    7.8 s; the defaults ``cycles = 20``, ``ramp_cycles = 20`` and ``rest = 1e-3`` s are placeholders, to be
+    replaced by measured ones (the linearity threshold and the peak against the number of cycles).
+    ``final_strain`` must be below the probe's drive strain: the caller checks it with
+    :meth:`check_below`.
+    """
+
+    frequency: Annotated[Frequency, Field(gt=0.0)] = 10e3
+    strain: Annotated[float, Field(gt=0.0, lt=0.5)] = 5e-5
+    cycles: Annotated[int, Field(ge=0, le=1_000_000)] = 20
+    ramp_cycles: Annotated[int, Field(ge=1, le=1_000_000)] = 20
+    final_strain: Annotated[float, Field(gt=0.0)]
+    rest: Annotated[Time, Field(gt=0.0)] = 1e-3
+
+    @model_validator(mode="after")
+    def _ramps_down(self) -> "Conditioning":
+        if not self.final_strain < self.strain:
+            raise ValueError(f"final_strain = {self.final_strain!r} is not below strain = {self.strain!r}: the "
+                             "ramp-down ends below the conditioning strain (0 < final_strain < strain)")
+        return self
+
+    @property
+    def duration(self) -> float:
+        """The condition stage's duration (N + M) / f [s]: the sine, then the ramp-down."""
+        return (self.cycles + self.ramp_cycles) / self.frequency
+
+    def check_below(self, drive_strain: float, what: str = "the probe's drive strain") -> None:
+        """Raise ``ValueError`` unless the ramp-down ends below ``drive_strain`` (the probe's, A / l_y)."""
+        if not self.final_strain < drive_strain:
+            raise ValueError(f"conditioning final_strain = {self.final_strain!r} is not below {what} = "
+                             f"{drive_strain!r}: the ramp-down must end below the drive that probes the packing")
+
+    def stages(self, height: float, servo: dict, drive_wall: str, servo_wall: str, dt: float,
+               record_every: int | None = None, name: str = "condition") -> list[dict]:
+        """The scenario-format stages of the conditioning: a ``condition`` stage and a ``relax`` stage.
+
+        Parameters
+        ----------
+        height : float
+            The sample's height l_y [m] (:func:`sample_height`): the amplitude is ``strain * height``.
+        servo : dict
+            The servo table (``{"stress": ..., "max_velocity": ..., "gain": ...}``) of ``servo_wall``, on in
+            both stages.
+        drive_wall, servo_wall : str
+            The wall that is shaken and the one that holds the stress.
+        dt : float
+            The scene's timestep [s]: a period must hold at least :data:`MIN_STEPS_PER_PERIOD` steps.
+        record_every : int, optional
+            Wall records every so many steps in both stages (None: the stage's default).
+        name : str
+            The condition stage's name; the rest is ``name + "-rest"`` (several conditionings in one
+            protocol need their own names).
+
+        Returns
+        -------
+        list of dict
+            The condition stage (duration (N + M) / f, envelope decay M / f to ``final_strain / strain``),
+            then ``rest`` seconds of relax with the servo.
+
+        Raises
+        ------
+        ValueError
+            A height or dt that is not > 0, a period of fewer than MIN_STEPS_PER_PERIOD steps, or the same
+            wall driven and servoed.
+        """
+        if not (height > 0.0 and dt > 0.0):
+            raise ValueError(f"height = {height!r} m and dt = {dt!r} s must both be > 0")
+        if drive_wall == servo_wall:
+            raise ValueError(f"drive_wall = servo_wall = {drive_wall!r}: the shaken wall and the servo wall differ")
+        steps = 1.0 / (self.frequency * dt)
+        if steps < MIN_STEPS_PER_PERIOD:
+            raise ValueError(f"conditioning frequency = {self.frequency:g} Hz: a period holds only {steps:.1f} "
+                             f"timesteps of dt = {dt:.3g} s; at least {MIN_STEPS_PER_PERIOD}")
+        motion = {"amplitude": self.strain * height, "frequency": self.frequency,
+                  "envelope": {"decay": self.ramp_cycles / self.frequency, "final": self.final_strain / self.strain}}
+        held = {servo_wall: {"servo": dict(servo)}}
+        shake = {"name": name, "kind": "condition", "duration": self.duration,
+                 "walls": {drive_wall: {"motion": motion}, **held}}
+        rest = {"name": f"{name}-rest", "kind": "relax", "duration": self.rest, "walls": dict(held)}
+        if record_every is not None:
+            shake["record_every"] = rest["record_every"] = record_every
+        return [shake, rest]
+
+
+#: fewest timesteps per period of a conditioning sine (the sine is sampled, not resolved, below ~20)
+MIN_STEPS_PER_PERIOD = 20
 
 
 def sample_height(sc: Scenario, axis: int = 1) -> float:
