@@ -141,6 +141,12 @@ class Conditioning(Frozen):
         """The condition stage's duration (N + M) / f [s]: the sine, then the ramp-down."""
         return (self.cycles + self.ramp_cycles) / self.frequency
 
+    def describe(self) -> str:
+        """One line for a scene's assumptions: the sine, the ramp-down and the rest."""
+        return (f"{self.cycles} cycles at {self.frequency:g} Hz and drive strain {self.strain:g}, ramped down "
+                f"geometrically over {self.ramp_cycles} cycles to {self.final_strain:g}, then {self.rest:g} s at rest, "
+                "the servo on throughout")
+
     def check_below(self, drive_strain: float, what: str = "the probe's drive strain") -> None:
         """Raise ``ValueError`` unless the ramp-down ends below ``drive_strain`` (the probe's, A / l_y)."""
         if not self.final_strain < drive_strain:

@@ -26,7 +26,7 @@ from demxval.adapters.lammps.mapping import lammps_motion_expression
 from demxval.adapters.liggghts.mapping import liggghts_motion_velocity_expression
 from demxval.scenarios import ScenarioError, load_scenario, scenario_from_dict
 from demxval.scenarios.model import Stage
-from demxval.scenarios.probing import Conditioning
+from demxval.scenarios.probing import Conditioning, sample_height
 
 ENGINES = [pytest.param(e, marks=getattr(pytest.mark, e)) for e in ("liggghts", "lammps", "yade", "pybullet")]
 EPS = np.finfo(float).eps
@@ -241,6 +241,8 @@ def test_conditioning_stages_are_a_condition_and_a_rest_with_the_servo_throughou
     # (the exponent's ulp times |ln F| ~ 3.9, as above: 1e-14 bounds it)
     assert RULES.envelope(env, shake.duration) * motion.amplitude == pytest.approx(1e-6 * 5e-3, rel=1e-14)
     assert Conditioning(final_strain=1e-6).duration == 40 / 10e3  # the placeholders: N = M = 20 at 10 kHz
+    assert cond.describe() == ("3 cycles at 50000 Hz and drive strain 5e-05, ramped down geometrically over 2 "
+                               "cycles to 1e-06, then 2e-05 s at rest, the servo on throughout")
 
 
 @pytest.mark.parametrize("kw, call, words", [
@@ -311,3 +313,20 @@ def test_the_conditioned_wall_sits_on_its_envelope(engine, tmp_path):
     held = top[top["stage"] == "held"]["position"].to_numpy()
     assert np.all(held == rows["position"].iloc[-1])
     print(f"\n{engine}: |record - formula| <= {gap.max():.3g} m (tolerance {tol:.3g} m, amplitude {AMPLITUDE:g} m)")
+
+
+def test_the_resonance_protocol_conditions_each_probe_with_these_stages(tmp_path):
+    """The study's hook (ProbeProtocol.condition) puts the conditioning between the settle and the drive."""
+    from packing_helpers import lattice
+
+    from demxval.scenarios.packing import write_packing
+    from demxval.studies.resonance import CHIRP, ProbeProtocol, broadband_scene
+
+    sc, pk, _ = lattice(n=(4, 24, 4))
+    path = write_packing(tmp_path / "lattice.json", pk)
+    bb = broadband_scene(sc, path, CHIRP, "bb-test", ProbeProtocol(condition=Conditioning(final_strain=1e-8)))
+    assert [(s.name, s.kind) for s in bb.stages] == [
+        ("equilibrate", "relax"), ("settle", "relax"), ("condition", "condition"), ("condition-rest", "relax"),
+        ("chirp", "drive"), ("ringdown", "relax")]
+    assert all(s.walls["bottom"].servo is not None for s in bb.stages) and "wall.envelope" in bb.features()
+    assert bb.stages[2].walls["top"].motion.amplitude == pytest.approx(5e-5 * sample_height(bb), rel=1e-15)
