@@ -128,9 +128,15 @@ class Conditioning(Frozen):
     ramp_cycles: Annotated[int, Field(ge=1, le=1_000_000)] = 20
     final_strain: Annotated[float, Field(gt=0.0)]
     rest: Annotated[Time, Field(gt=0.0)] = 1e-3
+    #: the first of the N cycles ramp the amplitude up linearly: a sine started at full amplitude is a
+    #: velocity step of 2 pi f A (0.035 m/s at 10 kHz, 5e-5, 11 mm), a stress wave of ~15 kPa
+    rise_cycles: Annotated[int, Field(ge=0, le=1_000_000)] = 2
 
     @model_validator(mode="after")
     def _ramps_down(self) -> "Conditioning":
+        if self.rise_cycles > self.cycles:
+            raise ValueError(f"rise_cycles = {self.rise_cycles} is more than cycles = {self.cycles}: the rise is "
+                             "part of the sine at full strain (0 <= rise_cycles <= cycles)")
         if not self.final_strain < self.strain:
             raise ValueError(f"final_strain = {self.final_strain!r} is not below strain = {self.strain!r}: the "
                              "ramp-down ends below the conditioning strain (0 < final_strain < strain)")
@@ -143,7 +149,8 @@ class Conditioning(Frozen):
 
     def describe(self) -> str:
         """One line for a scene's assumptions: the sine, the ramp-down and the rest."""
-        return (f"{self.cycles} cycles at {self.frequency:g} Hz and drive strain {self.strain:g}, ramped down "
+        return (f"{self.cycles} cycles at {self.frequency:g} Hz and drive strain {self.strain:g} (the first "
+                f"{self.rise_cycles} ramped up), ramped down "
                 f"geometrically over {self.ramp_cycles} cycles to {self.final_strain:g}, then {self.rest:g} s at rest, "
                 "the servo on throughout")
 
@@ -195,7 +202,8 @@ class Conditioning(Frozen):
             raise ValueError(f"conditioning frequency = {self.frequency:g} Hz: a period holds only {steps:.1f} "
                              f"timesteps of dt = {dt:.3g} s; at least {MIN_STEPS_PER_PERIOD}")
         motion = {"amplitude": self.strain * height, "frequency": self.frequency,
-                  "envelope": {"decay": self.ramp_cycles / self.frequency, "final": self.final_strain / self.strain}}
+                  "envelope": {"decay": self.ramp_cycles / self.frequency, "final": self.final_strain / self.strain,
+                               **({"rise": self.rise_cycles / self.frequency} if self.rise_cycles else {})}}
         held = {servo_wall: {"servo": dict(servo)}}
         shake = {"name": name, "kind": "condition", "duration": self.duration,
                  "walls": {drive_wall: {"motion": motion}, **held}}

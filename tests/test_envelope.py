@@ -234,14 +234,18 @@ def test_conditioning_stages_are_a_condition_and_a_rest_with_the_servo_throughou
     assert (shake.kind, rest.kind, shake.name, rest.name) == ("condition", "relax", "condition", "condition-rest")
     assert shake.duration == 5 / 5e4 and rest.duration == 2e-5 and shake.record_every == rest.record_every == 10
     assert motion.amplitude == 5e-5 * 5e-3 and motion.frequency == 5e4
-    assert (motion.envelope.rise, motion.envelope.decay, motion.envelope.final) == (0.0, 2 / 5e4, 1e-6 / 5e-5)
+    assert (motion.envelope.rise, motion.envelope.decay, motion.envelope.final) == (2 / 5e4, 2 / 5e4, 1e-6 / 5e-5)
+    plain = Conditioning(final_strain=1e-6, cycles=3, ramp_cycles=2, rest=2e-5, frequency=5e4, rise_cycles=0)
+    assert "rise" not in plain.stages(5e-3, servo, "top", "bottom", 8e-8)[0]["walls"]["top"]["motion"]["envelope"]
+    with pytest.raises(ValueError, match="rise_cycles = 4 is more than cycles = 3"):
+        Conditioning(final_strain=1e-6, cycles=3, rise_cycles=4)
     assert shake.walls["bottom"].servo.stress == rest.walls["bottom"].servo.stress == 1e4
     # the amplitude at the stage's end is the final strain's
     env = mapping.envelope_arguments(motion.envelope, shake.duration)
     # (the exponent's ulp times |ln F| ~ 3.9, as above: 1e-14 bounds it)
     assert RULES.envelope(env, shake.duration) * motion.amplitude == pytest.approx(1e-6 * 5e-3, rel=1e-14)
     assert Conditioning(final_strain=1e-6).duration == 40 / 10e3  # the placeholders: N = M = 20 at 10 kHz
-    assert cond.describe() == ("3 cycles at 50000 Hz and drive strain 5e-05, ramped down geometrically over 2 "
+    assert cond.describe() == ("3 cycles at 50000 Hz and drive strain 5e-05 (the first 2 ramped up), ramped down geometrically over 2 "
                                "cycles to 1e-06, then 2e-05 s at rest, the servo on throughout")
 
 

@@ -169,9 +169,7 @@ def check_conditioning(condition, prep: Scenario, packing: Path, stress: float, 
         raise ValueError(f"conditioning strain = {condition.strain:g}: not below the packing's static strain "
                          f"{static:.3g} at {stress:g} Pa (the overlaps' affine strain), so the wall would open a "
                          f"gap; allowed: below {static:.3g}")
-    if not condition.final_strain < drive_strain:
-        raise ValueError(f"conditioning final_strain = {condition.final_strain:g}: the ramp-down must end below the "
-                         f"probe's smallest drive strain {drive_strain:.3g}; allowed: below {drive_strain:.3g}")
+    condition.check_below(drive_strain, "the probe's smallest drive strain")
 
 
 def pair_probe(every: int, protocol: ProbeProtocol = ProbeProtocol()) -> dict:
