@@ -162,7 +162,7 @@ def _ringup_note(r) -> str:
         return ""
     return (f"<p>Ring-up stepped sine (issue 20 item 4): {r.points} points over f0 (1 +- {r.band:g} / Q), each its own "
             f"run from the relaxed packing at {r.factor:g} x the chirp's displacement amplitude there; {r.rise} periods "
-            f"of onset (not yet ramped: Motion.envelope is not on main), then {r.discard:g} ring-up times Q / (pi f) "
+            f"of linearly ramped onset (Motion.envelope), then {r.discard:g} ring-up times Q / (pi f) "
             f"discarded and max({r.min_analysed}, {r.analysed:g} Q / pi) periods analysed (Q: the larger of the packer's "
             f"broadband fit and the normal-mode prediction); f0 from the complex single-mode fit through the points "
             f"(A / (f0^2 - f^2 + i f f0 / Q) + a {r.background} background). Targets: {BROADBAND_STEPPED.rel:.1%} against broadband, "

@@ -84,6 +84,7 @@ def test_ringup_scenes_drive_one_point_each_for_the_whole_window(tmp_path):
         assert [st.name for st in s.stages] == ["equilibrate", "settle", "drive"]
         assert drive.walls["top"].motion.frequency == pytest.approx(f) and drive.walls["top"].motion.amplitude == 1e-10
         assert drive.duration == pytest.approx((r.rise + discard + analysed) / f)
+        assert drive.walls["top"].motion.envelope.rise == pytest.approx(r.rise / f)  # the ramped onset
         assert s.probes[0].every * s.dt <= 1 / (f * r.samples_per_period)
     with pytest.raises(ValueError, match="would close"):
         ringup_scenes(sc, path, f0, q, 1.0, "ru", r)

@@ -239,8 +239,8 @@ def sine_stage(name: str, frequency: float, amplitude: float, periods: int, dt: 
     ``rise`` [s]: the onset ramped over that time (0: a sudden start, the former scenes exactly)."""
     duration = periods / frequency
     motion = {"amplitude": amplitude, "frequency": frequency}
-    # RISE (issue 20 item 4): the ramped onset goes here once Motion.envelope is on main (branch envelope):
-    # if rise > 0: motion["envelope"] = {"rise": rise}
+    if rise > 0.0:  # a linear rise of the amplitude (Motion.envelope); absent otherwise, so older scenes hash as before
+        motion["envelope"] = {"rise": rise}
     return {"name": name, "kind": "drive", "duration": duration, "record_every": _record_every(dt, duration, records),
             "walls": {DRIVE_WALL: {"motion": motion}, SERVO_WALL: {"servo": servo}}}
 
