@@ -28,6 +28,8 @@ from demxval.studies import Study
 from demxval.studies.resonance import CHIRP, SMOKE_PROTOCOL, ProbeProtocol, ResonancePlan, RingUp, run_resonance
 
 MODE = "3 lambda/4"
+#: the name the study registry imports this script's study by (run as a script, it is __main__)
+MODULE = "stepped_vs_broadband"
 
 
 def plan_for(size: str, tag: str, factor: float | None, ringdown: float | None = None, points: int = 5) -> ResonancePlan:
@@ -58,7 +60,7 @@ def bb_fit(probed, engine: str, role: str, band: tuple[float, float]):
 
 
 def run(args) -> None:
-    here = sys.modules[__name__]
+    here = sys.modules[MODULE]
     store = Path(args.store)
     results = {}
     for factor in [float(x) for x in args.factors.split(",")] + ([None] if args.ringdown else []):
@@ -71,7 +73,7 @@ def run(args) -> None:
             return Path(out) / "none.html"
 
         setattr(here, "STUDY", Study(key, lambda e, r, s, plan=plan: run_resonance(e, r, s, plan), write))
-        studies.REGISTRY[key] = f"{__name__}:STUDY"
+        studies.REGISTRY[key] = f"{MODULE}:STUDY"
         studies.run_study(key, store / "report", store, engines=args.engines.split(","), workers=1, yes=True,
                           quiet=True)
     print(table(results, args.engines.split(",")))
@@ -141,6 +143,5 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    sys.modules.setdefault("stepped_vs_broadband", sys.modules["__main__"])
-    __name__ = "stepped_vs_broadband"  # noqa: A001 - the registry imports the study by this module name
+    sys.modules.setdefault(MODULE, sys.modules["__main__"])
     main()
