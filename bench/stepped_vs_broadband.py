@@ -119,7 +119,7 @@ def table(results: dict, engines: list[str]) -> str:
                          f"| {s.frequency_Hz:.0f} +- {s.frequency_sd_Hz:.0f} ({q:.1f}) | {s.check_frequency_Hz:.0f} +- "
                          f"{s.check_frequency_sd_Hz:.0f} | {s.window_change:+.3%} | {fb:.0f} ({qb:.1f}) [{role}] | "
                          f"{d:+.2%} | {lin.frequency_Hz:.0f} +- {lin.frequency_sd_Hz:.0f} (Q {lin.Q:.1f}): "
-                         f"{fb / lin.frequency_Hz - 1:+.2%} | {cf} | {after:.1f} (e^-x = {math.exp(-after):.1%}) |")
+                         f"{fb / lin.frequency_Hz - 1:+.2%}; 40 vs full {lin.window_change:+.3%} | {cf} | {after:.1f} (e^-x = {math.exp(-after):.1%}) |")
     if long_bb is not None:
         pk = long_bb.measured["peaks"]
         for engine in engines:
