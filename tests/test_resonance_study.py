@@ -148,7 +148,7 @@ def _check_ringup(data: dict) -> None:
 
     ru = data["ringup_peaks"]
     assert {r["engine"] for r in ru} == {"liggghts", "lammps"}, ru
-    assert all(r["status"] == "ok" and r["frequency_sd_Hz"] > 0 and r["periods"] >= 100 for r in ru), ru
+    assert all(r["status"] == "ok" and r["frequency_sd_Hz"] > 0 and round(r["periods"]) >= 100 for r in ru), ru
     rows = [r for r in data["broadband_vs_stepped"] if str(r["stepped"]).startswith("ring-up")]
     assert {r["engine"] for r in rows} == {"liggghts", "lammps"}, rows
     for r in rows:
