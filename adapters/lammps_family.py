@@ -10,7 +10,7 @@ import pandas as pd
 
 from ..scenarios import Scenario
 from ..scenarios.model import Domain, Probe
-from ..scenarios.packing import Packing
+from ..scenarios.packing import Contacts, Packing, check_contacts
 from . import layers as layer_files
 from .base import EngineEvent, ReadError
 from .results import WALL_COLUMNS, Results
@@ -444,13 +444,101 @@ def stage_state(sc: Scenario, workdir: Path, k: int, step: int, engine: str) -> 
 
 
 def stage_packing(sc: Scenario, workdir: Path, k: int, step: int, walls: list[dict], engine: str,
-                  version: str) -> Packing:
-    """The neutral packing at the end of stage k: its dumped state and ``walls`` (where they are)."""
+                  version: str, contacts: Contacts | None = None) -> Packing:
+    """The neutral packing at the end of stage k: its dumped state, ``walls`` (where they are) and
+    the stage's contact table (None: the stage asked for none)."""
     position, velocity, angular_velocity = stage_state(sc, workdir, k, step, engine)
     meta = {"scenario": sc.content_hash(), "scenario_name": sc.meta.name, "engine": engine,
             "engine_version": version, "stage": sc.stages[k].name, "step": step, "time": step * sc.dt}
     return Packing(np.array(sc.domain.lo, float), np.array(sc.domain.hi, float), tuple(sc.domain.periodic),
-                   [p.material for p in sc.particles], sc.radii(), position, velocity, angular_velocity, walls, meta)
+                   [p.material for p in sc.particles], sc.radii(), position, velocity, angular_velocity, walls, meta,
+                   contacts)
+
+
+# ----------------------------------------------------------------------------- contact tables
+# A stage with ``contacts = true`` ends with two more one-shot dumps: its pair contacts (a `dump
+# local` of a local compute made current at the run's last step) and every particle's force from
+# each wall (the walls' per-atom store_force / contacts arrays). A sphere touches a plane at one
+# point, so a particle's force from one wall is that one contact's force.
+
+def contact_pairs_file(k: int) -> str:
+    """Stage k's pair contacts (`write_dump ... local`): per contact the two atom ids, |Fn| and |Ft| inputs."""
+    return f"contacts{k}.pairs"
+
+
+def contact_walls_file(k: int) -> str:
+    """Stage k's per-atom wall forces (`write_dump ... custom`, sorted by id)."""
+    return f"contacts{k}.walls"
+
+
+def contact_outputs(sc: Scenario) -> tuple[str, ...]:
+    """The contact files a staged deck writes (the stages that ask for a table)."""
+    return tuple(f(k) for k, st in enumerate(sc.stages) if st.contacts is not None
+                 for f in ((contact_pairs_file, contact_walls_file) if sc.walls else (contact_pairs_file,)))
+
+
+def read_local_dump(path: Path, step: int, engine: str) -> np.ndarray:
+    """The one snapshot of a ``dump local`` file at ``step``: its entries, shape (M, C) (M may be 0)."""
+    try:
+        lines = Path(path).read_text().splitlines()
+    except FileNotFoundError:
+        raise ReadError(f"{engine} wrote no {Path(path).name} in {Path(path).parent} (see stdout.log)") from None
+    try:
+        head = next(k for k, ln in enumerate(lines) if ln.startswith("ITEM: ENTRIES"))
+        got, n = int(lines[1]), int(lines[3])
+        ncol = len(lines[head].split()) - 2
+        body = lines[head + 1:]
+        values = np.array(" ".join(body).split(), dtype=float)
+        if got != step or len(body) != n or values.size != n * ncol:
+            raise ValueError(f"step {got} (expected {step}), {len(body)} of {n} entries")
+        return values.reshape(n, ncol)
+    except (ValueError, IndexError, StopIteration) as exc:
+        raise ReadError(f"{path}: not one local snapshot ({exc}); was the run cut short?") from None
+
+
+def contacts_table(sc: Scenario, ids: np.ndarray, fn: np.ndarray, ft: np.ndarray,
+                   wall_force: np.ndarray) -> Contacts:
+    """The packing's contact table from an engine's pair rows and per-atom wall forces.
+
+    ``ids`` (M, 2): the atom ids (1-based) of each pair contact, ``fn``, ``ft`` its |Fn| and |Ft|
+    [N]; ``wall_force`` (N, W, 3): the force wall k puts on each particle [N]. A particle with a
+    non-zero force from wall k has one contact with it: |Fn| = |F . n_k|, |Ft| = |F - (F . n_k) n_k|.
+    Rows come out sorted by (i, j), walls (j = -1 - k) first for each i.
+    """
+    i, j = np.sort(ids.astype(np.int64) - 1, axis=1).T
+    parts = [(i, j, fn, ft)]
+    for k, w in enumerate(sc.walls):
+        f = wall_force[:, k, :]
+        touching = np.flatnonzero(np.any(f != 0.0, axis=1))
+        normal = np.array(w.normal, float) / np.linalg.norm(w.normal)
+        f_n = f[touching] @ normal
+        f_t = f[touching] - np.outer(f_n, normal)
+        parts.append((touching, np.full(len(touching), -1 - k), np.abs(f_n), np.linalg.norm(f_t, axis=1)))
+    cols = [np.concatenate([p[c] for p in parts]) for c in range(4)]
+    order = np.lexsort((cols[1], cols[0]))
+    table = Contacts(*(c[order] for c in cols))
+    return check_contacts(Contacts(table.i.astype(np.int64), table.j.astype(np.int64), table.fn.astype(float),
+                                   table.ft.astype(float)), len(sc.particles), len(sc.walls))
+
+
+def read_wall_forces(sc: Scenario, path: Path, step: int, engine: str,
+                     columns: list[list[tuple[str, str, str]]]) -> np.ndarray:
+    """Per-atom wall forces at a stage end, (N, W, 3): wall k's force is the sum of its ``columns[k]``
+    (groups of 3 dump columns: one per fix of that wall) in the file's `write_dump custom`; a scene
+    without walls reads no file."""
+    if not columns:
+        return np.zeros((len(sc.particles), 0, 3))
+    steps, cols, data = read_dump(path, engine)
+    if steps.size != 1 or int(steps[0]) != step or data.shape[1] != len(sc.particles):
+        raise ReadError(f"{path}: expected one snapshot of {len(sc.particles)} atoms at step {step}")
+    snap = data[0]
+    if not np.array_equal(snap[:, 0].astype(np.int64), np.arange(1, len(sc.particles) + 1)):
+        raise ReadError(f"{path}: atom ids are not 1..{len(sc.particles)}")
+    try:
+        return np.stack([sum(snap[:, [cols.index(c) for c in group]] for group in groups)
+                         for groups in columns], axis=1)
+    except ValueError:
+        raise ReadError(f"{path}: columns {cols} are not the wall forces {columns}") from None
 
 
 def staged_results(sc: Scenario, workdir: Path, engine: str, ends: list[dict], walls: pd.DataFrame,

@@ -53,6 +53,8 @@ FEATURES = {
     "stage.drag": "a stage with its own global viscous drag F = -gamma u (instead of the scene's)",
     "wall.chirp": "a wall displaced along its normal by a linear chirp (constant velocity or displacement amplitude)",
     "probe.layers": "mean positions of groups of particles (chosen at step 0) along an axis, sampled in the engine",
+    "stage.contacts": "a contact table (i, j, |Fn|, |Ft| of every particle-particle and particle-wall contact) "
+                      "in the end packing of a stage that asks for it",
 }
 
 Name = Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,39}$")]
@@ -407,6 +409,13 @@ class Until(Frozen):
         return self
 
 
+def _true_or_none(v):
+    """``contacts``: true, or false / absent (None); anything else (1, "yes") is refused, not coerced."""
+    if v is None or isinstance(v, bool):
+        return v or None
+    raise ValueError(f"contacts = {v!r}: allowed true or false")
+
+
 STAGE_KINDS = ("settle", "compress", "relax", "strain", "shear", "drive")
 
 
@@ -419,10 +428,12 @@ class Stage(Growing):
     written as a neutral packing file. ``record_every``: wall forces and positions are recorded
     every so many steps (default: 100 records over the stage). ``drag``: the global viscous drag
     F = -gamma u on every particle during this stage, instead of the scene's ``[drag]`` (absent: the
-    scene's, or none).
+    scene's, or none). ``contacts = true``: the stage's end packing also holds the contact table (per
+    contact i, j, |Fn|, |Ft| at the last step; :mod:`demxval.scenarios.packing`), from engines that
+    declare ``stage.contacts`` (absent or false: no table, and the scene's JSON is as before).
     """
 
-    _absent_when_none: ClassVar[tuple[str, ...]] = ("drag",)
+    _absent_when_none: ClassVar[tuple[str, ...]] = ("drag", "contacts")
 
     name: Name
     kind: str
@@ -431,6 +442,9 @@ class Stage(Growing):
     until: Until | None = None
     record_every: Steps | None = None
     drag: Annotated[DampingCoefficient, Field(gt=0.0)] | None = None
+    #: True: write the contact table at the stage end; false is stored as None (absent), so asking for
+    #: no table leaves the scene's canonical JSON, hash and run keys as they were
+    contacts: Annotated[Literal[True] | None, BeforeValidator(_true_or_none)] = None
 
     @field_validator("kind")
     @classmethod
@@ -671,7 +685,8 @@ class Scenario(Frozen):
         if self.stages:
             f.add("stages")
         for st in self.stages:
-            f.update(k for k, on in (("stage.until", st.until is not None), ("stage.drag", st.drag is not None)) if on)
+            f.update(k for k, on in (("stage.until", st.until is not None), ("stage.drag", st.drag is not None),
+                                     ("stage.contacts", st.contacts is not None)) if on)
             for c in st.walls.values():
                 if c.servo is not None:
                     f.add("wall.servo")

@@ -9,7 +9,18 @@ same double that was written)::
      "box": {"lo": [3], "hi": [3], "periodic": [3]},
      "walls": [{"name": ..., "point": [3], "normal": [3], "stress": Pa or null}],
      "particles": {"material": [N], "radius": [N], "position": [N x 3],
-                   "velocity": [N x 3], "angular_velocity": [N x 3]}}
+                   "velocity": [N x 3], "angular_velocity": [N x 3]},
+     "contacts": {"i": [C], "j": [C], "fn": [C], "ft": [C]}}      (optional)
+
+``contacts`` (optional: only in the end packing of a stage that asks for it, ``contacts = true``,
+and only from an engine that can write it; absent from every other file, old ones included): one
+entry per contact the engine had at the stage's last step. ``i`` is a particle's 0-based index;
+``j`` the other particle's (``j > i``), or ``-1 - k`` for a contact with wall ``k`` (the index in
+``walls``, which is the scene's wall order); ``fn`` the magnitude of the normal contact force |Fn|
+[N] and ``ft`` that of the tangential force vector |Ft| [N] (both as the engine reports them: the
+elastic and damping parts together). The packing keeps no contact history: a scene loading this
+file starts without tangential springs whatever the table holds; the table is for measuring
+(``metrics.packing.near_cone_fraction``).
 
 A scenario loads one with ``[packing] file = "..."`` (relative to the scenario file), optionally
 ``velocities = "zero"``; its domain must be the packing's box.
@@ -32,6 +43,29 @@ from .units import length_si, si_domain
 FORMAT = "demxval-packing/1"
 
 
+@dataclass(frozen=True)
+class Contacts:
+    """A packing's contact table (module docstring): per contact ``i``, ``j`` (``-1 - k``: wall ``k``),
+    ``fn`` = |Fn| [N] and ``ft`` = |Ft| [N], arrays of one length."""
+
+    i: np.ndarray
+    j: np.ndarray
+    fn: np.ndarray
+    ft: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.i)
+
+    @property
+    def wall(self) -> np.ndarray:
+        """True where the contact is with a wall (``j < 0``)."""
+        return self.j < 0
+
+    def to_json(self) -> dict:
+        """The file's ``contacts`` object."""
+        return {"i": self.i.tolist(), "j": self.j.tolist(), "fn": self.fn.tolist(), "ft": self.ft.tolist()}
+
+
 @dataclass
 class Packing:
     """A packing in memory (SI units)."""
@@ -46,15 +80,20 @@ class Packing:
     angular_velocity: np.ndarray
     walls: list[dict] = field(default_factory=list)
     meta: dict = field(default_factory=dict)
+    #: the contact table at the stage's end, where the scene asked for it and the engine wrote it
+    contacts: Contacts | None = None
 
     def to_json(self) -> dict:
-        """The file's JSON object."""
-        return {"format": FORMAT, **self.meta,
-                "box": {"lo": self.box_lo.tolist(), "hi": self.box_hi.tolist(), "periodic": list(self.periodic)},
-                "walls": self.walls,
-                "particles": {"material": list(self.material), "radius": self.radius.tolist(),
-                              "position": self.position.tolist(), "velocity": self.velocity.tolist(),
-                              "angular_velocity": self.angular_velocity.tolist()}}
+        """The file's JSON object (``contacts`` only when there is a table)."""
+        d = {"format": FORMAT, **self.meta,
+             "box": {"lo": self.box_lo.tolist(), "hi": self.box_hi.tolist(), "periodic": list(self.periodic)},
+             "walls": self.walls,
+             "particles": {"material": list(self.material), "radius": self.radius.tolist(),
+                           "position": self.position.tolist(), "velocity": self.velocity.tolist(),
+                           "angular_velocity": self.angular_velocity.tolist()}}
+        if self.contacts is not None:
+            d["contacts"] = self.contacts.to_json()
+        return d
 
 
 def write_packing(path: str | Path, packing: Packing) -> Path:
@@ -121,9 +160,35 @@ def _packing(d: dict) -> Packing:
     walls = d.get("walls", [])
     if not isinstance(walls, list) or len(walls) > MAX_ITEMS or not all(_wall_entry(w) for w in walls):
         raise ValueError("walls is not a list of {name, point, normal, stress} entries")
-    meta = {k: v for k, v in d.items() if k not in ("format", "box", "walls", "particles")}
+    meta = {k: v for k, v in d.items() if k not in ("format", "box", "walls", "particles", "contacts")}
+    contacts = None if d.get("contacts") is None else check_contacts(contacts_from_json(d["contacts"]), n, len(walls))
     return Packing(_floats(box["lo"], (3,), "box.lo"), _floats(box["hi"], (3,), "box.hi"), tuple(periodic),
-                   list(material), radius, arr["position"], arr["velocity"], arr["angular_velocity"], walls, meta)
+                   list(material), radius, arr["position"], arr["velocity"], arr["angular_velocity"], walls, meta,
+                   contacts)
+
+
+def contacts_from_json(c) -> Contacts:
+    """A :class:`Contacts` from a file's ``contacts`` object (shapes and numbers checked, not the indices)."""
+    if not isinstance(c, dict):
+        raise ValueError("contacts is not a table of i, j, fn, ft")
+    fn = _floats(c["fn"], (-1,), "contacts.fn")
+    m = len(fn)
+    ij = [_floats(c[k], (m,), f"contacts.{k}") for k in ("i", "j")]
+    if any((a != np.round(a)).any() or (np.abs(a) > 2 * MAX_PARTICLES).any() for a in ij):
+        raise ValueError("contacts.i and contacts.j hold a number that is not a particle or wall index")
+    return Contacts(ij[0].astype(np.int64), ij[1].astype(np.int64), fn, _floats(c["ft"], (m,), "contacts.ft"))
+
+
+def check_contacts(c: Contacts, n_particles: int, n_walls: int) -> Contacts:
+    """``c`` if its indices fit ``n_particles`` and ``n_walls`` and its forces are magnitudes (>= 0);
+    ``ValueError`` naming the first bad entry otherwise."""
+    bad = ((c.i < 0) | (c.i >= n_particles) | (c.j >= n_particles) | (c.j < -n_walls)
+           | ((c.j >= 0) & (c.j <= c.i)) | (c.fn < 0) | (c.ft < 0))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"contacts[{k}] = (i {c.i[k]}, j {c.j[k]}, fn {c.fn[k]!r}, ft {c.ft[k]!r}): needs "
+                         f"0 <= i < j < {n_particles} or j = -1 - wall index (of {n_walls} walls), fn, ft >= 0")
+    return c
 
 
 def _wall_entry(w) -> bool:

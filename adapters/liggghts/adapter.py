@@ -79,6 +79,12 @@ class LiggghtsAdapter(Adapter):
                                        "beyond fix viscous (callgrind)"),
         "wall.chirp": Support("exact", _MOVING + "per-step velocity [d(t_n+1) - d(t_n)] / dt of the chirp "
                                        "formula (mapping.chirp_expression), so the wall sits on d(t) at every step"),
+        "stage.contacts": Support("exact", "pair contacts: compute pair/gran/local (force_normal, "
+                                           "force_tangential) evaluated at the stage's last step (update_on_run_end: "
+                                           "the force recomputed at the end-of-step velocities, history untouched), "
+                                           "write_dump local at 17 digits; wall contacts: each wall's per-atom "
+                                           "store_force (one contact per particle and plane; the force of the last "
+                                           "step), split into |F.n| and the rest"),
         "probe.layers": Support("exact", "each particle's cell (adapters/layers.py) as its molecule ID (atom_style "
                                          "hybrid sphere molecular: the same forces, bit for bit), summed per "
                                          "molecule by compute atom/molecule in one pass; a one-atom dump of the "
@@ -139,6 +145,7 @@ class LiggghtsAdapter(Adapter):
             files.update({mesh_file(j): stl_text(scenario, scenario.walls[j]) for j in moving_walls(scenario)})
             outputs = (lf.STAGES_FILE, START_RECORD,
                        *(f(k) for k in range(len(scenario.stages)) for f in (lf.stage_dump, stage_walls)),
+                       *lf.contact_outputs(scenario),
                        *(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind == "particles"))
         else:
             deck = "\n".join(deck_lines(scenario)) + "\n"
@@ -645,7 +652,66 @@ def stage_lines(sc: Scenario, k: int) -> list[str]:
     fmt = _format(len(lf.STATE_ATTRIBUTES))
     return [*lines, *_stage_run_lines(sc, k),
             f'write_dump all custom {lf.stage_dump(k)} {" ".join(lf.STATE_ATTRIBUTES)} modify sort id format "{fmt}"',
-            _write_record(sc, stage_walls(k))]
+            _write_record(sc, stage_walls(k)), *contact_dump_lines(sc, k)]
+
+
+# ----------------------------------------------------------------------------- contact tables
+#: the local compute of the pair contacts: atom ids (and a periodic flag), normal and tangential force vectors
+PAIR_CONTACTS = "dx_cp"
+_PAIR_COLUMNS = 9
+
+
+def contact_compute_lines(sc: Scenario) -> list[str]:
+    """The pair contacts' local compute, defined before the one set-up if some stage asks for contacts.
+
+    ``update_on_run_end yes`` evaluates it at the last step of every run (the force recomputed at the
+    end-of-step state, history untouched: LIGGGHTS' compute_pgl), so a `write_dump` between runs may
+    read it; it costs nothing on the other steps.
+    """
+    if "stage.contacts" not in sc.features():
+        return []
+    return [f"compute {PAIR_CONTACTS} all pair/gran/local update_on_run_end yes id force_normal force_tangential"]
+
+
+def wall_force_columns(sc: Scenario) -> list[list[tuple[str, str, str]]]:
+    """Per wall, the per-atom columns of the force it puts on each particle: a primitive plane's
+    store_force, a mesh's share of the mesh fix's store_force (masked when two meshes move)."""
+    out, moving = [], moving_walls(sc)
+    for j in range(len(sc.walls)):
+        if j in moving and _mask(sc, j):
+            out.append([tuple(f"v_dx_m{j}{a}" for a in "xyz")])
+        else:
+            fid = "walls" if j in moving else f"wall{j}"
+            out.append([tuple(f"f_force_{fid}[{c}]" for c in (1, 2, 3))])
+    return out
+
+
+def contact_dump_lines(sc: Scenario, k: int) -> list[str]:
+    """Stage k's contact table, if it asks for one: the pair contacts and every particle's wall forces."""
+    if sc.stages[k].contacts is None:
+        return []
+    cols = " ".join(f"c_{PAIR_CONTACTS}[{c}]" for c in range(1, _PAIR_COLUMNS + 1))
+    # every column of a local dump is a double, the ids too (a %d of one prints garbage)
+    fmt = " ".join([lf.FULL_PRECISION] * _PAIR_COLUMNS)
+    lines = [f'write_dump all local {lf.contact_pairs_file(k)} {cols} modify format "{fmt}"']
+    if sc.walls:
+        walls = [c for groups in wall_force_columns(sc) for g in groups for c in g]
+        lines.append(f'write_dump all custom {lf.contact_walls_file(k)} id {" ".join(walls)} modify sort id '
+                     f'format "{_format(1 + len(walls))}"')
+    return lines
+
+
+def read_contacts(sc: Scenario, workdir: Path, k: int, step: int):
+    """Stage k's contact table (None if it asked for none): pair rows (ids, |Fn|, |Ft| of the force
+    vectors), wall contacts from the per-atom wall forces."""
+    if sc.stages[k].contacts is None:
+        return None
+    rows = lf.read_local_dump(workdir / lf.contact_pairs_file(k), step, "liggghts")
+    if rows.shape[1] != _PAIR_COLUMNS:
+        raise ReadError(f"{lf.contact_pairs_file(k)}: {rows.shape[1]} columns, expected {_PAIR_COLUMNS}")
+    walls = lf.read_wall_forces(sc, workdir / lf.contact_walls_file(k), step, "liggghts", wall_force_columns(sc))
+    return lf.contacts_table(sc, rows[:, :2], np.linalg.norm(rows[:, 3:6], axis=1),
+                             np.linalg.norm(rows[:, 6:9], axis=1), walls)
 
 
 def staged_deck_lines(sc: Scenario) -> list[str]:
@@ -672,6 +738,7 @@ def staged_deck_lines(sc: Scenario) -> list[str]:
         *lf.layer_lines(sc, plan, "format"),
         *monitor_lines(sc),
         *lf.particle_output_lines(sc, "format"),
+        *contact_compute_lines(sc),
         "run 0 post no",
         _write_record(sc, START_RECORD),
         *[ln for k in range(len(sc.stages)) for ln in stage_lines(sc, k)],
@@ -753,5 +820,6 @@ def read_staged(sc: Scenario, workdir: Path) -> Results:
     version = _logged_version(workdir)
     walls, finals = staged_wall_table(sc, workdir, ends)
     packings = {st.name: lf.stage_packing(sc, workdir, k, ends[k]["end"], packing_walls(sc, finals[k]), "liggghts",
-                                          version) for k, st in enumerate(sc.stages)}
+                                          version, read_contacts(sc, workdir, k, ends[k]["end"]))
+                for k, st in enumerate(sc.stages)}
     return lf.staged_results(sc, workdir, "liggghts", ends, walls, packings, version)
