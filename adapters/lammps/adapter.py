@@ -9,6 +9,7 @@ import tempfile
 from pathlib import Path
 from typing import ClassVar
 
+import numpy as np
 import pandas as pd
 
 from ...scenarios import Scenario, physics
@@ -97,6 +98,13 @@ class LammpsAdapter(Adapter):
         "wall.chirp": Support("exact", "region plane moved by d = the chirp formula of the step "
                                        "(mapping.chirp_expression); contacts see LAMMPS' backward-difference "
                                        "wall velocity, as for wall.oscillation"),
+        "stage.contacts": Support("exact", "pair contacts: compute pair/local force p4 (pair granular's single(): "
+                                           "Fn and |Ft| from the stored history at the end-of-step state, capped at "
+                                           "mu |Fn|) with property/local patom1 patom2, cutoff radius, made current "
+                                           "at each run's last step by the thermo output, write_dump local at 17 "
+                                           "digits; wall contacts: each wall fix's per-atom contacts force (one "
+                                           "contact per particle and plane; the force of the last step), split "
+                                           "into |F.n| and the rest"),
         "probe.layers": Support("exact", "chunks from an atomfile of each particle's cell (adapters/layers.py), "
                                          "assigned once; compute reduce/chunk sums the coordinate per cell in one "
                                          "pass; a one-atom dump of the sums at 17 digits every `every` steps; " +
@@ -156,6 +164,7 @@ class LammpsAdapter(Adapter):
         if scenario.stages:
             deck = "\n".join(staged_deck_lines(scenario, native)) + "\n"
             outputs = (lf.STAGES_FILE, *(lf.stage_dump(k) for k in range(len(scenario.stages))),
+                       *lf.contact_outputs(scenario),
                        *(lf.probe_file(k) for k, p in enumerate(scenario.probes) if p.kind == "particles"))
         else:
             deck = "\n".join(deck_lines(scenario, native=native)) + "\n"
@@ -587,10 +596,65 @@ def monitor_lines(sc: Scenario) -> list[str]:
     where `if` and `print` evaluate them.
     """
     walls = " ".join(f"c_fw{j}[{c}]" for j in range(len(sc.walls)) for c in range(1, 3 * len(wall_fix_ids(sc, j)) + 1))
-    return ["compute ke all ke",
+    if "stage.contacts" in sc.features():
+        walls += f" c_{_CONTACT_SUM}[1] c_{_CONTACT_SUM}[2]"
+    return ["compute ke all ke", *contact_compute_lines(sc),
             f"thermo_style custom step atoms c_ke {walls}".rstrip(),
             "thermo 0",
             "thermo_modify lost error norm no"]
+
+
+# ----------------------------------------------------------------------------- contact tables
+#: local computes of the pair contacts (|Fn|, the tangential force and its magnitude; the two atom ids)
+_PAIR_FORCES, _PAIR_IDS, _CONTACT_SUM = "cpf", "cpi", "cpn"
+
+
+def contact_compute_lines(sc: Scenario) -> list[str]:
+    """The pair contacts' local computes, before the only init, if some stage asks for contacts.
+
+    ``pair/local force p1 p2 p3 p4`` calls pair granular's single(): ``force`` is the normal force
+    Fn (elastic + damping, repulsive positive), p1-p3 the tangential force vector and p4 its
+    magnitude, from the stored history at the end-of-step state (capped at mu |Fn|); ``cutoff
+    radius`` keeps the pairs that touch. A `compute reduce` of both is in the thermo output, which
+    makes them current at the last step of every run, where the stage-end `write_dump` reads them.
+    """
+    if "stage.contacts" not in sc.features():
+        return []
+    return [f"compute {_PAIR_FORCES} all pair/local force p1 p2 p3 p4 cutoff radius",
+            f"compute {_PAIR_IDS} all property/local patom1 patom2 cutoff radius",
+            f"compute {_CONTACT_SUM} all reduce sum c_{_PAIR_FORCES}[1] c_{_PAIR_IDS}[1]"]
+
+
+def wall_force_columns(sc: Scenario) -> list[list[tuple[str, str, str]]]:
+    """Per wall, per fix of it (one per particle type), the per-atom force columns (``contacts`` 2-4)."""
+    return [[tuple(f"f_{fid}[{c}]" for c in (2, 3, 4)) for fid, _ in wall_fix_ids(sc, j)] for j in range(len(sc.walls))]
+
+
+def contact_dump_lines(sc: Scenario, k: int) -> list[str]:
+    """Stage k's contact table, if it asks for one: the pair contacts and every particle's wall forces."""
+    if sc.stages[k].contacts is None:
+        return []
+    cols = [f"c_{_PAIR_IDS}[1]", f"c_{_PAIR_IDS}[2]", *(f"c_{_PAIR_FORCES}[{c}]" for c in range(1, 6))]
+    fmt = " ".join([lf.FULL_PRECISION] * len(cols))
+    lines = [f'write_dump all local {lf.contact_pairs_file(k)} {" ".join(cols)} modify format line "{fmt}"']
+    if sc.walls:
+        walls = [c for groups in wall_force_columns(sc) for g in groups for c in g]
+        fmt = " ".join(["%d"] + [lf.FULL_PRECISION] * len(walls))
+        lines.append(f'write_dump all custom {lf.contact_walls_file(k)} id {" ".join(walls)} modify sort id '
+                     f'format line "{fmt}"')
+    return lines
+
+
+def read_contacts(sc: Scenario, workdir: Path, k: int, step: int):
+    """Stage k's contact table (None if it asked for none): pair rows (ids, |Fn|, p4 = |Ft|), wall
+    contacts from the per-atom wall forces."""
+    if sc.stages[k].contacts is None:
+        return None
+    rows = lf.read_local_dump(workdir / lf.contact_pairs_file(k), step, "lammps")
+    if rows.shape[1] != 7:
+        raise ReadError(f"{lf.contact_pairs_file(k)}: {rows.shape[1]} columns, expected 7")
+    walls = lf.read_wall_forces(sc, workdir / lf.contact_walls_file(k), step, "lammps", wall_force_columns(sc))
+    return lf.contacts_table(sc, rows[:, :2], np.abs(rows[:, 2]), rows[:, 6], walls)
 
 
 def until_expression(sc: Scenario, stage) -> str:
@@ -666,7 +730,7 @@ def stage_lines(sc: Scenario, k: int) -> list[str]:
     fmt = " ".join(["%d"] + [lf.FULL_PRECISION] * (len(lf.STATE_ATTRIBUTES) - 1))
     dump = (f'write_dump all custom {lf.stage_dump(k)} {" ".join(lf.STATE_ATTRIBUTES)} '
             f'modify sort id format line "{fmt}"')
-    return [*_stage_setup_lines(sc, k), *_stage_run_lines(sc, k), dump]
+    return [*_stage_setup_lines(sc, k), *_stage_run_lines(sc, k), dump, *contact_dump_lines(sc, k)]
 
 
 def staged_deck_lines(sc: Scenario, native: bool = False) -> list[str]:
@@ -782,6 +846,7 @@ def read_staged(sc: Scenario, workdir: Path) -> Results:
     initial, ends = read_stage_log(sc, workdir / lf.STAGES_FILE)
     version = _logged_version(workdir)
     walls = staged_wall_table(sc, workdir, initial, ends)
-    packings = {st.name: lf.stage_packing(sc, workdir, k, ends[k]["end"], stage_walls(sc, ends[k]), "lammps", version)
+    packings = {st.name: lf.stage_packing(sc, workdir, k, ends[k]["end"], stage_walls(sc, ends[k]), "lammps", version,
+                                          read_contacts(sc, workdir, k, ends[k]["end"]))
                 for k, st in enumerate(sc.stages)}
     return lf.staged_results(sc, workdir, "lammps", ends, walls, packings, version)
