@@ -186,7 +186,8 @@ def check_contacts(c: Contacts, n_particles: int, n_walls: int) -> Contacts:
            | ((c.j >= 0) & (c.j <= c.i)) | (c.fn < 0) | (c.ft < 0))
     if bad.any():
         k = int(np.argmax(bad))
-        raise ValueError(f"contacts[{k}] = (i {c.i[k]}, j {c.j[k]}, fn {c.fn[k]!r}, ft {c.ft[k]!r}): needs "
+        raise ValueError(f"contacts[{k}] = (i {int(c.i[k])}, j {int(c.j[k])}, fn {float(c.fn[k])!r}, "
+                         f"ft {float(c.ft[k])!r}): needs "
                          f"0 <= i < j < {n_particles} or j = -1 - wall index (of {n_walls} walls), fn, ft >= 0")
     return c
 
