@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ..scenarios import Scenario
-from ..scenarios.packing import Packing
+from ..scenarios.packing import Contacts, Packing, check_contacts
 from .base import EngineEvent, ReadError
 from .mapping import chirp_arguments
 
@@ -60,8 +60,9 @@ def record_every(sc: Scenario, st) -> int:
 
 
 def stages_settings(sc: Scenario) -> list[dict]:
-    """The protocol as data: per stage its most steps, record interval, wall controls, until, and in a
-    scene with stage drag the drag coefficient acting in it (``drag``, 0.0: none)."""
+    """The protocol as data: per stage its most steps, record interval, wall controls, until, in a
+    scene with stage drag the drag coefficient acting in it (``drag``, 0.0: none), and ``contacts``
+    (true) in a stage that asks for its contact table."""
     stages, drag = [], "stage.drag" in sc.features()
     for st in sc.stages:
         entry = {"name": st.name, "kind": st.kind, "steps": sc.stage_steps(st), "record_every": record_every(sc, st),
@@ -70,6 +71,8 @@ def stages_settings(sc: Scenario) -> list[dict]:
             entry["until"] = st.until.model_dump(exclude_none=True)
         if drag:
             entry["drag"] = sc.stage_drag(st) or 0.0
+        if st.contacts is not None:
+            entry["contacts"] = True
         stages.append(entry)
     return stages
 
@@ -153,9 +156,21 @@ def _packing(sc: Scenario, st: dict, engine: str, version: str):
               "normal": list(w.normal), "stress": ws["stress"]} for w, ws in zip(sc.walls, st["walls"])]
     meta = {"scenario": sc.content_hash(), "scenario_name": sc.meta.name, "engine": engine,
             "engine_version": version, "stage": st["stage"], "step": st["step"], "time": st["step"] * sc.dt}
+    spec = next(s for s in sc.stages if s.name == st["stage"])
+    contacts = None if spec.contacts is None else _contacts(sc, st["contacts"])
     return Packing(np.array(sc.domain.lo, float), np.array(sc.domain.hi, float), tuple(sc.domain.periodic),
                    [p.material for p in sc.particles], sc.radii(), arrays["position"], arrays["velocity"],
-                   arrays["angular_velocity"], walls, meta)
+                   arrays["angular_velocity"], walls, meta, contacts)
+
+
+def _contacts(sc: Scenario, rows) -> Contacts:
+    """A runner's contact rows ``[i, j, |Fn|, |Ft|]`` (j = -1 - wall index) as the packing's table,
+    sorted by (i, j) with i < j; ``ValueError`` if they do not fit the scene."""
+    a = np.array(rows, dtype=float).reshape(-1, 4)
+    i, j = a[:, 0].astype(np.int64), a[:, 1].astype(np.int64)
+    lo, hi = np.where(j >= 0, np.minimum(i, j), i), np.where(j >= 0, np.maximum(i, j), j)
+    order = np.lexsort((hi, lo))
+    return check_contacts(Contacts(lo[order], hi[order], a[order, 2], a[order, 3]), len(sc.particles), len(sc.walls))
 
 
 def runner_events(done_file: Path, engine: str) -> list[EngineEvent]:

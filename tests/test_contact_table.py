@@ -13,7 +13,7 @@ from conftest import require_engine
 from engine_helpers import run
 from demxval.adapters import get_adapter, supporting
 from demxval.metrics.cone import near_cone_fraction
-from demxval.scenarios import library_names, load_scenario, scenario_from_dict
+from demxval.scenarios import library_names, library_path, scenario_from_dict
 from demxval.scenarios.packing import Contacts, read_packing, write_packing
 
 # Tolerances, each stated once.
@@ -36,7 +36,7 @@ def cone_scene(contacts=True, **stage):
     start touching with no overlap and settle under gravity (e = 0.5: they stay in contact)."""
     return scenario_from_dict({
         "meta": {"name": "cone-test"},
-        "domain": {"lo": [0, -1e-3, 0], "hi": [4e-3, 4e-3, 2e-3], "periodic": [True, False, True]},
+        "domain": {"lo": [0, -1e-3, 0], "hi": [4e-3, 4e-3, 2e-3], "periodic": [False, False, False]},
         "materials": [{"name": "glass", "youngs_modulus": 65e9, "poisson_ratio": 0.25, "density": 2500.0}],
         "particles": [{"position": [1e-3, R, 1e-3], "radius": R, "material": "glass", "velocity": [0.05, 0, 0]},
                       {"position": [3e-3, R, 1e-3], "radius": R, "material": "glass"},
@@ -66,9 +66,9 @@ def test_no_table_asked_keeps_the_scene():
 
 
 def test_library_scenes_ask_for_no_table():
+    """No library scene names the field (so none of their hashes moved; loading all of them takes a minute)."""
     for name in library_names():
-        sc = load_scenario(name)
-        assert "stage.contacts" not in sc.features() and '"contacts"' not in sc.canonical_json(), name
+        assert "contacts" not in library_path(name).read_text(), name
 
 
 @pytest.mark.parametrize("value", [1, "yes", 0.0])

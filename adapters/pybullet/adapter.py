@@ -158,6 +158,11 @@ class PybulletAdapter(Adapter):
         "wall.chirp": Support("exact", "the chirp formula (stage_rules.motion_offset) from the stage start, set as the "
                                        "plane's position every step (contacts see no wall velocity, as for "
                                        "wall.motion)"),
+        "stage.contacts": Support("exact", "the active points of getContactPoints of the step from the stage's end "
+                                           "(the forces acting at that state, as for the wall stress): normalForce, "
+                                           "and |Ft| from the two lateral friction forces (Bullet's friction cone "
+                                           "is its own: per-body frictions multiplied, a pyramid or cone by its "
+                                           "solver settings)"),
         "probe.layers": Support("exact", "the runner sums each cell's centre coordinates (adapters/layers.py ids) "
                                          "from the positions it reads anyway, at the sample steps only, 17 digits; " +
                                          "per step at 900 beads sampled every 20 steps: +0.004 % for 2 layers, +0.015 % for 54 slabs (of the loop's CPU time; bench/bench_layers.py)"),

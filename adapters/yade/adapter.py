@@ -157,6 +157,8 @@ CAPABILITIES = {
                                    "(off in stages without drag)"),
     "wall.chirp": Support("exact", "the chirp formula (stage_rules.motion_offset) from the stage start, position "
                                    "set every step (secant velocity), as for wall.oscillation"),
+    "stage.contacts": Support("exact", "every real interaction at the stage's last step: |phys.normalForce|, "
+                                       "|phys.shearForce| as Hertz-Mindlin stored them (the forces of that step)"),
     "probe.layers": Support("exact", "the runner sums each cell's centre coordinates (adapters/layers.py ids) in "
                                      "Python at the sample steps only, written at 17 digits; " +
                                      "per step at 900 beads sampled every 20 steps: +0.65 % for 2 layers, +3.3 % for 54 slabs (of the loop's CPU time; bench/bench_layers.py)"),

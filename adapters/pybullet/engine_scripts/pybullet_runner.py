@@ -230,15 +230,16 @@ def step_forces(cid, points, ids, walls, masses, inertia, gravity, drag, w_befor
 class Protocol:
     """The stages of settings["stages"] acting on the wall planes between steps (module docstring)."""
 
-    def __init__(self, cid, scenario, settings, walls, masses, wfile):
+    def __init__(self, cid, scenario, settings, walls, masses, wfile, particle_ids=()):
         self.cid, self.walls, self.masses, self.wfile = cid, walls, masses, wfile
+        self.particle_ids = particle_ids
         self.stages, self.dt = settings["stages"], settings["dt"]
         self.geom = [{"axis": next(k for k in range(3) if w["normal"][k]), "sign": e["sign"], "area": e["area"]}
                      for w, e in zip(scenario["walls"], settings["walls"])]
         self.origin = [list(w["point"]) for w in scenario["walls"]]
         self.point = [list(p) for p in self.origin]
         self.index, self.start, self.done, self.states = 0, 0, [], []
-        self.force = [[0.0, 0.0, 0.0] for _ in walls]
+        self.force, self.points = [[0.0, 0.0, 0.0] for _ in walls], ()
         self.begin()
 
     def stress(self, k):
@@ -271,10 +272,28 @@ class Protocol:
         self.states.append({"stage": stage["name"], "step": step, "position": [list(x) for x in pos],
                             "velocity": [list(v) for v in vel], "angular_velocity": [list(w) for w in ang],
                             "walls": walls})
+        if stage.get("contacts"):
+            self.states[-1]["contacts"] = self.contacts()
         self.done.append({"name": stage["name"], "kind": stage["kind"], "start_step": self.start,
                           "end_step": step, "ended_by": how})
         self.index += 1
         self.start = step
+
+    def contacts(self):
+        """The active contact points of n -> n+1 as [i, j, |Fn|, |Ft|] (j = -1 - wall index): Bullet's
+        normalForce and the two lateral friction forces (impulses / dt along orthogonal directions),
+        |Ft| = sqrt(f1^2 + f2^2); a point with no normal impulse is no contact."""
+        index = {b: i for i, b in enumerate(self.particle_ids)}
+        index.update({b: -1 - k for k, b in enumerate(self.walls)})
+        rows = []
+        for pt in self.points:
+            a, b = index.get(pt[1]), index.get(pt[2])
+            if a is None or b is None or pt[9] <= 0.0:
+                continue
+            if a < 0:
+                a, b = b, a
+            rows.append([a, b, abs(pt[9]), math.hypot(pt[10], pt[12])])
+        return rows
 
     def drag(self, scene_gamma):
         """The drag coefficient of the step about to be taken (None: no drag): the current stage's own
@@ -303,9 +322,10 @@ class Protocol:
             pb.resetBasePositionAndOrientation(self.walls[k], self.point[k], (0.0, 0.0, 0.0, 1.0),
                                                physicsClientId=self.cid)
 
-    def __call__(self, step, wall_force, state):
-        """Act at step n with the wall forces of n -> n+1; returns False once the last stage has ended."""
-        self.force = wall_force
+    def __call__(self, step, wall_force, state, points=()):
+        """Act at step n with the wall forces (and contact points) of n -> n+1; returns False once the
+        last stage has ended."""
+        self.force, self.points = wall_force, points
         stage = self.stages[self.index]
         local = step - self.start
         if local % stage["record_every"] == 0:
@@ -421,7 +441,7 @@ def run_staged(sc, rec, protocol, max_steps, threshold, watchdog):
                 f, t, _ = sc.forces(points, drag, w)
                 values.update(force=f, torque=t)
             rec.write(s, values)
-        if not protocol(s, sc.wall_forces(points), (x, v, w)):
+        if not protocol(s, sc.wall_forces(points), (x, v, w), points):
             return "ok", s + 1, s
     return f"the protocol did not end within {max_steps} steps", max_steps + 1, max_steps
 
@@ -435,7 +455,7 @@ def run(scenario, settings):
         if "stages" in settings:
             with open(settings["stage_output"]["walls"], "w") as wfile:
                 wfile.write("step,stage,wall,position,fx,fy,fz\n")
-                protocol = Protocol(sc.cid, scenario, settings, sc.walls, sc.masses, wfile)
+                protocol = Protocol(sc.cid, scenario, settings, sc.walls, sc.masses, wfile, sc.ids)
                 threshold = BreakingThreshold(sc.cid, settings)
                 status, engine_steps, steps = run_staged(sc, rec, protocol, settings["n_steps"], threshold, watchdog)
             write_json(settings["stage_output"]["stages"], {"stages": protocol.done, "states": protocol.states})

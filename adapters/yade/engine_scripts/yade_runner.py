@@ -348,8 +348,29 @@ class Protocol:
         vel, ang = self.full_velocities()
         pos = [self.wrap(list(self.O.bodies[i].state.pos)) for i in range(self.n)]
         walls = [{"displacement": self.displacement(k), "stress": self.stress(k)} for k in range(len(self.walls))]
-        return {"stage": stage["name"], "step": step, "position": pos, "velocity": vel,
-                "angular_velocity": ang, "walls": walls}
+        state = {"stage": stage["name"], "step": step, "position": pos, "velocity": vel,
+                 "angular_velocity": ang, "walls": walls}
+        if stage.get("contacts"):
+            state["contacts"] = self.contacts()
+        return state
+
+    def contacts(self):
+        """Every real interaction as [i, j, |Fn|, |Ft|] (j = -1 - wall index): the normal and shear
+        forces YADE's Hertz-Mindlin law stored at the last step (shearForce: elastic part capped at
+        the cone when sliding, plus the viscous part otherwise)."""
+        wall = {b: k for k, b in enumerate(self.wall_ids)}
+        rows = []
+        for inter in self.O.interactions:
+            if not inter.isReal:
+                continue
+            a, b = inter.id1, inter.id2
+            if a in wall:
+                a, b = b, a
+            j = -1 - wall[b] if b in wall else b
+            if a >= self.n or (j >= 0 and j >= self.n):
+                continue  # wall-wall (there is none) or a body that is no particle
+            rows.append([a, j, inter.phys.normalForce.norm(), inter.phys.shearForce.norm()])
+        return rows
 
     def wrap(self, x):
         """x moved by whole periods into [lo, hi) on periodic axes (unchanged when already inside)."""
