@@ -87,9 +87,14 @@ def test_engines_without_a_table_refuse_the_scene():
 
 
 def test_decks_without_a_table_have_no_contact_commands():
+    """No local compute or contact dump in a deck, no contacts entry in a runner's settings, unless asked."""
     for name in CONTACT_ENGINES:
-        deck = "\n".join(get_adapter(name).translate(cone_scene(None)).files.values())
-        assert "local" not in deck and "contacts0" not in deck, name
+        for asked in (None, True):
+            job = get_adapter(name).translate(cone_scene(asked))
+            decks = "\n".join(t for f, t in job.files.items() if f.startswith("in."))
+            settings = "\n".join(t for f, t in job.files.items() if f.endswith(".json"))
+            assert ("local" in decks or '"contacts": true' in settings) == bool(asked), (name, asked)
+            assert any("contacts0" in f for f in job.outputs) == (bool(asked) and bool(decks)), (name, asked)
 
 
 # ----------------------------------------------------------------------------- the packing file
