@@ -82,6 +82,8 @@ CAPABILITIES = {
     "wall.shear": Support("unsupported", f"{NOT_YET}: as wall.motion, with the face's velocity in the contact"),
     "stage.until": Support("unsupported", f"{NOT_YET} (stages)"),
     "stage.drag": Support("unsupported", f"{NOT_YET} (stages, drag)"),
+    "stage.contacts": Support("unsupported", f"{NOT_YET} (stages; the driver would list each contact's normal and "
+                                             "tangential force from Kratos' neighbour elements at a stage end)"),
 }
 
 
