@@ -514,11 +514,11 @@ def contacts_table(sc: Scenario, ids: np.ndarray, fn: np.ndarray, ft: np.ndarray
         f_n = f[touching] @ normal
         f_t = f[touching] - np.outer(f_n, normal)
         parts.append((touching, np.full(len(touching), -1 - k), np.abs(f_n), np.linalg.norm(f_t, axis=1)))
-    cols = [np.concatenate([p[c] for p in parts]) for c in range(4)]
-    order = np.lexsort((cols[1], cols[0]))
-    table = Contacts(*(c[order] for c in cols))
-    return check_contacts(Contacts(table.i.astype(np.int64), table.j.astype(np.int64), table.fn.astype(float),
-                                   table.ft.astype(float)), len(sc.particles), len(sc.walls))
+    i, j, fn, ft = (np.concatenate([p[c] for p in parts]) for c in range(4))
+    order = np.lexsort((j, i))
+    table = Contacts(i[order].astype(np.int64), j[order].astype(np.int64), fn[order].astype(float),
+                     ft[order].astype(float))
+    return check_contacts(table, len(sc.particles), len(sc.walls))
 
 
 def read_wall_forces(sc: Scenario, path: Path, step: int, engine: str,
