@@ -19,7 +19,7 @@ from engine_helpers import run
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from resonance_helpers import walled_lattice
-from test_resonance_inputs import column
+from resonance_helpers import column
 
 from demxval.adapters import get_adapter, mapping, staged
 from demxval.adapters.lammps.mapping import lammps_motion_expression

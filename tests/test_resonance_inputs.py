@@ -9,37 +9,10 @@ import json
 import numpy as np
 import pytest
 
+from resonance_helpers import GLASS, HEIGHTS, column  # noqa: F401
+
 from demxval.scenarios import ScenarioError, load_scenario, scenario_from_dict
 from demxval.scenarios.layers import layer_bounds, resolve
-
-GLASS = {"name": "glass", "youngs_modulus": 65e9, "poisson_ratio": 0.25, "density": 2500.0}
-#: bead centres of the column scene (y, m): one exactly on 1.5 mm, a layer boundary below
-HEIGHTS = (0.5e-3, 1.2e-3, 1.5e-3, 2.0e-3, 2.6e-3, 3.3e-3, 4.1e-3)
-
-
-def column(**changes) -> dict:
-    """Seven beads stacked (not touching) between a bottom wall at y = 0 and a top wall at 5 mm, periodic
-    in x and z, one drive stage; ``changes`` replace top-level sections."""
-    beads = [{"position": [1e-3 + 1e-4 * (i % 2), y, 1e-3], "radius": 1e-4, "material": "glass"}
-             for i, y in enumerate(HEIGHTS)]
-    data = {
-        "meta": {"name": "layers-column"},
-        "domain": {"lo": [0.0, -1e-3, 0.0], "hi": [2e-3, 6e-3, 2e-3], "periodic": [True, False, True]},
-        "materials": [GLASS],
-        "particles": beads,
-        "walls": [{"name": "bottom", "point": [0.0, 0.0, 0.0], "normal": [0, 1, 0], "material": "glass"},
-                  {"name": "top", "point": [0.0, 5e-3, 0.0], "normal": [0, -1, 0], "material": "glass"}],
-        "contact": {"friction": 0.22},
-        "timestep": {"value": 8e-8},
-        "stages": [{"name": "drive", "kind": "drive", "duration": 1e-4,
-                    "walls": {"top": {"motion": {"amplitude": 1e-8, "frequency": 2e4}}}}],
-        "probes": [{"kind": "walls", "fields": ["force"], "every": 100},
-                   {"kind": "layers", "axis": "y", "every": 20,
-                    "layers": [{"center_fraction": 0.25, "half_width": "0.3 mm"},
-                               {"center": "2.3 mm", "half_width_fraction": 0.06}]}],
-    }
-    data.update(changes)
-    return data
 
 
 def problems(mutate) -> str:
