@@ -284,7 +284,28 @@ def analyse(probed, packer: str) -> dict:
     a["candidates"] = _candidates(a["broadband"])
     a["stepped"] = _stepped(probed, a["errors"])
     a["mode"] = _modes(probed, a["errors"])
+    a["cone"] = cone_table(probed)
     return a
+
+
+def cone_table(probed) -> pd.DataFrame:
+    """Per probe run and stage whose end wrote the engine's contact table (a conditioned probe: the settle's end,
+    before the conditioning, and the rest's end, after it): the fraction of contacts with |Ft| > 0.98 mu |Fn|
+    (:func:`demxval.metrics.cone.near_cone_fraction`) and how many of how many."""
+    from .cone import near_cone_fraction
+
+    rows = []
+    for role, tag, o in probed.probes:
+        if not o.ok:
+            continue
+        for stage, pk in o.results.packings.items():
+            if getattr(pk, "contacts", None) is None:
+                continue
+            frac, count = near_cone_fraction(pk.contacts, o.scenario.contact.friction)
+            rows.append({"role": role, "tag": tag, "engine": o.engine, "stage": stage,
+                         "near_cone_fraction": frac.value, "near_cone_contacts": count.value,
+                         "contacts": int(np.count_nonzero(pk.contacts.fn > 0))})
+    return pd.DataFrame(rows)
 
 
 def _runs(probed) -> pd.DataFrame:

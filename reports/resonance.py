@@ -307,7 +307,7 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     tables = {"runs": a["runs"], "peaks": a["peaks"], "timestep_convergence": conv,
               "engine_agreement": engine_agreement(a, packer, conv), "stepped_peaks": sp,
               "broadband_vs_stepped": broadband_vs_stepped(a, sp, first), "scaling": scaling(a, probed),
-              "linearity": linearity(a, probed), "softening": softening_table(sp), "prediction": prediction(a, probed),
+              "linearity": linearity(a, probed), "cone": a.get("cone", pd.DataFrame()), "softening": softening_table(sp), "prediction": prediction(a, probed),
               "mode": mode_table(a), "cost": cost_table(a, probed), "problems": pd.DataFrame(a["errors"]),
               "candidates": a["candidates"], "shape_vs_comb": shape_vs_comb(a["broadband"]),
               "harmonics": harmonics(a["broadband"]), "normal_modes": normal_mode_table(a, probed, conv),
@@ -581,6 +581,8 @@ def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> lis
              ("Fig. 4: mode profile (stepped sine, shape layers)", figs.get("fig4", "") + t(tables["mode"], None), ""),
              ("Linearity and softening", figs.get("softening", "") + t(tables["linearity"], None)
               + t(tables["softening"], None), ""),
+             ("Contacts near the Coulomb cone", t(tables["cone"], None) if not tables["cone"].empty else
+              "<p>No probe wrote its contact table (only conditioned probes do: before and after).</p>", ""),
              ("Cost", t(tables["cost"], None) + (t(pd.DataFrame([ratio]), None) if ratio else ""), ""),
              ("Runs", t(tables["runs"], "status"), ""),
              ("Problems", t(tables["problems"], None), ""),

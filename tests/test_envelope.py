@@ -334,3 +334,22 @@ def test_the_resonance_protocol_conditions_each_probe_with_these_stages(tmp_path
         ("chirp", "drive"), ("ringdown", "relax")]
     assert all(s.walls["bottom"].servo is not None for s in bb.stages) and "wall.envelope" in bb.features()
     assert bb.stages[2].walls["top"].motion.amplitude == pytest.approx(5e-5 * sample_height(bb), rel=1e-15)
+    # the engines' contact tables before and after the conditioning, and nowhere else
+    assert [s.name for s in bb.stages if s.contacts] == ["settle", "condition-rest"]
+    assert not any(s.contacts for s in broadband_scene(sc, path, CHIRP, "bb-plain").stages)
+
+
+def test_a_conditioning_that_would_open_a_gap_or_end_above_the_drive_is_refused(tmp_path):
+    """The lattice's overlaps carry a static strain of delta / a = 2e-4: a conditioning strain of 3e-4 would
+    pull the wall off it; a ramp-down to 1e-7 ends above the chirp's smallest drive strain (2.2e-8)."""
+    from packing_helpers import lattice
+
+    from demxval.scenarios.packing import write_packing
+    from demxval.studies.resonance import CHIRP, ProbeProtocol, broadband_scene
+
+    sc, pk, _ = lattice(n=(4, 24, 4))
+    path = write_packing(tmp_path / "lattice.json", pk)
+    with pytest.raises(ValueError, match=r"conditioning strain = 0.0003: not below the packing's static strain 0.0002"):
+        broadband_scene(sc, path, CHIRP, "bb", ProbeProtocol(condition=Conditioning(strain=3e-4, final_strain=1e-8)))
+    with pytest.raises(ValueError, match="final_strain = 1e-07 is not below the probe's smallest drive strain"):
+        broadband_scene(sc, path, CHIRP, "bb", ProbeProtocol(condition=Conditioning(final_strain=1e-7)))

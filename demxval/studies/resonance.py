@@ -137,7 +137,10 @@ def probe_scene(prep: Scenario, packing: Path, name: str, drive: list[dict], pro
     height = sample_height(sc)
     check_conditioning(protocol.condition, prep, Path(packing), servo["stress"], _smallest_drive(drive) / height)
     condition = protocol.condition.stages(height, servo, DRIVE_WALL, SERVO_WALL, sc.dt)
-    data["stages"] = [*data["stages"][:2], *condition, *drive]
+    # the engines' contact tables before (the settle's end) and after (the rest's end): the near-cone fraction
+    settle = {**data["stages"][1], "contacts": True}
+    condition[-1] = {**condition[-1], "contacts": True}
+    data["stages"] = [data["stages"][0], settle, *condition, *drive]
     data["meta"]["assumptions"].append(f"probe: conditioned before the drive ({protocol.condition.describe()})")
     return scenario_from_dict(data, where, Path(packing).parent)
 
