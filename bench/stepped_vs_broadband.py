@@ -32,11 +32,16 @@ MODE = "3 lambda/4"
 MODULE = "stepped_vs_broadband"
 
 
+def _linearity(factor: float | None) -> tuple[float, ...]:
+    """The chirp's 0.3x run, and one at the stepped drive's multiple where that is another one below 1x."""
+    return tuple(sorted({0.3} | ({factor} if factor is not None and factor < 1.0 else set())))
+
+
 def plan_for(size: str, tag: str, factor: float | None, ringdown: float | None = None, points: int = 5) -> ResonancePlan:
     """The study's chirp at ``tag`` (and its 0.3x twin), and the ring-up stepped sine at ``factor`` (None: none)."""
     chirp = CHIRP if ringdown is None else CHIRP.model_copy(update={"ringdown": ringdown})
     return ResonancePlan(size, (tag,), chirp, halve_dt="none", restress=False, moduli=False, stepped=None,
-                         continuous_on=(), linearity=(0.3,) if ringdown is None else (), mode_periods=0,
+                         continuous_on=(), linearity=_linearity(factor) if ringdown is None else (), mode_periods=0,
                          stepped_modes=(MODE,), ringup=None if factor is None else RingUp(factor=factor, points=points),
                          protocol=SMOKE_PROTOCOL if size == "smoke" else ProbeProtocol())
 
