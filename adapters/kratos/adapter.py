@@ -55,6 +55,8 @@ CAPABILITIES = {
                                 "so positions follow velocity Verlet"),
     "polydisperse": EXACT,
     "initial_spin": EXACT,
+    "periodic": Support("unsupported", f"{NOT_YET}: Kratos' PeriodicDomainOption makes the bounding box periodic on "
+                                       "all three axes at once, not per axis"),
     "probe.walls": Support("exact", "CONTACT_FORCES summed over each wall's face nodes: minus the particles' contact "
                                     "force to round-off"),
     "rolling.constant_directional_torque": Support(
@@ -67,21 +69,25 @@ CAPABILITIES = {
     "drag": Support("exact", "EXTERNAL_APPLIED_FORCE = -gamma v(n-1/2) set by the driver before every step (the "
                              "velocity LIGGGHTS' fix viscous sees); v(-1/2) from the drag at t = 0; a Python loop per "
                              "bead per step"),
-    "periodic": Support("unsupported", f"{NOT_YET}: Kratos' PeriodicDomainOption makes the bounding box periodic on "
-                                       "all three axes at once, not per axis"),
-    "stages": Support("unsupported", f"{NOT_YET}: Kratos has no 3D wall servo; the plan is a Python controller in the "
-                                     "driver every N steps (to be declared approximated with its period)"),
-    "probe.layers": Support("unsupported", f"{NOT_YET} (the driver would sum each layer's centres at the sample steps, "
-                                           "as YADE's runner does)"),
-    "wall.servo": Support("unsupported", f"{NOT_YET}: Kratos' DEM has no servo on a rigid face (its bounding-box servo "
-                                         "loads a periodic box isotropically); a driver controller every N steps "
-                                         "would be approximated by its period"),
-    "wall.motion": Support("unsupported", f"{NOT_YET}: the driver would move the wall's face nodes every step"),
-    "wall.oscillation": Support("unsupported", f"{NOT_YET}: as wall.motion"),
-    "wall.chirp": Support("unsupported", f"{NOT_YET}: as wall.motion"),
-    "wall.shear": Support("unsupported", f"{NOT_YET}: as wall.motion, with the face's velocity in the contact"),
-    "stage.until": Support("unsupported", f"{NOT_YET} (stages)"),
-    "stage.drag": Support("unsupported", f"{NOT_YET} (stages, drag)"),
+    "stages": Support("exact", "the driver steps the protocol itself (stage_rules: stage ends, until, the servo law, the "
+                               "motion formula), placing every wall's rigid face before each step; each stage's end "
+                               "state (x(n), full-step v(n), w(n)) in full precision; the leapfrog starts from "
+                               "v(-1/2) = v(0) - F(0) dt / 2m, contacts included"),
+    "wall.servo": Support("exact", "every step v = clamp(k (stress - sigma_w), +-vmax) from the wall's contact force of that "
+                                   "step (CONTACT_FORCES on its face nodes), the face moved by v dt before the next step "
+                                   "(placing a face costs three nodes: no controller period)"),
+    "wall.motion": Support("exact", "the face at the formula's position every step (stage_rules.motion_offset), its nodes' "
+                                    "VELOCITY the secant velocity of the step"),
+    "wall.oscillation": Support("exact", "as wall.motion: v t + A sin(2 pi f t) from the stage start"),
+    "wall.chirp": Support("exact", "as wall.motion: the chirp of stage_rules.motion_offset from the stage start"),
+    "wall.shear": Support("exact", "the face translated in its plane every step, its nodes' VELOCITY the secant velocity "
+                                   "(Kratos takes the face's velocity into the contact's relative velocity)"),
+    "stage.until": Support("exact", "checked every check_every steps of the stage (stage_rules.until_holds); mean speed "
+                                    "from full-step velocities"),
+    "stage.drag": Support("exact", "the driver's EXTERNAL_APPLIED_FORCE = -gamma v(n-1/2) with each stage's gamma"),
+    "probe.layers": Support("exact", "the driver sums each cell's centre coordinates (adapters/layers.py ids) at the "
+                                     "sample steps only, from the positions kept before the step (stage_rules.LayerFiles), "
+                                     "written at 17 digits"),
 }
 
 
@@ -91,7 +97,10 @@ def _rolling_radii(sc: Scenario) -> str | None:
 
 
 def _touching_at_start(sc: Scenario) -> str | None:
-    """The contacts at t = 0 (bead pairs and bead-wall), in words; None when every body starts apart."""
+    """The contacts at t = 0 (bead pairs and bead-wall), in words; None when every body starts apart, or in a
+    protocol (whose leapfrog starts from the total force F(0), contacts included)."""
+    if sc.stages:
+        return None
     import numpy as np
     from scipy.spatial import cKDTree  # here: scipy is slow to import and only this check needs it
 
@@ -105,8 +114,9 @@ def _touching_at_start(sc: Scenario) -> str | None:
 
 LIMITS = (
     Limit("contact_at_start", "particles", "no contact at t = 0", "approximated",
-          "the driver starts Kratos' leapfrog from v(-1/2) = v(0) - g dt/2 (body forces only): a contact force F(0) "
-          "shifts every later position by F(0) dt^2 / 2m against velocity Verlet (YADE's runner includes it)",
+          "outside a protocol the driver starts Kratos' leapfrog from v(-1/2) = v(0) - g dt/2 (body forces only): a "
+          "contact force F(0) shifts every later position by F(0) dt^2 / 2m against velocity Verlet (a protocol "
+          "starts from the total F(0))",
           _touching_at_start),
     Limit("rolling_one_radius", "contact.rolling", "beads of one radius", "unsupported",
           "Kratos' constant rolling torque takes the bead's own radius where LIGGGHTS takes R* of the pair: one "

@@ -12,6 +12,7 @@ import json
 from ...scenarios import Scenario
 from .. import mapping as shared
 from .. import staged
+from ..layers import runner_outputs, runner_settings
 from . import mapping
 
 SETTINGS_FORMAT = "demxval-kratos-settings/1"
@@ -23,7 +24,8 @@ WALLS_PART = f"{PROBLEM}DEM_FEM_boundary.mdpa"
 EMPTY_PARTS = (f"{PROBLEM}DEM_Inlet.mdpa", f"{PROBLEM}DEM_Clusters.mdpa")
 MATERIALS = "MaterialsDEM.json"
 PARAMETERS = "ProjectParametersDEM.json"
-OUTPUTS = {"particles": "kratos_particles.csv", "walls": "kratos_walls.csv", "done": "kratos_done.json"}
+OUTPUTS = {"particles": "kratos_particles.csv", "walls": "kratos_walls.csv", "done": "kratos_done.json",
+           "stages": "kratos_stages.json"}
 LAW = "DEM_D_Hertz_viscous_Coulomb"
 #: the rigid-wall stand-in's material index after the scene's own materials
 RIGID = "rigid"
@@ -160,11 +162,17 @@ def project_parameters(sc: Scenario) -> dict:
 def _record(sc: Scenario) -> dict:
     out = {"particles": sorted({p.every for p in sc.probes if p.kind == "particles"})}
     walls = sorted({p.every for p in sc.probes if p.kind == "walls"})
-    return {**out, "walls": walls} if walls else out
+    return {**out, "walls": walls} if walls and not sc.stages else out  # stages record their own walls
 
 
 def _start(sc: Scenario) -> tuple[list, list]:
-    """v(-1/2) per particle from the body forces at t = 0 (gravity, drag; contacts: see the adapter's limits), w(0)."""
+    """v(-1/2) per particle from the body forces at t = 0 (gravity, drag; contacts: see the adapter's limits), w(0).
+
+    A protocol starts from v(0) itself: the driver shifts to v(-1/2) after the first step, from the total
+    force F(0), contacts included (a scene loaded from a packing starts in contact).
+    """
+    if sc.stages:
+        return [list(p.velocity) for p in sc.particles], [list(p.angular_velocity) for p in sc.particles]
     g = sc.gravity.acceleration if sc.gravity is not None else (0.0, 0.0, 0.0)
     gamma = sc.drag.coefficient if sc.drag is not None else 0.0
     vel = [[mapping.kratos_initial_half_step_velocity(p.velocity[k], g[k] - gamma * p.velocity[k] / sc.particle_mass(i),
@@ -173,18 +181,46 @@ def _start(sc: Scenario) -> tuple[list, list]:
     return vel, [list(p.angular_velocity) for p in sc.particles]
 
 
+def _outputs(sc: Scenario) -> dict:
+    layers = {f"layers{k}": name for k, name in enumerate(runner_outputs(sc))}
+    if sc.stages:  # a protocol always records its walls and its stages' end states
+        return {**{k: OUTPUTS[k] for k in ("particles", "done", "walls", "stages")}, **layers}
+    keys = ["particles", "done"] + (["walls"] if any(p.kind == "walls" for p in sc.probes) else [])
+    return {**{k: OUTPUTS[k] for k in keys}, **layers}
+
+
+def _drag(sc: Scenario) -> float | None:
+    """The drag coefficient the driver starts with: the scene's, or with stage drag the first stage's (0: none)."""
+    if "stage.drag" in sc.features():
+        return float(sc.stage_drag(sc.stages[0]) or 0.0)
+    return float(sc.drag.coefficient) if sc.drag is not None else None
+
+
+def _protocol(sc: Scenario) -> dict:
+    """A protocol's settings: the stages as data (:func:`staged.stages_settings`), each wall's axis, sign,
+    area and point, the masses and moments of inertia (solid spheres) for full-step velocities."""
+    if not sc.stages:
+        return {}
+    masses = [sc.particle_mass(i) for i in range(len(sc.particles))]
+    specs = [{"axis": w.axis, "sign": w.sign, "area": sc.cross_section(w), "point": list(w.point)} for w in sc.walls]
+    return {"stages": staged.stages_settings(sc), "wall_specs": specs, "masses": masses,
+            "inertias": [0.4 * m * p.radius ** 2 for m, p in zip(masses, sc.particles)]}
+
+
 def settings(sc: Scenario, damping_input: str = "mapped") -> dict:
     """settings.json for the driver: what the engine files cannot carry (pure)."""
     vel, ang = _start(sc)
-    keys = ["particles", "done"] + (["walls"] if any(p.kind == "walls" for p in sc.probes) else [])
     s = {"format": SETTINGS_FORMAT, "dt": sc.dt, "n_steps": sc.n_steps, "project_parameters": PARAMETERS,
          "velocities": vel, "angular_velocities": ang, "record": _record(sc),
-         "output": {k: OUTPUTS[k] for k in keys}, "walls": [f"W{j + 1}" for j in range(len(sc.walls))]}
-    if sc.drag is not None:
-        s["drag"] = float(sc.drag.coefficient)
+         "output": _outputs(sc), "walls": [f"W{j + 1}" for j in range(len(sc.walls))]}
+    drag = _drag(sc)
+    if drag is not None:
+        s["drag"] = drag
     d = sc.contact.damping
     if damping_input == "mapped":
         s["damping_gamma"] = mapping.kratos_damping_gamma(d.restitution if d is not None else None)
+    s.update(_protocol(sc))
+    s.update(runner_settings(sc))
     return s
 
 

@@ -10,6 +10,7 @@ import pandas as pd
 
 from ...scenarios import Scenario
 from .. import staged, text
+from ..layers import read_runner_layers
 from ..base import ReadError
 from ..results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 from . import mapping
@@ -28,9 +29,10 @@ def read_done(sc: Scenario, workdir: Path) -> dict:
     return staged.read_done(sc, workdir / OUTPUTS["done"], "Kratos")
 
 
-def recorded_steps(sc: Scenario, kind: str, fields=None) -> dict[str, np.ndarray]:
-    """Field -> the steps some probe of ``kind`` records it at."""
-    steps = np.arange(sc.n_steps + 1)
+def recorded_steps(sc: Scenario, kind: str, fields=None, n_steps: int | None = None) -> dict[str, np.ndarray]:
+    """Field -> the steps some probe of ``kind`` records it at, up to ``n_steps`` (the steps run: a protocol's
+    stages may end early; default the scene's)."""
+    steps = np.arange((sc.n_steps if n_steps is None else n_steps) + 1)
     out: dict[str, np.ndarray] = {}
     for p in sc.probes:
         if p.kind == kind:
@@ -48,7 +50,7 @@ def check_rows(df: pd.DataFrame, path: Path, steps: np.ndarray, n: int, key: str
         raise ReadError(f"{path}: rows do not cover steps {steps[:3]}... x {n} {key}s (truncated run?)")
 
 
-def particles(sc: Scenario, raw: pd.DataFrame) -> pd.DataFrame:
+def particles(sc: Scenario, raw: pd.DataFrame, n_steps: int | None = None) -> pd.DataFrame:
     """Canonical particle table: time, full-step velocities, the probed fields."""
     ids = raw["id"].to_numpy(int)
     mass = np.array([sc.particle_mass(i) for i in range(len(sc.particles))])[ids]
@@ -59,7 +61,7 @@ def particles(sc: Scenario, raw: pd.DataFrame) -> pd.DataFrame:
         df[f"v{k}"] = mapping.kratos_full_step_velocity(raw[f"v{k}_half"].to_numpy(), raw[f"f{k}"].to_numpy(), mass, sc.dt)
         df[f"w{k}"] = mapping.kratos_full_step_velocity(raw[f"w{k}_half"].to_numpy(), raw[f"t{k}"].to_numpy(),
                                                         inertia, sc.dt)
-    recorded = recorded_steps(sc, "particles")
+    recorded = recorded_steps(sc, "particles", n_steps=n_steps)
     df = df.drop(columns=[c for f, cols in FIELD_COLUMNS.items() if f not in recorded for c in cols])
     return df[[c for c in PARTICLE_COLUMNS if c in df.columns]].sort_values(["step", "id"]).reset_index(drop=True)
 
@@ -94,14 +96,23 @@ def read_results(sc: Scenario, workdir: Path, engine: str = "kratos") -> Results
     done = read_done(sc, workdir)
     path = workdir / OUTPUTS["particles"]
     raw = text.read_csv(path, PARTICLE_RAW, engine=engine)
-    rec = recorded_steps(sc, "particles")
+    steps = done["steps"]
+    rec = recorded_steps(sc, "particles", n_steps=steps)
     if rec:
         check_rows(raw, path, np.unique(np.concatenate(list(rec.values()))), len(sc.particles), "id")
-    meta = {"version": done.get("dem_version", ""), "dt": float(sc.dt), "n_steps": done["steps"],
+    meta = {"version": done.get("dem_version", ""), "dt": float(sc.dt), "n_steps": steps,
             "wall_time": done.get("wall_time_s"), "cpu_time": done.get("cpu_time_s"),
             "loop_time": done.get("wall_time_s"), "velocity_staggering": VELOCITY_STAGGERING,
             "engine_parameters": engine_parameters(workdir)}
-    table = particles(sc, raw)
+    table = particles(sc, raw, n_steps=steps)
+    layers = read_runner_layers(sc, workdir, engine, steps)
+    if sc.stages:
+        meta["stages"] = done["stages"]
+        path = workdir / OUTPUTS["walls"]
+        walls_table = staged.staged_walls_table(sc, text.read_csv(path, staged.STAGED_WALL_RAW, engine=engine), path,
+                                                done["stages"])
+        packings = staged.packings(sc, workdir / OUTPUTS["stages"], engine, meta["version"])
+        return Results(engine, table, walls_table, meta=meta, packings=packings, layers=layers)
     if any(p.kind == "walls" for p in sc.probes):
-        return Results(engine, table, walls(sc, workdir), meta=meta)
-    return Results(engine, table, meta=meta)
+        return Results(engine, table, walls(sc, workdir), meta=meta, layers=layers)
+    return Results(engine, table, meta=meta, layers=layers)

@@ -20,6 +20,7 @@ with repr() (17 significant digits). Any failure raises: the traceback goes to s
 """
 
 import json
+import math
 import os
 import sys
 import time
@@ -29,6 +30,7 @@ import stage_rules  # beside this file in the job folder
 SETTINGS_FORMAT = "demxval-kratos-settings/1"
 PARTICLE_HEADER = "step,id,x,y,z,vx_half,vy_half,vz_half,wx_half,wy_half,wz_half,fx,fy,fz,tx,ty,tz"
 WALL_HEADER = "step,wall,fx,fy,fz"
+STAGED_WALL_HEADER = "step,stage,wall,position,fx,fy,fz"
 
 
 def forbid_network():
@@ -110,7 +112,7 @@ class Recorder:
         self.pfile = open(plain_name(out["particles"]), "w")
         self.pfile.write(PARTICLE_HEADER + "\n")
         self.wfile = None
-        if "walls" in out:
+        if "walls" in out and "stages" not in settings:  # a protocol writes its own wall records
             self.wfile = open(plain_name(out["walls"]), "w")
             self.wfile.write(WALL_HEADER + "\n")
         self.pending = None
@@ -129,6 +131,14 @@ class Recorder:
         state = [(n.X, n.Y, n.Z, *n.GetSolutionStepValue(KM.VELOCITY), *n.GetSolutionStepValue(KM.ANGULAR_VELOCITY))
                  for n in self.nodes] if parts else None
         self.pending = (step, state, walls)
+
+    def shift_start(self, i, dv, dw):
+        """Row 0's kept velocities of particle i moved to the leapfrog start v(-1/2) (:func:`leapfrog_start`)."""
+        if self.pending is None or self.pending[1] is None or self.pending[0] != 0:
+            return
+        s = self.pending[1][i]
+        self.pending[1][i] = (*s[:3], *(s[3 + k] - 2.0 * dv[k] for k in range(3)),
+                              *(s[6 + k] - 2.0 * dw[k] for k in range(3)))
 
     def after(self):
         """Write the kept step with the forces now held: F(n), T(n) of its positions."""
@@ -186,9 +196,13 @@ class Drag:
 
     def __init__(self, KM, nodes, gamma, v0):
         self.KM, self.nodes, self.gamma, self.v0 = KM, nodes, float(gamma), v0
+        self.zero = False  # the forces were last set with gamma = 0 (a stage without drag): nothing to do
 
     def __call__(self, step):
         KM, g = self.KM, self.gamma
+        if g == 0.0 and self.zero:
+            return
+        self.zero = g == 0.0
         for i, node in enumerate(self.nodes):
             v = self.v0[i] if step == 0 else node.GetSolutionStepValue(KM.VELOCITY)
             node.SetSolutionStepValue(KM.EXTERNAL_APPLIED_FORCE, v_array(KM, (-g * v[0], -g * v[1], -g * v[2])))
@@ -202,6 +216,254 @@ def run(stage, recorder, n_steps, watchdog, drag=None):
             drag(step)
         step_once(stage)
         recorder.after()
+        if step:
+            watchdog.check(step, recorder.positions)
+    return n_steps
+
+
+# ----------------------------------------------------------------------------- staged protocol
+class WallMover:
+    """The rigid faces of every wall, placed by this driver before each step (Kratos' own mesh motion,
+    the solver's Predict, is never called, so the faces stay where they are put).
+
+    A wall is its point p (the scenario's point, moved): its nodes sit at their model-part coordinates
+    shifted in the plane by p - p0 and at p[axis] along the normal (so a wall's coordinate along its
+    axis is p[axis] exactly). Each placement sets the nodes' coordinates, DISPLACEMENT (from the initial
+    coordinates), DELTA_DISPLACEMENT and VELOCITY = DELTA_DISPLACEMENT / dt: the secant velocity of the
+    step just made, the wall's v(n - 1/2) when the forces F(n) are computed (as YADE's wall bodies).
+    """
+
+    def __init__(self, KM, DEM, wall_nodes, specs, dt):
+        self.KM, self.DEM, self.nodes, self.specs, self.dt = KM, DEM, wall_nodes, specs, dt
+        self.base = [[(n.X, n.Y, n.Z) for n in nodes] for nodes in wall_nodes]
+        self.origin = [list(s["point"]) for s in specs]
+        self.point = [list(s["point"]) for s in specs]
+
+    def force(self, k):
+        """The particles' total contact force on wall k (summed over its face nodes)."""
+        total = [0.0, 0.0, 0.0]
+        for node in self.nodes[k]:
+            f = node.GetSolutionStepValue(self.DEM.CONTACT_FORCES)
+            total = [total[j] + f[j] for j in range(3)]
+        return total
+
+    def stress(self, k):
+        """Normal stress on wall k: -(F . n) / area, compressive positive."""
+        s = self.specs[k]
+        return -self.force(k)[s["axis"]] * s["sign"] / s["area"]
+
+    def displacement(self, k):
+        """Wall k's displacement vector from the scenario's position."""
+        return [self.point[k][i] - self.origin[k][i] for i in range(3)]
+
+    def position(self, k):
+        """Wall k's displacement along its normal, positive into the particles."""
+        s = self.specs[k]
+        return self.displacement(k)[s["axis"]] * s["sign"]
+
+    def place(self, k, point):
+        """Put wall k at ``point`` for the next step (its nodes, their displacement and velocity)."""
+        KM, DEM, axis, dt = self.KM, self.DEM, self.specs[k]["axis"], self.dt
+        for node, base in zip(self.nodes[k], self.base[k]):
+            new = [base[i] + (point[i] - self.origin[k][i]) for i in range(3)]
+            new[axis] = point[axis]
+            old = (node.X, node.Y, node.Z)
+            delta = [new[i] - old[i] for i in range(3)]
+            node.X, node.Y, node.Z = new
+            node.SetSolutionStepValue(KM.DISPLACEMENT, v_array(KM, [new[i] - b for i, b in
+                                                                     enumerate((node.X0, node.Y0, node.Z0))]))
+            node.SetSolutionStepValue(DEM.DELTA_DISPLACEMENT, v_array(KM, delta))
+            node.SetSolutionStepValue(KM.VELOCITY, v_array(KM, [d / dt for d in delta]))
+        self.point[k] = list(point)
+
+
+class Snapshots:
+    """The state (x(n), v(n - 1/2), w(n - 1/2)) of the steps someone needs (a stage end, a layer sample),
+    kept before the step that computes F(n) moves the particles on."""
+
+    def __init__(self, KM, nodes):
+        self.KM, self.nodes, self.step, self.state = KM, nodes, None, None
+
+    def take(self, step):
+        KM = self.KM
+        self.step = step
+        self.state = [(n.X, n.Y, n.Z, *n.GetSolutionStepValue(KM.VELOCITY), *n.GetSolutionStepValue(KM.ANGULAR_VELOCITY))
+                      for n in self.nodes]
+
+    def position(self, i):
+        return self.state[i]
+
+
+class Protocol:
+    """The stages of settings["stages"]: wall control, stage ends, end states (the YADE runner's contract).
+
+    Called after the Kratos step that computed F(n) (the state of step n in a :class:`Snapshots` when a
+    stage may end there): records the walls, checks whether the current stage ends at n (its steps run
+    out, or its until-conditions hold at a check, stage_rules), keeps the end state, then places every
+    wall for step n+1: a servo wall moves ``v dt`` along its normal with v = stage_rules.servo_velocity of
+    the stress of F(n); a moving wall goes to its prescribed position (stage_rules.motion_offset) at the
+    stage time of step n+1; any other wall stays.
+    """
+
+    def __init__(self, walls, settings, masses, inertias, wfile, drag, snaps):
+        self.walls, self.stages, self.dt = walls, settings["stages"], settings["dt"]
+        self.masses, self.inertias, self.wfile, self.drag, self.snaps = masses, inertias, wfile, drag, snaps
+        self.periodic = settings.get("periodic")
+        self.index, self.start = 0, 0
+        self.done, self.states = [], []
+        self.begin(self.stages[0])
+
+    def may_end(self, step):
+        """Whether the current stage can end at ``step`` (then its state must be kept before the step)."""
+        st, local = self.stages[self.index], step - self.start
+        u = st.get("until")
+        return local >= st["steps"] or (u is not None and local > 0 and local % u["check_every"] == 0)
+
+    def full_velocities(self, nodes):
+        """Full-step v(n), w(n) from the kept v(n - 1/2), w(n - 1/2) and the forces F(n), T(n) now held."""
+        KM, DEM, dt = self.walls.KM, self.walls.DEM, self.dt
+        vel, ang = [], []
+        for i, node in enumerate(nodes):
+            s, f, t = self.snaps.state[i], node.GetSolutionStepValue(KM.TOTAL_FORCES), \
+                node.GetSolutionStepValue(DEM.PARTICLE_MOMENT)
+            vel.append([s[3 + k] + 0.5 * dt * f[k] / self.masses[i] for k in range(3)])
+            ang.append([s[6 + k] + 0.5 * dt * t[k] / self.inertias[i] for k in range(3)])
+        return vel, ang
+
+    def mean_speed(self, nodes):
+        vel, _ = self.full_velocities(nodes)
+        ke2 = sum(m * (v[0] ** 2 + v[1] ** 2 + v[2] ** 2) for m, v in zip(self.masses, vel))
+        return math.sqrt(ke2 / sum(self.masses))
+
+    def record(self, step, local, stage):
+        if local % stage["record_every"] == 0:
+            self.write_walls(step)
+
+    def write_walls(self, step):
+        for k in range(len(self.walls.specs)):
+            f = self.walls.force(k)
+            self.wfile.write(f"{step},{self.index},{k},{self.walls.position(k)!r}," +
+                             ",".join(repr(float(v)) for v in f) + "\n")
+
+    def end_stage(self, step, local, stage, how, nodes):
+        if local % stage["record_every"] != 0:  # the end is always recorded
+            self.write_walls(step)
+        vel, ang = self.full_velocities(nodes)
+        pos = [self.wrap(list(s[:3])) for s in self.snaps.state]
+        walls = [{"displacement": self.walls.displacement(k), "stress": self.walls.stress(k)}
+                 for k in range(len(self.walls.specs))]
+        self.states.append({"stage": stage["name"], "step": step, "position": pos, "velocity": vel,
+                            "angular_velocity": ang, "walls": walls})
+        self.done.append({"name": stage["name"], "kind": stage["kind"], "start_step": self.start,
+                          "end_step": step, "ended_by": how})
+        self.index += 1
+        self.start = step
+
+    def wrap(self, x):
+        """x moved by whole periods into [lo, hi) on periodic axes (unchanged when already inside)."""
+        if self.periodic is None:
+            return x
+        for k in range(3):
+            lo, length = self.periodic["lo"][k], self.periodic["length"][k]
+            if self.periodic["axes"][k] and not lo <= x[k] < lo + length:
+                x[k] -= length * math.floor((x[k] - lo) / length)
+                if not lo <= x[k] < lo + length:  # rounding put it on the upper edge
+                    x[k] = lo
+        return x
+
+    def begin(self, stage):
+        """Start a stage: its wall controls, its drag; the wall points it starts from."""
+        self.start_point = [list(p) for p in self.walls.point]
+        self.controls = {c["wall"]: c for c in stage["walls"]}
+        if self.drag is not None and "drag" in stage:
+            self.drag.gamma = float(stage["drag"])
+
+    def place_walls(self, local):
+        """Every wall's point for the step after ``local`` (stage-local steps)."""
+        for k, spec in enumerate(self.walls.specs):
+            c, axis, sign = self.controls.get(k, {}), spec["axis"], spec["sign"]
+            point = list(self.walls.point[k])
+            if "servo" in c:
+                point[axis] += sign * stage_rules.servo_velocity(c["servo"], self.walls.stress(k)) * self.dt
+            elif "motion" in c:
+                m, t, p0 = c["motion"], (local + 1) * self.dt, self.start_point[k]
+                point = [p0[i] + m["tangential_velocity"][i] * t for i in range(3)]
+                point[axis] = p0[axis] + sign * stage_rules.motion_offset(m, t)
+            self.walls.place(k, point)
+
+    def __call__(self, step, nodes):
+        """Act after the step that computed F(step); returns False once the last stage has ended."""
+        stage = self.stages[self.index]
+        local = step - self.start
+        self.record(step, local, stage)
+        how = stage_rules.stage_end(local, stage, lambda: stage_rules.until_holds(
+            stage, self.walls.stress, lambda: self.mean_speed(nodes)))
+        if how is not None:
+            self.end_stage(step, local, stage, how, nodes)
+            if self.index == len(self.stages):
+                return False
+            local = 0
+            self.begin(self.stages[self.index])
+            self.record(step, 0, self.stages[self.index])  # the new stage starts where the last ended
+        self.place_walls(local)
+        return True
+
+
+def leapfrog_start(KM, DEM, nodes, masses, inertias, dt, recorder):
+    """After the first step (made from v(0)): shift to the leapfrog started at v(-1/2) = v(0) - a(0) dt / 2.
+
+    a(0) = F(0) / m with F(0) the total force of x(0), contacts included (a packing starts in contact):
+    the step gave v' = v(0) + a(0) dt and x' = x(0) + v' dt; velocity Verlet's v(1/2) = v' - a(0) dt / 2,
+    x(1) = x' - a(0) dt^2 / 2 (the displacement and its increment likewise), and row 0's kept v(-1/2).
+    """
+    for i, node in enumerate(nodes):
+        f, t = node.GetSolutionStepValue(KM.TOTAL_FORCES), node.GetSolutionStepValue(DEM.PARTICLE_MOMENT)
+        dv = [0.5 * dt * f[k] / masses[i] for k in range(3)]
+        dw = [0.5 * dt * t[k] / inertias[i] for k in range(3)]
+        v, w = node.GetSolutionStepValue(KM.VELOCITY), node.GetSolutionStepValue(KM.ANGULAR_VELOCITY)
+        d, dd = node.GetSolutionStepValue(KM.DISPLACEMENT), node.GetSolutionStepValue(DEM.DELTA_DISPLACEMENT)
+        node.SetSolutionStepValue(KM.VELOCITY, v_array(KM, [v[k] - dv[k] for k in range(3)]))
+        node.SetSolutionStepValue(KM.ANGULAR_VELOCITY, v_array(KM, [w[k] - dw[k] for k in range(3)]))
+        node.SetSolutionStepValue(KM.DISPLACEMENT, v_array(KM, [d[k] - dv[k] * dt for k in range(3)]))
+        node.SetSolutionStepValue(DEM.DELTA_DISPLACEMENT, v_array(KM, [dd[k] - dv[k] * dt for k in range(3)]))
+        node.X, node.Y, node.Z = node.X0 + (d[0] - dv[0] * dt), node.Y0 + (d[1] - dv[1] * dt), node.Z0 + (d[2] - dv[2] * dt)
+        recorder.shift_start(i, dv, dw)
+
+
+def run_staged(stage, recorder, protocol, snaps, layers, max_steps, watchdog, drag, start):
+    """The staged protocol; returns the number of steps run (the step the last stage ended at)."""
+    nodes = recorder.nodes
+    for step in range(max_steps + 1):
+        recorder.before(step)
+        if protocol.may_end(step) or (layers is not None and layers.due(step)):
+            snaps.take(step)
+        if drag is not None:
+            drag(step)
+        step_once(stage)
+        if step == 0:
+            start()
+        recorder.after()
+        if layers is not None and snaps.step == step:
+            layers.write(step, snaps.position)
+        if step:
+            watchdog.check(step, recorder.positions)
+        if not protocol(step, nodes):
+            return step
+    raise RuntimeError(f"the protocol did not end within {max_steps} steps")
+
+
+def run_layers(stage, recorder, snaps, layers, n_steps, watchdog, drag):
+    """A run without stages that samples layers: as :func:`run`, keeping the sampled steps' positions."""
+    for step in range(n_steps + 1):
+        recorder.before(step)
+        if layers.due(step):
+            snaps.take(step)
+        if drag is not None:
+            drag(step)
+        step_once(stage)
+        recorder.after()
+        if snaps.step == step:
+            layers.write(step, snaps.position)
         if step:
             watchdog.check(step, recorder.positions)
     return n_steps
@@ -230,16 +492,36 @@ def main(argv):
     set_start(KM, nodes, settings)
     recorder = Recorder(KM, DEM, nodes, walls, settings)
     watchdog = stage_rules.Watchdog(scenario)
+    out = settings["output"]
+    snaps = Snapshots(KM, nodes)
+    layers = stage_rules.LayerFiles(settings["layers"], lambda name: open(plain_name(name), "w")) \
+        if "layers" in settings else None
     info, code = {"status": "ok"}, 0
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         v0 = [p["velocity"] for p in scenario["particles"]]
         drag = Drag(KM, nodes, settings["drag"], v0) if "drag" in settings else None
-        steps = run(stage, recorder, settings["n_steps"], watchdog, drag)
+        if "stages" in settings:
+            masses, inertias = settings["masses"], settings["inertias"]
+            mover = WallMover(KM, DEM, walls, settings["wall_specs"], dt)
+            with open(plain_name(out["walls"]), "w") as wfile:
+                wfile.write(STAGED_WALL_HEADER + "\n")
+                protocol = Protocol(mover, settings, masses, inertias, wfile, drag, snaps)
+                start = lambda: leapfrog_start(KM, DEM, nodes, masses, inertias, dt, recorder)
+                steps = run_staged(stage, recorder, protocol, snaps, layers, settings["n_steps"], watchdog, drag, start)
+            write_json(out["stages"], {"stages": protocol.done, "states": protocol.states})
+            info["stages"] = protocol.done
+        elif layers is not None:
+            steps = run_layers(stage, recorder, snaps, layers, settings["n_steps"], watchdog, drag)
+        else:
+            steps = run(stage, recorder, settings["n_steps"], watchdog, drag)
     except stage_rules.Stopped as stop:  # a blow-up or an overrun budget: say so
         info, steps, code = {"status": stop.status, "step": stop.step}, stop.step, stop.exit_code
     wall_time, cpu_time = time.perf_counter() - t0, time.process_time() - c0
     recorder.close()
+    if layers is not None:
+        layers.close()
+        info["layer_cpu_time_s"] = layers.seconds
     write_json(settings["output"]["done"], {
         **info, "steps": steps, "dt": float(dt), "wall_time_s": wall_time, "cpu_time_s": cpu_time,
         "setup_time_s": t0 - t_setup, "particle_rows": recorder.rows, "damping_gamma_set_on": gammas,
