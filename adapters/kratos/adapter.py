@@ -55,8 +55,9 @@ CAPABILITIES = {
                                 "so positions follow velocity Verlet"),
     "polydisperse": EXACT,
     "initial_spin": EXACT,
-    "periodic": Support("unsupported", f"{NOT_YET}: Kratos' PeriodicDomainOption makes the bounding box periodic on "
-                                       "all three axes at once, not per axis"),
+    "periodic": Support("exact", "PeriodicDomainOption on a box that is the domain on the periodic axes and reaches one "
+                                 "domain extent beyond each side on the others (mapping.kratos_periodic_box: Kratos' "
+                                 "box is periodic on all three axes)"),
     "probe.walls": Support("exact", "CONTACT_FORCES summed over each wall's face nodes: minus the particles' contact "
                                     "force to round-off"),
     "rolling.constant_directional_torque": Support(

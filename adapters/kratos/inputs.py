@@ -141,6 +141,17 @@ def materials(sc: Scenario) -> dict:
             "material_assignation_table": table}
 
 
+def _periodic(sc: Scenario) -> dict:
+    """The bounding-box entries: none (no box), or Kratos' periodic box (:func:`mapping.kratos_periodic_box`),
+    which also moves a particle that leaves it back in by one period (the bounding box option on, not enlarged)."""
+    if not any(sc.domain.periodic):
+        return {"BoundingBoxOption": False, "PeriodicDomainOption": False}
+    lo, hi = mapping.kratos_periodic_box(sc.domain.lo, sc.domain.hi, sc.domain.periodic)
+    box = {f"BoundingBox{side}{'XYZ'[k]}": v[k] for side, v in (("Min", lo), ("Max", hi)) for k in range(3)}
+    return {"BoundingBoxOption": True, "PeriodicDomainOption": True, "AutomaticBoundingBoxOption": False,
+            "BoundingBoxEnlargementFactor": 1.0, **box}
+
+
 def project_parameters(sc: Scenario) -> dict:
     """``ProjectParametersDEM.json``: Symplectic Euler at the scene's dt, search every step, no output."""
     g = sc.gravity.acceleration if sc.gravity is not None else (0.0, 0.0, 0.0)
@@ -148,7 +159,7 @@ def project_parameters(sc: Scenario) -> dict:
         "problem_name": PROBLEM, "Dimension": 3, "ElementType": "SphericPartDEMElement3D",
         "GravityX": g[0], "GravityY": g[1], "GravityZ": g[2], "RotationOption": True,
         "RollingFrictionOption": sc.contact.rolling is not None, "GlobalDamping": 0.0, "dem_inlet_option": False,
-        "do_print_results_option": False, "BoundingBoxOption": False, "PeriodicDomainOption": False,
+        "do_print_results_option": False, **_periodic(sc),
         "TranslationalIntegrationScheme": "Symplectic_Euler", "RotationalIntegrationScheme": "Direct_Integration",
         "AutomaticTimestep": False, "MaxTimeStep": sc.dt, "FinalTime": (sc.n_steps + 1) * sc.dt,
         # contacts found at the first step with overlap: search every step, no enlarged radius

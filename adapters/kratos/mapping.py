@@ -118,3 +118,24 @@ def kratos_rolling_friction(mu_r: float) -> tuple[float, float]:
     if mu_r < 0:
         raise ValueError(f"rolling coefficient must be >= 0, got {mu_r!r}")
     return 0.5 * mu_r, float(mu_r)  # R*/R = 1/2 exactly for two beads of one radius
+
+
+#: a non-periodic axis of a periodic scene: Kratos' box reaches this many domain extents beyond each side
+PERIODIC_BOX_MARGIN = 1.0
+
+
+def kratos_periodic_box(lo, hi, periodic) -> tuple[list[float], list[float]]:
+    """Kratos' periodic box (``BoundingBoxMin/Max``) for a domain periodic on some axes.
+
+    ``PeriodicDomainOption`` makes the box periodic on all three axes at once. On the scene's periodic
+    axes it is the domain itself; on the others it reaches :data:`PERIODIC_BOX_MARGIN` extents beyond
+    each side, so that a particle's periodic image along such an axis is at least three extents away
+    (never in contact: every particle stays inside the domain, the driver's watchdog stops the run
+    otherwise), and the walls normal to it lie inside the box.
+    """
+    out_lo, out_hi = [], []
+    for l, h, p in zip(lo, hi, periodic):
+        m = 0.0 if p else PERIODIC_BOX_MARGIN * (h - l)
+        out_lo.append(float(l) - m)
+        out_hi.append(float(h) + m)
+    return out_lo, out_hi
