@@ -192,10 +192,14 @@ def step_once(stage):
 class Drag:
     """Global viscous drag F = -gamma v: EXTERNAL_APPLIED_FORCE (Kratos adds it to TOTAL_FORCES) set before each
     step from the stored velocity, v(n - 1/2) when the step computes F(n): the velocity LIGGGHTS' fix viscous sees;
-    F(0) from v(0) itself (the scene's velocities), as velocity Verlet computes it at set-up."""
+    F(0) from v(0) itself (the scene's velocities), as velocity Verlet computes it at set-up. From step 1 on the
+    whole model part at once (VariableUtils: one C++ pass, ~20 us for 200 beads against ~5 ms node by node)."""
 
-    def __init__(self, KM, nodes, gamma, v0):
+    def __init__(self, KM, nodes, gamma, v0, model_part):
         self.KM, self.nodes, self.gamma, self.v0 = KM, nodes, float(gamma), v0
+        self.all, self.utils = model_part.Nodes, KM.VariableUtils()
+        if [n.Id for n in self.all] != [n.Id for n in nodes]:
+            raise RuntimeError("the spheres' model part holds other nodes than the scene's particles, in another order")
         self.zero = False  # the forces were last set with gamma = 0 (a stage without drag): nothing to do
 
     def __call__(self, step):
@@ -203,9 +207,13 @@ class Drag:
         if g == 0.0 and self.zero:
             return
         self.zero = g == 0.0
-        for i, node in enumerate(self.nodes):
-            v = self.v0[i] if step == 0 else node.GetSolutionStepValue(KM.VELOCITY)
-            node.SetSolutionStepValue(KM.EXTERNAL_APPLIED_FORCE, v_array(KM, (-g * v[0], -g * v[1], -g * v[2])))
+        if step == 0:
+            for i, node in enumerate(self.nodes):
+                v = self.v0[i]
+                node.SetSolutionStepValue(KM.EXTERNAL_APPLIED_FORCE, v_array(KM, (-g * v[0], -g * v[1], -g * v[2])))
+            return
+        v = self.utils.GetSolutionStepValuesVector(self.all, KM.VELOCITY, 0, 3)
+        self.utils.SetSolutionStepValuesVector(self.all, KM.EXTERNAL_APPLIED_FORCE, v * (-g), 0)
 
 
 def run(stage, recorder, n_steps, watchdog, drag=None):
@@ -500,7 +508,7 @@ def main(argv):
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         v0 = [p["velocity"] for p in scenario["particles"]]
-        drag = Drag(KM, nodes, settings["drag"], v0) if "drag" in settings else None
+        drag = Drag(KM, nodes, settings["drag"], v0, stage.spheres_model_part) if "drag" in settings else None
         if "stages" in settings:
             masses, inertias = settings["masses"], settings["inertias"]
             mover = WallMover(KM, DEM, walls, settings["wall_specs"], dt)
