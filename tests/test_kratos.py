@@ -170,14 +170,14 @@ def test_contacts_at_start_are_flagged_approximated(adapter):
     beads = [SimpleNamespace(position=(0.0, 1e-3, 0.0)), SimpleNamespace(position=(7.9e-4, 1e-3, 0.0)),
              SimpleNamespace(position=(5e-3, 3.9e-4, 0.0))]
     floor = SimpleNamespace(axis=1, sign=1.0, offset=0.0)
-    stand_in = SimpleNamespace(particles=beads, radii=lambda: np.full(3, 4e-4), walls=[floor])
+    stand_in = SimpleNamespace(particles=beads, radii=lambda: np.full(3, 4e-4), walls=[floor], stages=())
     assert touching.applies(stand_in) == "2 contact(s) at t = 0"
 
 
-def test_unsupported_features_are_refused_before_writing(adapter):
-    with pytest.raises(UnsupportedFeatures) as err:
-        adapter.translate(load_scenario("oedo-smoke-10kpa"))
-    assert "periodic" in err.value.features and "stages" in err.value.features
+def test_every_feature_is_declared_and_the_oedometric_scene_translates(adapter):
+    """No feature is left unsupported (periodic, stages, layers included); what Kratos cannot run is a limit."""
+    assert not [f for f, s in adapter.capabilities.items() if s.level == "unsupported"]
+    assert adapter.assess(load_scenario("oedo-smoke-10kpa")).unsupported == []
     assert json.loads(adapter.translate(scene("pair-elastic", drag={"coefficient": 1e-7})).files["settings.json"])["drag"] == 1e-7
     assert adapter.check(load_scenario("pair-damped")).keys() == {"damping.tensile_allowed", "hertz_mindlin"}
 
