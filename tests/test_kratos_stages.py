@@ -35,7 +35,8 @@ STRESS_TOL = WALL_STRESS.rel
 TARGET = 1e4  # Pa
 FREE = {"stress": TARGET, "max_velocity": 0.5}
 CLAMPED = {"stress": 3 * TARGET, "max_velocity": 1e-3, "gain": 1e-5}  # k * 2 TARGET = 0.2 m/s >> vmax
-DRIVE = {"velocity": 1e-3, "amplitude": 1e-8, "frequency": 2e4}
+ENVELOPE = {"rise": 2e-5, "decay": 3e-5, "final": 0.1}  # over the drive stage's 1e-4 s
+DRIVE = {"velocity": 1e-3, "amplitude": 1e-8, "frequency": 2e4, "envelope": ENVELOPE}
 CHIRP = {"start": 1e4, "stop": 5e4, "velocity_amplitude": 2e-4}
 
 
@@ -132,6 +133,12 @@ def test_servo_law_step_by_step(small):
         assert np.any(raw > servo["max_velocity"]) and np.any(raw < servo["max_velocity"]), name  # both branches
 
 
+def envelope(t, e=ENVELOPE, duration=1e-4):
+    """The envelope of scenarios.model.Envelope: a linear rise, a geometric decay to final over the last decay."""
+    t0 = duration - e["decay"]
+    return np.minimum(t / e["rise"], 1.0) * np.where(t > t0, e["final"] ** ((t - t0) / e["decay"]), 1.0)
+
+
 def chirp_offset(t, c=CHIRP, duration=1e-4):
     """The chirp of scenarios.model.Chirp, d = V0 / (2 pi f(t)) sin(2 pi (f0 t + (f1 - f0) t^2 / 2T))."""
     f = c["start"] + (c["stop"] - c["start"]) * t / duration
@@ -141,10 +148,11 @@ def chirp_offset(t, c=CHIRP, duration=1e-4):
 
 @pytest.mark.kratos
 def test_walls_follow_their_motion_to_round_off(small):
-    """v t (approach), v t + A sin(2 pi f t) (drive) and the chirp, t from the stage's first step."""
+    """v t (approach), v t + A e(t) sin(2 pi f t) (drive, an envelope) and the chirp, t from the stage's first step."""
     sc, res = small
     laws = (("top", "approach", lambda t: 1.0 * t),
-            ("bottom", "drive", lambda t: DRIVE["velocity"] * t + DRIVE["amplitude"] * np.sin(2 * np.pi * DRIVE["frequency"] * t)),
+            ("bottom", "drive", lambda t: DRIVE["velocity"] * t + DRIVE["amplitude"] * envelope(t) *
+             np.sin(2 * np.pi * DRIVE["frequency"] * t)),
             ("bottom", "chirp", chirp_offset))
     for wall, stage, law in laws:
         rows = rows_of(res, wall, stage)

@@ -68,8 +68,8 @@ CAPABILITIES = {
                         "damped one (e = 0.9501) differs from 6x at first touch to 0.5x at separation, its spin change "
                         "over the contact within 1.2e-3 of LIGGGHTS'; beads of one radius only (see limits)"),
     "drag": Support("exact", "EXTERNAL_APPLIED_FORCE = -gamma v(n-1/2) set by the driver before every step (the "
-                             "velocity LIGGGHTS' fix viscous sees); v(-1/2) from the drag at t = 0; a Python loop per "
-                             "bead per step"),
+                             "velocity LIGGGHTS' fix viscous sees); v(-1/2) from the drag at t = 0; from step 1 on set on "
+                             "all beads at once (VariableUtils)"),
     "stages": Support("exact", "the driver steps the protocol itself (stage_rules: stage ends, until, the servo law, the "
                                "motion formula), placing every wall's rigid face before each step; each stage's end "
                                "state (x(n), full-step v(n), w(n)) in full precision; the leapfrog starts from "
@@ -81,6 +81,8 @@ CAPABILITIES = {
                                     "VELOCITY the secant velocity of the step"),
     "wall.oscillation": Support("exact", "as wall.motion: v t + A sin(2 pi f t) from the stage start"),
     "wall.chirp": Support("exact", "as wall.motion: the chirp of stage_rules.motion_offset from the stage start"),
+    "wall.envelope": Support("exact", "as wall.oscillation, the amplitude times stage_rules.envelope (rise, decay) from "
+                                      "the stage start"),
     "wall.shear": Support("exact", "the face translated in its plane every step, its nodes' VELOCITY the secant velocity "
                                    "(Kratos takes the face's velocity into the contact's relative velocity)"),
     "stage.until": Support("exact", "checked every check_every steps of the stage (stage_rules.until_holds); mean speed "
