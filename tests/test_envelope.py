@@ -28,7 +28,7 @@ from demxval.scenarios import ScenarioError, load_scenario, scenario_from_dict
 from demxval.scenarios.model import Stage
 from demxval.scenarios.probing import Conditioning, sample_height
 
-ENGINES = [pytest.param(e, marks=getattr(pytest.mark, e)) for e in ("liggghts", "lammps", "yade", "pybullet")]
+ENGINES = [pytest.param(e, marks=getattr(pytest.mark, e)) for e in ("liggghts", "lammps", "yade", "pybullet", "kratos")]
 EPS = np.finfo(float).eps
 SINE = {"amplitude": 1e-8, "frequency": 2e4}
 
@@ -211,7 +211,7 @@ def test_every_adapter_declares_the_envelope():
     levels = {e: get_adapter(e).capabilities["wall.envelope"].level
               for e in ("liggghts", "lammps", "yade", "pybullet", "kratos")}
     assert levels == {"liggghts": "exact", "lammps": "exact", "yade": "exact", "pybullet": "exact",
-                      "kratos": "unsupported"}
+                      "kratos": "exact"}
 
 
 def test_the_documented_conditioning_stage_is_valid():
@@ -289,7 +289,7 @@ def conditioned_lattice():
 
 #: a wall record against the formula [m]: LIGGGHTS and YADE add a per-step move to the wall's ~2.5e-3 m
 #: coordinate, each addition rounded to half an ulp of it, so after n steps the record is within
-#: n ulp/2 of the formula (the worst case of n roundings); LAMMPS and pybullet evaluate the formula
+#: n ulp/2 of the formula (the worst case of n roundings); LAMMPS, pybullet and Kratos evaluate the formula
 #: (a few ulps of the amplitude, far below). Stated from the record's own coordinate and step count.
 def position_tolerance(coordinate: float, steps: int) -> float:
     return steps * 0.5 * float(np.spacing(coordinate)) + 8 * EPS * AMPLITUDE
