@@ -12,7 +12,7 @@ from conftest import require_engine
 from engine_helpers import from_packing, run
 from demxval.adapters import get_adapter, staged
 from demxval.adapters.kratos import inputs, mapping
-from demxval.reports.tolerances import CROSS_ENGINE, WALL_STRESS
+from demxval.reports.tolerances import CROSS_ENGINE, CROSS_ENGINE_TANGENTIAL, WALL_STRESS
 from demxval.scenarios import load_scenario, scenario_from_dict
 from demxval.scenarios.layers import resolve
 from demxval.scenarios.packing import read_packing, write_packing
@@ -29,6 +29,9 @@ LAYER_ROUND_OFF = 1e-14
 #: two engines running the same equations the same way (the pair scenes agree to 1e-12): the wall forces of
 #: a protocol, relative to the stage's largest force (measured 8e-9 over 6700 steps)
 SAME_EQUATIONS = CROSS_ENGINE.rel
+#: the wall's tangential force under shear from two engines: their tangential springs differ (Kratos rescales a
+#: sticking contact's force as its overlap falls; capabilities' hertz_mindlin), so the tangential tolerance
+SAME_SPRING_LAW = CROSS_ENGINE_TANGENTIAL.rel
 #: the servo stress at the end of a stage against its target, and two engines' servos on one packing
 STRESS_TOL = WALL_STRESS.rel
 
@@ -38,6 +41,7 @@ CLAMPED = {"stress": 3 * TARGET, "max_velocity": 1e-3, "gain": 1e-5}  # k * 2 TA
 ENVELOPE = {"rise": 2e-5, "decay": 3e-5, "final": 0.1}  # over the drive stage's 1e-4 s
 DRIVE = {"velocity": 1e-3, "amplitude": 1e-8, "frequency": 2e4, "envelope": ENVELOPE}
 CHIRP = {"start": 1e4, "stop": 5e4, "velocity_amplitude": 2e-4}
+SHEAR = 0.01  # m/s, the top wall in its plane
 
 
 def small_scene() -> dict:
@@ -67,6 +71,8 @@ def small_scene() -> dict:
              "walls": {"bottom": {"motion": DRIVE}}},
             {"name": "chirp", "kind": "drive", "duration": 1e-4, "record_every": 1, "drag": 1e-6,
              "walls": {"bottom": {"motion": {"chirp": CHIRP}}}},
+            {"name": "shear", "kind": "shear", "duration": 5e-5, "record_every": 1,
+             "walls": {"top": {"motion": {"tangential_velocity": [SHEAR, 0.0, 0.0]}}}},
         ],
         "probes": [{"kind": "particles", "fields": ["position", "velocity"], "every": 50},
                    {"kind": "layers", "axis": "y", "every": 50,
@@ -93,7 +99,7 @@ def test_protocol_settings_carry_the_contract():
     assert [w["axis"] for w in s["wall_specs"]] == [1, 1] and [w["sign"] for w in s["wall_specs"]] == [1.0, -1.0]
     assert s["wall_specs"][1]["area"] == sc.cross_section(sc.wall("top"))
     assert s["velocities"] == [list(p.velocity) for p in sc.particles]  # the driver shifts from F(0) itself
-    assert s["drag"] == 1e-7 and [st["drag"] for st in s["stages"]] == [1e-7, 1e-7, 1e-7, 1e-7, 1e-6]
+    assert s["drag"] == 1e-7 and [st["drag"] for st in s["stages"]] == [1e-7] * 4 + [1e-6, 1e-7]
     assert set(s["output"].values()) >= {inputs.OUTPUTS["walls"], inputs.OUTPUTS["stages"], "layers1.csv"}
     assert "walls" not in s["record"]  # a protocol records its walls itself
     assert len(s["layers"]["cells"]) == 2 and s["layers"]["axis"] == 1
@@ -168,7 +174,7 @@ def test_walls_follow_their_motion_to_round_off(small):
 def test_stages_end_where_the_contract_says(small):
     sc, res = small
     done = res.meta["stages"]
-    assert [st["ended_by"] for st in done] == ["until", "duration", "duration", "duration", "duration"]
+    assert [st["ended_by"] for st in done] == ["until"] + ["duration"] * 5
     approach = rows_of(res, "top", "approach")
     sigma, local = stress(sc, approach), approach["step"].to_numpy()
     at_check = (local > 0) & (local % 10 == 0)
@@ -231,6 +237,11 @@ def test_protocol_agrees_with_liggghts(small, tmp_path):
             assert np.allclose(a["position"], b["position"], rtol=0, atol=SAME_EQUATIONS * 3e-4)  # of a bead radius
         gap = np.abs(res.packings[st.name].position - theirs.packings[st.name].position).max()
         assert gap <= SAME_EQUATIONS * 3e-4, st.name  # of a bead radius
+    a, b = (rows_of(r, "top", "shear")["fx"].to_numpy() for r in (res, theirs))
+    assert np.abs(b).max() > 0.02 * np.abs(rows_of(theirs, "top", "shear")["fy"]).max()  # the wall drags the beads
+    assert np.abs(a - b).max() <= SAME_SPRING_LAW * np.abs(b).max()
+    point = res.packings["shear"].walls[1]["point"]
+    assert point[0] == pytest.approx(SHEAR * 5e-5, rel=1e-12) and point[2] == 0.0
 
 
 # ----------------------------------------------------------------------------- a servo on a packing

@@ -83,8 +83,10 @@ CAPABILITIES = {
     "wall.chirp": Support("exact", "as wall.motion: the chirp of stage_rules.motion_offset from the stage start"),
     "wall.envelope": Support("exact", "as wall.oscillation, the amplitude times stage_rules.envelope (rise, decay) from "
                                       "the stage start"),
-    "wall.shear": Support("exact", "the face translated in its plane every step, its nodes' VELOCITY the secant velocity "
-                                   "(Kratos takes the face's velocity into the contact's relative velocity)"),
+    "wall.shear": Support("exact", "the face translated in its plane every step, its nodes' VELOCITY the secant velocity, "
+                                   "which Kratos takes into the contact's relative velocity: on an 8-bead protocol the "
+                                   "sheared wall's tangential force is LIGGGHTS' to 2.6e-4 (the sticking spring of "
+                                   "hertz_mindlin), its normal force to 4e-8"),
     "stage.until": Support("exact", "checked every check_every steps of the stage (stage_rules.until_holds); mean speed "
                                     "from full-step velocities"),
     "stage.drag": Support("exact", "the driver's EXTERNAL_APPLIED_FORCE = -gamma v(n-1/2) with each stage's gamma"),
