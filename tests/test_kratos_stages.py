@@ -171,6 +171,17 @@ def test_walls_follow_their_motion_to_round_off(small):
 
 
 @pytest.mark.kratos
+def test_row_zero_holds_the_scene_start(small):
+    """The beads start at rest, touching under gravity: the protocol's leapfrog starts half a kick of the
+    total F(0) back, and row 0's full-step velocity is v(0) = 0 again (to the round-off of that half kick)."""
+    sc, res = small
+    first = res.particles[res.particles["step"] == 0]
+    kick = 0.5 * sc.dt * 9.81  # the half kick's size (gravity; contacts add to it)
+    assert np.abs(first[["vx", "vy", "vz"]].to_numpy()).max() <= 1e-12 * kick
+    assert np.array_equal(first.sort_values("id")[["x", "y", "z"]].to_numpy(), sc.positions())
+
+
+@pytest.mark.kratos
 def test_stages_end_where_the_contract_says(small):
     sc, res = small
     done = res.meta["stages"]
@@ -237,6 +248,10 @@ def test_protocol_agrees_with_liggghts(small, tmp_path):
             assert np.allclose(a["position"], b["position"], rtol=0, atol=SAME_EQUATIONS * 3e-4)  # of a bead radius
         gap = np.abs(res.packings[st.name].position - theirs.packings[st.name].position).max()
         assert gap <= SAME_EQUATIONS * 3e-4, st.name  # of a bead radius
+    before = res.meta["stages"][-1]["start_step"]  # the shear's beads move by the tangential spring (below)
+    va, vb = (r.particles[r.particles["step"] <= before].sort_values(["step", "id"])[["vx", "vy", "vz"]].to_numpy()
+              for r in (res, theirs))
+    assert np.abs(va - vb).max() <= SAME_EQUATIONS * np.abs(vb).max()  # full-step velocities, row 0 included
     a, b = (rows_of(r, "top", "shear")["fx"].to_numpy() for r in (res, theirs))
     assert np.abs(b).max() > 0.02 * np.abs(rows_of(theirs, "top", "shear")["fy"]).max()  # the wall drags the beads
     assert np.abs(a - b).max() <= SAME_SPRING_LAW * np.abs(b).max()

@@ -2,21 +2,25 @@
 
 Run by the Kratos adapter as ``python kratos_driver.py scenario.json settings.json`` under the
 interpreter of Kratos' own virtual environment. Nothing here needs demxval: the file is copied
-into the job folder as it is, with ``stage_rules.py`` (its watchdog) beside it.
+into the job folder as it is, with ``stage_rules.py`` (the staged-protocol contract and the watchdog)
+beside it.
 
 The adapter wrote the engine's own inputs beside it: the model part ``demxvalDEM.mdpa`` (one
 ``SphericParticle3D`` per scenario particle, node id = index + 1), ``demxvalDEM_FEM_boundary.mdpa``
-(each plane as two rigid ``RigidFace3D3N`` triangles), ``MaterialsDEM.json`` and
-``ProjectParametersDEM.json``; settings.json holds what Kratos cannot read from them (the start
-velocities, the mapped ``DAMPING_GAMMA`` written over the one Kratos fits from its restitution
-input, the drag coefficient, what to record).
+(each plane as one rigid ``RigidFace3D3N`` triangle), ``MaterialsDEM.json`` and
+``ProjectParametersDEM.json`` (a periodic scene's box there); settings.json holds what Kratos cannot read
+from them (the start velocities, the mapped ``DAMPING_GAMMA`` written over the one Kratos fits from its
+restitution input, the drag coefficient, what to record, a protocol's stages and walls, the layer cells).
 
 Stepping: Kratos' sphere strategy computes the forces F(x_n) from the positions of the last step,
 then updates v and x (Symplectic Euler: a leapfrog). So after step n+1 the force variables hold
 F(n) of the positions x(n) recorded after step n: rows of step n are written after step n+1
 (positions, stored velocities ``*_half`` = v(n - 1/2), forces and moments F(n), T(n)), and the run
-takes one step more than the scene's to get the forces of its last row. Every float is written
-with repr() (17 significant digits). Any failure raises: the traceback goes to stderr, exit code 1.
+takes one step more than the scene's to get the forces of its last row. A protocol (settings' ``stages``)
+is stepped by :class:`Protocol` with the shared contract (stage_rules): after the step that computed F(n)
+it records the walls, ends a stage, and places every wall's face for step n+1 (:class:`WallMover`).
+Every float is written with repr() (17 significant digits). Any failure raises: the traceback goes to
+stderr, exit code 1.
 """
 
 import json
@@ -137,8 +141,7 @@ class Recorder:
         if self.pending is None or self.pending[1] is None or self.pending[0] != 0:
             return
         s = self.pending[1][i]
-        self.pending[1][i] = (*s[:3], *(s[3 + k] - 2.0 * dv[k] for k in range(3)),
-                              *(s[6 + k] - 2.0 * dw[k] for k in range(3)))
+        self.pending[1][i] = (*s[:3], *(s[3 + k] - dv[k] for k in range(3)), *(s[6 + k] - dw[k] for k in range(3)))
 
     def after(self):
         """Write the kept step with the forces now held: F(n), T(n) of its positions."""
