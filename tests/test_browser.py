@@ -14,8 +14,15 @@ from pathlib import Path
 
 import pytest
 
+from demxval.adapters import ENGINES
 from demxval.cli import main
 from demxval.studies.quick import QUICK_PARTS
+
+#: the engines the default report runs here: all but Kratos, whose periodic protocols run ~30x slower than
+#: LIGGGHTS' (measured 4.5e4-5.2e4 particle-steps/s on packings-smoke; invariance-smoke alone is 42 Kratos runs,
+#: ~43 min at its shipped rate), which would take CI past its 25 minutes; tests/test_kratos_stages.py runs
+#: Kratos' protocols, periodic boundaries and layers on small scenes
+REPORT_ENGINES = ",".join(e for e in ENGINES if e != "kratos")
 
 CHROMIUM = os.environ.get("DEMXVAL_CHROMIUM", "/usr/bin/chromium")
 #: the flags of a headless run that reaches out to nothing (no updates, no sync, no QUIC probes)
@@ -35,10 +42,11 @@ def _require_chromium() -> None:
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory) -> Path:
-    """The default report (the quick suite on every engine), written into a fresh folder."""
+    """The default report (the quick suite on the engines of :data:`REPORT_ENGINES`), written into a fresh folder."""
     _require_chromium()
     tmp = tmp_path_factory.mktemp("browser")
-    assert main(["report", "--store", str(tmp / "store"), "--out", str(tmp / "report"), "--yes"]) == 0
+    assert main(["report", "--store", str(tmp / "store"), "--out", str(tmp / "report"), "--engines", REPORT_ENGINES,
+                 "--yes"]) == 0
     return tmp / "report"
 
 
