@@ -347,3 +347,21 @@ def test_a_contact_across_the_periodic_face_is_liggghts(kratos, tmp_path):
         assert np.abs(g).max() > 0.05 and np.abs(f - g).max() <= SAME_EQUATIONS * np.abs(g).max()
         a, b = (r.particles[r.particles["id"] == i][["x", "y", "z"]].to_numpy() for r in (ours, theirs))
         assert np.abs(a - b).max() <= SAME_EQUATIONS * 4e-4
+
+
+@pytest.mark.kratos
+def test_layers_probe_without_stages(kratos, tmp_path):
+    """The small scene's beads settling for 500 steps without a protocol: the same layer means (the driver's
+    stage-less loop keeps the sampled positions as the protocol's does)."""
+    data = small_scene()
+    data.pop("stages")
+    data["run"] = {"duration": 500 * 1e-7}
+    sc = scenario_from_dict(data, "test")
+    res, _ = run(get_adapter("kratos"), kratos, sc, tmp_path)
+    (series,) = res.layers
+    _, members = resolve(sc, next(p for p in sc.probes if p.kind == "layers"))
+    assert np.array_equal(series.step, np.arange(0, sc.n_steps + 1, 50))
+    for j, m in enumerate(members):
+        ys = [res.particles[res.particles["step"] == s].sort_values("id")["y"].to_numpy()[m].mean() for s in series.step]
+        assert np.allclose(series.position[:, j], ys, rtol=LAYER_ROUND_OFF, atol=0), j
+    assert np.ptp(series.position[:, 1]) > 0  # the beads moved under gravity
