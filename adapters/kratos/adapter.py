@@ -93,6 +93,8 @@ CAPABILITIES = {
     "probe.layers": Support("exact", "the driver sums each cell's centre coordinates (adapters/layers.py ids) at the "
                                      "sample steps only, from the positions kept before the step (stage_rules.LayerFiles), "
                                      "written at 17 digits"),
+    "stage.contacts": Support("unsupported", f"{NOT_YET}: the driver would list each contact's normal and tangential "
+                                             "force from Kratos' neighbour elements at a stage end"),
 }
 
 
