@@ -48,34 +48,42 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--cycles", default="0,20,80")
     ap.add_argument("--ramp", type=int, default=20)
     ap.add_argument("--final", type=float, default=5e-9)
-    ap.add_argument("--rest", type=float, default=1e-3)
-    ap.add_argument("--factors", default="10,30,100")
+    ap.add_argument("--rest", default="1e-3", help="rest after the ramp-down [s], a comma list to scan it")
+    ap.add_argument("--factors", default="10,30,100", help="linearity factors ('' for the chirp alone)")
     ap.add_argument("--store", required=True)
     a = ap.parse_args(argv)
-    factors = tuple(float(x) for x in a.factors.split(","))
+    factors = tuple(float(x) for x in a.factors.split(",") if x)
     engines = a.engines.split(",")
     rows = []
-    for n in (int(x) for x in a.cycles.split(",")):
-        name = f"_condition-{n}"
-        PLANS[name] = plan_for(a.size, a.tag, n, a.ramp, a.final, factors, a.rest)
-        studies.REGISTRY[name] = f"{__name__}:study_{n}"
-        setattr(sys.modules[__name__], f"study_{n}", study(name))
-        out = Path(a.store) / f"report-N{n}"
+    combos = [(int(n), float(r)) for n in a.cycles.split(",") for r in a.rest.split(",")]
+    for n, rest in combos:
+        name = f"_condition-{n}-{rest:g}"
+        PLANS[name] = plan_for(a.size, a.tag, n, a.ramp, a.final, factors, rest)
+        attr = f"study_{len(PLANS)}"
+        studies.REGISTRY[name] = f"{__name__}:{attr}"
+        setattr(sys.modules[__name__], attr, study(name))
+        out = Path(a.store) / f"report-N{n}-rest{rest:g}"
         done = run_study(name, out, Path(a.store) / "store", engines=engines, yes=True, quiet=True, timeout=3600)
         data = json.loads((out / "results.json").read_text())
         secs = {}
         for r in data["runs"]:
             if r["role"] in ("broadband",) and r["status"] == "ok":
                 secs[r["engine"]] = r["wall_time_s"]
-        for r in data.get("linearity", []):
-            rows.append({"N": n, **{k: r.get(k) for k in ("engine", "f_3l4_Hz", "Q_3l4", "threshold", "bracket",
-                                                           "drive_strains", "departures")},
-                         "probe_s": secs.get(r["engine"])})
+        lin = {r["engine"]: r for r in data.get("linearity", [])}
+        cone = {(c["engine"], c["stage"]): c["near_cone_fraction"] for c in data.get("cone", [])}
+        for p in data["peaks"]:
+            if p["role"] == "broadband" and p["mode"] == "3 lambda/4":
+                e, t = p["engine"], lin.get(p["engine"], {})
+                rows.append({"N": n, "rest": rest, "engine": e, "f_3l4_Hz": p["frequency_Hz"], "Q_3l4": p["Q"],
+                             "threshold": t.get("threshold"), "drive_strains": t.get("drive_strains", ""),
+                             "departures": t.get("departures", ""), "probe_s": secs.get(e),
+                             "cone": (cone.get((e, "settle")), cone.get((e, "condition-rest")))})
         print(f"N = {n}: {len(done.outcomes)} runs", file=sys.stderr)
-    print(f"{'N':>4s} {'engine':9s} {'f(3l/4) Hz':>10s} {'Q':>6s} {'threshold':>10s} {'probe s':>8s}  drive strains: departures")
+    print(f"{'N':>4s} {'rest s':>7s} {'engine':9s} {'f(3l/4) Hz':>10s} {'Q':>6s} {'threshold':>10s} {'probe s':>8s} {'cone before/after':>17s}  drive strains: departures")
     for r in rows:
-        print(f"{r['N']:4d} {r['engine']:9s} {r['f_3l4_Hz'] or float('nan'):10.0f} {r['Q_3l4'] or float('nan'):6.1f} "
-              f"{r['threshold'] if r['threshold'] is not None else float('nan'):10.3g} {r['probe_s'] or float('nan'):8.1f}  "
+        print(f"{r['N']:4d} {r['rest']:7.1e} {r['engine']:9s} {r['f_3l4_Hz'] or float('nan'):10.0f} {r['Q_3l4'] or float('nan'):6.1f} "
+              f"{r['threshold'] if r['threshold'] is not None else float('nan'):10.3g} {r['probe_s'] or float('nan'):8.1f} "
+              f"{'/'.join('-' if c is None else f'{c:.3f}' for c in r['cone']):>17s}  "
               f"{r['drive_strains']}: {r['departures']}")
     return 0
 

@@ -286,3 +286,25 @@ def test_fig1_draws_a_bead_the_periodic_edge_cuts_on_both_sides():
     x, y, z, r = wrapped_beads(v)
     assert sorted(x.tolist()) == pytest.approx([0.1, 2.0, 5.0, 10.1])
     assert len(r) == 4 and z.tolist().count(0.0) == 2
+
+
+@pytest.mark.slow
+def test_a_conditioned_probe_end_to_end(tmp_path, liggghts, lammps):
+    """CI's reduced conditioned probe (issue 20): the smoke packing at 10 kPa conditioned 4 + 4 cycles before its
+    chirp, and the same packing as loaded beside it, on LIGGGHTS and LAMMPS: every run ok, each conditioned run's
+    contact table at the settle's end (before) and the rest's end (after) in the report, the peaks named by shape
+    on both engines both ways."""
+    from demxval.studies import run_study
+
+    out = tmp_path / "report"
+    run_study("resonance-condition-smoke", out, tmp_path / "store", engines=["liggghts", "lammps"], timeout=900,
+              yes=True, quiet=True)
+    data = strict_json(out / "results.json")
+    assert {r["status"] for r in data["runs"]} == {"ok"}, [r for r in data["runs"] if r["status"] != "ok"]
+    cone = {(c["role"], c["engine"], c["stage"]): c for c in data["cone"]}
+    assert set(cone) == {("broadband", e, s) for e in ("liggghts", "lammps") for s in ("settle", "condition-rest")}
+    assert all(0.0 <= c["near_cone_fraction"] <= 1.0 and c["contacts"] > 100 for c in cone.values()), cone
+    named = {(p["role"], p["engine"]) for p in data["peaks"]
+             if p["mode"] == "3 lambda/4" and p["frequency_Hz"] == p["frequency_Hz"]}
+    assert named == {(r, e) for r in ("broadband", "unconditioned+broadband") for e in ("liggghts", "lammps")}, named
+    assert "Contacts near the Coulomb cone" in (out / "report.html").read_text()

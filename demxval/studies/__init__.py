@@ -38,6 +38,8 @@ REGISTRY = {
     "resonance-quick": "demxval.studies.resonance:RESONANCE_QUICK",
     "resonance-ci": "demxval.studies.resonance:RESONANCE_CI",
     "resonance-paper": "demxval.studies.resonance:RESONANCE_PAPER",
+    "resonance-condition": "demxval.studies.resonance:RESONANCE_CONDITION",
+    "resonance-condition-smoke": "demxval.studies.resonance:RESONANCE_CONDITION_SMOKE",
     "regress": "demxval.studies.regress:STUDY",
 }
 #: `demxval report` without --suite: the first look

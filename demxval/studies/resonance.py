@@ -43,7 +43,7 @@ import numpy as np
 from ..adapters import REFERENCE
 from ..matrix import Cell
 from ..scenarios import Scenario, scenario_from_dict
-from ..scenarios.probing import Broadband, Sweep, check_probe, sample_height
+from ..scenarios.probing import Broadband, Conditioning, Sweep, check_probe, sample_height
 from ..scenarios.packing import read_packing
 from . import Study
 from .packings import STRESSES, moduli_cells, packing_file, preparation_cells, servo_of, shared_packers
@@ -681,6 +681,20 @@ QUICK = ResonancePlan("smoke", ("55kpa",), CHIRP, restress=False, stepped=None, 
                       mode_periods=0, protocol=SMOKE_PROTOCOL)
 CI = ResonancePlan("smoke", ("10kpa", "55kpa"), CHIRP, halve_dt="first", moduli=False, stepped=(0.06, 5), stepped_periods=(12, 6),
                    stepped_modes=("3 lambda/4",), linearity=(), mode_periods=0, protocol=SMOKE_PROTOCOL)
+#: the conditioning of the conditioned suites (issue 20 item 1; docs/findings/conditioning.md says how N, M and the
+#: rest were chosen); it ends at 2e-9, below the smallest drive strain of any linearity run down to 0.1x the chirp
+CONDITION = Conditioning(cycles=20, ramp_cycles=20, final_strain=2e-9, rest=1e-3)
+#: the before and after of conditioning at ci size, 10 kPa: the broadband peak and the linearity threshold, with
+#: the paper's rolling resistance (on the engines that have it) as a second variant
+CONDITIONED = ResonancePlan("ci", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
+                            continuous_on=(), linearity=(3.0, 10.0, 30.0), mode_periods=0,
+                            protocol=ProbeProtocol(condition=CONDITION), variants=("unconditioned", "rolling"))
+#: CI's reduced conditioned probe: the smoke packing at 10 kPa, 4 + 4 cycles and 0.2 ms of rest, before and after
+CONDITIONED_SMOKE = ResonancePlan(
+    "smoke", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None, continuous_on=(),
+    linearity=(), mode_periods=0, variants=("unconditioned",),
+    protocol=ProbeProtocol(shape_layers=6, condition=Conditioning(cycles=4, ramp_cycles=4, final_strain=2e-9,
+                                                                  rest=2e-4)))
 #: paper size (4100 beads, ~12 mm): 12 layers of ~1 mm
 PAPER = ResonancePlan("paper", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
                       continuous_on=(), linearity=(), mode_periods=0, protocol=ProbeProtocol(shape_layers=12))
@@ -701,4 +715,8 @@ RESONANCE = _study("resonance", FULL, "ci-size resonance spectroscopy: Fig. 2-4 
 RESONANCE_BROADBAND = _study("resonance-broadband", BROADBAND, "ci size, four stresses: the broadband part of resonance")
 RESONANCE_QUICK = _study("resonance-quick", QUICK, "one smoke packing's broadband response on every engine (dt, dt/2)")
 RESONANCE_CI = _study("resonance-ci", CI, "smoke size, two stresses, broadband and a few stepped frequencies")
+RESONANCE_CONDITION = _study("resonance-condition", CONDITIONED,
+                             "ci size, 10 kPa: conditioned against as loaded, and with rolling resistance")
+RESONANCE_CONDITION_SMOKE = _study("resonance-condition-smoke", CONDITIONED_SMOKE,
+                                   "one smoke packing conditioned briefly, before and after (CI)")
 RESONANCE_PAPER = _study("resonance-paper", PAPER, "one paper-size packing (4100 beads, 10 kPa), one broadband run")
