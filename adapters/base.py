@@ -245,6 +245,10 @@ class Adapter:
     cost: ClassVar[EngineCost] = UNKNOWN_COST
     #: matplotlib keywords that draw this engine in every plot of every report (colour, marker)
     plot_style: ClassVar[dict] = DEFAULT_PLOT_STYLE
+    #: the parts of the first look (the default report, demxval.studies.quick) this engine runs, None: all; an
+    #: engine too slow for the rest says why in :attr:`first_look_reason` (the index shows it)
+    first_look: ClassVar[tuple[str, ...] | None] = None
+    first_look_reason: ClassVar[str] = ""
     #: bump when a translation changes the numbers an engine produces
     adapter_version: ClassVar[str] = "1"
     #: named alternative translations (e.g. "native_damping": the engine's own restitution input)

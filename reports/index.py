@@ -52,7 +52,7 @@ def _text(c: Counter) -> str:
     return ", ".join(f"{n} {k}" for k, n in sorted(c.items()))
 
 
-def write_index(parts: list[tuple[str, Path]], out: Path) -> Path:
+def write_index(parts: list[tuple[str, Path]], out: Path, left_out=()) -> Path:
     """``out/report.html``: a row per part and engine (runs by status, verdicts), a link per part.
 
     A verdict row of a table comparing two engines counts for the engine it names (the one
@@ -75,7 +75,17 @@ def write_index(parts: list[tuple[str, Path]], out: Path) -> Path:
              "uses, an adapter variant (an engine's native inputs or default geometry, run beside the harness's "
              "mapping to show what the mapping is worth), an engine disagreement (a result). Each part's own "
              "first screen names every failing group with its metric, miss and reason.</p>"
-             + html.table(pd.DataFrame(rows), None) + f"<p>The parts:</p><ul>{''.join(links)}</ul>")
+             + html.table(pd.DataFrame(rows), None) + _left_out(left_out)
+             + f"<p>The parts:</p><ul>{''.join(links)}</ul>")
     page = html.page("demxval: verification report", [], intro)
     (out / "report.html").write_text(page)
     return out / "report.html"
+
+
+def _left_out(left_out) -> str:
+    """A paragraph per engine the first look left out of some parts: which, and why (its adapter's words)."""
+    by = {}
+    for part, engine, why in left_out:
+        by.setdefault((engine, why), []).append(part)
+    return "".join(f"<p><b>{html.esc(e)}</b> is left out of {html.esc(', '.join(p))}: {html.esc(why)}.</p>"
+                   for (e, why), p in by.items())

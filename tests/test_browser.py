@@ -18,11 +18,9 @@ from demxval.adapters import ENGINES
 from demxval.cli import main
 from demxval.studies.quick import QUICK_PARTS
 
-#: the engines the default report runs here: all but Kratos, whose periodic protocols run ~30x slower than
-#: LIGGGHTS' (measured 4.5e4-5.2e4 particle-steps/s on packings-smoke; invariance-smoke alone is 42 Kratos runs,
-#: ~43 min at its shipped rate), which would take CI past its 25 minutes; tests/test_kratos_stages.py runs
-#: Kratos' protocols, periodic boundaries and layers on small scenes
-REPORT_ENGINES = ",".join(e for e in ENGINES if e != "kratos")
+#: the engines the default report runs here: every one (Kratos in the first look's pairs only, its adapter's
+#: first_look: its periodic protocols run ~30x slower than LIGGGHTS'; tests/test_kratos_stages.py runs them)
+REPORT_ENGINES = ",".join(ENGINES)
 
 CHROMIUM = os.environ.get("DEMXVAL_CHROMIUM", "/usr/bin/chromium")
 #: the flags of a headless run that reaches out to nothing (no updates, no sync, no QUIC probes)

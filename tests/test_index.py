@@ -56,3 +56,20 @@ def test_the_index_counts_a_part_from_its_first_screen_rows_and_says_where_fails
     page = write_index([part], tmp_path / "out").read_text()
     assert "<td class=''>1</td><td class=''>1</td><td class='l'></td><td class='l'>1 adapter variant native_damping</td>" \
         in page
+
+
+def test_the_first_look_runs_a_slow_engine_where_its_adapter_says_and_the_index_says_why(tmp_path):
+    """Kratos' adapter names the first look's parts it runs (pairs); every other engine runs them all; the index
+    names the engine, the parts it was left out of and its adapter's reason."""
+    from demxval.adapters import get_adapter
+    from demxval.studies.quick import QUICK_PARTS, part_engines
+
+    engines = ["liggghts", "lammps", "yade", "pybullet", "kratos"]
+    assert part_engines("pairs", engines) == (engines, [])
+    for part in QUICK_PARTS[1:]:
+        on, out = part_engines(part, engines)
+        assert on == engines[:4] and out == [(part, "kratos", get_adapter("kratos").first_look_reason)]
+    left = [x for part in QUICK_PARTS for x in part_engines(part, engines)[1]]
+    pairs = _part(tmp_path, "pairs", {"runs": [{"engine": "kratos", "status": "ok"}]})
+    page = write_index([pairs], tmp_path / "out", left).read_text()
+    assert "<b>kratos</b> is left out of packings-smoke, stability-smoke, invariance-smoke, resonance-quick" in page

@@ -161,6 +161,11 @@ class KratosAdapter(Adapter):
     parallelism = "openmp"
     cost = COST
     plot_style = dict(color="tab:purple", marker="v")
+    first_look = ("pairs",)
+    first_look_reason = ("its periodic packings run ~30x slower than LIGGGHTS' (4.5-5.2e4 particle-steps/s against "
+                         "1.5-1.7e6, docs/findings/kratos.md): packings-smoke, stability-smoke, invariance-smoke and "
+                         "resonance-quick would take the first look from ~3 to over 45 minutes; run them with "
+                         "demxval report --suite packings-smoke --engines liggghts,kratos (and the others)")
 
     def default_argv(self) -> list[str]:
         """The interpreter of Kratos' own virtual environment."""

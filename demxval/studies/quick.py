@@ -31,20 +31,42 @@ class QuickResult:
 
     parts: tuple[tuple[str, object], ...]
     engines: tuple[str, ...]
+    #: (part, engine, why) of each engine left out of a part (its adapter's ``first_look``)
+    left_out: tuple[tuple[str, str, str], ...] = ()
+
+
+def part_engines(part: str, engines: list[str]) -> tuple[list[str], list[tuple[str, str, str]]]:
+    """The engines that run ``part`` of the first look, and (part, engine, why) of those left out: an adapter
+    whose ``first_look`` names the parts it runs (an engine too slow for the rest)."""
+    from ..adapters import get_adapter
+
+    keep, out = [], []
+    for e in engines:
+        a = get_adapter(e)
+        if a.first_look is None or part in a.first_look:
+            keep.append(e)
+        else:
+            out.append((part, e, a.first_look_reason))
+    return keep, out
 
 
 def run(engines: list[str], run_cells, store: Path) -> QuickResult:
-    """Every part's result, part by part."""
-    return QuickResult(tuple((part, get_study(part).run(engines, run_cells, store)) for part in QUICK_PARTS),
-                       tuple(engines))
+    """Every part's result, part by part, each on the engines that run it in a first look."""
+    parts, left_out = [], []
+    for part in QUICK_PARTS:
+        on, out = part_engines(part, engines)
+        parts.append((part, get_study(part).run(on, run_cells, store)))
+        left_out += out
+    return QuickResult(tuple(parts), tuple(engines), tuple(left_out))
 
 
 def write(result: QuickResult, engines: list[str], out: Path) -> Path:
     """Each part's report in ``out/<part>/`` and the index (:func:`demxval.reports.index.write_index`)."""
     from ..reports.index import write_index
 
-    return write_index([(part, get_study(part).write(typed, list(result.engines), Path(out) / part))
-                        for part, typed in result.parts], out)
+    return write_index([(part, get_study(part).write(typed, part_engines(part, list(result.engines))[0],
+                                                     Path(out) / part))
+                        for part, typed in result.parts], out, result.left_out)
 
 
 STUDY = Study("quick", run, write, "the first look: pairs + packings-smoke + stability-smoke + invariance-smoke + resonance-quick")
