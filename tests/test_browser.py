@@ -14,8 +14,13 @@ from pathlib import Path
 
 import pytest
 
+from demxval.adapters import ENGINES
 from demxval.cli import main
 from demxval.studies.quick import QUICK_PARTS
+
+#: the engines the default report runs here: every one (Kratos in the first look's pairs only, its adapter's
+#: first_look: its periodic protocols run ~30x slower than LIGGGHTS'; tests/test_kratos_stages.py runs them)
+REPORT_ENGINES = ",".join(ENGINES)
 
 CHROMIUM = os.environ.get("DEMXVAL_CHROMIUM", "/usr/bin/chromium")
 #: the flags of a headless run that reaches out to nothing (no updates, no sync, no QUIC probes)
@@ -35,10 +40,11 @@ def _require_chromium() -> None:
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory) -> Path:
-    """The default report (the quick suite on every engine), written into a fresh folder."""
+    """The default report (the quick suite on the engines of :data:`REPORT_ENGINES`), written into a fresh folder."""
     _require_chromium()
     tmp = tmp_path_factory.mktemp("browser")
-    assert main(["report", "--store", str(tmp / "store"), "--out", str(tmp / "report"), "--yes"]) == 0
+    assert main(["report", "--store", str(tmp / "store"), "--out", str(tmp / "report"), "--engines", REPORT_ENGINES,
+                 "--yes"]) == 0
     return tmp / "report"
 
 
