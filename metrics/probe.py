@@ -140,18 +140,45 @@ class Broadband:
         return out
 
 
-def chirp_drive(scenario, results) -> tuple[DriveStage, np.ndarray, np.ndarray]:
-    """The chirp stage, the record's times from the chirp's start on, and the drive displacement [m]."""
+def chirp_drive(scenario, results, stage: str | None = None) -> tuple[DriveStage, np.ndarray, np.ndarray]:
+    """The chirp stage, the record's times from the chirp's start on, and the drive displacement [m].
+
+    ``stage``: the chirp stage's name, for a scene with several (a paired stress path: one chirp and
+    ring-down per stress); its window then ends where the stage after the chirp (its ring-down: a stage
+    that moves no wall) ends, so the next stress step is not in it. Default: the scene's one chirp stage,
+    the window to the end of the record.
+    """
     series = layer_series(results)
     chirps = [d for d in drive_stages(scenario, results) if d.chirp is not None]
+    if stage is not None:
+        named = [d for d in chirps if d.name == stage]
+        if not named:
+            raise ValueError(f"{scenario.meta.name!r} has no chirp stage {stage!r} (chirp stages: "
+                             f"{[d.name for d in chirps]})")
+        chirps = named
     if not chirps:
         raise ValueError(f"{scenario.meta.name!r} has no chirp stage")
     d = chirps[0]
     keep = series.time >= d.t0 - 1e-12 * max(1.0, d.t0)
+    if stage is not None:
+        keep &= series.time <= window_end(scenario, results, d) + 1e-12 * max(1.0, d.stop)
     t = series.time[keep] - d.t0
     c = d.chirp
     drive = chirp_displacement(t, c.start, c.stop, d.stop - d.t0, velocity=c.velocity_amplitude, amplitude=c.amplitude)
     return d, keep, drive
+
+
+def window_end(scenario, results, d: DriveStage) -> float:
+    """Where a chirp's analysis window ends [s]: the end of the stage right after it when that stage moves
+    no wall (its ring-down), else the chirp's own end."""
+    names = [st.name for st in scenario.stages]
+    ran = {st["name"]: st for st in results.meta.get("stages", [])}
+    i = names.index(d.name)
+    if i + 1 < len(names) and names[i + 1] in ran:
+        nxt = scenario.stages[i + 1]
+        if all(ctl.motion is None or not ctl.motion.oscillates for ctl in nxt.walls.values()) and nxt.kind == "relax":
+            return ran[nxt.name]["end_step"] * scenario.dt
+    return d.stop
 
 
 def servo_impedance(scenario, stage: str | None = None) -> float:
@@ -234,12 +261,13 @@ def filtered_peak(shapes: LayerResponse, name: str, frequency: float) -> Peak | 
 
 
 def broadband(scenario, results, lower: int = 0, upper: int = 1, modes: int = 3,
-              threshold: float = MAC_NAMED) -> Broadband:
+              threshold: float = MAC_NAMED, stage: str | None = None) -> Broadband:
     """H1 from the drive strain to the pair's local strain over the chirp and its ring-down, its peaks in
     the chirp's band, each named by the operating shape of the shape layers at its frequency
-    (:func:`name_peaks`), the 1 : 3 : 5 comb beside as a cross-check."""
+    (:func:`name_peaks`), the 1 : 3 : 5 comb beside as a cross-check. ``stage``: which chirp stage
+    (:func:`chirp_drive`; default the one chirp)."""
     series = layer_series(results)
-    d, keep, drive = chirp_drive(scenario, results)
+    d, keep, drive = chirp_drive(scenario, results, stage)
     tf = layer_transfer_function(_slice(series, keep), lower, upper, drive, sample_height(scenario))
     band = (d.chirp.start, d.chirp.stop)
     peaks = tuple(find_resonances(tf.frequency, tf.h1, band=band))

@@ -11,11 +11,12 @@ stresses by plotting ``f / (sigma / Y)^(1/6)`` against ``eps_local / (sigma / Y)
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
 
-from .moduli import CONFIDENCE, PowerLaw, linear_fit, power_law
+from .moduli import CONFIDENCE, LinearFit, PowerLaw, linear_fit, power_law
 
 #: Hertz: f ~ sigma^(1/6), local strain ~ sigma^(2/3) (module docstring)
 FREQUENCY_EXPONENT = 1.0 / 6.0
@@ -273,6 +274,13 @@ def analyse(probed, packer: str) -> dict:
                 a["broadband"][(role, tag, o.engine)] = (o, broadband(o.scenario, o.results))
             except ValueError as exc:
                 a["errors"].append({"role": role, "tag": tag, "engine": o.engine, "problem": str(exc)})
+        elif o.ok and kind == "paired":
+            for label in paired_labels(o.scenario):  # one record, each stress's chirp and ring-down window of it
+                try:
+                    a["broadband"][(role, label, o.engine)] = (o, broadband(o.scenario, o.results,
+                                                                            stage=f"{PAIRED_CHIRP}{label}"))
+                except ValueError as exc:
+                    a["errors"].append({"role": role, "tag": label, "engine": o.engine, "problem": str(exc)})
     a["peaks"] = _peak_table(a["broadband"])
     a["candidates"] = _candidates(a["broadband"])
     a["stepped"] = _stepped(probed, a["errors"])
@@ -457,7 +465,7 @@ def scaling(a: dict, probed) -> pd.DataFrame:
     first = probed.plan.tags[0]
     for engine in sorted(set(peaks.engine)):
         p3 = peaks[(peaks.engine == engine) & (peaks["mode"] == "3 lambda/4")]
-        ways = {"independent packings": p3[p3.role == "broadband"],
+        ways = {"independent packings": p3[p3.role.str.match(r"^broadband(:s\d+)?$")],
                 "one packing re-servoed": pd.concat([p3[(p3.role == "broadband") & (p3.tag == first)],
                                                      p3[p3.role == "restress"]])}
         for way, g in ways.items():
@@ -473,6 +481,117 @@ def scaling(a: dict, probed) -> pd.DataFrame:
             if all(math.isfinite(x) and x > 0 for x in strain):
                 rows.append(_exponent_row(engine, way, "eps_local(3 lambda/4)", len(g),
                                           scaling_exponent(sigma, strain, STRAIN_EXPONENT)))
+    return pd.DataFrame(rows)
+
+
+#: the chirp stages of a paired path are named ``chirp-<label>`` (demxval.studies.resonance.paired_scene)
+PAIRED_CHIRP = "chirp-"
+
+
+def paired_labels(scenario) -> list[str]:
+    """The stress labels of a paired path's chirp stages, in order (``22kpa``, ``10kpa-back``...)."""
+    return [st.name[len(PAIRED_CHIRP):] for st in scenario.stages
+            if st.kind == "drive" and st.name.startswith(PAIRED_CHIRP)]
+
+
+def label_tag(label: str) -> str:
+    """``10kpa-back`` -> ``10kpa``: the stress tag of a paired path's stage label."""
+    return label.split("-")[0]
+
+
+def pooled_exponent(groups, expected: float, confidence: float = CONFIDENCE) -> ScalingExponent:
+    """One exponent ``n`` of ``value ~ sigma^n`` over several packings, each with its own prefactor.
+
+    ``groups``: per packing ``(stress, values)``. The fit is least squares on the logs with one intercept per
+    packing (the paired path's point: packing-to-packing scatter in the prefactor does not enter the slope):
+    ``log v`` and ``log sigma`` centred within each packing, the slope through the origin, its t-interval with
+    ``N - G - 1`` degrees of freedom (N points, G packings). ``ValueError`` with fewer than 1 degree of freedom.
+    """
+    from scipy import stats
+
+    xs, ys = [], []
+    for sigma, values in groups:
+        x, y = np.log(np.asarray(sigma, float)), np.log(np.asarray(values, float))
+        ok = np.isfinite(x) & np.isfinite(y)
+        if ok.sum() >= 2:
+            xs.append(x[ok] - x[ok].mean())
+            ys.append(y[ok] - y[ok].mean())
+    n = sum(len(x) for x in xs)
+    dof = n - len(xs) - 1
+    if dof < 1:
+        raise ValueError(f"a pooled exponent needs more points than packings + 1: {n} points in {len(xs)} packings")
+    x, y = np.concatenate(xs), np.concatenate(ys)
+    sxx = float(x @ x)
+    slope = float(x @ y) / sxx
+    resid = y - slope * x
+    stderr = math.sqrt(float(resid @ resid) / dof / sxx)
+    half = float(stats.t.ppf(0.5 + confidence / 2.0, dof)) * stderr
+    r2 = 1.0 - float(resid @ resid) / float(y @ y) if float(y @ y) > 0 else math.nan
+    law = PowerLaw(LinearFit(slope, math.nan, stderr, half, n, r2, confidence))
+    return ScalingExponent(law, float(expected), law.contains(expected), slope - expected)
+
+
+def paired_peaks(a: dict, stresses: dict) -> pd.DataFrame:
+    """The paired paths' named peaks: per engine, packing (seed), stress step and mode, its frequency, Q, MAC,
+    and its shift against the path's first stress of that packing (the control: does the peak return?).
+    ``stresses``: stress tag -> Pa (the study's ``Probed.stresses``)."""
+    p = a["peaks"]
+    if p.empty:
+        return pd.DataFrame()
+    p = p[p.role.str.startswith("paired:")]
+    rows = []
+    for (role, engine, mode), g in p.groupby(["role", "engine", "mode"], sort=False):
+        first = g.iloc[0]
+        for _, r in g.iterrows():
+            d = r.frequency_Hz / first.frequency_Hz - 1.0
+            u = math.hypot(r.frequency_sd_Hz, first.frequency_sd_Hz) / first.frequency_Hz
+            rows.append({"engine": engine, "seed": role.partition(":")[2], "step": r.tag, "stress_Pa": stresses.get(label_tag(r.tag), math.nan),
+                         "mode": mode, "frequency_Hz": r.frequency_Hz, "frequency_sd_Hz": r.frequency_sd_Hz, "Q": r.Q,
+                         "MAC": r.MAC, "vs_first": d if r.tag != first.tag else math.nan,
+                         "vs_first_sd": u if r.tag != first.tag else math.nan, "note": r.note})
+    return pd.DataFrame(rows)
+
+
+def paired_control(a: dict, stresses: dict) -> pd.DataFrame:
+    """Per engine, packing and mode, the path's return to a stress it started at (``<tag>-back``): the peak then
+    against the peak at the start, ``returned = f_back / f_first - 1`` with its 1 sigma."""
+    pp = paired_peaks(a, stresses)
+    if pp.empty:
+        return pd.DataFrame()
+    back = pp[pp.step.str.contains("-back")]
+    return back[["engine", "seed", "step", "mode", "frequency_Hz", "frequency_sd_Hz", "vs_first", "vs_first_sd"]].rename(
+        columns={"frequency_Hz": "back_Hz", "frequency_sd_Hz": "back_sd_Hz", "vs_first": "returned",
+                 "vs_first_sd": "returned_sd"}).reset_index(drop=True)
+
+
+def paired_scaling(a: dict, stresses: dict, mode: str = "3 lambda/4") -> pd.DataFrame:
+    """The exponent of the shape-named ``mode`` peak against sigma on the paired paths: per packing (its
+    stresses up the path, the control left out) and pooled over packings (:func:`pooled_exponent`), per engine.
+    Tested against Hertz at fixed fabric, 1/6: one packing keeps its contacts through the path, so a fabric
+    that does not change gives exactly that, and a larger exponent measures contacts recruited on loading."""
+    pp = paired_peaks(a, stresses)
+    rows = []
+    if pp.empty:
+        return pd.DataFrame()
+    up = pp[(pp["mode"] == mode) & ~pp.step.str.contains("-back") & np.isfinite(pp.frequency_Hz)]
+    for engine, g in up.groupby("engine"):
+        groups = []
+        for seed, gs in g.groupby("seed"):
+            way = f"paired path {seed}"
+            if len(gs) < 3:
+                rows.append({"engine": engine, "way": way, "quantity": f"f({mode})", "points": len(gs),
+                             "verdict": "not measured", "note": f"fewer than 3 stresses with a {mode} peak"})
+                continue
+            groups.append((gs.stress_Pa.to_numpy(), gs.frequency_Hz.to_numpy()))
+            rows.append(_exponent_row(engine, way, f"f({mode})", len(gs),
+                                      scaling_exponent(gs.stress_Pa, gs.frequency_Hz, FREQUENCY_EXPONENT)))
+        try:
+            fit = pooled_exponent(groups, FREQUENCY_EXPONENT)
+            rows.append({**_exponent_row(engine, "paired paths pooled", f"f({mode})", fit.law.n, fit),
+                         "packings": len(groups)})
+        except ValueError as exc:
+            rows.append({"engine": engine, "way": "paired paths pooled", "quantity": f"f({mode})",
+                         "verdict": "not measured", "note": str(exc)})
     return pd.DataFrame(rows)
 
 
@@ -510,8 +629,11 @@ def prediction(a: dict, probed) -> pd.DataFrame:
         if not o.ok:
             continue
         tag = next((t for t in probed.plan.tags if f"-{t}" in o.scenario.meta.name), None)
-        prep = next((p for p in probed.packings if p.ok and f"-{tag}-" in p.scenario.meta.name), None)
-        bb = a["broadband"].get(("broadband", tag, o.engine))
+        seed = re.search(r"-s(\d+)$", o.scenario.meta.name)  # the first seed's moduli scene has no seed in its name
+        role, s = (f"broadband:s{seed.group(1)}", seed.group(1)) if seed else ("broadband", "")
+        prep = next((p for p in probed.packings if p.ok and f"-{tag}-" in p.scenario.meta.name
+                     and (not s or p.scenario.meta.name.endswith(f"-s{s}"))), None)
+        bb = a["broadband"].get((role, tag, o.engine))
         if tag is None or prep is None or bb is None:
             continue
         try:
@@ -521,17 +643,40 @@ def prediction(a: dict, probed) -> pd.DataFrame:
         height = sample_height(bb[0].scenario)
         pred = quarter_wave_prediction(m.value, phi[prep.scenario.meta.name], prep.scenario.materials[0].density,
                                        height, m.uncertainty or 0.0)
-        got = peaks[(peaks.role == "broadband") & (peaks.tag == tag) & (peaks.engine == o.engine)].set_index("mode")
+        got = peaks[(peaks.role == role) & (peaks.tag == tag) & (peaks.engine == o.engine)].set_index("mode")
         for k, mode in enumerate(MODES):
             f = got.frequency_Hz.get(mode, math.nan)
             fp, up = (2 * k + 1) * pred.value, (2 * k + 1) * pred.uncertainty
             d = f / fp - 1.0 if math.isfinite(f) else math.nan
-            rows.append({"tag": tag, "engine": o.engine, "mode": mode, "M_MPa": m.value / 1e6,
+            rows.append({"tag": tag, "seed": s or str(probed.plan.seeds[0]), "engine": o.engine, "mode": mode,
+                         "stress_Pa": _stress(probed, tag), "M_MPa": m.value / 1e6,
                          "phi": phi[prep.scenario.meta.name], "height_mm": height * 1e3, "predicted_Hz": fp,
                          "predicted_sd_Hz": up, "measured_Hz": f, "measured_sd_Hz": got.frequency_sd_Hz.get(mode, math.nan),
                          "relative_difference": d, "tolerance": PREDICTION_WINDOW,
                          "verdict": ("not named" if not math.isfinite(d) else "consistent" if abs(d) <= PREDICTION_WINDOW
                                      else "off the moduli")})
+    return pd.DataFrame(rows)
+
+
+def moduli_exponent(pred: pd.DataFrame) -> pd.DataFrame:
+    """The exponent of the packings' P-wave modulus M against sigma over every independent packing (seeds
+    pooled, one point per packing), per engine, beside the peaks' (:func:`prediction`'s table). Tested against
+    Hertz at fixed fabric, 1/3; with contacts recruited on loading it is larger (Makse et al. 2004, Agnolin and
+    Roux 2007), and a peak ~ sqrt(M) then rises faster than sigma^(1/6)."""
+    from .moduli import power_law  # noqa: F811
+
+    rows = []
+    if pred.empty:
+        return pd.DataFrame()
+    one = pred[pred["mode"] == MODES[0]]
+    for engine, g in one.groupby("engine"):
+        g = g[np.isfinite(g.M_MPa)]
+        if len(g) < 3 or g.stress_Pa.nunique() < 2:
+            rows.append({"engine": engine, "way": "moduli of the independent packings", "quantity": "M",
+                         "points": len(g), "verdict": "not measured", "note": "fewer than 3 packings at 2 stresses"})
+            continue
+        fit = scaling_exponent(g.stress_Pa, g.M_MPa, 2 * FREQUENCY_EXPONENT)
+        rows.append(_exponent_row(engine, "moduli of the independent packings", "M", len(g), fit))
     return pd.DataFrame(rows)
 
 

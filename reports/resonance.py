@@ -21,6 +21,7 @@ from ..metrics.peaks import curve_shift
 from ..metrics.resonance import (MODES, NORMAL_MODE_TARGET, PREDICTION_WINDOW, SLIP_FACTOR,  # noqa: F401
                                  _exponent_row, _local_strain, _stress, analyse,
                                  broadband_ratio, cost_table, harmonics, linearity_threshold, mode_table,
+                                 moduli_exponent, paired_control, paired_peaks, paired_scaling,
                                  paper_sweep_steps, prediction, scaling, shape_vs_comb, stepped_peaks)
 from ..metrics.verdict import Verdict, verdict
 from . import html, summary
@@ -296,12 +297,15 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
               "engine_agreement": engine_agreement(a, packer, conv), "stepped_peaks": sp,
               "broadband_vs_stepped": broadband_vs_stepped(a, sp, first), "scaling": scaling(a, probed),
               "linearity": linearity(a, probed), "softening": softening_table(sp), "prediction": prediction(a, probed),
+              "paired_peaks": paired_peaks(a, probed.stresses), "paired_control": paired_control(a, probed.stresses),
+              "paired_scaling": paired_scaling(a, probed.stresses),
               "mode": mode_table(a), "cost": cost_table(a, probed), "problems": pd.DataFrame(a["errors"]),
               "candidates": a["candidates"], "shape_vs_comb": shape_vs_comb(a["broadband"]),
               "harmonics": harmonics(a["broadband"]), "normal_modes": normal_mode_table(a, probed, conv),
               "normal_mode_cost": normal_mode_cost(a, probed), "q": q_table(a, probed),
               "tolerances": pd.DataFrame([{"name": t.name, "bound": t.rel, "applies to": t.applies, "why": t.why}
                                           for t in RESONANCE if t is not MODE_FIT] + _own_bounds())}
+    tables["moduli_exponent"] = moduli_exponent(tables["prediction"])
     ratio = broadband_ratio(probed)
     figs = plots.figures(a, probed, tables, first)
     sections = [s for s in (packing_section(probed, out),) if s] + _sections(tables, figs, ratio, probed, packer)
@@ -382,6 +386,11 @@ def first_screen_rows(t: dict) -> pd.DataFrame:
                                         reason=lambda r: summary.text(r, "note") or judged(r).reason))
     if not t["scaling"].empty:
         parts.append(summary.from_table(t["scaling"], "way", lambda r: f"{r['quantity']} exponent",
+                                        lambda r: r.get("exponent", math.nan) - r.get("hertz", math.nan),
+                                        verdict=word, reason=why))
+    ps = t.get("paired_scaling", pd.DataFrame())
+    if not ps.empty:
+        parts.append(summary.from_table(ps, lambda r: f"{r['engine']} {r['way']}", lambda r: f"{r['quantity']} exponent",
                                         lambda r: r.get("exponent", math.nan) - r.get("hertz", math.nan),
                                         verdict=word, reason=why))
     if not t["shape_vs_comb"].empty:
@@ -531,6 +540,23 @@ def _intro(tables: dict, ratio: dict, probed) -> str:
             "peaks are converged in dt.</p>")
 
 
+#: what each exponent is tested against, and why (issue 20 item 3)
+PAIRED_NOTE = ("<p>Each paired path is one probe scene: the packing made at the first stress is loaded once and "
+               "taken through every stress by a ramped re-servo (the servo's speed limit keeps the stress wave it can "
+               "launch, rho c v_max, to a few per cent of the target; the gain v_max / sigma), the same equilibration "
+               "at every stress, then the study's chirp and ring-down; each stress's peaks come from its own window "
+               "of the one record. Exponents of f(3 lambda/4) against sigma: per packing over its stresses up the path "
+               "(the return left out), and pooled over packings with one prefactor per packing (the slope is not "
+               "moved by packing-to-packing scatter). The paired exponent is tested against Hertz at fixed fabric, "
+               "1/6: the packing keeps its contacts, so a larger exponent measures contacts recruited (or "
+               "tangential stiffness built) on loading. The independent packings' exponent (Fig. 3's table) mixes "
+               "that with packing-to-packing scatter; the moduli exponent (M against sigma over the independent "
+               "packings) is tested against 1/3, and departs from it with contact recruitment (Makse et al. 2004, "
+               "Agnolin and Roux 2007: DEM moduli rise faster than sigma^(1/3) at low stress), so neither way is "
+               "forced to Hertz: the table says what each way measured. The return: the peak at the first stress "
+               "again, after the path, against the peak there at the start.</p>")
+
+
 def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> list:
     """The folded sections below the first screen; a section with nothing in it is left out."""
     def t(df, verdict="verdict"):
@@ -552,6 +578,9 @@ def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> lis
              (f"Engines on the same packing (against {packer})", t(tables["engine_agreement"]), ""),
              ("Broadband against stepped sine", t(tables["broadband_vs_stepped"]) + t(tables["stepped_peaks"], None), ""),
              ("Fig. 3: sigma scaling and collapse", figs.get("fig3", "") + t(tables["scaling"]), ""),
+             ("The paired stress path (one packing through every stress, and back)",
+              t(tables["paired_scaling"]) + t(tables["paired_control"], None) + t(tables["paired_peaks"], None)
+              + t(tables["moduli_exponent"]), PAIRED_NOTE),
              ("Named peaks against the packing's normal modes (computed, no engine)",
               t(tables["normal_modes"]) + t(tables["normal_mode_cost"], None),
               f"<p>computed: the linearised Hertz-Mindlin network of the packing file (sticking contacts; rattlers out), "

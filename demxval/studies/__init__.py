@@ -38,6 +38,8 @@ REGISTRY = {
     "resonance-quick": "demxval.studies.resonance:RESONANCE_QUICK",
     "resonance-ci": "demxval.studies.resonance:RESONANCE_CI",
     "resonance-paper": "demxval.studies.resonance:RESONANCE_PAPER",
+    "resonance-paired": "demxval.studies.resonance:RESONANCE_PAIRED",
+    "resonance-paired-smoke": "demxval.studies.resonance:RESONANCE_PAIRED_SMOKE",
     "regress": "demxval.studies.regress:STUDY",
 }
 #: `demxval report` without --suite: the first look

@@ -80,6 +80,14 @@ class ProbeProtocol:
     min_layer_particles: int = 20
     #: wall records per drive stage (the drive is known; the records check it)
     wall_records: int = 50
+    #: the paired path's ramped re-servo (:func:`ramp_plan`): the servo's speed limit is set so that the stress
+    #: wave it can launch, rho_bulk c v_max, is at most this fraction of the step's target stress
+    ramp_wave: float = 0.03
+    #: the stress error [fraction of the target] the ramp must have reached when it ends: the probe's servo
+    #: (the preparation's gain, a stiff end) then launches a wave of at most about that
+    ramp_residual: float = 0.01
+    #: the ramp stage's duration [s]; None: each step's own estimate (:func:`ramp_plan`) times RAMP_MARGIN
+    ramp: float | None = None
 
 
 # ============================================================================ probe scenes
@@ -100,12 +108,13 @@ def _hold(name: str, duration: float, servo: dict, drag: float | None = None) ->
 
 
 def probe_scene(prep: Scenario, packing: Path, name: str, drive: list[dict], probe: dict,
-                protocol: ProbeProtocol = ProbeProtocol(), stress: float | None = None) -> Scenario:
+                protocol: ProbeProtocol = ProbeProtocol(), stress: float | None = None, suffix: str = "") -> Scenario:
     """A scene that loads ``packing`` (at rest), equilibrates it under the bottom servo, then ``drive``.
 
     ``drive``: the drive stages (dicts in the scenario format; each must keep the servo itself),
     ``probe``: the layers probe (dict), ``stress``: re-servo to this stress [Pa] (default: the
-    preparation's), with the longer ``protocol.restress`` equilibration.
+    preparation's), with the longer ``protocol.restress`` equilibration; ``suffix``: appended to the
+    equilibration stages' names (a paired path names every stage by its stress).
     """
     data = prep.model_dump(mode="json")
     for key in ("particles", "sources", "stages", "probes", "run"):
@@ -122,8 +131,8 @@ def probe_scene(prep: Scenario, packing: Path, name: str, drive: list[dict], pro
     probe = {**probe, "exclude": list(rattlers)}  # one partition for every layers probe (the pair too)
     shape = shape_probe(int(probe.get("every", 1)), protocol, rattlers)
     data.update(packing={"file": Path(packing).name, "velocities": "zero"},
-                stages=[_hold("equilibrate", hold, servo, protocol.equilibrate_drag),
-                        _hold("settle", protocol.settle, servo), *drive],
+                stages=[_hold(f"equilibrate{suffix}", hold, servo, protocol.equilibrate_drag),
+                        _hold(f"settle{suffix}", protocol.settle, servo), *drive],
                 probes=[probe, shape])
     sc = scenario_from_dict(data, f"probe scene {name} from {Path(packing).name}", Path(packing).parent)
     check_shape_layers(sc, protocol)
@@ -231,19 +240,31 @@ def broadband_scene(prep: Scenario, packing: Path, chirp: Broadband, name: str,
     """The fast path: a linear chirp of the top wall, then a ring-down with the wall held."""
     servo = _servo(prep, stress)
     base = probe_scene(prep, packing, f"{name}-check", [], pair_probe(1, protocol), protocol, stress)
-    height, dt = sample_height(base), base.dt
+    height = sample_height(base)
+    motion = chirp_motion(chirp, height)
+    check_probe(base, DRIVE_WALL, SERVO_WALL, chirp.stop, 4, chirp.largest_displacement(height))
+    stages = chirp_stages(motion, chirp, servo)
+    return probe_scene(prep, packing, name, stages, pair_probe(chirp.sample_every, protocol), protocol, stress)
+
+
+def chirp_motion(chirp: Broadband, height: float) -> dict:
+    """The chirp's wall motion (scenario format) for a sample of height ``height`` [m]."""
     motion = {"start": chirp.start, "stop": chirp.stop}
     if chirp.velocity_amplitude is not None:
         motion["velocity_amplitude"] = chirp.velocity_amplitude
     else:
         motion["amplitude"] = chirp.amplitude if chirp.amplitude is not None else chirp.drive_strain * height
-    check_probe(base, DRIVE_WALL, SERVO_WALL, chirp.stop, 4, chirp.largest_displacement(height))
-    stages = [{"name": "chirp", "kind": "drive", "duration": chirp.duration,
+    return motion
+
+
+def chirp_stages(motion: dict, chirp: Broadband, servo: dict, suffix: str = "") -> list[dict]:
+    """The chirp of the top wall (servo kept) and its ring-down, named ``chirp<suffix>``, ``ringdown<suffix>``."""
+    stages = [{"name": f"chirp{suffix}", "kind": "drive", "duration": chirp.duration,
                "record_every": chirp.sample_every,
                "walls": {DRIVE_WALL: {"motion": {"chirp": motion}}, SERVO_WALL: {"servo": servo}}}]
     if chirp.ringdown > 0.0:
-        stages.append({**_hold("ringdown", chirp.ringdown, servo), "record_every": chirp.sample_every})
-    return probe_scene(prep, packing, name, stages, pair_probe(chirp.sample_every, protocol), protocol, stress)
+        stages.append({**_hold(f"ringdown{suffix}", chirp.ringdown, servo), "record_every": chirp.sample_every})
+    return stages
 
 
 def mode_scene(prep: Scenario, packing: Path, frequency: float, amplitude: float, periods: int, name: str,
@@ -278,7 +299,184 @@ def at_timestep_fraction(sc: Scenario, factor: float) -> Scenario:
     return sc.with_changes(timestep=ts, probes=probes, stages=stages, meta=meta)
 
 
-__all__ = ["ProbeProtocol", "probe_scene", "sweep_scenes", "broadband_scene", "mode_scene"]
+# ============================================================================ the paired stress path
+#: the ramp stage's duration when the protocol gives none: the step's estimated time times this (the estimate's
+#: stiffness is the 10 kPa network's scaled by Hertz, sigma^(1/3) in M, where the measured peaks rise faster)
+RAMP_MARGIN = 1.5
+#: the exponent of the wave speed with stress in the ramp's estimate: Hertz at fixed fabric (c ~ sigma^(1/6))
+WAVE_SPEED_EXPONENT = 1.0 / 6.0
+
+
+def servo_at(prep: Scenario, stress: float) -> dict:
+    """The preparation's servo at ``stress`` [Pa]: its speed limit, its gain scaled with the stress as the
+    preparation defines it (``k = v_max / sigma``: ``k_prep sigma_prep / sigma``), so every stress of a path
+    sees the servo end its own preparation would have had."""
+    sv = servo_of(prep)[1]
+    return {"stress": float(stress), "max_velocity": sv.max_velocity, "gain": sv.k * sv.stress / float(stress)}
+
+
+@dataclass(frozen=True)
+class RampStep:
+    """One re-servo step of a paired path, as :func:`ramp_plan` estimates it.
+
+    ``max_velocity`` [m/s]: the wave-limited speed, ``rho_bulk c_max max_velocity = ramp_wave target``
+    (``c_max`` the larger wave speed of the two stresses); ``gain = max_velocity / target`` (the preparation's
+    definition at that speed); ``travel`` [m]: ``l_y |delta sigma| / M`` with the softer of the two moduli;
+    ``needed`` [s]: the proportional servo's time to come within ``ramp_residual`` of the target (a phase at the
+    speed limit while the error exceeds the target, then the exponential approach, time constant
+    ``l_y / (M gain)``); ``duration`` [s]: the stage's.
+    """
+
+    label: str
+    start: float
+    target: float
+    max_velocity: float
+    gain: float
+    travel: float
+    needed: float
+    duration: float
+
+    def servo(self) -> dict:
+        """The ramp stage's servo (scenario format)."""
+        return {"stress": self.target, "max_velocity": self.max_velocity, "gain": self.gain}
+
+
+_WAVE_SPEED: dict = {}
+
+
+def wave_speed(prep: Scenario, packing: Path, protocol: ProbeProtocol = ProbeProtocol()) -> tuple[float, float, float]:
+    """(bulk density [kg/m^3], P-wave speed c [m/s], height l_y [m]) of ``packing`` at the preparation's stress:
+    ``c = 4 l_y f(lambda/4)`` of the network's static axial stiffness (:func:`demxval.metrics.network.column_estimate`,
+    no engine), ``rho_bulk`` from :func:`demxval.metrics.probe.bulk_density`."""
+    from ..metrics import network as nw
+    from ..metrics.probe import bulk_density
+
+    p = Path(packing)
+    key = (prep.content_hash(), str(p.resolve()), p.stat().st_mtime_ns)
+    if key not in _WAVE_SPEED:
+        base = probe_scene(prep, p, "wave-speed", [], pair_probe(1, protocol), protocol)
+        height = sample_height(base)
+        net = nw.network(read_packing(p), nw.contact_model(base, DRIVE_WALL, SERVO_WALL), check_rest=False)
+        _WAVE_SPEED[key] = (bulk_density(base), 4.0 * height * nw.column_estimate(net), height)
+    return _WAVE_SPEED[key]
+
+
+def ramp_step(label: str, start: float, target: float, rho: float, c0: float, sigma0: float, height: float,
+              protocol: ProbeProtocol) -> RampStep:
+    """One step's wave-limited servo and its estimated time (:class:`RampStep`); the stiffness at a stress
+    is the packing's ``c0`` at ``sigma0`` scaled by ``(sigma / sigma0)^WAVE_SPEED_EXPONENT``."""
+    def c(sig: float) -> float:
+        return c0 * (sig / sigma0) ** WAVE_SPEED_EXPONENT
+
+    def modulus(sig: float) -> float:
+        return rho * c(sig) ** 2
+
+    v = protocol.ramp_wave * target / (rho * max(c(start), c(target)))
+    gain = v / target
+    clamped, error, t = 0.0, abs(start - target), 0.0
+    if start > 2.0 * target:  # unloading by more than the target: the speed limit binds until the error is the target
+        clamped = height * (start - 2.0 * target) / modulus(2.0 * target)
+        t, error = clamped / v, target
+    soft = modulus(min(start, target))
+    if error > protocol.ramp_residual * target:
+        t += height / (soft * gain) * math.log(error / (protocol.ramp_residual * target))
+    travel = height * abs(start - target) / soft
+    duration = protocol.ramp if protocol.ramp is not None else math.ceil(t * RAMP_MARGIN / 1e-4) * 1e-4
+    return RampStep(label, float(start), float(target), v, gain, travel, t, duration)
+
+
+def path_labels(tags) -> list[str]:
+    """Stage labels of a stress path: the tag, ``<tag>-back`` where the path returns to a stress
+    (``<tag>-back2`` the next time)."""
+    out, seen = [], {}
+    for t in tags:
+        n = seen.get(t, 0)
+        seen[t] = n + 1
+        out.append(t if n == 0 else f"{t}-back" + (str(n) if n > 1 else ""))
+    return out
+
+
+def ramp_plan(prep: Scenario, packing: Path, tags, protocol: ProbeProtocol = ProbeProtocol(),
+              stresses: dict | None = None) -> list[RampStep]:
+    """The re-servo steps of the path ``tags`` (stress tags, the first the preparation's stress).
+
+    Raises ``ValueError`` before any engine starts: an unknown tag, a path that does not start at the
+    packing's stress, a ramp (``protocol.ramp``) shorter than a step's estimated time.
+    """
+    stresses = STRESSES if stresses is None else stresses
+    unknown = [t for t in tags if t not in stresses]
+    if unknown or len(tags) < 2:
+        raise ValueError(f"paired path {list(tags)}: needs >= 2 stress tags of {list(stresses)}"
+                         + (f" (unknown: {unknown})" if unknown else ""))
+    sigma0 = servo_of(prep)[1].stress
+    if not math.isclose(stresses[tags[0]], sigma0, rel_tol=1e-9):
+        raise ValueError(f"paired path {list(tags)}: starts at {stresses[tags[0]]:g} Pa, but the packing of "
+                         f"{prep.meta.name!r} was made at {sigma0:g} Pa; a path starts at its packing's stress")
+    for f, name in ((protocol.ramp_wave, "ramp_wave"), (protocol.ramp_residual, "ramp_residual")):
+        if not 0.0 < f < 1.0:
+            raise ValueError(f"{name} = {f!r}: a fraction of the target stress in (0, 1)")
+    rho, c0, height = wave_speed(prep, packing, protocol)
+    steps = []
+    for label, a, b in zip(path_labels(tags)[1:], tags, tags[1:]):
+        step = ramp_step(label, stresses[a], stresses[b], rho, c0, sigma0, height, protocol)
+        if step.needed > step.duration:
+            raise ValueError(
+                f"ramp = {step.duration:.3g} s: the step to {label} ({step.start:g} -> {step.target:g} Pa) needs "
+                f"~{step.needed:.3g} s at the wave-limited servo (v_max = {step.max_velocity:.3g} m/s so that "
+                f"rho c v_max = {protocol.ramp_wave:g} x {step.target:g} Pa; wall travel ~ l_y |d sigma| / M = "
+                f"{step.travel:.3g} m, time constant l_y / (M k)) to come within {protocol.ramp_residual:g} of the "
+                f"target; allowed: ramp >= {step.needed:.3g} s, or ramp = None (each step its own estimate)")
+        steps.append(step)
+    return steps
+
+
+def paired_scene(prep: Scenario, packing: Path, chirp: Broadband, tags, name: str,
+                 protocol: ProbeProtocol = ProbeProtocol(), condition=None, stresses: dict | None = None) -> Scenario:
+    """One probe scene taking one packing through the stress path ``tags`` (a paired path).
+
+    The packing (made at ``tags[0]``'s stress) is loaded and equilibrated as :func:`probe_scene` does; then at
+    each stress of the path: a ramped re-servo (``ramp-<label>``: :func:`ramp_plan`'s wave-limited servo; none at
+    the first), the same equilibration (``equilibrate-<label>``, ``settle-<label>``) under the servo the
+    preparation would have had there (:func:`servo_at`), ``condition``'s stages if given (named ``<name>-<label>``),
+    then the chirp and ring-down (``chirp-<label>``, ``ringdown-<label>``) of :func:`broadband_scene`. One scene,
+    so every stress step keeps what the previous built (a packing file has no tangential contact history).
+
+    ``condition``: anything with ``stages(height, servo, drive_wall, servo_wall, dt) -> list[dict]`` (the
+    scenario format's conditioning, ``scenarios.probing.Conditioning``), or None.
+    """
+    stresses = STRESSES if stresses is None else stresses
+    steps = ramp_plan(prep, packing, tags, protocol, stresses)
+    labels = path_labels(tags)
+    base = probe_scene(prep, packing, f"{name}-check", [], pair_probe(1, protocol), protocol)
+    height, dt = sample_height(base), base.dt
+    check_probe(base, DRIVE_WALL, SERVO_WALL, chirp.stop, 4, chirp.largest_displacement(height))
+    motion = chirp_motion(chirp, height)
+    stages: list[dict] = []
+    for i, (label, tag) in enumerate(zip(labels, tags)):
+        servo, sfx = servo_at(prep, stresses[tag]), f"-{label}"
+        if i > 0:
+            step = steps[i - 1]
+            stages += [_hold(f"ramp{sfx}", step.duration, step.servo()),
+                       _hold(f"equilibrate{sfx}", protocol.equilibrate, servo, protocol.equilibrate_drag),
+                       _hold(f"settle{sfx}", protocol.settle, servo)]
+        if condition is not None:
+            stages += [{**st, "name": f"{st['name']}{sfx}"}
+                       for st in condition.stages(height, servo, DRIVE_WALL, SERVO_WALL, dt)]
+        stages += chirp_stages(motion, chirp, servo, sfx)
+    first = stages[:]
+    sc = probe_scene(prep, packing, name, first, pair_probe(chirp.sample_every, protocol), protocol,
+                     suffix=f"-{labels[0]}")
+    steps_text = "; ".join(f"{s.label}: {s.start / 1e3:g} -> {s.target / 1e3:g} kPa in {s.duration * 1e3:.3g} ms, "
+                           f"v_max {s.max_velocity:.3g} m/s" for s in steps)
+    meta = sc.meta.model_dump(mode="json")
+    meta["description"] = f"Paired stress path of one packing of {prep.meta.name}: {' -> '.join(labels)}"
+    meta["assumptions"] = [*meta["assumptions"], f"ramped re-servo, rho c v_max <= {protocol.ramp_wave:g} of the "
+                           f"target stress, gain v_max / sigma: {steps_text}"]
+    return sc.with_changes(meta=meta)
+
+
+__all__ = ["ProbeProtocol", "probe_scene", "sweep_scenes", "broadband_scene", "mode_scene",
+           "paired_scene", "ramp_plan"]
 
 
 # ============================================================================ the plan of a study
@@ -320,6 +518,17 @@ class ResonancePlan:
     softening_points: int = 7
     mode_periods: int = 40
     protocol: ProbeProtocol = field(default_factory=ProbeProtocol)
+    #: seeds of the independent packings at every tag (way 1 of the exponent); the first is the one every
+    #: other role probes, the others get a broadband run each (role ``broadband:s<seed>``) and their moduli
+    seeds: tuple[int, ...] = (1,)
+    #: seeds of the paired stress paths (way 2): each seed's packing at ``path[0]`` taken through ``path`` in one
+    #: probe scene (:func:`paired_scene`, role ``paired:s<seed>``); () for none
+    paired: tuple[int, ...] = ()
+    #: the paired path's stresses: up through every stress, then back to the first (the control)
+    path: tuple[str, ...] = ("10kpa", "22kpa", "55kpa", "113kpa", "10kpa")
+    #: conditioning at every stress of a paired path (duck-typed ``.stages(height, servo, drive_wall,
+    #: servo_wall, dt)``, ``scenarios.probing.Conditioning``), None for none
+    condition: object | None = None
 
 
 # ============================================================================ running it
@@ -436,6 +645,31 @@ def first_cells(plan: ResonancePlan, engines: list[str], shared: dict, store: Pa
     return out
 
 
+def paired_cells(plan: ResonancePlan, engines: list[str], starts: dict, store: Path) -> list[tuple[str, str, Cell]]:
+    """One paired-path scene per seed of ``plan.paired`` (``starts``: seed -> the packing run at ``plan.path[0]``)
+    and engine: (``paired:s<seed>``, the path's first tag, cell)."""
+    out, first = [], plan.path[0]
+    for seed in plan.paired:
+        o = starts.get(seed)
+        if o is None:
+            continue
+        sc = paired_scene(o.scenario, packing_file(o, store), plan.broadband, plan.path,
+                          _name(plan, first, f"s{seed}-paired"), plan.protocol, plan.condition)
+        out += [(f"paired:s{seed}", first, Cell(sc, e, stage="probe", upstream=(o.key,))) for e in engines]
+    return out
+
+
+def seed_cells(plan: ResonancePlan, engines: list[str], others: dict, store: Path) -> list[tuple[str, str, Cell]]:
+    """Broadband runs of the independent packings of the seeds after the first (``others``: (tag, seed) ->
+    packing run): (``broadband:s<seed>``, tag, cell)."""
+    out = []
+    for (tag, seed), o in others.items():
+        bb = broadband_scene(o.scenario, packing_file(o, store), plan.broadband, _name(plan, tag, f"s{seed}-bb"),
+                             plan.protocol)
+        out += [(f"broadband:s{seed}", tag, Cell(bb, e, stage="probe", upstream=(o.key,))) for e in engines]
+    return out
+
+
 def window_sweep(plan: ResonancePlan, f0: float, amplitude: float, mode: str = "independent") -> Sweep:
     """A stepped sine of ``plan.stepped`` points over ``f0 (1 +- window)`` at ``amplitude`` [m]."""
     window, points = plan.stepped
@@ -518,11 +752,25 @@ def run_resonance(engines: list[str], run_cells, store: Path, plan: ResonancePla
     from .packings import shared_outcomes
 
     packer, store = shared_packer(engines), Path(store)
-    preps = run_cells(preparation_cells([packer], plan.size, plan.tags, (1,)))
-    shared = {tag: o for tag in plan.tags for o in shared_outcomes(preps).values()
+    cells = preparation_cells([packer], plan.size, plan.tags, plan.seeds[:1])
+    names = {c.scenario.meta.name for c in cells}
+    extra = [c for c in (preparation_cells([packer], plan.size, plan.tags, plan.seeds[1:])
+                         + preparation_cells([packer], plan.size, plan.path[:1], plan.paired))
+             if c.scenario.meta.name not in names and not names.add(c.scenario.meta.name)]
+    preps = run_cells(cells + extra)
+    shared = {tag: o for tag in plan.tags for o in shared_outcomes(preps, plan.seeds[0]).values()
               if o.scenario.meta.name.startswith(f"oedo-{plan.size}-{tag}-")}
-    moduli = run_cells(moduli_cells(engines, shared_outcomes(preps), store)) if plan.moduli and shared else []
-    probes = _run_roles(run_cells, first_cells(plan, engines, shared, store))
+    by_seed = {seed: shared_outcomes(preps, seed) for seed in {*plan.seeds, *plan.paired}}
+    others = {(tag, seed): o for seed in plan.seeds[1:] for tag in plan.tags for o in by_seed[seed].values()
+              if o.scenario.meta.name.startswith(f"oedo-{plan.size}-{tag}-")}
+    starts = {seed: o for seed in plan.paired for o in by_seed[seed].values()
+              if o.scenario.meta.name.startswith(f"oedo-{plan.size}-{plan.path[0]}-")}
+    moduli = []
+    if plan.moduli and shared:
+        moduli = run_cells(moduli_cells(engines, shared_outcomes(preps, plan.seeds[0]), store)
+                           + seed_moduli_cells(engines, others, store))
+    probes = _run_roles(run_cells, first_cells(plan, engines, shared, store) + seed_cells(plan, engines, others, store)
+                        + paired_cells(plan, engines, starts, store))
     peaks = packer_peaks(probes, packer, plan.tags[0])
     probes += _run_roles(run_cells, second_cells(plan, engines, shared, store, peaks))
     from dataclasses import replace
@@ -533,6 +781,18 @@ def run_resonance(engines: list[str], run_cells, store: Path, plan: ResonancePla
     result = Probed(tuple(preps), tuple(moduli), tuple(probes), plan, packer, dict(STRESSES), prep_stage=PREP_STAGE,
                     normal_modes=normal_modes_of(shared, probes, store), views=views_of(probes))
     return replace(result, measured=analyse(result, packer))
+
+
+def seed_moduli_cells(engines: list[str], others: dict, store: Path) -> list:
+    """The moduli of every independent packing after the first seed's, named ``moduli-<size>-<tag>-s<seed>``
+    (each peak is compared with its own packing's moduli prediction)."""
+    from .packings import moduli_name, moduli_scene
+
+    cells = []
+    for (tag, seed), o in others.items():
+        sc = moduli_scene(o.scenario, packing_file(o, store), name=f"{moduli_name(o.scenario)}-s{seed}")
+        cells += [Cell(sc, e, stage="moduli", upstream=(o.key,)) for e in engines]
+    return cells
 
 
 def normal_modes_of(shared: dict, probes: list, store: Path) -> dict:
@@ -594,6 +854,14 @@ QUICK = ResonancePlan("smoke", ("55kpa",), CHIRP, restress=False, stepped=None, 
                       mode_periods=0, protocol=SMOKE_PROTOCOL)
 CI = ResonancePlan("smoke", ("10kpa", "55kpa"), CHIRP, halve_dt="first", moduli=False, stepped=(0.06, 5), stepped_periods=(12, 6),
                    stepped_modes=("3 lambda/4",), linearity=(), mode_periods=0, protocol=SMOKE_PROTOCOL)
+#: the paired stress path (issue 20 item 3): three packings each taken 10 -> 22 -> 55 -> 113 -> 10 kPa in one
+#: scene, beside four independent packings per stress with their own moduli (ci size, broadband only)
+PAIRED = ResonancePlan("ci", tuple(STRESSES), CHIRP, halve_dt="none", restress=False, stepped=None, continuous_on=(),
+                       linearity=(), mode_periods=0, seeds=(1, 2, 3, 4), paired=(1, 2, 3))
+#: the paired paths alone at smoke size (three packings), and the first packing's own broadband at 10 kPa (the
+#: path's first chirp runs the same stages: the two must give the same peaks)
+PAIRED_SMOKE = ResonancePlan("smoke", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
+                             continuous_on=(), linearity=(), mode_periods=0, protocol=SMOKE_PROTOCOL, paired=(1, 2, 3))
 #: paper size (4100 beads, ~12 mm): 12 layers of ~1 mm
 PAPER = ResonancePlan("paper", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
                       continuous_on=(), linearity=(), mode_periods=0, protocol=ProbeProtocol(shape_layers=12))
@@ -614,4 +882,8 @@ RESONANCE = _study("resonance", FULL, "ci-size resonance spectroscopy: Fig. 2-4 
 RESONANCE_BROADBAND = _study("resonance-broadband", BROADBAND, "ci size, four stresses: the broadband part of resonance")
 RESONANCE_QUICK = _study("resonance-quick", QUICK, "one smoke packing's broadband response on every engine (dt, dt/2)")
 RESONANCE_CI = _study("resonance-ci", CI, "smoke size, two stresses, broadband and a few stepped frequencies")
+RESONANCE_PAIRED = _study("resonance-paired", PAIRED, "ci size: three packings each through 10-22-55-113-10 kPa in one "
+                          "scene, four independent packings per stress with their moduli")
+RESONANCE_PAIRED_SMOKE = _study("resonance-paired-smoke", PAIRED_SMOKE, "smoke size: three packings each through "
+                                "10-22-55-113-10 kPa in one scene")
 RESONANCE_PAPER = _study("resonance-paper", PAPER, "one paper-size packing (4100 beads, 10 kPa), one broadband run")
