@@ -595,6 +595,35 @@ def paired_scaling(a: dict, stresses: dict, mode: str = "3 lambda/4") -> pd.Data
     return pd.DataFrame(rows)
 
 
+def paired_ramps(probed) -> pd.DataFrame:
+    """What each ramped re-servo of a paired path reached: the servo wall's stress over the last tenth of the ramp
+    and over the chirp that follows, against the target, with the ramp's duration and speed limit."""
+    from .moduli import _normal_stress, _stage_rows
+
+    rows = []
+    for role, _, o in probed.probes:
+        if not role.startswith("paired:") or not o.ok:
+            continue
+        wall = next(o.scenario.wall(n) for n, c in o.scenario.stages[0].walls.items() if c.servo is not None)
+        for st in o.scenario.stages:
+            if not st.name.startswith("ramp-"):
+                continue
+            label, sv = st.name[len("ramp-"):], st.walls[wall.name].servo
+            row = {"engine": o.engine, "seed": role.partition(":")[2], "step": label, "target_Pa": sv.stress,
+                   "ramp_ms": st.duration * 1e3, "v_max_m_s": sv.max_velocity}
+            for key, stage, tail in (("ramp_end", st.name, 0.1), ("chirp", f"{PAIRED_CHIRP}{label}", 1.0)):
+                try:
+                    r = _stage_rows(o.scenario, o.results, stage)
+                    steps = np.unique(r.step.to_numpy())
+                    steps = steps[steps >= steps[0] + (1.0 - tail) * (steps[-1] - steps[0])]
+                    sigma = float(np.mean(_normal_stress(o.scenario, r, wall, steps)))
+                except (ValueError, KeyError):
+                    sigma = math.nan
+                row[f"{key}_Pa"], row[f"{key}_error"] = sigma, sigma / sv.stress - 1.0
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def _exponent_row(engine, way, quantity, n, fit) -> dict:
     law = fit.law
     return {"engine": engine, "way": way, "quantity": quantity, "points": n, "exponent": law.exponent,

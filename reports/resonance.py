@@ -21,7 +21,7 @@ from ..metrics.peaks import curve_shift
 from ..metrics.resonance import (MODES, NORMAL_MODE_TARGET, PREDICTION_WINDOW, SLIP_FACTOR,  # noqa: F401
                                  _exponent_row, _local_strain, _stress, analyse,
                                  broadband_ratio, cost_table, harmonics, linearity_threshold, mode_table,
-                                 moduli_exponent, paired_control, paired_peaks, paired_scaling,
+                                 moduli_exponent, paired_control, paired_peaks, paired_ramps, paired_scaling,
                                  paper_sweep_steps, prediction, scaling, shape_vs_comb, stepped_peaks)
 from ..metrics.verdict import Verdict, verdict
 from . import html, summary
@@ -298,7 +298,7 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
               "broadband_vs_stepped": broadband_vs_stepped(a, sp, first), "scaling": scaling(a, probed),
               "linearity": linearity(a, probed), "softening": softening_table(sp), "prediction": prediction(a, probed),
               "paired_peaks": paired_peaks(a, probed.stresses), "paired_control": paired_control(a, probed.stresses),
-              "paired_scaling": paired_scaling(a, probed.stresses),
+              "paired_scaling": paired_scaling(a, probed.stresses), "paired_ramps": paired_ramps(probed),
               "mode": mode_table(a), "cost": cost_table(a, probed), "problems": pd.DataFrame(a["errors"]),
               "candidates": a["candidates"], "shape_vs_comb": shape_vs_comb(a["broadband"]),
               "harmonics": harmonics(a["broadband"]), "normal_modes": normal_mode_table(a, probed, conv),
@@ -580,7 +580,7 @@ def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> lis
              ("Fig. 3: sigma scaling and collapse", figs.get("fig3", "") + t(tables["scaling"]), ""),
              ("The paired stress path (one packing through every stress, and back)",
               t(tables["paired_scaling"]) + t(tables["paired_control"], None) + t(tables["paired_peaks"], None)
-              + t(tables["moduli_exponent"]), PAIRED_NOTE),
+              + t(tables["paired_ramps"], None) + t(tables["moduli_exponent"]), PAIRED_NOTE),
              ("Named peaks against the packing's normal modes (computed, no engine)",
               t(tables["normal_modes"]) + t(tables["normal_mode_cost"], None),
               f"<p>computed: the linearised Hertz-Mindlin network of the packing file (sticking contacts; rattlers out), "

@@ -23,6 +23,17 @@ What runs (``demxval report --suite resonance``; smaller variants below):
 3. The **one-packing** way to the sigma exponent: the lowest stress's packing re-servoed to each
    other stress in its damped equilibration, so the contact law is separated from packing-to-
    packing scatter.
+4. The **paired stress path** (``resonance-paired``; :func:`paired_scene`): per seed ONE probe scene
+   that takes the packing made at 10 kPa through 22, 55, 113 and back to 10 kPa (the control), since
+   a packing reloaded from a file has lost its tangential contact history, so chaining per-stress scenes
+   through packing files would throw away what each step built. At each stress: a ramped re-servo
+   (``ramp-<stress>``: the servo's speed limit set so that the stress wave it can launch, ``rho_bulk c
+   v_max``, is ``ProbeProtocol.ramp_wave`` = 3 % of the target, gain ``v_max / sigma``; the scenario
+   format's servo has no ramped target, and a proportional servo at a wave-limited speed is the ramp: its
+   stress approaches the target exponentially, :func:`ramp_plan` estimates each step's time from the
+   packing's stiffness and refuses a ramp too short for it), the same equilibration at every stress under
+   the servo its own preparation would have had there (:func:`servo_at`), the optional conditioning, then
+   the chirp and ring-down (``chirp-<stress>``, ``ringdown-<stress>``), each analysed in its own window.
 
 Why the bottom wall's servo matters: a servo moving the wall at ``v = k (sigma - sigma_wall)``
 is, for the dynamic part, a boundary of impedance ``1 / k`` [Pa s/m]. With the preparation's gain
@@ -752,12 +763,13 @@ def run_resonance(engines: list[str], run_cells, store: Path, plan: ResonancePla
     from .packings import shared_outcomes
 
     packer, store = shared_packer(engines), Path(store)
-    cells = preparation_cells([packer], plan.size, plan.tags, plan.seeds[:1])
-    names = {c.scenario.meta.name for c in cells}
-    extra = [c for c in (preparation_cells([packer], plan.size, plan.tags, plan.seeds[1:])
-                         + preparation_cells([packer], plan.size, plan.path[:1], plan.paired))
-             if c.scenario.meta.name not in names and not names.add(c.scenario.meta.name)]
-    preps = run_cells(cells + extra)
+    # the first seed's packings first (as before the other seeds and the paired paths), each scene once
+    cells = {}
+    for c in (preparation_cells([packer], plan.size, plan.tags, plan.seeds[:1])
+              + preparation_cells([packer], plan.size, plan.tags, plan.seeds[1:])
+              + (preparation_cells([packer], plan.size, plan.path[:1], plan.paired) if plan.paired else [])):
+        cells.setdefault(c.scenario.meta.name, c)
+    preps = run_cells(list(cells.values()))
     shared = {tag: o for tag in plan.tags for o in shared_outcomes(preps, plan.seeds[0]).values()
               if o.scenario.meta.name.startswith(f"oedo-{plan.size}-{tag}-")}
     by_seed = {seed: shared_outcomes(preps, seed) for seed in {*plan.seeds, *plan.paired}}

@@ -1,0 +1,145 @@
+"""The paired stress path of the resonance study: its scene and its refusals (no engine), the pooled exponent,
+then the smallest path end to end on LIGGGHTS."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from runs_helpers import strict_json
+
+from demxval.metrics.resonance import FREQUENCY_EXPONENT, pooled_exponent
+from demxval.scenarios.packing import write_packing
+from demxval.studies.resonance import (CHIRP, ProbeProtocol, broadband_scene, paired_scene, path_labels, ramp_plan,
+                                       wave_speed)
+from packing_helpers import lattice
+
+#: the lattice scene's servo stress (packing_helpers.lattice) and a path up and back
+STRESSES = {"a": 55e3, "b": 110e3}
+PATH = ("a", "b", "a")
+
+
+@pytest.fixture(scope="module")
+def lattice_packing(tmp_path_factory):
+    sc, pk, _ = lattice(n=(4, 24, 4))
+    return sc, write_packing(tmp_path_factory.mktemp("lattice") / "lattice.json", pk)
+
+
+def test_a_paired_path_is_one_scene_with_every_stage_named_by_its_stress(lattice_packing):
+    sc, path = lattice_packing
+    p = paired_scene(sc, path, CHIRP, PATH, "paired-test", stresses=STRESSES)
+    labels = path_labels(PATH)
+    assert labels == ["a", "b", "a-back"]
+    want = ["equilibrate-a", "settle-a", "chirp-a", "ringdown-a"]
+    for label in labels[1:]:
+        want += [f"ramp-{label}", f"equilibrate-{label}", f"settle-{label}", f"chirp-{label}", f"ringdown-{label}"]
+    assert [st.name for st in p.stages] == want
+    stage = {st.name: st for st in p.stages}
+    # the chirp and the equilibration at each stress are the broadband scene's, under the servo at that stress
+    bb = broadband_scene(sc, path, CHIRP, "bb")
+    for label, sigma in (("a", 55e3), ("b", 110e3), ("a-back", 55e3)):
+        servo = stage[f"chirp-{label}"].walls["bottom"].servo
+        assert servo.stress == sigma and servo.k == pytest.approx(bb.stages[2].walls["bottom"].servo.k * 55e3 / sigma)
+        assert stage[f"chirp-{label}"].walls["top"].motion == bb.stages[2].walls["top"].motion
+        assert stage[f"equilibrate-{label}"].duration == bb.stages[0].duration
+        assert stage[f"equilibrate-{label}"].drag == bb.stages[0].drag
+    # the ramp's speed limit keeps the wave it can launch to ramp_wave of the target
+    rho, c, _ = wave_speed(sc, path)
+    for label, sigma, start in (("b", 110e3, 55e3), ("a-back", 55e3, 110e3)):
+        sv = stage[f"ramp-{label}"].walls["bottom"].servo
+        c_max = c * max(start, sigma) ** (1 / 6) / 55e3 ** (1 / 6)
+        assert rho * c_max * sv.max_velocity == pytest.approx(ProbeProtocol().ramp_wave * sigma)
+        assert sv.stress == sigma and sv.k == pytest.approx(sv.max_velocity / sigma)
+
+
+def test_a_step_the_servo_cannot_reach_is_refused_before_anything_runs(lattice_packing):
+    sc, path = lattice_packing
+    (step,) = ramp_plan(sc, path, ("a", "b"), stresses=STRESSES)
+    # the wall travel the step needs against what the speed limit allows: l_y d_sigma / M ~ v_max x (time)
+    assert step.travel < step.max_velocity * step.needed
+    short = ProbeProtocol(ramp=step.needed / 2)
+    with pytest.raises(ValueError, match=r"ramp = .* the step to b \(55000 -> 110000 Pa\) needs"):
+        paired_scene(sc, path, CHIRP, ("a", "b"), "paired-test", short, stresses=STRESSES)
+    ramp_plan(sc, path, ("a", "b"), ProbeProtocol(ramp=step.needed * 1.01), stresses=STRESSES)  # enough: accepted
+    with pytest.raises(ValueError, match="starts at 110000 Pa, but the packing"):
+        ramp_plan(sc, path, ("b", "a"), stresses=STRESSES)
+    with pytest.raises(ValueError, match=r"unknown: \['c'\]"):
+        ramp_plan(sc, path, ("a", "c"), stresses=STRESSES)
+    with pytest.raises(ValueError, match="ramp_wave = 1.5"):
+        ramp_plan(sc, path, ("a", "b"), ProbeProtocol(ramp_wave=1.5), stresses=STRESSES)
+
+
+def test_a_conditioning_hook_is_inserted_at_every_stress(lattice_packing):
+    """Any object with stages(height, servo, drive_wall, servo_wall, dt) (the scenario format's Conditioning)."""
+    sc, path = lattice_packing
+
+    class Hold:
+        def stages(self, height, servo, drive_wall, servo_wall, dt):
+            assert height > 0 and dt > 0 and servo["stress"] > 0
+            return [{"name": "condition", "kind": "relax", "duration": 50 * dt, "walls": {servo_wall: {"servo": servo}}}]
+
+    p = paired_scene(sc, path, CHIRP, PATH, "paired-test", condition=Hold(), stresses=STRESSES)
+    names, stage = [st.name for st in p.stages], {st.name: st for st in p.stages}
+    for label in path_labels(PATH):
+        assert names.index(f"condition-{label}") == names.index(f"chirp-{label}") - 1
+        assert stage[f"condition-{label}"].walls["bottom"].servo == stage[f"chirp-{label}"].walls["bottom"].servo
+
+
+def test_the_pooled_exponent_leaves_each_packings_prefactor_out_of_the_slope():
+    """Three packings whose prefactors scatter by 5 % and whose points scatter by 0.1 % about sigma^0.2: the
+    pooled slope is within its interval of 0.2 and the interval is narrower than a plain fit through every point."""
+    from demxval.metrics.resonance import scaling_exponent
+
+    rng = np.random.default_rng(7)
+    sigma = np.array([10e3, 22e3, 55e3, 113e3])
+    groups = [(sigma, a * sigma ** 0.2 * (1 + 1e-3 * rng.standard_normal(4))) for a in (1.0, 1.05, 0.95)]
+    fit = pooled_exponent(groups, FREQUENCY_EXPONENT)
+    lo, hi = fit.law.interval
+    assert lo < 0.2 < hi and fit.law.n == 12 and not fit.contains_expected
+    plain = scaling_exponent(np.concatenate([g[0] for g in groups]), np.concatenate([g[1] for g in groups]),
+                             FREQUENCY_EXPONENT)
+    assert hi - lo < (plain.law.interval[1] - plain.law.interval[0]) / 5
+    with pytest.raises(ValueError, match="more points than packings"):
+        pooled_exponent([(sigma[:2], sigma[:2])], FREQUENCY_EXPONENT)
+
+
+# ----------------------------------------------------------------------------- the smallest path, a real engine
+@pytest.mark.slow
+def test_the_smallest_paired_path_end_to_end(tmp_path, liggghts):
+    """One smoke packing 10 -> 22 -> 10 kPa in one LIGGGHTS run (a short chirp, a faster ramp: ~50 s of engine
+    time), beside the same packing's own broadband run at 10 kPa: every run ok, each stress's 3 lambda/4 named by
+    its shape in its own window of the one record, the path's first peak the broadband run's (the same stages),
+    the 22 kPa peak above it, the return and its table written."""
+    from demxval.matrix import run_matrix
+    from demxval.reports.resonance import write_resonance_report
+    from demxval.scenarios.probing import Broadband
+    from demxval.studies.resonance import ResonancePlan, run_resonance
+
+    chirp = Broadband(start=3e3, stop=60e3, duration=1e-3, ringdown=0.3e-3, velocity_amplitude=1e-4, sample_every=20)
+    # ramp_wave 0.1: a ramp 3x faster than the study's (the structure is under test here, not the wave's size)
+    protocol = ProbeProtocol(shape_layers=6, equilibrate=0.5e-3, ramp_wave=0.1)
+    plan = ResonancePlan("smoke", ("10kpa",), chirp, halve_dt="none", restress=False, moduli=False, stepped=None,
+                         continuous_on=(), linearity=(), mode_periods=0, protocol=protocol, paired=(1,),
+                         path=("10kpa", "22kpa", "10kpa"))
+    store = tmp_path / "store"
+
+    def run_cells(cells, timeout=None, expected=()):
+        return run_matrix(cells, store, timeout or 600, yes=True, quiet=True)
+
+    probed = run_resonance(["liggghts"], run_cells, store, plan)
+    write_resonance_report(probed, ["liggghts"], tmp_path / "out")
+    data = strict_json(tmp_path / "out" / "results.json")
+    assert {r["status"] for r in data["runs"]} == {"ok"}, data["runs"]
+    assert {r["role"] for r in data["runs"]} >= {"paired:s1", "broadband"}
+    three = {r["step"]: r for r in data["paired_peaks"] if r["mode"] == "3 lambda/4"}
+    assert set(three) == {"10kpa", "22kpa", "10kpa-back"}
+    assert all(math.isfinite(r["frequency_Hz"]) for r in three.values()), three
+    own = next(p for p in data["peaks"] if p["role"] == "broadband" and p["mode"] == "3 lambda/4")
+    # the path's first stress runs the broadband scene's stages; the servo's gain is the same number written
+    # otherwise (k sigma / sigma), so the two records differ by round-off only
+    assert three["10kpa"]["frequency_Hz"] == pytest.approx(own["frequency_Hz"], rel=1e-3)
+    assert three["22kpa"]["frequency_Hz"] > three["10kpa"]["frequency_Hz"]
+    (back,) = [r for r in data["paired_control"] if r["mode"] == "3 lambda/4"]
+    assert back["step"] == "10kpa-back" and math.isfinite(back["returned"])
