@@ -76,15 +76,21 @@ def test_a_conditioning_hook_is_inserted_at_every_stress(lattice_packing):
     sc, path = lattice_packing
 
     class Hold:
+        strain, final_strain = 1e-9, 1e-12  # checked against the packing (no gap, below the drive)
+
         def stages(self, height, servo, drive_wall, servo_wall, dt):
             assert height > 0 and dt > 0 and servo["stress"] > 0
             return [{"name": "condition", "kind": "relax", "duration": 50 * dt, "walls": {servo_wall: {"servo": servo}}}]
 
-    p = paired_scene(sc, path, CHIRP, PATH, "paired-test", condition=Hold(), stresses=STRESSES)
+    p = paired_scene(sc, path, CHIRP, PATH, "paired-test", ProbeProtocol(condition=Hold()), stresses=STRESSES)
     names, stage = [st.name for st in p.stages], {st.name: st for st in p.stages}
     for label in path_labels(PATH):
         assert names.index(f"condition-{label}") == names.index(f"chirp-{label}") - 1
         assert stage[f"condition-{label}"].walls["bottom"].servo == stage[f"chirp-{label}"].walls["bottom"].servo
+    assert names.count("condition-a") == 1  # the probe scene's own insertion is not added on top
+    Hold.final_strain = 1.0
+    with pytest.raises(ValueError, match="final_strain = 1"):
+        paired_scene(sc, path, CHIRP, PATH, "paired-test", ProbeProtocol(condition=Hold()), stresses=STRESSES)
 
 
 def test_the_pooled_exponent_leaves_each_packings_prefactor_out_of_the_slope():
