@@ -440,7 +440,8 @@ def with_uncertainty(value: float, sd: float, factor: float = 1.0) -> str:
 #: value column -> its 1 sigma column, shown as one "value +- sd" column
 PAIRS = {"frequency_Hz": "frequency_sd_Hz", "filtered_Hz": "filtered_sd_Hz", "Q": "Q_sd", "measured_Hz": "measured_sd_Hz", "predicted_Hz": "predicted_sd_Hz",
          "stepped_Hz": "stepped_sd_Hz", "broadband_Hz": "broadband_sd_Hz", "relative_difference": "sd",
-         "dt_vs_dt2": "sd", "predicted_lambda4_Hz": "predicted_sd_Hz"}
+         "dt_vs_dt2": "sd", "predicted_lambda4_Hz": "predicted_sd_Hz", "back_Hz": "back_sd_Hz",
+         "vs_first": "vs_first_sd", "returned": "returned_sd"}
 #: shown to two decimals (criteria in [0, 1])
 FIXED = ("MAC", "margin", "phi")
 #: computed (no uncertainty of their own, judged at 2 %): four significant figures
