@@ -114,8 +114,8 @@ def test_the_pooled_exponent_leaves_each_packings_prefactor_out_of_the_slope():
 # ----------------------------------------------------------------------------- the smallest path, a real engine
 @pytest.mark.slow
 def test_the_smallest_paired_path_end_to_end(tmp_path, liggghts):
-    """One smoke packing 10 -> 22 -> 10 kPa in one LIGGGHTS run (a short chirp, a faster ramp: ~50 s of engine
-    time), beside the same packing's own broadband run at 10 kPa: every run ok, each stress's 3 lambda/4 named by
+    """One smoke packing 10 -> 22 -> 10 kPa in one LIGGGHTS run (a short chirp, faster ramps: ~110k steps with
+    the broadband run, ~40 s of engine time on an idle core), beside the same packing's own broadband run at 10 kPa: every run ok, each stress's 3 lambda/4 named by
     its shape in its own window of the one record, the path's first peak the broadband run's (the same stages),
     the 22 kPa peak above it, the return and its table written."""
     from demxval.matrix import run_matrix
@@ -123,9 +123,10 @@ def test_the_smallest_paired_path_end_to_end(tmp_path, liggghts):
     from demxval.scenarios.probing import Broadband
     from demxval.studies.resonance import ResonancePlan, run_resonance
 
-    chirp = Broadband(start=3e3, stop=60e3, duration=1e-3, ringdown=0.3e-3, velocity_amplitude=1e-4, sample_every=20)
-    # ramp_wave 0.1: a ramp 3x faster than the study's (the structure is under test here, not the wave's size)
-    protocol = ProbeProtocol(shape_layers=6, equilibrate=0.5e-3, ramp_wave=0.1)
+    chirp = Broadband(start=3e3, stop=60e3, duration=0.8e-3, ringdown=0.25e-3, velocity_amplitude=1e-4,
+                      sample_every=20)
+    # ramp_wave 0.2: ramps ~7x shorter than the study's (the structure is under test here, not the wave's size)
+    protocol = ProbeProtocol(shape_layers=6, equilibrate=0.3e-3, ramp_wave=0.2)
     plan = ResonancePlan("smoke", ("10kpa",), chirp, halve_dt="none", restress=False, moduli=False, stepped=None,
                          continuous_on=(), linearity=(), mode_periods=0, protocol=protocol, paired=(1,),
                          path=("10kpa", "22kpa", "10kpa"))
