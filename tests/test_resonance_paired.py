@@ -71,26 +71,26 @@ def test_a_step_the_servo_cannot_reach_is_refused_before_anything_runs(lattice_p
         ramp_plan(sc, path, ("a", "b"), ProbeProtocol(ramp_wave=1.5), stresses=STRESSES)
 
 
-def test_a_conditioning_hook_is_inserted_at_every_stress(lattice_packing):
-    """Any object with stages(height, servo, drive_wall, servo_wall, dt) (the scenario format's Conditioning)."""
+def test_the_protocols_conditioning_runs_at_every_stress(lattice_packing):
+    """The protocol's Conditioning (a condition stage, then a rest) before each stress's chirp, once each,
+    checked against the packing as the probe scene checks it."""
+    from demxval.scenarios.probing import Conditioning
+
     sc, path = lattice_packing
-
-    class Hold:
-        strain, final_strain = 1e-9, 1e-12  # checked against the packing (no gap, below the drive)
-
-        def stages(self, height, servo, drive_wall, servo_wall, dt):
-            assert height > 0 and dt > 0 and servo["stress"] > 0
-            return [{"name": "condition", "kind": "relax", "duration": 50 * dt, "walls": {servo_wall: {"servo": servo}}}]
-
-    p = paired_scene(sc, path, CHIRP, PATH, "paired-test", ProbeProtocol(condition=Hold()), stresses=STRESSES)
+    cond = Conditioning(strain=1e-6, final_strain=1e-10, cycles=2, ramp_cycles=2, rest=1e-5)
+    p = paired_scene(sc, path, CHIRP, PATH, "paired-test", ProbeProtocol(condition=cond), stresses=STRESSES)
     names, stage = [st.name for st in p.stages], {st.name: st for st in p.stages}
+    own = [st["name"] for st in cond.stages(1e-2, {"stress": 55e3, "max_velocity": 0.2}, "top", "bottom", p.dt)]
     for label in path_labels(PATH):
-        assert names.index(f"condition-{label}") == names.index(f"chirp-{label}") - 1
-        assert stage[f"condition-{label}"].walls["bottom"].servo == stage[f"chirp-{label}"].walls["bottom"].servo
-    assert names.count("condition-a") == 1  # the probe scene's own insertion is not added on top
-    Hold.final_strain = 1.0
-    with pytest.raises(ValueError, match="final_strain = 1"):
-        paired_scene(sc, path, CHIRP, PATH, "paired-test", ProbeProtocol(condition=Hold()), stresses=STRESSES)
+        at = names.index(f"chirp-{label}")
+        assert names[at - len(own):at] == [f"{n}-{label}" for n in own]
+        for n in own:
+            assert stage[f"{n}-{label}"].walls["bottom"].servo == stage[f"chirp-{label}"].walls["bottom"].servo
+    assert len(names) == len(set(names)) and not set(own) & set(names)  # the probe scene's own insertion is not added
+    for bad, match in (({"strain": 0.01}, "would open a gap"), ({"final_strain": 1e-7}, "final_strain = 1e-07")):
+        with pytest.raises(ValueError, match=match):
+            paired_scene(sc, path, CHIRP, PATH, "paired-test", ProbeProtocol(condition=cond.model_copy(update=bad)),
+                         stresses=STRESSES)
 
 
 def test_the_pooled_exponent_leaves_each_packings_prefactor_out_of_the_slope():
