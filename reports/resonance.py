@@ -308,7 +308,8 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
     tables = {"runs": a["runs"], "peaks": a["peaks"], "timestep_convergence": conv,
               "engine_agreement": engine_agreement(a, packer, conv), "stepped_peaks": sp,
               "broadband_vs_stepped": broadband_vs_stepped(a, sp, first), "scaling": scaling(a, probed),
-              "linearity": linearity(a, probed), "softening": softening_table(sp), "prediction": prediction(a, probed),
+              "linearity": linearity(a, probed), "cone": a.get("cone", pd.DataFrame()), "softening": softening_table(sp),
+              "prediction": prediction(a, probed),
               "paired_peaks": paired_peaks(a, probed.stresses), "paired_control": paired_control(a, probed.stresses),
               "paired_scaling": paired_scaling(a, probed.stresses), "paired_ramps": paired_ramps(probed),
               "mode": mode_table(a), "cost": cost_table(a, probed), "problems": pd.DataFrame(a["errors"]),
@@ -611,6 +612,8 @@ def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> lis
              ("Fig. 4: mode profile (stepped sine, shape layers)", figs.get("fig4", "") + t(tables["mode"], None), ""),
              ("Linearity and softening", figs.get("softening", "") + t(tables["linearity"], None)
               + t(tables["softening"], None), ""),
+             ("Contacts near the Coulomb cone", t(tables["cone"], None) if not tables["cone"].empty else
+              "<p>No probe wrote its contact table (only conditioned probes do: before and after).</p>", ""),
              ("Cost", t(tables["cost"], None) + (t(pd.DataFrame([ratio]), None) if ratio else ""), ""),
              ("Runs", t(tables["runs"], "status"), ""),
              ("Problems", t(tables["problems"], None), ""),

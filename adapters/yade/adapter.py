@@ -157,6 +157,8 @@ CAPABILITIES = {
                                    "(off in stages without drag)"),
     "wall.chirp": Support("exact", "the chirp formula (stage_rules.motion_offset) from the stage start, position "
                                    "set every step (secant velocity), as for wall.oscillation"),
+    "stage.contacts": Support("exact", "every real interaction at the stage's last step: |phys.normalForce|, "
+                                       "|phys.shearForce| as Hertz-Mindlin stored them (the forces of that step)"),
     "wall.envelope": Support("exact", "the enveloped sinusoid (stage_rules.motion_offset) from the stage start, "
                                       "position set every step (secant velocity), as for wall.oscillation"),
     "probe.layers": Support("exact", "the runner sums each cell's centre coordinates (adapters/layers.py ids) in "

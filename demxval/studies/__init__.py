@@ -40,6 +40,8 @@ REGISTRY = {
     "resonance-paper": "demxval.studies.resonance:RESONANCE_PAPER",
     "resonance-paired": "demxval.studies.resonance:RESONANCE_PAIRED",
     "resonance-paired-smoke": "demxval.studies.resonance:RESONANCE_PAIRED_SMOKE",
+    "resonance-condition": "demxval.studies.resonance:RESONANCE_CONDITION",
+    "resonance-condition-smoke": "demxval.studies.resonance:RESONANCE_CONDITION_SMOKE",
     "regress": "demxval.studies.regress:STUDY",
 }
 #: `demxval report` without --suite: the first look

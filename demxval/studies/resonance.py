@@ -54,7 +54,7 @@ import numpy as np
 from ..adapters import REFERENCE
 from ..matrix import Cell
 from ..scenarios import Scenario, scenario_from_dict
-from ..scenarios.probing import Broadband, Sweep, check_probe, sample_height
+from ..scenarios.probing import Broadband, Conditioning, Sweep, check_probe, sample_height
 from ..scenarios.packing import read_packing
 from . import Study
 from .packings import STRESSES, moduli_cells, packing_file, preparation_cells, servo_of, shared_packers
@@ -157,7 +157,10 @@ def probe_scene(prep: Scenario, packing: Path, name: str, drive: list[dict], pro
     height = sample_height(sc)
     check_conditioning(protocol.condition, prep, Path(packing), servo["stress"], _smallest_drive(drive) / height)
     condition = protocol.condition.stages(height, servo, DRIVE_WALL, SERVO_WALL, sc.dt)
-    data["stages"] = [*data["stages"][:2], *condition, *drive]
+    # the engines' contact tables before (the settle's end) and after (the rest's end): the near-cone fraction
+    settle = {**data["stages"][1], "contacts": True}
+    condition[-1] = {**condition[-1], "contacts": True}
+    data["stages"] = [data["stages"][0], settle, *condition, *drive]
     data["meta"]["assumptions"].append(f"probe: conditioned before the drive ({protocol.condition.describe()})")
     return scenario_from_dict(data, where, Path(packing).parent)
 
@@ -963,6 +966,20 @@ PAIRED = ResonancePlan("ci", tuple(STRESSES), CHIRP, halve_dt="none", restress=F
 #: path's first chirp runs the same stages: the two must give the same peaks)
 PAIRED_SMOKE = ResonancePlan("smoke", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
                              continuous_on=(), linearity=(), mode_periods=0, protocol=SMOKE_PROTOCOL, paired=(1, 2, 3))
+#: the conditioning of the conditioned suites (issue 20 item 1; docs/findings/conditioning.md says how N, M and the
+#: rest were chosen); it ends at 2e-9, below the smallest drive strain of any linearity run down to 0.1x the chirp
+CONDITION = Conditioning(cycles=20, ramp_cycles=20, final_strain=2e-9, rest=1e-3)
+#: the before and after of conditioning at ci size, 10 kPa: the broadband peak and the linearity threshold, with
+#: the paper's rolling resistance (on the engines that have it) as a second variant
+CONDITIONED = ResonancePlan("ci", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
+                            continuous_on=(), linearity=(3.0, 10.0, 30.0), mode_periods=0,
+                            protocol=ProbeProtocol(condition=CONDITION), variants=("unconditioned", "rolling"))
+#: CI's reduced conditioned probe: the smoke packing at 10 kPa, 4 + 4 cycles and 0.2 ms of rest, before and after
+CONDITIONED_SMOKE = ResonancePlan(
+    "smoke", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None, continuous_on=(),
+    linearity=(), mode_periods=0, variants=("unconditioned",),
+    protocol=ProbeProtocol(shape_layers=6, condition=Conditioning(cycles=4, ramp_cycles=4, final_strain=2e-9,
+                                                                  rest=2e-4)))
 #: paper size (4100 beads, ~12 mm): 12 layers of ~1 mm
 PAPER = ResonancePlan("paper", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
                       continuous_on=(), linearity=(), mode_periods=0, protocol=ProbeProtocol(shape_layers=12))
@@ -987,4 +1004,8 @@ RESONANCE_PAIRED = _study("resonance-paired", PAIRED, "ci size: three packings e
                           "scene, four independent packings per stress with their moduli")
 RESONANCE_PAIRED_SMOKE = _study("resonance-paired-smoke", PAIRED_SMOKE, "smoke size: three packings each through "
                                 "10-22-55-113-10 kPa in one scene")
+RESONANCE_CONDITION = _study("resonance-condition", CONDITIONED,
+                             "ci size, 10 kPa: conditioned against as loaded, and with rolling resistance")
+RESONANCE_CONDITION_SMOKE = _study("resonance-condition-smoke", CONDITIONED_SMOKE,
+                                   "one smoke packing conditioned briefly, before and after (CI)")
 RESONANCE_PAPER = _study("resonance-paper", PAPER, "one paper-size packing (4100 beads, 10 kPa), one broadband run")
