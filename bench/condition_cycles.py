@@ -7,6 +7,7 @@ where the peak leaves its small-amplitude value (the threshold). The engines' ti
 beside them: the conditioning's cost is the difference from N = 0.
 
     python3 bench/condition_cycles.py --size smoke --engines liggghts --cycles 0,20,80 --store DIR
+    python3 bench/condition_cycles.py --size smoke --engines liggghts,lammps --cycles 20 --rest 2e-4,1e-3,3e-3 --factors "" --store DIR
 """
 
 from __future__ import annotations
