@@ -664,8 +664,9 @@ class ResonancePlan:
     window_periods: tuple[int, int] | None = None
     #: the ring-up stepped sine around each of ``stepped_modes`` (issue 20 item 4), None for none
     ringup: RingUp | None = None
-    #: the engines that run it (None: every engine of the study)
-    ringup_on: tuple[str, ...] | None = None
+    #: how many of the study's engines run it, the first in the registry's preference order
+    #: (:func:`demxval.adapters.by_preference`; None: every engine of the study)
+    ringup_engines: int | None = None
     #: engines that also run the continuous sweep (by default the reference engine alone)
     continuous_on: tuple[str, ...] = (REFERENCE,)
     linearity: tuple[float, ...] = (0.1, 0.3, 3.0, 10.0)
@@ -928,7 +929,9 @@ def _ringup_cells(plan, engines, prep, pk, peaks, quality, amp, upstream) -> lis
     """The ring-up stepped sine around each of ``plan.stepped_modes`` that the packer's chirp named and
     whose Q is known: role ``ringup:<mode>``."""
     r, first, out = plan.ringup, plan.tags[0], []
-    engines = [e for e in engines if plan.ringup_on is None or e in plan.ringup_on]
+    from ..adapters import by_preference
+
+    engines = by_preference(engines)[:plan.ringup_engines]
     for name, f in ((n, f) for n, f in peaks.items() if n in plan.stepped_modes and quality.get(n)):
         label = name.replace(" ", "").replace("/", "o")
         for sc in ringup_scenes(prep, pk, f, quality[name], amp[name] * r.factor, _name(plan, first, f"ru-{label}"),
@@ -1106,7 +1109,7 @@ QUICK = ResonancePlan("smoke", ("55kpa",), CHIRP, restress=False, stepped=None, 
 #: size, 5 points give -0.13 / -0.10 % against broadband +- 0.14 %, 9 points -0.06 / -0.03 % +- 0.05 %)
 CI = ResonancePlan("smoke", ("10kpa", "55kpa"), CHIRP, halve_dt="first", moduli=False, stepped=None, continuous_on=(),
                    stepped_modes=("3 lambda/4",), linearity=(), mode_periods=0, protocol=SMOKE_PROTOCOL,
-                   ringup=RingUp(factor=0.3), ringup_on=("liggghts", "lammps"))
+                   ringup=RingUp(factor=0.3), ringup_engines=2)
 #: the paired stress path (issue 20 item 3): three packings each taken 10 -> 22 -> 55 -> 113 -> 10 kPa in one
 #: scene, beside four independent packings per stress with their own moduli (ci size, broadband only)
 PAIRED = ResonancePlan("ci", tuple(STRESSES), CHIRP, halve_dt="none", restress=False, stepped=None, continuous_on=(),
