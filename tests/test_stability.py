@@ -147,7 +147,10 @@ def test_yade_float128_agrees_with_double_to_the_round_off_of_a_stiff_overlap(ya
 @pytest.mark.slow
 def test_the_stability_smoke_study_brackets_every_engine_and_reruns_nothing(liggghts, lammps, yade, pybullet,
                                                                             tmp_path, capsys):
-    args = dict(out=tmp_path / "report", store=tmp_path / "store", quiet=True)
+    # the four engines the map is checked on; Kratos (docs/findings/stability.md) crashes with SIGSEGV on a probe
+    # beyond the critical timestep (packing-stiffness at dt = 6.4e-7 s) instead of blowing up measurably
+    args = dict(out=tmp_path / "report", store=tmp_path / "store", quiet=True,
+                engines=["liggghts", "lammps", "yade", "pybullet"])
     done = run_study("stability-smoke", **args)
     # the maps' probes beyond the critical timestep blow up by design: a result, not a failed run
     assert any(o.record.status == "blew up" for o, _ in done.outcomes) and not done.failures
