@@ -119,6 +119,17 @@ def envelope(env, t):
     return 1.0 if e is None else e
 
 
+def wrap_periodic(x, lo, length, periodic):
+    """Position x (a list, changed in place and returned) moved by whole periods into [lo, lo + length) on the
+    axes where ``periodic`` is true; unchanged where it is already inside (the neutral packing file's frame)."""
+    for k in range(3):
+        if periodic[k] and not lo[k] <= x[k] < lo[k] + length[k]:
+            x[k] -= length[k] * math.floor((x[k] - lo[k]) / length[k])
+            if not lo[k] <= x[k] < lo[k] + length[k]:  # rounding put it on the upper edge
+                x[k] = lo[k]
+    return x
+
+
 def motion_offset(motion, t):
     """Prescribed displacement along the normal at stage time t: v t + A e(t) sin(2 pi f t) (e = 1 without
     an envelope), or v t + a chirp."""

@@ -374,13 +374,8 @@ class Protocol:
         """x moved by whole periods into [lo, hi) on periodic axes (unchanged when already inside)."""
         if self.periodic is None:
             return x
-        for k in range(3):
-            lo, length = self.periodic["lo"][k], self.periodic["length"][k]
-            if self.periodic["axes"][k] and not lo <= x[k] < lo + length:
-                x[k] -= length * math.floor((x[k] - lo) / length)
-                if not lo <= x[k] < lo + length:  # rounding put it on the upper edge
-                    x[k] = lo
-        return x
+        c = self.periodic
+        return stage_rules.wrap_periodic(x, c["lo"], c["length"], c["axes"])
 
     def begin(self, stage):
         """Start a stage: its wall controls, its drag; the wall points it starts from."""

@@ -376,13 +376,8 @@ class Protocol:
         """x moved by whole periods into [lo, hi) on periodic axes (unchanged when already inside)."""
         if self.cell is None:
             return x
-        for k in range(3):
-            lo, length = self.cell["lo"][k], self.cell["length"][k]
-            if self.cell["periodic"][k] and not lo <= x[k] < lo + length:
-                x[k] -= length * math.floor((x[k] - lo) / length)
-                if not lo <= x[k] < lo + length:  # rounding put it on the upper edge
-                    x[k] = lo
-        return x
+        c = self.cell
+        return stage_rules.wrap_periodic(x, c["lo"], c["length"], c["periodic"])
 
     # ---- control
     def begin(self, stage):
