@@ -157,6 +157,17 @@ def runner_outputs(sc: Scenario) -> tuple[str, ...]:
     return tuple(probe_file(k, "csv") for k, p in enumerate(sc.probes) if p.kind == "layers")
 
 
+def runner_files(sc: Scenario, outputs: dict) -> dict:
+    """Output key -> file name of what a Python runner (YADE's, Kratos') writes for ``sc``: from its ``outputs``
+    table the particles and done files, the walls when a probe asks (a protocol always records them, and
+    its stages' end states), and ``layers<k>`` per layers probe."""
+    layers = {f"layers{k}": name for k, name in enumerate(runner_outputs(sc))}
+    if sc.stages:
+        return {**{k: outputs[k] for k in ("particles", "done", "walls", "stages")}, **layers}
+    keys = ["particles", "done"] + (["walls"] if any(p.kind == "walls" for p in sc.probes) else [])
+    return {**{k: outputs[k] for k in keys}, **layers}
+
+
 def read_runner_layers(sc: Scenario, workdir: Path, engine: str, last_step: int) -> tuple[LayerSeries, ...]:
     """The :class:`LayerSeries` of a Python runner's layer CSVs (``step,c<cell>,...``)."""
 

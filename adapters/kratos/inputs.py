@@ -12,7 +12,7 @@ import json
 from ...scenarios import Scenario
 from .. import mapping as shared
 from .. import staged
-from ..layers import runner_outputs, runner_settings
+from ..layers import runner_files, runner_settings
 from . import mapping
 
 SETTINGS_FORMAT = "demxval-kratos-settings/1"
@@ -193,11 +193,7 @@ def _start(sc: Scenario) -> tuple[list, list]:
 
 
 def _outputs(sc: Scenario) -> dict:
-    layers = {f"layers{k}": name for k, name in enumerate(runner_outputs(sc))}
-    if sc.stages:  # a protocol always records its walls and its stages' end states
-        return {**{k: OUTPUTS[k] for k in ("particles", "done", "walls", "stages")}, **layers}
-    keys = ["particles", "done"] + (["walls"] if any(p.kind == "walls" for p in sc.probes) else [])
-    return {**{k: OUTPUTS[k] for k in keys}, **layers}
+    return runner_files(sc, OUTPUTS)
 
 
 def _drag(sc: Scenario) -> float | None:

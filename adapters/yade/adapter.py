@@ -55,7 +55,7 @@ from .. import staged
 from ..mapping import rigid_wall_stand_in
 from . import mapping
 from ..base import EXACT, Adapter, AdapterError, EngineCost, Job, Limit, ReadError, Support
-from ..layers import read_runner_layers, runner_outputs, runner_settings
+from ..layers import read_runner_layers, runner_files, runner_settings
 from ..results import FIELD_COLUMNS, PARTICLE_COLUMNS, WALL_COLUMNS, Results
 from ..text import read_csv
 
@@ -180,11 +180,7 @@ def _record(sc: Scenario) -> dict:
 
 
 def _outputs(sc: Scenario) -> dict:
-    layers = {f"layers{k}": name for k, name in enumerate(runner_outputs(sc))}
-    if sc.stages:  # a protocol always records its walls and its stages' end states
-        return {**{k: OUTPUTS[k] for k in ("particles", "done", "walls", "stages")}, **layers}
-    keys = ["particles", "done"] + (["walls"] if any(p.kind == "walls" for p in sc.probes) else [])
-    return {**{k: OUTPUTS[k] for k in keys}, **layers}
+    return runner_files(sc, OUTPUTS)
 
 
 def _damping(sc: Scenario, damping_input: str) -> dict:
