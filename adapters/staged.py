@@ -189,3 +189,25 @@ def runner_events(done_file: Path, engine: str) -> list[EngineEvent]:
         return []
     kind = status.split(":")[0]
     return [EngineEvent(kind, f"{engine}: {status}", done.get("step"), kind == "blew up")]
+
+
+# ----------------------------------------------------------------------------- reading a runner's tables
+def recorded_steps(sc: Scenario, kind: str, fields=None, n_steps: int | None = None) -> dict[str, np.ndarray]:
+    """Field -> the steps some probe of ``kind`` records it at, up to ``n_steps`` (the steps run: a protocol's
+    stages may end early; default the scene's)."""
+    steps = np.arange((sc.n_steps if n_steps is None else n_steps) + 1)
+    out: dict[str, np.ndarray] = {}
+    for p in sc.probes:
+        if p.kind == kind:
+            for f in (p.fields if fields is None else fields):
+                hit = steps[steps % p.every == 0]
+                out[f] = np.union1d(out.get(f, hit), hit)
+    return out
+
+
+def check_rows(df: pd.DataFrame, path: Path, steps: np.ndarray, n: int, key: str) -> None:
+    """Every recorded step has exactly one row per particle (or wall): else the run was truncated."""
+    ok = len(df) == len(steps) * n and np.array_equal(np.unique(df["step"]), steps)
+    ok = ok and not df.duplicated(["step", key]).any() and np.array_equal(np.sort(df[key].unique()), np.arange(n))
+    if not ok:
+        raise ReadError(f"{path}: rows do not cover steps {steps[:3]}... x {n} {key}s (truncated run?)")

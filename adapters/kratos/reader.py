@@ -29,27 +29,6 @@ def read_done(sc: Scenario, workdir: Path) -> dict:
     return staged.read_done(sc, workdir / OUTPUTS["done"], "Kratos")
 
 
-def recorded_steps(sc: Scenario, kind: str, fields=None, n_steps: int | None = None) -> dict[str, np.ndarray]:
-    """Field -> the steps some probe of ``kind`` records it at, up to ``n_steps`` (the steps run: a protocol's
-    stages may end early; default the scene's)."""
-    steps = np.arange((sc.n_steps if n_steps is None else n_steps) + 1)
-    out: dict[str, np.ndarray] = {}
-    for p in sc.probes:
-        if p.kind == kind:
-            for f in (p.fields if fields is None else fields):
-                hit = steps[steps % p.every == 0]
-                out[f] = np.union1d(out.get(f, hit), hit)
-    return out
-
-
-def check_rows(df: pd.DataFrame, path: Path, steps: np.ndarray, n: int, key: str) -> None:
-    """Every recorded step has exactly one row per particle (or wall): else the run was truncated."""
-    ok = len(df) == len(steps) * n and np.array_equal(np.unique(df["step"]), steps)
-    ok = ok and not df.duplicated(["step", key]).any() and np.array_equal(np.sort(df[key].unique()), np.arange(n))
-    if not ok:
-        raise ReadError(f"{path}: rows do not cover steps {steps[:3]}... x {n} {key}s (truncated run?)")
-
-
 def particles(sc: Scenario, raw: pd.DataFrame, n_steps: int | None = None) -> pd.DataFrame:
     """Canonical particle table: time, full-step velocities, the probed fields."""
     ids = raw["id"].to_numpy(int)
@@ -61,7 +40,7 @@ def particles(sc: Scenario, raw: pd.DataFrame, n_steps: int | None = None) -> pd
         df[f"v{k}"] = mapping.kratos_full_step_velocity(raw[f"v{k}_half"].to_numpy(), raw[f"f{k}"].to_numpy(), mass, sc.dt)
         df[f"w{k}"] = mapping.kratos_full_step_velocity(raw[f"w{k}_half"].to_numpy(), raw[f"t{k}"].to_numpy(),
                                                         inertia, sc.dt)
-    recorded = recorded_steps(sc, "particles", n_steps=n_steps)
+    recorded = staged.recorded_steps(sc, "particles", n_steps=n_steps)
     df = df.drop(columns=[c for f, cols in FIELD_COLUMNS.items() if f not in recorded for c in cols])
     return df[[c for c in PARTICLE_COLUMNS if c in df.columns]].sort_values(["step", "id"]).reset_index(drop=True)
 
@@ -70,7 +49,7 @@ def walls(sc: Scenario, workdir: Path) -> pd.DataFrame:
     """Wall forces (the particles' push on each wall, summed over its faces' nodes)."""
     path = workdir / OUTPUTS["walls"]
     raw = text.read_csv(path, ["step", "wall", "fx", "fy", "fz"], engine="kratos")
-    check_rows(raw, path, recorded_steps(sc, "walls", ("force",))["force"], len(sc.walls), "wall")
+    staged.check_rows(raw, path, staged.recorded_steps(sc, "walls", ("force",))["force"], len(sc.walls), "wall")
     names = np.array([w.name for w in sc.walls])
     df = pd.DataFrame({"step": raw["step"], "time": raw["step"] * sc.dt, "wall": names[raw["wall"].to_numpy(int)],
                        "position": 0.0, "fx": raw["fx"], "fy": raw["fy"], "fz": raw["fz"]})
@@ -97,9 +76,9 @@ def read_results(sc: Scenario, workdir: Path, engine: str = "kratos") -> Results
     path = workdir / OUTPUTS["particles"]
     raw = text.read_csv(path, PARTICLE_RAW, engine=engine)
     steps = done["steps"]
-    rec = recorded_steps(sc, "particles", n_steps=steps)
+    rec = staged.recorded_steps(sc, "particles", n_steps=steps)
     if rec:
-        check_rows(raw, path, np.unique(np.concatenate(list(rec.values()))), len(sc.particles), "id")
+        staged.check_rows(raw, path, np.unique(np.concatenate(list(rec.values()))), len(sc.particles), "id")
     meta = {"version": done.get("dem_version", ""), "dt": float(sc.dt), "n_steps": steps,
             "wall_time": done.get("wall_time_s"), "cpu_time": done.get("cpu_time_s"),
             "loop_time": done.get("wall_time_s"), "velocity_staggering": VELOCITY_STAGGERING,

@@ -345,32 +345,6 @@ def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
     return read_csv(path, columns, engine="yade")
 
 
-def _recorded_steps(sc: Scenario, kind: str, fields: tuple[str, ...] | None = None,
-                    n_steps: int | None = None) -> dict[str, np.ndarray]:
-    """Field -> the steps at which some probe of ``kind`` records it (``fields`` overrides the probes').
-
-    ``n_steps``: the steps actually run (a staged scene's stages may end early), else ``sc.n_steps``.
-    """
-    steps = np.arange((sc.n_steps if n_steps is None else n_steps) + 1)
-    out: dict[str, np.ndarray] = {}
-    for p in sc.probes:
-        if p.kind != kind:
-            continue
-        for f in (p.fields if fields is None else fields):
-            hit = steps[steps % p.every == 0]
-            out[f] = np.union1d(out.get(f, hit), hit)
-    return out
-
-
-def _check_rows(df: pd.DataFrame, path: Path, expect_steps: np.ndarray, n: int, key: str) -> None:
-    ok = len(df) == len(expect_steps) * n and np.array_equal(np.unique(df["step"]), expect_steps)
-    ok = ok and not df.duplicated(["step", key]).any()
-    ok = ok and np.array_equal(np.sort(df[key].unique()), np.arange(n))
-    if not ok:
-        raise ReadError(f"{path}: rows do not cover steps {expect_steps[:3]}... x {n} {key}s "
-                        "(truncated run?)")
-
-
 PARTICLE_RAW = ["step", "id", "x", "y", "z", "vx_half", "vy_half", "vz_half", "wx_half", "wy_half", "wz_half",
                 "fx", "fy", "fz", "tx", "ty", "tz"]
 
@@ -386,7 +360,7 @@ def _particles(sc: Scenario, raw: pd.DataFrame, n_steps: int | None = None) -> p
         force, torque = raw[f"f{k}"].to_numpy(), raw[f"t{k}"].to_numpy()
         df[f"v{k}"] = mapping.yade_full_step_velocity(raw[f"v{k}_half"].to_numpy(), force, mass, sc.dt)
         df[f"w{k}"] = mapping.yade_full_step_velocity(raw[f"w{k}_half"].to_numpy(), torque, inertia, sc.dt)
-    recorded = _recorded_steps(sc, "particles", n_steps=n_steps)  # probed fields are given at every recorded step
+    recorded = staged.recorded_steps(sc, "particles", n_steps=n_steps)  # probed fields are given at every recorded step
     df = df.drop(columns=[c for f, cols in FIELD_COLUMNS.items() if f not in recorded for c in cols])
     keep = [c for c in PARTICLE_COLUMNS if c in df.columns]
     return df[keep].sort_values(["step", "id"]).reset_index(drop=True)
@@ -395,7 +369,7 @@ def _particles(sc: Scenario, raw: pd.DataFrame, n_steps: int | None = None) -> p
 def _walls_table(sc: Scenario, workdir: Path) -> pd.DataFrame:
     path = workdir / OUTPUTS["walls"]
     raw = _read_csv(path, ["step", "wall", "fx", "fy", "fz"])
-    _check_rows(raw, path, _recorded_steps(sc, "walls", ("force",))["force"], len(sc.walls), "wall")
+    staged.check_rows(raw, path, staged.recorded_steps(sc, "walls", ("force",))["force"], len(sc.walls), "wall")
     names = np.array([w.name for w in sc.walls])
     df = pd.DataFrame({"step": raw["step"], "time": raw["step"] * sc.dt,
                        "wall": names[raw["wall"].to_numpy(int)], "position": 0.0,
@@ -482,10 +456,10 @@ class YadeAdapter(Adapter):
         steps_run = done["steps"]
         path = workdir / OUTPUTS["particles"]
         raw = _read_csv(path, PARTICLE_RAW)
-        recorded = _recorded_steps(scenario, "particles", n_steps=steps_run)
+        recorded = staged.recorded_steps(scenario, "particles", n_steps=steps_run)
         if recorded:
             steps = np.unique(np.concatenate(list(recorded.values())))
-            _check_rows(raw, path, steps, len(scenario.particles), "id")
+            staged.check_rows(raw, path, steps, len(scenario.particles), "id")
         meta = {
             "version": done.get("yade_version", ""), "dt": float(scenario.dt), "n_steps": steps_run,
             "wall_time": done.get("wall_time_s"), "cpu_time": done.get("cpu_time_s"),
