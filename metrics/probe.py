@@ -313,3 +313,75 @@ def stage_steps(results) -> int:
     """Steps the run took."""
     stages = results.meta.get("stages") or []
     return int(stages[-1]["end_step"]) if stages else int(results.meta.get("n_steps", 0))
+
+
+# ============================================================================ the free decay after the chirp
+#: most damped sinusoids a ring-down fit carries: the shape-named peaks first, then the strongest other ok peaks
+#: of |H1| (a strong mode left out of the model would be fitted by its neighbours)
+RINGDOWN_COMPONENTS = 6
+
+
+def servo_held(scenario, stage: str) -> bool:
+    """Is the servo wall held during ``stage`` (no wall of that stage under a servo, so every wall the stage
+    does not move stays where the stage found it: the fixed-servo probe)?"""
+    st = next((s for s in scenario.stages if s.name == stage), None)
+    if st is None:
+        raise ValueError(f"{scenario.meta.name!r} has no stage {stage!r}")
+    return all(ctl.servo is None for ctl in st.walls.values())
+
+
+@dataclass(frozen=True)
+class RingdownQ:
+    """The ring-down fit of one chirp run (:func:`ringdown_q`): the fit, the ``|H1|`` peak each component
+    started at and its name ("" for an unnamed one), the |H1| record's bin width [Hz], the ring-down window
+    [s], whether the servo wall was held (then the peaks are reported by frequency: the shape names assume
+    the servo-end column), and a note (why there is no fit)."""
+
+    fit: object | None
+    peaks: tuple[Peak, ...]
+    names: tuple[str, ...]
+    bin_width: float
+    window: tuple[float, float]
+    held: bool
+    note: str = ""
+
+
+def ringdown_stage(scenario, results, d: DriveStage) -> tuple[float, float] | None:
+    """(start, end) [s] of the stage right after chirp ``d`` when it moves no wall (its ring-down), else None."""
+    end = window_end(scenario, results, d)
+    return (d.stop, end) if end > d.stop else None
+
+
+def ringdown_q(scenario, results, b: Broadband, stage: str | None = None, lower: int = 0, upper: int = 1,
+               components: int = RINGDOWN_COMPONENTS) -> RingdownQ:
+    """Fit the free decay after the chirp (:func:`demxval.metrics.ringdown.fit_ringdown`) to the pair's local
+    strain, the components started at the shape-named peaks of ``b`` (its ``|H1|`` Q as the start Q), then at
+    the strongest other ok peaks, ``components`` in all. ``stage``: the chirp stage (a paired path's)."""
+    from .lockin import layer_strain
+    from .ringdown import fit_ringdown
+
+    series = layer_series(results)
+    d, _, _ = chirp_drive(scenario, results, stage)
+    held = servo_held(scenario, d.name)
+    binw = float(b.transfer.frequency[1] - b.transfer.frequency[0])
+    win = ringdown_stage(scenario, results, d)
+    chosen = [] if held else [(n.peak, name) for name, n in b.modes.items()]
+    for p in sorted((p for p in b.peaks if p.ok), key=lambda p: -p.height.value):
+        if len(chosen) >= components:
+            break
+        if all(abs(p.frequency.value - q.frequency.value) > binw for q, _ in chosen):
+            chosen.append((p, ""))
+    chosen.sort(key=lambda x: x[0].frequency.value)
+    peaks, names = tuple(p for p, _ in chosen), tuple(n for _, n in chosen)
+    if win is None:
+        return RingdownQ(None, peaks, names, binw, (d.stop, d.stop), held, "no ring-down stage after the chirp")
+    if not chosen:
+        return RingdownQ(None, peaks, names, binw, win, held, "no ok |H1| peak to start a component at")
+    keep = (series.time >= win[0] - 1e-12 * max(1.0, win[0])) & (series.time <= win[1] + 1e-12 * max(1.0, win[1]))
+    y = layer_strain(_slice(series, keep), lower, upper).strain
+    try:
+        fit = fit_ringdown(series.time[keep], y, [p.frequency.value for p in peaks],
+                           [p.quality.value for p in peaks])
+    except ValueError as exc:
+        return RingdownQ(None, peaks, names, binw, win, held, str(exc))
+    return RingdownQ(fit, peaks, names, binw, win, held, fit.note)
