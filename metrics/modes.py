@@ -258,6 +258,25 @@ def column_shape(n: int, x, height: float, impedance_ratio: float = 0.0) -> np.n
     return np.cos(k * xx) + 1j * impedance_ratio * np.sin(k * xx)
 
 
+#: the fixed-fixed column's first modes (servo wall held: L = n lambda / 2), as metrics/network.py names them
+FIXED_NAMES = ("lambda/2", "lambda", "3 lambda/2")
+
+
+def fixed_shape(n: int, x, height: float) -> np.ndarray:
+    """Displacement shape of mode ``n`` of the column with both walls held (the fixed-servo probe) at heights
+    ``x`` from the servo wall: ``u_n = sin(n pi x / L)``, a node at each wall (``L = n lambda / 2``)."""
+    if n < 1 or not height > 0:
+        raise ValueError(f"fixed_shape: n = {n} must be >= 1 and height = {height} > 0 m")
+    return np.sin(n * math.pi * np.asarray(x, float) / height).astype(complex)
+
+
+def fixed_name(n: int) -> str:
+    """``"lambda/2"``, ``"lambda"``, ``"3 lambda/2"``, ``"2 lambda"``, ... for mode ``n >= 1`` of the fixed-fixed column."""
+    if n < 1:
+        raise ValueError(f"mode number n must be >= 1, got {n}")
+    return FIXED_NAMES[n - 1] if n <= len(FIXED_NAMES) else f"{n / 2:g} lambda"
+
+
 @dataclass(frozen=True)
 class ShapeMatch:
     """An operating shape against the column's mode shapes.
@@ -298,13 +317,14 @@ class ShapeMatch:
 
 
 def match_shape(shape, x, height: float, modes=(1, 2, 3), impedance: float = 0.0, density: float | None = None,
-                frequency: float | None = None, threshold: float = MAC_NAMED) -> ShapeMatch:
+                frequency: float | None = None, threshold: float = MAC_NAMED, held: bool = False) -> ShapeMatch:
     """The MAC of a measured (complex) displacement shape with each mode's :func:`column_shape`.
 
     ``x``: the layers' heights from the servo wall [m], ``height`` the column ``L``. With the servo's
     ``impedance`` [Pa s/m] > 0, the bulk ``density`` [kg/m^3] and the peak's ``frequency`` [Hz], mode
     ``n``'s shape has ``r = Z / (rho c_n)`` with the wave speed that mode would need at this
-    frequency, ``c_n = 4 L f / (2n - 1)``; else the ideal ``r = 0``.
+    frequency, ``c_n = 4 L f / (2n - 1)``; else the ideal ``r = 0``. ``held``: the servo wall was held (the
+    fixed-servo probe), so the shapes are the fixed-fixed column's (:func:`fixed_shape`, :data:`FIXED_NAMES`).
 
     Raises
     ------
@@ -320,6 +340,9 @@ def match_shape(shape, x, height: float, modes=(1, 2, 3), impedance: float = 0.0
         raise ValueError(f"modes must name >= 2 modes to compare, got {modes}")
     values = {}
     for n in modes:
+        if held:
+            values[fixed_name(n)] = mac(z, fixed_shape(n, xx, height))
+            continue
         r = 0.0
         if impedance > 0 and density and frequency:
             r = impedance / (density * 4.0 * height * frequency / (2 * n - 1))
@@ -349,14 +372,14 @@ class LayerResponse:
         return self.h[int(np.argmin(np.abs(self.frequency - frequency)))]
 
 
-def modal_coordinate(resp: LayerResponse, n: int) -> np.ndarray:
+def modal_coordinate(resp: LayerResponse, n: int, held: bool = False) -> np.ndarray:
     """The layers' response filtered onto mode ``n``'s ideal shape: ``q(f) = s^H H(f) / (s^H s)``, (F,).
 
     The ideal shapes on equal layers are orthogonal, so the other modes' resonances leave ``q`` (as far
     as the real shapes are the ideal ones): one peak per mode, whose fit does not depend on which of
     several local maxima of a pair's |H1| one takes (a modal filter).
     """
-    shape = column_shape(n, resp.x, resp.height)
+    shape = fixed_shape(n, resp.x, resp.height) if held else column_shape(n, resp.x, resp.height)
     return resp.h @ np.conj(shape) / float(np.vdot(shape, shape).real)
 
 

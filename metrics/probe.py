@@ -18,8 +18,8 @@ import numpy as np
 
 from ..scenarios.layers import sample_walls
 from .lockin import SweepPoint, stepped_point
-from .modes import (MAC_NAMED, LayerResponse, ShapeMatch, displacement_profile, harmonic_of, layer_response,
-                    match_shape, modal_coordinate)
+from .modes import (MAC_NAMED, LayerResponse, ShapeMatch, displacement_profile, fixed_name, harmonic_of,
+                    layer_response, match_shape, modal_coordinate)
 from .theory.column import mode_name
 from .peaks import ModeAssignment, Peak, find_resonances, name_by_ratio
 from .spectra import TransferFunction, chirp_displacement, layer_transfer_function
@@ -133,6 +133,8 @@ class Broadband:
     shapes: LayerResponse | None
     band: tuple[float, float]
     note: str = ""
+    #: the servo wall was held during the chirp (the fixed-servo probe): the shapes are the fixed-fixed column's
+    held: bool = False
 
     def disagreements(self) -> list[str]:
         """Where the shape and the comb name a peak differently, in words (one line each)."""
@@ -220,10 +222,14 @@ def shape_response(scenario, results, keep, drive) -> LayerResponse | None:
 
 
 def name_peaks(peaks, shapes: LayerResponse | None, impedance: float = 0.0, density: float | None = None,
-               modes: int = 3, threshold: float = MAC_NAMED) -> tuple[tuple[NamedPeak, ...], dict, ModeAssignment | None, str]:
+               modes: int = 3, threshold: float = MAC_NAMED,
+               held: bool = False) -> tuple[tuple[NamedPeak, ...], dict, ModeAssignment | None, str]:
     """Each peak named by its operating shape (:func:`demxval.metrics.modes.match_shape`), harmonics
-    marked, the comb's names beside; returns (named peaks, mode -> strongest ok peak so named, comb, note)."""
+    marked, the comb's names beside; returns (named peaks, mode -> strongest ok peak so named, comb, note).
+    ``held``: the servo wall was held (fixed-fixed shapes; no comb: the 1 : 3 : 5 comb is the servo end's)."""
     try:
+        if held:
+            raise ValueError("servo wall held: the 1 : 3 : 5 comb is the servo-end column's (fixed-fixed: 1 : 2 : 3)")
         comb, note = name_by_ratio(peaks, modes), ""
     except ValueError as exc:
         comb, note = None, str(exc)
@@ -236,14 +242,15 @@ def name_peaks(peaks, shapes: LayerResponse | None, impedance: float = 0.0, dens
         if shapes is not None:
             f0 = p.frequency.value
             match = match_shape(shapes.shape_at(f0), shapes.x, shapes.height, tuple(range(1, modes + 1)),
-                                impedance, density, f0, threshold)
+                                impedance, density, f0, threshold, held)
         named.append(NamedPeak(p, match, harmonic_of(freqs, heights, i), by_comb.get(id(p))))
     best: dict = {}
     for n in named:
         if n.name and n.peak.ok and (n.name not in best or n.peak.height.value > best[n.name].peak.height.value):
             best[n.name] = n
     if shapes is not None:
-        best = {name: replace(n, filtered=filtered_peak(shapes, name, n.peak.frequency.value)) for name, n in best.items()}
+        best = {name: replace(n, filtered=filtered_peak(shapes, name, n.peak.frequency.value, held))
+                for name, n in best.items()}
         named = [next((b for b in best.values() if b.peak is n.peak), n) for n in named]
     return tuple(named), best, comb, note
 
@@ -252,10 +259,11 @@ def name_peaks(peaks, shapes: LayerResponse | None, impedance: float = 0.0, dens
 FILTER_BAND = 0.2
 
 
-def filtered_peak(shapes: LayerResponse, name: str, frequency: float) -> Peak | None:
-    """The strongest ok peak of the modal coordinate of mode ``name`` within +-FILTER_BAND of ``frequency``."""
-    n = next(k for k in range(1, 10) if mode_name(k) == name)
-    q = modal_coordinate(shapes, n)
+def filtered_peak(shapes: LayerResponse, name: str, frequency: float, held: bool = False) -> Peak | None:
+    """The strongest ok peak of the modal coordinate of mode ``name`` within +-FILTER_BAND of ``frequency``
+    (``held``: of the fixed-fixed column's mode)."""
+    n = next(k for k in range(1, 10) if (fixed_name(k) if held else mode_name(k)) == name)
+    q = modal_coordinate(shapes, n, held)
     try:
         found = [p for p in find_resonances(shapes.frequency, q, band=(frequency * (1 - FILTER_BAND),
                                                                        frequency * (1 + FILTER_BAND))) if p.ok]
@@ -276,9 +284,10 @@ def broadband(scenario, results, lower: int = 0, upper: int = 1, modes: int = 3,
     band = (d.chirp.start, d.chirp.stop)
     peaks = tuple(find_resonances(tf.frequency, tf.h1, band=band))
     shapes = shape_response(scenario, results, keep, drive)
+    held = servo_held(scenario, d.name)
     named, best, comb, note = name_peaks(peaks, shapes, servo_impedance(scenario, d.name), bulk_density(scenario),
-                                         modes, threshold)
-    return Broadband(tf, peaks, named, best, comb, shapes, band, note)
+                                         modes, threshold, held)
+    return Broadband(tf, peaks, named, best, comb, shapes, band, note, held)
 
 
 @dataclass(frozen=True)
@@ -334,8 +343,8 @@ def servo_held(scenario, stage: str) -> bool:
 class RingdownQ:
     """The ring-down fit of one chirp run (:func:`ringdown_q`): the fit, the ``|H1|`` peak each component
     started at and its name ("" for an unnamed one), the |H1| record's bin width [Hz], the ring-down window
-    [s], whether the servo wall was held (then the peaks are reported by frequency: the shape names assume
-    the servo-end column), and a note (why there is no fit)."""
+    [s], whether the servo wall was held (then the names are the fixed-fixed column's, :data:`demxval.metrics.modes.FIXED_NAMES`),
+    and a note (why there is no fit)."""
 
     fit: object | None
     peaks: tuple[Peak, ...]
@@ -365,7 +374,7 @@ def ringdown_q(scenario, results, b: Broadband, stage: str | None = None, lower:
     held = servo_held(scenario, d.name)
     binw = float(b.transfer.frequency[1] - b.transfer.frequency[0])
     win = ringdown_stage(scenario, results, d)
-    chosen = [] if held else [(n.peak, name) for name, n in b.modes.items()]
+    chosen = [(n.peak, name) for name, n in b.modes.items()]
     for p in sorted((p for p in b.peaks if p.ok), key=lambda p: -p.height.value):
         if len(chosen) >= components:
             break

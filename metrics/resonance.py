@@ -294,6 +294,7 @@ def analyse(probed, packer: str) -> dict:
     a["ringup"] = _ringup(probed, a["errors"])
     a["mode"] = _modes(probed, a["errors"])
     a["cone"] = cone_table(probed)
+    a["ringdown"] = ringdown_table(a["broadband"], getattr(probed, "normal_modes", None) or {})
     return a
 
 
@@ -330,6 +331,75 @@ def _runs(probed) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+RINGDOWN_COLUMNS = ["role", "tag", "engine", "mode", "servo", "frequency_Hz", "frequency_sd_Hz", "Q", "Q_sd",
+                    "ringdown_Hz", "ringdown_sd_Hz", "Q_ringdown", "Q_ringdown_sd", "bin_Hz", "f_over_3Q_Hz",
+                    "bins_resolve", "Q_predicted_dashpot", "Q_predicted_contact", "computed_Hz", "r2", "note"]
+
+
+def ringdown_table(bb: dict, normal_modes: dict) -> pd.DataFrame:
+    """Per chirp run (at dt, every variant and paired stress) and mode: Q from the |H1| fit beside Q from the free
+    decay after the chirp (:func:`demxval.metrics.probe.ringdown_q`), the record's bin width against f / (3 Q)
+    with the ring-down's Q (issue 19: bins at most that wide, or the |H1| width is the grid's), and the
+    eigen-solve's damped Q of that packing's mode where it exists (``normal_modes``: stress tag -> the
+    prediction; servo dashpot and contact damping, and contact damping alone). Rows: the shape-named modes of
+    a run with the servo; every fitted component of a run with the servo wall held (its column is fixed-fixed,
+    named by the fixed-fixed shapes where they match, beside the computed mode with the servo held)."""
+    from . import network as nw
+    from .probe import ringdown_q
+    from .ringdown import resolved
+
+    rows = []
+    for (role, tag, engine), (o, b) in bb.items():
+        kind, param = _kind(role)
+        if kind == "broadband-dt/2":
+            continue
+        try:
+            rq = ringdown_q(o.scenario, o.results, b, stage=f"{PAIRED_CHIRP}{tag}" if kind == "paired" else None)
+        except ValueError as exc:
+            rows.append({"role": role, "tag": tag, "engine": engine, "note": f"no ring-down fit: {exc}"})
+            continue
+        # the prediction is of the first seed's packing at each stress (normal_modes_of): only the runs that load it
+        nm = (normal_modes.get(tag) or {}) if kind == "linearity" or (kind == "broadband" and not param) else {}
+        fixed = ({name: nm.get("fixed", {}).get(free) for free, name in zip(MODES, nw.mode_names("fixed"))}
+                 if not nm.get("error") else {})
+        comps = rq.fit.components if rq.fit is not None else (None,) * len(rq.peaks)
+        if not rq.peaks:
+            rows.append({"role": role, "tag": tag, "engine": engine, "servo": "held" if rq.held else "servo",
+                         "bin_Hz": rq.bin_width, "note": rq.note})
+        for p, name, c in zip(rq.peaks, rq.names, comps):
+            if not rq.held and not name:
+                continue
+            q_rd = c.quality.value if c is not None else math.nan
+            f_rd = c.frequency.value if c is not None else p.frequency.value
+            row = {"role": role, "tag": tag, "engine": engine, "mode": name, "servo": "held" if rq.held else "servo",
+                   "frequency_Hz": p.frequency.value, "frequency_sd_Hz": p.frequency.uncertainty,
+                   "Q": p.quality.value, "Q_sd": p.quality.uncertainty,
+                   "ringdown_Hz": f_rd if c is not None else math.nan,
+                   "ringdown_sd_Hz": _unc(c.frequency) if c is not None else math.nan, "Q_ringdown": q_rd,
+                   "Q_ringdown_sd": _unc(c.quality) if c is not None else math.nan, "bin_Hz": rq.bin_width,
+                   "f_over_3Q_Hz": f_rd / (3 * q_rd) if q_rd > 0 else math.nan,
+                   "bins_resolve": ("yes" if resolved(rq.bin_width, f_rd, q_rd) else "no") if c is not None else "",
+                   "r2": rq.fit.r2 if rq.fit is not None else math.nan, "note": rq.note}
+            q = (nm.get("q") or {}).get(name) or {}
+            if name and not rq.held:
+                row.update(Q_predicted_dashpot=q.get("dashpot", math.nan), Q_predicted_contact=q.get("contact", math.nan),
+                           computed_Hz=(nm.get("free") or {}).get(name, math.nan))
+            elif rq.held:
+                # the eigen-solve with the servo held gives the frequencies (no damped Q with the wall held)
+                f_c = fixed.get(name) if name else None
+                near = min(((k, v) for k, v in fixed.items() if v), key=lambda kv: abs(kv[1] / f_rd - 1), default=None)
+                what = (f"computed fixed-fixed {name}: {f_c / 1e3:.4g} kHz ({f_rd / f_c - 1:+.1%})" if f_c else
+                        f"unnamed; nearest computed fixed-fixed mode {near[0]} ({near[1] / 1e3:.4g} kHz, "
+                        f"{f_rd / near[1] - 1:+.1%})" if near else "unnamed (no computed fixed-fixed mode)")
+                row.update(computed_Hz=f_c or math.nan, note="; ".join(filter(None, [rq.note, what])))
+            rows.append(row)
+    return pd.DataFrame(rows, columns=RINGDOWN_COLUMNS)
+
+
+def _unc(m) -> float:
+    return m.uncertainty if m.uncertainty is not None else math.nan
+
+
 PEAK_COLUMNS = ["role", "tag", "engine", "mode", "frequency_Hz", "frequency_sd_Hz", "Q", "Q_sd", "height", "MAC",
                 "runner_up", "MAC_runner_up", "margin", "filtered_Hz", "filtered_sd_Hz", "comb", "note"]
 
@@ -337,8 +407,10 @@ PEAK_COLUMNS = ["role", "tag", "engine", "mode", "frequency_Hz", "frequency_sd_H
 def _peak_table(bb: dict) -> pd.DataFrame:
     """Per run and mode, the strongest peak that run names so by its operating shape (MAC >= MAC_NAMED)."""
     rows = []
+    from .modes import FIXED_NAMES
+
     for (role, tag, engine), (o, b) in bb.items():
-        for mode in MODES:
+        for mode in (FIXED_NAMES if b.held else MODES):  # a fixed-servo probe's column is fixed-fixed
             n = b.modes.get(mode)
             p = n.peak if n else None
             m = n.match if n else None

@@ -372,6 +372,7 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
               "candidates": a["candidates"], "shape_vs_comb": shape_vs_comb(a["broadband"]),
               "harmonics": harmonics(a["broadband"]), "normal_modes": normal_mode_table(a, probed, conv),
               "normal_mode_cost": normal_mode_cost(a, probed), "q": q_table(a, probed),
+              "ringdown": a.get("ringdown", pd.DataFrame()),
               "tolerances": pd.DataFrame([{"name": t.name, "bound": t.rel, "applies to": t.applies, "why": t.why}
                                           for t in RESONANCE if t is not MODE_FIT] + _own_bounds())}
     tables["moduli_exponent"] = moduli_exponent(tables["prediction"])
@@ -498,11 +499,12 @@ def with_uncertainty(value: float, sd: float, factor: float = 1.0) -> str:
 PAIRS = {"frequency_Hz": "frequency_sd_Hz", "filtered_Hz": "filtered_sd_Hz", "Q": "Q_sd", "measured_Hz": "measured_sd_Hz", "predicted_Hz": "predicted_sd_Hz",
          "stepped_Hz": "stepped_sd_Hz", "broadband_Hz": "broadband_sd_Hz", "relative_difference": "sd",
          "dt_vs_dt2": "sd", "predicted_lambda4_Hz": "predicted_sd_Hz", "back_Hz": "back_sd_Hz",
-         "vs_first": "vs_first_sd", "returned": "returned_sd"}
+         "vs_first": "vs_first_sd", "returned": "returned_sd", "ringdown_Hz": "ringdown_sd_Hz",
+         "Q_ringdown": "Q_ringdown_sd"}
 #: shown to two decimals (criteria in [0, 1])
 FIXED = ("MAC", "margin", "phi")
 #: computed (no uncertainty of their own, judged at 2 %): four significant figures
-FOUR = ("computed_free_Hz", "computed_fixed_Hz", "slip_bound_Hz", "predicted_peak_Hz")
+FOUR = ("computed_free_Hz", "computed_fixed_Hz", "slip_bound_Hz", "predicted_peak_Hz", "computed_Hz")
 
 
 def shown(df: pd.DataFrame) -> pd.DataFrame:
@@ -627,6 +629,20 @@ PAIRED_NOTE = ("<p>Each paired path is one probe scene: the packing made at the 
                "again, after the path, against the peak there at the start.</p>")
 
 
+#: how the ring-down table is read (issue 19 item 3)
+RINGDOWN_NOTE = ("<p>Q: the |H1| peak's fit (its half-power width on the record's DFT grid); Q_ringdown: a least-"
+                 "squares fit of damped sinusoids to the pair's local strain over the ring-down (the drive wall held "
+                 "after the chirp; components started at the shape-named peaks and the strongest other |H1| peaks; "
+                 "Q = pi f tau; metrics/ringdown.py): no window or bin width enters it. bin: the |H1| record's "
+                 "frequency step, 1 / (chirp + ring-down); f_over_3Q: f / (3 Q_ringdown), issue 19's widest bin for "
+                 "an |H1| Q to be resolved (bins_resolve). Q_predicted_*: the eigen-solve's damped prediction for that "
+                 "packing (with the servo's dashpot and the contact damping; the contact damping alone), on the runs "
+                 "that load the packing it was computed for. servo 'held': the fixed-servo probe (the servo wall "
+                 "held where the equilibration left it during chirp and ring-down: a fixed-fixed column, whose peaks "
+                 "are given by frequency beside the nearest computed mode with the servo held). The ring-down's "
+                 "errors assume white residuals and are a lower bound.</p>")
+
+
 def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> list:
     """The folded sections below the first screen; a section with nothing in it is left out."""
     def t(df, verdict="verdict"):
@@ -665,6 +681,7 @@ def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> lis
               "the same without the dashpot (the material's loss alone); Q_wall_*: the same read from the servo wall's "
               "displacement (a global field: every quarter-wave mode has an antinode there); Q_engine: each engine's broadband fit. "
               "NaN: the half-power level is not crossed on both sides within +-20 % (an overlapping neighbour).</p>"),
+             ("Q from the free decay against Q from |H1|", t(tables["ringdown"], None), RINGDOWN_NOTE),
              ("Named peaks against the packing's P-wave modulus", t(tables["prediction"]), ""),
              ("Fig. 4: mode profile (stepped sine, shape layers)", figs.get("fig4", "") + t(tables["mode"], None), ""),
              ("Linearity and softening", figs.get("softening", "") + t(tables["linearity"], None)

@@ -148,3 +148,19 @@ def test_a_stepped_sine_at_a_mode_traces_its_shape_on_the_shape_layers():
         x, lock = displacement_profile(s, TRUE_F[n - 1], servo=0.0, driven=L, periods=30)
         m = match_shape(lock.complex, x, L)
         assert m.named == name and m.margin > 0.8, m
+
+
+def test_fixed_fixed_shapes_name_a_held_column_and_not_a_servoed_one():
+    """With the servo wall held the column's modes are sin(n pi x / L) (L = n lambda / 2): a held run's shape
+    is named by them, and the same shape is not a quarter-wave mode of the servo-end column."""
+    import numpy as np
+
+    from demxval.metrics.modes import FIXED_NAMES, fixed_shape, match_shape
+
+    height = 0.01
+    x = (np.arange(6) + 0.5) / 6 * height
+    for n, name in enumerate(FIXED_NAMES, start=1):
+        m = match_shape(fixed_shape(n, x, height) * (0.3 - 0.7j), x, height, held=True)
+        assert m.named == name and m.best_mac > 0.999
+    free = match_shape(fixed_shape(2, x, height), x, height)
+    assert free.named is None  # the "lambda" shape (node mid-height) is no quarter-wave mode

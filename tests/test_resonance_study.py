@@ -325,3 +325,31 @@ def test_a_conditioned_probe_end_to_end(tmp_path, liggghts, lammps):
              if p["mode"] == "3 lambda/4" and p["frequency_Hz"] == p["frequency_Hz"]}
     assert named == {(r, e) for r in ("broadband", "unconditioned+broadband") for e in ("liggghts", "lammps")}, named
     assert "Contacts near the Coulomb cone" in (out / "report.html").read_text()
+
+
+def test_the_fixed_servo_probe_holds_the_servo_wall_through_chirp_and_ringdown(lattice_packing):
+    """The "fixed-servo" variant: the servo runs through the equilibration and settle, then no stage names the
+    servo wall (so it stays where the settle left it) while the top wall chirps and is held for the ring-down;
+    the analysis reads those stages as held, the plan's own probe's as servoed."""
+    import types
+
+    from demxval.metrics.probe import servo_held
+    from demxval.studies.resonance import CI, variant_cells, variant_of
+
+    sc, path = lattice_packing
+    plan = replace(CI, variants=("fixed-servo",), linearity=())
+    prep, protocol, on = variant_of(plan, "fixed-servo", sc, ["liggghts", "lammps"])
+    assert protocol.hold_servo and on == ["liggghts", "lammps"] and prep is sc
+    (cell, *_), = [[c for r, _, c in variant_cells(plan, ["liggghts"], types.SimpleNamespace(scenario=sc, key="k"),
+                                                    path) if r == "fixed-servo+broadband"]]
+    held = cell.scenario
+    assert [st.name for st in held.stages] == ["equilibrate", "settle", "chirp", "ringdown"]
+    assert all(held.stages[i].walls["bottom"].servo is not None for i in (0, 1))
+    assert "bottom" not in held.stages[2].walls and held.stages[2].walls["top"].motion.chirp is not None
+    assert held.stages[3].kind == "relax" and not held.stages[3].walls
+    assert servo_held(held, "chirp") and servo_held(held, "ringdown") and not servo_held(held, "settle")
+    own = broadband_scene(sc, path, CHIRP, "bb-test")
+    assert not servo_held(own, "chirp") and not servo_held(own, "ringdown")
+    assert held.content_hash() != own.content_hash() and held.meta.name.endswith("fixed-servo-bb")
+    # the plan's own scenes are what they were: the new protocol field changes no scene unless asked
+    assert broadband_scene(sc, path, CHIRP, "bb-test", ProbeProtocol(hold_servo=False)).content_hash() == own.content_hash()

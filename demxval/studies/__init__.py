@@ -42,6 +42,7 @@ REGISTRY = {
     "resonance-paired-smoke": "demxval.studies.resonance:RESONANCE_PAIRED_SMOKE",
     "resonance-condition": "demxval.studies.resonance:RESONANCE_CONDITION",
     "resonance-condition-smoke": "demxval.studies.resonance:RESONANCE_CONDITION_SMOKE",
+    "resonance-q-smoke": "demxval.studies.resonance:RESONANCE_Q_SMOKE",
     "regress": "demxval.studies.regress:STUDY",
 }
 #: `demxval report` without --suite: the first look

@@ -103,6 +103,10 @@ class ProbeProtocol:
     #: drive wall under the servo, its amplitude ramped down, then a rest), or None for none; it runs inside
     #: every probe scene after the settle because a packing reloaded from a file has lost what it built
     condition: object | None = None
+    #: the fixed-servo probe (issue 19 item 3): the servo wall held where the settle left it during the chirp and
+    #: ring-down (no servo in those stages; a wall a stage does not name stays put), so the column is fixed-fixed
+    #: and its Q carries no dashpot; False (the paper's set-up): the servo runs throughout
+    hold_servo: bool = False
 
 
 # ============================================================================ probe scenes
@@ -389,7 +393,7 @@ def broadband_scene(prep: Scenario, packing: Path, chirp: Broadband, name: str,
     height = sample_height(base)
     motion = chirp_motion(chirp, height)
     check_probe(base, DRIVE_WALL, SERVO_WALL, chirp.stop, 4, chirp.largest_displacement(height))
-    stages = chirp_stages(motion, chirp, servo)
+    stages = chirp_stages(motion, chirp, None if protocol.hold_servo else servo)
     return probe_scene(prep, packing, name, stages, pair_probe(chirp.sample_every, protocol), protocol, stress)
 
 
@@ -403,13 +407,18 @@ def chirp_motion(chirp: Broadband, height: float) -> dict:
     return motion
 
 
-def chirp_stages(motion: dict, chirp: Broadband, servo: dict, suffix: str = "") -> list[dict]:
-    """The chirp of the top wall (servo kept) and its ring-down, named ``chirp<suffix>``, ``ringdown<suffix>``."""
+def chirp_stages(motion: dict, chirp: Broadband, servo: dict | None, suffix: str = "") -> list[dict]:
+    """The chirp of the top wall (servo kept) and its ring-down, named ``chirp<suffix>``, ``ringdown<suffix>``;
+    ``servo`` None: the servo wall held in both (named by neither stage, it stays where the settle left it)."""
+    walls = {DRIVE_WALL: {"motion": {"chirp": motion}}}
+    if servo is not None:
+        walls[SERVO_WALL] = {"servo": servo}
     stages = [{"name": f"chirp{suffix}", "kind": "drive", "duration": chirp.duration,
-               "record_every": chirp.sample_every,
-               "walls": {DRIVE_WALL: {"motion": {"chirp": motion}}, SERVO_WALL: {"servo": servo}}}]
+               "record_every": chirp.sample_every, "walls": walls}]
     if chirp.ringdown > 0.0:
-        stages.append({**_hold(f"ringdown{suffix}", chirp.ringdown, servo), "record_every": chirp.sample_every})
+        ring = (_hold(f"ringdown{suffix}", chirp.ringdown, servo) if servo is not None else
+                {"name": f"ringdown{suffix}", "kind": "relax", "duration": chirp.ringdown, "walls": {}})
+        stages.append({**ring, "record_every": chirp.sample_every})
     return stages
 
 
@@ -783,7 +792,9 @@ def _broadband_for(plan: ResonancePlan, factor: float) -> Broadband:
 
 #: variant -> what it changes (the roles of its runs are ``<variant>+<role>``)
 VARIANTS = {"unconditioned": "the probe protocol without its conditioning stage",
-            "rolling": "the paper's rolling resistance (constant directional torque) on the engines that have it"}
+            "rolling": "the paper's rolling resistance (constant directional torque) on the engines that have it",
+            "fixed-servo": "the servo wall held where the settle left it during chirp and ring-down (a fixed-fixed "
+                           "column: its Q without the servo's dashpot)"}
 
 
 def variant_of(plan: ResonancePlan, variant: str, prep: Scenario, engines: list[str]):
@@ -800,6 +811,8 @@ def variant_of(plan: ResonancePlan, variant: str, prep: Scenario, engines: list[
         meta = prep.meta.model_dump(mode="json") | {"name": f"{prep.meta.name}-rolling"}
         return (prep.with_changes(contact=contact, meta=meta), plan.protocol,
                 supporting("rolling.constant_directional_torque", engines, exact=True))
+    if variant == "fixed-servo":
+        return prep, replace(plan.protocol, hold_servo=True), list(engines)
     raise ValueError(f"variant = {variant!r}: allowed {sorted(VARIANTS)}")
 
 
@@ -1132,6 +1145,13 @@ CONDITIONED_SMOKE = ResonancePlan(
     linearity=(), mode_periods=0, variants=("unconditioned",),
     protocol=ProbeProtocol(shape_layers=6, condition=Conditioning(cycles=4, ramp_cycles=4, final_strain=2e-9,
                                                                   rest=2e-4)))
+#: issue 19 item 3, Q material or boundary: the smoke packing at 10 kPa probed as usual and with the servo wall held
+#: (the "fixed-servo" variant), the chirp followed by a 12 ms ring-down so the |H1| record (15 ms: 67 Hz bins) resolves
+#: a Q up to f / (3 x 67 Hz) = 114 at 22.8 kHz (the smoke 3 lambda/4; the eigen-solve's material Q there is 114)
+Q_CHIRP = CHIRP.model_copy(update={"ringdown": 12e-3})
+Q_SMOKE = ResonancePlan("smoke", ("10kpa",), Q_CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
+                        continuous_on=(), linearity=(), mode_periods=0, protocol=SMOKE_PROTOCOL,
+                        variants=("fixed-servo",))
 #: paper size (4100 beads, ~12 mm): 12 layers of ~1 mm
 PAPER = ResonancePlan("paper", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
                       continuous_on=(), linearity=(), mode_periods=0, protocol=ProbeProtocol(shape_layers=12))
@@ -1160,4 +1180,6 @@ RESONANCE_CONDITION = _study("resonance-condition", CONDITIONED,
                              "ci size, 10 kPa: conditioned against as loaded, and with rolling resistance")
 RESONANCE_CONDITION_SMOKE = _study("resonance-condition-smoke", CONDITIONED_SMOKE,
                                    "one smoke packing conditioned briefly, before and after (CI)")
+RESONANCE_Q_SMOKE = _study("resonance-q-smoke", Q_SMOKE, "smoke size, 10 kPa: Q from |H1|, from the ring-down and "
+                            "with the servo wall held, beside the eigen-solve's damped Q (issue 19 item 3)")
 RESONANCE_PAPER = _study("resonance-paper", PAPER, "one paper-size packing (4100 beads, 10 kPa), one broadband run")
