@@ -12,6 +12,7 @@ operating shape is taken and named (:func:`name_peaks`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -339,20 +340,33 @@ def servo_held(scenario, stage: str) -> bool:
     return all(ctl.servo is None for ctl in st.walls.values())
 
 
+#: each mode's fit window: this many of its decay times tau = Q / (pi f) (its amplitude is e^-5 = 0.7 % of the start
+#: there), at least RINGDOWN_MIN_PERIODS of its periods, at most the ring-down: over a much longer window a strongly
+#: damped mode is gone after the first few per cent of the samples, and its component fits a long-lived neighbour
+RINGDOWN_TAUS = 5.0
+RINGDOWN_MIN_PERIODS = 10
+
+
 @dataclass(frozen=True)
 class RingdownQ:
-    """The ring-down fit of one chirp run (:func:`ringdown_q`): the fit, the ``|H1|`` peak each component
-    started at and its name ("" for an unnamed one), the |H1| record's bin width [Hz], the ring-down window
-    [s], whether the servo wall was held (then the names are the fixed-fixed column's, :data:`demxval.metrics.modes.FIXED_NAMES`),
-    and a note (why there is no fit)."""
+    """The ring-down fits of one chirp run (:func:`ringdown_q`): the ``|H1|`` peaks the components started at,
+    their names ("" for an unnamed one), per peak its component from the fit over its own window (None where
+    there is none), that fit's ``r2`` and window [s] from the ring-down's start; the ``|H1|`` record's bin width
+    [Hz], the ring-down stage [s], whether the servo wall was held (then the names are the fixed-fixed column's,
+    :data:`demxval.metrics.modes.FIXED_NAMES`), and a note (why there is no fit)."""
 
-    fit: object | None
     peaks: tuple[Peak, ...]
     names: tuple[str, ...]
+    components: tuple
+    r2: tuple[float, ...]
+    windows: tuple[float, ...]
     bin_width: float
-    window: tuple[float, float]
+    stage: tuple[float, float]
     held: bool
     note: str = ""
+    #: per peak: the time [s] from the chirp passing its frequency to the ring-down's start (a mode of decay time
+    #: tau has e^(-that / tau) of its amplitude left when the free decay starts)
+    since_passed: tuple[float, ...] = ()
 
 
 def ringdown_stage(scenario, results, d: DriveStage) -> tuple[float, float] | None:
@@ -364,10 +378,11 @@ def ringdown_stage(scenario, results, d: DriveStage) -> tuple[float, float] | No
 def ringdown_q(scenario, results, b: Broadband, stage: str | None = None, lower: int = 0, upper: int = 1,
                components: int = RINGDOWN_COMPONENTS) -> RingdownQ:
     """Fit the free decay after the chirp (:func:`demxval.metrics.ringdown.fit_ringdown`) to the pair's local
-    strain, the components started at the shape-named peaks of ``b`` (its ``|H1|`` Q as the start Q), then at
-    the strongest other ok peaks, ``components`` in all. ``stage``: the chirp stage (a paired path's)."""
+    strain: the components started at the shape-named peaks of ``b`` (their ``|H1|`` Q as the start Q), then at
+    the strongest other ok peaks, ``components`` in all; each named peak (every peak of a held run) read from a
+    fit over its own window, RINGDOWN_TAUS of its decay times (from the start Q, then once more from the fitted
+    one). ``stage``: the chirp stage (a paired path's)."""
     from .lockin import layer_strain
-    from .ringdown import fit_ringdown
 
     series = layer_series(results)
     d, _, _ = chirp_drive(scenario, results, stage)
@@ -382,15 +397,48 @@ def ringdown_q(scenario, results, b: Broadband, stage: str | None = None, lower:
             chosen.append((p, ""))
     chosen.sort(key=lambda x: x[0].frequency.value)
     peaks, names = tuple(p for p, _ in chosen), tuple(n for _, n in chosen)
+    empty = dict(components=(None,) * len(peaks), r2=(math.nan,) * len(peaks), windows=(math.nan,) * len(peaks))
     if win is None:
-        return RingdownQ(None, peaks, names, binw, (d.stop, d.stop), held, "no ring-down stage after the chirp")
+        return RingdownQ(peaks, names, bin_width=binw, stage=(d.stop, d.stop), held=held,
+                         note="no ring-down stage after the chirp", **empty)
     if not chosen:
-        return RingdownQ(None, peaks, names, binw, win, held, "no ok |H1| peak to start a component at")
+        return RingdownQ(peaks, names, bin_width=binw, stage=win, held=held,
+                         note="no ok |H1| peak to start a component at", **empty)
     keep = (series.time >= win[0] - 1e-12 * max(1.0, win[0])) & (series.time <= win[1] + 1e-12 * max(1.0, win[1]))
+    t = series.time[keep]
     y = layer_strain(_slice(series, keep), lower, upper).strain
-    try:
-        fit = fit_ringdown(series.time[keep], y, [p.frequency.value for p in peaks],
-                           [p.quality.value for p in peaks])
-    except ValueError as exc:
-        return RingdownQ(None, peaks, names, binw, win, held, str(exc))
-    return RingdownQ(fit, peaks, names, binw, win, held, fit.note)
+    out, notes = [], []
+    for i, (p, name) in enumerate(chosen):
+        if not (name or held):
+            out.append((None, math.nan, math.nan))
+            continue
+        try:
+            out.append(_own_window_fit(t, y, peaks, i))
+        except ValueError as exc:
+            out.append((None, math.nan, math.nan))
+            notes.append(f"{p.frequency.value / 1e3:.4g} kHz: {exc}")
+    comps, r2, windows = (tuple(x) for x in zip(*out))
+    c = d.chirp  # f(t) = start + (stop - start) t / T over the chirp, T = its stage's duration
+    passed = tuple((d.stop - d.t0) * (1.0 - (p.frequency.value - c.start) / (c.stop - c.start)) for p in peaks)
+    return RingdownQ(peaks, names, comps, r2, windows, binw, win, held, "; ".join(notes), passed)
+
+
+def _own_window_fit(t, y, peaks, i: int):
+    """(component i, r2, window [s]) of the fit over peak i's own window (:func:`ringdown_q`)."""
+    from .ringdown import fit_ringdown
+
+    f, q = peaks[i].frequency.value, peaks[i].quality.value
+    q = q if math.isfinite(q) and q > 0 else 20.0
+    span = float(t[-1] - t[0])
+    fit, w = None, span
+    for _ in range(2):
+        w = min(span, max(RINGDOWN_TAUS * q / (math.pi * f), RINGDOWN_MIN_PERIODS / f))
+        sel = t <= t[0] + w * (1 + 1e-12)
+        fit = fit_ringdown(t[sel], y[sel], [p.frequency.value for p in peaks], [p.quality.value for p in peaks])
+        c = fit.components[i] if fit.ok else None
+        if c is None or c.at_bound or not math.isfinite(c.quality.value):
+            break
+        q, f = c.quality.value, c.frequency.value
+    if not fit.ok:
+        raise ValueError(fit.note)
+    return fit.components[i], fit.r2, w

@@ -333,7 +333,8 @@ def _runs(probed) -> pd.DataFrame:
 
 RINGDOWN_COLUMNS = ["role", "tag", "engine", "mode", "servo", "frequency_Hz", "frequency_sd_Hz", "Q", "Q_sd",
                     "ringdown_Hz", "ringdown_sd_Hz", "Q_ringdown", "Q_ringdown_sd", "bin_Hz", "f_over_3Q_Hz",
-                    "bins_resolve", "Q_predicted_dashpot", "Q_predicted_contact", "computed_Hz", "r2", "note"]
+                    "bins_resolve", "Q_predicted_dashpot", "Q_predicted_contact", "computed_Hz", "window_s", "r2",
+                    "note"]
 
 
 def ringdown_table(bb: dict, normal_modes: dict) -> pd.DataFrame:
@@ -362,13 +363,15 @@ def ringdown_table(bb: dict, normal_modes: dict) -> pd.DataFrame:
         nm = (normal_modes.get(tag) or {}) if kind == "linearity" or (kind == "broadband" and not param) else {}
         fixed = ({name: nm.get("fixed", {}).get(free) for free, name in zip(MODES, nw.mode_names("fixed"))}
                  if not nm.get("error") else {})
-        comps = rq.fit.components if rq.fit is not None else (None,) * len(rq.peaks)
         if not rq.peaks:
             rows.append({"role": role, "tag": tag, "engine": engine, "servo": "held" if rq.held else "servo",
                          "bin_Hz": rq.bin_width, "note": rq.note})
-        for p, name, c in zip(rq.peaks, rq.names, comps):
+        for p, name, c, r2, w, dt in zip(rq.peaks, rq.names, rq.components, rq.r2, rq.windows, rq.since_passed):
             if not rq.held and not name:
                 continue
+            bound = c is not None and c.at_bound
+            if bound:  # the component fitted something else than the peak it started at
+                c = None
             q_rd = c.quality.value if c is not None else math.nan
             f_rd = c.frequency.value if c is not None else p.frequency.value
             row = {"role": role, "tag": tag, "engine": engine, "mode": name, "servo": "held" if rq.held else "servo",
@@ -379,7 +382,8 @@ def ringdown_table(bb: dict, normal_modes: dict) -> pd.DataFrame:
                    "Q_ringdown_sd": _unc(c.quality) if c is not None else math.nan, "bin_Hz": rq.bin_width,
                    "f_over_3Q_Hz": f_rd / (3 * q_rd) if q_rd > 0 else math.nan,
                    "bins_resolve": ("yes" if resolved(rq.bin_width, f_rd, q_rd) else "no") if c is not None else "",
-                   "r2": rq.fit.r2 if rq.fit is not None else math.nan, "note": rq.note}
+                   "window_s": w, "r2": r2,
+                   "note": "; ".join(filter(None, [rq.note, _bound_note(p, dt) if bound else ""]))}
             q = (nm.get("q") or {}).get(name) or {}
             if name and not rq.held:
                 row.update(Q_predicted_dashpot=q.get("dashpot", math.nan), Q_predicted_contact=q.get("contact", math.nan),
@@ -391,9 +395,17 @@ def ringdown_table(bb: dict, normal_modes: dict) -> pd.DataFrame:
                 what = (f"computed fixed-fixed {name}: {f_c / 1e3:.4g} kHz ({f_rd / f_c - 1:+.1%})" if f_c else
                         f"unnamed; nearest computed fixed-fixed mode {near[0]} ({near[1] / 1e3:.4g} kHz, "
                         f"{f_rd / near[1] - 1:+.1%})" if near else "unnamed (no computed fixed-fixed mode)")
-                row.update(computed_Hz=f_c or math.nan, note="; ".join(filter(None, [rq.note, what])))
+                row.update(computed_Hz=f_c or math.nan, note="; ".join(filter(None, [row["note"], what])))
             rows.append(row)
     return pd.DataFrame(rows, columns=RINGDOWN_COLUMNS)
+
+
+def _bound_note(p, since: float) -> str:
+    """Why a ring-down component that ended on its bound has no Q: what the |H1| Q leaves of the mode by then."""
+    q, f = p.quality.value, p.frequency.value
+    left = math.exp(-since * math.pi * f / q) if q > 0 else math.nan
+    return (f"the fit's frequency or Q ended on its bound: not this peak's decay (the chirp passed it "
+            f"{since * 1e3:.3g} ms before the ring-down; at the |H1| Q, e^(-t / tau) = {left:.1g} of it was left)")
 
 
 def _unc(m) -> float:

@@ -53,6 +53,9 @@ class DecayComponent:
     decay_rate: Measurement
     amplitude: float
     start: float
+    #: the frequency ended on its range's bound (FREQUENCY_RANGE): the component fitted something else than
+    #: the peak it started at, or Q reached its bound (gamma = 0): read neither
+    at_bound: bool = False
 
 
 @dataclass(frozen=True)
@@ -182,7 +185,8 @@ def fit_ringdown(time, y, frequencies, qualities=None) -> RingdownFit:
             Measurement("ringdown_frequency", float(f[i]), "Hz", _sd(var_f), "damped-sinusoid fit of the ring-down"),
             Measurement("ringdown_Q", float(q), "1", _sd(var_q), "pi f tau of the ring-down fit"),
             Measurement("decay_rate", float(g[i]), "1/s", _sd(var_g), "1 / tau"),
-            float(math.hypot(coef[2 + i], coef[2 + k + i])), float(f0[i])))
+            float(math.hypot(coef[2 + i], coef[2 + k + i])), float(f0[i]),
+            bool(np.isclose(f[i], lo[i], rtol=1e-6) or np.isclose(f[i], hi[i], rtol=1e-6) or g[i] <= 0)))
     status, note = "ok", ""
     if not sol.success:
         status, note = "failed", f"optimiser: {sol.message}"
