@@ -353,3 +353,16 @@ def test_the_fixed_servo_probe_holds_the_servo_wall_through_chirp_and_ringdown(l
     assert held.content_hash() != own.content_hash() and held.meta.name.endswith("fixed-servo-bb")
     # the plan's own scenes are what they were: the new protocol field changes no scene unless asked
     assert broadband_scene(sc, path, CHIRP, "bb-test", ProbeProtocol(hold_servo=False)).content_hash() == own.content_hash()
+
+
+def test_the_ringdown_table_shows_each_q_to_its_uncertainty_and_is_left_out_when_empty():
+    import pandas as pd
+
+    from demxval.metrics.resonance import RINGDOWN_COLUMNS
+    from demxval.reports.resonance import shown
+
+    df = pd.DataFrame([{"mode": "3 lambda/4", "Q": 62.4023, "Q_sd": 3.383, "ringdown_Hz": 22836.0064,
+                        "ringdown_sd_Hz": 11.02, "Q_ringdown": 116.3937, "Q_ringdown_sd": 13.13, "bin_Hz": 66.674}])
+    out = shown(df)
+    assert out.iloc[0].tolist() == ["3 lambda/4", "62 +- 3", "22.836 +- 0.011", "116 +- 13", "0.0667"]
+    assert shown(pd.DataFrame(columns=RINGDOWN_COLUMNS)).empty
