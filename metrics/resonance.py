@@ -342,7 +342,8 @@ def ringdown_table(bb: dict, normal_modes: dict) -> pd.DataFrame:
     decay after the chirp (:func:`demxval.metrics.probe.ringdown_q`), the record's bin width against f / (3 Q)
     with the ring-down's Q (issue 19: bins at most that wide, or the |H1| width is the grid's), and the
     eigen-solve's damped Q of that packing's mode where it exists (``normal_modes``: stress tag -> the
-    prediction; servo dashpot and contact damping, and contact damping alone). Rows: the shape-named modes of
+    prediction; servo dashpot and contact damping, and contact damping alone; for a held run, both walls held
+    and the contact damping alone). Rows: the shape-named modes of
     a run with the servo; every fitted component of a run with the servo wall held (its column is fixed-fixed,
     named by the fixed-fixed shapes where they match, beside the computed mode with the servo held)."""
     from . import network as nw
@@ -389,12 +390,15 @@ def ringdown_table(bb: dict, normal_modes: dict) -> pd.DataFrame:
                 row.update(Q_predicted_dashpot=q.get("dashpot", math.nan), Q_predicted_contact=q.get("contact", math.nan),
                            computed_Hz=(nm.get("free") or {}).get(name, math.nan))
             elif rq.held:
-                # the eigen-solve with the servo held gives the frequencies (no damped Q with the wall held)
+                # the eigen-solve with the servo held: its frequency, and its damped Q (contact damping alone)
                 f_c = fixed.get(name) if name else None
+                row["Q_predicted_contact"] = ((nm.get("q_held") or {}).get(name) or {}).get("held", math.nan)
                 near = min(((k, v) for k, v in fixed.items() if v), key=lambda kv: abs(kv[1] / f_rd - 1), default=None)
+                near_q = ((nm.get("q_held") or {}).get(near[0]) or {}).get("held", math.nan) if near else math.nan
                 what = (f"computed fixed-fixed {name}: {f_c / 1e3:.4g} kHz ({f_rd / f_c - 1:+.1%})" if f_c else
                         f"unnamed; nearest computed fixed-fixed mode {near[0]} ({near[1] / 1e3:.4g} kHz, "
-                        f"{f_rd / near[1] - 1:+.1%})" if near else "unnamed (no computed fixed-fixed mode)")
+                        f"{f_rd / near[1] - 1:+.1%}; its predicted Q {near_q:.3g})" if near else
+                        "unnamed (no computed fixed-fixed mode)")
                 row.update(computed_Hz=f_c or math.nan, note="; ".join(filter(None, [row["note"], what])))
             rows.append(row)
     return pd.DataFrame(rows, columns=RINGDOWN_COLUMNS)
@@ -939,7 +943,8 @@ def normal_mode_prediction(scenario, packing_path) -> dict:
     ``scenario``: the probe scene (its servo's gain gives the dashpot), ``packing_path``: the packing
     file it loads. Returns plain data (kept as a derived value): ``free`` / ``fixed`` / ``slip``
     {mode: Hz}, ``mac`` / ``effective_mass`` {mode: ...} (free), ``seconds`` {"free", "fixed", "slip",
-    "h1"}, ``q`` {mode: {"dashpot": Q, "contact": Q, "peak_Hz": f}}, ``bearing``, ``rattlers``, ``dof``;
+    "h1"}, ``q`` {mode: {"dashpot": Q, "contact": Q, "peak_Hz": f}}, ``q_held`` {fixed-fixed mode: {"held": Q,
+    "held_peak_Hz": f}} (servo wall held, contact damping alone: the fixed-servo probe's), ``bearing``, ``rattlers``, ``dof``;
     or ``{"error": message, "kind": error class}`` for a packing the solver refuses
     (:class:`~demxval.metrics.network.NetworkError`: not at rest, disconnected, layers).
     """
@@ -976,6 +981,8 @@ def _normal_mode_prediction(scenario, packing_path) -> dict:
         (a0, a1), (b0, b1) = layer_bounds(scenario, scenario.probes[0])[:2]
         out["q"], out["seconds"]["h1"] = _predicted_q(pk, model, fixed, out["free"], [a0, a1, b0, b1],
                                                       0.5 * (b0 + b1) - 0.5 * (a0 + a1), sample_height(scenario))
+        out["q_held"] = _held_q(pk, model, fixed, [a0, a1, b0, b1], 0.5 * (b0 + b1) - 0.5 * (a0 + a1),
+                                sample_height(scenario))
     except nw.NetworkError as exc:
         return {"error": str(exc), "kind": type(exc).__name__}
     return out
@@ -1009,6 +1016,21 @@ def _predicted_q(pk, model, held, free: dict, edges: list, gap: float, height: f
             row[f"{label}_wall"], row[f"{label}_wall_peak_Hz"] = q, peak
         out[mode] = row
     return out, time.perf_counter() - t0
+
+
+def _held_q(pk, model, held, edges: list, gap: float, height: float) -> dict:
+    """Per mode of the column with the servo wall held (the fixed-servo probe; ``lambda/2``, ``lambda``, ...): the
+    largest maximum within :data:`Q_BAND` of it and its half-power Q, of the predicted pair-strain H1 with both
+    walls held and the contact damping alone (no dashpot: what the fixed-servo probe's Q is predicted to be)."""
+    from . import network as nw
+
+    out = {}
+    for name, f0 in held.axial_frequencies().items():
+        f = np.linspace(f0 * (1 - Q_BAND), f0 * (1 + Q_BAND), Q_POINTS)
+        h = nw.predicted_h1(pk, model, f, servo="fixed", edges=edges, min_beads=1, modes=held)
+        peak, q = half_power_q(f, np.abs(h.pair_strain(0, 2, height, gap)))
+        out[name] = {"held": q, "held_peak_Hz": peak}
+    return out
 
 
 def half_power_q(f: np.ndarray, mag: np.ndarray) -> tuple[float, float]:
