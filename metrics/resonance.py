@@ -958,6 +958,8 @@ def normal_mode_prediction(scenario, packing_path) -> dict:
 
 
 def _normal_mode_prediction(scenario, packing_path) -> dict:
+    import time
+
     from ..scenarios.layers import layer_bounds
     from ..scenarios.packing import read_packing
     from . import network as nw
@@ -981,8 +983,10 @@ def _normal_mode_prediction(scenario, packing_path) -> dict:
         (a0, a1), (b0, b1) = layer_bounds(scenario, scenario.probes[0])[:2]
         out["q"], out["seconds"]["h1"] = _predicted_q(pk, model, fixed, out["free"], [a0, a1, b0, b1],
                                                       0.5 * (b0 + b1) - 0.5 * (a0 + a1), sample_height(scenario))
+        t_held = time.perf_counter()
         out["q_held"] = _held_q(pk, model, fixed, [a0, a1, b0, b1], 0.5 * (b0 + b1) - 0.5 * (a0 + a1),
                                 sample_height(scenario))
+        out["seconds"]["h1_held"] = time.perf_counter() - t_held
     except nw.NetworkError as exc:
         return {"error": str(exc), "kind": type(exc).__name__}
     return out

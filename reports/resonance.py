@@ -320,6 +320,7 @@ def normal_mode_cost(a: dict, probed) -> pd.DataFrame:
         s = nm["seconds"]
         row = {"tag": tag, "dof": nm["dof"], "bearing": nm["bearing"], "rattlers": nm["rattlers"],
                "free_s": s["free"], "fixed_s": s["fixed"], "slip_s": s["slip"], "h1_s": s["h1"],
+               "h1_held_s": s.get("h1_held", math.nan),
                "eigen_total_s": sum(s.values())}
         bb = runs[(runs.role == "broadband") & (runs.tag == tag) & (runs.status == "ok")] if not runs.empty else runs
         for _, r in bb.iterrows():
