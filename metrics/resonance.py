@@ -578,9 +578,20 @@ def paired_labels(scenario) -> list[str]:
             if st.kind == "drive" and st.name.startswith(PAIRED_CHIRP)]
 
 
+#: a paired path's softening chirps are labelled ``<stress label><SWEEP_MARK><multiple>`` (``22kpa-x10``)
+SWEEP_MARK = "-x"
+
+
 def label_tag(label: str) -> str:
     """``10kpa-back`` -> ``10kpa``: the stress tag of a paired path's stage label."""
     return label.split("-")[0]
+
+
+def label_amplitude(label: str) -> float:
+    """``22kpa-x10`` -> 10.0: the multiple of the chirp's amplitude of a paired path's stage label (1 for the
+    path's own chirp at that stress)."""
+    head, mark, tail = label.rpartition(SWEEP_MARK)
+    return float(tail) if mark and head else 1.0
 
 
 def pooled_exponent(groups, expected: float, confidence: float = CONFIDENCE) -> ScalingExponent:
@@ -629,7 +640,8 @@ def paired_peaks(a: dict, stresses: dict) -> pd.DataFrame:
         for _, r in g.iterrows():
             d = r.frequency_Hz / first.frequency_Hz - 1.0
             u = math.hypot(r.frequency_sd_Hz, first.frequency_sd_Hz) / first.frequency_Hz
-            rows.append({"engine": engine, "seed": role.partition(":")[2], "step": r.tag, "stress_Pa": stresses.get(label_tag(r.tag), math.nan),
+            rows.append({"engine": engine, "seed": role.partition(":")[2], "step": r.tag,
+                         "stress_Pa": stresses.get(label_tag(r.tag), math.nan), "amplitude": label_amplitude(r.tag),
                          "mode": mode, "frequency_Hz": r.frequency_Hz, "frequency_sd_Hz": r.frequency_sd_Hz, "Q": r.Q,
                          "MAC": r.MAC, "vs_first": d if r.tag != first.tag else math.nan,
                          "vs_first_sd": u if r.tag != first.tag else math.nan, "note": r.note})
@@ -642,7 +654,7 @@ def paired_control(a: dict, stresses: dict) -> pd.DataFrame:
     pp = paired_peaks(a, stresses)
     if pp.empty:
         return pd.DataFrame()
-    back = pp[pp.step.str.contains("-back")]
+    back = pp[pp.step.str.contains("-back") & (pp.amplitude == 1.0)]
     return back[["engine", "seed", "step", "mode", "frequency_Hz", "frequency_sd_Hz", "vs_first", "vs_first_sd"]].rename(
         columns={"frequency_Hz": "back_Hz", "frequency_sd_Hz": "back_sd_Hz", "vs_first": "returned",
                  "vs_first_sd": "returned_sd"}).reset_index(drop=True)
@@ -657,7 +669,7 @@ def paired_scaling(a: dict, stresses: dict, mode: str = "3 lambda/4") -> pd.Data
     rows = []
     if pp.empty:
         return pd.DataFrame()
-    up = pp[(pp["mode"] == mode) & ~pp.step.str.contains("-back") & np.isfinite(pp.frequency_Hz)]
+    up = pp[(pp["mode"] == mode) & ~pp.step.str.contains("-back") & (pp.amplitude == 1.0) & np.isfinite(pp.frequency_Hz)]
     for engine, g in up.groupby("engine"):
         groups = []
         for seed, gs in g.groupby("seed"):
@@ -708,6 +720,74 @@ def paired_ramps(probed) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def paired_softening(a: dict, probed, mode: str = "3 lambda/4") -> pd.DataFrame:
+    """The paper's Fig. 3 on the paired paths: per engine, packing, stress up the path and chirp amplitude (the
+    path's own chirp and its softening sweep), the shape-named ``mode`` peak against the local strain, and both
+    rescaled as Hertz predicts (:func:`hertz_collapse`: ``f / (sigma / Y)^(1/6)``, ``eps / (sigma / Y)^(2/3)``,
+    ``Y`` the particles' Young's modulus). Empty without a sweep."""
+    pp = paired_peaks(a, probed.stresses)
+    if pp.empty or not (pp.amplitude > 1.0).any():
+        return pd.DataFrame()
+    p = a["peaks"]
+    pp = pp[(pp["mode"] == mode) & ~pp.step.str.contains("-back") & np.isfinite(pp.frequency_Hz)]
+    y = probed.packings[0].scenario.materials[0].youngs_modulus
+    rows = []
+    for _, r in pp.iterrows():
+        peak = p[(p.role == f"paired:{r.seed}") & (p.tag == r.step) & (p.engine == r.engine) & (p["mode"] == mode)]
+        local = _local_strain(a, peak.iloc[0], probed) if len(peak) else math.nan
+        o, _ = a["broadband"][(f"paired:{r.seed}", r.step, r.engine)]
+        c = chirp_drive(o.scenario, o.results, f"{PAIRED_CHIRP}{r.step}")[0].chirp
+        drive = (c.velocity_amplitude / (2 * math.pi * r.frequency_Hz) if c.velocity_amplitude else c.amplitude) \
+            / sample_height(o.scenario)
+        col = hertz_collapse([r.frequency_Hz], [local], [r.stress_Pa], y)
+        rows.append({"engine": r.engine, "seed": r.seed, "stress_Pa": r.stress_Pa, "amplitude": r.amplitude,
+                     "frequency_Hz": r.frequency_Hz, "frequency_sd_Hz": r.frequency_sd_Hz, "Q": r.Q, "MAC": r.MAC,
+                     "drive_strain": drive, "local_strain": local, "f_scaled_Hz": float(col.frequency[0]),
+                     "strain_scaled": float(col.strain[0]), "vs_own_chirp": math.nan})
+    out = pd.DataFrame(rows)
+    for _, g in out.groupby(["engine", "seed", "stress_Pa"]):
+        own = g[g.amplitude == 1.0]
+        if len(own):
+            out.loc[g.index, "vs_own_chirp"] = g.frequency_Hz / own.frequency_Hz.iloc[0] - 1.0
+    return out
+
+
+def _line_spread(x, y) -> float:
+    """The rms residual of ``y`` about one straight line in ``x`` (least squares), NaN with < 3 points."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 3:
+        return math.nan
+    coef = np.polyfit(x[ok], y[ok], 1)
+    return float(np.sqrt(np.mean((y[ok] - np.polyval(coef, x[ok])) ** 2)))
+
+
+def paired_collapse(soft: pd.DataFrame) -> pd.DataFrame:
+    """How well the paired paths' softening curves collapse (the paper's Fig. 3, bottom), per engine and packing.
+
+    ``spread_raw``: the rms of ``log f`` about one straight line in ``log eps_local`` through every stress's
+    points (one curve for all stresses, unscaled); ``spread_scaled``: the same on the Hertz-rescaled points. Both
+    are relative frequency spreads (natural logs); the curves collapse as the paper says where ``spread_scaled``
+    falls to the points' own scatter, far below ``spread_raw``. ``linear_spread_scaled``: the rescaled frequency's
+    relative standard deviation over the stresses at the path's own chirp (the linear end: 0 for f ~ sigma^(1/6)).
+    ``softening``: the peak's shift at the largest amplitude against the path's own chirp, per stress.
+    """
+    rows = []
+    if soft.empty:
+        return pd.DataFrame()
+    for (engine, seed), g in soft.groupby(["engine", "seed"]):
+        lin = g[g.amplitude == 1.0]
+        top = g[g.amplitude == g.amplitude.max()]
+        rows.append({"engine": engine, "seed": seed, "stresses": g.stress_Pa.nunique(), "points": len(g),
+                     "spread_raw": _line_spread(np.log(g.local_strain), np.log(g.frequency_Hz)),
+                     "spread_scaled": _line_spread(np.log(g.strain_scaled), np.log(g.f_scaled_Hz)),
+                     "linear_spread_scaled": float(np.std(lin.f_scaled_Hz, ddof=1) / np.mean(lin.f_scaled_Hz))
+                     if len(lin) > 1 else math.nan,
+                     "softening": ", ".join(f"{s / 1e3:g} kPa {v:+.1%}" for s, v in zip(top.stress_Pa, top.vs_own_chirp)),
+                     "largest_amplitude": float(g.amplitude.max())})
+    return pd.DataFrame(rows)
+
+
 def _exponent_row(engine, way, quantity, n, fit) -> dict:
     law = fit.law
     return {"engine": engine, "way": way, "quantity": quantity, "points": n, "exponent": law.exponent,
@@ -721,7 +801,8 @@ def _local_strain(a: dict, row, probed) -> float:
     o, _ = a["broadband"].get((row.role, row.tag, row.engine), (None, None))
     if o is None:
         return math.nan
-    c, height = chirp_drive(o.scenario, o.results)[0].chirp, sample_height(o.scenario)
+    stage = f"{PAIRED_CHIRP}{row.tag}" if str(row.role).startswith("paired:") else None  # that stress's own chirp
+    c, height = chirp_drive(o.scenario, o.results, stage)[0].chirp, sample_height(o.scenario)
     amplitude = c.velocity_amplitude / (2 * math.pi * row.frequency_Hz) if c.velocity_amplitude else c.amplitude
     return row.height * amplitude / height
 

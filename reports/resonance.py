@@ -22,7 +22,8 @@ from ..metrics.peaks import curve_shift
 from ..metrics.resonance import (MODES, NORMAL_MODE_TARGET, PREDICTION_WINDOW, SLIP_FACTOR,  # noqa: F401
                                  _exponent_row, _local_strain, _stress, analyse,
                                  broadband_ratio, cost_table, harmonics, linearity_threshold, mode_table,
-                                 moduli_exponent, paired_control, paired_peaks, paired_ramps, paired_scaling,
+                                 moduli_exponent, paired_control, paired_collapse, paired_peaks, paired_ramps, paired_scaling,
+                                 paired_softening,
                                  paper_sweep_steps, prediction, ringup_peaks, scaling, shape_vs_comb, stepped_peaks)
 from ..metrics.verdict import Verdict, verdict
 from . import html, summary
@@ -368,6 +369,7 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
               "prediction": prediction(a, probed),
               "paired_peaks": paired_peaks(a, probed.stresses), "paired_control": paired_control(a, probed.stresses),
               "paired_scaling": paired_scaling(a, probed.stresses), "paired_ramps": paired_ramps(probed),
+              "paired_softening": paired_softening(a, probed),
               "mode": mode_table(a), "cost": cost_table(a, probed), "problems": pd.DataFrame(a["errors"]),
               "candidates": a["candidates"], "shape_vs_comb": shape_vs_comb(a["broadband"]),
               "harmonics": harmonics(a["broadband"]), "normal_modes": normal_mode_table(a, probed, conv),
@@ -375,6 +377,7 @@ def write_resonance_report(probed, engines: list[str], out: Path) -> Path:
               "tolerances": pd.DataFrame([{"name": t.name, "bound": t.rel, "applies to": t.applies, "why": t.why}
                                           for t in RESONANCE if t is not MODE_FIT] + _own_bounds())}
     tables["moduli_exponent"] = moduli_exponent(tables["prediction"])
+    tables["paired_collapse"] = paired_collapse(tables["paired_softening"])
     ratio = broadband_ratio(probed)
     figs = plots.figures(a, probed, tables, first)
     sections = [s for s in (packing_section(probed, out),) if s] + _sections(tables, figs, ratio, probed, packer)
@@ -627,6 +630,16 @@ PAIRED_NOTE = ("<p>Each paired path is one probe scene: the packing made at the 
                "again, after the path, against the peak there at the start.</p>")
 
 
+PAIRED_SOFTENING_NOTE = (
+    "<p>The paper's Fig. 3 on one packing per path: at each stress up the path, after its own chirp, chirps at "
+    "growing multiples of its amplitude (the sweep follows the smaller ones, and the next stress follows the largest: "
+    "the paper swept every amplitude from the same packing). Each point is the shape-named 3 lambda/4 peak against "
+    "its local strain (|H1| at the peak times the drive strain); the rescaled axes are Hertz's, f / (sigma/Y)^(1/6) "
+    "and eps_local / (sigma/Y)^(2/3) with Y the particles' Young's modulus. spread_raw / spread_scaled: the rms "
+    "relative frequency residual about one straight line in log strain through every stress's points, before and "
+    "after rescaling (the curves collapse where spread_scaled falls to the fits' own scatter).</p>")
+
+
 def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> list:
     """The folded sections below the first screen; a section with nothing in it is left out."""
     def t(df, verdict="verdict"):
@@ -652,6 +665,8 @@ def _sections(tables: dict, figs: dict, ratio: dict, probed, packer: str) -> lis
              ("The paired stress path (one packing through every stress, and back)",
               t(tables["paired_scaling"]) + t(tables["paired_control"], None) + t(tables["paired_peaks"], None)
               + t(tables["paired_ramps"], None) + t(tables["moduli_exponent"]), PAIRED_NOTE),
+             ("Fig. 3 on one packing: softening along the paired path", figs.get("paired_softening", "")
+              + t(tables["paired_collapse"], None) + t(tables["paired_softening"], None), PAIRED_SOFTENING_NOTE),
              ("Named peaks against the packing's normal modes (computed, no engine)",
               t(tables["normal_modes"]) + t(tables["normal_mode_cost"], None),
               f"<p>computed: the linearised Hertz-Mindlin network of the packing file (sticking contacts; rattlers out), "

@@ -31,7 +31,35 @@ def figures(a: dict, probed, tables: dict, first: str) -> dict:
         out["shapes"] = html.figure(operating_shapes(a))
     if not tables["softening"].empty:
         out["softening"] = html.figure(softening(a))
+    ps = tables.get("paired_softening")
+    if ps is not None and not ps.empty:
+        out["paired_softening"] = html.figure(paired_softening(ps))
     return out
+
+
+def paired_softening(soft) -> Figure:
+    """The paper's Fig. 3 on the paired paths: f(3 lambda/4) against the local strain per stress (top), and both
+    rescaled by Hertz (bottom); colour: stress, marker: engine, one line per packing and stress."""
+    plt = pyplot()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    stresses = sorted(soft.stress_Pa.unique())
+    cmap = plt.get_cmap("viridis")
+    for (engine, seed, sigma), g in soft.groupby(["engine", "seed", "stress_Pa"]):
+        g = g.sort_values("amplitude")
+        color = cmap(stresses.index(sigma) / max(1, len(stresses) - 1))
+        label = f"{sigma / 1e3:g} kPa, {engine} {seed}"
+        ax1.errorbar(g.local_strain, g.frequency_Hz / 1e3, yerr=g.frequency_sd_Hz / 1e3, fmt=style(engine)["marker"] + "-",
+                     color=color, ms=4, lw=0.8, label=label)
+        ax2.plot(g.strain_scaled, g.f_scaled_Hz / 1e6, style(engine)["marker"] + "-", color=color, ms=4, lw=0.8,
+                 label=label)
+    ax1.set(xscale="log", xlabel="local strain eps_local", ylabel="f(3 lambda/4) [kHz]", title="Fig. 3 (top), paired path")
+    ax2.set(xscale="log", xlabel="eps_local / (sigma/Y)^(2/3)", ylabel="f / (sigma/Y)^(1/6) [MHz]",
+            title="Fig. 3 (bottom): Hertzian rescaling")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=5, ncol=2)
+    fig.tight_layout()
+    return fig
 
 
 def response(a: dict, engines: list[str], first: str) -> Figure:

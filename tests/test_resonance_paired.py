@@ -93,6 +93,56 @@ def test_the_protocols_conditioning_runs_at_every_stress(lattice_packing):
                          stresses=STRESSES)
 
 
+def test_the_softening_sweep_chirps_louder_at_every_stress_up_the_path(lattice_packing):
+    """The sweep's chirps follow each stress's own chirp, up the path only, at the multiples asked, and a sweep
+    that is not ascending, not above 1x or large enough to open a gap at the wall is refused."""
+    from demxval.metrics.resonance import label_amplitude, label_tag, paired_labels
+
+    sc, path = lattice_packing
+    p = paired_scene(sc, path, CHIRP, PATH, "paired-test", stresses=STRESSES, amplitudes=(3.0, 10.0))
+    stage = {st.name: st for st in p.stages}
+    assert paired_labels(p) == ["a", "a-x3", "a-x10", "b", "b-x3", "b-x10", "a-back"]
+    assert [label_amplitude(x) for x in paired_labels(p)] == [1, 3, 10, 1, 3, 10, 1]
+    assert [label_tag(x) for x in paired_labels(p)] == ["a", "a", "a", "b", "b", "b", "a"]
+    names = [st.name for st in p.stages]
+    assert names.index("chirp-a-x10") < names.index("ramp-b")  # the next stress follows the largest chirp
+    for label, m in (("a-x3", 3), ("b-x10", 10)):
+        own = stage[f"chirp-{label_tag(label)}"]
+        louder = stage[f"chirp-{label}"]
+        assert louder.walls["top"].motion.chirp.velocity_amplitude == pytest.approx(
+            m * own.walls["top"].motion.chirp.velocity_amplitude)
+        assert louder.walls["bottom"].servo == own.walls["bottom"].servo
+        assert f"ringdown-{label}" in stage
+    for bad, match in (((10.0, 3.0), "ascending"), ((1.0,), "each > 1"), ((3.0, 3.0), "distinct"),
+                       ((1e6,), "would open a gap")):
+        with pytest.raises(ValueError, match=match):
+            paired_scene(sc, path, CHIRP, PATH, "paired-test", stresses=STRESSES, amplitudes=bad)
+
+
+def test_hertzian_softening_curves_collapse_and_others_do_not():
+    """paired_collapse on curves built to follow Hertz (f ~ sigma^(1/6) g(eps / sigma^(2/3)), g a power law: one
+    straight line in log-log once rescaled) collapses to the round-off, and the same curves with a wrong stress exponent of the frequency do not."""
+    import pandas as pd
+
+    from demxval.metrics.resonance import hertz_collapse, paired_collapse
+
+    y, rows = 65e9, []
+    for sigma in (10e3, 22e3, 55e3, 113e3):
+        for m, base in ((1.0, 1e-7), (3.0, 3e-7), (10.0, 1e-6)):
+            eps = base * (sigma / 10e3) ** (2 / 3)
+            for name, exponent in (("hertz", 1 / 6), ("steeper", 0.3)):
+                s = (sigma / y)
+                f = 2e6 * s ** exponent * (eps / s ** (2 / 3) / 1e-4) ** -0.02  # a softening power law
+                c = hertz_collapse([f], [eps], [sigma], y)
+                rows.append({"engine": "e", "seed": name, "stress_Pa": sigma, "amplitude": m, "frequency_Hz": f,
+                             "local_strain": eps, "f_scaled_Hz": c.frequency[0], "strain_scaled": c.strain[0],
+                             "vs_own_chirp": 0.0})
+    out = paired_collapse(pd.DataFrame(rows)).set_index("seed")
+    assert out.loc["hertz", "spread_scaled"] < 1e-9 < out.loc["hertz", "spread_raw"]
+    assert out.loc["hertz", "linear_spread_scaled"] < 1e-9
+    assert out.loc["steeper", "spread_scaled"] > 0.05 and out.loc["steeper", "linear_spread_scaled"] > 0.1
+
+
 def test_the_pooled_exponent_leaves_each_packings_prefactor_out_of_the_slope():
     """Three packings whose prefactors scatter by 5 % and whose points scatter by 0.1 % about sigma^0.2: the
     pooled slope is within its interval of 0.2 and the interval is narrower than a plain fit through every point."""
@@ -114,7 +164,8 @@ def test_the_pooled_exponent_leaves_each_packings_prefactor_out_of_the_slope():
 # ----------------------------------------------------------------------------- the smallest path, a real engine
 @pytest.mark.slow
 def test_the_smallest_paired_path_end_to_end(tmp_path, liggghts):
-    """One smoke packing 10 -> 22 -> 10 kPa in one LIGGGHTS run (a short chirp, faster ramps: ~110k steps with
+    """One smoke packing 10 -> 22 -> 10 kPa, a 10x chirp after each stress's own, in one LIGGGHTS run (a short
+    chirp, faster ramps: ~140k steps with
     the broadband run, ~40 s of engine time on an idle core), beside the same packing's own broadband run at 10 kPa: every run ok, each stress's 3 lambda/4 named by
     its shape in its own window of the one record, the path's first peak the broadband run's (the same stages),
     the 22 kPa peak above it, the return and its table written."""
@@ -129,7 +180,7 @@ def test_the_smallest_paired_path_end_to_end(tmp_path, liggghts):
     protocol = ProbeProtocol(shape_layers=6, equilibrate=0.3e-3, ramp_wave=0.2)
     plan = ResonancePlan("smoke", ("10kpa",), chirp, halve_dt="none", restress=False, moduli=False, stepped=None,
                          continuous_on=(), linearity=(), mode_periods=0, protocol=protocol, paired=(1,),
-                         path=("10kpa", "22kpa", "10kpa"))
+                         path=("10kpa", "22kpa", "10kpa"), paired_amplitudes=(10.0,))
     store = tmp_path / "store"
 
     def run_cells(cells, timeout=None, expected=()):
@@ -141,7 +192,7 @@ def test_the_smallest_paired_path_end_to_end(tmp_path, liggghts):
     assert {r["status"] for r in data["runs"]} == {"ok"}, data["runs"]
     assert {r["role"] for r in data["runs"]} >= {"paired:s1", "broadband"}
     three = {r["step"]: r for r in data["paired_peaks"] if r["mode"] == "3 lambda/4"}
-    assert set(three) == {"10kpa", "22kpa", "10kpa-back"}
+    assert set(three) == {"10kpa", "10kpa-x10", "22kpa", "22kpa-x10", "10kpa-back"}
     assert all(math.isfinite(r["frequency_Hz"]) for r in three.values()), three
     own = next(p for p in data["peaks"] if p["role"] == "broadband" and p["mode"] == "3 lambda/4")
     # the path's first stress runs the broadband scene's stages; the servo's gain is the same number written
@@ -150,3 +201,12 @@ def test_the_smallest_paired_path_end_to_end(tmp_path, liggghts):
     assert three["22kpa"]["frequency_Hz"] > three["10kpa"]["frequency_Hz"]
     (back,) = [r for r in data["paired_control"] if r["mode"] == "3 lambda/4"]
     assert back["step"] == "10kpa-back" and math.isfinite(back["returned"])
+    # the softening sweep (one chirp at 10x after each stress's own, up the path): Fig. 3's points, the louder
+    # chirp's local strain several times the path's own (10x the drive, less what the softer peak gives back)
+    soft = {(r["stress_Pa"], r["amplitude"]): r for r in data["paired_softening"]}
+    assert set(soft) <= {(10e3, 1.0), (10e3, 10.0), (22e3, 1.0), (22e3, 10.0)} and (10e3, 10.0) in soft, soft
+    for sigma in (10e3, 22e3):
+        if (sigma, 10.0) in soft and (sigma, 1.0) in soft:
+            assert soft[(sigma, 10.0)]["local_strain"] > 3 * soft[(sigma, 1.0)]["local_strain"]
+            assert soft[(sigma, 10.0)]["drive_strain"] > 9 * soft[(sigma, 1.0)]["drive_strain"]
+    assert [r["seed"] for r in data["paired_collapse"]] == ["s1"]

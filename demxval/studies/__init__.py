@@ -40,6 +40,7 @@ REGISTRY = {
     "resonance-paper": "demxval.studies.resonance:RESONANCE_PAPER",
     "resonance-paired": "demxval.studies.resonance:RESONANCE_PAIRED",
     "resonance-paired-smoke": "demxval.studies.resonance:RESONANCE_PAIRED_SMOKE",
+    "resonance-paired-sweep-smoke": "demxval.studies.resonance:RESONANCE_PAIRED_SWEEP_SMOKE",
     "resonance-condition": "demxval.studies.resonance:RESONANCE_CONDITION",
     "resonance-condition-smoke": "demxval.studies.resonance:RESONANCE_CONDITION_SMOKE",
     "regress": "demxval.studies.regress:STUDY",

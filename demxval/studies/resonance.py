@@ -576,8 +576,33 @@ def ramp_plan(prep: Scenario, packing: Path, tags, protocol: ProbeProtocol = Pro
     return steps
 
 
+def check_sweep(amplitudes, chirp: Broadband, prep: Scenario, packing: Path, height: float) -> tuple[float, ...]:
+    """The softening sweep's multiples of the chirp's amplitude, ascending, or ``ValueError`` before any engine
+    starts: a multiple not above 1 (the path's own chirp is the 1x point) or repeated, or a largest chirp whose
+    displacement (at its lowest frequency) over the height is not below the packing's static strain at the
+    path's first stress (:func:`demxval.metrics.packing.affine_strain`: the wall would open a gap; the static
+    strain only grows up the path)."""
+    from ..metrics.packing import affine_strain, find_contacts
+
+    amps = tuple(float(m) for m in amplitudes)
+    if not amps:
+        return amps
+    if any(not m > 1.0 for m in amps) or len(set(amps)) != len(amps) or list(amps) != sorted(amps):
+        raise ValueError(f"paired_amplitudes = {list(amps)}: multiples of the chirp's amplitude, each > 1 (the "
+                         "path's own chirp is the 1x point), distinct and ascending (the paper's progressively "
+                         "increasing amplitudes)")
+    strain = chirp.largest_displacement(height) * amps[-1] / height
+    static = affine_strain(find_contacts(prep, read_packing(packing)))
+    if not strain < static:
+        raise ValueError(f"paired_amplitudes = {list(amps)}: the largest chirp's strain {strain:.3g} (x{amps[-1]:g} "
+                         f"at its lowest frequency) is not below the packing's static strain {static:.3g}, so the wall "
+                         f"would open a gap; allowed: multiples up to {static / strain * amps[-1]:.3g}")
+    return amps
+
+
 def paired_scene(prep: Scenario, packing: Path, chirp: Broadband, tags, name: str,
-                 protocol: ProbeProtocol = ProbeProtocol(), stresses: dict | None = None) -> Scenario:
+                 protocol: ProbeProtocol = ProbeProtocol(), stresses: dict | None = None,
+                 amplitudes: tuple[float, ...] = ()) -> Scenario:
     """One probe scene taking one packing through the stress path ``tags`` (a paired path).
 
     The packing (made at ``tags[0]``'s stress) is loaded and equilibrated as :func:`probe_scene` does; then at
@@ -588,11 +613,19 @@ def paired_scene(prep: Scenario, packing: Path, chirp: Broadband, tags, name: st
     (``chirp-<label>``, ``ringdown-<label>``) of :func:`broadband_scene`. One scene, so every stress step keeps
     what the previous built (a packing file has no tangential contact history).
 
+    ``amplitudes``: the softening sweep (the paper's Fig. 3; :func:`check_sweep`): at each stress up the path
+    (not at a return), after its own chirp, one more chirp and ring-down per multiple of the chirp's velocity
+    amplitude, ascending (``chirp-<label>-x<multiple>``). The paper swept every amplitude from the same
+    packing; here each sweep follows the smaller ones and the next stress follows the largest, so the path's
+    later stresses see a packing the sweep has driven (compare its exponent with a path without a sweep).
+
     ``protocol.condition``: anything with ``stages(height, servo, drive_wall, servo_wall, dt) -> list[dict]``
     (``scenarios.probing.Conditioning``), checked once against the packing as loaded (:func:`check_conditioning`:
     the static strain, which the gap check compares with, only grows with the stress), or None.
     """
     from dataclasses import replace
+
+    from ..metrics.resonance import SWEEP_MARK
 
     stresses = STRESSES if stresses is None else stresses
     steps = ramp_plan(prep, packing, tags, protocol, stresses)
@@ -600,7 +633,8 @@ def paired_scene(prep: Scenario, packing: Path, chirp: Broadband, tags, name: st
     condition, plain = protocol.condition, replace(protocol, condition=None)
     base = probe_scene(prep, packing, f"{name}-check", [], pair_probe(1, protocol), plain)
     height, dt = sample_height(base), base.dt
-    check_probe(base, DRIVE_WALL, SERVO_WALL, chirp.stop, 4, chirp.largest_displacement(height))
+    amps = check_sweep(amplitudes, chirp, prep, Path(packing), height)
+    check_probe(base, DRIVE_WALL, SERVO_WALL, chirp.stop, 4, chirp.largest_displacement(height) * max(amps, default=1.0))
     motion = chirp_motion(chirp, height)
     stages: list[dict] = []
     for i, (label, tag) in enumerate(zip(labels, tags)):
@@ -614,6 +648,10 @@ def paired_scene(prep: Scenario, packing: Path, chirp: Broadband, tags, name: st
             stages += [{**st, "name": f"{st['name']}{sfx}"}
                        for st in condition.stages(height, servo, DRIVE_WALL, SERVO_WALL, dt)]
         stages += chirp_stages(motion, chirp, servo, sfx)
+        if tag not in tags[:i]:  # the softening sweep at each stress up the path
+            for m in amps:
+                louder = {k: v * m if k in ("velocity_amplitude", "amplitude") else v for k, v in motion.items()}
+                stages += chirp_stages(louder, chirp, servo, f"{sfx}{SWEEP_MARK}{m:g}")
     if condition is not None:
         check_conditioning(condition, prep, Path(packing), stresses[tags[0]], _smallest_drive(stages) / height)
     sc = probe_scene(prep, packing, name, stages, pair_probe(chirp.sample_every, protocol), plain,
@@ -624,6 +662,9 @@ def paired_scene(prep: Scenario, packing: Path, chirp: Broadband, tags, name: st
     meta["description"] = f"Paired stress path of one packing of {prep.meta.name}: {' -> '.join(labels)}"
     meta["assumptions"] = [*meta["assumptions"], f"ramped re-servo, rho c v_max <= {protocol.ramp_wave:g} of the "
                            f"target stress, gain v_max / sigma: {steps_text}"]
+    if amps:
+        meta["assumptions"].append("softening sweep at every stress up the path, after its own chirp: chirps at "
+                                   f"{', '.join(f'{m:g}' for m in amps)} x its amplitude, ascending, one packing")
     if condition is not None and hasattr(condition, "describe"):
         meta["assumptions"].append(f"probe: conditioned at every stress before its chirp ({condition.describe()})")
     return sc.with_changes(meta=meta)
@@ -685,6 +726,9 @@ class ResonancePlan:
     paired: tuple[int, ...] = ()
     #: the paired path's stresses: up through every stress, then back to the first (the control)
     path: tuple[str, ...] = ("10kpa", "22kpa", "55kpa", "113kpa", "10kpa")
+    #: the paired paths' softening sweep (the paper's Fig. 3 on one packing; :func:`paired_scene`'s ``amplitudes``):
+    #: multiples of the chirp's amplitude chirped at every stress up the path after its own chirp; () for none
+    paired_amplitudes: tuple[float, ...] = ()
     #: the first tag's broadband and linearity runs again in other ways (:data:`VARIANTS`), each on the
     #: engines that can run it, beside the plan's own: "unconditioned" (the protocol without its
     #: conditioning: the before of the after), "rolling" (the paper's rolling resistance, ``rolling``)
@@ -852,7 +896,8 @@ def paired_cells(plan: ResonancePlan, engines: list[str], starts: dict, store: P
         if o is None:
             continue
         sc = paired_scene(o.scenario, packing_file(o, store), plan.broadband, plan.path,
-                          _name(plan, first, f"s{seed}-paired"), plan.protocol)
+                          _name(plan, first, f"s{seed}-paired" + ("-sweep" if plan.paired_amplitudes else "")),
+                          plan.protocol, amplitudes=plan.paired_amplitudes)
         out += [(f"paired:s{seed}", first, Cell(sc, e, stage="probe", upstream=(o.key,))) for e in engines]
     return out
 
@@ -1118,6 +1163,12 @@ PAIRED = ResonancePlan("ci", tuple(STRESSES), CHIRP, halve_dt="none", restress=F
 #: path's first chirp runs the same stages: the two must give the same peaks)
 PAIRED_SMOKE = ResonancePlan("smoke", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
                              continuous_on=(), linearity=(), mode_periods=0, protocol=SMOKE_PROTOCOL, paired=(1, 2, 3))
+#: the paper's Fig. 3 on the paired paths (issue 20 item 5): the smoke paths with a softening sweep at every stress
+#: up the path, 3, 10 and 30 x the chirp's amplitude (drive strains ~2e-7 to 2e-6 at 3 lambda/4 at 10 kPa, across
+#: the measured linearity threshold, 2e-7, and below the static strain the gap check allows)
+PAIRED_SWEEP_SMOKE = ResonancePlan("smoke", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False,
+                                   stepped=None, continuous_on=(), linearity=(), mode_periods=0,
+                                   protocol=SMOKE_PROTOCOL, paired=(1, 2, 3), paired_amplitudes=(3.0, 10.0, 30.0))
 #: the conditioning of the conditioned suites (issue 20 item 1; docs/findings/conditioning.md says how N, M and the
 #: rest were chosen); it ends at 2e-9, below the smallest drive strain of any linearity run down to 0.1x the chirp
 CONDITION = Conditioning(cycles=20, ramp_cycles=20, final_strain=2e-9, rest=1e-3)
@@ -1156,6 +1207,8 @@ RESONANCE_PAIRED = _study("resonance-paired", PAIRED, "ci size: three packings e
                           "scene, four independent packings per stress with their moduli")
 RESONANCE_PAIRED_SMOKE = _study("resonance-paired-smoke", PAIRED_SMOKE, "smoke size: three packings each through "
                                 "10-22-55-113-10 kPa in one scene")
+RESONANCE_PAIRED_SWEEP_SMOKE = _study("resonance-paired-sweep-smoke", PAIRED_SWEEP_SMOKE,
+                                     "smoke size: three paired paths with a softening sweep at every stress (Fig. 3)")
 RESONANCE_CONDITION = _study("resonance-condition", CONDITIONED,
                              "ci size, 10 kPa: conditioned against as loaded, and with rolling resistance")
 RESONANCE_CONDITION_SMOKE = _study("resonance-condition-smoke", CONDITIONED_SMOKE,
