@@ -15,6 +15,7 @@ import subprocess
 import threading
 import time
 import uuid
+from pathlib import Path
 
 import pytest
 
@@ -197,3 +198,16 @@ def test_every_openmpi_start_keeps_its_session_in_a_folder_of_its_own(lammps, tm
     before = set(glob.glob(os.path.join(tempfile.gettempdir(), "demxval-ompi-*")))
     assert run_scenario(load_scenario("pair-elastic"), "lammps", tmp_path / "store").ok
     assert set(glob.glob(os.path.join(tempfile.gettempdir(), "demxval-ompi-*"))) <= before
+
+
+def test_a_yade_run_leaves_no_temporary_folder(tmp_path, yade):
+    """``import yade`` makes a ``/tmp/yade-XXXXXX`` folder whatever TMPDIR says and, unlike yade's launcher, never
+    removes it: the runner names it on stdout and removes it at exit."""
+    from demxval.runner import run_scenario
+    from demxval.scenarios import load_scenario
+
+    o = run_scenario(load_scenario("pair-elastic"), "yade", tmp_path / "store")
+    assert o.ok, o.record.message
+    log = (Path(o.record.workdir) / "stdout.log").read_text()
+    folder = next(line.split(":", 1)[1].strip() for line in log.splitlines() if line.startswith("yade temporary folder"))
+    assert os.path.basename(folder).startswith("yade-") and not os.path.exists(folder)

@@ -73,6 +73,7 @@ PROBE_CODE = (
     "if os.path.isdir(p): sys.path.insert(0, p)\n"
     "import yade, yade.config\n"
     f"print({VERSION_MARK!r}, yade.config.version)\n"
+    "import shutil; shutil.rmtree(os.path.dirname(yade.O.tmpFilename()), ignore_errors=True)\n"  # import yade's tmp
 )
 #: Bounds are not enlarged and the collider runs every step, so a contact is found at the first
 #: step with overlap whatever the speeds: YADE's default stride (verletDist = 0.5 R_min) missed

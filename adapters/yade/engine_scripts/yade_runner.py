@@ -70,7 +70,29 @@ def import_yade(build="double"):
     import yade.config  # noqa: F401  (version)
     import yade.utils  # noqa: F401
 
+    remove_yade_tmp(yade)
     return yade
+
+
+#: the line of stdout that names yade's temporary folder (which the runner removes at exit)
+TMP_MARK = "yade temporary folder (removed at exit):"
+
+
+def remove_yade_tmp(yade):
+    """Remove, when this process exits, the temporary folder ``import yade`` made (``/tmp/yade-XXXXXX``, whatever
+    TMPDIR says): yade's own launcher removes it at exit, an import never does (2862 were left in /tmp after two
+    days of runs). Only a ``yade-`` folder is removed, and only if it holds nothing but yade's own tmp files."""
+    import atexit
+    import shutil
+
+    folder = os.path.dirname(yade.O.tmpFilename())
+
+    def clean():
+        if os.path.basename(folder).startswith("yade-") and all(n.startswith("tmp") for n in os.listdir(folder)):
+            shutil.rmtree(folder, ignore_errors=True)
+
+    atexit.register(clean)
+    print(f"{TMP_MARK} {folder}", flush=True)
 
 
 plain_name = stage_rules.plain_name
