@@ -131,10 +131,12 @@ LIMITS = (
 )
 
 
-#: measured on the 2-core build machine, one thread (docs/findings/kratos.md): startup [s] (the wall time of a pair run),
-#: particle-steps/s (a 512-bead settling scene under gravity, neighbour search every step), and where from
-COST = base.EngineCost(0.8, 1.5e5, "measured 2026-12-24 on the 2-core build machine, one thread: startup the wall "
-                          "time of a pair run, rate a 512-bead settling scene under gravity (search every step)")
+#: measured on the 2-core build machine, one thread (docs/findings/kratos.md): startup [s], the median wall time of
+#: 52 pair runs (bench store); particle-steps/s, of 4 staged smoke packings (200 beads, periodic x/z, servo every
+#: step: the studies' runs). The first figures (0.8 s, 1.5e5 from a 512-bead settling scene under gravity)
+#: estimated the staged runs ~3x short.
+COST = base.EngineCost(1.5, 5.3e4, "measured 2026-12-25 on the 2-core build machine, one thread (CostModel.from_store): "
+                          "startup the median of 52 pair runs, rate 4 staged 200-bead periodic packings")
 
 
 def driver_text() -> str:
