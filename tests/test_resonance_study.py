@@ -352,7 +352,8 @@ def test_the_fixed_servo_probe_holds_the_servo_wall_through_chirp_and_ringdown(l
     assert not servo_held(own, "chirp") and not servo_held(own, "ringdown")
     assert held.content_hash() != own.content_hash() and held.meta.name.endswith("fixed-servo-bb")
     # the plan's own scenes are what they were: the new protocol field changes no scene unless asked
-    assert broadband_scene(sc, path, CHIRP, "bb-test", ProbeProtocol(hold_servo=False)).content_hash() == own.content_hash()
+    same = broadband_scene(sc, path, CHIRP, "bb-test", ProbeProtocol(hold_servo=False))
+    assert same.content_hash() == own.content_hash()
 
 
 def test_the_ringdown_table_shows_each_q_to_its_uncertainty_and_is_left_out_when_empty():
