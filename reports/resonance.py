@@ -508,7 +508,7 @@ PAIRS = {"frequency_Hz": "frequency_sd_Hz", "filtered_Hz": "filtered_sd_Hz", "Q"
 #: shown to two decimals (criteria in [0, 1])
 FIXED = ("MAC", "margin", "phi")
 #: computed (no uncertainty of their own, judged at 2 %): four significant figures
-FOUR = ("computed_free_Hz", "computed_fixed_Hz", "slip_bound_Hz", "predicted_peak_Hz", "computed_Hz")
+FOUR = ("computed_free_Hz", "computed_fixed_Hz", "slip_bound_Hz", "predicted_peak_Hz", "computed_Hz", "r2")
 
 
 def shown(df: pd.DataFrame) -> pd.DataFrame:
