@@ -174,9 +174,9 @@ def test_contacts_at_start_are_flagged_approximated(adapter):
     assert touching.applies(stand_in) == "2 contact(s) at t = 0"
 
 
-def test_the_oedometric_scene_translates_and_only_the_contact_table_is_refused(adapter):
-    """Periodic boundaries, stages and layers run; the stage-end contact table is the one feature left out."""
-    assert [f for f, s in adapter.capabilities.items() if s.level == "unsupported"] == ["stage.contacts"]
+def test_the_oedometric_scene_translates_and_no_feature_is_refused(adapter):
+    """Periodic boundaries, stages, layers and the stage-end contact table run: no feature is left out."""
+    assert [f for f, s in adapter.capabilities.items() if s.level == "unsupported"] == []
     assert adapter.assess(load_scenario("oedo-smoke-10kpa")).unsupported == []
     assert json.loads(adapter.translate(scene("pair-elastic", drag={"coefficient": 1e-7})).files["settings.json"])["drag"] == 1e-7
     assert adapter.check(load_scenario("pair-damped")).keys() == {"damping.tensile_allowed", "hertz_mindlin"}

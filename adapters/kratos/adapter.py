@@ -28,7 +28,6 @@ VARIANTS = {
                       "Thornton et al. (2013) for a clamped dashpot (gamma 0.015632 at e = 0.9501, 5 % more damping "
                       "than the harness's 0.014872): the pair at e = 0.95 rebounds at 0.948",
 }
-NOT_YET = "not implemented in demxval's Kratos adapter yet"
 
 CAPABILITIES = {
     "sphere": EXACT,
@@ -93,8 +92,15 @@ CAPABILITIES = {
     "probe.layers": Support("exact", "the driver sums each cell's centre coordinates (adapters/layers.py ids) at the "
                                      "sample steps only, from the positions kept before the step (stage_rules.LayerFiles), "
                                      "written at 17 digits"),
-    "stage.contacts": Support("unsupported", f"{NOT_YET}: the driver would list each contact's normal and tangential "
-                                             "force from Kratos' neighbour elements at a stage end"),
+    "stage.contacts": Support(
+        "approximated", "pair contacts: each neighbour's elastic force as Kratos stores it in the sphere element "
+                        "(no Python binding: read from the serializer's trace of the spheres' model part, 6 significant "
+                        "digits; the dashpot part is not stored), split along the branch vector; wall contacts: each "
+                        "particle's RIGID_ELEMENT_FORCE (total, full precision) on the one wall it touches (a bead on "
+                        "two walls fails the run). At rest (a column and a pyramid, e = 0.1) the contacts are "
+                        "LIGGGHTS', the column's Fn to 7.7e-7 (pair) and 2.5e-9 (wall), the pyramid's sticking "
+                        "contacts to 1.2e-4 (Fn) and 1.7e-5 of Fn (|Ft|); a bouncing pair's Fn is 1 % under "
+                        "LIGGGHTS' total (its dashpot)"),
 }
 
 

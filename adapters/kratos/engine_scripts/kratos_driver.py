@@ -18,7 +18,8 @@ F(n) of the positions x(n) recorded after step n: rows of step n are written aft
 (positions, stored velocities ``*_half`` = v(n - 1/2), forces and moments F(n), T(n)), and the run
 takes one step more than the scene's to get the forces of its last row. A protocol (settings' ``stages``)
 is stepped by :class:`Protocol` with the shared contract (stage_rules): after the step that computed F(n)
-it records the walls, ends a stage, and places every wall's face for step n+1 (:class:`WallMover`).
+it records the walls, ends a stage, and places every wall's face for step n+1 (:class:`WallMover`); a stage
+with ``contacts`` adds the contact table of its end (:func:`contact_rows`) to its end state.
 Every float is written with repr() (17 significant digits). Any failure raises: the traceback goes to
 stderr, exit code 1.
 """
@@ -305,6 +306,125 @@ class Snapshots:
         return self.state[i]
 
 
+# ----------------------------------------------------------------------------- contact table
+#: the serializer's file (FileSerializer adds ".rest"), written in the job folder and removed once read
+CONTACT_DUMP = "kratos_contacts_trace"
+#: the tags after the "E" that opens an element in the trace: its four base classes, then its Id
+SPHERE_HEAD = ['"BaseClass"'] * 4 + ['"Id"']
+
+
+def read_neighbour_forces(path):
+    """{(id, neighbour id): elastic force on id} from a trace-mode dump of the spheres' model part.
+
+    Kratos 10.4.4 keeps each contact's force only inside the sphere element (the elastic force per
+    neighbour, in the order of its NEIGHBOUR_IDS); no Python binding reaches it, but the serializer's
+    trace mode writes both, tagged, as text (6 significant digits: the stream's default precision).
+    A sphere's members are written in one order, and a neighbour met for the first time is written
+    inside the element that points to it, so a stack follows whose members a tag belongs to: an
+    element starts with "E", its four base classes and its "Id", after its class name (in the model
+    part's list) or after its address (a neighbour, whose class the pointer's type gives: no name; a
+    rigid face starts alike after the name RigidFace3D, and is skipped), and ends with its last member,
+    mClusterId.
+    """
+    with open(path) as f:
+        tok = f.read().split("\n")
+    out, stack, k = {}, [], 0
+
+    def vector(k, width):
+        # "size" n, then per entry: "E" and its value, or "E" and `width` ("E", value) for an array_1d
+        if tok[k] != '"size"':
+            raise RuntimeError(f"{path}: expected a vector size at token {k}, found {tok[k]!r}")
+        n, k, rows = int(tok[k + 1]), k + 2, []
+        for _ in range(n):
+            if width == 0:
+                rows.append(int(tok[k + 1]))
+                k += 2
+            else:
+                rows.append([float(tok[k + 2 + 2 * c]) for c in range(width)])
+                k += 1 + 2 * width
+        return rows, k
+
+    while k < len(tok):
+        t = tok[k]
+        if t == '"E"' and tok[k + 1:k + 6] == SPHERE_HEAD and (tok[k - 1] == '"SphericParticle3D"'
+                                                              or tok[k - 1].startswith("0x")):
+            stack.append({"id": int(tok[k + 6])})
+            k += 7
+            continue
+        elif stack and t == '"NEIGHBOUR_IDS"' and "ids" not in stack[-1]:
+            stack[-1]["ids"], k = vector(k + 2, 0)  # after its "Data" tag
+            continue
+        elif stack and t == '"mNeighbourElasticContactForces"':
+            stack[-1]["forces"], k = vector(k + 1, 3)
+            continue
+        elif stack and t == '"mClusterId"':
+            e = stack.pop()
+            ids, forces = e.get("ids", []), e.get("forces", [])
+            if len(ids) != len(forces):
+                raise RuntimeError(f"{path}: sphere {e['id']} lists {len(ids)} neighbours and {len(forces)} forces")
+            out.update({(e["id"], j): f for j, f in zip(ids, forces) if j != -1})
+        k += 1
+    if stack:
+        raise RuntimeError(f"{path}: {len(stack)} sphere element(s) not closed")
+    return out
+
+
+def contact_rows(KM, DEM, stage, nodes, state, scenario, walls):
+    """The contact table at the end of the step that computed F(n): rows [i, j, |Fn|, |Ft|] (j = -1 - wall index).
+
+    Pair contacts: each overlapping pair's elastic force from Kratos' own per-neighbour store
+    (:func:`read_neighbour_forces`; the dashpot part is not stored there), split along the branch vector of
+    the positions x(n) the force was computed at (``state``; the nearest image on periodic axes). Wall
+    contacts: each particle's RIGID_ELEMENT_FORCE (the total force it puts on the rigid faces in that step,
+    in full precision), split along the normal of the one wall it touches (``walls``: the WallMover, its
+    points those of that step); a particle touching two walls at once is refused: its force is one sum.
+    """
+    ser = KM.FileSerializer(CONTACT_DUMP, KM.SerializerTraceType.SERIALIZER_TRACE_ALL)
+    ser.Save("spheres", stage.spheres_model_part)
+    del ser  # closes the file
+    path = CONTACT_DUMP + ".rest"
+    try:
+        forces = read_neighbour_forces(path)
+    finally:
+        os.remove(path)
+    dom, parts = scenario["domain"], scenario["particles"]
+    length = [dom["hi"][a] - dom["lo"][a] for a in range(3)]
+    rows = []
+    for (a, b), f in sorted(forces.items()):
+        i, j = a - 1, b - 1
+        if i >= j:
+            continue  # each pair once, from its lower index (the other holds minus the same force)
+        d = [state[j][c] - state[i][c] for c in range(3)]
+        for c in range(3):
+            if dom["periodic"][c]:
+                d[c] -= length[c] * round(d[c] / length[c])
+        dist = math.sqrt(sum(x * x for x in d))
+        if dist >= parts[i]["radius"] + parts[j]["radius"]:
+            continue  # a neighbour of the search, not touching
+        rows.append(split_force(i, j, f, [x / dist for x in d]))
+    for i, node in enumerate(nodes):
+        g = node.GetSolutionStepValue(DEM.RIGID_ELEMENT_FORCE)
+        if g[0] == 0.0 and g[1] == 0.0 and g[2] == 0.0:
+            continue
+        touching = [k for k, s in enumerate(walls.specs)
+                    if s["sign"] * (state[i][s["axis"]] - walls.point[k][s["axis"]]) < parts[i]["radius"]]
+        if len(touching) != 1:
+            raise RuntimeError(f"particle {i} pushes on the walls with {list(g)} N but touches {len(touching)} of them "
+                               "at a stage end with contacts = true: Kratos gives one sum per particle")
+        k = touching[0]
+        normal = [0.0, 0.0, 0.0]
+        normal[walls.specs[k]["axis"]] = float(walls.specs[k]["sign"])
+        rows.append(split_force(i, -1 - k, [-g[0], -g[1], -g[2]], normal))
+    return rows
+
+
+def split_force(i, j, f, n):
+    """[i, j, |F . n|, |F - (F . n) n|] for a force F and a unit normal n."""
+    fn = f[0] * n[0] + f[1] * n[1] + f[2] * n[2]
+    t = [f[c] - fn * n[c] for c in range(3)]
+    return [i, j, abs(fn), math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2])]
+
+
 class Protocol:
     """The stages of settings["stages"]: wall control, stage ends, end states (the YADE runner's contract).
 
@@ -313,12 +433,14 @@ class Protocol:
     out, or its until-conditions hold at a check, stage_rules), keeps the end state, then places every
     wall for step n+1: a servo wall moves ``v dt`` along its normal with v = stage_rules.servo_velocity of
     the stress of F(n); a moving wall goes to its prescribed position (stage_rules.motion_offset) at the
-    stage time of step n+1; any other wall stays.
+    stage time of step n+1; any other wall stays. ``table`` turns a kept state into the contact table
+    (:func:`contact_rows`) for a stage that asks for it.
     """
 
-    def __init__(self, walls, settings, masses, inertias, wfile, drag, snaps):
+    def __init__(self, walls, settings, masses, inertias, wfile, drag, snaps, table):
         self.walls, self.stages, self.dt = walls, settings["stages"], settings["dt"]
         self.masses, self.inertias, self.wfile, self.drag, self.snaps = masses, inertias, wfile, drag, snaps
+        self.table = table  # the contact table of the kept state (:func:`contact_rows`), for contacts = true
         self.periodic = settings.get("periodic")
         self.index, self.start = 0, 0
         self.done, self.states = [], []
@@ -363,8 +485,11 @@ class Protocol:
         pos = [self.wrap(list(s[:3])) for s in self.snaps.state]
         walls = [{"displacement": self.walls.displacement(k), "stress": self.walls.stress(k)}
                  for k in range(len(self.walls.specs))]
-        self.states.append({"stage": stage["name"], "step": step, "position": pos, "velocity": vel,
-                            "angular_velocity": ang, "walls": walls})
+        end = {"stage": stage["name"], "step": step, "position": pos, "velocity": vel, "angular_velocity": ang,
+               "walls": walls}
+        if stage.get("contacts"):
+            end["contacts"] = self.table(self.snaps.state)
+        self.states.append(end)
         self.done.append({"name": stage["name"], "kind": stage["kind"], "start_step": self.start,
                           "end_step": step, "ended_by": how})
         self.index += 1
@@ -512,7 +637,8 @@ def main(argv):
             mover = WallMover(KM, DEM, walls, settings["wall_specs"], dt)
             with open(plain_name(out["walls"]), "w") as wfile:
                 wfile.write(STAGED_WALL_HEADER + "\n")
-                protocol = Protocol(mover, settings, masses, inertias, wfile, drag, snaps)
+                table = lambda state: contact_rows(KM, DEM, stage, nodes, state, scenario, mover)
+                protocol = Protocol(mover, settings, masses, inertias, wfile, drag, snaps, table)
                 start = lambda: leapfrog_start(KM, DEM, nodes, masses, inertias, dt, recorder)
                 steps = run_staged(stage, recorder, protocol, snaps, layers, settings["n_steps"], watchdog, drag, start)
             write_json(out["stages"], {"stages": protocol.done, "states": protocol.states})
