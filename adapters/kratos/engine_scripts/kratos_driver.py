@@ -387,6 +387,7 @@ def contact_rows(KM, DEM, stage, nodes, state, scenario, walls):
         forces = read_neighbour_forces(path)
     finally:
         os.remove(path)
+    check_pair_sums(DEM, nodes, forces)
     dom, parts = scenario["domain"], scenario["particles"]
     length = [dom["hi"][a] - dom["lo"][a] for a in range(3)]
     rows = []
@@ -416,6 +417,31 @@ def contact_rows(KM, DEM, stage, nodes, state, scenario, walls):
         normal[walls.specs[k]["axis"]] = float(walls.specs[k]["sign"])
         rows.append(split_force(i, -1 - k, [-g[0], -g[1], -g[2]], normal))
     return rows
+
+
+#: a sum of per-neighbour forces read at 6 significant digits (each off by at most 5e-6 of itself) against the
+#: full-precision sum Kratos keeps per particle: a misread trace is off by whole forces, rounding by less than this
+TRACE_SUM = 1e-5
+
+
+def check_pair_sums(DEM, nodes, forces):
+    """Each particle off the walls: its neighbours' elastic forces, as read, sum to its ELASTIC_FORCES (the
+    sum Kratos keeps in full precision) within the trace's rounding; RuntimeError if not (a misread trace)."""
+    total = {}
+    for (a, _), f in forces.items():
+        t = total.setdefault(a, [0.0, 0.0, 0.0, 0.0])
+        for c in range(3):
+            t[c] += f[c]
+        t[3] += math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+    for i, node in enumerate(nodes):
+        if any(node.GetSolutionStepValue(DEM.RIGID_ELEMENT_FORCE)):
+            continue  # its elastic sum holds the walls' too, which the trace part read here leaves out
+        t = total.get(i + 1, [0.0, 0.0, 0.0, 0.0])
+        e = node.GetSolutionStepValue(DEM.ELASTIC_FORCES)
+        off = math.sqrt(sum((t[c] - e[c]) ** 2 for c in range(3)))
+        if off > TRACE_SUM * t[3] + 1e-300:
+            raise RuntimeError(f"particle {i}: its contacts read from the serializer's trace sum to {t[:3]} N, Kratos' "
+                               f"ELASTIC_FORCES is {list(e)} N: the trace was misread")
 
 
 def split_force(i, j, f, n):
