@@ -1,4 +1,4 @@
-"""Kratos' stage-end contact table (issue 21): the driver's reader of Kratos' serializer trace (no engine),
+"""Kratos' stage-end contact table (issue 21): the driver's readers of Kratos' serializer dumps (no engine),
 the table of beads at rest against LIGGGHTS', a run unchanged by asking for it, and the refusal of a bead
 touching two walls."""
 
@@ -22,11 +22,8 @@ from demxval.scenarios import scenario_from_dict
 ENGINE_SCRIPTS = Path(__file__).resolve().parents[1] / "adapters"
 
 # Tolerances, each stated once.
-#: a pair contact's force from Kratos' serializer trace, which writes 6 significant digits (the stream's
-#: default precision): half a unit of the 6th digit is at most 5e-6 of the value
-TRACE_DIGITS = 5e-6
-#: a wall contact (RIGID_ELEMENT_FORCE, full precision) at rest: the same Hertz force of the same
-#: positions from two engines (the pair scenes agree to 1e-12)
+#: a contact at rest from two engines: the same Hertz force of the same positions (the pair scenes agree
+#: to 1e-12; here LIGGGHTS' pairs are recomputed at the end-of-step velocity, Kratos' at v(n - 1/2))
 SAME_EQUATIONS = CROSS_ENGINE.rel
 #: contacts that stick (the pyramid's): Kratos carries the tangential spring its own way (capabilities'
 #: hertz_mindlin), which moves the split of a statically indeterminate load between Fn and Ft
@@ -118,6 +115,25 @@ def test_trace_reader_refuses_a_garbled_trace(tmp_path):
         driver().read_neighbour_forces(str(path))
 
 
+def test_exact_doubles_are_found_by_their_digits(tmp_path):
+    """Each force's doubles in an untagged binary stream, at any byte offset: the exact values whose 6 digits
+    the trace printed, the first after the previous force's; zeros stay zeros; a force with none fails."""
+    import struct
+    exact = {(1, 2): [0.0, -2.7737121409612105e-06, 1.2345678901234e-23], (2, 1): [0.0, 2.7737121409612105e-06, -1.2345678901234e-23],
+             (2, 3): [0.0, 0.0, 0.0]}
+    decoy = [0.0, -2.7737129e-06, 1.2345678e-23]  # prints alike before the force: the first after the previous wins
+    blob = b"\x07" * 3 + struct.pack("<3d", *decoy) + b"ab" + struct.pack("<3d", *exact[(1, 2)]) + b"\x00" * 5 + \
+        struct.pack("<3d", *exact[(2, 1)]) + struct.pack("<q", 12)
+    path = tmp_path / "binary.rest"
+    path.write_bytes(blob)
+    printed = {k: [float(f"{x:.6g}") for x in v] for k, v in exact.items()}
+    got = driver().exact_forces(str(path), printed)
+    assert got[(2, 1)] == exact[(2, 1)] and got[(2, 3)] == [0.0, 0.0, 0.0]
+    assert got[(1, 2)] in (exact[(1, 2)], decoy)  # both print alike: within the digits either way
+    with pytest.raises(RuntimeError, match="no doubles print as the force"):
+        driver().exact_forces(str(path), {(4, 5): [1.0, 2.0, 3.0]})
+
+
 # ----------------------------------------------------------------------------- real engines
 @pytest.mark.kratos
 @pytest.mark.liggghts
@@ -134,10 +150,11 @@ def test_table_at_rest_is_liggghts(tmp_path):
     assert pairs == list(zip(a.i.tolist(), a.j.tolist())) == [(0, -1), (0, 1), (2, -1), (2, 4), (3, -1), (3, 4)]
     rel = b.fn / a.fn - 1
     print("fn relative", rel.tolist(), "ft - ft_liggghts over fn", ((b.ft - a.ft) / a.fn).tolist())
-    assert abs(rel[0]) < SAME_EQUATIONS and abs(rel[1]) < TRACE_DIGITS
+    assert np.all(np.abs(rel[:2]) < SAME_EQUATIONS)
     assert np.all(b.ft[:2] < NO_SHEAR * b.fn[:2]) and np.all(a.ft[:2] < NO_SHEAR * a.fn[:2])
     mg = 2500.0 * 4 / 3 * math.pi * R**3 * G
-    assert b.fn[:2] / mg == pytest.approx([2, 1], rel=TRACE_DIGITS)
+    print("column fn / m g", (b.fn[:2] / mg).tolist())
+    assert b.fn[:2] / mg == pytest.approx([2, 1], rel=SAME_EQUATIONS)  # at rest it carries its weight
     assert np.all(np.abs(rel[2:]) < STICKING) and np.all(np.abs(b.ft[2:] - a.ft[2:]) < STICKING * a.fn[2:])
     assert np.all(b.ft[2:] < MU * b.fn[2:])  # at rest: inside the cone
 

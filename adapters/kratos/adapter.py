@@ -93,14 +93,14 @@ CAPABILITIES = {
                                      "sample steps only, from the positions kept before the step (stage_rules.LayerFiles), "
                                      "written at 17 digits"),
     "stage.contacts": Support(
-        "approximated", "pair contacts: each neighbour's elastic force as Kratos stores it in the sphere element "
-                        "(no Python binding: read from the serializer's trace of the spheres' model part, 6 significant "
-                        "digits; the dashpot part is not stored), split along the branch vector; wall contacts: each "
-                        "particle's RIGID_ELEMENT_FORCE (total, full precision) on the one wall it touches (a bead on "
-                        "two walls fails the run). At rest (a column and a pyramid, e = 0.1) the contacts are "
-                        "LIGGGHTS', the column's Fn to 7.7e-7 (pair) and 2.5e-9 (wall), the pyramid's sticking "
-                        "contacts to 1.2e-4 (Fn) and 1.7e-5 of Fn (|Ft|); a bouncing pair's Fn is 1 % under "
-                        "LIGGGHTS' total (its dashpot)"),
+        "approximated", "pair contacts: each neighbour's elastic force as the sphere element stores it (no Python "
+                        "binding: which neighbour from the serializer's tagged trace, the doubles from its binary dump; "
+                        "the dashpot part is stored nowhere), split along the branch vector; wall contacts: each "
+                        "particle's RIGID_ELEMENT_FORCE (total) on the one wall it touches (a bead on two walls fails "
+                        "the run). At rest (a column and a pyramid, e = 0.1) the contacts are LIGGGHTS', the column's "
+                        "Fn to 1.2e-9 (pair) and 2.5e-9 (wall), the pyramid's sticking contacts to 1.2e-4 (Fn) and "
+                        "1.7e-5 of Fn (|Ft|: hertz_mindlin); in motion the pairs lack their dashpot (a bouncing pair "
+                        "1 % under LIGGGHTS' total)"),
 }
 
 

@@ -369,24 +369,71 @@ def read_neighbour_forces(path):
     return out
 
 
+def exact_forces(path, forces):
+    """The forces read at 6 digits (:func:`read_neighbour_forces`), each replaced by the three doubles of a
+    binary dump of the same model part (``path``: untagged, in the same order) that print as it does.
+
+    The binary stream holds every double as its 8 bytes, at offsets no tag tells: each force's doubles are
+    found by value (per byte shift, the stream's doubles sorted; the first component that is not 0 looked up
+    within its printed digits, the triple then checked digit for digit), the first match after the previous
+    force's. A value printed as 0 is 0 exactly; another double that prints alike (the particle's own
+    ELASTIC_FORCES when it has one contact: the same doubles) differs from the force by less than its digits.
+    """
+    import numpy as np
+
+    buf = open(path, "rb").read()
+    views = []
+    with np.errstate(invalid="ignore"):
+        for shift in range(8):
+            a = np.frombuffer(buf, "<f8", count=(len(buf) - shift) // 8, offset=shift)
+            key = np.where(np.isfinite(a), a, np.inf)
+            order = np.argsort(key, kind="stable")
+            views.append((shift, a, order, key[order]))
+    out, last = {}, -1
+    for pair, v in forces.items():
+        nonzero = [c for c in range(3) if v[c] != 0.0]
+        if not nonzero:
+            out[pair] = v
+            continue
+        c0 = nonzero[0]
+        lo, hi = sorted((v[c0] * (1 - 1e-5), v[c0] * (1 + 1e-5)))
+        hits = []
+        for shift, a, order, values in views:
+            for p in order[np.searchsorted(values, lo):np.searchsorted(values, hi, side="right")]:
+                q = int(p) - c0
+                if 0 <= q and q + 3 <= len(a) and all(float(f"{a[q + c]:.6g}") == v[c] for c in range(3)):
+                    hits.append((shift + 8 * q, [float(a[q + c]) for c in range(3)]))
+        hits.sort()
+        after = [h for h in hits if h[0] > last] or hits
+        if not after:
+            raise RuntimeError(f"{path}: no doubles print as the force {v} of contact {pair}")
+        last, out[pair] = after[0]
+    return out
+
+
 def contact_rows(KM, DEM, stage, nodes, state, scenario, walls):
     """The contact table at the end of the step that computed F(n): rows [i, j, |Fn|, |Ft|] (j = -1 - wall index).
 
     Pair contacts: each overlapping pair's elastic force from Kratos' own per-neighbour store
-    (:func:`read_neighbour_forces`; the dashpot part is not stored there), split along the branch vector of
+    (:func:`read_neighbour_forces` for which neighbour, :func:`exact_forces` for its doubles; the dashpot part
+    is not stored there), split along the branch vector of
     the positions x(n) the force was computed at (``state``; the nearest image on periodic axes). Wall
     contacts: each particle's RIGID_ELEMENT_FORCE (the total force it puts on the rigid faces in that step,
     in full precision), split along the normal of the one wall it touches (``walls``: the WallMover, its
     points those of that step); a particle touching two walls at once is refused: its force is one sum.
     """
-    ser = KM.FileSerializer(CONTACT_DUMP, KM.SerializerTraceType.SERIALIZER_TRACE_ALL)
-    ser.Save("spheres", stage.spheres_model_part)
-    del ser  # closes the file
-    path = CONTACT_DUMP + ".rest"
+    paths = []
+    for suffix, trace in (("", KM.SerializerTraceType.SERIALIZER_TRACE_ALL),
+                          ("_binary", KM.SerializerTraceType.SERIALIZER_NO_TRACE)):
+        ser = KM.FileSerializer(CONTACT_DUMP + suffix, trace)
+        ser.Save("spheres", stage.spheres_model_part)
+        del ser  # closes the file
+        paths.append(CONTACT_DUMP + suffix + ".rest")
     try:
-        forces = read_neighbour_forces(path)
+        forces = exact_forces(paths[1], read_neighbour_forces(paths[0]))
     finally:
-        os.remove(path)
+        for path in paths:
+            os.remove(path)
     check_pair_sums(DEM, nodes, forces)
     dom, parts = scenario["domain"], scenario["particles"]
     length = [dom["hi"][a] - dom["lo"][a] for a in range(3)]
