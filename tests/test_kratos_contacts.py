@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -118,9 +119,8 @@ def test_trace_reader_refuses_a_garbled_trace(tmp_path):
 def test_exact_doubles_are_found_by_their_digits(tmp_path):
     """Each force's doubles in an untagged binary stream, at any byte offset: the exact values whose 6 digits
     the trace printed, the first after the previous force's; zeros stay zeros; a force with none fails."""
-    import struct
-    exact = {(1, 2): [0.0, -2.7737121409612105e-06, 1.2345678901234e-23], (2, 1): [0.0, 2.7737121409612105e-06, -1.2345678901234e-23],
-             (2, 3): [0.0, 0.0, 0.0]}
+    exact = {(1, 2): [0.0, -2.7737121409612105e-06, 1.2345678901234e-23],
+             (2, 1): [0.0, 2.7737121409612105e-06, -1.2345678901234e-23], (2, 3): [0.0, 0.0, 0.0]}
     decoy = [0.0, -2.7737129e-06, 1.2345678e-23]  # prints alike before the force: the first after the previous wins
     blob = b"\x07" * 3 + struct.pack("<3d", *decoy) + b"ab" + struct.pack("<3d", *exact[(1, 2)]) + b"\x00" * 5 + \
         struct.pack("<3d", *exact[(2, 1)]) + struct.pack("<q", 12)
