@@ -113,6 +113,13 @@ def test_the_softening_sweep_chirps_louder_at_every_stress_up_the_path(lattice_p
             m * own.walls["top"].motion.chirp.velocity_amplitude)
         assert louder.walls["bottom"].servo == own.walls["bottom"].servo
         assert f"ringdown-{label}" in stage
+    # scaled by (sigma / sigma_0)^(2/3): the same Hertz-rescaled strain at every stress, the label unchanged
+    q = paired_scene(sc, path, CHIRP, PATH, "paired-test", stresses=STRESSES, amplitudes=(3.0,), sweep_exponent=2 / 3)
+    qs = {st.name: st for st in q.stages}
+    assert qs["chirp-b-x3"].walls["top"].motion.chirp.velocity_amplitude == pytest.approx(
+        3 * 2 ** (2 / 3) * qs["chirp-b"].walls["top"].motion.chirp.velocity_amplitude)
+    assert qs["chirp-a-x3"].walls["top"].motion.chirp.velocity_amplitude == pytest.approx(
+        3 * qs["chirp-a"].walls["top"].motion.chirp.velocity_amplitude)
     for bad, match in (((10.0, 3.0), "ascending"), ((1.0,), "each > 1"), ((3.0, 3.0), "distinct"),
                        ((1e6,), "would open a gap")):
         with pytest.raises(ValueError, match=match):

@@ -611,7 +611,7 @@ def check_sweep(amplitudes, chirp: Broadband, prep: Scenario, packing: Path, hei
 
 def paired_scene(prep: Scenario, packing: Path, chirp: Broadband, tags, name: str,
                  protocol: ProbeProtocol = ProbeProtocol(), stresses: dict | None = None,
-                 amplitudes: tuple[float, ...] = ()) -> Scenario:
+                 amplitudes: tuple[float, ...] = (), sweep_exponent: float = 0.0) -> Scenario:
     """One probe scene taking one packing through the stress path ``tags`` (a paired path).
 
     The packing (made at ``tags[0]``'s stress) is loaded and equilibrated as :func:`probe_scene` does; then at
@@ -627,6 +627,10 @@ def paired_scene(prep: Scenario, packing: Path, chirp: Broadband, tags, name: st
     amplitude, ascending (``chirp-<label>-x<multiple>``). The paper swept every amplitude from the same
     packing; here each sweep follows the smaller ones and the next stress follows the largest, so the path's
     later stresses see a packing the sweep has driven (compare its exponent with a path without a sweep).
+    ``sweep_exponent`` n: at stress sigma the multiples are ``m (sigma / sigma_0)^n`` (sigma_0 the path's first
+    stress; the label keeps ``m``): n = 2/3 drives every stress to the same Hertz-rescaled strain
+    eps / (sigma / Y)^(2/3), the paper's collapse variable, so the curves overlap on Fig. 3's bottom axis. The
+    gap check is made at the first stress; the static strain it compares with grows as sigma^(2/3) too.
 
     ``protocol.condition``: anything with ``stages(height, servo, drive_wall, servo_wall, dt) -> list[dict]``
     (``scenarios.probing.Conditioning``), checked once against the packing as loaded (:func:`check_conditioning`:
@@ -643,7 +647,8 @@ def paired_scene(prep: Scenario, packing: Path, chirp: Broadband, tags, name: st
     base = probe_scene(prep, packing, f"{name}-check", [], pair_probe(1, protocol), plain)
     height, dt = sample_height(base), base.dt
     amps = check_sweep(amplitudes, chirp, prep, Path(packing), height)
-    check_probe(base, DRIVE_WALL, SERVO_WALL, chirp.stop, 4, chirp.largest_displacement(height) * max(amps, default=1.0))
+    loudest = max(amps, default=1.0) * max((stresses[t] / stresses[tags[0]]) ** sweep_exponent for t in tags)
+    check_probe(base, DRIVE_WALL, SERVO_WALL, chirp.stop, 4, chirp.largest_displacement(height) * loudest)
     motion = chirp_motion(chirp, height)
     stages: list[dict] = []
     for i, (label, tag) in enumerate(zip(labels, tags)):
@@ -658,8 +663,9 @@ def paired_scene(prep: Scenario, packing: Path, chirp: Broadband, tags, name: st
                        for st in condition.stages(height, servo, DRIVE_WALL, SERVO_WALL, dt)]
         stages += chirp_stages(motion, chirp, servo, sfx)
         if tag not in tags[:i]:  # the softening sweep at each stress up the path
+            scale = (stresses[tag] / stresses[tags[0]]) ** sweep_exponent
             for m in amps:
-                louder = {k: v * m if k in ("velocity_amplitude", "amplitude") else v for k, v in motion.items()}
+                louder = {k: v * m * scale if k in ("velocity_amplitude", "amplitude") else v for k, v in motion.items()}
                 stages += chirp_stages(louder, chirp, servo, f"{sfx}{SWEEP_MARK}{m:g}")
     if condition is not None:
         check_conditioning(condition, prep, Path(packing), stresses[tags[0]], _smallest_drive(stages) / height)
@@ -673,7 +679,9 @@ def paired_scene(prep: Scenario, packing: Path, chirp: Broadband, tags, name: st
                            f"target stress, gain v_max / sigma: {steps_text}"]
     if amps:
         meta["assumptions"].append("softening sweep at every stress up the path, after its own chirp: chirps at "
-                                   f"{', '.join(f'{m:g}' for m in amps)} x its amplitude, ascending, one packing")
+                                   f"{', '.join(f'{m:g}' for m in amps)} x its amplitude"
+                                   + (f" x (sigma / sigma_0)^{sweep_exponent:.4g}" if sweep_exponent else "")
+                                   + ", ascending, one packing")
     if condition is not None and hasattr(condition, "describe"):
         meta["assumptions"].append(f"probe: conditioned at every stress before its chirp ({condition.describe()})")
     return sc.with_changes(meta=meta)
@@ -738,6 +746,8 @@ class ResonancePlan:
     #: the paired paths' softening sweep (the paper's Fig. 3 on one packing; :func:`paired_scene`'s ``amplitudes``):
     #: multiples of the chirp's amplitude chirped at every stress up the path after its own chirp; () for none
     paired_amplitudes: tuple[float, ...] = ()
+    #: the sweep's multiples scaled by (sigma / sigma_0)^this at each stress (2/3: the same Hertz-rescaled strain)
+    paired_sweep_exponent: float = 0.0
     #: the first tag's broadband and linearity runs again in other ways (:data:`VARIANTS`), each on the
     #: engines that can run it, beside the plan's own: "unconditioned" (the protocol without its
     #: conditioning: the before of the after), "rolling" (the paper's rolling resistance, ``rolling``)
@@ -910,7 +920,8 @@ def paired_cells(plan: ResonancePlan, engines: list[str], starts: dict, store: P
             continue
         sc = paired_scene(o.scenario, packing_file(o, store), plan.broadband, plan.path,
                           _name(plan, first, f"s{seed}-paired" + ("-sweep" if plan.paired_amplitudes else "")),
-                          plan.protocol, amplitudes=plan.paired_amplitudes)
+                          plan.protocol, amplitudes=plan.paired_amplitudes,
+                          sweep_exponent=plan.paired_sweep_exponent)
         out += [(f"paired:s{seed}", first, Cell(sc, e, stage="probe", upstream=(o.key,))) for e in engines]
     return out
 
@@ -1177,11 +1188,14 @@ PAIRED = ResonancePlan("ci", tuple(STRESSES), CHIRP, halve_dt="none", restress=F
 PAIRED_SMOKE = ResonancePlan("smoke", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False, stepped=None,
                              continuous_on=(), linearity=(), mode_periods=0, protocol=SMOKE_PROTOCOL, paired=(1, 2, 3))
 #: the paper's Fig. 3 on the paired paths (issue 20 item 5): the smoke paths with a softening sweep at every stress
-#: up the path, 3, 10 and 30 x the chirp's amplitude (drive strains ~2e-7 to 2e-6 at 3 lambda/4 at 10 kPa, across
-#: the measured linearity threshold, 2e-7, and below the static strain the gap check allows)
+#: up the path, 3, 10 and 30 x the chirp's amplitude at 10 kPa (drive strains ~2e-7 to 2e-6 at 3 lambda/4, across
+#: the measured linearity threshold, 2e-7, and below the static strain the gap check allows), scaled by
+#: (sigma / 10 kPa)^(2/3) at the other stresses: the same rescaled strains at every stress (with the same
+#: multiples everywhere the 55 and 113 kPa sweeps ended below the strain where 10 and 22 kPa soften)
 PAIRED_SWEEP_SMOKE = ResonancePlan("smoke", ("10kpa",), CHIRP, halve_dt="none", restress=False, moduli=False,
                                    stepped=None, continuous_on=(), linearity=(), mode_periods=0,
-                                   protocol=SMOKE_PROTOCOL, paired=(1, 2, 3), paired_amplitudes=(3.0, 10.0, 30.0))
+                                   protocol=SMOKE_PROTOCOL, paired=(1, 2, 3), paired_amplitudes=(3.0, 10.0, 30.0),
+                                   paired_sweep_exponent=2.0 / 3.0)
 #: the conditioning of the conditioned suites (issue 20 item 1; docs/findings/conditioning.md says how N, M and the
 #: rest were chosen); it ends at 2e-9, below the smallest drive strain of any linearity run down to 0.1x the chirp
 CONDITION = Conditioning(cycles=20, ramp_cycles=20, final_strain=2e-9, rest=1e-3)
