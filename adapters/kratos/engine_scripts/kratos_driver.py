@@ -21,7 +21,10 @@ is stepped by :class:`Protocol` with the shared contract (stage_rules): after th
 it records the walls, ends a stage, and places every wall's face for step n+1 (:class:`WallMover`); a stage
 with ``contacts`` adds the contact table of its end (:func:`contact_rows`) to its end state.
 Every float is written with repr() (17 significant digits). Any failure raises: the traceback goes to
-stderr, exit code 1.
+stderr, exit code 1. A blow-up is caught after every step (:class:`StepGuard`: a bead that moved more than the
+smallest radius, or a non-finite velocity) before Kratos' search meets it (a bead several periods outside the
+periodic box crashes the search with SIGSEGV); it and the shared watchdog end the run with "blew up: ..." and
+the step in the done file (exit code stage_rules.EXIT_BLEW_UP), which the adapter reports as the run's event.
 """
 
 import json
@@ -228,9 +231,62 @@ def run(stage, recorder, n_steps, watchdog, drag=None):
             drag(step)
         step_once(stage)
         recorder.after()
-        if step:
-            watchdog.check(step, recorder.positions)
+        watchdog.check(step, recorder.positions)
     return n_steps
+
+
+# ----------------------------------------------------------------------------- blow-up detection
+#: the farthest a bead may move in one step, in radii of the smallest bead, before the driver calls the run blown
+#: up. Beyond it a bead enters any contact it meets by more than the harness's blow-up overlap (health_overlap,
+#: half the smaller radius) within one step; and a bead that moves farther than a period in one step is more than
+#: Kratos' periodic box can take (it moves a bead that left the box back by one period: a bead still outside then
+#: crashes its search, SIGSEGV; a period is at least a diameter). Healthy runs stay far below: the library's
+#: scenes start at up to 7e-3 radii per step (oedo-smoke-113kpa's approach wall); the packing-stiffness probe at
+#: dt = 2 T_R (6.4e-7 s) went from 0.35 to 1.4 then 23 radii per step at steps 6-8, and Kratos crashed in step 14.
+STEP_LIMIT = 1.0
+
+
+class StepGuard:
+    """Stops a run (stage_rules.Stopped, "blew up: ...") after the Kratos step in which some bead moved more than
+    STEP_LIMIT smallest radii, or got a non-finite velocity: before the next step's search meets it.
+
+    A symplectic Euler step moves a bead by v(n + 1/2) dt, the VELOCITY Kratos holds after it: one C++ pass reads
+    them all (VariableUtils, ~5 us for 200 beads), and their 2-norm over all beads bounds every bead's speed, so
+    only a norm above the limit (or NaN) is looked at bead by bead. ``check(step, positions)`` also runs the shared
+    stage_rules.Watchdog (domain, wall-clock budget) from step 1 on, when due.
+    """
+
+    def __init__(self, KM, model_part, nodes, dt, radius, watchdog):
+        self.KM, self.all, self.utils, self.watchdog = KM, model_part.Nodes, KM.VariableUtils(), watchdog
+        if [n.Id for n in self.all] != [n.Id for n in nodes]:
+            raise RuntimeError("the spheres' model part holds other nodes than the scene's particles, in another order")
+        self.dt, self.radius = float(dt), float(radius)
+        self.speed = STEP_LIMIT * self.radius / self.dt
+
+    def check(self, step, positions):
+        """After the step that made x(step + 1): raise stage_rules.Stopped if a bead ran away in it."""
+        v = self.utils.GetSolutionStepValuesVector(self.all, self.KM.VELOCITY, 0, 3)
+        if not v.norm_2() <= self.speed:  # also NaN
+            self.look(step, v)
+        if step:
+            self.watchdog.check(step, positions)
+
+    def look(self, step, v):
+        """Find the fastest bead (a non-finite one first); raise Stopped if it moved beyond the limit."""
+        worst, at = -1.0, None
+        for i in range(len(v) // 3):
+            s = math.sqrt(v[3 * i] ** 2 + v[3 * i + 1] ** 2 + v[3 * i + 2] ** 2)
+            if not math.isfinite(s):
+                raise stage_rules.Stopped(f"blew up: non-finite velocity of particle {i} at step {step} "
+                                          f"(checked every step)", step)
+            if s > worst:
+                worst, at = s, i
+        if worst > self.speed:
+            d = worst * self.dt
+            raise stage_rules.Stopped(
+                f"blew up: particle {at} moved {d:.3g} m ({d / self.radius:.3g} smallest radii) in step {step} at "
+                f"{worst:.3g} m/s, beyond the driver's limit of {STEP_LIMIT:g} smallest radius per step "
+                f"({self.radius:g} m; checked every step)", step)
 
 
 # ----------------------------------------------------------------------------- staged protocol
@@ -649,8 +705,7 @@ def run_staged(stage, recorder, protocol, snaps, layers, max_steps, watchdog, dr
         recorder.after()
         if layers is not None and snaps.step == step:
             layers.write(step, snaps.position)
-        if step:
-            watchdog.check(step, recorder.positions)
+        watchdog.check(step, recorder.positions)
         if not protocol(step, nodes):
             return step
     raise RuntimeError(f"the protocol did not end within {max_steps} steps")
@@ -668,8 +723,7 @@ def run_layers(stage, recorder, snaps, layers, n_steps, watchdog, drag):
         recorder.after()
         if snaps.step == step:
             layers.write(step, snaps.position)
-        if step:
-            watchdog.check(step, recorder.positions)
+        watchdog.check(step, recorder.positions)
     return n_steps
 
 
@@ -695,7 +749,8 @@ def main(argv):
     gammas = set_damping(DEM, stage, settings.get("damping_gamma"))
     set_start(KM, nodes, settings)
     recorder = Recorder(KM, DEM, nodes, walls, settings)
-    watchdog = stage_rules.Watchdog(scenario)
+    watchdog = StepGuard(KM, stage.spheres_model_part, nodes, dt, min(p["radius"] for p in scenario["particles"]),
+                         stage_rules.Watchdog(scenario))
     out = settings["output"]
     snaps = Snapshots(KM, nodes)
     layers = stage_rules.LayerFiles(settings["layers"], lambda name: open(plain_name(name), "w")) \
