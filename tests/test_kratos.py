@@ -374,6 +374,33 @@ def test_an_exception_in_kratos_is_a_failed_run_with_its_log_tail(kratos, adapte
 
 
 @pytest.mark.kratos
+def test_a_pair_far_beyond_the_critical_timestep_is_blown_up_by_the_step_guard(kratos, tmp_path):
+    """Two beads at 52 m/s (5 % peak overlap) at dt = 5 T_R: the first contact step throws them apart by many
+    radii; the driver stops there and the harness files the run as "blew up" with the guard's reason and step."""
+    from demxval.runner import run_scenario
+    from demxval.scenarios.extremes import at_rayleigh, get_family
+
+    sc = at_rayleigh(dict(get_family("high-speed", [0.05]).members())[0.05], 5.0)
+    out = run_scenario(sc, "kratos", tmp_path / "store", timeout=120)
+    assert out.record.status == "blew up", out.record.message
+    assert "smallest radii) in step" in out.record.message and out.results is None
+    assert out.record.returncode == 3  # stage_rules.EXIT_BLEW_UP: the driver's own stop, not a crash
+
+
+@pytest.mark.kratos
+def test_the_periodic_packing_probe_that_crashed_kratos_is_blown_up(kratos, adapter, tmp_path):
+    """stability-smoke's packing-stiffness probe at dt = 2 T_R (6.4e-7 s) ended with SIGSEGV in Kratos' periodic
+    search (beads tens of periods outside the box); the step guard stops it first, as a blow-up."""
+    from demxval.scenarios.extremes import at_rayleigh, get_family
+
+    sc = at_rayleigh(dict(get_family("packing-stiffness", [6.5e10]).members())[6.5e10], 2.0)
+    rec = execute(adapter.translate(sc), kratos, tmp_path, timeout=120)
+    assert rec.status == "failed" and rec.returncode == 3, rec.log_tail
+    events = adapter.log_events(sc, tmp_path)
+    assert events and events[0].blow_up and "beyond the driver's limit of 1 smallest radius" in events[0].message
+
+
+@pytest.mark.kratos
 def test_a_bead_leaving_the_box_is_a_blow_up(kratos, adapter, tmp_path):
     base = load_scenario("pair-elastic")
     parts = base.model_dump(mode="json")["particles"]
