@@ -147,8 +147,8 @@ def test_yade_float128_agrees_with_double_to_the_round_off_of_a_stiff_overlap(ya
 @pytest.mark.slow
 def test_the_stability_smoke_study_brackets_every_engine_and_reruns_nothing(liggghts, lammps, yade, pybullet,
                                                                             tmp_path, capsys):
-    # the four engines the map is checked on; Kratos (docs/findings/stability.md) crashes with SIGSEGV on a probe
-    # beyond the critical timestep (packing-stiffness at dt = 6.4e-7 s) instead of blowing up measurably
+    # the four engines the map is checked on; Kratos brackets both members too (docs/findings/stability.md), but its
+    # stable packing probes take ~85 s of engine time (LIGGGHTS' ~5 s): too slow for this test
     args = dict(out=tmp_path / "report", store=tmp_path / "store", quiet=True,
                 engines=["liggghts", "lammps", "yade", "pybullet"])
     done = run_study("stability-smoke", **args)
