@@ -1011,6 +1011,11 @@ def broadband_ratio(probed) -> dict:
 NORMAL_MODE_TARGET = 0.02
 #: k_t factor of the slip bound: every contact's tangential spring halved (contacts near the Coulomb limit)
 SLIP_FACTOR = 0.5
+#: the largest packing the study's eigen-solve takes on [degrees of freedom, 6 per bead]: a ci packing (900 beads,
+#: ~4600 dofs after the rattlers) takes 21-24 s for its four solves; the paper-size one (4100 beads, 24.6k dofs)
+#: was still solving after 40 min (the shift-invert windows grow with the modes below f_max), so a report of a
+#: larger packing says so instead of hanging (docs/findings/resonance.md, the paired path at paper size)
+NORMAL_MODE_MAX_DOF = 12000
 #: the band [relative] around a computed mode in which the predicted H1's peak and half-power width are read
 Q_BAND = 0.2
 #: points of the predicted H1 over that band (a Q of 100 at 20 kHz is 200 Hz wide: 8 kHz / 800 = 10 Hz bins)
@@ -1048,6 +1053,11 @@ def _normal_mode_prediction(scenario, packing_path) -> dict:
 
     try:
         pk, model = read_packing(packing_path), nw.contact_model(scenario)
+        dof = 6 * len(pk.radius)
+        if dof > NORMAL_MODE_MAX_DOF:
+            return {"error": f"not computed: {len(pk.radius)} beads ({dof} dofs) is more than the eigen-solve takes on "
+                             f"in a report ({NORMAL_MODE_MAX_DOF} dofs; its cost grows faster than the size)",
+                    "kind": "TooLarge"}
         out = {"error": None, "kind": "", "seconds": {}}
         free = nw.normal_modes(pk, model, servo="free")
         out["seconds"]["free"] = free.assembly_seconds + free.solve_seconds

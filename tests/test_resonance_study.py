@@ -190,7 +190,7 @@ def _check_normal_modes(data: dict, out: Path, tmp_path: Path) -> None:
     assert strict_json(tmp_path / "again" / "results.json")["normal_modes"] == nm
 
 
-def test_a_packing_the_eigen_solve_refuses_is_a_line_of_the_report(lattice_packing, tmp_path):
+def test_a_packing_the_eigen_solve_refuses_is_a_line_of_the_report(lattice_packing, tmp_path, monkeypatch):
     """A packing whose network does not join the walls (the top wall lifted off it): the prediction is the
     solver's error, and the report shows it as a row and a first-screen line, not a traceback; the packing's
     picture (Fig. 1) is still drawn and inlined."""
@@ -214,6 +214,11 @@ def test_a_packing_the_eigen_solve_refuses_is_a_line_of_the_report(lattice_packi
     (row,) = normal_mode_table(a, probed, pd.DataFrame()).to_dict("records")
     assert row["verdict"] == "not measured" and "DisconnectedError" in row["note"]
     assert "not computed" in headline({"peaks": a["peaks"]}, probed)
+    # a packing larger than the eigen-solve takes on (the paper's 4100 beads: 24.6k dofs, > 40 min) is refused
+    # by size, before any solve, with the numbers
+    monkeypatch.setattr("demxval.metrics.resonance.NORMAL_MODE_MAX_DOF", 6 * len(pk.radius) - 1)
+    big = normal_mode_prediction(bb, path)
+    assert big["kind"] == "TooLarge" and f"{len(pk.radius)} beads" in big["error"], big
 
     # the picture of the probed packing (the paper's Fig. 1) from the study's view of the scene: the PNG is
     # written beside the page and the page inlines those bytes
