@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 from conftest import require_engine
+from contact_helpers import G, MU, R, cone_scene
 from engine_helpers import run
 from demxval.adapters import get_adapter, supporting
 from demxval.metrics.cone import near_cone_fraction
@@ -25,30 +26,7 @@ ON_CONE = 1e-12
 #: round-off over the 2000 steps (measured 3e-16)
 SAME_LINEAGE = 1e-12
 
-MU, R, G = 0.5, 3e-4, 9.81
 CONTACT_ENGINES = supporting("stage.contacts")
-
-
-def cone_scene(contacts=True, **stage):
-    """Bead 0 slides along the floor at 0.05 m/s (friction decelerates it; it would roll after 2 v /
-    (7 mu g) = 2.9 ms, the stage lasts 0.16 ms): its wall contact is on the cone. Bead 1 rests on the
-    floor and bead 2 on bead 1, centres on one vertical: two contacts with no tangential force. All
-    start touching with no overlap and settle under gravity (e = 0.5: they stay in contact)."""
-    return scenario_from_dict({
-        "meta": {"name": "cone-test"},
-        "domain": {"lo": [0, -1e-3, 0], "hi": [4e-3, 4e-3, 2e-3], "periodic": [False, False, False]},
-        "materials": [{"name": "glass", "youngs_modulus": 65e9, "poisson_ratio": 0.25, "density": 2500.0}],
-        "particles": [{"position": [1e-3, R, 1e-3], "radius": R, "material": "glass", "velocity": [0.05, 0, 0]},
-                      {"position": [3e-3, R, 1e-3], "radius": R, "material": "glass"},
-                      {"position": [3e-3, 3 * R, 1e-3], "radius": R, "material": "glass"}],
-        "walls": [{"name": "bottom", "point": [0, 0, 0], "normal": [0, 1, 0], "material": "glass"},
-                  {"name": "top", "point": [0, 4e-3, 0], "normal": [0, -1, 0], "material": "glass"}],
-        "contact": {"friction": MU, "damping": {"restitution": 0.5}},
-        "gravity": {"acceleration": [0, -G, 0]},
-        "timestep": {"value": 8e-8},
-        "stages": [{"name": "slide", "kind": "relax", "duration": 2000 * 8e-8, "contacts": contacts, **stage}],
-        "probes": [{"kind": "walls", "fields": ["force"], "every": 100}],
-    }, "cone-test")
 
 
 def table(rows) -> Contacts:

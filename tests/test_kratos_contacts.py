@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from conftest import require_engine
+from contact_helpers import cone_scene
 from engine_helpers import run
-from test_contact_table import cone_scene
 from demxval.adapters import get_adapter
 from demxval.adapters.base import execute
 from demxval.reports.tolerances import CROSS_ENGINE, CROSS_ENGINE_TANGENTIAL
