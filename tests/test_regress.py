@@ -111,7 +111,7 @@ def test_missing_skipped_and_new_metrics(monkeypatch):
 def test_committed_baseline_is_well_formed():
     data = read_baseline(DEFAULT_BASELINE)
     assert data["suite"] == "regress-smoke" and data["machine"]["cpu"]
-    assert {"liggghts", "lammps", "yade"} <= set(data["engines"])
+    assert {"liggghts", "lammps", "yade", "kratos"} <= set(data["engines"])  # every periodic engine is checked
     keys = {(m["scenario"], m["metric"]) for m in data["metrics"]}
     assert ("pair-damped", "normal_restitution") in keys and ("pair-elastic", "max_normal_force") in keys
 
