@@ -1011,11 +1011,19 @@ def broadband_ratio(probed) -> dict:
 NORMAL_MODE_TARGET = 0.02
 #: k_t factor of the slip bound: every contact's tangential spring halved (contacts near the Coulomb limit)
 SLIP_FACTOR = 0.5
-#: the largest packing the study's eigen-solve takes on [degrees of freedom, 6 per bead]: a ci packing (900 beads,
-#: ~4600 dofs after the rattlers) takes 21-24 s for its four solves; the paper-size one (4100 beads, 24.6k dofs)
-#: was still solving after 40 min (the shift-invert windows grow with the modes below f_max), so a report of a
-#: larger packing says so instead of hanging (docs/findings/resonance.md, the paired path at paper size)
+#: the largest packing the study's eigen-solve takes on in full [degrees of freedom, 6 per bead]: a ci packing
+#: (900 beads, ~4600 dofs after the rattlers) takes 21-24 s for its four solves up to 1.3 x f(5 lambda/4); the
+#: paper-size one (4100 beads, 24.6k dofs) was still solving after 40 min (the modes below f_max grow as
+#: N f_max^3, and so do the shift-invert windows), so a larger packing gets the reduced solve
 NORMAL_MODE_MAX_DOF = 12000
+#: the reduced solve's f_max, in units of the static column estimate of f(lambda/4) (network.column_estimate):
+#: 3 lambda/4 and 30 % of room (network.AUTO_FMAX x 3), the mode the exponent is fitted to; 5 lambda/4 is left
+#: out. At paper size (20.9k dofs after the rattlers) the free solve finds 224 modes up to 24 kHz in 92 s, where
+#: 1.3 x 5 is ~5x the modes (docs/findings/resonance.md, "The paired path at paper size")
+REDUCED_FMAX = 3.9
+#: above this [dofs] even the reduced solve is refused (a report says so instead of hanging): twice the largest
+#: packing measured with it (paper size)
+NORMAL_MODE_REDUCED_MAX_DOF = 50000
 #: the band [relative] around a computed mode in which the predicted H1's peak and half-power width are read
 Q_BAND = 0.2
 #: points of the predicted H1 over that band (a Q of 100 at 20 kHz is 200 Hz wide: 8 kHz / 800 = 10 Hz bins)
@@ -1054,12 +1062,20 @@ def _normal_mode_prediction(scenario, packing_path) -> dict:
     try:
         pk, model = read_packing(packing_path), nw.contact_model(scenario)
         dof = 6 * len(pk.radius)
-        if dof > NORMAL_MODE_MAX_DOF:
+        if dof > NORMAL_MODE_REDUCED_MAX_DOF:
             return {"error": f"not computed: {len(pk.radius)} beads ({dof} dofs) is more than the eigen-solve takes on "
-                             f"in a report ({NORMAL_MODE_MAX_DOF} dofs; its cost grows faster than the size)",
+                             f"in a report ({NORMAL_MODE_REDUCED_MAX_DOF} dofs; its cost grows faster than the size)",
                     "kind": "TooLarge"}
-        out = {"error": None, "kind": "", "seconds": {}}
-        free = nw.normal_modes(pk, model, servo="free")
+        out = {"error": None, "kind": "", "seconds": {}, "reduced": ""}
+        net = nw.network(pk, model)
+        f_max = None
+        if dof > NORMAL_MODE_MAX_DOF:
+            f_max = REDUCED_FMAX * nw.column_estimate(net)
+            out["reduced"] = (f"reduced solve: {len(pk.radius)} beads ({dof} dofs) is more than the full solve takes on "
+                              f"({NORMAL_MODE_MAX_DOF} dofs), so the modes are solved up to {f_max / 1e3:.3g} kHz "
+                              f"({REDUCED_FMAX:g} x the static column estimate of f(lambda/4)): lambda/4 and 3 lambda/4, "
+                              "not 5 lambda/4, and a fixed-servo bracket of lambda/4 only")
+        free = nw.normal_modes(pk, model, servo="free", f_max=f_max, net=net)
         out["seconds"]["free"] = free.assembly_seconds + free.solve_seconds
         fixed = nw.normal_modes(pk, model, servo="fixed", f_max=free.f_max, net=free.network)
         out["seconds"]["fixed"] = fixed.solve_seconds
@@ -1072,12 +1088,17 @@ def _normal_mode_prediction(scenario, packing_path) -> dict:
                    effective_mass={k: float(free.effective_mass[i]) for k, i in free.axial.items()},
                    bearing=free.bearing, rattlers=free.rattlers, dof=free.n_dof, f_max=free.f_max,
                    dashpot=model.servo_dashpot)
+        if f_max is not None:
+            # below a reduced f_max a mode named 5 lambda/4 (ideal 5 x the estimate) or a fixed-servo lambda (4 x) is
+            # the best MAC of what was solved, not that mode: only the modes the f_max reaches are kept
+            for key, keep in (("free", 2), ("slip", 2), ("mac", 2), ("effective_mass", 2), ("fixed", 1)):
+                out[key] = {k: v for k, v in out[key].items() if k in MODES[:keep]}
         (a0, a1), (b0, b1) = layer_bounds(scenario, scenario.probes[0])[:2]
         out["q"], out["seconds"]["h1"] = _predicted_q(pk, model, fixed, out["free"], [a0, a1, b0, b1],
                                                       0.5 * (b0 + b1) - 0.5 * (a0 + a1), sample_height(scenario))
         t_held = time.perf_counter()
         out["q_held"] = _held_q(pk, model, fixed, [a0, a1, b0, b1], 0.5 * (b0 + b1) - 0.5 * (a0 + a1),
-                                sample_height(scenario))
+                                sample_height(scenario), only=nw.mode_names("fixed")[:1] if f_max is not None else None)
         out["seconds"]["h1_held"] = time.perf_counter() - t_held
     except nw.NetworkError as exc:
         return {"error": str(exc), "kind": type(exc).__name__}
@@ -1114,14 +1135,17 @@ def _predicted_q(pk, model, held, free: dict, edges: list, gap: float, height: f
     return out, time.perf_counter() - t0
 
 
-def _held_q(pk, model, held, edges: list, gap: float, height: float) -> dict:
-    """Per mode of the column with the servo wall held (the fixed-servo probe; ``lambda/2``, ``lambda``, ...): the
-    largest maximum within :data:`Q_BAND` of it and its half-power Q, of the predicted pair-strain H1 with both
-    walls held and the contact damping alone (no dashpot: what the fixed-servo probe's Q is predicted to be)."""
+def _held_q(pk, model, held, edges: list, gap: float, height: float, only=None) -> dict:
+    """Per mode of the column with the servo wall held (the fixed-servo probe; ``lambda/2``, ``lambda``, ...; those
+    of ``only`` if given): the largest maximum within :data:`Q_BAND` of it and its half-power Q, of the predicted
+    pair-strain H1 with both walls held and the contact damping alone (no dashpot: what the fixed-servo probe's Q
+    is predicted to be)."""
     from . import network as nw
 
     out = {}
     for name, f0 in held.axial_frequencies().items():
+        if only is not None and name not in only:
+            continue
         f = np.linspace(f0 * (1 - Q_BAND), f0 * (1 + Q_BAND), Q_POINTS)
         h = nw.predicted_h1(pk, model, f, servo="fixed", edges=edges, min_beads=1, modes=held)
         peak, q = half_power_q(f, np.abs(h.pair_strain(0, 2, height, gap)))

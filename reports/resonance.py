@@ -279,7 +279,7 @@ def normal_mode_table(a: dict, probed, conv: pd.DataFrame) -> pd.DataFrame:
                     "slip_bound_Hz": slip, "predicted_peak_Hz": damped, "MAC_computed": nm["mac"].get(mode, math.nan)}
             if not math.isfinite(free):
                 rows.append({**base, "verdict": "not measured",
-                             "note": "no computed mode's shape matches it (MAC >= 0.5)"})
+                             "note": nm.get("reduced") or "no computed mode's shape matches it (MAC >= 0.5)"})
                 continue
             for e in engines:
                 r = peaks[(peaks.role == "broadband") & (peaks.tag == tag) & (peaks.engine == e)
@@ -320,6 +320,7 @@ def normal_mode_cost(a: dict, probed) -> pd.DataFrame:
             continue
         s = nm["seconds"]
         row = {"tag": tag, "dof": nm["dof"], "bearing": nm["bearing"], "rattlers": nm["rattlers"],
+               "f_max_Hz": nm.get("f_max", math.nan), "reduced": "yes" if nm.get("reduced") else "no",
                "free_s": s["free"], "fixed_s": s["fixed"], "slip_s": s["slip"], "h1_s": s["h1"],
                "h1_held_s": s.get("h1_held", math.nan),
                "eigen_total_s": sum(s.values())}
@@ -537,6 +538,11 @@ def shown(df: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
+def _khz(v: float) -> str:
+    """``v`` [Hz] in kHz to 4 digits, "-" where it is not a number (a mode above a reduced solve's f_max)."""
+    return f"{v / 1e3:.4g}" if math.isfinite(v) else "-"
+
+
 def headline(t: dict, probed) -> str:
     """The first screen's numbers: per stress and mode, each engine's shape-named peak (kHz, +- 1 sigma) and
     its MAC, from the broadband runs at dt; modes no engine named at a stress are left out."""
@@ -545,6 +551,8 @@ def headline(t: dict, probed) -> str:
     nm = _predictions(probed)
     errors = "".join(f"<p><b>Normal modes of the {html.esc(tag)} packing not computed</b> ({html.esc(x['kind'])}): "
                      f"{html.esc(x['error'])}</p>" for tag, x in nm.items() if x.get("error"))
+    errors += "".join(f"<p><b>Normal modes of the {html.esc(tag)} packing</b>: {html.esc(x['reduced'])}</p>"
+                      for tag, x in nm.items() if x.get("reduced"))
     if p.empty:
         return "<p>No peak named by its shape (MAC >= {:g}) on any engine.</p>".format(MAC_NAMED) + errors
     engines = sorted(set(p.engine))
@@ -556,7 +564,7 @@ def headline(t: dict, probed) -> str:
             free, fixed = (x.get(k, {}).get(mode, math.nan) for k in ("free", "fixed"))
             damped = x.get("q", {}).get(mode, {}).get("dashpot_peak_Hz", math.nan)
             row["normal mode: servo free / fixed; damped H1 peak"] = (
-                f"{free / 1e3:.4g} / {fixed / 1e3:.4g}; {damped / 1e3:.4g} kHz" if math.isfinite(free) else "")
+                f"{_khz(free)} / {_khz(fixed)}; {_khz(damped)} kHz" if math.isfinite(free) else "")
         for e in engines:
             r = g[g.engine == e]
             d = r.frequency_Hz.iloc[0] / free - 1.0 if nm and not r.empty and math.isfinite(free) else math.nan

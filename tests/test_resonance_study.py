@@ -214,9 +214,21 @@ def test_a_packing_the_eigen_solve_refuses_is_a_line_of_the_report(lattice_packi
     (row,) = normal_mode_table(a, probed, pd.DataFrame()).to_dict("records")
     assert row["verdict"] == "not measured" and "DisconnectedError" in row["note"]
     assert "not computed" in headline({"peaks": a["peaks"]}, probed)
-    # a packing larger than the eigen-solve takes on (the paper's 4100 beads: 24.6k dofs, > 40 min) is refused
-    # by size, before any solve, with the numbers
+    # a packing larger than the full eigen-solve takes on (the paper's 4100 beads: 24.6k dofs, > 40 min) gets the
+    # reduced one: modes up to 3 lambda/4 only, said so in the report
+    full = normal_mode_prediction(bb, path)
     monkeypatch.setattr("demxval.metrics.resonance.NORMAL_MODE_MAX_DOF", 6 * len(pk.radius) - 1)
+    reduced = normal_mode_prediction(bb, path)
+    assert not reduced["error"] and f"{len(pk.radius)} beads" in reduced["reduced"] and not full["reduced"], reduced
+    assert reduced["f_max"] < full["f_max"] and "5 lambda/4" in full["free"] and "5 lambda/4" not in reduced["free"]
+    for mode in ("lambda/4", "3 lambda/4"):  # the same modes as the full solve's, below its f_max
+        assert reduced["free"][mode] == pytest.approx(full["free"][mode], rel=1e-9), mode
+    probed.normal_modes = {"55kpa": reduced}
+    rows = {r["mode"]: r for r in normal_mode_table(a, probed, pd.DataFrame()).to_dict("records")}
+    assert rows["5 lambda/4"]["verdict"] == "not measured" and "reduced solve" in rows["5 lambda/4"]["note"]
+    assert "reduced solve" in headline({"peaks": a["peaks"]}, probed)
+    # and above the reduced solve's bound it is refused by size, before any solve, with the numbers
+    monkeypatch.setattr("demxval.metrics.resonance.NORMAL_MODE_REDUCED_MAX_DOF", 6 * len(pk.radius) - 1)
     big = normal_mode_prediction(bb, path)
     assert big["kind"] == "TooLarge" and f"{len(pk.radius)} beads" in big["error"], big
 
