@@ -1128,9 +1128,25 @@ def normal_modes_of(shared: dict, probes: list, store: Path) -> dict:
         if scene is None or not o.ok:
             continue
         pk = packing_file(o, store)
-        out[tag] = derived.of_run(o, "normal-modes", lambda s=scene, p=pk: normal_mode_prediction(s, p),
+        out[tag] = derived.of_run(o, "normal-modes", lambda s=scene, p=pk, t=tag: _solving(t, s, p, normal_mode_prediction),
                                   scene.content_hash(), code=derived.REFERENCE_CODE)
     return out
+
+
+def _solving(tag: str, scene, packing: Path, predict) -> dict:
+    """``predict(scene, packing)`` with a line before and after it on stderr: the eigen-solve runs no engine and
+    shows no run progress, and takes from seconds (smoke) to minutes (paper size, the reduced solve)."""
+    import sys
+    import time
+
+    n = len(scene.particles)
+    print(f"normal modes of the {tag} packing ({n} beads, {6 * n} dofs): solving its linearised contact network "
+          "(no engine; ~20 s at 900 beads, ~6 min at 4100)", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    nm = predict(scene, packing)
+    what = f"not computed ({nm['kind']})" if nm.get("error") else "reduced solve" if nm.get("reduced") else "done"
+    print(f"normal modes of the {tag} packing: {what} in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+    return nm
 
 
 def views_of(probes: list) -> dict:
