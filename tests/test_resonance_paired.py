@@ -124,6 +124,9 @@ def test_the_softening_sweep_chirps_louder_at_every_stress_up_the_path(lattice_p
                        ((1e6,), "would open a gap")):
         with pytest.raises(ValueError, match=match):
             paired_scene(sc, path, CHIRP, PATH, "paired-test", stresses=STRESSES, amplitudes=bad)
+    for bad in (float("nan"), -2 / 3):  # the sweep's stress scaling: finite, not shrinking up the path
+        with pytest.raises(ValueError, match="paired_sweep_exponent"):
+            paired_scene(sc, path, CHIRP, PATH, "paired-test", stresses=STRESSES, amplitudes=(3.0,), sweep_exponent=bad)
 
 
 def test_hertzian_softening_curves_collapse_and_others_do_not():

@@ -647,6 +647,9 @@ def paired_scene(prep: Scenario, packing: Path, chirp: Broadband, tags, name: st
     base = probe_scene(prep, packing, f"{name}-check", [], pair_probe(1, protocol), plain)
     height, dt = sample_height(base), base.dt
     amps = check_sweep(amplitudes, chirp, prep, Path(packing), height)
+    if not (math.isfinite(sweep_exponent) and sweep_exponent >= 0.0):
+        raise ValueError(f"paired_sweep_exponent = {sweep_exponent!r}: a finite exponent >= 0 (0: the same multiples "
+                         "at every stress; 2/3: the same Hertz-rescaled strain eps / (sigma / Y)^(2/3))")
     loudest = max(amps, default=1.0) * max((stresses[t] / stresses[tags[0]]) ** sweep_exponent for t in tags)
     check_probe(base, DRIVE_WALL, SERVO_WALL, chirp.stop, 4, chirp.largest_displacement(height) * loudest)
     motion = chirp_motion(chirp, height)
