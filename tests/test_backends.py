@@ -67,20 +67,21 @@ if __name__ == "__main__":
 """
 
 
-def _kill_mid_matrix(store: Path, script: Path) -> list:
+def _kill_mid_matrix(store: Path, script: Path) -> tuple[list, int]:
     """Start the harness, kill -9 it once >= 2 runs are complete and >= 1 is in progress; returns
-    its worker and engine processes as they were just before."""
+    its worker and engine processes as they were just before, and how many runs were complete then."""
     import psutil
 
     proc = subprocess.Popen([sys.executable, str(script), str(store)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     t0 = time.monotonic()
     while proc.poll() is None and time.monotonic() - t0 < 60:
-        if len(complete_folders(store)) >= 2 and list(store.glob(f"*/*{PARTIAL}*")):
+        done = len(complete_folders(store))
+        if done >= 2 and list(store.glob(f"*/*{PARTIAL}*")):
             family = psutil.Process(proc.pid).children(recursive=True)
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait()
-            return family
+            return family, done
         time.sleep(0.005)
     pytest.fail(f"the matrix ended (code {proc.poll()}) before it could be killed in the middle")
 
@@ -94,12 +95,14 @@ def test_kill_9_mid_matrix_then_rerun_reuses_the_finished_and_reruns_the_rest(li
     store, cells = tmp_path / "store", pair_cells(4)  # 8 runs
     script = tmp_path / "harness.py"
     script.write_text(HARNESS.format(tests=str(TESTS)))
-    family = _kill_mid_matrix(store, script)
+    family, done = _kill_mid_matrix(store, script)
     _, alive = psutil.wait_procs(family, timeout=15)
     assert not alive, f"workers or engines outlived the harness: {alive}"
     finished = complete_folders(store)
     interrupted = list(store.glob(f"*/*{PARTIAL}*"))
-    assert 2 <= len(finished) < 8 and interrupted
+    # the run in progress at the kill is left partial, or finished and committed in the orphan guard's poll
+    # interval (0.5 s: a pair run is shorter) before its worker saw the harness gone; either way it is not lost
+    assert 2 <= len(finished) < 8 and (interrupted or len(finished) > done)
     before = launches(counter)
 
     rerun = run_matrix(cells, store, 60, backend="serial", quiet=True)
@@ -109,8 +112,9 @@ def test_kill_9_mid_matrix_then_rerun_reuses_the_finished_and_reruns_the_rest(li
     reference = run_matrix(cells, tmp_path / "uninterrupted", 60, backend="serial", quiet=True)
     ref = frames(reference)
     assert all(t.equals(ref[k]) for k, t in frames(rerun).items())
-    assert {r.state for r in RunStore(store).entries()} == {"complete", "interrupted"}
-    assert RunStore(store).prune(incomplete=True) and {r.state for r in RunStore(store).entries()} == {"complete"}
+    assert {r.state for r in RunStore(store).entries()} == ({"complete", "interrupted"} if interrupted else {"complete"})
+    assert bool(RunStore(store).prune(incomplete=True)) == bool(interrupted)
+    assert {r.state for r in RunStore(store).entries()} == {"complete"}
 
 
 # ----------------------------------------------------------------------------- cores
